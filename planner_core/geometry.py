@@ -1,0 +1,41 @@
+"""Exact distance primitives between points, segments and circles (vectorised)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from points ``p`` to segments ``a-b`` (all (M, 2), broadcast row by row)."""
+    ab = b - a
+    ap = p - a
+    denom = np.einsum("ij,ij->i", ab, ab)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(denom > 0, np.einsum("ij,ij->i", ap, ab) / denom, 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    closest = a + t[:, None] * ab
+    return np.hypot(*(p - closest).T)
+
+
+def polyline_length(path: np.ndarray) -> float:
+    """Total length of a polyline (M, 2)."""
+    if len(path) < 2:
+        return 0.0
+    return float(np.hypot(*np.diff(path, axis=0).T).sum())
+
+
+def split_long_segments(a: np.ndarray, b: np.ndarray, max_len: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cut segments longer than ``max_len`` into equal pieces.
+
+    Returns the pieces' ends and, for each piece, the index of the segment it came from; the minimum of a
+    distance over the pieces is the exact minimum over the segment.
+    """
+    lengths = np.hypot(*(b - a).T)
+    pieces = np.maximum(1, np.ceil(lengths / max_len)).astype(np.int64)
+    owner = np.repeat(np.arange(len(a)), pieces)
+    first = np.cumsum(pieces) - pieces
+    k = np.arange(len(owner)) - first[owner]
+    frac0 = (k / pieces[owner])[:, None]
+    frac1 = ((k + 1) / pieces[owner])[:, None]
+    d = (b - a)[owner]
+    return a[owner] + frac0 * d, a[owner] + frac1 * d, owner

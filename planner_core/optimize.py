@@ -1,0 +1,174 @@
+"""The iterative spline optimisation of the paper: Nelder-Mead over the via points, one knot more each time.
+
+Iteration k minimises F over the via points of the current spline, then cuts the optimised curve into
+equal arc-length pieces to seed iteration k+1 with one more via point. It stops when the path quality
+(R + L) stops improving, when the curve becomes infeasible (the last good spline is kept), at ``max_knots``
+iterations, or at the deadline. ``optimizer="window"`` is a faster variant beside the paper's: it sweeps a
+window of a few via points along the path, each a small Nelder-Mead problem.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize
+
+from planner_core.cost import CostFunction, Terms
+from planner_core.safety import check_path
+from planner_core.spline import SplineBasis, chord_knots, dense_polyline, reseed_equal_arc, samples_per_piece
+
+QUALITY_REL_TOL = 1e-3
+SAMPLE_SPACING = 1.0  # cost samples about one robot radius apart along the curve
+WINDOW = 3  # via points per window of the window optimiser
+
+
+@dataclass(frozen=True)
+class IterationRecord:
+    """What an observer sees after every optimisation iteration."""
+
+    iteration: int
+    via_points: np.ndarray
+    terms: Terms
+    evaluations: int  # cumulative cost evaluations
+    elapsed_s: float
+    feasible: bool  # the exact check on the iteration's polyline
+    min_clearance: float  # exact, minus the robot radius
+
+
+Observer = Callable[[IterationRecord], None]
+
+
+@dataclass
+class SplineResult:
+    """The best feasible spline found (if any) and how the search went."""
+
+    via_points: np.ndarray | None = None
+    knots: np.ndarray | None = None
+    path: np.ndarray | None = None
+    terms: Terms | None = None
+    min_clearance: float = -np.inf
+    iterations: int = 0
+    evaluations: int = 0
+    timed_out: bool = False
+    history: list[IterationRecord] = field(default_factory=list)
+
+
+class _Deadline(Exception):
+    """Raised inside the objective when the time budget is spent."""
+
+
+class _Objective:
+    """F plus the barrier as a function of the normalised via-point offsets; remembers its best point."""
+
+    def __init__(self, cost: CostFunction, basis: SplineBasis, base: np.ndarray, free: np.ndarray,
+                 sigma: float, deadline: float) -> None:
+        self.cost, self.basis, self.base, self.free = cost, basis, base, free
+        self.sigma, self.deadline = sigma, deadline
+        self.calls = 0
+        self.best_f = np.inf
+        self.best_x: np.ndarray | None = None
+
+    def knot_values(self, x: np.ndarray) -> np.ndarray:
+        y = self.base.copy()
+        y[self.free] += self.sigma * x.reshape(-1, 2)
+        return y
+
+    def __call__(self, x: np.ndarray) -> float:
+        if time.perf_counter() > self.deadline:
+            raise _Deadline
+        self.calls += 1
+        t = self.cost.terms(self.basis, self.knot_values(x))
+        f = t.total + t.barrier
+        if f < self.best_f:
+            self.best_f, self.best_x = f, x.copy()
+        return f
+
+
+def _nelder_mead(obj: _Objective, dims: int, max_iter: int, xatol: float) -> np.ndarray:
+    """scipy's Nelder-Mead from the current via points with a simplex of one ``sigma`` per coordinate."""
+    simplex = np.vstack([np.zeros(dims), np.eye(dims)])
+    res = minimize(obj, np.zeros(dims), method="Nelder-Mead",
+                   options={"maxiter": max_iter, "xatol": xatol, "fatol": 1e-6, "initial_simplex": simplex})
+    return res.x if res.fun <= obj.best_f else obj.best_x
+
+
+def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "nelder-mead", max_knots: int = 18,
+                    max_nm_iterations: int = 250, deadline: float = np.inf, observer: Observer | None = None,
+                    t0: float | None = None) -> SplineResult:
+    """Run the iterative optimisation from the via points ``via0`` (n, 2); see the module docstring."""
+    world = cost.world
+    rr = world.robot_radius
+    t0 = time.perf_counter() if t0 is None else t0
+    out = SplineResult()
+    via = np.asarray(via0, dtype=float).reshape(-1, 2)
+    best_quality = np.inf
+    for k in range(max_knots):
+        points = np.concatenate([cost.start[None], via, cost.goal[None]])
+        knots = chord_knots(points)
+        basis = SplineBasis.create(knots, samples_per_piece(points, SAMPLE_SPACING * rr))
+        spacing_mean = float(np.hypot(*np.diff(points, axis=0).T).mean())
+        sigma = max(rr, 0.25 * spacing_mean)
+        timed_out = False
+        try:
+            points, evals = _optimise_once(cost, basis, points, optimizer, sigma, max_nm_iterations, deadline)
+        except _Deadline as stop:
+            timed_out = True
+            points, evals = stop.args if stop.args else (points, 0)
+        out.evaluations += evals
+        path = dense_polyline(points, knots, rr)
+        check = check_path(world, path, cost.start, cost.goal)
+        terms = cost.terms(basis, points)
+        out.iterations = k + 1
+        record = IterationRecord(k + 1, points[1:-1].copy(), terms, out.evaluations, time.perf_counter() - t0,
+                                 check.valid, check.min_clearance)
+        out.history.append(record)
+        if observer is not None:
+            observer(record)
+        if check.valid:
+            quality = terms.R + terms.L
+            improved = quality < best_quality * (1 - QUALITY_REL_TOL)
+            if quality < best_quality:
+                best_quality = quality
+                out.via_points, out.knots, out.path, out.terms = points[1:-1].copy(), knots, path, terms
+                out.min_clearance = check.min_clearance
+            if not improved and k > 0:
+                break
+        elif out.path is not None:
+            break  # became infeasible: keep the last good spline
+        if timed_out:
+            out.timed_out = True
+            break
+        via = reseed_equal_arc(path, len(via) + 1)
+    return out
+
+
+def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, optimizer: str, sigma: float,
+                   max_iter: int, deadline: float) -> tuple[np.ndarray, int]:
+    """One optimisation iteration; returns the optimised knot values and the evaluations spent."""
+    n = len(points) - 2
+    xatol = 0.1 * cost.world.robot_radius / sigma
+    if optimizer == "nelder-mead":
+        groups = [np.arange(1, n + 1)]
+    elif optimizer == "window":
+        starts = range(0, max(n - WINDOW, 0) + 1, max(WINDOW - 1, 1))
+        groups = [np.arange(s + 1, min(s + WINDOW, n) + 1) for s in starts]
+        if groups and groups[-1][-1] != n:
+            groups.append(np.arange(max(n - WINDOW, 0) + 1, n + 1))
+    else:
+        raise ValueError(f"unknown optimizer {optimizer!r}")
+    evals = 0
+    current = points.copy()
+    for free in groups:
+        obj = _Objective(cost, basis, current, free, sigma, deadline)
+        try:
+            x = _nelder_mead(obj, 2 * len(free), max_iter if optimizer == "nelder-mead" else 40 * len(free), xatol)
+        except _Deadline:
+            if obj.best_x is not None:
+                current = obj.knot_values(obj.best_x)
+            raise _Deadline(current, evals + obj.calls) from None
+        current = obj.knot_values(x)
+        evals += obj.calls
+    return current, evals

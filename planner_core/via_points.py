@@ -1,0 +1,44 @@
+"""Via-point selection: a few points of a route that the first spline passes through (greedy line of sight)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner_core.world import World
+
+SIGHT_MARGIN = 0.5  # a shortcut may give up this fraction of the route's clearance above the robot radius
+_BATCH = 64
+
+
+def line_of_sight_via_points(world: World, route: np.ndarray, route_clearance: np.ndarray) -> np.ndarray:
+    """Interior points of ``route`` kept by greedy line of sight; the polyline through them is collision free.
+
+    From the last kept point P, walk along the route; when the segment from P to the next vertex comes
+    closer to an obstacle than ``rr + SIGHT_MARGIN * (clearance of the route between them - rr)``, keep the
+    previous vertex. Segments are checked exactly, a batch of candidate vertices at a time.
+    """
+    rr = world.robot_radius
+    m = len(route)
+    kept: list[int] = []
+    i = 0
+    while i < m - 1:
+        j_stop = m - 1
+        lo = i + 1
+        while lo <= m - 1:
+            hi = min(lo + _BATCH, m)
+            js = np.arange(lo, hi)
+            # The smallest route clearance between i and each candidate j.
+            running = np.minimum.accumulate(route_clearance[i + 1:hi])[js - i - 1]
+            running = np.minimum(running, route_clearance[i])
+            need = rr + SIGHT_MARGIN * np.maximum(running - rr, 0.0)
+            clear = world.segment_clearance(np.repeat(route[i][None], len(js), 0), route[js])
+            fail = np.flatnonzero(clear < need)
+            if len(fail):
+                j_stop = max(js[fail[0]] - 1, i + 1)  # always progress: a route edge itself is safe
+                break
+            lo = hi
+        if j_stop >= m - 1:
+            break
+        kept.append(j_stop)
+        i = j_stop
+    return route[kept].copy() if kept else np.zeros((0, 2))

@@ -1,0 +1,179 @@
+"""The world: circles grouped into compound obstacles, clearance queries and the exact segment check.
+
+This is the validity checker of the planner (OMPL's state validity checker): every question "is the robot
+safe here" goes through ``World``. A ``World`` is an immutable snapshot; a changed world is a new ``World``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from planner_core.geometry import point_segment_distance, split_long_segments
+
+_KNN = 8  # nearest centres looked at before the exact fallback of a clearance query
+
+
+@dataclass(frozen=True, eq=False)
+class World:
+    """Circles ``(x, y, r)`` in a workspace rectangle, for a disk robot of ``robot_radius``."""
+
+    circles: np.ndarray
+    bounds: np.ndarray
+    robot_radius: float
+    ids: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        circles = np.asarray(self.circles, dtype=float).reshape(-1, 3)
+        bounds = np.asarray(self.bounds, dtype=float).reshape(4)
+        if not np.all(np.isfinite(circles)) or not np.all(np.isfinite(bounds)):
+            raise ValueError("circles and bounds must be finite")
+        if np.any(circles[:, 2] <= 0):
+            raise ValueError("every circle radius must be > 0")
+        if not (bounds[0] < bounds[2] and bounds[1] < bounds[3]):
+            raise ValueError("bounds must be [xmin, ymin, xmax, ymax] with xmin < xmax, ymin < ymax")
+        if not (np.isfinite(self.robot_radius) and self.robot_radius > 0):
+            raise ValueError("robot_radius must be a finite number > 0")
+        ids = tuple(self.ids) if self.ids else tuple(str(i) for i in range(len(circles)))
+        if len(ids) != len(circles) or len(set(ids)) != len(ids):
+            raise ValueError("ids must be unique, one per circle")
+        circles.setflags(write=False)
+        bounds.setflags(write=False)
+        object.__setattr__(self, "circles", circles)
+        object.__setattr__(self, "bounds", bounds)
+        object.__setattr__(self, "robot_radius", float(self.robot_radius))
+        object.__setattr__(self, "ids", ids)
+
+    @classmethod
+    def from_scenario(cls, scenario) -> World:  # noqa: ANN001 - schemas.Scenario, kept loose to stay import-light
+        return cls(np.asarray(scenario.circles, dtype=float).reshape(-1, 3), np.asarray(scenario.bounds),
+                   scenario.robot_radius, tuple(scenario.circle_ids))
+
+    # --- sizes -------------------------------------------------------------------------------------------
+    @property
+    def n_circles(self) -> int:
+        return len(self.circles)
+
+    @cached_property
+    def extent(self) -> float:
+        """Diagonal of the workspace: the scene's length scale."""
+        return float(np.hypot(self.bounds[2] - self.bounds[0], self.bounds[3] - self.bounds[1]))
+
+    @cached_property
+    def r_max(self) -> float:
+        return float(self.circles[:, 2].max()) if self.n_circles else 0.0
+
+    @cached_property
+    def tree(self) -> cKDTree:
+        """Spatial index of the circle centres."""
+        return cKDTree(self.circles[:, :2] if self.n_circles else np.zeros((0, 2)))
+
+    # --- compound obstacles -------------------------------------------------------------------------------
+    @cached_property
+    def _overlaps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pairs (i, j), i < j, of circles that intersect or touch, with their centre distance."""
+        if self.n_circles < 2:
+            empty = np.zeros(0, dtype=np.int64)
+            return empty, empty, np.zeros(0)
+        pairs = self.tree.query_pairs(2 * self.r_max, output_type="ndarray")
+        i, j = pairs[:, 0], pairs[:, 1]
+        d = np.hypot(*(self.circles[i, :2] - self.circles[j, :2]).T)
+        touch = d <= self.circles[i, 2] + self.circles[j, 2]
+        return i[touch], j[touch], d[touch]
+
+    @cached_property
+    def labels(self) -> np.ndarray:
+        """Compound obstacle index of every circle (intersecting circles share one)."""
+        n = self.n_circles
+        if n == 0:
+            return np.zeros(0, dtype=np.int64)
+        i, j, _ = self._overlaps
+        adjacency = coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+        _, labels = connected_components(adjacency, directed=False)
+        return labels.astype(np.int64)
+
+    @property
+    def n_compound(self) -> int:
+        return int(self.labels.max()) + 1 if self.n_circles else 0
+
+    @cached_property
+    def redundant(self) -> np.ndarray:
+        """Circles inside another circle (or duplicates of an earlier one): they add no boundary."""
+        out = np.zeros(self.n_circles, dtype=bool)
+        i, j, d = self._overlaps
+        ri, rj = self.circles[i, 2], self.circles[j, 2]
+        out[i[(d + ri <= rj) & ~((d == 0) & (ri == rj))]] = True  # i inside j
+        out[j[(d + rj <= ri)]] = True  # j inside i (an exact duplicate drops the later one)
+        return out
+
+    def compound_obstacles(self) -> list[np.ndarray]:
+        """Circle indices of each compound obstacle."""
+        order = np.argsort(self.labels, kind="stable")
+        cuts = np.flatnonzero(np.diff(self.labels[order])) + 1
+        return np.split(order, cuts) if self.n_circles else []
+
+    def compound_polygons(self, resolution: int = 32):  # noqa: ANN201 - shapely geometry
+        """Shapely union per compound obstacle (its interiors are the enclosed holes); for figures and tests."""
+        from shapely import Point as _P  # shapely is pure geometry: fine in the core
+        from shapely import union_all
+
+        polys = []
+        for members in self.compound_obstacles():
+            polys.append(union_all([_P(x, y).buffer(r, quad_segs=resolution) for x, y, r in self.circles[members]]))
+        return polys
+
+    # --- clearance ----------------------------------------------------------------------------------------
+    def clearance(self, points: np.ndarray) -> np.ndarray:
+        """Exact ``min_c |p - c| - r_c`` for points (M, 2); ``inf`` without circles."""
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        if self.n_circles == 0:
+            return np.full(len(points), np.inf)
+        k = min(_KNN, self.n_circles)
+        dist, idx = self.tree.query(points, k=k)
+        dist, idx = dist.reshape(len(points), k), idx.reshape(len(points), k)
+        clear = (dist - self.circles[idx, 2]).min(axis=1)
+        # A circle beyond the k nearest centres is at least dist[:, -1] - r_max away: exact unless that is smaller.
+        unsure = np.flatnonzero(clear > dist[:, -1] - self.r_max) if k < self.n_circles else np.zeros(0, int)
+        for m in unsure:  # rare: many large circles around one point
+            near = self.tree.query_ball_point(points[m], clear[m] + self.r_max)
+            clear[m] = np.min(np.hypot(*(self.circles[near, :2] - points[m]).T) - self.circles[near, 2])
+        return clear
+
+    def segment_clearance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Exact minimum clearance along each segment ``a[i] - b[i]`` (segment-to-circle distance)."""
+        a = np.asarray(a, dtype=float).reshape(-1, 2)
+        b = np.asarray(b, dtype=float).reshape(-1, 2)
+        if self.n_circles == 0 or len(a) == 0:
+            return np.full(len(a), np.inf)
+        pa, pb, owner = split_long_segments(a, b, max(self.r_max, self.robot_radius) * 2)
+        mid = 0.5 * (pa + pb)
+        half = 0.5 * np.hypot(*(pb - pa).T)
+        # The minimising circle's boundary lies within clearance(mid) of the piece: search that far only.
+        reach = half + self.r_max + np.maximum(self.clearance(mid), 0.0) * (1 + 1e-9) + 1e-12 * self.extent
+        near = self.tree.query_ball_point(mid, reach, return_sorted=False)
+        counts = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
+        piece = np.repeat(np.arange(len(mid)), counts)
+        circle = np.fromiter((c for lst in near for c in lst), dtype=np.int64, count=int(counts.sum()))
+        dist = point_segment_distance(self.circles[circle, :2], pa[piece], pb[piece]) - self.circles[circle, 2]
+        piece_clear = np.full(len(mid), np.inf)
+        np.minimum.at(piece_clear, piece, dist)
+        out = np.full(len(a), np.inf)
+        np.minimum.at(out, owner, piece_clear)
+        return out
+
+    def inside_bounds(self, points: np.ndarray) -> np.ndarray:
+        """Whether points keep the robot's disk inside the workspace rectangle."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        rr = self.robot_radius
+        b = self.bounds
+        return (p[:, 0] >= b[0] + rr) & (p[:, 0] <= b[2] - rr) & (p[:, 1] >= b[1] + rr) & (p[:, 1] <= b[3] - rr)
+
+    def with_circles(self, circles: np.ndarray, ids: Sequence[str]) -> World:
+        """A new world with other circles and the same bounds and robot."""
+        return World(np.asarray(circles, dtype=float).reshape(-1, 3), self.bounds, self.robot_radius, tuple(ids))

@@ -1,0 +1,56 @@
+"""Shared value types: finite numbers, points, circles and the plan status codes."""
+
+from __future__ import annotations
+
+import math
+from enum import StrEnum
+from typing import Annotated
+
+from pydantic import AfterValidator, Field
+
+
+def _finite(value: float) -> float:
+    if not math.isfinite(value):
+        raise ValueError(f"must be a finite number, got {value!r}")
+    return value
+
+
+Finite = Annotated[float, AfterValidator(_finite)]
+"""A float that is neither NaN nor infinite."""
+
+PositiveFinite = Annotated[Finite, Field(gt=0)]
+Point = tuple[Finite, Finite]
+"""A planar point ``[x, y]``."""
+
+
+def _positive_radius(circle: tuple[float, float, float]) -> tuple[float, float, float]:
+    if circle[2] <= 0:
+        raise ValueError(f"circle radius must be > 0, got {circle[2]!r}")
+    return circle
+
+
+Circle = Annotated[tuple[Finite, Finite, Finite], AfterValidator(_positive_radius)]
+"""A circular obstacle ``[x, y, r]`` with ``r > 0``."""
+
+
+def _ordered_bounds(b: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    if not (b[0] < b[2] and b[1] < b[3]):
+        raise ValueError(f"bounds must be [xmin, ymin, xmax, ymax] with xmin < xmax and ymin < ymax, got {list(b)}")
+    return b
+
+
+Bounds = Annotated[tuple[Finite, Finite, Finite, Finite], AfterValidator(_ordered_bounds)]
+"""The workspace rectangle ``[xmin, ymin, xmax, ymax]``."""
+
+
+class PlanStatus(StrEnum):
+    """Explicit outcome of a plan request (after Nav2's planner result codes)."""
+
+    OK = "OK"
+    START_OCCUPIED = "START_OCCUPIED"
+    GOAL_OCCUPIED = "GOAL_OCCUPIED"
+    START_OUTSIDE_BOUNDS = "START_OUTSIDE_BOUNDS"
+    GOAL_OUTSIDE_BOUNDS = "GOAL_OUTSIDE_BOUNDS"
+    NO_VALID_PATH = "NO_VALID_PATH"
+    TIMEOUT = "TIMEOUT"
+    INVALID_REQUEST = "INVALID_REQUEST"

@@ -1,0 +1,37 @@
+"""The plan result: what a plan request answers, on the command line and on the wire."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from schemas.common import PlanStatus, Point
+from schemas.params import Method
+
+
+class CostTerms(BaseModel):
+    """The four terms of F and their weighted sum (all dimensionless, see planner_core.cost)."""
+
+    model_config = ConfigDict(frozen=True)
+
+    T: float = Field(description="obstacle potential")
+    R: float = Field(description="smoothness")
+    L: float = Field(description="length")
+    A: float = Field(description="safety distance")
+    total: float = Field(description="g1*T + g2*R + g3*L + g4*A")
+
+
+class PlanResult(BaseModel):
+    """Outcome of one plan; ``path`` is non-empty only when ``status`` is OK or TIMEOUT with a path."""
+
+    status: PlanStatus
+    message: str
+    method: Method
+    path: list[Point] = Field(default_factory=list, description="polyline from start to goal, exactly checked")
+    via_points: list[Point] = Field(default_factory=list, description="the spline's interior knots")
+    initial_path: list[Point] = Field(default_factory=list, description="the first spline's polyline (Voronoi path or straight line)")
+    cost: CostTerms | None = None
+    length: float | None = None
+    min_clearance: float | None = Field(None, description="exact minimum clearance minus the robot radius (>= 0 when safe)")
+    iterations: int = 0
+    evaluations: int = 0
+    time_ms: float = 0.0
