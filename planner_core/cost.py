@@ -15,13 +15,14 @@ paths are failures, not trade-offs).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
+from planner_core.spatial import NeighborGrid
 from planner_core.spline import SplineBasis
 from planner_core.world import World
 
-K_NEAREST = 6
 STEEPNESS = 4.0
 BETA = 1.0
 BARRIER_WEIGHT = 1e4
@@ -56,18 +57,36 @@ class CostFunction:
     def l0(self) -> float:
         return max(float(np.hypot(*(self.goal - self.start))), self.world.robot_radius)
 
+    @property
+    def reach(self) -> float:
+        """How far from a circle's centre it still matters: its potential's tail, or the safety distance."""
+        w = self.world
+        tail = 2.0 * (w.r_max + w.robot_radius)
+        alpha = 0.0 if self.alpha is None else 2.0 * self.alpha
+        return max(tail, w.r_max + alpha, w.r_max + 4 * w.robot_radius)
+
     def potential(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Obstacle potential and clearance at points (M, 2), from the nearest circles."""
+        """Obstacle potential and clearance at points (M, 2).
+
+        The clearance is exact up to ``reach - r_max``; beyond, that bound is returned (nothing closer exists).
+        """
         w = self.world
         if w.n_circles == 0:
             return np.zeros(len(points)), np.full(len(points), np.inf)
-        k = min(K_NEAREST, w.n_circles)
-        dist, idx = w.tree.query(points, k=k)
-        dist, idx = dist.reshape(len(points), k), idx.reshape(len(points), k)
-        r = w.circles[idx, 2]
-        inflated = r + w.robot_radius
-        phi = BETA * (1.0 + np.tanh(STEEPNESS * (inflated - dist) / inflated))
-        return phi.sum(axis=1), (dist - r).min(axis=1)
+        grid, inv_inflated = self._lookup
+        cand = grid.candidates(points)
+        dx = points[:, 0, None] - grid.cx[cand]
+        dy = points[:, 1, None] - grid.cy[cand]
+        dist = np.sqrt(dx * dx + dy * dy)
+        # beta * (1 + tanh(k * (1 - d / (r + rr)))) written with one exp: 2 * beta / (1 + exp(2k (d / (r + rr) - 1)))
+        phi = (2.0 * BETA) / (1.0 + np.exp(np.minimum(2.0 * STEEPNESS * (dist * inv_inflated[cand] - 1.0), 700.0)))
+        clear = np.minimum((dist - grid.r[cand]).min(axis=1), grid.reach - w.r_max)
+        return phi.sum(axis=1), clear
+
+    @cached_property
+    def _lookup(self) -> tuple[NeighborGrid, np.ndarray]:
+        grid = self.world.neighbor_grid(self.reach)
+        return grid, 1.0 / (grid.r + self.world.robot_radius)
 
     def terms(self, basis: SplineBasis, knot_values: np.ndarray) -> Terms:
         g1, g2, g3, g4 = self.weights

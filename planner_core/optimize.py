@@ -31,6 +31,7 @@ class IterationRecord:
 
     iteration: int
     via_points: np.ndarray
+    path: np.ndarray  # the iteration's spline as a dense polyline
     terms: Terms
     evaluations: int  # cumulative cost evaluations
     elapsed_s: float
@@ -122,7 +123,7 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
         check = check_path(world, path, cost.start, cost.goal)
         terms = cost.terms(basis, points)
         out.iterations = k + 1
-        record = IterationRecord(k + 1, points[1:-1].copy(), terms, out.evaluations, time.perf_counter() - t0,
+        record = IterationRecord(k + 1, points[1:-1].copy(), path, terms, out.evaluations, time.perf_counter() - t0,
                                  check.valid, check.min_clearance)
         out.history.append(record)
         if observer is not None:

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
-from scipy.spatial import Delaunay
+from scipy.spatial import Delaunay, cKDTree
 
 from planner_core.world import World
 
@@ -126,6 +127,10 @@ class VoronoiGraph:
         self._adjacency = a.tocsr()
         _, self._component = connected_components(self._adjacency, directed=False)
 
+    @cached_property
+    def _vertex_tree(self) -> cKDTree:
+        return cKDTree(self.vertices)
+
     def edge_lengths(self) -> np.ndarray:
         return np.hypot(*(self.vertices[self.edges[:, 0]] - self.vertices[self.edges[:, 1]]).T)
 
@@ -141,16 +146,14 @@ class VoronoiGraph:
         n = len(self.vertices)
         if n == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
-        from scipy.spatial import cKDTree
-
-        tree = self._tree if hasattr(self, "_tree") else cKDTree(self.vertices)
-        self._tree = tree
+        tree = self._vertex_tree
         k = 16
         while True:
             k = min(k, n)
             dist, idx = tree.query(point, k=k)
             dist, idx = np.atleast_1d(dist), np.atleast_1d(idx)
-            ok = self.world.segment_clearance(np.repeat(point[None], k, 0), self.vertices[idx]) >= self.world.robot_radius
+            clear = self.world.segment_clearance(np.repeat(point[None], k, 0), self.vertices[idx])
+            ok = clear >= self.world.robot_radius
             if ok.any() or k == n or k >= 1024:
                 return idx[ok], dist[ok]
             k *= 4
@@ -186,7 +189,8 @@ class VoronoiGraph:
             chain.append(pred[chain[-1]])
         nodes = np.array(chain[::-1][1:-1], dtype=np.int64)
         pts = np.concatenate([start[None], self.vertices[nodes], goal[None]])
-        clr = np.concatenate([self.world.clearance(start[None]), self.clearance[nodes], self.world.clearance(goal[None])])
+        ends = self.world.clearance(np.stack([start, goal]))
+        clr = np.concatenate([ends[:1], self.clearance[nodes], ends[1:]])
         return Route(pts, clr, np.concatenate([[-1], nodes, [-1]]))
 
 

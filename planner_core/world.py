@@ -16,6 +16,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from planner_core.geometry import point_segment_distance, split_long_segments
+from planner_core.spatial import NeighborGrid
 
 _KNN = 8  # nearest centres looked at before the exact fallback of a clearance query
 
@@ -73,6 +74,13 @@ class World:
     def tree(self) -> cKDTree:
         """Spatial index of the circle centres."""
         return cKDTree(self.circles[:, :2] if self.n_circles else np.zeros((0, 2)))
+
+    def neighbor_grid(self, reach: float) -> NeighborGrid:
+        """The cached candidate grid for lookups of circles within ``reach`` (see ``spatial``)."""
+        cache = self.__dict__.setdefault("_grids", {})
+        if reach not in cache:
+            cache[reach] = NeighborGrid.build(self.circles, self.bounds, reach)
+        return cache[reach]
 
     # --- compound obstacles -------------------------------------------------------------------------------
     @cached_property

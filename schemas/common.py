@@ -6,16 +6,24 @@ import math
 from enum import StrEnum
 from typing import Annotated
 
-from pydantic import AfterValidator, Field
+from pydantic import AfterValidator, BeforeValidator, Field
 
 
-def _finite(value: float) -> float:
-    if not math.isfinite(value):
+def _finite(value: object) -> object:
+    """Reject NaN and infinities before any range check, so the message says what is wrong."""
+    if isinstance(value, float | int) and not isinstance(value, bool) and not math.isfinite(value):
         raise ValueError(f"must be a finite number, got {value!r}")
+    if isinstance(value, str):
+        try:
+            number = float(value)
+        except ValueError:
+            return value
+        if not math.isfinite(number):
+            raise ValueError(f"must be a finite number, got {value!r}")
     return value
 
 
-Finite = Annotated[float, AfterValidator(_finite)]
+Finite = Annotated[float, BeforeValidator(_finite)]
 """A float that is neither NaN nor infinite."""
 
 PositiveFinite = Annotated[Finite, Field(gt=0)]
@@ -35,7 +43,8 @@ Circle = Annotated[tuple[Finite, Finite, Finite], AfterValidator(_positive_radiu
 
 def _ordered_bounds(b: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
     if not (b[0] < b[2] and b[1] < b[3]):
-        raise ValueError(f"bounds must be [xmin, ymin, xmax, ymax] with xmin < xmax and ymin < ymax, got {list(b)}")
+        raise ValueError(f"bounds must be [xmin, ymin, xmax, ymax] with xmin < xmax and ymin < ymax, "
+                         f"got {list(b)}")
     return b
 
 

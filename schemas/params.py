@@ -62,6 +62,6 @@ class PlannerParams(BaseModel):
         None, description="desired distance to obstacles (scene units) for the safety term A; None disables A"
     )
     homotopies: int = Field(1, ge=1, le=16, description="number of homotopy classes to optimise")
-    max_knots: int = Field(18, ge=1, le=64, description="at most this many optimisation iterations (one knot more each)")
-    max_nm_iterations: int = Field(250, ge=1, le=100000, description="Nelder-Mead iterations per optimisation iteration")
+    max_knots: int = Field(18, ge=1, le=64, description="at most this many optimisation iterations (a knot more each)")
+    max_nm_iterations: int = Field(250, ge=1, le=100000, description="Nelder-Mead iterations per iteration")
     time_budget_s: PositiveFinite = Field(10.0, le=3600, description="wall-clock budget of one plan")

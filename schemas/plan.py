@@ -28,10 +28,12 @@ class PlanResult(BaseModel):
     method: Method
     path: list[Point] = Field(default_factory=list, description="polyline from start to goal, exactly checked")
     via_points: list[Point] = Field(default_factory=list, description="the spline's interior knots")
-    initial_path: list[Point] = Field(default_factory=list, description="the first spline's polyline (Voronoi path or straight line)")
+    initial_path: list[Point] = Field(
+        default_factory=list, description="the first spline's polyline (Voronoi route or straight line)")
     cost: CostTerms | None = None
     length: float | None = None
-    min_clearance: float | None = Field(None, description="exact minimum clearance minus the robot radius (>= 0 when safe)")
+    min_clearance: float | None = Field(
+        None, description="exact minimum clearance minus the robot radius (>= 0 when safe)")
     iterations: int = 0
     evaluations: int = 0
     time_ms: float = 0.0

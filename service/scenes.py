@@ -1,0 +1,101 @@
+"""Scenario files in, validated planner inputs out: the one place that turns bad input into a readable reason."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+from pydantic import ValidationError
+
+from planner_core.planner import PlanOutcome, plan
+from planner_core.world import World
+from schemas import CostWeights, PlannerParams, Scenario, load_scenario
+
+
+class InputError(ValueError):
+    """Input the user must fix (a file, a flag); its message is meant for stderr as it is."""
+
+
+def describe_validation(exc: ValidationError) -> str:
+    """One line per error, named by the field's path, without pydantic's URLs and input dumps."""
+    lines = []
+    for err in exc.errors():
+        where = ".".join(str(part) for part in err["loc"]) or exc.title
+        msg = err["msg"].removeprefix("Value error, ")
+        lines.append(f"  {where}: {msg}")
+    return "\n".join(lines)
+
+
+def read_scenario(path: str | Path) -> Scenario:
+    """Load a scenario file, or raise InputError saying which file and which field is wrong."""
+    try:
+        return load_scenario(path)
+    except ValidationError as exc:
+        count = exc.error_count()
+        raise InputError(f"{path}: invalid scenario ({count} error(s)):\n{describe_validation(exc)}") from exc
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: {exc}") from exc
+
+
+def parse_alpha(text: str) -> float | None:
+    """``--alpha`` takes a distance, or ``none``/``off`` to disable a scene's safety term."""
+    if text.strip().lower() in {"none", "off"}:
+        return None
+    try:
+        return float(text)
+    except ValueError as exc:
+        raise InputError(f"--alpha: expected a number or 'none', got {text!r}") from exc
+
+
+def with_overrides(
+    base: PlannerParams,
+    *,
+    method: str | None = None,
+    optimizer: str | None = None,
+    alpha: str | None = None,
+    weights: str | None = None,
+) -> PlannerParams:
+    """The scene's params with the command-line flags that were given on top, validated again."""
+    data = base.model_dump()
+    if method is not None:
+        data["method"] = method
+    if optimizer is not None:
+        data["optimizer"] = optimizer
+    if alpha is not None:
+        data["alpha"] = parse_alpha(alpha)
+    if weights is not None:
+        try:
+            data["weights"] = CostWeights.parse(weights).model_dump()
+        except ValidationError as exc:
+            raise InputError(f"--weights {weights!r}:\n{describe_validation(exc)}") from exc
+        except ValueError as exc:
+            raise InputError(f"--weights {weights!r}: {exc}") from exc
+    try:
+        return PlannerParams.model_validate(data)
+    except ValidationError as exc:
+        raise InputError(f"invalid planner parameters:\n{describe_validation(exc)}") from exc
+
+
+def solve(scenario: Scenario, params: PlannerParams) -> tuple[World, PlanOutcome]:
+    """Build the scene's world and plan its start-goal query (the initial plan, events are not applied)."""
+    world = World.from_scenario(scenario)
+    outcome = plan(world, np.asarray(scenario.start, float), np.asarray(scenario.goal, float), params)
+    return world, outcome
+
+
+def scene_files(items: Iterable[str | Path]) -> list[Path]:
+    """Expand directories into their ``*.json`` files (sorted); keep files as given."""
+    files: list[Path] = []
+    for item in items:
+        path = Path(item)
+        if path.is_dir():
+            found = sorted(path.glob("*.json"))
+            if not found:
+                raise InputError(f"{path}: no *.json scenario files in this directory")
+            files.extend(found)
+        elif path.is_file():
+            files.append(path)
+        else:
+            raise InputError(f"{path}: no such file or directory")
+    return files
