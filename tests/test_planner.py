@@ -1,0 +1,147 @@
+"""The planner on the given scenes and on generated ones: right status, exactly valid paths, the paper's claims."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from planner_core.planner import plan
+from planner_core.world import World
+from schemas import PlannerParams, PlanStatus
+from tests.exact import assert_valid_path
+
+EXPECTED = {
+    "path": PlanStatus.OK,
+    "no_path": PlanStatus.NO_VALID_PATH,
+    "start_occupied": PlanStatus.START_OCCUPIED,
+    "goal_occupied": PlanStatus.GOAL_OCCUPIED,
+}
+SCENES = ["corridor_safety", "dynamic_block", "forest_200", "forest_1000", "no_path_ring", "paper_fig1_compound",
+          "paper_fig5_concave", "start_occupied", "trap_u", "wall_gap"]
+
+
+def _plan(sc, **changes):
+    params = sc.params.model_copy(update=changes)
+    return plan(World.from_scenario(sc), sc.start, sc.goal, params)
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_smart_method_gets_the_expected_outcome(load, name):
+    sc = load(name)
+    out = _plan(sc)
+    assert out.status == EXPECTED[sc.expect], out.message
+    if out.ok:
+        margin = assert_valid_path(out.path, sc.circles, sc.bounds, sc.robot_radius, sc.start, sc.goal)
+        assert out.min_clearance == pytest.approx(margin, rel=1e-9, abs=1e-12 * sc.robot_radius)
+        assert out.length == pytest.approx(np.hypot(*np.diff(out.path, axis=0).T).sum())
+        assert out.cost is not None and out.cost.total > 0
+        # A path dense enough to follow: no step longer than the robot's diameter.
+        assert np.hypot(*np.diff(out.path, axis=0).T).max() <= 2 * sc.robot_radius
+    else:
+        assert len(out.path) == 0
+        assert out.message
+
+
+@pytest.mark.parametrize("name", ["paper_fig5_concave", "trap_u"])
+def test_straight_line_start_is_trapped_where_the_voronoi_start_is_not(load, name):
+    sc = load(name)
+    original = _plan(sc, method="original")
+    smart = _plan(sc, method="smart")
+    assert smart.status is PlanStatus.OK
+    assert_valid_path(smart.path, sc.circles, sc.bounds, sc.robot_radius, sc.start, sc.goal)
+    assert original.status is not PlanStatus.OK or original.iterations >= 3 * smart.iterations
+    assert smart.iterations <= 6
+
+
+def test_safety_term_moves_the_path_away_from_obstacles(load):
+    sc = load("corridor_safety")
+    assert sc.params.alpha == 5.0
+    with_a = _plan(sc)
+    without_a = _plan(sc, alpha=None)
+    assert with_a.ok and without_a.ok
+    assert_valid_path(with_a.path, sc.circles, sc.bounds, sc.robot_radius, sc.start, sc.goal)
+    assert with_a.min_clearance > without_a.min_clearance * 1.1
+    assert with_a.cost.A > 0 and without_a.cost.A == 0
+
+
+@pytest.mark.parametrize("name", ["paper_fig1_compound", "trap_u", "corridor_safety"])
+def test_scaled_scenes_give_the_same_path_up_to_scale(load, name):
+    sc = load(name)
+    base = _plan(sc)
+    for factor in (1000.0, 0.01):
+        scaled = sc.scaled(factor)
+        out = _plan(scaled)
+        assert out.status == base.status
+        assert out.iterations == base.iterations and out.evaluations == base.evaluations
+        assert out.path.shape == base.path.shape
+        np.testing.assert_allclose(out.path / factor, base.path, rtol=0, atol=1e-9 * base.length)
+        assert out.cost.total == pytest.approx(base.cost.total, rel=1e-9)
+
+
+def test_observer_sees_every_iteration(load):
+    sc = load("paper_fig1_compound")
+    seen = []
+    out = plan(World.from_scenario(sc), sc.start, sc.goal, sc.params, observer=seen.append)
+    assert [r.iteration for r in seen] == list(range(1, out.iterations + 1))
+    assert all(b.evaluations > a.evaluations for a, b in zip(seen, seen[1:], strict=False))
+    assert all(b.elapsed_s >= a.elapsed_s for a, b in zip(seen, seen[1:], strict=False))
+    assert seen[-1].evaluations == out.evaluations
+    assert len(seen[1].via_points) == len(seen[0].via_points) + 1  # one knot more per iteration
+    assert all(np.isfinite([r.terms.T, r.terms.R, r.terms.L, r.terms.A, r.terms.total]).all() for r in seen)
+
+
+def test_time_budget_gives_timeout_with_the_best_path_so_far(load):
+    sc = load("forest_1000")
+    out = _plan(sc, time_budget_s=0.3)
+    assert out.status is PlanStatus.TIMEOUT
+    assert out.time_ms < 2000
+    if len(out.path):
+        assert_valid_path(out.path, sc.circles, sc.bounds, sc.robot_radius, sc.start, sc.goal)
+
+
+def test_endpoint_statuses():
+    w = World(np.array([[5.0, 5.0, 1.0]]), (0, 0, 10, 10), 0.5)
+    assert plan(w, (5.0, 5.0), (9, 9)).status is PlanStatus.START_OCCUPIED
+    assert plan(w, (1, 1), (5.0, 6.2)).status is PlanStatus.GOAL_OCCUPIED
+    assert plan(w, (0.2, 1), (9, 9)).status is PlanStatus.START_OUTSIDE_BOUNDS
+    assert plan(w, (1, 1), (12, 9)).status is PlanStatus.GOAL_OUTSIDE_BOUNDS
+    assert plan(w, (np.nan, 1), (9, 9)).status is PlanStatus.INVALID_REQUEST
+    same = plan(w, (1, 1), (1, 1))
+    assert same.status is PlanStatus.OK and len(same.path) == 2
+
+
+def test_window_optimizer_gives_valid_paths(load):
+    for name in ("paper_fig1_compound", "forest_200"):
+        sc = load(name)
+        out = _plan(sc, optimizer="window")
+        assert out.status is PlanStatus.OK
+        assert_valid_path(out.path, sc.circles, sc.bounds, sc.robot_radius, sc.start, sc.goal)
+
+
+@st.composite
+def forests(draw):
+    n = draw(st.integers(0, 60))
+    size = draw(st.sampled_from([0.05, 1.0, 40.0]))
+    seed = draw(st.integers(0, 2**31 - 1))
+    rng = np.random.default_rng(seed)
+    circles = np.column_stack((rng.uniform(0, 20, (n, 2)), rng.uniform(0.2, 2.5, n))) * size
+    start = rng.uniform(0, 20, 2) * size
+    goal = rng.uniform(0, 20, 2) * size
+    radius = draw(st.sampled_from([0.1, 0.3, 0.6])) * size
+    method = draw(st.sampled_from(["smart", "original"]))
+    return circles, (0.0, 0.0, 20.0 * size, 20.0 * size), radius, start, goal, method
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(forests())
+def test_random_forests_never_give_an_invalid_ok(case):
+    circles, bounds, radius, start, goal, method = case
+    w = World(circles, bounds, radius)
+    out = plan(w, start, goal, PlannerParams(method=method, max_knots=4, time_budget_s=5.0))
+    assert out.status in set(PlanStatus)
+    if out.status is PlanStatus.OK:
+        assert_valid_path(out.path, circles, bounds, radius, start, goal)
+    else:
+        assert out.message

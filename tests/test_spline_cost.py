@@ -1,0 +1,72 @@
+"""Spline basis and cost terms: linear in the knots, independent of units and sampling density."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.interpolate import CubicSpline
+
+from planner_core.cost import CostFunction
+from planner_core.spline import SplineBasis, chord_knots, dense_polyline, reseed_equal_arc
+from planner_core.world import World
+
+
+def test_basis_reproduces_scipy_cubic_spline():
+    pts = np.array([[0, 0], [1, 2], [3, 3], [4, 1], [6, 0.5]], dtype=float)
+    knots = chord_knots(pts)
+    basis = SplineBasis.create(knots, 9)
+    ref = CubicSpline(knots, pts, bc_type="not-a-knot")
+    np.testing.assert_allclose(basis.b0 @ pts, ref(basis.t), atol=1e-12)
+    np.testing.assert_allclose(basis.b1 @ pts, ref(basis.t, 1), atol=1e-10)
+    np.testing.assert_allclose(basis.b2 @ pts, ref(basis.t, 2), atol=1e-8)
+    assert basis.weights.sum() == pytest.approx(1.0)
+
+
+def test_reseed_cuts_equal_arc_lengths():
+    curve = np.column_stack((np.linspace(0, 10, 1001), np.zeros(1001)))
+    via = reseed_equal_arc(curve, 4)
+    np.testing.assert_allclose(via[:, 0], [2, 4, 6, 8])
+
+
+def test_dense_polyline_interpolates_its_points():
+    pts = np.array([[0, 0], [1, 2], [3, 3], [4, 1]], dtype=float)
+    poly = dense_polyline(pts, chord_knots(pts), 0.05)
+    assert np.allclose(poly[0], pts[0]) and np.allclose(poly[-1], pts[-1])
+    steps = np.hypot(*np.diff(poly, axis=0).T)
+    assert steps.max() < 0.1
+
+
+def _terms(scale: float, per_piece: int, alpha: float | None = 3.0):
+    circles = np.array([[5, 1, 1.0], [9, -1, 1.5], [12, 2, 0.7]]) * scale
+    w = World(circles, np.array([0, -6, 16, 6]) * scale, 0.3 * scale)
+    pts = np.array([[1, 0], [4, -1.5], [8, 1.5], [11, 0], [15, 0]]) * scale
+    cf = CostFunction(w, pts[0], pts[-1], (1.0, 1.0, 1.0, 1.0), None if alpha is None else alpha * scale)
+    return cf.terms(SplineBasis.create(chord_knots(pts), per_piece), pts)
+
+
+def test_terms_do_not_depend_on_units():
+    a, b, c = _terms(1.0, 40), _terms(1000.0, 40), _terms(0.01, 40)
+    for name in ("T", "R", "L", "A", "total"):
+        assert getattr(b, name) == pytest.approx(getattr(a, name), rel=1e-9)
+        assert getattr(c, name) == pytest.approx(getattr(a, name), rel=1e-9)
+
+
+def test_terms_do_not_depend_on_sampling_density():
+    coarse, fine = _terms(1.0, 40), _terms(1.0, 400)
+    for name in ("T", "R", "L", "A"):
+        assert getattr(coarse, name) == pytest.approx(getattr(fine, name), rel=2e-3)
+
+
+def test_safety_term_is_zero_without_alpha_and_positive_with_it():
+    assert _terms(1.0, 40, alpha=None).A == 0.0
+    assert _terms(1.0, 40, alpha=3.0).A > 0.0
+
+
+def test_potential_grows_towards_obstacles():
+    w = World(np.array([[0.0, 0.0, 1.0]]), (-10, -10, 10, 10), 0.2)
+    cf = CostFunction(w, np.array([-5.0, 0]), np.array([5.0, 0]), (1, 1, 1, 1))
+    phi, clear = cf.potential(np.array([[0.0, 0.5], [0.0, 1.2], [0.0, 2.0], [0.0, 5.0]]))
+    assert (np.diff(phi) < 0).all()
+    np.testing.assert_allclose(clear[:3], [-0.5, 0.2, 1.0])
+    # Beyond the lookup's reach the clearance is the bound that nothing is closer than.
+    assert clear[3] == pytest.approx(min(4.0, cf.reach - 1.0))

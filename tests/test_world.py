@@ -1,0 +1,65 @@
+"""World: compound obstacles, redundant circles, holes, exact clearance and segment checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner_core.world import World
+from tests.exact import min_segment_circle_clearance
+
+BOUNDS = (0.0, 0.0, 20.0, 20.0)
+
+
+def test_intersecting_circles_form_one_compound_obstacle():
+    w = World(np.array([[5, 5, 1], [6.5, 5, 1], [15, 15, 1], [8, 5, 1]]), BOUNDS, 0.2)
+    assert w.labels[0] == w.labels[1] == w.labels[3]
+    assert w.labels[2] != w.labels[0]
+    assert w.n_compound == 2
+
+
+def test_contained_and_duplicate_circles_are_redundant():
+    w = World(np.array([[5, 5, 2], [5.5, 5, 0.5], [10, 10, 1], [10, 10, 1]]), BOUNDS, 0.2)
+    assert w.redundant.tolist() == [False, True, False, True]
+    assert w.n_compound == 2
+
+
+def test_ring_encloses_a_hole():
+    angles = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    ring = np.column_stack((10 + 5 * np.cos(angles), 10 + 5 * np.sin(angles), np.full(16, 1.2)))
+    w = World(ring, BOUNDS, 0.2)
+    assert w.n_compound == 1
+    (poly,) = w.compound_polygons()
+    assert len(poly.interiors) == 1
+
+
+@pytest.mark.parametrize("scale", [0.01, 1.0, 1000.0])
+def test_clearance_and_segment_clearance_match_brute_force(scale):
+    rng = np.random.default_rng(3)
+    circles = np.column_stack((rng.uniform(0, 100, (300, 2)), rng.uniform(0.2, 3.0, 300))) * scale
+    w = World(circles, np.array([0, 0, 100, 100]) * scale, 0.5 * scale)
+    p = rng.uniform(0, 100 * scale, (500, 2))
+    q = p + rng.normal(0, 10 * scale, (500, 2))
+    brute = (np.hypot(*(p[:, None, :] - circles[None, :, :2]).transpose(2, 0, 1)) - circles[:, 2]).min(axis=1)
+    np.testing.assert_allclose(w.clearance(p), brute, rtol=1e-12, atol=1e-12 * scale)
+    seg = w.segment_clearance(p, q)
+    for i in range(0, 500, 25):
+        expected = min_segment_circle_clearance(np.stack([p[i], q[i]]), circles)
+        assert seg[i] == pytest.approx(expected, rel=1e-12, abs=1e-12 * scale)
+
+
+def test_world_rejects_bad_input():
+    with pytest.raises(ValueError, match="radius"):
+        World(np.array([[1, 1, -1]]), BOUNDS, 0.5)
+    with pytest.raises(ValueError, match="finite"):
+        World(np.array([[np.nan, 1, 1]]), BOUNDS, 0.5)
+    with pytest.raises(ValueError, match="bounds"):
+        World(np.zeros((0, 3)), (1, 0, 0, 1), 0.5)
+    with pytest.raises(ValueError, match="ids"):
+        World(np.array([[1, 1, 1], [3, 3, 1]]), BOUNDS, 0.5, ("a", "a"))
+
+
+def test_empty_world_has_infinite_clearance():
+    w = World(np.zeros((0, 3)), BOUNDS, 0.5)
+    assert np.isinf(w.clearance(np.array([[1.0, 1.0]]))).all()
+    assert np.isinf(w.segment_clearance(np.array([[1.0, 1.0]]), np.array([[2.0, 2.0]]))).all()
