@@ -1,28 +1,35 @@
-"""The Voronoi graph of the compound obstacles' outer boundaries (paper section 4).
+"""The Voronoi graph of the compound obstacles' outer boundaries (paper section 4), updated locally.
 
-Boundaries are sampled, the samples triangulated (Qhull, as ``scipy.spatial.Delaunay``: its dual is the
-classical Voronoi diagram and comes twice as fast as ``scipy.spatial.Voronoi``), and a Voronoi edge is kept
-only where it separates samples of *different* obstacles (labels, not point-in-obstacle tests) and leaves
-the robot room. Any route on the graph is collision free and locally as far from obstacles as possible.
+Boundaries are sampled and the samples triangulated (Qhull, as ``scipy.spatial.Delaunay``; its dual is the
+classical Voronoi diagram and comes twice as fast as ``scipy.spatial.Voronoi``). A Voronoi vertex is a
+triangle's circumcentre and a Voronoi edge joins two triangles that share a side. An edge is kept only where
+it separates samples of *different* obstacles (labels, not point-in-obstacle tests) and leaves the robot
+room; any route on the graph is then collision free and locally as far from obstacles as possible.
+
+The graph is kept as that triangulation so that a changed circle re-triangulates only the cavity of the
+triangles it can affect (Bowyer-Watson insertion and star deletion, done for a whole batch of samples with
+one small Qhull call); everything else keeps its triangles, clearances and edge flags.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-from functools import cached_property
+import zlib
+from collections.abc import Iterable
+from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix, csr_matrix
-from scipy.sparse.csgraph import connected_components, dijkstra
-from scipy.spatial import Delaunay, cKDTree
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import Delaunay, QhullError
 
 from planner_core.world import World
 
-WALL_LABEL = -1
+WALL = -1  # owner of the workspace-edge samples
 _MIN_PER_CIRCLE = 8
 _MAX_PER_CIRCLE = 96
 _MAX_SAMPLES = 80_000
+_QHULL = "Qbb Qc Qz Q12"
 
 
 def sample_spacing(world: World) -> float:
@@ -37,59 +44,46 @@ def sample_spacing(world: World) -> float:
     return h
 
 
-def sample_boundaries(world: World, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """Points on the outer boundaries of the compound obstacles and on the workspace edges, with labels.
+def circle_samples(circles: np.ndarray, ids: Iterable[str], spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points on each circle about ``spacing`` apart, and the row of the circle each point belongs to.
 
-    Arcs inside another circle of the same compound obstacle are dropped ("remove inner boundaries");
-    arcs around an enclosed hole keep their obstacle's label, so no kept Voronoi edge leads into the hole.
+    The angular phase and a tiny outward jitter depend on the circle's id only, so one circle always gets
+    the same samples (an updated graph equals a rebuilt one), tangent circles do not share samples, and the
+    samples of one circle are not exactly co-circular (which would make the triangulation ambiguous).
     """
-    xmin, ymin, xmax, ymax = world.bounds
-    keep = ~world.redundant
-    circles = world.circles[keep]
-    owner = np.flatnonzero(keep)
     counts = np.clip(np.ceil(2 * np.pi * circles[:, 2] / spacing), _MIN_PER_CIRCLE, _MAX_PER_CIRCLE).astype(int)
     which = np.repeat(np.arange(len(circles)), counts)
     first = np.cumsum(counts) - counts
-    angle = 2 * np.pi * (np.arange(len(which)) - first[which]) / counts[which]
-    # A per-circle phase keeps samples of tangent or equal circles from coinciding.
-    angle = angle + 0.5 * np.pi * (owner[which] % 7) / 7.0
-    pts = circles[which, :2] + circles[which, 2:3] * np.column_stack((np.cos(angle), np.sin(angle)))
-    labels = world.labels[owner[which]]
-    inside = (pts[:, 0] > xmin) & (pts[:, 0] < xmax) & (pts[:, 1] > ymin) & (pts[:, 1] < ymax)
-    pts, labels, src = pts[inside], labels[inside], owner[which][inside]
-    if len(pts) and world.n_circles > 1:
-        near = world.tree.query_ball_point(pts, world.r_max, return_sorted=False)
-        counts_n = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
-        s_idx = np.repeat(np.arange(len(pts)), counts_n)
-        c_idx = np.fromiter((c for lst in near for c in lst), dtype=np.int64, count=int(counts_n.sum()))
-        d = np.hypot(*(pts[s_idx] - world.circles[c_idx, :2]).T)
-        covered = (c_idx != src[s_idx]) & (d < world.circles[c_idx, 2] * (1 - 1e-9))
-        buried = np.zeros(len(pts), dtype=bool)
-        buried[s_idx[covered]] = True
-        pts, labels = pts[~buried], labels[~buried]
-    wall_step = max(spacing, world.extent / 600.0)
-    nx = max(2, int(np.ceil((xmax - xmin) / wall_step)))
-    ny = max(2, int(np.ceil((ymax - ymin) / wall_step)))
+    k = np.arange(len(which)) - first[which]
+    phase = np.array([(zlib.crc32(i.encode()) % 997) / 997.0 for i in ids], dtype=float).reshape(-1)
+    angle = 2 * np.pi * (k + phase[which]) / counts[which]
+    radius = circles[which, 2] * (1.0 + 1e-7 * ((k * 0.6180339887) % 1.0))
+    pts = circles[which, :2] + radius[:, None] * np.column_stack((np.cos(angle), np.sin(angle)))
+    return pts, which
+
+
+def wall_samples(world: World, spacing: float) -> np.ndarray:
+    """Points along the workspace edges (they never change)."""
+    xmin, ymin, xmax, ymax = world.bounds
+    step = max(spacing, world.extent / 600.0)
+    nx = max(2, int(np.ceil((xmax - xmin) / step)))
+    ny = max(2, int(np.ceil((ymax - ymin) / step)))
     xs = np.linspace(xmin, xmax, nx + 1)
     ys = np.linspace(ymin, ymax, ny + 1)[1:-1]
-    wall = np.concatenate([
-        np.column_stack((xs, np.full_like(xs, ymin))),
-        np.column_stack((xs, np.full_like(xs, ymax))),
-        np.column_stack((np.full_like(ys, xmin), ys)),
-        np.column_stack((np.full_like(ys, xmax), ys)),
+    return np.concatenate([
+        np.column_stack((xs, np.full_like(xs, ymin))), np.column_stack((xs, np.full_like(xs, ymax))),
+        np.column_stack((np.full_like(ys, xmin), ys)), np.column_stack((np.full_like(ys, xmax), ys)),
     ])
-    return np.concatenate([pts, wall]), np.concatenate([labels, np.full(len(wall), WALL_LABEL)])
 
 
-def _circumcenters(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
+def _circumcircles(p: np.ndarray, tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
     b, c = b - a, c - a
     d = 2 * (b[:, 0] * c[:, 1] - b[:, 1] * c[:, 0])
     bb, cc = (b**2).sum(1), (c**2).sum(1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        ux = (c[:, 1] * bb - b[:, 1] * cc) / d
-        uy = (b[:, 0] * cc - c[:, 0] * bb) / d
-    return a + np.column_stack((ux, uy))
+        u = np.column_stack(((c[:, 1] * bb - b[:, 1] * cc) / d, (b[:, 0] * cc - c[:, 0] * bb) / d))
+    return a + u, (u**2).sum(1)
 
 
 @dataclass
@@ -98,7 +92,6 @@ class Route:
 
     points: np.ndarray
     clearance: np.ndarray
-    nodes: np.ndarray  # graph vertex index of every interior point (-1 for start and goal)
 
     @property
     def length(self) -> float:
@@ -106,139 +99,559 @@ class Route:
 
 
 @dataclass
+class UpdateStats:
+    """What one incremental update did."""
+
+    removed_samples: int = 0
+    added_samples: int = 0
+    cavity_triangles: int = 0
+    rebuilt: bool = False
+    update_ms: float = 0.0
+
+
+class _Buffer:
+    """A growable array (amortised appends) for the triangulation's per-triangle and per-sample data."""
+
+    def __init__(self, data: np.ndarray) -> None:
+        self.data = data
+        self.n = len(data)
+
+    def append(self, rows: np.ndarray) -> np.ndarray:
+        """Append rows; returns their indices."""
+        need = self.n + len(rows)
+        if need > len(self.data):
+            grown = np.empty((max(need, 2 * len(self.data)),) + self.data.shape[1:], dtype=self.data.dtype)
+            grown[: self.n] = self.data[: self.n]
+            self.data = grown
+        self.data[self.n:need] = rows
+        idx = np.arange(self.n, need)
+        self.n = need
+        return idx
+
+    @property
+    def view(self) -> np.ndarray:
+        return self.data[: self.n]
+
+
 class VoronoiGraph:
-    """The pruned Voronoi graph: vertices with their clearance and undirected edges with their length."""
+    """The pruned Voronoi graph of a world, as the dual of a sample triangulation that can be updated."""
 
-    world: World
-    vertices: np.ndarray  # (V, 2)
-    clearance: np.ndarray  # (V,) exact clearance of each vertex
-    edges: np.ndarray  # (E, 2) vertex indices, i < j
-    spacing: float
-    build_ms: float = 0.0
-    _adjacency: csr_matrix = field(init=False, repr=False)
-    _component: np.ndarray = field(init=False, repr=False)
+    def __init__(self, world: World, spacing: float | None = None) -> None:
+        t0 = time.perf_counter()
+        self.spacing = sample_spacing(world) if spacing is None else float(spacing)
+        self._build(world)
+        self.build_ms = (time.perf_counter() - t0) * 1e3
 
-    def __post_init__(self) -> None:
-        n = len(self.vertices)
-        w = self.edge_lengths()
-        a = coo_matrix((np.concatenate([w, w]), (np.concatenate([self.edges[:, 0], self.edges[:, 1]]),
-                                                   np.concatenate([self.edges[:, 1], self.edges[:, 0]]))),
-                       shape=(n, n))
-        self._adjacency = a.tocsr()
-        _, self._component = connected_components(self._adjacency, directed=False)
+    # --- construction -------------------------------------------------------------------------------------
+    def _build(self, world: World) -> None:
+        self.world = world
+        self._slot: dict[str, int] = {cid: i for i, cid in enumerate(world.ids)}  # circle id -> slot
+        self._slot_ids: list[str] = list(world.ids)
+        self._slot_label = _Buffer(world.labels.copy())
+        rows = np.flatnonzero(~world.redundant)
+        pts, owner, ordinal = self._circle_samples(world, rows)
+        wall = wall_samples(world, self.spacing)
+        self._pts = _Buffer(np.concatenate([pts, wall]))
+        self._owner = _Buffer(np.concatenate([owner, np.full(len(wall), WALL)]))  # slot, or WALL
+        self._ordinal = _Buffer(np.concatenate([ordinal, np.zeros(len(wall), dtype=np.int64)]))
+        self._samples_of: dict[str, np.ndarray] = {}  # circle id -> indices of its live samples
+        order = np.argsort(owner, kind="stable")
+        cuts = np.flatnonzero(np.diff(owner[order])) + 1
+        for group in np.split(order, cuts) if len(order) else []:
+            self._samples_of[self._slot_ids[owner[group[0]]]] = group
+        tri = Delaunay(self._pts.view, qhull_options=_QHULL)
+        self._tri = _Buffer(tri.simplices.astype(np.int64))
+        self._nbr = _Buffer(tri.neighbors.astype(np.int64))
+        self._tri_alive = _Buffer(np.ones(len(tri.simplices), dtype=bool))
+        cc, cr2 = _circumcircles(self._pts.view, self._tri.view)
+        self._cc = _Buffer(cc)
+        self._cr2 = _Buffer(cr2)
+        self._vclear = _Buffer(self._vertex_clearance(world, cc))
+        self._keep = _Buffer(np.zeros((len(cc), 3), dtype=bool))
+        self._seg_clear = _Buffer(np.full((len(cc), 3), np.nan))
+        self._side = _Buffer(np.zeros(len(cc)))
+        self._update_sides(np.arange(len(cc)))
+        self._csr: tuple[np.ndarray, np.ndarray] | None = None
+        self._refresh_slots(np.arange(len(cc)))
 
-    @cached_property
-    def _vertex_tree(self) -> cKDTree:
-        return cKDTree(self.vertices)
+    def _circle_samples(self, world: World, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The outer-boundary samples of the circles ``rows`` of ``world``: points, slots and ordinals."""
+        rows = np.asarray(rows, dtype=np.int64)
+        pts, which = circle_samples(world.circles[rows], [world.ids[i] for i in rows], self.spacing)
+        first = np.searchsorted(which, np.arange(len(rows)))
+        ordinal = np.arange(len(which)) - first[which]
+        keep = self._unburied(world, pts, rows[which]) & self._inside(world, pts) if len(rows) else np.zeros(0, bool)
+        slots = np.array([self._slot[world.ids[i]] for i in rows], dtype=np.int64)
+        return pts[keep], slots[which[keep]] if len(rows) else np.zeros(0, np.int64), ordinal[keep]
 
-    def edge_lengths(self) -> np.ndarray:
-        return np.hypot(*(self.vertices[self.edges[:, 0]] - self.vertices[self.edges[:, 1]]).T)
+    @staticmethod
+    def _inside(world: World, pts: np.ndarray) -> np.ndarray:
+        xmin, ymin, xmax, ymax = world.bounds
+        return (pts[:, 0] > xmin) & (pts[:, 0] < xmax) & (pts[:, 1] > ymin) & (pts[:, 1] < ymax)
+
+    @staticmethod
+    def _unburied(world: World, pts: np.ndarray, owner_rows: np.ndarray) -> np.ndarray:
+        """Samples not strictly inside another circle ("remove inner boundaries": intersecting circles are
+        one compound obstacle, so a sample inside any other circle is on an inner boundary)."""
+        if len(pts) == 0 or world.n_circles < 2:
+            return np.ones(len(pts), dtype=bool)
+        near = world.tree.query_ball_point(pts, world.r_max, return_sorted=False)
+        counts = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
+        s_idx = np.repeat(np.arange(len(pts)), counts)
+        c_idx = np.fromiter((c for lst in near for c in lst), dtype=np.int64, count=int(counts.sum()))
+        d = np.hypot(*(pts[s_idx] - world.circles[c_idx, :2]).T)
+        covered = (c_idx != owner_rows[s_idx]) & (d < world.circles[c_idx, 2] * (1 - 1e-9))
+        buried = np.zeros(len(pts), dtype=bool)
+        buried[s_idx[covered]] = True
+        return ~buried
+
+    @staticmethod
+    def _vertex_clearance(world: World, cc: np.ndarray) -> np.ndarray:
+        """Exact clearance of Voronoi vertices to circles and walls (-inf where not finite)."""
+        ok = np.isfinite(cc).all(axis=1)
+        out = np.full(len(cc), -np.inf)
+        if ok.any():
+            p = cc[ok]
+            xmin, ymin, xmax, ymax = world.bounds
+            wall = np.minimum.reduce([p[:, 0] - xmin, xmax - p[:, 0], p[:, 1] - ymin, ymax - p[:, 1]])
+            out[ok] = np.minimum(world.clearance(p), wall)
+        return out
+
+    # --- edge flags ---------------------------------------------------------------------------------------
+    def _labels_of_samples(self, s: np.ndarray) -> np.ndarray:
+        """Compound obstacle of each sample (WALL for the workspace edges)."""
+        owner = self._owner.view[s]
+        table = np.append(self._slot_label.view, WALL)
+        return table[np.where(owner >= 0, owner, len(table) - 1)]
+
+    def _refresh_slots(self, tris: np.ndarray, recheck_segments: bool = False) -> None:
+        """Recompute the kept flag of the three edges of ``tris`` (and of the same edges seen from the other side)."""
+        tris = np.unique(tris)
+        if len(tris) == 0:
+            return
+        rr = self.world.robot_radius
+        tri, nbr = self._tri.view, self._nbr.view
+        t = np.repeat(tris, 3)
+        k = np.tile(np.arange(3), len(tris))
+        n = nbr[t, k]
+        p, q = tri[t, (k + 1) % 3], tri[t, (k + 2) % 3]
+        alive, vclear = self._tri_alive.view, self._vclear.view
+        ok = (n >= 0) & alive[t]
+        n_safe = np.maximum(n, 0)
+        ok &= alive[n_safe] & (vclear[t] >= rr) & (vclear[n_safe] >= rr)
+        ok &= self._labels_of_samples(p) != self._labels_of_samples(q)
+        cc = self._cc.view
+        ok &= self.world.inside_bounds(np.nan_to_num(cc[t])) & self.world.inside_bounds(np.nan_to_num(cc[n_safe]))
+        # Clearance is 1-Lipschitz along an edge: its ends bound it; check exactly only where they don't.
+        length = np.hypot(*(cc[t] - cc[n_safe]).T)
+        lower = 0.5 * (vclear[t] + vclear[n_safe] - length)
+        seg = self._seg_clear.view
+        unsure = np.flatnonzero(ok & (lower < rr))
+        if len(unsure):
+            cached = seg[t[unsure], k[unsure]]
+            todo = unsure[np.isnan(cached) | recheck_segments]
+            if len(todo):
+                exact = self.world.segment_clearance(cc[t[todo]], cc[n[todo]])
+                seg[t[todo], k[todo]] = exact
+            ok[unsure] &= seg[t[unsure], k[unsure]] >= rr
+        keep = self._keep.view
+        keep[t, k] = ok
+        # The same edge seen from the neighbour.
+        back = np.flatnonzero(n >= 0)
+        nb_t = n[back]
+        nb_k = np.argmax(nbr[nb_t] == t[back, None], axis=1)
+        keep[nb_t, nb_k] = ok[back]
+        seg[nb_t, nb_k] = seg[t[back], k[back]]
+        self._csr = None
+
+    # --- incremental update -------------------------------------------------------------------------------
+    def update(self, world: World, changed: Iterable[str]) -> UpdateStats:
+        """Bring the graph to ``world``, in which the circles with ids ``changed`` were added, moved or removed.
+
+        Only the triangles whose circumcircle a new sample enters, or that touch a removed sample, are
+        re-triangulated; clearances and edge flags are refreshed where the changed circles can reach.
+        """
+        t0 = time.perf_counter()
+        stats = UpdateStats()
+        changed = list(dict.fromkeys(changed))
+        old = self.world
+        if world.robot_radius != old.robot_radius or not np.array_equal(world.bounds, old.bounds):
+            raise ValueError("an update keeps the bounds and the robot radius")
+        old_index = {cid: i for i, cid in enumerate(old.ids)}
+        new_index = {cid: i for i, cid in enumerate(world.ids)}
+        old_disks = [old.circles[old_index[c]] for c in changed if c in old_index]
+        new_rows = [new_index[c] for c in changed if c in new_index]
+        # Circles whose buried samples may change: those overlapping a changed circle, before or after.
+        touched_ids = _overlapping(old, old_disks) | _overlapping(world, [world.circles[i] for i in new_rows])
+        touched_ids -= set(changed)
+        self.world = world
+        for cid in changed:
+            if cid in new_index and cid not in self._slot:
+                self._slot[cid] = len(self._slot_ids)
+                self._slot_ids.append(cid)
+                self._slot_label.append(np.zeros(1, dtype=np.int64))
+        common = np.array([self._slot[c] for c in world.ids if c in old_index], dtype=np.int64)
+        label_before = self._slot_label.view[common].copy()
+        self._slot_label.view[[self._slot[c] for c in world.ids]] = world.labels
+        # Changed circles lose all their samples; their neighbours only those whose burial changed.
+        removed = [self._samples_of.pop(c) for c in changed if c in self._samples_of]
+        rows = [new_index[c] for c in changed if c in new_index and not world.redundant[new_index[c]]]
+        extra = [self._circle_samples(world, np.array(rows, dtype=np.int64))]
+        for cid in touched_ids:
+            row = new_index.get(cid)
+            if row is None:
+                continue
+            want = self._circle_samples(world, np.array([row] if not world.redundant[row] else [], dtype=np.int64))
+            have = self._samples_of.get(cid, np.zeros(0, dtype=np.int64))
+            have_ord = self._ordinal.view[have]
+            still = np.isin(have_ord, want[2])
+            removed.append(have[~still])
+            self._samples_of[cid] = have[still]
+            fresh = ~np.isin(want[2], have_ord)
+            extra.append((want[0][fresh], want[1][fresh], want[2][fresh]))
+        removed_idx = np.concatenate(removed) if removed else np.zeros(0, dtype=np.int64)
+        new_pts = np.concatenate([e[0] for e in extra])
+        new_owner = np.concatenate([e[1] for e in extra])
+        new_ord = np.concatenate([e[2] for e in extra])
+        stats.removed_samples, stats.added_samples = len(removed_idx), len(new_pts)
+        new_tris = np.zeros(0, dtype=np.int64)
+        if len(removed_idx) or len(new_pts):
+            new_tris = self._retriangulate(removed_idx, new_pts, new_owner, new_ord, world, stats)
+            if new_tris is None:  # the local triangulation did not tile the cavity: rebuild (counted, rare)
+                self._build(world)
+                stats.rebuilt = True
+                stats.update_ms = (time.perf_counter() - t0) * 1e3
+                return stats
+        regrouped = common[_canonical(label_before, common) != _canonical(self._slot_label.view[common], common)]
+        self._refresh_near(world, old_disks, new_rows, np.concatenate([new_tris, self._triangles_of(regrouped)]))
+        stats.update_ms = (time.perf_counter() - t0) * 1e3
+        return stats
+
+    def _triangles_of(self, slots: np.ndarray) -> np.ndarray:
+        """Live triangles with a sample of one of the circles in ``slots``."""
+        if len(slots) == 0:
+            return np.zeros(0, dtype=np.int64)
+        mark = np.zeros(self._pts.n, dtype=bool)
+        for slot in slots.tolist():
+            mark[self._samples_of.get(self._slot_ids[slot], [])] = True
+        return np.flatnonzero(self._tri_alive.view & mark[self._tri.view].any(axis=1))
+
+    def _refresh_near(self, world: World, old_disks: list[np.ndarray], new_rows: list[int],
+                      touched_tris: np.ndarray) -> None:
+        """Refresh vertex clearances and edge flags near the changed circles and of ``touched_tris``."""
+        alive = self._tri_alive.view
+        cc, vclear = self._cc.view, self._vclear.view
+        rr = world.robot_radius
+        reach = rr + self._longest_side()
+        touched = [touched_tris]
+        for x, y, r in old_disks:  # removed or moved away: clearance may grow where this circle was nearest
+            d = np.hypot(cc[:, 0] - x, cc[:, 1] - y) - r
+            was_nearest = np.flatnonzero(alive & (d <= vclear + 1e-9 * (np.abs(vclear) + rr)))
+            vclear[was_nearest] = self._vertex_clearance(world, cc[was_nearest])
+            near = np.flatnonzero(alive & (d < reach))
+            self._seg_clear.view[near] = np.nan
+            touched += [was_nearest, near]
+        for i in new_rows:  # added or moved here: clearance shrinks near it, edges near it need a new check
+            x, y, r = world.circles[i]
+            d = np.hypot(cc[:, 0] - x, cc[:, 1] - y) - r
+            closer = np.flatnonzero(alive & (d < vclear))
+            vclear[closer] = d[closer]
+            near = np.flatnonzero(alive & (d < reach))
+            self._seg_clear.view[near] = np.nan
+            touched += [closer, near]
+        self._refresh_slots(np.concatenate(touched))
+
+    def _longest_side(self) -> np.ndarray:
+        """Longest Voronoi edge at every vertex: how far a changed circle can reach an edge from it."""
+        return self._side.view
+
+    def _update_sides(self, tris: np.ndarray) -> None:
+        nbr, cc = self._nbr.view, self._cc.view
+        other = cc[np.maximum(nbr[tris], 0)]
+        with np.errstate(invalid="ignore"):
+            length = np.hypot(other[..., 0] - cc[tris, None, 0], other[..., 1] - cc[tris, None, 1])
+        length = np.where(nbr[tris] >= 0, length, 0.0)
+        self._side.view[tris] = np.nan_to_num(length.max(axis=1), nan=np.inf)
+
+    def _retriangulate(self, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray, new_ord: np.ndarray,
+                       world: World, stats: UpdateStats) -> np.ndarray | None:
+        """Replace the cavity of the changed samples by the Delaunay triangles of its vertices; returns the new
+        triangles and their outside neighbours, or None when the local triangulation does not tile the cavity."""
+        n_tri = self._tri.n
+        tri, nbr, alive = self._tri.view, self._nbr.view, self._tri_alive.view
+        gone = np.zeros(self._pts.n, dtype=bool)
+        gone[removed] = True
+        bad = alive & gone[tri].any(axis=1)
+        if len(new_pts):
+            cc, cr2 = self._cc.view, self._cr2.view
+            lo, hi = new_pts.min(axis=0), new_pts.max(axis=0)
+            centre, half = 0.5 * (lo + hi), 0.5 * np.hypot(*(hi - lo))
+            with np.errstate(invalid="ignore"):
+                cand = np.flatnonzero(alive & ~bad & (np.hypot(*(cc - centre).T) < np.sqrt(cr2) + half))
+            if len(cand):
+                d2 = ((cc[cand, None, :] - new_pts[None]) ** 2).sum(-1)
+                bad[cand[(d2 < cr2[cand, None]).any(axis=1)]] = True
+        cavity = np.flatnonzero(bad)
+        stats.cavity_triangles = len(cavity)
+        if len(cavity) == 0:
+            return None
+        local = np.unique(tri[cavity].ravel())
+        local = local[~gone[local]]
+        pts_all = np.concatenate([self._pts.view, new_pts])
+        local = np.concatenate([local, self._pts.n + np.arange(len(new_pts))])
+        try:
+            dl = Delaunay(pts_all[local], qhull_options=_QHULL)
+        except QhullError:
+            return None
+        cand_tris = local[dl.simplices]
+        # The local triangles inside the cavity (their centroids lie in one of its triangles) must tile it.
+        inside = _points_in_triangles(pts_all[cand_tris].mean(axis=1), pts_all, tri[cavity])
+        new_tris = cand_tris[inside]
+        if not np.isclose(_area(pts_all, new_tris).sum(), _area(pts_all, tri[cavity]).sum(), rtol=1e-9, atol=0):
+            return None
+        linked = _stitch(tri, nbr, cavity, new_tris, n_tri)
+        if linked is None:
+            return None
+        new_nbr, outer_links = linked
+        # Commit: samples, triangles, and the links from outside into the new triangles.
+        self._owner.view[removed] = WALL - 1  # rows stay (indices remain valid); no triangle uses them
+        idx_pts = self._pts.append(new_pts)
+        self._owner.append(new_owner)
+        self._ordinal.append(new_ord)
+        for slot in np.unique(new_owner):
+            cid = self._slot_ids[int(slot)]
+            mine = idx_pts[new_owner == slot]
+            have = self._samples_of.get(cid)
+            self._samples_of[cid] = mine if have is None else np.concatenate([have, mine])
+        alive[cavity] = False
+        self._keep.view[cavity] = False
+        for o, ok, j in outer_links:
+            nbr[o, ok] = n_tri + j
+        idx = self._tri.append(new_tris)
+        self._nbr.append(new_nbr)
+        self._tri_alive.append(np.ones(len(idx), dtype=bool))
+        cc_new, cr2_new = _circumcircles(self._pts.view, new_tris)
+        self._cc.append(cc_new)
+        self._cr2.append(cr2_new)
+        self._vclear.append(self._vertex_clearance(world, cc_new))
+        self._keep.append(np.zeros((len(idx), 3), dtype=bool))
+        self._seg_clear.append(np.full((len(idx), 3), np.nan))
+        self._side.append(np.zeros(len(idx)))
+        outer = np.array([o for o, _, _ in outer_links], dtype=np.int64)
+        self._update_sides(np.concatenate([idx, outer]))
+        return np.concatenate([idx, outer])
+
+    # --- the graph for searching and drawing ----------------------------------------------------------------
+    @property
+    def vertices(self) -> np.ndarray:
+        return self._cc.view
+
+    @property
+    def clearance(self) -> np.ndarray:
+        return self._vclear.view
+
+    @property
+    def edges(self) -> np.ndarray:
+        """(E, 2) kept edges as vertex (triangle) index pairs, each once."""
+        keep, nbr = self._keep.view, self._nbr.view
+        t, k = np.nonzero(keep)
+        n = nbr[t, k]
+        once = t < n
+        return np.column_stack((t[once], n[once]))
 
     def segments(self) -> np.ndarray:
         """(E, 2, 2) edge end points, for drawing."""
-        return np.stack([self.vertices[self.edges[:, 0]], self.vertices[self.edges[:, 1]]], axis=1)
+        e = self.edges
+        return np.stack([self.vertices[e[:, 0]], self.vertices[e[:, 1]]], axis=1)
 
-    def degree(self) -> np.ndarray:
-        return np.bincount(self.edges.ravel(), minlength=len(self.vertices))
+    def used_vertices(self) -> np.ndarray:
+        return np.flatnonzero(self._keep.view.any(axis=1))
+
+    def _base_csr(self) -> tuple[np.ndarray, np.ndarray]:
+        """Adjacency in CSR form with a fixed stride of three (a triangle has three sides); unused sides are
+        self-loops, which no shortest path takes. Cached until the next change."""
+        if self._csr is None:
+            self._csr = self._make_csr()
+        return self._csr
+
+    def _make_csr(self) -> tuple[np.ndarray, np.ndarray]:
+        keep, nbr, cc = self._keep.view, self._nbr.view, self._cc.view
+        n = len(keep)
+        own = np.repeat(np.arange(n), 3).reshape(n, 3)
+        idx = np.where(keep, nbr, own)
+        other = cc[np.maximum(nbr, 0)]
+        w = np.hypot(other[..., 0] - cc[:, None, 0], other[..., 1] - cc[:, None, 1])
+        w = np.where(keep, w, 1.0)
+        return idx.ravel(), w.ravel()
+
+    def _augmented(self, anchors: list[tuple[np.ndarray, np.ndarray]]) -> csr_matrix:
+        """The graph plus one extra vertex per anchor (start, goal) joined to its visible vertices."""
+        idx, w = self._base_csr()
+        n = len(self._keep.view)
+        counts = [len(a) for a, _ in anchors]
+        indptr = np.concatenate([np.arange(0, 3 * n + 1, 3), 3 * n + np.cumsum(counts)])
+        indices = np.concatenate([idx] + [a for a, _ in anchors])
+        data = np.concatenate([w] + [d for _, d in anchors])
+        m = n + len(anchors)
+        return csr_matrix((data, indices, indptr), shape=(m, m))
 
     def visible_vertices(self, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Graph vertices joined to ``point`` by a collision-free segment (nearest first), with distances."""
-        n = len(self.vertices)
-        if n == 0:
+        used = self.used_vertices()
+        if len(used) == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
-        tree = self._vertex_tree
+        dist = np.hypot(*(self.vertices[used] - point).T)
+        order = np.argsort(dist)
         k = 16
-        while True:
-            k = min(k, n)
-            dist, idx = tree.query(point, k=k)
-            dist, idx = np.atleast_1d(dist), np.atleast_1d(idx)
-            clear = self.world.segment_clearance(np.repeat(point[None], k, 0), self.vertices[idx])
+        tried = 0
+        while tried < len(order):
+            batch = order[tried:k]
+            clear = self.world.segment_clearance(np.repeat(point[None], len(batch), 0), self.vertices[used[batch]])
             ok = clear >= self.world.robot_radius
-            if ok.any() or k == n or k >= 1024:
-                return idx[ok], dist[ok]
-            k *= 4
+            if ok.any():
+                return used[batch[ok]], dist[batch[ok]]
+            tried, k = k, min(k * 4, len(order))
+            if tried >= 1024:
+                break
+        return np.zeros(0, dtype=np.int64), np.zeros(0)
 
-    def route(self, start: np.ndarray, goal: np.ndarray) -> Route | None:
-        """Shortest collision-free route start -> graph -> goal (Dijkstra), or None when none exists."""
-        start, goal = np.asarray(start, float), np.asarray(goal, float)
-        rr = self.world.robot_radius
-        n = len(self.vertices)
-        direct = self.world.segment_clearance(start[None], goal[None])[0] >= rr
-        if direct:
-            return Route(np.stack([start, goal]), self.world.clearance(np.stack([start, goal])),
-                         np.array([-1, -1]))
+    def shortest_paths(self, start: np.ndarray, goal: np.ndarray) -> RouteSearch | None:
+        """Dijkstra from the start and from the goal over the graph (None when either cannot join it)."""
         s_idx, s_d = self.visible_vertices(start)
         g_idx, g_d = self.visible_vertices(goal)
         if len(s_idx) == 0 or len(g_idx) == 0:
             return None
-        if not np.intersect1d(self._component[s_idx], self._component[g_idx]).size:
-            return None  # answered without a search: start and goal lie in different parts of free space
-        S, G = n, n + 1
-        extra_rows = np.concatenate([np.full(len(s_idx), S), s_idx, np.full(len(g_idx), G), g_idx])
-        extra_cols = np.concatenate([s_idx, np.full(len(s_idx), S), g_idx, np.full(len(g_idx), G)])
-        extra_w = np.concatenate([s_d, s_d, g_d, g_d])
-        base = self._adjacency.tocoo()
-        a = csr_matrix((np.concatenate([base.data, extra_w]),
-                        (np.concatenate([base.row, extra_rows]), np.concatenate([base.col, extra_cols]))),
-                       shape=(n + 2, n + 2))
-        dist, pred = dijkstra(a, directed=True, indices=S, return_predecessors=True)
-        if not np.isfinite(dist[G]):
+        graph = self._augmented([(s_idx, s_d), (g_idx, g_d)])
+        n = len(self._keep.view)
+        dist, pred = dijkstra(graph, directed=True, indices=[n, n + 1], return_predecessors=True)
+        total = dist[0][g_idx] + g_d
+        best = int(np.argmin(total))
+        return RouteSearch(self, start, goal, dist[0], pred[0], dist[1], pred[1], n, int(g_idx[best]),
+                           float(total[best]))
+
+    def route(self, start: np.ndarray, goal: np.ndarray) -> Route | None:
+        """Shortest collision-free route start -> graph -> goal, or None when there is none."""
+        start, goal = np.asarray(start, float), np.asarray(goal, float)
+        if self.world.segment_clearance(start[None], goal[None])[0] >= self.world.robot_radius:
+            return Route(np.stack([start, goal]), self.world.clearance(np.stack([start, goal])))
+        search = self.shortest_paths(start, goal)
+        if search is None or not np.isfinite(search.length):
             return None
-        chain = [G]
-        while chain[-1] != S:
-            chain.append(pred[chain[-1]])
-        nodes = np.array(chain[::-1][1:-1], dtype=np.int64)
-        pts = np.concatenate([start[None], self.vertices[nodes], goal[None]])
-        ends = self.world.clearance(np.stack([start, goal]))
-        clr = np.concatenate([ends[:1], self.clearance[nodes], ends[1:]])
-        return Route(pts, clr, np.concatenate([[-1], nodes, [-1]]))
+        return search.route_through(None)
+
+
+@dataclass
+class RouteSearch:
+    """Shortest-path trees from start and goal; any edge (u, v) gives the route start~u, v~goal."""
+
+    graph: VoronoiGraph
+    start: np.ndarray
+    goal: np.ndarray
+    dist_s: np.ndarray  # from the start, over vertex indices (the start itself is index n)
+    pred_s: np.ndarray
+    dist_g: np.ndarray  # from the goal (index n + 1)
+    pred_g: np.ndarray
+    n: int
+    goal_entry: int  # the graph vertex the shortest route leaves the graph from
+    length: float  # of the shortest route
+
+    def _walk(self, pred: np.ndarray, node: int, root: int) -> list[int]:
+        """Vertices from ``node`` up the tree to (and without) ``root``."""
+        chain = [node]
+        while True:
+            nxt = int(pred[chain[-1]])
+            if nxt == root:
+                return chain
+            if nxt < 0:
+                raise ValueError("vertex not reached by the search")
+            chain.append(nxt)
+
+    def route_through(self, edge: tuple[int, int] | None) -> Route:
+        """The route start ~ u, (u, v), v ~ goal over the trees; ``None``: the shortest route."""
+        if edge is None:
+            inner = self._walk(self.pred_s, self.goal_entry, self.n)[::-1]
+        else:
+            u, v = edge
+            inner = self._walk(self.pred_s, u, self.n)[::-1] + self._walk(self.pred_g, v, self.n + 1)
+        nodes = np.array(inner, dtype=np.int64)
+        g = self.graph
+        pts = np.concatenate([self.start[None], g.vertices[nodes], self.goal[None]])
+        ends = g.world.clearance(np.stack([self.start, self.goal]))
+        return Route(pts, np.concatenate([ends[:1], g.clearance[nodes], ends[1:]]))
+
+
+def _stitch(tri: np.ndarray, nbr: np.ndarray, cavity: np.ndarray, new_tris: np.ndarray,
+            base: int) -> tuple[np.ndarray, list[tuple[int, int, int]]] | None:
+    """Neighbours of the new triangles: each side is shared with another new triangle or with the triangle
+    outside the cavity that had it. None when the sides do not match up (the cavity was not tiled)."""
+    cav = set(cavity.tolist())
+    outside: dict[tuple[int, int], tuple[int, int]] = {}
+    for t in cavity.tolist():
+        for k in range(3):
+            o = int(nbr[t, k])
+            if o < 0 or o not in cav:
+                a, b = int(tri[t, (k + 1) % 3]), int(tri[t, (k + 2) % 3])
+                outside[(min(a, b), max(a, b))] = (o, int(np.argmax(nbr[o] == t)) if o >= 0 else -1)
+    new_nbr = np.full((len(new_tris), 3), -1, dtype=np.int64)
+    open_sides: dict[tuple[int, int], tuple[int, int]] = {}
+    links: list[tuple[int, int, int]] = []
+    matched = 0
+    for j, (a0, b0, c0) in enumerate(new_tris.tolist()):
+        for k, (a, b) in enumerate(((b0, c0), (c0, a0), (a0, b0))):
+            key = (min(a, b), max(a, b))
+            if key in open_sides:
+                jj, kk = open_sides.pop(key)
+                new_nbr[j, k], new_nbr[jj, kk] = base + jj, base + j
+            elif key in outside:
+                o, ok = outside[key]
+                new_nbr[j, k] = o
+                matched += 1
+                if o >= 0:
+                    links.append((o, ok, j))
+            else:
+                open_sides[key] = (j, k)
+    if open_sides or matched != len(outside):
+        return None
+    return new_nbr, links
+
+
+def _points_in_triangles(p: np.ndarray, pts: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """Whether each point lies strictly inside one of the triangles (barycentric test, all pairs)."""
+    a, b, c = pts[tris[:, 0]], pts[tris[:, 1]], pts[tris[:, 2]]
+    v0, v1 = b - a, c - a
+    v2 = p[:, None, :] - a[None]
+    den = v0[:, 0] * v1[:, 1] - v0[:, 1] * v1[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (v2[..., 0] * v1[:, 1] - v2[..., 1] * v1[:, 0]) / den
+        t = (v0[:, 0] * v2[..., 1] - v0[:, 1] * v2[..., 0]) / den
+    eps = 1e-9
+    return ((s > eps) & (t > eps) & (s + t < 1 - eps)).any(axis=1)
+
+
+def _area(pts: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    a, b, c = pts[tris[:, 0]], pts[tris[:, 1]], pts[tris[:, 2]]
+    return 0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+
+
+def _canonical(labels: np.ndarray, slots: np.ndarray) -> np.ndarray:
+    """Each item's group named by its smallest slot, so two labelings of the same grouping compare equal."""
+    if len(labels) == 0:
+        return labels
+    _, inverse = np.unique(labels, return_inverse=True)
+    first = np.full(inverse.max() + 1, np.iinfo(np.int64).max)
+    np.minimum.at(first, inverse, slots)
+    return first[inverse]
 
 
 def build_graph(world: World, spacing: float | None = None) -> VoronoiGraph:
-    """Sample, triangulate, keep edges between different obstacles that leave the robot room."""
-    t0 = time.perf_counter()
-    h = sample_spacing(world) if spacing is None else float(spacing)
-    pts, labels = sample_boundaries(world, h)
-    rr = world.robot_radius
-    tri = Delaunay(pts, qhull_options="Qbb Qc Qz Q12")
-    simplices, neighbors = tri.simplices, tri.neighbors
-    centers = _circumcenters(pts, simplices)
-    # Voronoi edge (t, neighbors[t, k]) is dual to the Delaunay edge opposite vertex k of triangle t.
-    t_idx = np.repeat(np.arange(len(simplices)), 3)
-    k_idx = np.tile(np.arange(3), len(simplices))
-    nb = neighbors.ravel()
-    p = simplices[t_idx, (k_idx + 1) % 3]
-    q = simplices[t_idx, (k_idx + 2) % 3]
-    keep = (nb > t_idx) & (labels[p] != labels[q])
-    a, b = t_idx[keep], nb[keep]
-    used, inverse = np.unique(np.concatenate([a, b]), return_inverse=True)
-    verts = centers[used]
-    ea, eb = inverse[: len(a)], inverse[len(a):]
-    vclear = world.clearance(verts)
-    vclear = np.minimum(vclear, _wall_distance(world, verts))
-    ok_v = np.isfinite(verts).all(axis=1) & world.inside_bounds(np.nan_to_num(verts)) & (vclear >= rr)
-    ok = ok_v[ea] & ok_v[eb]
-    ea, eb = ea[ok], eb[ok]
-    # Along an edge clearance is 1-Lipschitz: the ends' clearances bound it; check exactly only where they don't.
-    seg_len = np.hypot(*(verts[ea] - verts[eb]).T)
-    lower = 0.5 * (vclear[ea] + vclear[eb] - seg_len)
-    unsure = np.flatnonzero(lower < rr)
-    if len(unsure):
-        exact = world.segment_clearance(verts[ea[unsure]], verts[eb[unsure]])
-        bad = unsure[exact < rr]
-        mask = np.ones(len(ea), dtype=bool)
-        mask[bad] = False
-        ea, eb = ea[mask], eb[mask]
-    # Compact to the vertices still used.
-    used2, inv2 = np.unique(np.concatenate([ea, eb]), return_inverse=True)
-    edges = np.column_stack((inv2[: len(ea)], inv2[len(ea):]))
-    edges = np.sort(edges, axis=1)
-    graph = VoronoiGraph(world, verts[used2], vclear[used2], edges, h)
-    graph.build_ms = (time.perf_counter() - t0) * 1e3
-    return graph
+    """The Voronoi graph of ``world`` built from scratch."""
+    return VoronoiGraph(world, spacing)
 
 
-def _wall_distance(world: World, p: np.ndarray) -> np.ndarray:
-    xmin, ymin, xmax, ymax = world.bounds
-    with np.errstate(invalid="ignore"):
-        return np.minimum.reduce([p[:, 0] - xmin, xmax - p[:, 0], p[:, 1] - ymin, ymax - p[:, 1]])
+def _overlapping(world: World, disks: list[np.ndarray]) -> set[str]:
+    """Ids of the circles of ``world`` that intersect any of ``disks``."""
+    out: set[str] = set()
+    for x, y, r in disks:
+        near = world.tree.query_ball_point((x, y), r + world.r_max) if world.n_circles else []
+        out.update(world.ids[j] for j in near if np.hypot(*(world.circles[j, :2] - (x, y))) < r + world.circles[j, 2])
+    return out

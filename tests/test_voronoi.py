@@ -20,7 +20,8 @@ def test_graph_edges_keep_robot_clearance(load, name):
     seg = g.segments()
     lo = np.array(sc.bounds[:2]) + sc.robot_radius
     hi = np.array(sc.bounds[2:]) - sc.robot_radius
-    assert ((g.vertices >= lo) & (g.vertices <= hi)).all()
+    used = g.vertices[g.used_vertices()]
+    assert ((used >= lo) & (used <= hi)).all()
     # Edges that separate different obstacles lie between them: check exactly against every circle.
     sample = seg[:: max(1, len(seg) // 300)]
     for a, b in sample:
