@@ -20,7 +20,7 @@ from planner_core.cost import CostFunction, Terms
 from planner_core.safety import check_path
 from planner_core.spline import SplineBasis, chord_knots, dense_polyline, reseed_equal_arc, samples_per_piece
 
-QUALITY_REL_TOL = 1e-3
+QUALITY_REL_TOL = 1e-2  # "stops improving": less than 1 % better than the best so far
 SAMPLE_SPACING = 1.0  # cost samples about one robot radius apart along the curve
 WINDOW = 3  # via points per window of the window optimiser
 
@@ -37,6 +37,7 @@ class IterationRecord:
     elapsed_s: float
     feasible: bool  # the exact check on the iteration's polyline
     min_clearance: float  # exact, minus the robot radius
+    candidate: int = 0  # which homotopy candidate of the plan
 
 
 Observer = Callable[[IterationRecord], None]

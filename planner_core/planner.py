@@ -9,22 +9,47 @@ infeasible the smart method falls back to its via-point polyline, which is colli
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from planner_core.cost import CostFunction
 from planner_core.geometry import polyline_length
-from planner_core.optimize import IterationRecord, Observer, SplineResult, optimize_spline
+from planner_core.homotopy import HomotopyClass, References, distinct_routes, homotopy_class
+from planner_core.optimize import IterationRecord, Observer, optimize_spline
 from planner_core.safety import check_path
+from planner_core.spline import SplineBasis, chord_knots
 from planner_core.via_points import line_of_sight_via_points
 from planner_core.voronoi import VoronoiGraph, build_graph
 from planner_core.world import World
-from schemas import CostTerms, PlannerParams, PlanResult, PlanStatus
+from schemas import CandidateResult, CostTerms, PlannerParams, PlanResult, PlanStatus
 
-__all__ = ["IterationRecord", "PlanOutcome", "plan"]
+__all__ = ["Candidate", "IterationRecord", "PlanOutcome", "optimise_candidate", "plan"]
 
 _EMPTY = np.zeros((0, 2))
+
+
+@dataclass
+class Candidate:
+    """One homotopy class, optimised: its path (valid only if the exact check passed) and how it went."""
+
+    homotopy: HomotopyClass
+    valid: bool
+    path: np.ndarray
+    via_points: np.ndarray
+    initial_path: np.ndarray
+    cost: CostTerms | None
+    length: float | None
+    min_clearance: float | None
+    iterations: int = 0
+    evaluations: int = 0
+    message: str = ""
+    timed_out: bool = False
+
+    def to_result(self) -> CandidateResult:
+        return CandidateResult(homotopy=list(self.homotopy), valid=self.valid, path=_points(self.path),
+                               cost=self.cost, length=self.length, min_clearance=self.min_clearance,
+                               iterations=self.iterations, evaluations=self.evaluations, message=self.message)
 
 
 @dataclass
@@ -43,6 +68,9 @@ class PlanOutcome:
     iterations: int = 0
     evaluations: int = 0
     time_ms: float = 0.0
+    homotopy: HomotopyClass = ()
+    candidates: list[Candidate] = field(default_factory=list)
+    chosen: int | None = None
     graph: VoronoiGraph | None = None
     history: list[IterationRecord] = field(default_factory=list)
 
@@ -54,11 +82,15 @@ class PlanOutcome:
         """The wire/file model of this outcome."""
         return PlanResult(
             status=self.status, message=self.message, method=self.method,  # type: ignore[arg-type]
-            path=[tuple(p) for p in self.path.tolist()], via_points=[tuple(p) for p in self.via_points.tolist()],
-            initial_path=[tuple(p) for p in self.initial_path.tolist()], cost=self.cost, length=self.length,
-            min_clearance=self.min_clearance, iterations=self.iterations, evaluations=self.evaluations,
-            time_ms=self.time_ms,
+            path=_points(self.path), via_points=_points(self.via_points), initial_path=_points(self.initial_path),
+            cost=self.cost, length=self.length, min_clearance=self.min_clearance, iterations=self.iterations,
+            evaluations=self.evaluations, time_ms=self.time_ms, homotopy=list(self.homotopy),
+            candidates=[c.to_result() for c in self.candidates], chosen=self.chosen,
         )
+
+
+def _points(a: np.ndarray) -> list[tuple[float, float]]:
+    return [(float(x), float(y)) for x, y in np.asarray(a).reshape(-1, 2)]
 
 
 def _endpoint_status(world: World, point: np.ndarray, which: str) -> tuple[PlanStatus, str] | None:
@@ -84,8 +116,10 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
          observer: Observer | None = None, graph: VoronoiGraph | None = None) -> PlanOutcome:
     """Plan a smooth, exactly checked path from ``start`` to ``goal``.
 
-    ``graph`` is a Voronoi graph already built for ``world`` (a warm world); without it the smart method
-    builds one. ``observer`` is called with an ``IterationRecord`` after every optimisation iteration.
+    The smart method optimises one candidate per homotopy class (``params.homotopies`` of them, from the
+    Voronoi graph) and chooses the valid one of lowest cost F; the original method has one candidate, the
+    straight line. ``graph`` is a Voronoi graph already built for ``world`` (a warm world); without it one is
+    built. ``observer`` is called with an ``IterationRecord`` after every optimisation iteration.
     """
     params = params or PlannerParams()
     t0 = time.perf_counter()
@@ -107,55 +141,95 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
         return _finish(PlanOutcome(PlanStatus.OK, "start and goal coincide", method, path=path, length=0.0,
                                    min_clearance=float(world.clearance(start[None])[0]) - world.robot_radius), t0)
 
-    fallback: np.ndarray | None = None
+    refs = References.of(world)
     if method == "smart":
         graph = graph if graph is not None else build_graph(world)
-        route = graph.route(start, goal)
-        if route is None:
+        routes = distinct_routes(graph, start, goal, params.homotopies)
+        if not routes:
             return _finish(PlanOutcome(PlanStatus.NO_VALID_PATH, "start and goal are not connected through free "
                                        "space wide enough for the robot (Voronoi graph)", method, graph=graph), t0)
-        initial_path = route.points
-        via0 = line_of_sight_via_points(world, route.points, route.clearance)
-        fallback = np.concatenate([start[None], via0, goal[None]])
+        seeds = [(r.route.points, line_of_sight_via_points(world, r.route.points, r.route.clearance))
+                 for r in routes]
     else:
-        initial_path = np.stack([start, goal])
-        via0 = np.zeros((0, 2))
-    if len(via0) == 0:
-        via0 = 0.5 * (start + goal)[None]
-
-    result = optimize_spline(cost, via0, optimizer=params.optimizer, max_knots=params.max_knots,
-                             max_nm_iterations=params.max_nm_iterations, deadline=deadline, observer=observer,
-                             t0=t0)
-    out = _choose(world, cost, result, fallback, method)
-    out.initial_path, out.graph = initial_path, graph
-    out.iterations, out.evaluations, out.history = result.iterations, result.evaluations, result.history
-    if result.timed_out:
+        seeds = [(np.stack([start, goal]), None)]
+    history: list[IterationRecord] = []
+    candidates = []
+    for index, (initial, via) in enumerate(seeds):
+        candidates.append(optimise_candidate(cost, initial, via, params, refs, deadline, index, observer, history, t0))
+    out = _choose(candidates, method, params.homotopies)
+    out.graph, out.history = graph, history
+    if any(c.timed_out for c in candidates):
         out.status = PlanStatus.TIMEOUT
         out.message = f"time budget of {params.time_budget_s:g} s spent; " + (
             "this is the best valid path found so far" if len(out.path) else "no valid path found yet")
     return _finish(out, t0)
 
 
-def _choose(world: World, cost: CostFunction, result: SplineResult, fallback: np.ndarray | None,
-            method: str) -> PlanOutcome:
-    """The optimised spline if it is valid, else the smart method's via-point polyline, else no path."""
-    if result.path is not None:
-        check = check_path(world, result.path, cost.start, cost.goal)
-        if check.valid:  # re-checked here: nothing reaches OK without the exact check
-            return PlanOutcome(PlanStatus.OK, f"smooth path after {result.iterations} iteration(s)", method,
-                               path=result.path, via_points=result.via_points, cost=_cost_terms(result.terms),
-                               length=polyline_length(result.path), min_clearance=check.min_clearance)
-    if fallback is not None:
-        check = check_path(world, fallback, cost.start, cost.goal)
-        if check.valid:
-            from planner_core.spline import SplineBasis, chord_knots
+def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray | None, params: PlannerParams,
+                       refs: References, deadline: float, index: int = 0, observer: Observer | None = None,
+                       history: list[IterationRecord] | None = None, t0: float | None = None) -> Candidate:
+    """Optimise the spline from the via points ``via`` (None: the straight line) and check it exactly.
 
+    With via points, their polyline is the fallback: it is collision free by construction, so a smart
+    candidate is always valid, smooth when the optimisation stays feasible.
+    """
+    world = cost.world
+    start, goal = cost.start, cost.goal
+    fallback = None if via is None else np.concatenate([start[None], via, goal[None]])
+    via0 = via if via is not None and len(via) else 0.5 * (start + goal)[None]
+
+    def observe(record: IterationRecord) -> None:
+        record = replace(record, candidate=index)
+        if history is not None:
+            history.append(record)
+        if observer is not None:
+            observer(record)
+
+    result = optimize_spline(cost, via0, optimizer=params.optimizer, max_knots=params.max_knots,
+                             max_nm_iterations=params.max_nm_iterations, deadline=deadline, observer=observe, t0=t0)
+    common = {"initial_path": initial, "iterations": result.iterations, "evaluations": result.evaluations,
+              "timed_out": result.timed_out}
+    if result.path is not None:
+        check = check_path(world, result.path, start, goal)
+        if check.valid:  # re-checked here: nothing reaches OK without the exact check
+            return Candidate(homotopy_class(result.path, refs), True, result.path, result.via_points,
+                             cost=_cost_terms(result.terms), length=polyline_length(result.path),
+                             min_clearance=check.min_clearance,
+                             message=f"smooth path after {result.iterations} iteration(s)", **common)
+    if fallback is not None:
+        check = check_path(world, fallback, start, goal)
+        if check.valid:
             terms = cost.terms(SplineBasis.create(chord_knots(fallback)), fallback)
-            return PlanOutcome(PlanStatus.OK, "the optimised spline was not collision free; returning the "
-                               "via-point polyline of the Voronoi route", method, path=fallback,
-                               via_points=fallback[1:-1], cost=_cost_terms(terms), length=polyline_length(fallback),
-                               min_clearance=check.min_clearance)
-    return PlanOutcome(PlanStatus.NO_VALID_PATH, "the optimisation did not reach a collision-free spline", method)
+            return Candidate(homotopy_class(fallback, refs), True, fallback, fallback[1:-1],
+                             cost=_cost_terms(terms), length=polyline_length(fallback),
+                             min_clearance=check.min_clearance, message="the optimised spline was not collision "
+                             "free; this is the via-point polyline of the Voronoi route", **common)
+    return Candidate((), False, _EMPTY.copy(), _EMPTY.copy(), cost=None, length=None, min_clearance=None,
+                     message="the optimisation did not reach a collision-free spline", **common)
+
+
+def _choose(candidates: list[Candidate], method: str, k: int) -> PlanOutcome:
+    """The valid candidate of lowest total cost (one per class: a class reached twice keeps its cheaper)."""
+    best_by_class: dict[HomotopyClass, int] = {}
+    for i, c in enumerate(candidates):
+        if not c.valid:
+            continue
+        held = best_by_class.get(c.homotopy)
+        if held is None or c.cost.total < candidates[held].cost.total:
+            best_by_class[c.homotopy] = i
+    iterations = sum(c.iterations for c in candidates)
+    evaluations = sum(c.evaluations for c in candidates)
+    if not best_by_class:
+        return PlanOutcome(PlanStatus.NO_VALID_PATH, candidates[0].message, method, candidates=candidates,
+                           iterations=iterations, evaluations=evaluations, initial_path=candidates[0].initial_path)
+    chosen = min(best_by_class.values(), key=lambda i: candidates[i].cost.total)
+    c = candidates[chosen]
+    classes = len(best_by_class)
+    message = c.message + (f"; lowest cost of {classes} homotopy classes" if k > 1 else "")
+    return PlanOutcome(PlanStatus.OK, message, method, path=c.path, via_points=c.via_points,
+                       initial_path=c.initial_path, cost=c.cost, length=c.length, min_clearance=c.min_clearance,
+                       iterations=iterations, evaluations=evaluations, homotopy=c.homotopy, candidates=candidates,
+                       chosen=chosen)
 
 
 def _finish(out: PlanOutcome, t0: float) -> PlanOutcome:

@@ -566,53 +566,25 @@ class RouteSearch:
                 raise ValueError("vertex not reached by the search")
             chain.append(nxt)
 
-    def route_through(self, edge: tuple[int, int] | None) -> Route:
-        """The route start ~ u, (u, v), v ~ goal over the trees; ``None``: the shortest route."""
+    def nodes_through(self, edge: tuple[int, int] | None) -> list[int]:
+        """Graph vertices of the route start ~ u, (u, v), v ~ goal over the trees, any doubling back cut out;
+        ``None``: the shortest route."""
         if edge is None:
-            inner = self._walk(self.pred_s, self.goal_entry, self.n)[::-1]
-        else:
-            u, v = edge
-            inner = self._walk(self.pred_s, u, self.n)[::-1] + self._walk(self.pred_g, v, self.n + 1)
-        nodes = np.array(inner, dtype=np.int64)
+            return self._walk(self.pred_s, self.goal_entry, self.n)[::-1]
+        u, v = edge
+        return _without_loops(self._walk(self.pred_s, u, self.n)[::-1] + self._walk(self.pred_g, v, self.n + 1))
+
+    def route_of(self, nodes: list[int]) -> Route:
+        """The polyline start, vertices ``nodes``, goal."""
+        idx = np.array(nodes, dtype=np.int64)
         g = self.graph
-        pts = np.concatenate([self.start[None], g.vertices[nodes], self.goal[None]])
+        pts = np.concatenate([self.start[None], g.vertices[idx], self.goal[None]])
         ends = g.world.clearance(np.stack([self.start, self.goal]))
-        return Route(pts, np.concatenate([ends[:1], g.clearance[nodes], ends[1:]]))
+        return Route(pts, np.concatenate([ends[:1], g.clearance[idx], ends[1:]]))
 
-
-def _stitch(tri: np.ndarray, nbr: np.ndarray, cavity: np.ndarray, new_tris: np.ndarray,
-            base: int) -> tuple[np.ndarray, list[tuple[int, int, int]]] | None:
-    """Neighbours of the new triangles: each side is shared with another new triangle or with the triangle
-    outside the cavity that had it. None when the sides do not match up (the cavity was not tiled)."""
-    cav = set(cavity.tolist())
-    outside: dict[tuple[int, int], tuple[int, int]] = {}
-    for t in cavity.tolist():
-        for k in range(3):
-            o = int(nbr[t, k])
-            if o < 0 or o not in cav:
-                a, b = int(tri[t, (k + 1) % 3]), int(tri[t, (k + 2) % 3])
-                outside[(min(a, b), max(a, b))] = (o, int(np.argmax(nbr[o] == t)) if o >= 0 else -1)
-    new_nbr = np.full((len(new_tris), 3), -1, dtype=np.int64)
-    open_sides: dict[tuple[int, int], tuple[int, int]] = {}
-    links: list[tuple[int, int, int]] = []
-    matched = 0
-    for j, (a0, b0, c0) in enumerate(new_tris.tolist()):
-        for k, (a, b) in enumerate(((b0, c0), (c0, a0), (a0, b0))):
-            key = (min(a, b), max(a, b))
-            if key in open_sides:
-                jj, kk = open_sides.pop(key)
-                new_nbr[j, k], new_nbr[jj, kk] = base + jj, base + j
-            elif key in outside:
-                o, ok = outside[key]
-                new_nbr[j, k] = o
-                matched += 1
-                if o >= 0:
-                    links.append((o, ok, j))
-            else:
-                open_sides[key] = (j, k)
-    if open_sides or matched != len(outside):
-        return None
-    return new_nbr, links
+    def route_through(self, edge: tuple[int, int] | None) -> Route:
+        """The route over ``edge`` (see ``nodes_through``)."""
+        return self.route_of(self.nodes_through(edge))
 
 
 def _points_in_triangles(p: np.ndarray, pts: np.ndarray, tris: np.ndarray) -> np.ndarray:
@@ -655,3 +627,54 @@ def _overlapping(world: World, disks: list[np.ndarray]) -> set[str]:
         near = world.tree.query_ball_point((x, y), r + world.r_max) if world.n_circles else []
         out.update(world.ids[j] for j in near if np.hypot(*(world.circles[j, :2] - (x, y))) < r + world.circles[j, 2])
     return out
+
+
+def _without_loops(nodes: list[int]) -> list[int]:
+    """The node sequence with every revisit cut out (a route that doubles back becomes simple)."""
+    out: list[int] = []
+    seen: dict[int, int] = {}
+    for v in nodes:
+        if v in seen:
+            cut = seen[v]
+            for x in out[cut + 1:]:
+                del seen[x]
+            del out[cut + 1:]
+        else:
+            seen[v] = len(out)
+            out.append(v)
+    return out
+
+
+def _stitch(tri: np.ndarray, nbr: np.ndarray, cavity: np.ndarray, new_tris: np.ndarray,
+            base: int) -> tuple[np.ndarray, list[tuple[int, int, int]]] | None:
+    """Neighbours of the new triangles: each side is shared with another new triangle or with the triangle
+    outside the cavity that had it. None when the sides do not match up (the cavity was not tiled)."""
+    cav = set(cavity.tolist())
+    outside: dict[tuple[int, int], tuple[int, int]] = {}
+    for t in cavity.tolist():
+        for k in range(3):
+            o = int(nbr[t, k])
+            if o < 0 or o not in cav:
+                a, b = int(tri[t, (k + 1) % 3]), int(tri[t, (k + 2) % 3])
+                outside[(min(a, b), max(a, b))] = (o, int(np.argmax(nbr[o] == t)) if o >= 0 else -1)
+    new_nbr = np.full((len(new_tris), 3), -1, dtype=np.int64)
+    open_sides: dict[tuple[int, int], tuple[int, int]] = {}
+    links: list[tuple[int, int, int]] = []
+    matched = 0
+    for j, (a0, b0, c0) in enumerate(new_tris.tolist()):
+        for k, (a, b) in enumerate(((b0, c0), (c0, a0), (a0, b0))):
+            key = (min(a, b), max(a, b))
+            if key in open_sides:
+                jj, kk = open_sides.pop(key)
+                new_nbr[j, k], new_nbr[jj, kk] = base + jj, base + j
+            elif key in outside:
+                o, ok = outside[key]
+                new_nbr[j, k] = o
+                matched += 1
+                if o >= 0:
+                    links.append((o, ok, j))
+            else:
+                open_sides[key] = (j, k)
+    if open_sides or matched != len(outside):
+        return None
+    return new_nbr, links

@@ -61,7 +61,9 @@ class PlannerParams(BaseModel):
     alpha: PositiveFinite | None = Field(
         None, description="desired distance to obstacles (scene units) for the safety term A; None disables A"
     )
-    homotopies: int = Field(1, ge=1, le=16, description="number of homotopy classes to optimise")
+    homotopies: int = Field(3, ge=1, le=16, description="number of homotopy classes to optimise (K)")
+    hysteresis: Finite = Field(
+        0.1, ge=0, le=10, description="a replan switches to another class only when it is this much cheaper (relative)")
     max_knots: int = Field(18, ge=1, le=64, description="at most this many optimisation iterations (a knot more each)")
     max_nm_iterations: int = Field(250, ge=1, le=100000, description="Nelder-Mead iterations per iteration")
     time_budget_s: PositiveFinite = Field(10.0, le=3600, description="wall-clock budget of one plan")

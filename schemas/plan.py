@@ -20,6 +20,25 @@ class CostTerms(BaseModel):
     total: float = Field(description="g1*T + g2*R + g3*L + g4*A")
 
 
+HomotopySignature = list[tuple[str, int]]
+"""A homotopy class: (reference circle id, winding number) for every compound obstacle the path winds around
+differently from the straight start-goal segment; [] is the straight line's class."""
+
+
+class CandidateResult(BaseModel):
+    """One optimised candidate of one homotopy class."""
+
+    homotopy: HomotopySignature
+    valid: bool
+    path: list[Point] = Field(default_factory=list)
+    cost: CostTerms | None = None
+    length: float | None = None
+    min_clearance: float | None = None
+    iterations: int = 0
+    evaluations: int = 0
+    message: str = ""
+
+
 class PlanResult(BaseModel):
     """Outcome of one plan; ``path`` is non-empty only when ``status`` is OK or TIMEOUT with a path."""
 
@@ -37,3 +56,6 @@ class PlanResult(BaseModel):
     iterations: int = 0
     evaluations: int = 0
     time_ms: float = 0.0
+    homotopy: HomotopySignature = Field(default_factory=list, description="class of the chosen path")
+    candidates: list[CandidateResult] = Field(default_factory=list, description="every optimised class")
+    chosen: int | None = Field(None, description="index of the chosen candidate")

@@ -1,0 +1,190 @@
+"""Homotopy classes: which side of each compound obstacle a path passes, and K routes of distinct classes.
+
+A path's class is told by its winding angle around one reference point inside each compound obstacle (the
+centre of its largest circle). Two paths with the same ends differ in winding angle by whole turns, so the
+class is the vector of integers ``m_k = round((w_k - d_k) / 2 pi)``, with ``d_k`` the angle the straight
+start-goal segment sweeps. Only non-zero entries are kept, named by the reference circle's id, which keeps
+the signature short with hundreds of obstacles and stable when unrelated circles change. A valid path never
+comes near a reference point (it stays a robot radius off the circle), so the sums are well conditioned;
+unlike the complex H-signature nothing underflows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner_core.voronoi import Route, RouteSearch, VoronoiGraph
+from planner_core.world import World
+
+HomotopyClass = tuple[tuple[str, int], ...]
+"""Sorted (reference circle id, winding number) pairs with a non-zero winding number."""
+
+STRAIGHT: HomotopyClass = ()
+
+
+@dataclass(frozen=True)
+class References:
+    """One reference point per compound obstacle, named by the id of the circle it is the centre of."""
+
+    points: np.ndarray
+    ids: tuple[str, ...]
+
+    @classmethod
+    def of(cls, world: World) -> References:
+        if world.n_circles == 0:
+            return cls(np.zeros((0, 2)), ())
+        order = np.lexsort((np.arange(world.n_circles), -world.circles[:, 2], world.labels))
+        first = order[np.r_[True, np.diff(world.labels[order]) != 0]]
+        return cls(world.circles[first, :2].copy(), tuple(world.ids[i] for i in first))
+
+
+def winding_numbers(path: np.ndarray, refs: References) -> np.ndarray:
+    """Whole turns of ``path`` around each reference point, relative to the straight start-goal segment."""
+    path = np.asarray(path, dtype=float)
+    m = np.zeros(len(refs.ids), dtype=np.int64)
+    if len(refs.ids) == 0 or len(path) < 2:
+        return m
+    # Outside the path's bounding box the loop (path, then back along the segment) cannot wind.
+    lo, hi = path.min(axis=0), path.max(axis=0)
+    inside = np.flatnonzero(((refs.points >= lo) & (refs.points <= hi)).all(axis=1))
+    if len(inside) == 0:
+        return m
+    r = refs.points[inside]
+    a = path[:-1, None, :] - r[None]
+    b = path[1:, None, :] - r[None]
+    sweep = np.arctan2(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0], (a * b).sum(-1)).sum(axis=0)
+    s, g = path[0] - r, path[-1] - r
+    chord = np.arctan2(s[:, 0] * g[:, 1] - s[:, 1] * g[:, 0], (s * g).sum(-1))
+    m[inside] = np.rint((sweep - chord) / (2 * np.pi)).astype(np.int64)
+    return m
+
+
+def homotopy_class(path: np.ndarray, refs: References) -> HomotopyClass:
+    """The class signature of ``path``: its non-zero winding numbers by reference circle id."""
+    m = winding_numbers(path, refs)
+    nz = np.flatnonzero(m)
+    return tuple(sorted((refs.ids[i], int(m[i])) for i in nz))
+
+
+@dataclass(frozen=True)
+class ClassRoute:
+    """A route on the Voronoi graph and its homotopy class."""
+
+    route: Route
+    homotopy: HomotopyClass
+
+
+def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k: int, *,
+                    max_stretch: float = 3.0, max_tries: int = 400) -> list[ClassRoute]:
+    """Up to ``k`` short routes of pairwise different homotopy classes, shortest first.
+
+    Shortest-path trees from the start and from the goal give, for every graph edge (u, v), the shortest
+    route through it: start ~ u, (u, v), v ~ goal. These are ranked by length, made simple, and kept when
+    their class is new: two Dijkstra runs and a sort, instead of enumerating the many near-identical routes
+    of one class that k-shortest-paths would list first. Routes longer than ``max_stretch`` times the
+    shortest are not considered.
+    """
+    start, goal = np.asarray(start, float), np.asarray(goal, float)
+    refs = References.of(graph.world)
+    out: list[ClassRoute] = []
+    seen: set[HomotopyClass] = set()
+    rr = graph.world.robot_radius
+    if graph.world.segment_clearance(start[None], goal[None])[0] >= rr:
+        straight = Route(np.stack([start, goal]), graph.world.clearance(np.stack([start, goal])))
+        out.append(ClassRoute(straight, STRAIGHT))
+        seen.add(STRAIGHT)
+    search = graph.shortest_paths(start, goal)
+    if search is None or not np.isfinite(search.length):
+        return out[:k]
+    best_nodes = search.nodes_through(None)
+    best = search.route_of(best_nodes)
+    best_class = homotopy_class(best.points, refs)
+    if best_class not in seen and len(out) < k:
+        out.append(ClassRoute(best, best_class))
+        seen.add(best_class)
+    # Candidates are told apart by the loop they make with the shortest route: it is small for the many
+    # near-copies, so their winding numbers are cheap; the full signature is computed for new classes only.
+    seen_loops: set[HomotopyClass] = {()}
+    for edge in _ranked_edges(graph, search, max_stretch)[:max_tries]:
+        if len(out) >= k:
+            break
+        nodes = search.nodes_through(edge)
+        loop = _loop_class(search, nodes, best_nodes, refs)
+        if loop in seen_loops:
+            continue
+        seen_loops.add(loop)
+        route = search.route_of(nodes)
+        cls = homotopy_class(route.points, refs)
+        if cls not in seen:
+            seen.add(cls)
+            out.append(ClassRoute(route, cls))
+    return out[:k]
+
+
+def _loop_class(search: RouteSearch, nodes: list[int], best: list[int], refs: References) -> HomotopyClass:
+    """Winding numbers of the closed loop ``nodes`` then ``best`` backwards, past their common ends."""
+    if nodes == best:
+        return ()
+    start, goal = -1, -2
+    a_full, b_full = [start, *nodes, goal], [start, *best, goal]
+    shortest = min(len(a_full), len(b_full))
+    i = 0
+    while i < shortest - 1 and a_full[i] == b_full[i]:
+        i += 1
+    j = 0
+    while j < shortest - i - 1 and a_full[-1 - j] == b_full[-1 - j]:
+        j += 1
+    a = a_full[i - 1: len(a_full) - j + 1]
+    b = b_full[i - 1: len(b_full) - j + 1]
+    verts = search.graph.vertices
+
+    def coords(seq: list[int]) -> np.ndarray:
+        idx = np.array(seq, dtype=np.int64)
+        pts = verts[np.maximum(idx, 0)]
+        pts[idx == start] = search.start
+        pts[idx == goal] = search.goal
+        return pts
+
+    ids, turns = _closed_winding(np.concatenate([coords(a), coords(b[::-1])]), refs)
+    return tuple(sorted(zip(ids, turns, strict=True)))
+
+
+def _closed_winding(loop: np.ndarray, refs: References) -> tuple[list[str], list[int]]:
+    """Non-zero winding numbers of the closed polyline ``loop`` (last point joined to the first)."""
+    if len(refs.ids) == 0 or len(loop) < 3:
+        return [], []
+    lo, hi = loop.min(axis=0), loop.max(axis=0)
+    inside = np.flatnonzero(((refs.points >= lo) & (refs.points <= hi)).all(axis=1))
+    if len(inside) == 0:
+        return [], []
+    closed = np.concatenate([loop, loop[:1]])
+    r = refs.points[inside]
+    a = closed[:-1, None, :] - r[None]
+    b = closed[1:, None, :] - r[None]
+    turns = np.rint(np.arctan2(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0], (a * b).sum(-1)).sum(axis=0)
+                    / (2 * np.pi)).astype(np.int64)
+    nz = np.flatnonzero(turns)
+    return [refs.ids[inside[i]] for i in nz], [int(turns[i]) for i in nz]
+
+
+def _ranked_edges(graph: VoronoiGraph, search: RouteSearch, max_stretch: float) -> list[tuple[int, int]]:
+    """Graph edges (u, v) by the length of the shortest route through them, one per distinct length."""
+    e = graph.edges
+    if len(e) == 0:
+        return []
+    w = np.hypot(*(graph.vertices[e[:, 0]] - graph.vertices[e[:, 1]]).T)
+    fwd = search.dist_s[e[:, 0]] + w + search.dist_g[e[:, 1]]
+    bwd = search.dist_s[e[:, 1]] + w + search.dist_g[e[:, 0]]
+    flip = bwd < fwd
+    cost = np.where(flip, bwd, fwd)
+    u = np.where(flip, e[:, 1], e[:, 0])
+    v = np.where(flip, e[:, 0], e[:, 1])
+    ok = np.isfinite(cost) & (cost <= max_stretch * search.length) & (cost > search.length * (1 + 1e-9))
+    idx = np.flatnonzero(ok)
+    idx = idx[np.argsort(cost[idx], kind="stable")]
+    if len(idx):  # edges whose best routes have the same length are almost always one route: keep the first
+        distinct = np.r_[True, np.diff(cost[idx]) > 1e-9 * search.length]
+        idx = idx[distinct]
+    return list(zip(u[idx].tolist(), v[idx].tolist(), strict=True))
