@@ -2,23 +2,59 @@
 
 from schemas.common import Bounds, Circle, Finite, PlanStatus, Point
 from schemas.params import CostWeights, PlannerParams
-from schemas.plan import CostTerms, PlanResult
+from schemas.plan import CandidateResult, CostTerms, HomotopySignature, PlanResult
 from schemas.scenario import AddCircle, MoveCircle, ObstacleEvent, RemoveCircle, Scenario, load_scenario
+from schemas.wire import (
+    WIRE_SCHEMA_VERSION,
+    AppliedInput,
+    ErrorCode,
+    ErrorMessage,
+    Goal,
+    IterationMessage,
+    MapSnapshot,
+    ObstacleUpdate,
+    PathUpdate,
+    PlanReply,
+    PlanRequest,
+    PoseUpdate,
+    RobotStatus,
+    ServiceLimits,
+    StatusReply,
+    Timings,
+)
 
 __all__ = [
+    "WIRE_SCHEMA_VERSION",
     "AddCircle",
+    "AppliedInput",
     "Bounds",
+    "CandidateResult",
     "Circle",
     "CostTerms",
     "CostWeights",
+    "ErrorCode",
+    "ErrorMessage",
     "Finite",
+    "HomotopySignature",
+    "Goal",
+    "IterationMessage",
+    "MapSnapshot",
     "MoveCircle",
     "ObstacleEvent",
+    "ObstacleUpdate",
+    "PathUpdate",
+    "PlanReply",
+    "PlanRequest",
     "PlanResult",
     "PlanStatus",
     "PlannerParams",
     "Point",
+    "PoseUpdate",
     "RemoveCircle",
+    "RobotStatus",
     "Scenario",
+    "ServiceLimits",
+    "StatusReply",
+    "Timings",
     "load_scenario",
 ]

@@ -1,0 +1,231 @@
+"""Wire messages of the replanning service (zenoh payloads and MCAP records), JSON, versioned.
+
+Every message carries ``schema_version``; a receiver rejects a version it does not speak instead of guessing.
+Inputs (obstacle updates, goals, poses, plan requests) forbid unknown fields so that a typo is an error, not a
+silently ignored option. Outputs carry what a client needs to act without asking again: status, path, the
+homotopy class and the world revision the plan was made on.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from schemas.common import Bounds, Circle, PlanStatus, Point, PositiveFinite
+from schemas.params import PlannerParams
+from schemas.plan import CostTerms, HomotopySignature, PlanResult
+from schemas.scenario import ObstacleEvent
+
+WIRE_SCHEMA_VERSION = 1
+"""The version of every message in this module; bumped on an incompatible change."""
+
+RobotId = str
+_ROBOT_ID = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.\-]+$",
+                  description="one key segment: letters, digits, '_', '.', '-'")
+
+
+class ErrorCode(StrEnum):
+    """Why a message was refused (published on ``errors`` or sent as a query's error reply)."""
+
+    PAYLOAD_TOO_LARGE = "PAYLOAD_TOO_LARGE"
+    MALFORMED_JSON = "MALFORMED_JSON"
+    INVALID_MESSAGE = "INVALID_MESSAGE"
+    UNSUPPORTED_VERSION = "UNSUPPORTED_VERSION"
+    LIMIT_EXCEEDED = "LIMIT_EXCEEDED"
+    UNKNOWN_ID = "UNKNOWN_ID"
+    DUPLICATE_ID = "DUPLICATE_ID"
+    UNKNOWN_ROBOT = "UNKNOWN_ROBOT"
+    ROBOT_ID_MISMATCH = "ROBOT_ID_MISMATCH"
+    BUSY = "BUSY"
+    INTERNAL_ERROR = "INTERNAL_ERROR"
+
+
+class WireMessage(BaseModel):
+    """Base of every wire message: the version field and strict field names."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    schema_version: int = Field(WIRE_SCHEMA_VERSION, description="wire format version of this message")
+
+
+# --- inputs ---------------------------------------------------------------------------------------------------
+
+
+class ObstacleUpdate(WireMessage):
+    """A batch of obstacle changes, applied all or nothing; ``seq`` orders batches of one sender."""
+
+    seq: int = Field(ge=0, description="sender's sequence number of this batch")
+    ops: list[ObstacleEvent] = Field(min_length=1, max_length=100_000, description="add / move / remove by id")
+
+
+class Goal(WireMessage):
+    """Give a robot a goal: the daemon plans, publishes the path and keeps repairing it."""
+
+    robot_id: RobotId | None = Field(None, description="optional; must equal the key's robot id when given")
+    start: Point = Field(description="the robot's current position")
+    goal: Point
+    robot_radius: PositiveFinite | None = Field(None, description="the robot's radius; default: the map's")
+    params: PlannerParams = Field(default_factory=PlannerParams)
+
+
+class PoseUpdate(WireMessage):
+    """The robot's current position: the driven part of its path is dropped."""
+
+    robot_id: RobotId | None = Field(None, description="optional; must equal the key's robot id when given")
+    pose: Point
+    stamp: float | None = Field(None, description="sender's time in seconds (informational)")
+
+
+class PlanRequest(WireMessage):
+    """A one-off plan on the map's current world; registers no robot."""
+
+    request_id: str | None = Field(None, max_length=128, description="echoed in the reply")
+    start: Point
+    goal: Point
+    robot_radius: PositiveFinite | None = Field(None, description="default: the map's robot radius")
+    params: PlannerParams = Field(default_factory=PlannerParams)
+
+
+# --- outputs --------------------------------------------------------------------------------------------------
+
+
+class PlanReply(PlanResult):
+    """The answer to a plan request: everything of the CLI result (class, candidates too), plus the revision."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    schema_version: int = WIRE_SCHEMA_VERSION
+    map: str
+    request_id: str | None = None
+    revision: int = Field(0, description="world revision the plan was made on")
+
+
+PathReason = Literal["goal", "pose", "update", "refine"]
+
+
+class PathUpdate(WireMessage):
+    """A robot's plan changed (new goal, pose, or an obstacle update that blocked or improved it)."""
+
+    map: str
+    robot_id: RobotId
+    status: PlanStatus
+    message: str = ""
+    path: list[Point] = Field(default_factory=list, description="from the robot's position to its goal; "
+                                                                "empty unless OK")
+    homotopy: HomotopySignature = Field(default_factory=list, description="class signature of the path")
+    switched: bool = Field(False, description="the class changed against the previous path")
+    revision: int = Field(description="world revision the path was planned on")
+    reason: PathReason
+    time_ms: float = 0.0
+    seq: int = Field(0, description="per-map counter of published path updates")
+
+
+class IterationMessage(WireMessage):
+    """One optimisation iteration, for the recording and the views."""
+
+    map: str
+    context: str = Field(description="what was planned: 'robot:<id>' or 'plan:<request id>'")
+    candidate: int = Field(0, description="index of the candidate (homotopy class) within the plan")
+    seq: int = Field(description="per-map counter of iterations (the views' sequence timeline)")
+    iteration: int
+    via_points: list[Point]
+    path: list[Point]
+    cost: CostTerms
+    evaluations: int
+    elapsed_s: float
+    feasible: bool
+    min_clearance: float | None
+
+
+class RobotStatus(BaseModel):
+    """A robot as the daemon sees it."""
+
+    robot_id: RobotId
+    status: PlanStatus
+    goal: Point
+    pose: Point
+    homotopy: HomotopySignature = Field(default_factory=list)
+    revision: int
+    path_points: int
+
+
+class Timings(BaseModel):
+    """How fast the map's worker has been (milliseconds)."""
+
+    plans: int = 0
+    updates: int = 0
+    path_updates: int = 0
+    errors: int = 0
+    plan_ms_median: float | None = None
+    plan_ms_max: float | None = None
+    update_ms_median: float | None = None
+    update_ms_last: float | None = None
+    queue_depth: int = 0
+
+
+class StatusReply(WireMessage):
+    """The answer of the ``status`` queryable."""
+
+    map: str
+    revision: int
+    circles: int
+    bounds: Bounds
+    robot_radius: float
+    robots: list[RobotStatus] = Field(default_factory=list)
+    timings: Timings = Field(default_factory=Timings)
+    uptime_s: float = 0.0
+    engine: str = Field(description="the world keeper in use (living or rebuild)")
+
+
+class ErrorMessage(WireMessage):
+    """A refused message: what was wrong, where it came in, and why (one line per bad field)."""
+
+    code: ErrorCode
+    message: str
+    key: str = Field("", description="the key the refused message came in on")
+    details: list[str] = Field(default_factory=list)
+    seq: int | None = Field(None, description="the refused batch's seq, when it could be read")
+    rx: int | None = Field(None, description="the daemon's receive number of the refused input, when it got one")
+    request_id: str | None = None
+
+
+class ServiceLimits(BaseModel):
+    """Safety limits of the daemon (configuration); messages beyond them are refused before any work."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    max_payload_bytes: int = Field(1_000_000, ge=256, description="checked before the payload is parsed")
+    max_ops_per_update: int = Field(1_000, ge=1)
+    max_circles: int = Field(20_000, ge=1, description="circles a map may hold")
+    max_robots: int = Field(256, ge=1)
+    queue_size: int = Field(256, ge=1, description="pending inputs per map before BUSY")
+    max_time_budget_s: float = Field(30.0, gt=0, description="cap on a request's params.time_budget_s")
+
+
+# --- recording only -------------------------------------------------------------------------------------------
+
+
+class MapSnapshot(WireMessage):
+    """A map's whole world at a revision: the first record of a map in a recording, so replay starts from it."""
+
+    map: str
+    revision: int
+    bounds: Bounds
+    robot_radius: PositiveFinite
+    circles: list[Circle]
+    ids: list[str]
+    engine: str
+    limits: ServiceLimits | None = None
+
+
+class AppliedInput(WireMessage):
+    """The worker took the input recorded as ``rx`` on ``topic``: replay feeds inputs in this order."""
+
+    map: str
+    rx: int = Field(description="receive counter (the MCAP sequence) of the input message")
+    topic: str
+    kind: Literal["obstacles", "goal", "pose", "plan"]
+    robot_id: RobotId | None = None
+    outcome: Literal["applied", "rejected", "superseded"] = "applied"
