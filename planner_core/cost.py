@@ -70,18 +70,39 @@ class CostFunction:
 
         The clearance is exact up to ``reach - r_max``; beyond, that bound is returned (nothing closer exists).
         """
+        phi, clear, _, _ = self._potential(points, gradient=False)
+        return phi, clear
+
+    def _potential(self, points: np.ndarray, gradient: bool) -> tuple[np.ndarray, ...]:
+        """Potential, clearance and (with ``gradient``) their gradients with respect to the points."""
         w = self.world
+        m = len(points)
         if w.n_circles == 0:
-            return np.zeros(len(points)), np.full(len(points), np.inf)
+            zero = np.zeros((m, 2))
+            return np.zeros(m), np.full(m, np.inf), zero, zero
         grid, inv_inflated = self._lookup
         cand = grid.candidates(points)
         dx = points[:, 0, None] - grid.cx[cand]
         dy = points[:, 1, None] - grid.cy[cand]
         dist = np.sqrt(dx * dx + dy * dy)
-        # beta * (1 + tanh(k * (1 - d / (r + rr)))) written with one exp: 2 * beta / (1 + exp(2k (d / (r + rr) - 1)))
-        phi = (2.0 * BETA) / (1.0 + np.exp(np.minimum(2.0 * STEEPNESS * (dist * inv_inflated[cand] - 1.0), 700.0)))
-        clear = np.minimum((dist - grid.r[cand]).min(axis=1), grid.reach - w.r_max)
-        return phi.sum(axis=1), clear
+        inv = inv_inflated[cand]
+        # beta * (1 + tanh(k * (1 - d / (r + rr)))) with one exp: 2 * beta / (1 + exp(2k (d / (r + rr) - 1)))
+        sig = 1.0 / (1.0 + np.exp(np.minimum(2.0 * STEEPNESS * (dist * inv - 1.0), 700.0)))
+        phi = (2.0 * BETA) * sig.sum(axis=1)
+        clear_j = dist - grid.r[cand]
+        nearest = clear_j.argmin(axis=1)
+        rows = np.arange(m)
+        cap = grid.reach - w.r_max
+        clear = np.minimum(clear_j[rows, nearest], cap)
+        if not gradient:
+            return phi, clear, None, None
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ux, uy = np.nan_to_num(dx / dist), np.nan_to_num(dy / dist)
+        dphi_dd = -(2.0 * BETA) * sig * (1.0 - sig) * (2.0 * STEEPNESS) * inv
+        grad_phi = np.column_stack(((dphi_dd * ux).sum(axis=1), (dphi_dd * uy).sum(axis=1)))
+        grad_clear = np.column_stack((ux[rows, nearest], uy[rows, nearest]))
+        grad_clear[clear_j[rows, nearest] >= cap] = 0.0
+        return phi, clear, grad_phi, grad_clear
 
     @cached_property
     def _lookup(self) -> tuple[NeighborGrid, np.ndarray]:
@@ -89,30 +110,66 @@ class CostFunction:
         return grid, 1.0 / (grid.r + self.world.robot_radius)
 
     def terms(self, basis: SplineBasis, knot_values: np.ndarray) -> Terms:
+        """F's terms for the spline through ``knot_values`` (start, via points, goal) at ``basis``'s knots."""
+        return self._evaluate(basis, knot_values, gradient=False)[0]
+
+    def value_and_gradient(self, basis: SplineBasis, knot_values: np.ndarray) -> tuple[Terms, np.ndarray]:
+        """F's terms and the gradient of F + barrier with respect to every knot value (analytic)."""
+        terms, grad = self._evaluate(basis, knot_values, gradient=True)
+        return terms, grad
+
+    def _evaluate(self, basis: SplineBasis, knot_values: np.ndarray, gradient: bool) -> tuple[Terms, np.ndarray | None]:
         g1, g2, g3, g4 = self.weights
         w = self.world
         rr = w.robot_radius
+        l0 = self.l0
         q = basis.b0 @ knot_values
         dq = basis.b1 @ knot_values
         ddq = basis.b2 @ knot_values
-        ds = np.hypot(dq[:, 0], dq[:, 1]) * basis.weights  # arc length carried by each sample
+        speed = np.hypot(dq[:, 0], dq[:, 1])
+        ds = speed * basis.weights  # arc length carried by each sample
         length = float(ds.sum())
-        l0 = self.l0
-        phi, clear = self.potential(q)
+        phi, clear, grad_phi, grad_clear = self._potential(q, gradient)
         xmin, ymin, xmax, ymax = w.bounds
-        wall = np.minimum(np.minimum(q[:, 0] - xmin, xmax - q[:, 0]), np.minimum(q[:, 1] - ymin, ymax - q[:, 1]))
+        sides = np.column_stack((q[:, 0] - xmin, xmax - q[:, 0], q[:, 1] - ymin, ymax - q[:, 1]))
+        side = sides.argmin(axis=1)
+        wall = sides[np.arange(len(q)), side]
         T = float(phi @ ds) / l0
-        R = float(np.sqrt((ddq**2).sum(axis=1) @ basis.weights)) / l0
+        s2 = float((ddq**2).sum(axis=1) @ basis.weights)
+        R = np.sqrt(s2) / l0
         L = 0.5 * length / l0
         A = 0.0
+        alpha = None
         if self.alpha is not None and length > 0:
             alpha = max(self.alpha, rr)
-            A = float((((alpha - clear) / alpha) ** 2) @ ds) / length
+            a_s = ((alpha - clear) / alpha) ** 2
+            A = float(a_s @ ds) / length
         need = rr * (1 + BARRIER_MARGIN)
-        short = np.maximum(need - np.minimum(clear, wall + rr * BARRIER_MARGIN), 0.0) / rr
+        wall_shifted = wall + rr * BARRIER_MARGIN
+        by_wall = wall_shifted < clear
+        closest = np.where(by_wall, wall_shifted, clear)
+        short = np.maximum(need - closest, 0.0) / rr
         barrier = BARRIER_WEIGHT * float((short**2) @ ds) / l0
         total = g1 * T + g2 * R + g3 * L + g4 * A
-        return Terms(T, R, L, A, total, barrier, length, float(min(clear.min(), wall.min()) - rr))
+        terms = Terms(T, R, L, A, total, barrier, length, float(min(clear.min(), wall.min()) - rr))
+        if not gradient:
+            return terms, None
+        wt = basis.weights
+        with np.errstate(invalid="ignore", divide="ignore"):
+            unit = np.nan_to_num(dq / speed[:, None])
+        g_q = (g1 / l0) * ds[:, None] * grad_phi
+        g_dq = ((g1 / l0) * phi * wt + (0.5 * g3 / l0) * wt)[:, None] * unit
+        g_ddq = (g2 / (np.sqrt(s2) * l0)) * wt[:, None] * ddq if s2 > 0 else np.zeros_like(ddq)
+        if alpha is not None and g4:
+            g_q += (g4 / length) * (ds * (-2.0 * (alpha - clear) / alpha**2))[:, None] * grad_clear
+            g_dq += (g4 / length) * (wt * (a_s - A))[:, None] * unit
+        if barrier > 0:
+            wall_dir = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])[side]
+            grad_closest = np.where(by_wall[:, None], wall_dir, grad_clear)
+            g_q += (BARRIER_WEIGHT / l0) * (ds * 2.0 * short * (-1.0 / rr))[:, None] * grad_closest
+            g_dq += (BARRIER_WEIGHT / l0) * (wt * short**2)[:, None] * unit
+        grad = basis.b0.T @ g_q + basis.b1.T @ g_dq + basis.b2.T @ g_ddq
+        return terms, grad
 
 
 def potential_field(world: World, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:

@@ -88,6 +88,16 @@ class _Objective:
             self.best_f, self.best_x = f, x.copy()
         return f
 
+    def with_gradient(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        if time.perf_counter() > self.deadline:
+            raise _Deadline
+        self.calls += 1
+        t, grad = self.cost.value_and_gradient(self.basis, self.knot_values(x))
+        f = t.total + t.barrier
+        if f < self.best_f:
+            self.best_f, self.best_x = f, x.copy()
+        return f, self.sigma * grad[self.free].ravel()
+
 
 def _nelder_mead(obj: _Objective, dims: int, max_iter: int, xatol: float) -> np.ndarray:
     """scipy's Nelder-Mead from the current via points with a simplex of one ``sigma`` per coordinate."""
@@ -152,6 +162,15 @@ def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, o
     """One optimisation iteration; returns the optimised knot values and the evaluations spent."""
     n = len(points) - 2
     xatol = 0.1 * cost.world.robot_radius / sigma
+    if optimizer == "gradient":
+        obj = _Objective(cost, basis, points, np.arange(1, n + 1), sigma, deadline)
+        try:
+            res = minimize(obj.with_gradient, np.zeros(2 * n), jac=True, method="L-BFGS-B",
+                           options={"maxiter": min(max_iter, 100), "ftol": 1e-6, "gtol": 1e-6})
+        except _Deadline:
+            raise _Deadline(obj.knot_values(obj.best_x) if obj.best_x is not None else points, obj.calls) from None
+        x = res.x if res.fun <= obj.best_f else obj.best_x
+        return obj.knot_values(x), obj.calls
     if optimizer == "nelder-mead":
         groups = [np.arange(1, n + 1)]
     elif optimizer == "window":

@@ -12,6 +12,7 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from planner_core.cost import CostFunction
 from planner_core.geometry import polyline_length
@@ -154,8 +155,11 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
         seeds = [(np.stack([start, goal]), None)]
     history: list[IterationRecord] = []
     candidates = []
-    for index, (initial, via) in enumerate(seeds):
-        candidates.append(optimise_candidate(cost, initial, via, params, refs, deadline, index, observer, history, t0))
+    # The optimiser's linear algebra is tiny: BLAS threads cost more than they bring (measured 4x on L-BFGS-B).
+    with threadpool_limits(limits=1, user_api="blas"):
+        for index, (initial, via) in enumerate(seeds):
+            candidates.append(optimise_candidate(cost, initial, via, params, refs, deadline, index, observer,
+                                                 history, t0))
     out = _choose(candidates, method, params.homotopies)
     out.graph, out.history = graph, history
     if any(c.timed_out for c in candidates):

@@ -9,7 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from schemas.common import Finite, PositiveFinite
 
 Method = Literal["smart", "original"]
-Optimizer = Literal["nelder-mead", "window"]
+Optimizer = Literal["nelder-mead", "window", "gradient"]
 
 
 class CostWeights(BaseModel):
@@ -54,8 +54,9 @@ class PlannerParams(BaseModel):
 
     method: Method = Field("smart", description="smart: Voronoi initial spline (the paper); original: straight line")
     optimizer: Optimizer = Field(
-        "nelder-mead",
-        description="nelder-mead: all via points at once (the paper); window: a few via points at a time",
+        "gradient",
+        description="nelder-mead: all via points at once (the paper); window: a few via points at a time; "
+        "gradient: L-BFGS-B on the analytic gradient of F",
     )
     weights: CostWeights = Field(default_factory=CostWeights)
     alpha: PositiveFinite | None = Field(

@@ -46,9 +46,10 @@ def test_smart_method_gets_the_expected_outcome(load, name):
 
 @pytest.mark.parametrize("name", ["paper_fig5_concave", "trap_u"])
 def test_straight_line_start_is_trapped_where_the_voronoi_start_is_not(load, name):
+    """The paper's claim, with the paper's optimiser (Nelder-Mead) and one class."""
     sc = load(name)
-    original = _plan(sc, method="original")
-    smart = _plan(sc, method="smart")
+    original = _plan(sc, method="original", optimizer="nelder-mead", homotopies=1)
+    smart = _plan(sc, method="smart", optimizer="nelder-mead", homotopies=1)
     assert smart.status is PlanStatus.OK
     assert_valid_path(smart.path, sc.circles, sc.bounds, sc.robot_radius, sc.start, sc.goal)
     assert original.status is not PlanStatus.OK or original.iterations >= 3 * smart.iterations
@@ -68,27 +69,49 @@ def test_safety_term_moves_the_path_away_from_obstacles(load):
 
 @pytest.mark.parametrize("name", ["paper_fig1_compound", "trap_u", "corridor_safety"])
 def test_scaled_scenes_give_the_same_path_up_to_scale(load, name):
+    """Nelder-Mead takes exactly the same steps at every scale; L-BFGS-B's line search may take one step
+    more or less from rounding, so its path is compared by distance, relative to the path's length."""
     sc = load(name)
-    base = _plan(sc)
-    for factor in (1000.0, 0.01):
-        scaled = sc.scaled(factor)
-        out = _plan(scaled)
-        assert out.status == base.status
-        assert out.iterations == base.iterations and out.evaluations == base.evaluations
-        assert out.path.shape == base.path.shape
-        np.testing.assert_allclose(out.path / factor, base.path, rtol=0, atol=1e-9 * base.length)
-        assert out.cost.total == pytest.approx(base.cost.total, rel=1e-9)
+    for optimizer in ("nelder-mead", "gradient"):
+        base = _plan(sc, optimizer=optimizer)
+        for factor in (1000.0, 0.01):
+            out = _plan(sc.scaled(factor), optimizer=optimizer)
+            assert out.status == base.status
+            assert out.homotopy == base.homotopy
+            assert out.length / factor == pytest.approx(base.length, rel=1e-4)
+            assert out.cost.total == pytest.approx(base.cost.total, rel=1e-4)
+            if optimizer == "nelder-mead":
+                assert out.evaluations == base.evaluations
+                np.testing.assert_allclose(out.path / factor, base.path, rtol=0, atol=1e-9 * base.length)
+            else:
+                gap = _max_distance_to_polyline(out.path / factor, base.path)
+                assert gap <= 1e-3 * base.length
+
+
+def _max_distance_to_polyline(points: np.ndarray, poly: np.ndarray) -> float:
+    a, b = poly[:-1], poly[1:]
+    ab = b - a
+    ap = points[:, None, :] - a[None]
+    t = np.clip((ap * ab).sum(-1) / np.maximum((ab**2).sum(-1), 1e-300), 0, 1)
+    d = np.linalg.norm(ap - t[..., None] * ab, axis=-1)
+    return float(d.min(axis=1).max())
 
 
 def test_observer_sees_every_iteration(load):
     sc = load("paper_fig1_compound")
     seen = []
     out = plan(World.from_scenario(sc), sc.start, sc.goal, sc.params, observer=seen.append)
-    assert [r.iteration for r in seen] == list(range(1, out.iterations + 1))
-    assert all(b.evaluations > a.evaluations for a, b in zip(seen, seen[1:], strict=False))
+    assert len(seen) == out.iterations
+    for c, cand in enumerate(out.candidates):
+        mine = [r for r in seen if r.candidate == c]
+        assert [r.iteration for r in mine] == list(range(1, cand.iterations + 1))
+        assert all(b.evaluations > a.evaluations for a, b in zip(mine, mine[1:], strict=False))
+        assert mine[-1].evaluations == cand.evaluations
+    assert sum(c.evaluations for c in out.candidates) == out.evaluations
     assert all(b.elapsed_s >= a.elapsed_s for a, b in zip(seen, seen[1:], strict=False))
-    assert seen[-1].evaluations == out.evaluations
-    assert len(seen[1].via_points) == len(seen[0].via_points) + 1  # one knot more per iteration
+    first = [r for r in seen if r.candidate == 0]
+    assert len(first[1].via_points) == len(first[0].via_points) + 1  # one knot more per iteration
+    assert {r.candidate for r in seen} == set(range(len(out.candidates)))
     assert all(np.isfinite([r.terms.T, r.terms.R, r.terms.L, r.terms.A, r.terms.total]).all() for r in seen)
 
 
@@ -112,12 +135,14 @@ def test_endpoint_statuses():
     assert same.status is PlanStatus.OK and len(same.path) == 2
 
 
-def test_window_optimizer_gives_valid_paths(load):
+@pytest.mark.parametrize("optimizer", ["nelder-mead", "window", "gradient"])
+def test_every_optimizer_gives_valid_smooth_paths(load, optimizer):
     for name in ("paper_fig1_compound", "forest_200"):
         sc = load(name)
-        out = _plan(sc, optimizer="window")
+        out = _plan(sc, optimizer=optimizer, homotopies=1)
         assert out.status is PlanStatus.OK
         assert_valid_path(out.path, sc.circles, sc.bounds, sc.robot_radius, sc.start, sc.goal)
+        assert "smooth path" in out.message  # the spline itself, not the fallback polyline
 
 
 @st.composite

@@ -1,0 +1,291 @@
+"""The living world: obstacles that change by id, a Voronoi graph kept up to date, and robots whose paths
+are repaired after every change.
+
+One ``LivingWorld`` per map. An update batch (add / move / remove circles by id) is validated whole, applied
+to the circle table, and passed to the Voronoi graph of every robot radius in use, which re-triangulates only
+the cavity the changed circles can affect. Then every robot with an active goal is re-checked exactly:
+- still valid: it keeps its path and class, unless a replan (after removals or moves, which can open a
+  better class) finds a class cheaper by more than the hysteresis margin: no oscillation between near-equal
+  classes;
+- blocked: it switches at once to the best still-valid candidate of another class from its last plan (an
+  exact check per candidate, no optimisation), then a full replan on the warm graph refines it;
+- nothing valid: NO_VALID_PATH, retried after every later update, so the plan comes back by itself.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planner_core.geometry import point_segment_distance
+from planner_core.homotopy import HomotopyClass, References, homotopy_class
+from planner_core.optimize import Observer
+from planner_core.planner import Candidate, PlanOutcome, plan
+from planner_core.safety import check_path
+from planner_core.voronoi import VoronoiGraph
+from planner_core.world import World
+from schemas import AddCircle, MoveCircle, PlannerParams, PlanStatus, RemoveCircle
+
+ObstacleOp = AddCircle | MoveCircle | RemoveCircle
+_EMPTY = np.zeros((0, 2))
+
+
+@dataclass
+class Repair:
+    """A robot's plan after a goal, a pose update or a world update."""
+
+    robot_id: str
+    status: PlanStatus
+    message: str
+    path: np.ndarray
+    homotopy: HomotopyClass
+    switched: bool
+    revision: int
+    time_ms: float
+    reason: str  # "goal", "pose", "update"
+    outcome: PlanOutcome | None = None
+    switch_ms: float | None = None  # blocked -> first valid path of another class
+    refine_ms: float | None = None  # blocked -> refined (optimised) path
+    changed: bool = True  # whether the path differs from the one before
+
+
+@dataclass
+class RobotGoal:
+    """An active goal: where the robot is, where it goes, and its current plan."""
+
+    robot_id: str
+    start: np.ndarray
+    goal: np.ndarray
+    robot_radius: float
+    params: PlannerParams
+    path: np.ndarray = field(default_factory=lambda: _EMPTY.copy())
+    status: PlanStatus = PlanStatus.NO_VALID_PATH
+    homotopy: HomotopyClass = ()
+    cost: float = np.inf
+    candidates: list[Candidate] = field(default_factory=list)
+    last: Repair | None = None
+
+
+@dataclass
+class UpdateReport:
+    """What one obstacle batch did."""
+
+    revision: int
+    update_ms: float  # circle table, world snapshots and incremental graph updates
+    repairs: list[Repair]
+    rebuilt: bool = False  # a graph fell back to a full rebuild
+
+
+@dataclass
+class _Layer:
+    """The world and its Voronoi graph for one robot radius."""
+
+    world: World
+    graph: VoronoiGraph
+
+
+class LivingWorld:
+    """A map that changes: circles by id, incremental Voronoi graphs, and robots whose paths are kept valid."""
+
+    def __init__(self, world: World) -> None:
+        self._circles: dict[str, np.ndarray] = {cid: c.copy() for cid, c in zip(world.ids, world.circles,
+                                                                                  strict=True)}
+        self._bounds = world.bounds.copy()
+        self.default_radius = world.robot_radius
+        self._layers: dict[float, _Layer] = {world.robot_radius: _Layer(world, VoronoiGraph(world))}
+        self.revision = 0
+        self.robots: dict[str, RobotGoal] = {}
+
+    # --- the world ----------------------------------------------------------------------------------------
+    @property
+    def world(self) -> World:
+        return self._layers[self.default_radius].world
+
+    @property
+    def graph(self) -> VoronoiGraph:
+        return self._layers[self.default_radius].graph
+
+    def layer(self, robot_radius: float | None) -> _Layer:
+        """World and graph for a robot radius (built once, then kept up to date)."""
+        rr = self.default_radius if robot_radius is None else float(robot_radius)
+        if rr not in self._layers:
+            world = self._snapshot(rr)
+            self._layers[rr] = _Layer(world, VoronoiGraph(world))
+        return self._layers[rr]
+
+    def _snapshot(self, robot_radius: float) -> World:
+        ids = tuple(self._circles)
+        circles = np.array([self._circles[i] for i in ids]).reshape(-1, 3)
+        return World(circles, self._bounds, robot_radius, ids)
+
+    def validate(self, ops: Sequence[ObstacleOp]) -> None:
+        """Raise ValueError naming the first op that cannot apply (unknown id, duplicate add); no change."""
+        ids = set(self._circles)
+        for k, op in enumerate(ops):
+            if op.op == "add":
+                if op.id in ids:
+                    raise ValueError(f"op {k}: add of id {op.id!r}, which already exists")
+                ids.add(op.id)
+            elif op.id not in ids:
+                raise ValueError(f"op {k}: {op.op} of unknown id {op.id!r}")
+            elif op.op == "remove":
+                ids.discard(op.id)
+
+    def apply(self, ops: Sequence[ObstacleOp], *, observer: Observer | None = None,
+              on_switch: Callable[[Repair], None] | None = None) -> UpdateReport:
+        """Apply a batch of circle changes, update the graphs locally and repair every robot's path.
+
+        ``on_switch`` is called with the quick class switch of a blocked robot before its refinement runs,
+        so that a server can publish the first valid path at once.
+        """
+        self.validate(ops)
+        t0 = time.perf_counter()
+        changed: list[str] = []
+        for op in ops:
+            if op.op == "remove":
+                del self._circles[op.id]
+            else:
+                self._circles[op.id] = np.asarray(op.circle, dtype=float)
+            changed.append(op.id)
+        rebuilt = False
+        for rr, layer in self._layers.items():
+            world = self._snapshot(rr)
+            stats = layer.graph.update(world, changed)
+            layer.world = world
+            rebuilt |= stats.rebuilt
+        update_ms = (time.perf_counter() - t0) * 1e3
+        self.revision += 1
+        may_open = any(op.op != "add" for op in ops)
+        repairs = [self._after_update(robot, may_open, observer, on_switch) for robot in self.robots.values()]
+        return UpdateReport(self.revision, update_ms, repairs, rebuilt)
+
+    # --- planning -----------------------------------------------------------------------------------------
+    def plan(self, start, goal, params: PlannerParams | None = None, robot_radius: float | None = None,  # noqa: ANN001
+             observer: Observer | None = None) -> PlanOutcome:
+        """A one-off plan on the warm graph (no graph is built or rebuilt)."""
+        layer = self.layer(robot_radius)
+        return plan(layer.world, start, goal, params, observer=observer, graph=layer.graph)
+
+    def set_goal(self, robot_id: str, start, goal, robot_radius: float | None = None,  # noqa: ANN001
+                 params: PlannerParams | None = None, observer: Observer | None = None) -> Repair:
+        """Start (or replace) a robot's goal and plan it."""
+        robot = RobotGoal(robot_id, np.asarray(start, float).reshape(2), np.asarray(goal, float).reshape(2),
+                          self.default_radius if robot_radius is None else float(robot_radius),
+                          params or PlannerParams())
+        self.robots[robot_id] = robot
+        t0 = time.perf_counter()
+        return self._replan(robot, "goal", t0, observer)
+
+    def clear_goal(self, robot_id: str) -> None:
+        """Forget a robot's goal (KeyError if unknown)."""
+        del self.robots[robot_id]
+
+    def update_pose(self, robot_id: str, pose, observer: Observer | None = None) -> Repair:  # noqa: ANN001
+        """The robot is at ``pose``: drop the part already driven, keep the rest if it is still valid."""
+        robot = self.robots[robot_id]
+        t0 = time.perf_counter()
+        robot.start = np.asarray(pose, float).reshape(2)
+        if len(robot.path):
+            world = self.layer(robot.robot_radius).world
+            rest = rejoin(robot.path, robot.start)
+            if rest is not None and check_path(world, rest, robot.start, robot.goal).valid:
+                robot.path = rest
+                robot.homotopy = homotopy_class(rest, References.of(world))
+                return self._record(robot, Repair(robot_id, PlanStatus.OK, "moved along the path", rest,
+                                                  robot.homotopy, False, self.revision, _ms(t0), "pose"))
+        return self._replan(robot, "pose", t0, observer)
+
+    # --- repairs ------------------------------------------------------------------------------------------
+    def _after_update(self, robot: RobotGoal, may_open: bool, observer: Observer | None,
+                      on_switch: Callable[[Repair], None] | None) -> Repair:
+        t0 = time.perf_counter()
+        world = self.layer(robot.robot_radius).world
+        refs = References.of(world)
+        valid = len(robot.path) > 0 and check_path(world, robot.path, robot.start, robot.goal).valid
+        if valid:
+            robot.homotopy = homotopy_class(robot.path, refs)
+            if not may_open:
+                return self._record(robot, Repair(robot.robot_id, PlanStatus.OK, "path still valid", robot.path,
+                                                  robot.homotopy, False, self.revision, _ms(t0), "update",
+                                                  changed=False))
+            return self._reconsider(robot, t0, observer)
+        if len(robot.path) == 0:  # there was no path: try again, a way may have opened
+            return self._replan(robot, "update", t0, observer)
+        # Blocked: the best still-valid candidate of another class, at once.
+        blocked_class = robot.homotopy
+        quick = self._quick_switch(robot, world, refs, blocked_class)
+        switch_ms = _ms(t0)
+        if quick is not None and on_switch is not None:
+            on_switch(Repair(robot.robot_id, PlanStatus.OK, "switched class: first valid path", quick[0], quick[1],
+                             quick[1] != blocked_class, self.revision, switch_ms, "update"))
+        repair = self._replan(robot, "update", t0, observer, previous_class=blocked_class)
+        repair.switch_ms = switch_ms if quick is not None else repair.time_ms
+        repair.refine_ms = repair.time_ms
+        return repair
+
+    def _quick_switch(self, robot: RobotGoal, world: World, refs: References,
+                      blocked: HomotopyClass) -> tuple[np.ndarray, HomotopyClass] | None:
+        """The cheapest candidate of the last plan that is still valid from the robot's position."""
+        for cand in sorted((c for c in robot.candidates if c.valid), key=lambda c: c.cost.total):
+            path = rejoin(cand.path, robot.start)
+            if path is None or not check_path(world, path, robot.start, robot.goal).valid:
+                continue
+            cls = homotopy_class(path, refs)
+            if cls != blocked:
+                return path, cls
+        return None
+
+    def _reconsider(self, robot: RobotGoal, t0: float, observer: Observer | None) -> Repair:
+        """A still-valid path after a removal or move: switch only to a class cheaper by the margin."""
+        outcome = self.plan(robot.start, robot.goal, robot.params, robot.robot_radius, observer)
+        robot.candidates = outcome.candidates
+        keep = Repair(robot.robot_id, PlanStatus.OK, "path still valid", robot.path, robot.homotopy, False,
+                      self.revision, _ms(t0), "update", outcome, changed=False)
+        if not outcome.ok or outcome.homotopy == robot.homotopy:
+            return self._record(robot, keep)
+        same = [c.cost.total for c in outcome.candidates if c.valid and c.homotopy == robot.homotopy]
+        current = min(same) if same else robot.cost
+        if outcome.cost.total < current * (1 - robot.params.hysteresis):
+            return self._adopt(robot, outcome, "update", t0, robot.homotopy)
+        return self._record(robot, keep)
+
+    def _replan(self, robot: RobotGoal, reason: str, t0: float, observer: Observer | None,
+                previous_class: HomotopyClass | None = None) -> Repair:
+        outcome = self.plan(robot.start, robot.goal, robot.params, robot.robot_radius, observer)
+        robot.candidates = outcome.candidates
+        before = robot.homotopy if previous_class is None else previous_class
+        return self._adopt(robot, outcome, reason, t0, before)
+
+    def _adopt(self, robot: RobotGoal, outcome: PlanOutcome, reason: str, t0: float,
+               before: HomotopyClass) -> Repair:
+        had_path = len(robot.path) > 0
+        robot.status = outcome.status
+        if len(outcome.path):  # OK, or TIMEOUT with the best valid path so far
+            robot.path, robot.homotopy, robot.cost = outcome.path, outcome.homotopy, outcome.cost.total
+        else:
+            robot.path, robot.cost = _EMPTY.copy(), np.inf
+        switched = had_path and len(robot.path) > 0 and robot.homotopy != before
+        return self._record(robot, Repair(robot.robot_id, outcome.status, outcome.message, robot.path,
+                                          robot.homotopy, switched, self.revision, _ms(t0), reason, outcome))
+
+    @staticmethod
+    def _record(robot: RobotGoal, repair: Repair) -> Repair:
+        robot.last = repair
+        return repair
+
+
+def rejoin(path: np.ndarray, pose: np.ndarray) -> np.ndarray | None:
+    """``path`` from the point nearest to ``pose`` on, starting at ``pose`` (the part driven is dropped)."""
+    path = np.asarray(path, dtype=float)
+    if len(path) < 2:
+        return None
+    d = point_segment_distance(np.repeat(pose[None], len(path) - 1, 0), path[:-1], path[1:])
+    j = int(np.argmin(d))
+    return np.concatenate([pose[None], path[j + 1:]])
+
+
+def _ms(t0: float) -> float:
+    return (time.perf_counter() - t0) * 1e3
