@@ -7,7 +7,10 @@ so a scene scaled by any factor has the same costs, and the sample count only se
 - R, smoothness: ``sqrt(integral |q''(t)|^2 dt) / L0`` with t in [0, 1].
 - L, length: ``0.5 * arc length / L0``.
 - A, safety distance: mean over arc length of ``((alpha - q(t)) / alpha)^2`` with ``q`` the clearance
-  (paper eq. 3); alpha is never taken below the robot radius, so A cannot pull the path into a collision.
+  (paper eq. 3). With ``safety="at-least"`` (the default) only clearance *below* alpha counts: the paper's
+  two-sided form (``safety="paper"``) also pulls paths in open space towards obstacles, which a desired
+  safety distance should not do. alpha is never taken below the robot radius, so A cannot pull the path
+  into a collision.
 The optimiser also adds a barrier for samples closer than the robot radius (not part of F: infeasible
 paths are failures, not trade-offs).
 """
@@ -52,6 +55,7 @@ class CostFunction:
     goal: np.ndarray
     weights: tuple[float, float, float, float]
     alpha: float | None = None
+    safety: str = "at-least"  # or "paper": the two-sided (alpha - q)^2 of eq. 3
 
     @property
     def l0(self) -> float:
@@ -142,7 +146,8 @@ class CostFunction:
         alpha = None
         if self.alpha is not None and length > 0:
             alpha = max(self.alpha, rr)
-            a_s = ((alpha - clear) / alpha) ** 2
+            below = alpha - clear if self.safety == "paper" else np.maximum(alpha - clear, 0.0)
+            a_s = (below / alpha) ** 2
             A = float(a_s @ ds) / length
         need = rr * (1 + BARRIER_MARGIN)
         wall_shifted = wall + rr * BARRIER_MARGIN
@@ -161,7 +166,7 @@ class CostFunction:
         g_dq = ((g1 / l0) * phi * wt + (0.5 * g3 / l0) * wt)[:, None] * unit
         g_ddq = (g2 / (np.sqrt(s2) * l0)) * wt[:, None] * ddq if s2 > 0 else np.zeros_like(ddq)
         if alpha is not None and g4:
-            g_q += (g4 / length) * (ds * (-2.0 * (alpha - clear) / alpha**2))[:, None] * grad_clear
+            g_q += (g4 / length) * (ds * (-2.0 * below / alpha**2))[:, None] * grad_clear
             g_dq += (g4 / length) * (wt * (a_s - A))[:, None] * unit
         if barrier > 0:
             wall_dir = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])[side]

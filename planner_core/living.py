@@ -21,10 +21,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner_core.geometry import point_segment_distance
-from planner_core.homotopy import HomotopyClass, References, homotopy_class
+from planner_core.homotopy import HomotopyClass, References, distinct_routes, homotopy_class
 from planner_core.optimize import Observer
 from planner_core.planner import Candidate, PlanOutcome, plan
 from planner_core.safety import check_path
+from planner_core.via_points import line_of_sight_via_points
 from planner_core.voronoi import VoronoiGraph
 from planner_core.world import World
 from schemas import AddCircle, MoveCircle, PlannerParams, PlanStatus, RemoveCircle
@@ -207,11 +208,13 @@ class LivingWorld:
         valid = len(robot.path) > 0 and check_path(world, robot.path, robot.start, robot.goal).valid
         if valid:
             robot.homotopy = homotopy_class(robot.path, refs)
-            if not may_open:
-                return self._record(robot, Repair(robot.robot_id, PlanStatus.OK, "path still valid", robot.path,
-                                                  robot.homotopy, False, self.revision, _ms(t0), "update",
-                                                  changed=False))
-            return self._reconsider(robot, t0, observer)
+            if may_open:
+                return self._reconsider(robot, t0, observer)
+            repair = self._record(robot, Repair(robot.robot_id, PlanStatus.OK, "path still valid", robot.path,
+                                                robot.homotopy, False, self.revision, _ms(t0), "update",
+                                                changed=False))
+            self._keep_a_spare(robot, world, refs)
+            return repair
         if len(robot.path) == 0:  # there was no path: try again, a way may have opened
             return self._replan(robot, "update", t0, observer)
         # Blocked: the best still-valid candidate of another class, at once.
@@ -226,17 +229,47 @@ class LivingWorld:
         repair.refine_ms = repair.time_ms
         return repair
 
+    def _keep_a_spare(self, robot: RobotGoal, world: World, refs: References) -> None:
+        """Make sure a valid candidate of another class is at hand for the next block (off the switch path)."""
+        for cand in robot.candidates:
+            if cand.valid and cand.homotopy != robot.homotopy:
+                path = rejoin(cand.path, robot.start)
+                if path is not None and check_path(world, path, robot.start, robot.goal).valid:
+                    return
+        spare = self._route_polyline(robot, world, refs, robot.homotopy)
+        if spare is not None:
+            path, cls = spare
+            robot.candidates = [c for c in robot.candidates if c.valid and c.homotopy == robot.homotopy]
+            robot.candidates.append(Candidate(cls, True, path, path[1:-1], path, None, None, None,
+                                              message="spare: via-point polyline of a Voronoi route"))
+
+    def _route_polyline(self, robot: RobotGoal, world: World, refs: References,
+                        avoid: HomotopyClass) -> tuple[np.ndarray, HomotopyClass] | None:
+        """The via-point polyline (collision free by construction) of the shortest route not of class ``avoid``."""
+        graph = self.layer(robot.robot_radius).graph
+        for found in distinct_routes(graph, robot.start, robot.goal, max(robot.params.homotopies, 2)):
+            via = line_of_sight_via_points(world, found.route.points, found.route.clearance)
+            path = np.concatenate([robot.start[None], via, robot.goal[None]])
+            if check_path(world, path, robot.start, robot.goal).valid:
+                cls = homotopy_class(path, refs)
+                if cls != avoid:
+                    return path, cls
+        return None
+
     def _quick_switch(self, robot: RobotGoal, world: World, refs: References,
                       blocked: HomotopyClass) -> tuple[np.ndarray, HomotopyClass] | None:
-        """The cheapest candidate of the last plan that is still valid from the robot's position."""
-        for cand in sorted((c for c in robot.candidates if c.valid), key=lambda c: c.cost.total):
+        """A valid path of another class without optimising: the cheapest candidate of the last plan that is
+        still valid from the robot's position, else the via-point polyline of a route on the updated graph."""
+        ranked = sorted((c for c in robot.candidates if c.valid),
+                        key=lambda c: np.inf if c.cost is None else c.cost.total)
+        for cand in ranked:
             path = rejoin(cand.path, robot.start)
             if path is None or not check_path(world, path, robot.start, robot.goal).valid:
                 continue
             cls = homotopy_class(path, refs)
             if cls != blocked:
                 return path, cls
-        return None
+        return self._route_polyline(robot, world, refs, blocked)
 
     def _reconsider(self, robot: RobotGoal, t0: float, observer: Observer | None) -> Repair:
         """A still-valid path after a removal or move: switch only to a class cheaper by the margin."""

@@ -136,7 +136,7 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
         if problem is not None:
             return _finish(PlanOutcome(problem[0], problem[1], method), t0)
 
-    cost = CostFunction(world, start, goal, params.weights.as_tuple(), params.alpha)
+    cost = CostFunction(world, start, goal, params.weights.as_tuple(), params.alpha, params.safety)
     if np.hypot(*(goal - start)) <= 1e-9 * max(world.extent, world.robot_radius):
         path = np.stack([start, goal])
         return _finish(PlanOutcome(PlanStatus.OK, "start and goal coincide", method, path=path, length=0.0,

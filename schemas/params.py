@@ -62,6 +62,8 @@ class PlannerParams(BaseModel):
     alpha: PositiveFinite | None = Field(
         None, description="desired distance to obstacles (scene units) for the safety term A; None disables A"
     )
+    safety: Literal["at-least", "paper"] = Field(
+        "at-least", description="A counts clearance below alpha only (at-least) or both ways (paper, eq. 3)")
     homotopies: int = Field(3, ge=1, le=16, description="number of homotopy classes to optimise (K)")
     hysteresis: Finite = Field(
         0.1, ge=0, le=10, description="a replan switches to another class only when it is this much cheaper (relative)")
