@@ -217,8 +217,9 @@ class LivingWorld:
             return repair
         if len(robot.path) == 0:  # there was no path: try again, a way may have opened
             return self._replan(robot, "update", t0, observer)
-        # Blocked: the best still-valid candidate of another class, at once.
-        blocked_class = robot.homotopy
+        # Blocked: the best still-valid candidate of another class, at once. Classes are compared with the
+        # reference points of the updated world (a moved obstacle can move its reference point).
+        blocked_class = homotopy_class(robot.path, refs)
         quick = self._quick_switch(robot, world, refs, blocked_class)
         switch_ms = _ms(t0)
         if quick is not None and on_switch is not None:

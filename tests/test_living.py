@@ -1,0 +1,174 @@
+"""The living world: incremental graph == rebuilt graph, repairs after updates, class switches, hysteresis."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner_core.living import LivingWorld
+from planner_core.safety import check_path
+from planner_core.voronoi import VoronoiGraph, build_graph
+from planner_core.world import World
+from schemas import AddCircle, MoveCircle, PlannerParams, PlanStatus, RemoveCircle
+from tests.exact import assert_valid_path
+
+FAST = PlannerParams(homotopies=3)
+
+
+def _edge_keys(graph: VoronoiGraph, scale: float) -> set[tuple[int, ...]]:
+    seg = np.sort(graph.segments(), axis=1).reshape(-1, 4)
+    return set(map(tuple, np.round(seg / (scale * 1e-9)).astype(np.int64)))
+
+
+def _random_ops(rng: np.random.Generator, circles: dict, bounds, step: int) -> list:
+    ids = list(circles)
+    kind = rng.choice(["add", "move", "remove"]) if ids else "add"
+    if kind == "add":
+        return [AddCircle(op="add", id=f"new{step}", circle=(*rng.uniform(bounds[:2], bounds[2:]),
+                                                            rng.uniform(0.4, 2.5)))]
+    cid = ids[rng.integers(len(ids))]
+    if kind == "move":
+        x, y, r = circles[cid]
+        return [MoveCircle(op="move", id=cid, circle=(x + rng.normal(0, 2), y + rng.normal(0, 2), r))]
+    return [RemoveCircle(op="remove", id=cid)]
+
+
+@pytest.mark.parametrize("name,steps", [("forest_200", 40), ("wall_gap", 25), ("paper_fig1_compound", 25),
+                                        ("dynamic_block", 25)])
+def test_incremental_graph_equals_a_rebuilt_one(load, name, steps):
+    sc = load(name)
+    lw = LivingWorld(World.from_scenario(sc))
+    rng = np.random.default_rng(7)
+    circles = {cid: tuple(c) for cid, c in zip(lw.world.ids, lw.world.circles, strict=True)}
+    starts = rng.uniform(sc.bounds[:2], sc.bounds[2:], (4, 2))
+    goals = rng.uniform(sc.bounds[:2], sc.bounds[2:], (4, 2))
+    for step in range(steps):
+        ops = _random_ops(rng, circles, np.array(sc.bounds), step)
+        report = lw.apply(ops)
+        assert not report.rebuilt
+        for op in ops:
+            if op.op == "remove":
+                del circles[op.id]
+            else:
+                circles[op.id] = op.circle
+        fresh = build_graph(lw.world, spacing=lw.graph.spacing)
+        assert _edge_keys(lw.graph, lw.world.extent) == _edge_keys(fresh, lw.world.extent)
+        if step % 8 == 7:
+            for s, g in zip(starts, goals, strict=True):
+                a, b = lw.graph.route(s, g), fresh.route(s, g)
+                assert (a is None) == (b is None)
+                if a is not None:
+                    assert a.length == pytest.approx(b.length, rel=1e-9)
+                    plan_a = lw.plan(s, g, PlannerParams(homotopies=1))
+                    from planner_core.planner import plan
+                    plan_b = plan(lw.world, s, g, PlannerParams(homotopies=1), graph=fresh)
+                    assert plan_a.status == plan_b.status
+                    if plan_a.ok:
+                        assert plan_a.cost.total == pytest.approx(plan_b.cost.total, rel=1e-3)
+
+
+def test_dynamic_block_every_step_valid_and_blocked_steps_switch(load):
+    sc = load("dynamic_block")
+    lw = LivingWorld(World.from_scenario(sc))
+    first = lw.set_goal("r1", sc.start, sc.goal, sc.robot_radius, FAST)
+    assert first.status is PlanStatus.OK
+    path = first.path
+    switches = 0
+    for event in sc.events:
+        before = lw.world
+        report = lw.apply([event])
+        (repair,) = report.repairs
+        assert repair.status is PlanStatus.OK, repair.message
+        assert_valid_path(repair.path, lw.world.circles, sc.bounds, sc.robot_radius, sc.start, sc.goal)
+        blocked = not check_path(lw.world, path, sc.start, sc.goal).valid
+        assert check_path(before, path, sc.start, sc.goal).valid
+        if blocked:
+            assert repair.switched, f"{event} blocked the path but the class did not change"
+            assert repair.switch_ms is not None and repair.switch_ms <= repair.refine_ms
+            switches += 1
+        else:
+            assert not repair.switched
+        path = repair.path
+    assert switches >= 1
+
+
+def test_closed_gate_gives_no_path_and_the_plan_comes_back_when_it_opens():
+    # A wall across the field with one gap; a gate circle closes the gap, then is removed.
+    ys = np.arange(0.0, 40.01, 1.2)
+    ys = ys[np.abs(ys - 20) > 2.5]
+    wall = np.column_stack((np.full(len(ys), 20.0), ys, np.full(len(ys), 0.8)))
+    lw = LivingWorld(World(wall, (0, 0, 40, 40), 0.4))
+    ok = lw.set_goal("r", (5, 20), (35, 20), 0.4, FAST)
+    assert ok.status is PlanStatus.OK
+    closed = lw.apply([AddCircle(op="add", id="gate", circle=(20.0, 20.0, 2.5))]).repairs[0]
+    assert closed.status is PlanStatus.NO_VALID_PATH and len(closed.path) == 0
+    still = lw.apply([AddCircle(op="add", id="far", circle=(5.0, 35.0, 1.0))]).repairs[0]
+    assert still.status is PlanStatus.NO_VALID_PATH
+    back = lw.apply([RemoveCircle(op="remove", id="gate")]).repairs[0]
+    assert back.status is PlanStatus.OK
+    assert_valid_path(back.path, lw.world.circles, lw.world.bounds, 0.4, (5, 20), (35, 20))
+
+
+def _two_sides(offset: float) -> np.ndarray:
+    return np.array([[20.0, offset, 3.0]])
+
+
+def test_hysteresis_keeps_the_class_of_a_valid_path():
+    # One obstacle slightly above the straight line: passing below is a little cheaper.
+    lw = LivingWorld(World(_two_sides(0.3), (0, -15, 40, 15), 0.3))
+    params = PlannerParams(homotopies=2, hysteresis=0.5)
+    first = lw.set_goal("r", (2, 0), (38, 0), 0.3, params)
+    assert first.status is PlanStatus.OK
+    # Move it so the other side becomes the cheaper one, by less than the margin: the robot keeps its class.
+    side = 1 if first.path[:, 1].mean() > 0 else -1
+    kept = lw.apply([MoveCircle(op="move", id="0", circle=(20.0, side * 0.6, 3.0))]).repairs[0]
+    assert kept.status is PlanStatus.OK and not kept.switched and not kept.changed
+    assert np.array_equal(kept.path, first.path)
+    # The replan did find the other class cheaper, but by less than the margin.
+    assert kept.outcome.homotopy != kept.homotopy
+    same = [c.cost.total for c in kept.outcome.candidates if c.valid and c.homotopy == kept.homotopy]
+    assert kept.outcome.cost.total < min(same) < kept.outcome.cost.total / (1 - 0.5)
+    # Without hysteresis the same move makes it switch.
+    lw2 = LivingWorld(World(_two_sides(0.3), (0, -15, 40, 15), 0.3))
+    first2 = lw2.set_goal("r", (2, 0), (38, 0), 0.3, PlannerParams(homotopies=2, hysteresis=0.0))
+    side2 = 1 if first2.path[:, 1].mean() > 0 else -1
+    moved = lw2.apply([MoveCircle(op="move", id="0", circle=(20.0, side2 * 0.6, 3.0))]).repairs[0]
+    assert moved.status is PlanStatus.OK and moved.switched
+
+
+def test_pose_update_drops_the_driven_part(load):
+    sc = load("paper_fig1_compound")
+    lw = LivingWorld(World.from_scenario(sc))
+    first = lw.set_goal("r", sc.start, sc.goal, sc.robot_radius, FAST)
+    pose = first.path[len(first.path) // 3] + 1e-3 * sc.robot_radius
+    moved = lw.update_pose("r", pose)
+    assert moved.status is PlanStatus.OK
+    assert np.allclose(moved.path[0], pose)
+    assert len(moved.path) < len(first.path)
+    assert_valid_path(moved.path, sc.circles, sc.bounds, sc.robot_radius, pose, sc.goal)
+
+
+def test_invalid_batch_changes_nothing(load):
+    sc = load("paper_fig1_compound")
+    lw = LivingWorld(World.from_scenario(sc))
+    before = lw.world
+    with pytest.raises(ValueError, match="unknown id 'nope'"):
+        lw.apply([MoveCircle(op="move", id="0", circle=(1, 1, 1)), RemoveCircle(op="remove", id="nope")])
+    with pytest.raises(ValueError, match="already exists"):
+        lw.apply([AddCircle(op="add", id="3", circle=(1, 1, 1))])
+    assert lw.revision == 0 and lw.world is before
+    with pytest.raises(KeyError):
+        lw.update_pose("ghost", (1, 1))
+
+
+def test_warm_plan_does_not_rebuild_the_graph(load, monkeypatch):
+    sc = load("forest_200")
+    lw = LivingWorld(World.from_scenario(sc))
+    import planner_core.planner as planner_module
+
+    def no_build(*args, **kwargs):
+        raise AssertionError("a warm query must not build a graph")
+
+    monkeypatch.setattr(planner_module, "build_graph", no_build)
+    out = lw.plan(sc.start, sc.goal, PlannerParams(homotopies=1))
+    assert out.status is PlanStatus.OK
