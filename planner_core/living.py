@@ -23,7 +23,7 @@ import numpy as np
 from planner_core.geometry import point_segment_distance
 from planner_core.homotopy import HomotopyClass, References, distinct_routes, homotopy_class
 from planner_core.optimize import Observer
-from planner_core.planner import Candidate, PlanOutcome, plan
+from planner_core.planner import Candidate, PlanOutcome, plan, refine
 from planner_core.safety import check_path
 from planner_core.via_points import line_of_sight_via_points
 from planner_core.voronoi import VoronoiGraph
@@ -222,12 +222,20 @@ class LivingWorld:
         blocked_class = homotopy_class(robot.path, refs)
         quick = self._quick_switch(robot, world, refs, blocked_class)
         switch_ms = _ms(t0)
-        if quick is not None and on_switch is not None:
-            on_switch(Repair(robot.robot_id, PlanStatus.OK, "switched class: first valid path", quick[0], quick[1],
-                             quick[1] != blocked_class, self.revision, switch_ms, "update"))
-        repair = self._replan(robot, "update", t0, observer, previous_class=blocked_class)
-        repair.switch_ms = switch_ms if quick is not None else repair.time_ms
-        repair.refine_ms = repair.time_ms
+        if quick is None:
+            return self._replan(robot, "update", t0, observer, previous_class=blocked_class)
+        path, cls = quick
+        if on_switch is not None:
+            on_switch(Repair(robot.robot_id, PlanStatus.OK, "switched class: first valid path", path, cls,
+                             cls != blocked_class, self.revision, switch_ms, "update"))
+        # Then refine that class: optimise its spline (the other classes wait for the next full replan).
+        outcome = refine(world, robot.start, robot.goal, path, robot.params, observer=observer)
+        if not len(outcome.path):  # cannot happen for a valid polyline, but never lose the valid path
+            outcome.path, outcome.homotopy, outcome.status = path, cls, PlanStatus.OK
+        robot.candidates = [c for c in robot.candidates if c.valid and c.homotopy != blocked_class]
+        robot.candidates += outcome.candidates
+        repair = self._adopt(robot, outcome, "update", t0, blocked_class)
+        repair.switch_ms, repair.refine_ms = switch_ms, repair.time_ms
         return repair
 
     def _keep_a_spare(self, robot: RobotGoal, world: World, refs: References) -> None:

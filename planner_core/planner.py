@@ -25,7 +25,7 @@ from planner_core.voronoi import VoronoiGraph, build_graph
 from planner_core.world import World
 from schemas import CandidateResult, CostTerms, PlannerParams, PlanResult, PlanStatus
 
-__all__ = ["Candidate", "IterationRecord", "PlanOutcome", "optimise_candidate", "plan"]
+__all__ = ["Candidate", "IterationRecord", "PlanOutcome", "optimise_candidate", "plan", "refine"]
 
 _EMPTY = np.zeros((0, 2))
 
@@ -166,6 +166,24 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
         out.status = PlanStatus.TIMEOUT
         out.message = f"time budget of {params.time_budget_s:g} s spent; " + (
             "this is the best valid path found so far" if len(out.path) else "no valid path found yet")
+    return _finish(out, t0)
+
+
+def refine(world: World, start: np.ndarray, goal: np.ndarray, path: np.ndarray, params: PlannerParams, *,
+           observer: Observer | None = None) -> PlanOutcome:
+    """Optimise the class of one collision-free polyline (from its line-of-sight via points) into a smooth,
+    exactly checked path: the refinement of a quick class switch, without searching other classes."""
+    t0 = time.perf_counter()
+    cost = CostFunction(world, start, goal, params.weights.as_tuple(), params.alpha, params.safety)
+    via = line_of_sight_via_points(world, path, world.clearance(path))
+    history: list[IterationRecord] = []
+    with threadpool_limits(limits=1, user_api="blas"):
+        cand = optimise_candidate(cost, path, via, params, References.of(world), t0 + params.time_budget_s,
+                                  0, observer, history, t0)
+    out = _choose([cand], params.method, 1)
+    out.history = history
+    if cand.timed_out:
+        out.status = PlanStatus.TIMEOUT
     return _finish(out, t0)
 
 

@@ -2,7 +2,7 @@
 
 from schemas.common import Bounds, Circle, Finite, PlanStatus, Point
 from schemas.params import CostWeights, PlannerParams
-from schemas.plan import CandidateResult, CostTerms, HomotopySignature, PlanResult
+from schemas.plan import CandidateResult, CostTerms, HomotopySignature, PlanResult, ReplanResult
 from schemas.scenario import AddCircle, MoveCircle, ObstacleEvent, RemoveCircle, Scenario, load_scenario
 from schemas.wire import (
     WIRE_SCHEMA_VERSION,
@@ -17,6 +17,7 @@ from schemas.wire import (
     PlanReply,
     PlanRequest,
     PoseUpdate,
+    ReplyCandidate,
     RobotStatus,
     ServiceLimits,
     StatusReply,
@@ -51,6 +52,8 @@ __all__ = [
     "Point",
     "PoseUpdate",
     "RemoveCircle",
+    "ReplanResult",
+    "ReplyCandidate",
     "RobotStatus",
     "Scenario",
     "ServiceLimits",

@@ -39,6 +39,21 @@ class CandidateResult(BaseModel):
     message: str = ""
 
 
+class ReplanResult(BaseModel):
+    """The plan after one obstacle event: repaired, kept, switched to another class, or NO_VALID_PATH."""
+
+    event: dict = Field(description="the event as given (op, id, circle)")
+    status: PlanStatus
+    message: str
+    path: list[Point] = Field(default_factory=list)
+    homotopy: HomotopySignature = Field(default_factory=list)
+    switched: bool = Field(description="the homotopy class changed")
+    time_ms: float = Field(description="from the event to the final path of this step")
+    update_ms: float = Field(description="obstacle table and incremental Voronoi graph update")
+    switch_ms: float | None = Field(None, description="blocked path -> first valid path of another class")
+    refine_ms: float | None = Field(None, description="blocked path -> refined (optimised) path")
+
+
 class PlanResult(BaseModel):
     """Outcome of one plan; ``path`` is non-empty only when ``status`` is OK or TIMEOUT with a path."""
 
@@ -59,3 +74,4 @@ class PlanResult(BaseModel):
     homotopy: HomotopySignature = Field(default_factory=list, description="class of the chosen path")
     candidates: list[CandidateResult] = Field(default_factory=list, description="every optimised class")
     chosen: int | None = Field(None, description="index of the chosen candidate")
+    replans: list[ReplanResult] = Field(default_factory=list, description="one per scenario event, in order")

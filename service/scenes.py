@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 from pydantic import ValidationError
 
+from planner_core.living import LivingWorld
 from planner_core.planner import PlanOutcome, plan
 from planner_core.world import World
-from schemas import CostWeights, PlannerParams, Scenario, load_scenario
+from schemas import CostWeights, PlannerParams, ReplanResult, Scenario, load_scenario
 
 
 class InputError(ValueError):
@@ -55,6 +57,7 @@ def with_overrides(
     optimizer: str | None = None,
     alpha: str | None = None,
     weights: str | None = None,
+    homotopies: int | None = None,
 ) -> PlannerParams:
     """The scene's params with the command-line flags that were given on top, validated again."""
     data = base.model_dump()
@@ -64,6 +67,8 @@ def with_overrides(
         data["optimizer"] = optimizer
     if alpha is not None:
         data["alpha"] = parse_alpha(alpha)
+    if homotopies is not None:
+        data["homotopies"] = homotopies
     if weights is not None:
         try:
             data["weights"] = CostWeights.parse(weights).model_dump()
@@ -82,6 +87,25 @@ def solve(scenario: Scenario, params: PlannerParams) -> tuple[World, PlanOutcome
     world = World.from_scenario(scenario)
     outcome = plan(world, np.asarray(scenario.start, float), np.asarray(scenario.goal, float), params)
     return world, outcome
+
+
+def solve_with_events(scenario: Scenario, params: PlannerParams) -> tuple[World, PlanOutcome, list[ReplanResult]]:
+    """The initial plan, then each event applied to a living world and the plan repaired after it."""
+    world = World.from_scenario(scenario)
+    living = LivingWorld(world)
+    first = living.set_goal("robot", scenario.start, scenario.goal, scenario.robot_radius, params)
+    replans = []
+    for event in scenario.events:
+        t0 = time.perf_counter()
+        report = living.apply([event])
+        (repair,) = report.repairs
+        replans.append(ReplanResult(
+            event=event.model_dump(), status=repair.status, message=repair.message,
+            path=[tuple(p) for p in repair.path.tolist()], homotopy=list(repair.homotopy),
+            switched=repair.switched, time_ms=(time.perf_counter() - t0) * 1e3, update_ms=report.update_ms,
+            switch_ms=repair.switch_ms, refine_ms=repair.refine_ms,
+        ))
+    return world, first.outcome, replans
 
 
 def scene_files(items: Iterable[str | Path]) -> list[Path]:
