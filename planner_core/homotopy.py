@@ -41,23 +41,32 @@ class References:
 
 
 def winding_numbers(path: np.ndarray, refs: References) -> np.ndarray:
-    """Whole turns of ``path`` around each reference point, relative to the straight start-goal segment."""
+    """Whole turns of ``path`` around each reference point, relative to the straight start-goal segment.
+
+    That is the winding number of the closed loop path-then-segment-back, counted exactly by signed
+    crossings of a ray from each point (integers, no angle sums to round).
+    """
     path = np.asarray(path, dtype=float)
-    m = np.zeros(len(refs.ids), dtype=np.int64)
     if len(refs.ids) == 0 or len(path) < 2:
-        return m
-    # Outside the path's bounding box the loop (path, then back along the segment) cannot wind.
-    lo, hi = path.min(axis=0), path.max(axis=0)
+        return np.zeros(len(refs.ids), dtype=np.int64)
+    return _loop_winding(np.concatenate([path, path[:1]]), refs)
+
+
+def _loop_winding(loop: np.ndarray, refs: References) -> np.ndarray:
+    """Winding number of the closed polyline ``loop`` (last point == first) around every reference point."""
+    m = np.zeros(len(refs.ids), dtype=np.int64)
+    lo, hi = loop.min(axis=0), loop.max(axis=0)
     inside = np.flatnonzero(((refs.points >= lo) & (refs.points <= hi)).all(axis=1))
     if len(inside) == 0:
         return m
-    r = refs.points[inside]
-    a = path[:-1, None, :] - r[None]
-    b = path[1:, None, :] - r[None]
-    sweep = np.arctan2(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0], (a * b).sum(-1)).sum(axis=0)
-    s, g = path[0] - r, path[-1] - r
-    chord = np.arctan2(s[:, 0] * g[:, 1] - s[:, 1] * g[:, 0], (s * g).sum(-1))
-    m[inside] = np.rint((sweep - chord) / (2 * np.pi)).astype(np.int64)
+    p = refs.points[inside]
+    a, b = loop[:-1], loop[1:]
+    ay, by = a[:, 1, None], b[:, 1, None]
+    py = p[None, :, 1]
+    cross = (b[:, 0, None] - a[:, 0, None]) * (py - ay) - (p[None, :, 0] - a[:, 0, None]) * (by - ay)
+    up = (ay <= py) & (by > py) & (cross > 0)
+    down = (ay > py) & (by <= py) & (cross < 0)
+    m[inside] = up.sum(axis=0) - down.sum(axis=0)
     return m
 
 
@@ -155,18 +164,9 @@ def _closed_winding(loop: np.ndarray, refs: References) -> tuple[list[str], list
     """Non-zero winding numbers of the closed polyline ``loop`` (last point joined to the first)."""
     if len(refs.ids) == 0 or len(loop) < 3:
         return [], []
-    lo, hi = loop.min(axis=0), loop.max(axis=0)
-    inside = np.flatnonzero(((refs.points >= lo) & (refs.points <= hi)).all(axis=1))
-    if len(inside) == 0:
-        return [], []
-    closed = np.concatenate([loop, loop[:1]])
-    r = refs.points[inside]
-    a = closed[:-1, None, :] - r[None]
-    b = closed[1:, None, :] - r[None]
-    turns = np.rint(np.arctan2(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0], (a * b).sum(-1)).sum(axis=0)
-                    / (2 * np.pi)).astype(np.int64)
+    turns = _loop_winding(np.concatenate([loop, loop[:1]]), refs)
     nz = np.flatnonzero(turns)
-    return [refs.ids[inside[i]] for i in nz], [int(turns[i]) for i in nz]
+    return [refs.ids[i] for i in nz], [int(turns[i]) for i in nz]
 
 
 def _ranked_edges(graph: VoronoiGraph, search: RouteSearch, max_stretch: float) -> list[tuple[int, int]]:

@@ -18,9 +18,10 @@ inside an inflated circle (a proof of collision); only survivors get the exact s
 (``World.segment_clearance``).
 
 Largest achievable clearance. A maximin path runs on the Voronoi diagram of the obstacles, so the widest
-path (bottleneck) of the Voronoi graph, with every edge weighted by its exact clearance, is the reference.
-Its graph treats the workspace edges as obstacles too, so near a wall a path may exceed it slightly; in the
-open it is the maximum up to the graph's sampling.
+path (bottleneck) of the Voronoi graph, with every edge weighted by its exact clearance to the circles, is the
+reference. It is an achievable value (a lower bound of the true maximum, within 1-2 % of it where a
+gap between two circles decides, from graphs of two sample spacings). The graph treats the workspace edges as
+obstacles too, so where the way runs along a wall, a path hugging that wall can keep more from the circles.
 
 Tolerance: tangent points are computed in floating point, so the graph accepts a segment whose exact clearance
 is within ``TOL`` of the scene extent below the robot radius (rounding is about 1e-16 of it). The returned
@@ -38,7 +39,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
-from planner_core.voronoi import VoronoiGraph, build_graph
+from planner_core.voronoi import VoronoiGraph, build_graph, sample_spacing
 from planner_core.world import World
 
 TOL = 1e-9
@@ -468,23 +469,50 @@ def shortest_path(world: World, start: np.ndarray, goal: np.ndarray) -> Shortest
 
 
 # --- the largest achievable clearance ----------------------------------------------------------------------
+BOTTLENECK_SPACINGS = (1.0, 0.5)
+"""Boundary sample spacings of the reference's Voronoi graphs, relative to the planner's. Every widest route is
+an achievable path, so the best over several graphs is still a lower bound of the true maximum; finer samples
+put the edges closer to the true medial axis, while a different sampling sometimes finds a better way out of a
+tight start. On our scenes the two agree within 0.3 %."""
+
+_ANCHORS = 64  # start and goal join up to this many nearest graph vertices; the widest search picks among them
+
+
+def _near_vertices(verts: np.ndarray, edges: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """The graph vertices nearest to ``point``, visible or not: the exact edge weights decide (the graph's own
+    ``visible_vertices`` adds the nearest visible ones when these are all hidden)."""
+    used = np.unique(edges)
+    if len(used) == 0:
+        return used
+    d = np.hypot(*(verts[used] - point).T)
+    return used[np.argsort(d)[:_ANCHORS]]
+
+
 def max_clearance(world: World, start: np.ndarray, goal: np.ndarray,
                   graph: VoronoiGraph | None = None) -> Bottleneck | None:
     """The widest start-goal route of the Voronoi graph (every edge weighted by its exact clearance to the
-    circles); None when start and goal are not connected."""
+    circles), the best over ``BOTTLENECK_SPACINGS`` unless ``graph`` is given; None when start and goal are
+    not connected."""
     start, goal = np.asarray(start, float).reshape(2), np.asarray(goal, float).reshape(2)
     if not (_endpoint_ok(world, start) and _endpoint_ok(world, goal)):
         return None
-    rr = world.robot_radius
-    direct = float(world.segment_clearance(start[None], goal[None])[0])
     if world.n_circles == 0:
-        return Bottleneck(direct - rr, np.stack([start, goal]))
-    graph = graph if graph is not None else build_graph(world)
+        return Bottleneck(float(world.segment_clearance(start[None], goal[None])[0]) - world.robot_radius,
+                          np.stack([start, goal]))
+    graphs = [graph] if graph is not None else [build_graph(world, spacing=f * sample_spacing(world))
+                                                for f in BOTTLENECK_SPACINGS]
+    found = [b for b in (_widest(world, g, start, goal) for g in graphs) if b is not None]
+    return max(found, key=lambda b: b.clearance) if found else None
+
+
+def _widest(world: World, graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray) -> Bottleneck | None:
+    """Bottleneck search: the largest width at which start and goal are still connected (binary search over
+    the edge widths with a connected-components test), then the shortest route at that width."""
+    rr = world.robot_radius
     verts = np.asarray(graph.vertices, float)
     edges = np.asarray(graph.edges, dtype=np.int64).reshape(-1, 2)
     n = len(verts)
-    s_idx, _ = graph.visible_vertices(start)
-    g_idx, _ = graph.visible_vertices(goal)
+    s_idx, g_idx = (np.union1d(_near_vertices(verts, edges, p), graph.visible_vertices(p)[0]) for p in (start, goal))
     u = np.concatenate([edges[:, 0], np.full(len(s_idx), n), np.full(len(g_idx), n + 1), [n]])
     v = np.concatenate([edges[:, 1], s_idx, g_idx, [n + 1]])
     pts = np.vstack([verts, start, goal])

@@ -43,12 +43,16 @@ def test_signature_is_robust_near_the_reference_point_and_with_many_obstacles():
     # The loop path + straight segment back encloses a point iff the winding number is +-1 (a simple loop).
     assert set(np.unique(m)) <= {-1, 0, 1}
     assert np.count_nonzero(m) > 10
-    # Passing 1e-6 of the radius from a reference point still gives a definite, integer class.
+    # Two paths with the same ends, one grazing a reference point by 1e-7, one far from it: same class;
+    # grazing it on the other side: the other class.
     c = circles[0, :2]
-    near = np.array([c - (5, 0), c + (0, 1e-7), c + (5, 0)])
-    m1 = winding_numbers(near, References(c[None], ("x",)))
-    m2 = winding_numbers(near * [1, 1] + [0, 2e-7], References(c[None], ("x",)))
-    assert m1.dtype.kind == "i" and m1.tolist() == m2.tolist()
+    ref = References(c[None], ("x",))
+    start, goal = c + (-5.0, -1.0), c + (5.0, -1.0)
+    grazing = np.array([start, c + (0, 1e-7), goal])
+    wide = np.array([start, c + (0, 3.0), goal])
+    under = np.array([start, c - (0, 1e-7), goal])
+    assert winding_numbers(grazing, ref).tolist() == winding_numbers(wide, ref).tolist() != [0]
+    assert winding_numbers(under, ref).tolist() == [0]
 
 
 @pytest.mark.parametrize("name,k", [("forest_200", 5), ("dynamic_block", 3), ("paper_fig1_compound", 3)])
