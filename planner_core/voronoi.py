@@ -6,84 +6,31 @@ triangle's circumcentre and a Voronoi edge joins two triangles that share a side
 it separates samples of *different* obstacles (labels, not point-in-obstacle tests) and leaves the robot
 room; any route on the graph is then collision free and locally as far from obstacles as possible.
 
-The graph is kept as that triangulation so that a changed circle re-triangulates only the cavity of the
-triangles it can affect (Bowyer-Watson insertion and star deletion, done for a whole batch of samples with
-one small Qhull call); everything else keeps its triangles, clearances and edge flags.
+The graph is kept on that triangulation (``planner_core.triangulation``) so that a changed circle
+re-triangulates only the cavity of the triangles it can affect; everything else keeps its triangles,
+clearances and edge flags.
 """
 
 from __future__ import annotations
 
 import time
-import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
-from scipy.spatial import Delaunay, QhullError
 
+from planner_core.sampling import (
+    WALL,
+    circle_samples,
+    inside_workspace,
+    on_outer_boundary,
+    sample_spacing,
+    wall_samples,
+)
+from planner_core.triangulation import Buffer, Triangulation
 from planner_core.world import World
-
-WALL = -1  # owner of the workspace-edge samples
-_MIN_PER_CIRCLE = 8
-_MAX_PER_CIRCLE = 96
-_MAX_SAMPLES = 80_000
-_QHULL = "Qbb Qc Qz Q12"
-
-
-def sample_spacing(world: World) -> float:
-    """Boundary sample spacing: twice the robot radius, finer for small obstacles, coarser past a budget."""
-    radii = world.circles[:, 2]
-    h = 2.0 * world.robot_radius
-    if len(radii):
-        h = min(h, float(np.median(radii)))
-        total = np.clip(np.ceil(2 * np.pi * radii / h), _MIN_PER_CIRCLE, _MAX_PER_CIRCLE).sum()
-        if total > _MAX_SAMPLES:
-            h *= total / _MAX_SAMPLES
-    return h
-
-
-def circle_samples(circles: np.ndarray, ids: Iterable[str], spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """Points on each circle about ``spacing`` apart, and the row of the circle each point belongs to.
-
-    The angular phase and a tiny outward jitter depend on the circle's id only, so one circle always gets
-    the same samples (an updated graph equals a rebuilt one), tangent circles do not share samples, and the
-    samples of one circle are not exactly co-circular (which would make the triangulation ambiguous).
-    """
-    counts = np.clip(np.ceil(2 * np.pi * circles[:, 2] / spacing), _MIN_PER_CIRCLE, _MAX_PER_CIRCLE).astype(int)
-    which = np.repeat(np.arange(len(circles)), counts)
-    first = np.cumsum(counts) - counts
-    k = np.arange(len(which)) - first[which]
-    phase = np.array([(zlib.crc32(i.encode()) % 997) / 997.0 for i in ids], dtype=float).reshape(-1)
-    angle = 2 * np.pi * (k + phase[which]) / counts[which]
-    radius = circles[which, 2] * (1.0 + 1e-7 * ((k * 0.6180339887) % 1.0))
-    pts = circles[which, :2] + radius[:, None] * np.column_stack((np.cos(angle), np.sin(angle)))
-    return pts, which
-
-
-def wall_samples(world: World, spacing: float) -> np.ndarray:
-    """Points along the workspace edges (they never change)."""
-    xmin, ymin, xmax, ymax = world.bounds
-    step = max(spacing, world.extent / 600.0)
-    nx = max(2, int(np.ceil((xmax - xmin) / step)))
-    ny = max(2, int(np.ceil((ymax - ymin) / step)))
-    xs = np.linspace(xmin, xmax, nx + 1)
-    ys = np.linspace(ymin, ymax, ny + 1)[1:-1]
-    return np.concatenate([
-        np.column_stack((xs, np.full_like(xs, ymin))), np.column_stack((xs, np.full_like(xs, ymax))),
-        np.column_stack((np.full_like(ys, xmin), ys)), np.column_stack((np.full_like(ys, xmax), ys)),
-    ])
-
-
-def _circumcircles(p: np.ndarray, tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
-    b, c = b - a, c - a
-    d = 2 * (b[:, 0] * c[:, 1] - b[:, 1] * c[:, 0])
-    bb, cc = (b**2).sum(1), (c**2).sum(1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.column_stack(((c[:, 1] * bb - b[:, 1] * cc) / d, (b[:, 0] * cc - c[:, 0] * bb) / d))
-    return a + u, (u**2).sum(1)
 
 
 @dataclass
@@ -109,30 +56,6 @@ class UpdateStats:
     update_ms: float = 0.0
 
 
-class _Buffer:
-    """A growable array (amortised appends) for the triangulation's per-triangle and per-sample data."""
-
-    def __init__(self, data: np.ndarray) -> None:
-        self.data = data
-        self.n = len(data)
-
-    def append(self, rows: np.ndarray) -> np.ndarray:
-        """Append rows; returns their indices."""
-        need = self.n + len(rows)
-        if need > len(self.data):
-            grown = np.empty((max(need, 2 * len(self.data)),) + self.data.shape[1:], dtype=self.data.dtype)
-            grown[: self.n] = self.data[: self.n]
-            self.data = grown
-        self.data[self.n:need] = rows
-        idx = np.arange(self.n, need)
-        self.n = need
-        return idx
-
-    @property
-    def view(self) -> np.ndarray:
-        return self.data[: self.n]
-
-
 class VoronoiGraph:
     """The pruned Voronoi graph of a world, as the dual of a sample triangulation that can be updated."""
 
@@ -147,29 +70,22 @@ class VoronoiGraph:
         self.world = world
         self._slot: dict[str, int] = {cid: i for i, cid in enumerate(world.ids)}  # circle id -> slot
         self._slot_ids: list[str] = list(world.ids)
-        self._slot_label = _Buffer(world.labels.copy())
+        self._slot_label = Buffer(world.labels.copy())
         rows = np.flatnonzero(~world.redundant)
         pts, owner, ordinal = self._circle_samples(world, rows)
         wall = wall_samples(world, self.spacing)
-        self._pts = _Buffer(np.concatenate([pts, wall]))
-        self._owner = _Buffer(np.concatenate([owner, np.full(len(wall), WALL)]))  # slot, or WALL
-        self._ordinal = _Buffer(np.concatenate([ordinal, np.zeros(len(wall), dtype=np.int64)]))
+        self._mesh = Triangulation(np.concatenate([pts, wall]), np.concatenate([owner, np.full(len(wall), WALL)]),
+                                   np.concatenate([ordinal, np.zeros(len(wall), dtype=np.int64)]))
         self._samples_of: dict[str, np.ndarray] = {}  # circle id -> indices of its live samples
         order = np.argsort(owner, kind="stable")
         cuts = np.flatnonzero(np.diff(owner[order])) + 1
         for group in np.split(order, cuts) if len(order) else []:
             self._samples_of[self._slot_ids[owner[group[0]]]] = group
-        tri = Delaunay(self._pts.view, qhull_options=_QHULL)
-        self._tri = _Buffer(tri.simplices.astype(np.int64))
-        self._nbr = _Buffer(tri.neighbors.astype(np.int64))
-        self._tri_alive = _Buffer(np.ones(len(tri.simplices), dtype=bool))
-        cc, cr2 = _circumcircles(self._pts.view, self._tri.view)
-        self._cc = _Buffer(cc)
-        self._cr2 = _Buffer(cr2)
-        self._vclear = _Buffer(self._vertex_clearance(world, cc))
-        self._keep = _Buffer(np.zeros((len(cc), 3), dtype=bool))
-        self._seg_clear = _Buffer(np.full((len(cc), 3), np.nan))
-        self._side = _Buffer(np.zeros(len(cc)))
+        cc = self._mesh.cc.view
+        self._vclear = Buffer(self._vertex_clearance(world, cc))
+        self._keep = Buffer(np.zeros((len(cc), 3), dtype=bool))
+        self._seg_clear = Buffer(np.full((len(cc), 3), np.nan))
+        self._side = Buffer(np.zeros(len(cc)))
         self._update_sides(np.arange(len(cc)))
         self._csr: tuple[np.ndarray, np.ndarray] | None = None
         self._refresh_slots(np.arange(len(cc)))
@@ -177,33 +93,14 @@ class VoronoiGraph:
     def _circle_samples(self, world: World, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The outer-boundary samples of the circles ``rows`` of ``world``: points, slots and ordinals."""
         rows = np.asarray(rows, dtype=np.int64)
+        if len(rows) == 0:
+            return np.zeros((0, 2)), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
         pts, which = circle_samples(world.circles[rows], [world.ids[i] for i in rows], self.spacing)
         first = np.searchsorted(which, np.arange(len(rows)))
         ordinal = np.arange(len(which)) - first[which]
-        keep = self._unburied(world, pts, rows[which]) & self._inside(world, pts) if len(rows) else np.zeros(0, bool)
+        keep = on_outer_boundary(world, pts, rows[which]) & inside_workspace(world, pts)
         slots = np.array([self._slot[world.ids[i]] for i in rows], dtype=np.int64)
-        return pts[keep], slots[which[keep]] if len(rows) else np.zeros(0, np.int64), ordinal[keep]
-
-    @staticmethod
-    def _inside(world: World, pts: np.ndarray) -> np.ndarray:
-        xmin, ymin, xmax, ymax = world.bounds
-        return (pts[:, 0] > xmin) & (pts[:, 0] < xmax) & (pts[:, 1] > ymin) & (pts[:, 1] < ymax)
-
-    @staticmethod
-    def _unburied(world: World, pts: np.ndarray, owner_rows: np.ndarray) -> np.ndarray:
-        """Samples not strictly inside another circle ("remove inner boundaries": intersecting circles are
-        one compound obstacle, so a sample inside any other circle is on an inner boundary)."""
-        if len(pts) == 0 or world.n_circles < 2:
-            return np.ones(len(pts), dtype=bool)
-        near = world.tree.query_ball_point(pts, world.r_max, return_sorted=False)
-        counts = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
-        s_idx = np.repeat(np.arange(len(pts)), counts)
-        c_idx = np.fromiter((c for lst in near for c in lst), dtype=np.int64, count=int(counts.sum()))
-        d = np.hypot(*(pts[s_idx] - world.circles[c_idx, :2]).T)
-        covered = (c_idx != owner_rows[s_idx]) & (d < world.circles[c_idx, 2] * (1 - 1e-9))
-        buried = np.zeros(len(pts), dtype=bool)
-        buried[s_idx[covered]] = True
-        return ~buried
+        return pts[keep], slots[which[keep]], ordinal[keep]
 
     @staticmethod
     def _vertex_clearance(world: World, cc: np.ndarray) -> np.ndarray:
@@ -220,7 +117,7 @@ class VoronoiGraph:
     # --- edge flags ---------------------------------------------------------------------------------------
     def _labels_of_samples(self, s: np.ndarray) -> np.ndarray:
         """Compound obstacle of each sample (WALL for the workspace edges)."""
-        owner = self._owner.view[s]
+        owner = self._mesh.owner.view[s]
         table = np.append(self._slot_label.view, WALL)
         return table[np.where(owner >= 0, owner, len(table) - 1)]
 
@@ -230,17 +127,17 @@ class VoronoiGraph:
         if len(tris) == 0:
             return
         rr = self.world.robot_radius
-        tri, nbr = self._tri.view, self._nbr.view
+        tri, nbr = self._mesh.tri.view, self._mesh.nbr.view
         t = np.repeat(tris, 3)
         k = np.tile(np.arange(3), len(tris))
         n = nbr[t, k]
         p, q = tri[t, (k + 1) % 3], tri[t, (k + 2) % 3]
-        alive, vclear = self._tri_alive.view, self._vclear.view
+        alive, vclear = self._mesh.alive.view, self._vclear.view
         ok = (n >= 0) & alive[t]
         n_safe = np.maximum(n, 0)
         ok &= alive[n_safe] & (vclear[t] >= rr) & (vclear[n_safe] >= rr)
         ok &= self._labels_of_samples(p) != self._labels_of_samples(q)
-        cc = self._cc.view
+        cc = self._mesh.cc.view
         ok &= self.world.inside_bounds(np.nan_to_num(cc[t])) & self.world.inside_bounds(np.nan_to_num(cc[n_safe]))
         # Clearance is 1-Lipschitz along an edge: its ends bound it; check exactly only where they don't.
         length = np.hypot(*(cc[t] - cc[n_safe]).T)
@@ -303,7 +200,7 @@ class VoronoiGraph:
                 continue
             want = self._circle_samples(world, np.array([row] if not world.redundant[row] else [], dtype=np.int64))
             have = self._samples_of.get(cid, np.zeros(0, dtype=np.int64))
-            have_ord = self._ordinal.view[have]
+            have_ord = self._mesh.ordinal.view[have]
             still = np.isin(have_ord, want[2])
             removed.append(have[~still])
             self._samples_of[cid] = have[still]
@@ -316,7 +213,7 @@ class VoronoiGraph:
         stats.removed_samples, stats.added_samples = len(removed_idx), len(new_pts)
         new_tris = np.zeros(0, dtype=np.int64)
         if len(removed_idx) or len(new_pts):
-            new_tris = self._retriangulate(removed_idx, new_pts, new_owner, new_ord, world, stats)
+            new_tris = self._replace_samples(removed_idx, new_pts, new_owner, new_ord, world, stats)
             if new_tris is None:  # the local triangulation did not tile the cavity: rebuild (counted, rare)
                 self._build(world)
                 stats.rebuilt = True
@@ -331,16 +228,16 @@ class VoronoiGraph:
         """Live triangles with a sample of one of the circles in ``slots``."""
         if len(slots) == 0:
             return np.zeros(0, dtype=np.int64)
-        mark = np.zeros(self._pts.n, dtype=bool)
+        mark = np.zeros(self._mesh.pts.n, dtype=bool)
         for slot in slots.tolist():
             mark[self._samples_of.get(self._slot_ids[slot], [])] = True
-        return np.flatnonzero(self._tri_alive.view & mark[self._tri.view].any(axis=1))
+        return np.flatnonzero(self._mesh.alive.view & mark[self._mesh.tri.view].any(axis=1))
 
     def _refresh_near(self, world: World, old_disks: list[np.ndarray], new_rows: list[int],
                       touched_tris: np.ndarray) -> None:
         """Refresh vertex clearances and edge flags near the changed circles and of ``touched_tris``."""
-        alive = self._tri_alive.view
-        cc, vclear = self._cc.view, self._vclear.view
+        alive = self._mesh.alive.view
+        cc, vclear = self._mesh.cc.view, self._vclear.view
         rr = world.robot_radius
         reach = rr + self._longest_side()
         touched = [touched_tris]
@@ -361,90 +258,45 @@ class VoronoiGraph:
             touched += [closer, near]
         self._refresh_slots(np.concatenate(touched))
 
+    def _replace_samples(self, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray,
+                         new_ord: np.ndarray, world: World, stats: UpdateStats) -> np.ndarray | None:
+        """Re-triangulate the cavity and extend the per-triangle data; returns the new triangles and their
+        outside neighbours, or None when the triangulation could not be updated locally."""
+        done = self._mesh.replace(removed, new_pts, new_owner, new_ord)
+        if done is None:
+            return None
+        stats.cavity_triangles = len(done.cavity)
+        for slot in np.unique(new_owner):
+            cid = self._slot_ids[int(slot)]
+            mine = done.new_points[new_owner == slot]
+            have = self._samples_of.get(cid)
+            self._samples_of[cid] = mine if have is None else np.concatenate([have, mine])
+        self._keep.view[done.cavity] = False
+        n = len(done.new_triangles)
+        self._vclear.append(self._vertex_clearance(world, self._mesh.cc.view[done.new_triangles]))
+        self._keep.append(np.zeros((n, 3), dtype=bool))
+        self._seg_clear.append(np.full((n, 3), np.nan))
+        self._side.append(np.zeros(n))
+        touched = np.concatenate([done.new_triangles, done.outer])
+        self._update_sides(touched)
+        return touched
+
     def _longest_side(self) -> np.ndarray:
         """Longest Voronoi edge at every vertex: how far a changed circle can reach an edge from it."""
         return self._side.view
 
     def _update_sides(self, tris: np.ndarray) -> None:
-        nbr, cc = self._nbr.view, self._cc.view
+        nbr, cc = self._mesh.nbr.view, self._mesh.cc.view
         other = cc[np.maximum(nbr[tris], 0)]
         with np.errstate(invalid="ignore"):
             length = np.hypot(other[..., 0] - cc[tris, None, 0], other[..., 1] - cc[tris, None, 1])
         length = np.where(nbr[tris] >= 0, length, 0.0)
         self._side.view[tris] = np.nan_to_num(length.max(axis=1), nan=np.inf)
 
-    def _retriangulate(self, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray, new_ord: np.ndarray,
-                       world: World, stats: UpdateStats) -> np.ndarray | None:
-        """Replace the cavity of the changed samples by the Delaunay triangles of its vertices; returns the new
-        triangles and their outside neighbours, or None when the local triangulation does not tile the cavity."""
-        n_tri = self._tri.n
-        tri, nbr, alive = self._tri.view, self._nbr.view, self._tri_alive.view
-        gone = np.zeros(self._pts.n, dtype=bool)
-        gone[removed] = True
-        bad = alive & gone[tri].any(axis=1)
-        if len(new_pts):
-            cc, cr2 = self._cc.view, self._cr2.view
-            lo, hi = new_pts.min(axis=0), new_pts.max(axis=0)
-            centre, half = 0.5 * (lo + hi), 0.5 * np.hypot(*(hi - lo))
-            with np.errstate(invalid="ignore"):
-                cand = np.flatnonzero(alive & ~bad & (np.hypot(*(cc - centre).T) < np.sqrt(cr2) + half))
-            if len(cand):
-                d2 = ((cc[cand, None, :] - new_pts[None]) ** 2).sum(-1)
-                bad[cand[(d2 < cr2[cand, None]).any(axis=1)]] = True
-        cavity = np.flatnonzero(bad)
-        stats.cavity_triangles = len(cavity)
-        if len(cavity) == 0:
-            return None
-        local = np.unique(tri[cavity].ravel())
-        local = local[~gone[local]]
-        pts_all = np.concatenate([self._pts.view, new_pts])
-        local = np.concatenate([local, self._pts.n + np.arange(len(new_pts))])
-        try:
-            dl = Delaunay(pts_all[local], qhull_options=_QHULL)
-        except QhullError:
-            return None
-        cand_tris = local[dl.simplices]
-        # The local triangles inside the cavity (their centroids lie in one of its triangles) must tile it.
-        inside = _points_in_triangles(pts_all[cand_tris].mean(axis=1), pts_all, tri[cavity])
-        new_tris = cand_tris[inside]
-        if not np.isclose(_area(pts_all, new_tris).sum(), _area(pts_all, tri[cavity]).sum(), rtol=1e-9, atol=0):
-            return None
-        linked = _stitch(tri, nbr, cavity, new_tris, n_tri)
-        if linked is None:
-            return None
-        new_nbr, outer_links = linked
-        # Commit: samples, triangles, and the links from outside into the new triangles.
-        self._owner.view[removed] = WALL - 1  # rows stay (indices remain valid); no triangle uses them
-        idx_pts = self._pts.append(new_pts)
-        self._owner.append(new_owner)
-        self._ordinal.append(new_ord)
-        for slot in np.unique(new_owner):
-            cid = self._slot_ids[int(slot)]
-            mine = idx_pts[new_owner == slot]
-            have = self._samples_of.get(cid)
-            self._samples_of[cid] = mine if have is None else np.concatenate([have, mine])
-        alive[cavity] = False
-        self._keep.view[cavity] = False
-        for o, ok, j in outer_links:
-            nbr[o, ok] = n_tri + j
-        idx = self._tri.append(new_tris)
-        self._nbr.append(new_nbr)
-        self._tri_alive.append(np.ones(len(idx), dtype=bool))
-        cc_new, cr2_new = _circumcircles(self._pts.view, new_tris)
-        self._cc.append(cc_new)
-        self._cr2.append(cr2_new)
-        self._vclear.append(self._vertex_clearance(world, cc_new))
-        self._keep.append(np.zeros((len(idx), 3), dtype=bool))
-        self._seg_clear.append(np.full((len(idx), 3), np.nan))
-        self._side.append(np.zeros(len(idx)))
-        outer = np.array([o for o, _, _ in outer_links], dtype=np.int64)
-        self._update_sides(np.concatenate([idx, outer]))
-        return np.concatenate([idx, outer])
-
     # --- the graph for searching and drawing ----------------------------------------------------------------
     @property
     def vertices(self) -> np.ndarray:
-        return self._cc.view
+        return self._mesh.cc.view
 
     @property
     def clearance(self) -> np.ndarray:
@@ -453,7 +305,7 @@ class VoronoiGraph:
     @property
     def edges(self) -> np.ndarray:
         """(E, 2) kept edges as vertex (triangle) index pairs, each once."""
-        keep, nbr = self._keep.view, self._nbr.view
+        keep, nbr = self._keep.view, self._mesh.nbr.view
         t, k = np.nonzero(keep)
         n = nbr[t, k]
         once = t < n
@@ -475,7 +327,7 @@ class VoronoiGraph:
         return self._csr
 
     def _make_csr(self) -> tuple[np.ndarray, np.ndarray]:
-        keep, nbr, cc = self._keep.view, self._nbr.view, self._cc.view
+        keep, nbr, cc = self._keep.view, self._mesh.nbr.view, self._mesh.cc.view
         n = len(keep)
         own = np.repeat(np.arange(n), 3).reshape(n, 3)
         idx = np.where(keep, nbr, own)
@@ -587,24 +439,6 @@ class RouteSearch:
         return self.route_of(self.nodes_through(edge))
 
 
-def _points_in_triangles(p: np.ndarray, pts: np.ndarray, tris: np.ndarray) -> np.ndarray:
-    """Whether each point lies strictly inside one of the triangles (barycentric test, all pairs)."""
-    a, b, c = pts[tris[:, 0]], pts[tris[:, 1]], pts[tris[:, 2]]
-    v0, v1 = b - a, c - a
-    v2 = p[:, None, :] - a[None]
-    den = v0[:, 0] * v1[:, 1] - v0[:, 1] * v1[:, 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = (v2[..., 0] * v1[:, 1] - v2[..., 1] * v1[:, 0]) / den
-        t = (v0[:, 0] * v2[..., 1] - v0[:, 1] * v2[..., 0]) / den
-    eps = 1e-9
-    return ((s > eps) & (t > eps) & (s + t < 1 - eps)).any(axis=1)
-
-
-def _area(pts: np.ndarray, tris: np.ndarray) -> np.ndarray:
-    a, b, c = pts[tris[:, 0]], pts[tris[:, 1]], pts[tris[:, 2]]
-    return 0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
-
-
 def _canonical(labels: np.ndarray, slots: np.ndarray) -> np.ndarray:
     """Each item's group named by its smallest slot, so two labelings of the same grouping compare equal."""
     if len(labels) == 0:
@@ -645,36 +479,3 @@ def _without_loops(nodes: list[int]) -> list[int]:
     return out
 
 
-def _stitch(tri: np.ndarray, nbr: np.ndarray, cavity: np.ndarray, new_tris: np.ndarray,
-            base: int) -> tuple[np.ndarray, list[tuple[int, int, int]]] | None:
-    """Neighbours of the new triangles: each side is shared with another new triangle or with the triangle
-    outside the cavity that had it. None when the sides do not match up (the cavity was not tiled)."""
-    cav = set(cavity.tolist())
-    outside: dict[tuple[int, int], tuple[int, int]] = {}
-    for t in cavity.tolist():
-        for k in range(3):
-            o = int(nbr[t, k])
-            if o < 0 or o not in cav:
-                a, b = int(tri[t, (k + 1) % 3]), int(tri[t, (k + 2) % 3])
-                outside[(min(a, b), max(a, b))] = (o, int(np.argmax(nbr[o] == t)) if o >= 0 else -1)
-    new_nbr = np.full((len(new_tris), 3), -1, dtype=np.int64)
-    open_sides: dict[tuple[int, int], tuple[int, int]] = {}
-    links: list[tuple[int, int, int]] = []
-    matched = 0
-    for j, (a0, b0, c0) in enumerate(new_tris.tolist()):
-        for k, (a, b) in enumerate(((b0, c0), (c0, a0), (a0, b0))):
-            key = (min(a, b), max(a, b))
-            if key in open_sides:
-                jj, kk = open_sides.pop(key)
-                new_nbr[j, k], new_nbr[jj, kk] = base + jj, base + j
-            elif key in outside:
-                o, ok = outside[key]
-                new_nbr[j, k] = o
-                matched += 1
-                if o >= 0:
-                    links.append((o, ok, j))
-            else:
-                open_sides[key] = (j, k)
-    if open_sides or matched != len(outside):
-        return None
-    return new_nbr, links

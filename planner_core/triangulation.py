@@ -1,0 +1,188 @@
+"""A Delaunay triangulation of labelled samples that replaces samples locally.
+
+Qhull (``scipy.spatial.Delaunay``) builds it once. A change removes some samples and adds others: the
+triangles touching a removed sample, or whose circumcircle a new sample enters, form the cavity; the
+Delaunay triangles of the cavity's vertices that lie inside it replace it (star deletion and Bowyer-Watson
+insertion for a whole batch, one small Qhull call), and their sides are stitched to the triangles around.
+Row indices never move: removed samples and triangles stay as dead rows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import Delaunay, QhullError
+
+QHULL_OPTIONS = "Qbb Qc Qz Q12"
+DEAD = -2  # owner of a removed sample
+
+
+class Buffer:
+    """A growable array (amortised appends) for the triangulation's per-triangle and per-sample data."""
+
+    def __init__(self, data: np.ndarray) -> None:
+        self.data = data
+        self.n = len(data)
+
+    def append(self, rows: np.ndarray) -> np.ndarray:
+        """Append rows; returns their indices."""
+        need = self.n + len(rows)
+        if need > len(self.data):
+            grown = np.empty((max(need, 2 * len(self.data)),) + self.data.shape[1:], dtype=self.data.dtype)
+            grown[: self.n] = self.data[: self.n]
+            self.data = grown
+        self.data[self.n:need] = rows
+        idx = np.arange(self.n, need)
+        self.n = need
+        return idx
+
+    @property
+    def view(self) -> np.ndarray:
+        return self.data[: self.n]
+
+
+@dataclass(frozen=True)
+class Replacement:
+    """What ``Triangulation.replace`` changed."""
+
+    new_points: np.ndarray  # indices of the added samples
+    new_triangles: np.ndarray  # indices of the triangles that fill the cavity
+    outer: np.ndarray  # triangles outside the cavity whose neighbour changed
+    cavity: np.ndarray  # the triangles that died
+
+
+class Triangulation:
+    """Samples (points with an owner and an ordinal) and their Delaunay triangles with neighbours."""
+
+    def __init__(self, pts: np.ndarray, owner: np.ndarray, ordinal: np.ndarray) -> None:
+        self.pts = Buffer(np.asarray(pts, dtype=float))
+        self.owner = Buffer(np.asarray(owner, dtype=np.int64))
+        self.ordinal = Buffer(np.asarray(ordinal, dtype=np.int64))
+        d = Delaunay(self.pts.view, qhull_options=QHULL_OPTIONS)
+        self.tri = Buffer(d.simplices.astype(np.int64))
+        self.nbr = Buffer(d.neighbors.astype(np.int64))
+        self.alive = Buffer(np.ones(len(d.simplices), dtype=bool))
+        cc, cr2 = circumcircles(self.pts.view, self.tri.view)
+        self.cc = Buffer(cc)
+        self.cr2 = Buffer(cr2)
+
+    def replace(self, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray,
+                new_ord: np.ndarray) -> Replacement | None:
+        """Remove the samples ``removed`` and add ``new_pts``; None (and no change) when the local
+        triangulation does not tile the cavity exactly (the caller then rebuilds)."""
+        n_tri = self.tri.n
+        tri, nbr, alive = self.tri.view, self.nbr.view, self.alive.view
+        gone = np.zeros(self.pts.n, dtype=bool)
+        gone[removed] = True
+        bad = alive & gone[tri].any(axis=1)
+        if len(new_pts):
+            cc, cr2 = self.cc.view, self.cr2.view
+            lo, hi = new_pts.min(axis=0), new_pts.max(axis=0)
+            centre, half = 0.5 * (lo + hi), 0.5 * np.hypot(*(hi - lo))
+            with np.errstate(invalid="ignore"):
+                cand = np.flatnonzero(alive & ~bad & (np.hypot(*(cc - centre).T) < np.sqrt(cr2) + half))
+            if len(cand):
+                d2 = ((cc[cand, None, :] - new_pts[None]) ** 2).sum(-1)
+                bad[cand[(d2 < cr2[cand, None]).any(axis=1)]] = True
+        cavity = np.flatnonzero(bad)
+        if len(cavity) == 0:
+            return None
+        local = np.unique(tri[cavity].ravel())
+        local = local[~gone[local]]
+        pts_all = np.concatenate([self.pts.view, new_pts])
+        local = np.concatenate([local, self.pts.n + np.arange(len(new_pts))])
+        try:
+            dl = Delaunay(pts_all[local], qhull_options=QHULL_OPTIONS)
+        except QhullError:
+            return None
+        cand_tris = local[dl.simplices]
+        # The local triangles inside the cavity (their centroids lie in one of its triangles) must tile it.
+        inside = _points_in_triangles(pts_all[cand_tris].mean(axis=1), pts_all, tri[cavity])
+        new_tris = cand_tris[inside]
+        if not np.isclose(_area(pts_all, new_tris).sum(), _area(pts_all, tri[cavity]).sum(), rtol=1e-9, atol=0):
+            return None
+        linked = _stitch(tri, nbr, cavity, new_tris, n_tri)
+        if linked is None:
+            return None
+        new_nbr, outer_links = linked
+        # Commit: samples, triangles, and the links from outside into the new triangles.
+        self.owner.view[removed] = DEAD
+        idx_pts = self.pts.append(new_pts)
+        self.owner.append(new_owner)
+        self.ordinal.append(new_ord)
+        alive[cavity] = False
+        for o, ok, j in outer_links:
+            nbr[o, ok] = n_tri + j
+        idx = self.tri.append(new_tris)
+        self.nbr.append(new_nbr)
+        self.alive.append(np.ones(len(idx), dtype=bool))
+        cc_new, cr2_new = circumcircles(self.pts.view, new_tris)
+        self.cc.append(cc_new)
+        self.cr2.append(cr2_new)
+        outer = np.array([o for o, _, _ in outer_links], dtype=np.int64)
+        return Replacement(idx_pts, idx, outer, cavity)
+
+
+def circumcircles(p: np.ndarray, tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centres and squared radii of the triangles' circumcircles (the Voronoi vertices)."""
+    a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
+    b, c = b - a, c - a
+    d = 2 * (b[:, 0] * c[:, 1] - b[:, 1] * c[:, 0])
+    bb, cc = (b**2).sum(1), (c**2).sum(1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.column_stack(((c[:, 1] * bb - b[:, 1] * cc) / d, (b[:, 0] * cc - c[:, 0] * bb) / d))
+    return a + u, (u**2).sum(1)
+
+
+def _stitch(tri: np.ndarray, nbr: np.ndarray, cavity: np.ndarray, new_tris: np.ndarray,
+            base: int) -> tuple[np.ndarray, list[tuple[int, int, int]]] | None:
+    """Neighbours of the new triangles: each side is shared with another new triangle or with the triangle
+    outside the cavity that had it. None when the sides do not match up (the cavity was not tiled)."""
+    cav = set(cavity.tolist())
+    outside: dict[tuple[int, int], tuple[int, int]] = {}
+    for t in cavity.tolist():
+        for k in range(3):
+            o = int(nbr[t, k])
+            if o < 0 or o not in cav:
+                a, b = int(tri[t, (k + 1) % 3]), int(tri[t, (k + 2) % 3])
+                outside[(min(a, b), max(a, b))] = (o, int(np.argmax(nbr[o] == t)) if o >= 0 else -1)
+    new_nbr = np.full((len(new_tris), 3), -1, dtype=np.int64)
+    open_sides: dict[tuple[int, int], tuple[int, int]] = {}
+    links: list[tuple[int, int, int]] = []
+    matched = 0
+    for j, (a0, b0, c0) in enumerate(new_tris.tolist()):
+        for k, (a, b) in enumerate(((b0, c0), (c0, a0), (a0, b0))):
+            key = (min(a, b), max(a, b))
+            if key in open_sides:
+                jj, kk = open_sides.pop(key)
+                new_nbr[j, k], new_nbr[jj, kk] = base + jj, base + j
+            elif key in outside:
+                o, ok = outside[key]
+                new_nbr[j, k] = o
+                matched += 1
+                if o >= 0:
+                    links.append((o, ok, j))
+            else:
+                open_sides[key] = (j, k)
+    if open_sides or matched != len(outside):
+        return None
+    return new_nbr, links
+
+
+def _points_in_triangles(p: np.ndarray, pts: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """Whether each point lies strictly inside one of the triangles (barycentric test, all pairs)."""
+    a, b, c = pts[tris[:, 0]], pts[tris[:, 1]], pts[tris[:, 2]]
+    v0, v1 = b - a, c - a
+    v2 = p[:, None, :] - a[None]
+    den = v0[:, 0] * v1[:, 1] - v0[:, 1] * v1[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (v2[..., 0] * v1[:, 1] - v2[..., 1] * v1[:, 0]) / den
+        t = (v0[:, 0] * v2[..., 1] - v0[:, 1] * v2[..., 0]) / den
+    eps = 1e-9
+    return ((s > eps) & (t > eps) & (s + t < 1 - eps)).any(axis=1)
+
+
+def _area(pts: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    a, b, c = pts[tris[:, 0]], pts[tris[:, 1]], pts[tris[:, 2]]
+    return 0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
