@@ -224,14 +224,12 @@ class LivingWorld:
         switch_ms = _ms(t0)
         if quick is None:
             return self._replan(robot, "update", t0, observer, previous_class=blocked_class)
-        path, cls = quick
+        path, cls, via = quick
         if on_switch is not None:
             on_switch(Repair(robot.robot_id, PlanStatus.OK, "switched class: first valid path", path, cls,
                              cls != blocked_class, self.revision, switch_ms, "update"))
         # Then refine that class: optimise its spline (the other classes wait for the next full replan).
-        outcome = refine(world, robot.start, robot.goal, path, robot.params, observer=observer)
-        if not len(outcome.path):  # cannot happen for a valid polyline, but never lose the valid path
-            outcome.path, outcome.homotopy, outcome.status = path, cls, PlanStatus.OK
+        outcome = refine(world, robot.start, robot.goal, path, robot.params, via=via, observer=observer)
         robot.candidates = [c for c in robot.candidates if c.valid and c.homotopy != blocked_class]
         robot.candidates += outcome.candidates
         repair = self._adopt(robot, outcome, "update", t0, blocked_class)
@@ -247,13 +245,13 @@ class LivingWorld:
                     return
         spare = self._route_polyline(robot, world, refs, robot.homotopy)
         if spare is not None:
-            path, cls = spare
+            path, cls, _ = spare
             robot.candidates = [c for c in robot.candidates if c.valid and c.homotopy == robot.homotopy]
             robot.candidates.append(Candidate(cls, True, path, path[1:-1], path, None, None, None,
                                               message="spare: via-point polyline of a Voronoi route"))
 
     def _route_polyline(self, robot: RobotGoal, world: World, refs: References,
-                        avoid: HomotopyClass) -> tuple[np.ndarray, HomotopyClass] | None:
+                        avoid: HomotopyClass) -> tuple[np.ndarray, HomotopyClass, np.ndarray] | None:
         """The via-point polyline (collision free by construction) of the shortest route not of class ``avoid``."""
         graph = self.layer(robot.robot_radius).graph
         for found in distinct_routes(graph, robot.start, robot.goal, max(robot.params.homotopies, 2)):
@@ -262,13 +260,14 @@ class LivingWorld:
             if check_path(world, path, robot.start, robot.goal).valid:
                 cls = homotopy_class(path, refs)
                 if cls != avoid:
-                    return path, cls
+                    return path, cls, via
         return None
 
     def _quick_switch(self, robot: RobotGoal, world: World, refs: References,
-                      blocked: HomotopyClass) -> tuple[np.ndarray, HomotopyClass] | None:
-        """A valid path of another class without optimising: the cheapest candidate of the last plan that is
-        still valid from the robot's position, else the via-point polyline of a route on the updated graph."""
+                      blocked: HomotopyClass) -> tuple[np.ndarray, HomotopyClass, np.ndarray] | None:
+        """A valid path of another class without optimising, and via points to refine it from: the cheapest
+        candidate of the last plan still valid from the robot's position (its via points ahead of the robot),
+        else the via-point polyline of a route on the updated graph."""
         ranked = sorted((c for c in robot.candidates if c.valid),
                         key=lambda c: np.inf if c.cost is None else c.cost.total)
         for cand in ranked:
@@ -277,7 +276,7 @@ class LivingWorld:
                 continue
             cls = homotopy_class(path, refs)
             if cls != blocked:
-                return path, cls
+                return path, cls, _ahead(cand.via_points, cand.path, robot.start)
         return self._route_polyline(robot, world, refs, blocked)
 
     def _reconsider(self, robot: RobotGoal, t0: float, observer: Observer | None) -> Repair:
@@ -327,6 +326,16 @@ def rejoin(path: np.ndarray, pose: np.ndarray) -> np.ndarray | None:
     d = point_segment_distance(np.repeat(pose[None], len(path) - 1, 0), path[:-1], path[1:])
     j = int(np.argmin(d))
     return np.concatenate([pose[None], path[j + 1:]])
+
+
+def _ahead(via: np.ndarray, path: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """The via points that lie ahead of ``pose`` along ``path``."""
+    if len(via) == 0:
+        return via
+    d = point_segment_distance(np.repeat(pose[None], len(path) - 1, 0), path[:-1], path[1:])
+    here = int(np.argmin(d))
+    nearest = np.argmin(np.hypot(*(path[None, :, :] - via[:, None, :]).transpose(2, 0, 1)), axis=1)
+    return via[nearest > here]
 
 
 def _ms(t0: float) -> float:

@@ -170,16 +170,21 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
 
 
 def refine(world: World, start: np.ndarray, goal: np.ndarray, path: np.ndarray, params: PlannerParams, *,
-           observer: Observer | None = None) -> PlanOutcome:
-    """Optimise the class of one collision-free polyline (from its line-of-sight via points) into a smooth,
-    exactly checked path: the refinement of a quick class switch, without searching other classes."""
+           via: np.ndarray | None = None, observer: Observer | None = None) -> PlanOutcome:
+    """Optimise the class of one collision-free polyline ``path`` into a smooth, exactly checked path: the
+    refinement of a quick class switch, without searching other classes.
+
+    ``via`` are the first spline's via points (default: the polyline's line-of-sight points); ``path``
+    itself is the fallback, so the outcome is never worse than the polyline it refines.
+    """
     t0 = time.perf_counter()
     cost = CostFunction(world, start, goal, params.weights.as_tuple(), params.alpha, params.safety)
-    via = line_of_sight_via_points(world, path, world.clearance(path))
+    if via is None:
+        via = line_of_sight_via_points(world, path, world.clearance(path))
     history: list[IterationRecord] = []
     with threadpool_limits(limits=1, user_api="blas"):
         cand = optimise_candidate(cost, path, via, params, References.of(world), t0 + params.time_budget_s,
-                                  0, observer, history, t0)
+                                  0, observer, history, t0, fallback=path)
     out = _choose([cand], params.method, 1)
     out.history = history
     if cand.timed_out:
@@ -189,15 +194,17 @@ def refine(world: World, start: np.ndarray, goal: np.ndarray, path: np.ndarray, 
 
 def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray | None, params: PlannerParams,
                        refs: References, deadline: float, index: int = 0, observer: Observer | None = None,
-                       history: list[IterationRecord] | None = None, t0: float | None = None) -> Candidate:
+                       history: list[IterationRecord] | None = None, t0: float | None = None,
+                       fallback: np.ndarray | None = None) -> Candidate:
     """Optimise the spline from the via points ``via`` (None: the straight line) and check it exactly.
 
-    With via points, their polyline is the fallback: it is collision free by construction, so a smart
-    candidate is always valid, smooth when the optimisation stays feasible.
+    With via points, their polyline is the default fallback: line-of-sight via points make it collision
+    free by construction, so a smart candidate is always valid, smooth when the optimisation stays feasible.
     """
     world = cost.world
     start, goal = cost.start, cost.goal
-    fallback = None if via is None else np.concatenate([start[None], via, goal[None]])
+    if fallback is None and via is not None:
+        fallback = np.concatenate([start[None], via, goal[None]])
     via0 = via if via is not None and len(via) else 0.5 * (start + goal)[None]
 
     def observe(record: IterationRecord) -> None:
@@ -225,7 +232,7 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
             return Candidate(homotopy_class(fallback, refs), True, fallback, fallback[1:-1],
                              cost=_cost_terms(terms), length=polyline_length(fallback),
                              min_clearance=check.min_clearance, message="the optimised spline was not collision "
-                             "free; this is the via-point polyline of the Voronoi route", **common)
+                             "free; this is the collision-free polyline it started from", **common)
     return Candidate((), False, _EMPTY.copy(), _EMPTY.copy(), cost=None, length=None, min_clearance=None,
                      message="the optimisation did not reach a collision-free spline", **common)
 

@@ -24,4 +24,13 @@ def summary(result: PlanResult, name: str = "") -> str:
         f"  length {fmt_number(result.length)}   min clearance {fmt_number(result.min_clearance)}",
         f"  iterations {result.iterations}   evaluations {result.evaluations}   time {result.time_ms:.1f} ms",
     ]
+    valid = [c for c in result.candidates if c.valid]
+    if len(result.candidates) > 1:
+        lines.append(f"  homotopy classes: {len(valid)} valid of {len(result.candidates)} candidates, "
+                     f"chose #{result.chosen}")
+    for k, r in enumerate(result.replans, 1):
+        event = f"{r.event.get('op')} {r.event.get('id')}"
+        switch = f"  switch {r.switch_ms:.1f} ms" if r.switch_ms is not None else ""
+        lines.append(f"  event {k} ({event}): {r.status.value}{' - switched class' if r.switched else ''}"
+                     f"  {r.time_ms:.1f} ms{switch}")
     return "\n".join(lines)
