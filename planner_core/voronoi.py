@@ -236,27 +236,62 @@ class VoronoiGraph:
     def _refresh_near(self, world: World, old_disks: list[np.ndarray], new_rows: list[int],
                       touched_tris: np.ndarray) -> None:
         """Refresh vertex clearances and edge flags near the changed circles and of ``touched_tris``."""
-        alive = self._mesh.alive.view
-        cc, vclear = self._mesh.cc.view, self._vclear.view
+        cc, vclear, side = self._mesh.cc.view, self._vclear.view, self._side.view
         rr = world.robot_radius
-        reach = rr + self._longest_side()
+        # How far a circle can matter: to a vertex it is (or becomes) nearest to, or to an edge it may cut.
+        far = max(self._bound(vclear, "_vclear_bound"), rr + self._bound(side, "_side_bound"))
         touched = [touched_tris]
         for x, y, r in old_disks:  # removed or moved away: clearance may grow where this circle was nearest
-            d = np.hypot(cc[:, 0] - x, cc[:, 1] - y) - r
-            was_nearest = np.flatnonzero(alive & (d <= vclear + 1e-9 * (np.abs(vclear) + rr)))
+            tris = self._window(x, y, r + far)
+            d = np.hypot(cc[tris, 0] - x, cc[tris, 1] - y) - r
+            was_nearest = tris[d <= vclear[tris] + 1e-9 * (np.abs(vclear[tris]) + rr)]
             vclear[was_nearest] = self._vertex_clearance(world, cc[was_nearest])
-            near = np.flatnonzero(alive & (d < reach))
+            near = tris[d < rr + side[tris]]
             self._seg_clear.view[near] = np.nan
             touched += [was_nearest, near]
         for i in new_rows:  # added or moved here: clearance shrinks near it, edges near it need a new check
             x, y, r = world.circles[i]
-            d = np.hypot(cc[:, 0] - x, cc[:, 1] - y) - r
-            closer = np.flatnonzero(alive & (d < vclear))
-            vclear[closer] = d[closer]
-            near = np.flatnonzero(alive & (d < reach))
+            tris = self._window(x, y, r + far)
+            d = np.hypot(cc[tris, 0] - x, cc[tris, 1] - y) - r
+            closer = d < vclear[tris]
+            vclear[tris[closer]] = d[closer]
+            near = tris[d < rr + side[tris]]
             self._seg_clear.view[near] = np.nan
-            touched += [closer, near]
+            touched += [tris[closer], near]
         self._refresh_slots(np.concatenate(touched))
+
+    def _bound(self, values: np.ndarray, name: str) -> float:
+        """A running upper bound of the finite ``values`` (kept as attribute ``name``; refreshed on growth)."""
+        seen = getattr(self, name + "_n", 0)
+        bound = getattr(self, name, -np.inf)
+        if seen < len(values):
+            fresh = values[seen:]
+            fresh = fresh[np.isfinite(fresh)]
+            if len(fresh):
+                bound = max(bound, float(fresh.max()))
+            setattr(self, name, bound)
+            setattr(self, name + "_n", len(values))
+        return bound
+
+    def _window(self, x: float, y: float, radius: float) -> np.ndarray:
+        """Live triangles whose circumcentre lies in the square of half-side ``radius`` around (x, y).
+
+        Triangles are indexed by the x of their circumcentre (sorted once, re-sorted when a fifth of them
+        are newer than the index); newer ones are scanned directly.
+        """
+        cc, alive = self._mesh.cc.view, self._mesh.alive.view
+        n = len(cc)
+        if getattr(self, "_xindex_n", 0) * 1.2 < n or not hasattr(self, "_xorder"):
+            key = np.where(np.isfinite(cc[:, 0]), cc[:, 0], np.inf)
+            self._xorder = np.argsort(key, kind="stable")
+            self._xsorted = key[self._xorder]
+            self._xindex_n = n
+        lo = np.searchsorted(self._xsorted, x - radius, side="left")
+        hi = np.searchsorted(self._xsorted, x + radius, side="right")
+        cand = np.concatenate([self._xorder[lo:hi], np.arange(self._xindex_n, n)])
+        with np.errstate(invalid="ignore"):
+            ok = alive[cand] & (np.abs(cc[cand, 1] - y) <= radius) & (np.abs(cc[cand, 0] - x) <= radius)
+        return cand[ok]
 
     def _replace_samples(self, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray,
                          new_ord: np.ndarray, world: World, stats: UpdateStats) -> np.ndarray | None:
