@@ -29,6 +29,7 @@ from planner_core.via_points import line_of_sight_via_points
 from planner_core.voronoi import VoronoiGraph
 from planner_core.world import World
 from schemas import AddCircle, MoveCircle, PlannerParams, PlanStatus, RemoveCircle
+from schemas.scenario import check_ids
 
 ObstacleOp = AddCircle | MoveCircle | RemoveCircle
 _EMPTY = np.zeros((0, 2))
@@ -124,16 +125,7 @@ class LivingWorld:
 
     def validate(self, ops: Sequence[ObstacleOp]) -> None:
         """Raise ValueError naming the first op that cannot apply (unknown id, duplicate add); no change."""
-        ids = set(self._circles)
-        for k, op in enumerate(ops):
-            if op.op == "add":
-                if op.id in ids:
-                    raise ValueError(f"op {k}: add of id {op.id!r}, which already exists")
-                ids.add(op.id)
-            elif op.id not in ids:
-                raise ValueError(f"op {k}: {op.op} of unknown id {op.id!r}")
-            elif op.op == "remove":
-                ids.discard(op.id)
+        check_ids(set(self._circles), ops)
 
     def apply(self, ops: Sequence[ObstacleOp], *, observer: Observer | None = None,
               on_switch: Callable[[Repair], None] | None = None) -> UpdateReport:

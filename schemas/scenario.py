@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -43,6 +44,20 @@ class RemoveCircle(BaseModel):
 ObstacleEvent = Annotated[AddCircle | MoveCircle | RemoveCircle, Field(discriminator="op")]
 
 
+def check_ids(ids: set[str], ops: Sequence[AddCircle | MoveCircle | RemoveCircle]) -> None:
+    """Raise ValueError naming the first op that cannot apply to circles ``ids`` (unknown id, duplicate add)."""
+    ids = set(ids)
+    for k, op in enumerate(ops):
+        if op.op == "add":
+            if op.id in ids:
+                raise ValueError(f"op {k}: add of id {op.id!r}, which already exists")
+            ids.add(op.id)
+        elif op.id not in ids:
+            raise ValueError(f"op {k}: {op.op} of unknown id {op.id!r}")
+        elif op.op == "remove":
+            ids.discard(op.id)
+
+
 class Scenario(BaseModel):
     """A world (bounds, circles, robot radius), a start and goal, and what should happen."""
 
@@ -61,16 +76,7 @@ class Scenario(BaseModel):
 
     @model_validator(mode="after")
     def _events_are_consistent(self) -> Scenario:
-        ids = {str(i) for i in range(len(self.circles))}
-        for k, event in enumerate(self.events):
-            if event.op == "add":
-                if event.id in ids:
-                    raise ValueError(f"event {k}: add of id {event.id!r}, which already exists")
-                ids.add(event.id)
-            elif event.id not in ids:
-                raise ValueError(f"event {k}: {event.op} of unknown id {event.id!r}")
-            elif event.op == "remove":
-                ids.discard(event.id)
+        check_ids(set(self.circle_ids), self.events)
         return self
 
     @property

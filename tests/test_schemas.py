@@ -134,12 +134,12 @@ def test_unknown_event_op_is_rejected() -> None:
 def test_event_on_unknown_id_is_rejected(op: str) -> None:
     event = {"op": op, "id": "99"} | ({"circle": [1.0, 1.0, 1.0]} if op == "move" else {})
     message = rejection(scene(events=[event]))
-    assert f"event 0: {op} of unknown id '99'" in message
+    assert f"op 0: {op} of unknown id '99'" in message
 
 
 def test_event_on_a_removed_id_is_rejected() -> None:
     message = rejection(scene(events=[{"op": "remove", "id": "1"}, {"op": "move", "id": "1", "circle": [1, 1, 1]}]))
-    assert "event 1: move of unknown id '1'" in message
+    assert "op 1: move of unknown id '1'" in message
 
 
 def test_events_on_known_and_added_ids_are_accepted() -> None:
