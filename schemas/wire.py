@@ -9,21 +9,25 @@ homotopy class and the world revision the plan was made on.
 from __future__ import annotations
 
 from enum import StrEnum
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from schemas.common import Bounds, Circle, PlanStatus, Point, PositiveFinite
 from schemas.params import PlannerParams
-from schemas.plan import CostTerms, HomotopySignature, PlanResult
+from schemas.plan import CostTerms, HomotopySignature
 from schemas.scenario import ObstacleEvent
 
 WIRE_SCHEMA_VERSION = 1
 """The version of every message in this module; bumped on an incompatible change."""
 
-RobotId = str
-_ROBOT_ID = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.\-]+$",
-                  description="one key segment: letters, digits, '_', '.', '-'")
+RobotId = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.\-]+$",
+                               description="one key segment: letters, digits, '_', '.', '-'")]
+
+WireFloat = Annotated[float, Field(allow_inf_nan=False)]
+"""A finite float checked in pydantic's core: outputs carry long paths, and a Python validator per coordinate
+costs milliseconds per message."""
+WirePoint = tuple[WireFloat, WireFloat]
 
 
 class ErrorCode(StrEnum):
@@ -43,11 +47,17 @@ class ErrorCode(StrEnum):
 
 
 class WireMessage(BaseModel):
-    """Base of every wire message: the version field and strict field names."""
+    """Base of every wire message: the version field and strict field names (inputs)."""
 
     model_config = ConfigDict(extra="forbid")
 
     schema_version: int = Field(WIRE_SCHEMA_VERSION, description="wire format version of this message")
+
+
+class WireOutput(WireMessage):
+    """Base of the daemon's messages: a client ignores fields a newer daemon adds."""
+
+    model_config = ConfigDict(extra="ignore")
 
 
 # --- inputs ---------------------------------------------------------------------------------------------------
@@ -91,38 +101,65 @@ class PlanRequest(WireMessage):
 # --- outputs --------------------------------------------------------------------------------------------------
 
 
-class PlanReply(PlanResult):
-    """The answer to a plan request: everything of the CLI result (class, candidates too), plus the revision."""
+class ReplyCandidate(BaseModel):
+    """One optimised homotopy class of a plan (the fields of ``schemas.CandidateResult``)."""
 
-    model_config = ConfigDict(extra="forbid")
+    homotopy: HomotopySignature
+    valid: bool
+    path: list[WirePoint] = Field(default_factory=list)
+    cost: CostTerms | None = None
+    length: float | None = None
+    min_clearance: float | None = None
+    iterations: int = 0
+    evaluations: int = 0
+    message: str = ""
 
-    schema_version: int = WIRE_SCHEMA_VERSION
+
+class PlanReply(WireOutput):
+    """The answer to a plan request: every field of the CLI's ``PlanResult``, plus map, request and revision."""
+
     map: str
-    request_id: str | None = None
+    request_id: str | None = Field(None, description="the request's, echoed")
     revision: int = Field(0, description="world revision the plan was made on")
+    status: PlanStatus
+    message: str
+    method: Literal["smart", "original"]
+    path: list[WirePoint] = Field(default_factory=list, description="polyline from start to goal, exactly checked")
+    via_points: list[WirePoint] = Field(default_factory=list)
+    initial_path: list[WirePoint] = Field(default_factory=list)
+    cost: CostTerms | None = None
+    length: float | None = None
+    min_clearance: float | None = None
+    iterations: int = 0
+    evaluations: int = 0
+    time_ms: float = Field(0.0, description="planning time in the daemon")
+    homotopy: HomotopySignature = Field(default_factory=list, description="class of the chosen path")
+    candidates: list[ReplyCandidate] = Field(default_factory=list, description="every optimised class")
+    chosen: int | None = Field(None, description="index of the chosen candidate")
 
 
 PathReason = Literal["goal", "pose", "update", "refine"]
 
 
-class PathUpdate(WireMessage):
+class PathUpdate(WireOutput):
     """A robot's plan changed (new goal, pose, or an obstacle update that blocked or improved it)."""
 
     map: str
     robot_id: RobotId
     status: PlanStatus
     message: str = ""
-    path: list[Point] = Field(default_factory=list, description="from the robot's position to its goal; "
-                                                                "empty unless OK")
+    path: list[WirePoint] = Field(default_factory=list, description="from the robot's position to its goal; "
+                                                                    "empty unless OK")
     homotopy: HomotopySignature = Field(default_factory=list, description="class signature of the path")
     switched: bool = Field(False, description="the class changed against the previous path")
     revision: int = Field(description="world revision the path was planned on")
     reason: PathReason
+    refining: bool = Field(False, description="a quick class switch: the refined path of this revision follows")
     time_ms: float = 0.0
     seq: int = Field(0, description="per-map counter of published path updates")
 
 
-class IterationMessage(WireMessage):
+class IterationMessage(WireOutput):
     """One optimisation iteration, for the recording and the views."""
 
     map: str
@@ -130,8 +167,8 @@ class IterationMessage(WireMessage):
     candidate: int = Field(0, description="index of the candidate (homotopy class) within the plan")
     seq: int = Field(description="per-map counter of iterations (the views' sequence timeline)")
     iteration: int
-    via_points: list[Point]
-    path: list[Point]
+    via_points: list[WirePoint]
+    path: list[WirePoint]
     cost: CostTerms
     evaluations: int
     elapsed_s: float
@@ -165,7 +202,7 @@ class Timings(BaseModel):
     queue_depth: int = 0
 
 
-class StatusReply(WireMessage):
+class StatusReply(WireOutput):
     """The answer of the ``status`` queryable."""
 
     map: str
@@ -179,7 +216,7 @@ class StatusReply(WireMessage):
     engine: str = Field(description="the world keeper in use (living or rebuild)")
 
 
-class ErrorMessage(WireMessage):
+class ErrorMessage(WireOutput):
     """A refused message: what was wrong, where it came in, and why (one line per bad field)."""
 
     code: ErrorCode

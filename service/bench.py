@@ -1,4 +1,8 @@
-"""``splinenav bench``: time the planner and the Voronoi graph build on scenario files."""
+"""``splinenav bench``: time the planner and the Voronoi graph build on scenario files.
+
+This is the methods table (our methods and optimizers against each other); ``bench --peers`` compares with
+other planners against exact references and lives in ``service.bench_compare``.
+"""
 
 from __future__ import annotations
 
@@ -69,13 +73,14 @@ def bench_scene(
     optimizers: Sequence[str],
     repeat: int,
     progress: tqdm | None = None,
+    weights: str | None = None,
 ) -> list[BenchRow]:
-    """All method x optimizer rows of one scene; the scene's own params are the base."""
+    """All method x optimizer rows of one scene; the scene's own params are the base, ``weights`` on top."""
     graph_ms = graph_build_ms(scenario, repeat, progress)
     rows = []
     for method in methods:
         for optimizer in optimizers:
-            params = with_overrides(scenario.params, method=method, optimizer=optimizer)
+            params = with_overrides(scenario.params, method=method, optimizer=optimizer, weights=weights)
             runs = []
             for _ in range(repeat):
                 runs.append(_timed_plan(scenario, params))
@@ -107,6 +112,7 @@ def run_bench(
     methods: Sequence[str],
     optimizers: Sequence[str],
     repeat: int,
+    weights: str | None = None,
 ) -> list[BenchRow]:
     """Every file is read (and validated) before the first timing, so a bad file fails fast."""
     scenes = [(f.stem, read_scenario(f)) for f in files]
@@ -116,7 +122,7 @@ def run_bench(
     with tqdm(total=total, desc="bench", unit="run", leave=False, disable=None) as progress:
         for name, scenario in scenes:
             progress.set_postfix_str(name)
-            rows += bench_scene(name, scenario, methods, optimizers, repeat, progress)
+            rows += bench_scene(name, scenario, methods, optimizers, repeat, progress, weights)
     return rows
 
 

@@ -8,8 +8,13 @@ import sys
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
+from typing import get_args
 
 from pydantic import BaseModel
+
+from schemas import Scenario
+from schemas.params import Method, Optimizer
+from service.keys import DEFAULT_ENDPOINT
 
 EXIT_OK, EXIT_NOT_OK, EXIT_INPUT = 0, 1, 2
 """0: the plan is OK; 1: another planning status; 2: unreadable or invalid input."""
@@ -22,14 +27,16 @@ def _csv(text: str) -> list[str]:
 def cmd_plan(args: argparse.Namespace) -> int:
     from schemas import PlanStatus
     from service.report import summary
-    from service.scenes import read_scenario, solve, with_overrides
+    from service.scenes import read_scenario, solve_with_events, with_overrides
 
     scenario = read_scenario(args.scene)
     params = with_overrides(
-        scenario.params, method=args.method, optimizer=args.optimizer, alpha=args.alpha, weights=args.weights
+        scenario.params, method=args.method, optimizer=args.optimizer, alpha=args.alpha, weights=args.weights,
+        homotopies=args.homotopies,
     )
-    world, outcome = solve(scenario, params)
+    world, outcome, replans = solve_with_events(scenario, params)
     result = outcome.to_result()
+    result.replans = replans
     name = scenario.name or Path(args.scene).stem
     text = result.model_dump_json(indent=2)
     if args.out:
@@ -47,6 +54,22 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from service.bench import format_table, run_bench
     from service.scenes import InputError, scene_files
 
+    if args.service:
+        from service.bench_service import run_service_bench
+
+        return run_service_bench(queries=args.queries, clients=args.clients, qps_seconds=args.seconds,
+                                 json_out=Path(args.json) if args.json else None)
+    if not args.paths:
+        raise InputError("give scenario files or directories, or --service")
+    if args.dynamic:
+        from service.bench_dynamic import format_dynamic, run_dynamic
+
+        rows = run_dynamic(scene_files(args.paths), max(args.repeat, 1))
+        print(format_dynamic(rows, max(args.repeat, 1)), end="")
+        if args.json:
+            Path(args.json).write_text(json.dumps([r.as_json() for r in rows], indent=2) + "\n", encoding="utf-8")
+        return EXIT_OK
+
     if args.repeat < 1:
         raise InputError(f"--repeat must be >= 1, got {args.repeat}")
     methods, optimizers = _csv(args.methods), _csv(args.optimizers)
@@ -54,33 +77,203 @@ def cmd_bench(args: argparse.Namespace) -> int:
         unknown = [v for v in given if v not in allowed]
         if unknown or not given:
             raise InputError(f"{name}: expected a comma list of {', '.join(allowed)}, got {','.join(given) or '-'}")
-    rows = run_bench(scene_files(args.paths), methods, optimizers, args.repeat)
+    if args.weights is not None:
+        from schemas import PlannerParams
+        from service.scenes import with_overrides
+
+        with_overrides(PlannerParams(), weights=args.weights)  # a bad --weights fails before any timing
+    if args.peers is not None:
+        return _bench_compare(args, methods, scene_files(args.paths))
+    if args.plot:
+        raise InputError("--plot draws the planners' paths side by side: use it with --peers ompl (or none)")
+    rows = run_bench(scene_files(args.paths), methods, optimizers, args.repeat, weights=args.weights)
     print(format_table(rows, args.repeat), end="")
     if args.json:
         Path(args.json).write_text(json.dumps([r.as_json() for r in rows], indent=2) + "\n", encoding="utf-8")
     return EXIT_OK
 
 
+def _bench_compare(args: argparse.Namespace, methods: list[str], files: list[Path]) -> int:
+    """``bench --peers``: our methods and the peers against the exact references (service.bench_compare)."""
+    from service.bench_compare import format_comparison, plot_results, run_comparison
+    from service.bench_peers import PeerUnavailable
+    from service.scenes import InputError
+
+    try:
+        results = run_comparison(files, methods, args.peers, args.repeat, weights=args.weights)
+    except PeerUnavailable as exc:
+        raise InputError(str(exc)) from exc
+    print(format_comparison(results, args.repeat), end="")
+    if args.json:
+        rows = [row.as_json() for res in results for row in res.rows]
+        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
+    if args.plot:
+        for figure in plot_results(results, Path(args.plot)):
+            print(f"figure {figure}")
+    return EXIT_OK
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
-    """Until the daemon exists: plan the bundled world with both methods and draw both figures."""
-    from schemas import PlanStatus, load_scenario
-    from service.plot import plot_outcome
-    from service.report import summary
-    from service.scenes import solve, with_overrides
+    """The daemon on the bundled world, a simulated robot, obstacles that block its way; see service.demo."""
+    from service.demo import run_demo
+
+    return EXIT_OK if run_demo(Path(args.out_dir), port=args.port, figures=not args.no_figures) else EXIT_NOT_OK
+
+
+def _load_scenario_input(path: str) -> Scenario:
+    from service.scenes import read_scenario
+
+    return read_scenario(path)
+
+
+def _bundled_scenario() -> Scenario:
+    from schemas import load_scenario
 
     with resources.as_file(resources.files("service") / "data" / "demo_world.json") as path:
-        scenario = load_scenario(path)
-    out_dir = Path(args.out_dir)
-    status = {}
-    for method in ("original", "smart"):
-        params = with_overrides(scenario.params, method=method)
-        world, outcome = solve(scenario, params)
-        figure = plot_outcome(world, outcome, out_dir / f"demo-{method}.png", title=scenario.name,
-                              start=scenario.start, goal=scenario.goal)
-        print(summary(outcome.to_result(), scenario.name))
-        print(f"  figure {figure}")
-        status[method] = outcome.status
-    return EXIT_OK if status["smart"] == PlanStatus.OK else EXIT_NOT_OK
+        return load_scenario(path)
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    from schemas import ServiceLimits
+    from service.daemon import DaemonConfig, MapSpec, serve
+    from service.keys import check_segment
+    from service.scenes import InputError
+    from service.views import parse_mode
+
+    specs = []
+    for k, item in enumerate(args.map or ["demo"]):
+        name, _, scene = item.partition("=")
+        try:
+            check_segment(name)
+        except ValueError as exc:
+            raise InputError(f"--map: {exc}") from exc
+        scene = scene or (args.scenario if k == 0 else None)
+        specs.append(MapSpec(name, _load_scenario_input(scene) if scene else _bundled_scenario()))
+    try:
+        parse_mode(args.rerun)
+        limits = ServiceLimits(max_payload_bytes=args.max_payload_bytes, max_ops_per_update=args.max_ops,
+                               queue_size=args.queue_size)
+    except ValueError as exc:
+        raise InputError(str(exc)) from exc
+    record = None if args.record in ("off", "none") else Path(args.record)
+    config = DaemonConfig(maps=specs, listen=args.listen if args.listen is not None else
+                          ([] if args.zenoh_config else [DEFAULT_ENDPOINT]),
+                          connect=args.connect or [], zenoh_config=Path(args.zenoh_config) if args.zenoh_config
+                          else None, mode=args.mode, scouting=True if args.scouting else None, record=record,
+                          rerun=args.rerun, limits=limits, keeper=args.keeper)
+    return serve(config, announce=lambda line: print(line, flush=True))
+
+
+def _client(args: argparse.Namespace):  # noqa: ANN202 - service.client.Client
+    from service.client import Client
+
+    return Client(args.map, args.connect or [DEFAULT_ENDPOINT], config_file=args.zenoh_config,
+                  timeout=args.timeout, mode=args.mode)
+
+
+def _point(text: str, flag: str) -> tuple[float, float]:
+    from service.scenes import InputError
+
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError as exc:
+        raise InputError(f"{flag}: expected X,Y, got {text!r}") from exc
+    return x, y
+
+
+def cmd_query(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
+    from schemas import PlanRequest, PlanStatus
+    from service.client import ClientError
+    from service.scenes import InputError, describe_validation, with_overrides
+
+    params = with_overrides(_default_params(), method=args.method, alpha=args.alpha, weights=args.weights)
+    if args.homotopies is not None:
+        params = params.model_copy(update={"homotopies": args.homotopies})
+    try:
+        request = PlanRequest(start=_point(args.start, "--start"), goal=_point(args.goal, "--goal"),
+                              robot_radius=args.radius, params=params)
+    except ValidationError as exc:
+        raise InputError(f"invalid plan request:\n{describe_validation(exc)}") from exc
+    try:
+        with _client(args) as client:
+            reply = client.plan_request(request)
+    except ClientError as exc:
+        raise InputError(str(exc)) from exc
+    print(reply.model_dump_json(indent=2))
+    return EXIT_OK if reply.status == PlanStatus.OK else EXIT_NOT_OK
+
+
+def _default_params():  # noqa: ANN202
+    from schemas import PlannerParams
+
+    return PlannerParams()
+
+
+def cmd_send_obstacles(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
+    from schemas import ObstacleUpdate
+    from service.client import ClientError
+    from service.scenes import InputError, describe_validation
+
+    try:
+        raw = json.loads(Path(args.file).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{args.file}: {exc}") from exc
+    if isinstance(raw, list):
+        raw = {"seq": 0, "ops": raw}
+    try:
+        update = ObstacleUpdate.model_validate(raw)
+    except ValidationError as exc:
+        raise InputError(f"{args.file}: invalid obstacle update:\n{describe_validation(exc)}") from exc
+    try:
+        with _client(args) as client:
+            errors = client.follow_errors()
+            client.send_obstacles(update)
+            refused = _await_refusal(errors, update.seq, args.wait)
+    except ClientError as exc:
+        raise InputError(str(exc)) from exc
+    if refused is not None:
+        print(refused.model_dump_json(indent=2))
+        return EXIT_NOT_OK
+    print(f"sent {len(update.ops)} op(s), seq {update.seq}, to splinenav/{args.map}/obstacles")
+    return EXIT_OK
+
+
+def _await_refusal(errors, seq: int, wait: float):  # noqa: ANN001, ANN202 - Follower, ErrorMessage | None
+    """The daemon's refusal of our batch, if one comes within ``wait`` seconds (it refuses fast or not at all)."""
+    import queue
+
+    try:
+        return errors.wait_for(lambda e: e.key.endswith("/obstacles") and e.seq == seq, timeout=wait)
+    except queue.Empty:
+        return None
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    from service.client import ClientError
+    from service.scenes import InputError
+
+    try:
+        with _client(args) as client:
+            status = client.status()
+    except ClientError as exc:
+        raise InputError(str(exc)) from exc
+    print(status.model_dump_json(indent=2))
+    return EXIT_OK
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from service.replay import replay_file
+    from service.scenes import InputError
+
+    if not Path(args.file).is_file():
+        raise InputError(f"{args.file}: no such file")
+    report = replay_file(Path(args.file), rrd=Path(args.rrd) if args.rrd else None, check=not args.no_check)
+    print(report.summary())
+    return EXIT_OK if report.equal else EXIT_NOT_OK
 
 
 def cmd_schemas(args: argparse.Namespace) -> int:
@@ -97,8 +290,9 @@ def cmd_schemas(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-METHODS = ("smart", "original")
-OPTIMIZERS = ("nelder-mead", "window")
+METHODS = get_args(Method)
+PEERS = ("ompl", "none")
+OPTIMIZERS = get_args(Optimizer)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -111,22 +305,93 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--optimizer", choices=OPTIMIZERS, help="via-point optimisation")
     p.add_argument("--alpha", metavar="DIST", help="desired obstacle distance for the safety term, or 'none'")
     p.add_argument("--weights", metavar="G1,G2,G3,G4", help="cost weights of T, R, L, A")
+    p.add_argument("--homotopies", type=int, metavar="K", help="homotopy classes to optimise (default 3)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--out", metavar="FILE", help="write the result JSON to FILE")
     p.add_argument("--plot", metavar="FIG.png", help="draw the plan")
     p.set_defaults(func=cmd_plan)
 
     b = sub.add_parser("bench", help="time the planner on scenario files")
-    b.add_argument("paths", nargs="+", metavar="DIR-OR-FILE", help="scenario files, or directories of them")
+    b.add_argument("paths", nargs="*", metavar="DIR-OR-FILE", help="scenario files, or directories of them")
     b.add_argument("--methods", default="original,smart", help="comma list (default: original,smart)")
-    b.add_argument("--optimizers", default="nelder-mead", help="comma list (default: nelder-mead)")
+    b.add_argument("--optimizers", default="gradient,nelder-mead",
+                   help="comma list of nelder-mead, window, gradient (default: gradient,nelder-mead)")
     b.add_argument("--repeat", type=int, default=3, help="cold plans per scene and method (default: 3)")
     b.add_argument("--json", metavar="OUT.json", help="write the rows as JSON")
+    b.add_argument("--weights", metavar="G1,G2,G3,G4", help="cost weights of T, R, L, A for our planners")
+    b.add_argument("--peers", choices=PEERS,
+                   help="compare with other planners (ompl: needs the 'bench' extra; none: ours only) against "
+                        "the exact shortest path and the widest route")
+    b.add_argument("--plot", metavar="DIR", help="with --peers: one figure of every planner's path per scene")
+    b.add_argument("--dynamic", action="store_true",
+                   help="living world: incremental updates vs rebuilds, class switches, K = 1, 3, 5")
+    b.add_argument("--service", action="store_true",
+                   help="benchmark the daemon instead: query overhead and queries per second (see bench_service)")
+    b.add_argument("--queries", type=int, default=1000, help="--service: plan queries for the overhead (1000)")
+    b.add_argument("--clients", type=int, default=8, help="--service: concurrent clients for the throughput (8)")
+    b.add_argument("--seconds", type=float, default=20.0, help="--service: duration of the throughput run (20)")
     b.set_defaults(func=cmd_bench)
 
-    d = sub.add_parser("demo", help="plan the bundled demo world with both methods and draw them")
-    d.add_argument("--out-dir", default="recordings", help="where the figures go (default: recordings)")
+    d = sub.add_parser("demo", help="the daemon, a simulated robot and obstacles that block its way")
+    d.add_argument("--out-dir", default="recordings", help="where the recording, .rrd and figures go")
+    d.add_argument("--port", type=int, default=0, help="loopback port of the daemon (default: a free one)")
+    d.add_argument("--no-figures", action="store_true", help="skip the two method figures")
     d.set_defaults(func=cmd_demo)
+
+    sv = sub.add_parser("serve", help="run the replanning daemon (zenoh)")
+    sv.add_argument("--map", action="append", metavar="NAME[=SCENARIO]",
+                    help="a map to serve (repeatable; default: demo on the bundled world)")
+    sv.add_argument("--scenario", metavar="FILE", help="initial world of the first map (its circles and bounds)")
+    sv.add_argument("--listen", action="append", metavar="ENDPOINT",
+                    help=f"zenoh endpoint to listen on (repeatable; default {DEFAULT_ENDPOINT})")
+    sv.add_argument("--connect", action="append", metavar="ENDPOINT", help="zenoh endpoint to connect to (router)")
+    sv.add_argument("--zenoh-config", metavar="FILE", help="a zenoh JSON5 config file (flags go on top of it)")
+    sv.add_argument("--mode", choices=("peer", "router", "client"), default="peer", help="zenoh mode (peer)")
+    sv.add_argument("--scouting", action="store_true", help="enable multicast scouting and gossip")
+    sv.add_argument("--record", default="recordings", metavar="DIR|FILE.mcap|off",
+                    help="MCAP recording: a directory (one file per run), a file, or off (default: recordings)")
+    sv.add_argument("--rerun", default="off", metavar="MODE", help="spawn | save:FILE.rrd | connect:ADDR | off")
+    sv.add_argument("--keeper", choices=("auto", "living", "rebuild"), default="auto",
+                    help="world keeper: the living world (incremental) or a full rebuild per update")
+    sv.add_argument("--max-payload-bytes", type=int, default=1_000_000, help="payload size limit (1000000)")
+    sv.add_argument("--max-ops", type=int, default=1000, help="ops per obstacle update (1000)")
+    sv.add_argument("--queue-size", type=int, default=256, help="pending inputs per map before BUSY (256)")
+    sv.set_defaults(func=cmd_serve)
+
+    def client_options(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--map", default="demo", help="map name (default: demo)")
+        p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                       help=f"the daemon's (or a router's) endpoint (default {DEFAULT_ENDPOINT})")
+        p.add_argument("--zenoh-config", metavar="FILE", help="a zenoh JSON5 config file")
+        p.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for the daemon (30)")
+        p.add_argument("--mode", choices=("client", "peer"), default="client", help="zenoh mode (client)")
+
+    q = sub.add_parser("query", help="ask the daemon for a plan; prints the reply JSON")
+    client_options(q)
+    q.add_argument("--start", required=True, metavar="X,Y")
+    q.add_argument("--goal", required=True, metavar="X,Y")
+    q.add_argument("--radius", type=float, help="robot radius (default: the map's)")
+    q.add_argument("--method", choices=METHODS)
+    q.add_argument("--alpha", metavar="DIST")
+    q.add_argument("--weights", metavar="G1,G2,G3,G4")
+    q.add_argument("--homotopies", type=int, metavar="K", help="number of homotopy classes")
+    q.set_defaults(func=cmd_query)
+
+    so = sub.add_parser("send-obstacles", help="send an obstacle update batch (JSON file) to the daemon")
+    client_options(so)
+    so.add_argument("file", metavar="FILE.json", help='{"seq": N, "ops": [...]} or a plain list of ops')
+    so.add_argument("--wait", type=float, default=1.0, help="seconds to wait for a refusal (1)")
+    so.set_defaults(func=cmd_send_obstacles)
+
+    st = sub.add_parser("status", help="print the daemon's status of a map")
+    client_options(st)
+    st.set_defaults(func=cmd_status)
+
+    rp = sub.add_parser("replay", help="replay a recording into a fresh planner and compare; or convert to rerun")
+    rp.add_argument("file", metavar="FILE.mcap")
+    rp.add_argument("--rrd", metavar="OUT.rrd", help="also write a rerun recording")
+    rp.add_argument("--no-check", action="store_true", help="only convert (with --rrd); do not compare")
+    rp.set_defaults(func=cmd_replay)
 
     s = sub.add_parser("schemas", help="write the JSON Schema of every message model")
     s.add_argument("--out", required=True, metavar="DIR", help="output directory")

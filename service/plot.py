@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -134,6 +134,52 @@ def plot_outcome(
     ax.set_title(f"{head}{outcome.method}: {status} ({outcome.iterations} iterations)")
     ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=4, fontsize=8)
 
+    out = Path(path_png)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, bbox_inches="tight")
+    return out
+
+
+_PATH_COLOURS = ("tab:green", "tab:blue", "tab:orange", "tab:red", "tab:purple", "tab:brown", "tab:pink")
+
+
+def plot_paths(
+    world: World,
+    paths: Mapping[str, np.ndarray],
+    path_png: str | Path,
+    *,
+    title: str = "",
+    start: Sequence[float] | None = None,
+    goal: Sequence[float] | None = None,
+    shortest: np.ndarray | None = None,
+    widest: np.ndarray | None = None,
+) -> Path:
+    """Several planners' paths on one figure (the benchmark's), with the exact shortest path and the
+    widest (maximum-clearance) route as references; no heat map, so the paths stay readable."""
+    bounds = np.asarray(world.bounds, float)
+    width, height = bounds[2] - bounds[0], bounds[3] - bounds[1]
+    fig = Figure(figsize=(9.0, float(np.clip(9.0 * height / width, 3.0, 11.0)) + 0.8), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    ax.add_patch(Rectangle(tuple(bounds[:2]), width, height, fill=False, edgecolor="k", linewidth=1.0, zorder=3))
+    handles = _draw_obstacles(ax, world)
+    if widest is not None and len(widest):
+        handles += ax.plot(*_points(widest).T, color="0.55", ls=":", lw=1.4, zorder=4, label="widest route")
+    if shortest is not None and len(shortest):
+        handles += ax.plot(*_points(shortest).T, color="k", ls="--", lw=1.2, zorder=4, label="exact shortest")
+    for k, (name, path) in enumerate(paths.items()):
+        pts = _points(path)
+        if len(pts):
+            handles += ax.plot(*pts.T, color=_PATH_COLOURS[k % len(_PATH_COLOURS)], lw=1.8, zorder=5, label=name)
+    if start is not None:
+        handles += ax.plot(*start, "s", color="tab:cyan", mec="k", ms=8, zorder=7, label="start")
+    if goal is not None:
+        handles += ax.plot(*goal, "*", color="gold", mec="k", ms=13, zorder=7, label="goal")
+    ax.set_xlim(bounds[0], bounds[2])
+    ax.set_ylim(bounds[1], bounds[3])
+    ax.set_aspect("equal")
+    ax.set_title(title)
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=4, fontsize=8)
     out = Path(path_png)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, bbox_inches="tight")

@@ -188,7 +188,8 @@ def test_bench_json(small: Path, tmp_path: Path, capsys: pytest.CaptureFixture[s
     table = capsys.readouterr().out
     assert "small" in table and "voronoi graph build" in table and "median_ms" in table
     rows = json.loads(out.read_text())
-    assert [(r["method"], r["optimizer"]) for r in rows] == [("original", "nelder-mead"), ("smart", "nelder-mead")]
+    pairs = {(r["method"], r["optimizer"]) for r in rows}
+    assert pairs == {(m, o) for m in ("original", "smart") for o in ("gradient", "nelder-mead")}
     for row in rows:
         assert set(row) == BENCH_KEYS
         assert row["scene"] == "small"

@@ -1,0 +1,315 @@
+"""``splinenav bench --peers``: our planners against OMPL on the same scenes, measured against exact references.
+
+Every scene gets two references from ``planner_core.reference``: the exact shortest path (``optimum_length``;
+every length is reported as a ratio to it) and the largest achievable minimum clearance (``max_clearance``,
+the Voronoi graph's bottleneck). Every path of every planner goes through the same exact check
+(``planner_core.safety.check_path``); a run succeeds only with the right outcome for the scene: an exactly
+valid path where one exists, a "no path" answer where none does, the occupied status where the start or goal
+is occupied.
+
+Times: ``cold_ms`` is a query on a fresh ``World`` (ours: building the Voronoi graph included), ``warm_ms`` a
+query on a world whose graph is already built (``plan(..., graph=...)``), the way a running service answers.
+OMPL builds nothing that survives a query, so its warm time is its cold time. All are medians over the runs.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from planner_core.geometry import polyline_length
+from planner_core.planner import PlanOutcome, plan
+from planner_core.reference import max_clearance, shortest_path
+from planner_core.safety import check_path
+from planner_core.voronoi import build_graph
+from planner_core.world import World
+from schemas import PlannerParams, PlanStatus, Scenario
+from service.path_metrics import max_curvature
+from service.report import fmt_number
+from service.scenes import read_scenario, with_overrides
+
+OURS = {"smart": "splinenav-smart", "original": "splinenav-original"}
+
+
+@dataclass(frozen=True)
+class SceneReference:
+    """What the best possible planner would achieve on one scene, and what the right outcome is."""
+
+    expect: str  # path | no_path | start_occupied | goal_occupied
+    optimum_length: float | None
+    optimum_path: np.ndarray | None
+    max_clearance: float | None
+    clearance_path: np.ndarray | None
+    time_ms: float
+
+
+@dataclass
+class Run:
+    """One query of one planner: outcome class, path (empty if none), time, and for us the spline facts."""
+
+    outcome: str  # path | no_path | start_occupied | goal_occupied | invalid_path
+    path: np.ndarray
+    time_ms: float
+    warm_ms: float
+    spline: bool = False
+    classes: int | None = None
+    status: str = ""
+
+
+@dataclass
+class CompareRow:
+    """One scene x planner over ``runs`` runs; medians over the successful runs for the path measures."""
+
+    scene: str
+    planner: str
+    expect: str
+    runs: int
+    success: float
+    statuses: str
+    cold_ms: float
+    warm_ms: float
+    length_ratio: float | None
+    min_clearance: float | None
+    max_curvature: float | None
+    curvature_continuous: bool | None
+    classes: int | None
+    optimum_length: float | None
+    max_clearance: float | None
+    example_path: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 2)))
+
+    def as_json(self) -> dict:
+        """Plain JSON values (no numpy, no non-finite numbers); the drawn path is left out."""
+        out = {}
+        for key, value in asdict(self).items():
+            if key == "example_path":
+                continue
+            if isinstance(value, float | np.floating):
+                value = float(value) if np.isfinite(value) else None
+            out[key] = value
+        return out
+
+
+# --- references ---------------------------------------------------------------------------------------------
+def expected_outcome(world: World, scenario: Scenario, optimum: float | None) -> str:
+    """The scene's declared expectation, else what the exact reference says."""
+    if scenario.expect is not None:
+        return scenario.expect
+    for point, name in ((scenario.start, "start_occupied"), (scenario.goal, "goal_occupied")):
+        p = np.asarray(point, float)
+        if not world.inside_bounds(p)[0] or world.clearance(p[None])[0] < world.robot_radius:
+            return name
+    return "path" if optimum is not None else "no_path"
+
+
+def scene_reference(scenario: Scenario) -> SceneReference:
+    world = World.from_scenario(scenario)
+    start, goal = np.asarray(scenario.start, float), np.asarray(scenario.goal, float)
+    t0 = time.perf_counter()
+    best = shortest_path(world, start, goal)
+    widest = max_clearance(world, start, goal) if best is not None else None
+    ms = (time.perf_counter() - t0) * 1e3
+    return SceneReference(
+        expect=expected_outcome(world, scenario, None if best is None else best.length),
+        optimum_length=None if best is None else best.length,
+        optimum_path=None if best is None else best.path,
+        max_clearance=None if widest is None else widest.clearance,
+        clearance_path=None if widest is None else widest.path,
+        time_ms=ms,
+    )
+
+
+# --- runs ---------------------------------------------------------------------------------------------------
+_OUR_OUTCOME = {PlanStatus.NO_VALID_PATH: "no_path", PlanStatus.START_OCCUPIED: "start_occupied",
+                PlanStatus.GOAL_OCCUPIED: "goal_occupied", PlanStatus.START_OUTSIDE_BOUNDS: "start_occupied",
+                PlanStatus.GOAL_OUTSIDE_BOUNDS: "goal_occupied"}
+_OMPL_OUTCOME = {"INVALID_START": "start_occupied", "INVALID_GOAL": "goal_occupied"}
+
+
+def _judge_path(world: World, path: np.ndarray, start: np.ndarray, goal: np.ndarray) -> str:
+    return "path" if len(path) >= 2 and check_path(world, path, start, goal).valid else "invalid_path"
+
+
+def _our_outcome(world: World, outcome: PlanOutcome, start: np.ndarray, goal: np.ndarray) -> str:
+    if len(outcome.path):  # OK, or a TIMEOUT with the best path so far: judged by the exact check alone
+        return _judge_path(world, outcome.path, start, goal)
+    return _OUR_OUTCOME.get(outcome.status, "no_answer")
+
+
+def _is_spline(outcome: PlanOutcome) -> bool:
+    """A sampled spline has many more points than knots; the smart method's fallback is the bare polyline."""
+    return len(outcome.path) > len(outcome.via_points) + 2
+
+
+def run_ours(scenario: Scenario, params: PlannerParams) -> Run:
+    """A cold query on a fresh world (judged), then the same query warm, with the graph already built (timed;
+    a warm answer that differs from the cold one shows in the status column)."""
+    world = World.from_scenario(scenario)
+    start, goal = np.asarray(scenario.start, float), np.asarray(scenario.goal, float)
+    t0 = time.perf_counter()
+    cold = plan(world, start, goal, params)
+    cold_ms = (time.perf_counter() - t0) * 1e3
+    warm_ms, status = cold_ms, cold.status.value  # the original method builds nothing a query could reuse
+    if params.method == "smart":
+        graph = cold.graph if cold.graph is not None else build_graph(world)
+        t0 = time.perf_counter()
+        warm = plan(world, start, goal, params, graph=graph)
+        warm_ms = (time.perf_counter() - t0) * 1e3
+        if warm.status is not cold.status:
+            status = f"{cold.status.value}(warm {warm.status.value})"
+    # Homotopy classes the planner optimised (``candidates`` once the planner keeps several), 0 without a path.
+    classes = (len(getattr(cold, "candidates", None) or ()) or 1) if len(cold.path) else 0
+    return Run(_our_outcome(world, cold, start, goal), cold.path, cold_ms, warm_ms, _is_spline(cold), classes,
+               status)
+
+
+def run_peer(scenario: Scenario, planner: str, seed: int, budget_s: float) -> Run:
+    from service.bench_peers import run_ompl
+
+    world = World.from_scenario(scenario)
+    start, goal = np.asarray(scenario.start, float), np.asarray(scenario.goal, float)
+    r = run_ompl(world, start, goal, planner, seed, budget_s)
+    status = r.status.upper().replace(" ", "_")
+    outcome = _judge_path(world, r.path, start, goal) if len(r.path) else _OMPL_OUTCOME.get(status, "no_path")
+    return Run(outcome, r.path, r.time_ms, r.time_ms, False, None, status)
+
+
+def summarise(scene: str, planner: str, ref: SceneReference, runs: Sequence[Run], world: World,
+              ours: bool) -> CompareRow:
+    good = [r for r in runs if r.outcome == ref.expect]
+    paths = [r for r in good if r.outcome == "path"]
+
+    def median(values: list[float]) -> float | None:
+        return float(statistics.median(values)) if values else None
+
+    lengths = [polyline_length(r.path) / ref.optimum_length for r in paths if ref.optimum_length]
+    clear = [check_path(world, r.path).min_clearance for r in paths]
+    curv = [max_curvature(r.path, world.robot_radius) for r in paths]
+    classes = [r.classes for r in runs if r.classes is not None]
+    return CompareRow(
+        scene=scene, planner=planner, expect=ref.expect, runs=len(runs), success=len(good) / len(runs),
+        statuses="/".join(dict.fromkeys(r.status for r in runs)),
+        cold_ms=float(statistics.median(r.time_ms for r in runs)),
+        warm_ms=float(statistics.median(r.warm_ms for r in runs)),
+        length_ratio=median(lengths), min_clearance=median(clear), max_curvature=median(curv),
+        curvature_continuous=(all(r.spline for r in paths) if ours else False) if paths else None,
+        classes=int(statistics.median(classes)) if classes else None,
+        optimum_length=ref.optimum_length, max_clearance=ref.max_clearance,
+        example_path=paths[0].path if paths else np.zeros((0, 2)),
+    )
+
+
+@dataclass
+class SceneResult:
+    """All rows of one scene, with what the figure needs."""
+
+    name: str
+    scenario: Scenario
+    reference: SceneReference
+    rows: list[CompareRow]
+
+
+def compare_scene(name: str, scenario: Scenario, methods: Sequence[str], peers: str, repeat: int,
+                  weights: str | None = None, tick: Callable[[], None] = lambda: None) -> SceneResult:
+    """Every planner ``repeat`` times on one scene; OMPL seeds are 1..repeat, the same for every scene."""
+    ref = scene_reference(scenario)
+    world = World.from_scenario(scenario)
+    rows = []
+    for method in methods:
+        params = with_overrides(scenario.params, method=method, weights=weights)
+        runs = []
+        for _ in range(repeat):
+            runs.append(run_ours(scenario, params))
+            tick()
+        rows.append(summarise(name, OURS[method], ref, runs, world, ours=True))
+    if peers == "ompl":
+        from service.bench_peers import PLANNERS
+
+        for planner in PLANNERS:
+            runs = []
+            for seed in range(1, repeat + 1):
+                runs.append(run_peer(scenario, planner, seed, scenario.params.time_budget_s))
+                tick()
+            rows.append(summarise(name, planner, ref, runs, world, ours=False))
+    return SceneResult(name, scenario, ref, rows)
+
+
+def run_comparison(files: Sequence[Path], methods: Sequence[str], peers: str, repeat: int,
+                   weights: str | None = None) -> list[SceneResult]:
+    """Every file is read (and validated) first, so a bad file fails before the first timing."""
+    if peers == "ompl":
+        from service.bench_peers import load_ompl
+
+        load_ompl()  # fail fast with the install hint
+    scenes = [(f.stem, read_scenario(f)) for f in files]
+    per_scene = repeat * (len(methods) + (2 if peers == "ompl" else 0))
+    results = []
+    with tqdm(total=len(scenes) * per_scene, desc="bench", unit="run", leave=False, disable=None) as progress:
+        for name, scenario in scenes:
+            progress.set_postfix_str(name)
+            results.append(compare_scene(name, scenario, methods, peers, repeat, weights, lambda: progress.update()))
+    return results
+
+
+# --- the table -----------------------------------------------------------------------------------------------
+_COLUMNS = (("planner", "planner"), ("success", "success"), ("cold_ms", "cold ms"), ("warm_ms", "warm ms"),
+            ("length_ratio", "len/opt"), ("min_clearance", "min clear"), ("max_curvature", "max curv"),
+            ("curvature_continuous", "C2"), ("classes", "classes"), ("statuses", "status"))
+
+
+def _cell(row: CompareRow, key: str) -> str:
+    value = getattr(row, key)
+    if value is None:
+        return "-"
+    if key in ("cold_ms", "warm_ms"):
+        return f"{value:.1f}"
+    if key == "success":
+        return f"{value:.2f}"
+    if key == "length_ratio":
+        return f"{value:.3f}"
+    if key == "curvature_continuous":
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return fmt_number(value)
+    return str(value)
+
+
+def format_comparison(results: Sequence[SceneResult], repeat: int) -> str:
+    """A table per scene, headed by its references."""
+    out: list[str] = []
+    for res in results:
+        ref = res.reference
+        out.append(f"{res.name}  (expect {ref.expect}; optimum length {fmt_number(ref.optimum_length, 6)}, "
+                   f"max clearance {fmt_number(ref.max_clearance)}; references {ref.time_ms:.0f} ms; "
+                   f"{repeat} run(s) each)")
+        cells = [[_cell(r, key) for key, _ in _COLUMNS] for r in res.rows]
+        heads = [head for _, head in _COLUMNS]
+        widths = [max(len(h), *(len(c[i]) for c in cells)) for i, h in enumerate(heads)]
+        for row in [heads, *cells]:
+            out.append("  " + "  ".join(v.ljust(w) for v, w in zip(row, widths, strict=True)).rstrip())
+        out.append("")
+    out.append("success: fraction of runs with the scene's right outcome (an exactly valid path, or the right "
+               "'no path' status); len/opt: length / exact shortest path;")
+    out.append("min clear: exact clearance above the robot radius; max curv: largest turning within one robot "
+               "radius of arc, divided by it (1/units); C2: curvature continuous.")
+    return "\n".join(out) + "\n"
+
+
+def plot_results(results: Sequence[SceneResult], out_dir: Path) -> list[Path]:
+    """One figure per scene: every planner's first successful path, the shortest path and the widest route."""
+    from service.plot import plot_paths
+
+    figures = []
+    for res in results:
+        sc = res.scenario
+        figures.append(plot_paths(
+            World.from_scenario(sc), {r.planner: r.example_path for r in res.rows}, out_dir / f"{res.name}.png",
+            title=f"{res.name} (expect {res.reference.expect})", start=sc.start, goal=sc.goal,
+            shortest=res.reference.optimum_path, widest=res.reference.clearance_path,
+        ))
+    return figures

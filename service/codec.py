@@ -1,0 +1,72 @@
+"""Bytes <-> wire models, with the limits checked before the work: every refusal is a ``WireError`` with a code."""
+
+from __future__ import annotations
+
+import json
+from typing import TypeVar
+
+from pydantic import BaseModel, ValidationError
+
+from schemas import WIRE_SCHEMA_VERSION, ErrorCode, ErrorMessage, ServiceLimits
+from service.scenes import describe_validation
+
+M = TypeVar("M", bound=BaseModel)
+
+
+class WireError(Exception):
+    """A refused message: the code and reason go back to the sender (error reply or ``errors`` topic)."""
+
+    def __init__(self, code: ErrorCode, message: str, details: list[str] | None = None, *,
+                 seq: int | None = None, request_id: str | None = None) -> None:
+        super().__init__(message)
+        self.code, self.message, self.details = code, message, details or []
+        self.seq, self.request_id = seq, request_id
+
+    def to_message(self, key: str, rx: int | None = None) -> ErrorMessage:
+        return ErrorMessage(code=self.code, message=self.message, key=key, details=self.details, seq=self.seq,
+                            rx=rx, request_id=self.request_id)
+
+
+def encode(message: BaseModel) -> bytes:
+    """The JSON of a model (non-finite floats become null: JSON has no inf)."""
+    return message.model_dump_json().encode("utf-8")
+
+
+def _int_or_none(value: object) -> int | None:
+    return value if isinstance(value, int) and not isinstance(value, bool) else None
+
+
+def decode(model: type[M], payload: bytes | None, limits: ServiceLimits) -> M:
+    """Parse and validate ``payload`` as ``model``; raises WireError saying what is wrong and where."""
+    payload = payload or b""
+    if len(payload) > limits.max_payload_bytes:
+        raise WireError(ErrorCode.PAYLOAD_TOO_LARGE,
+                        f"payload of {len(payload)} bytes exceeds the limit of {limits.max_payload_bytes} bytes")
+    try:
+        raw = json.loads(payload)  # NaN/Infinity literals parse here and are refused by name by the models
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise WireError(ErrorCode.MALFORMED_JSON, f"not valid JSON: {exc}") from exc
+    if not isinstance(raw, dict):
+        raise WireError(ErrorCode.INVALID_MESSAGE, f"expected a JSON object, got {type(raw).__name__}")
+    seq, request_id = _int_or_none(raw.get("seq")), raw.get("request_id")
+    request_id = request_id if isinstance(request_id, str) else None
+    version = raw.get("schema_version", WIRE_SCHEMA_VERSION)
+    if version != WIRE_SCHEMA_VERSION:
+        raise WireError(ErrorCode.UNSUPPORTED_VERSION,
+                        f"schema_version {version!r} is not supported (this daemon speaks {WIRE_SCHEMA_VERSION})",
+                        seq=seq, request_id=request_id)
+    ops = raw.get("ops")
+    if isinstance(ops, list) and len(ops) > limits.max_ops_per_update:
+        raise WireError(ErrorCode.LIMIT_EXCEEDED,
+                        f"{len(ops)} ops in one update exceed the limit of {limits.max_ops_per_update}", seq=seq)
+    try:
+        message = model.model_validate(raw)
+    except ValidationError as exc:
+        lines = describe_validation(exc).splitlines()
+        raise WireError(ErrorCode.INVALID_MESSAGE, f"invalid {model.__name__} ({exc.error_count()} error(s))",
+                        [line.strip() for line in lines], seq=seq, request_id=request_id) from exc
+    params = getattr(message, "params", None)
+    if params is not None and params.time_budget_s > limits.max_time_budget_s:
+        raise WireError(ErrorCode.LIMIT_EXCEEDED, f"params.time_budget_s {params.time_budget_s:g} exceeds the "
+                        f"limit of {limits.max_time_budget_s:g} s", request_id=request_id)
+    return message

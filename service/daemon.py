@@ -1,0 +1,324 @@
+"""The ``splinenav serve`` daemon: one zenoh session serving one or more maps.
+
+Zenoh callbacks only decode, record and enqueue; each map's worker thread plans and publishes. A refused
+message is answered (query error reply) or published on ``splinenav/<map>/errors`` with a code, and never
+reaches the world. Every input is recorded when received, the worker records which input it applied
+(``AppliedInput``) before the outputs it caused, so a replay can feed the same inputs in the same order.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import logging
+import signal
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import zenoh
+from pydantic import BaseModel
+
+from planner_core.world import World
+from schemas import (
+    AppliedInput,
+    ErrorCode,
+    Goal,
+    IterationMessage,
+    ObstacleUpdate,
+    PathUpdate,
+    PlanRequest,
+    PoseUpdate,
+    Scenario,
+    ServiceLimits,
+)
+from service.codec import WireError, decode, encode
+from service.engine import Emitted, MapEngine
+from service.keys import MapKeys
+from service.recorder import Recorder, recording_path
+from service.worker import Job, Worker
+from service.zconfig import DEFAULT_ENDPOINT, make_config
+
+log = logging.getLogger("splinenav.daemon")
+
+INPUT_MODELS: dict[str, type[BaseModel]] = {"obstacles": ObstacleUpdate, "goal": Goal, "pose": PoseUpdate,
+                                            "plan": PlanRequest}
+
+
+@dataclass
+class MapSpec:
+    """A map's name and its initial world."""
+
+    name: str
+    scenario: Scenario
+
+
+@dataclass
+class DaemonConfig:
+    maps: list[MapSpec]
+    listen: list[str] = field(default_factory=lambda: [DEFAULT_ENDPOINT])
+    connect: list[str] = field(default_factory=list)
+    zenoh_config: Path | None = None
+    mode: str = "peer"
+    scouting: bool | None = None
+    record: Path | None = None  # a directory (one file per run, named by time) or an explicit .mcap file
+    rerun: str = "off"
+    limits: ServiceLimits = field(default_factory=ServiceLimits)
+    keeper: str = "auto"
+
+
+class MapService:
+    """One map on the session: its keys, engine, worker and the callbacks that feed them."""
+
+    def __init__(self, daemon: Daemon, spec: MapSpec) -> None:
+        self.daemon = daemon
+        self.keys = MapKeys(spec.name)
+        self.limits = daemon.config.limits
+        self.engine = MapEngine(spec.name, World.from_scenario(spec.scenario), self.limits,
+                                on_iteration=self._on_iteration, keeper=daemon.config.keeper)
+        self.worker = Worker(spec.name, self._handle, self._on_drop, self.limits.queue_size)
+        self._declared: list[Any] = []
+
+    # --- zenoh side (callbacks: never plan here) ---------------------------------------------------------
+    def declare(self, session: zenoh.Session) -> None:
+        k = self.keys
+        self._declared = [
+            session.declare_subscriber(k.obstacles, lambda s: self._on_sample("obstacles", s)),
+            session.declare_subscriber(k.goals, lambda s: self._on_sample("goal", s)),
+            session.declare_subscriber(k.poses, lambda s: self._on_sample("pose", s)),
+            session.declare_queryable(k.plan, self._on_plan_query),
+            session.declare_queryable(k.status, self._on_status_query),
+        ]
+
+    def undeclare(self) -> None:
+        for entity in self._declared:
+            with contextlib.suppress(Exception):  # a closing session may have dropped it already
+                entity.undeclare()
+        self._declared = []
+
+    def _on_sample(self, kind: str, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            robot = self.keys.robot_of(key) if kind in ("goal", "pose") else None
+        except ValueError as exc:
+            return self._refuse(WireError(ErrorCode.INVALID_MESSAGE, str(exc)), key)
+        try:
+            message = decode(INPUT_MODELS[kind], sample.payload.to_bytes(), self.limits)
+        except WireError as exc:
+            return self._refuse(exc, key)
+        self._enqueue(Job(kind, message, coalesce=(kind, robot) if kind == "pose" else
+                          (kind, robot) if kind == "goal" else None,
+                          clears=(("pose", robot),) if kind == "goal" else (),
+                          extra={"key": key, "robot": robot}))
+        return None
+
+    def _on_plan_query(self, query: zenoh.Query) -> None:
+        key = str(query.key_expr)
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        try:
+            request = decode(PlanRequest, payload, self.limits)
+        except WireError as exc:
+            self._refuse(exc, key, query=query)
+            return
+        self._enqueue(Job("plan", request, extra={"key": key, "robot": None, "query": query}))
+
+    def _on_status_query(self, query: zenoh.Query) -> None:
+        status = self.engine.status(self.worker.depth)
+        query.reply(self.keys.status, encode(status))
+        query.drop()
+        self.daemon.record(self.keys.status, status)
+
+    def _enqueue(self, job: Job) -> None:
+        rx = self.daemon.next_rx()
+        job.extra["rx"] = rx
+        self.daemon.record(job.extra["key"], job.payload, sequence=rx)
+        if not self.worker.submit(job):
+            self._record_applied(job, "rejected")
+            self._refuse(WireError(ErrorCode.BUSY, f"map {self.keys.map!r} has {self.worker.depth} pending "
+                                   f"inputs (limit {self.limits.queue_size}); try again later"),
+                         job.extra["key"], rx=rx, query=job.extra.get("query"))
+
+    def _refuse(self, exc: WireError, key: str, *, rx: int | None = None, query: zenoh.Query | None = None) -> None:
+        """Tell the sender (error reply) or everyone (``errors`` topic); record it; the world stays as it is."""
+        message = exc.to_message(key, rx)
+        self.engine.count_error()
+        log.info("refused on %s: %s %s %s", key, message.code, message.message, "; ".join(message.details))
+        if query is not None:
+            query.reply_err(encode(message))
+            query.drop()
+        else:
+            self.daemon.put(self.keys.errors, message)
+        self.daemon.record(self.keys.errors, message, sequence=rx or 0)
+
+    # --- worker side ---------------------------------------------------------------------------------------
+    def _record_applied(self, job: Job, outcome: str) -> None:
+        self.daemon.record(self.keys.applied, AppliedInput(
+            map=self.keys.map, rx=job.extra["rx"], topic=job.extra["key"], kind=job.kind,  # type: ignore[arg-type]
+            robot_id=job.extra["robot"], outcome=outcome))  # type: ignore[arg-type]
+
+    def _on_drop(self, job: Job, why: str) -> None:
+        self._record_applied(job, "superseded")
+        query = job.extra.get("query")
+        if query is not None:  # only at shutdown: queries are never coalesced
+            self._refuse(WireError(ErrorCode.BUSY, "the daemon is shutting down"), job.extra["key"],
+                         rx=job.extra["rx"], query=query)
+
+    def _handle(self, job: Job) -> None:
+        self._record_applied(job, "applied")
+        query, key, rx = job.extra.get("query"), job.extra["key"], job.extra["rx"]
+        try:
+            emitted = self.engine.run(job.kind, job.payload, job.extra["robot"],
+                                      early=lambda update, outcome: self._emit_path(update, outcome))
+        except WireError as exc:
+            self._refuse(exc, key, rx=rx, query=query)
+            return
+        except Exception as exc:  # never let a bug stop the map's worker
+            log.error("internal error on %s: %s", key, traceback.format_exc())
+            self._refuse(WireError(ErrorCode.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}"), key, rx=rx,
+                         query=query)
+            return
+        self._emit(job, emitted)
+
+    def _emit(self, job: Job, emitted: Emitted) -> None:
+        views, k = self.daemon.views, self.keys
+        if job.kind == "goal" and views is not None:
+            views.goal(k.map, job.extra["robot"], job.payload)
+        if job.kind == "pose" and views is not None:
+            views.pose(k.map, job.extra["robot"], job.payload.pose)
+        if emitted.world_changed and views is not None:
+            views.world(k.map, self.engine.world, self.engine.graph)
+        for update, outcome in emitted.paths:
+            self._emit_path(update, outcome)
+        if emitted.reply is not None:
+            reply, outcome = emitted.reply
+            query = job.extra["query"]
+            query.reply(k.plan, encode(reply))
+            query.drop()
+            self.daemon.record(k.plan_reply, reply)
+            if views is not None:
+                views.reply(reply, outcome)
+
+    def _emit_path(self, update: PathUpdate, outcome: Any) -> None:
+        """Publish, record and draw one path update (also called mid-update for a quick class switch)."""
+        key = self.keys.path(update.robot_id)
+        self.daemon.put(key, update)
+        self.daemon.record(key, update)
+        if self.daemon.views is not None:
+            self.daemon.views.path(update, outcome)
+
+    def _on_iteration(self, message: IterationMessage) -> None:
+        self.daemon.record(self.keys.iterations, message)
+        if self.daemon.views is not None:
+            self.daemon.views.iteration(message)
+
+
+class Daemon:
+    """The session, the recorder, the views and the maps; ``start()`` then ``close()``."""
+
+    def __init__(self, config: DaemonConfig) -> None:
+        self.config = config
+        self.session: zenoh.Session | None = None
+        self.recorder: Recorder | None = None
+        self.views: Any = None
+        self.maps: dict[str, MapService] = {}
+        self._rx = itertools.count(1)
+        self._closed = False
+
+    @property
+    def recording(self) -> Path | None:
+        return self.recorder.path if self.recorder is not None else None
+
+    def next_rx(self) -> int:
+        return next(self._rx)
+
+    def record(self, topic: str, message: BaseModel, *, sequence: int = 0) -> None:
+        if self.recorder is not None:
+            self.recorder.write(topic, message, sequence=sequence)
+
+    def put(self, key: str, message: BaseModel) -> None:
+        if self.session is not None and not self._closed:
+            self.session.put(key, encode(message))
+
+    def start(self) -> Daemon:
+        cfg = self.config
+        if not cfg.maps:
+            raise ValueError("the daemon needs at least one map")
+        names = [m.name for m in cfg.maps]
+        if len(set(names)) != len(names):
+            raise ValueError(f"map names must be unique, got {names}")
+        if cfg.record is not None:
+            path = cfg.record if cfg.record.suffix == ".mcap" else recording_path(cfg.record)
+            self.recorder = Recorder(path)
+        if cfg.rerun != "off":
+            from service.views import open_views
+
+            self.views = open_views(cfg.rerun)
+        try:
+            for spec in cfg.maps:
+                service = MapService(self, spec)
+                self.maps[spec.name] = service
+                self.record(service.keys.world, service.engine.snapshot())
+                if self.views is not None:
+                    self.views.world(spec.name, service.engine.world, service.engine.graph)
+            conf = make_config(mode=cfg.mode, listen=cfg.listen, connect=cfg.connect,
+                               config_file=cfg.zenoh_config, scouting=cfg.scouting)
+            self.session = zenoh.open(conf)
+            for service in self.maps.values():
+                service.declare(self.session)
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def wait_idle(self, timeout: float = 60.0) -> bool:
+        """Every map's queue empty and its worker idle (for the demo and tests)."""
+        deadline = time.monotonic() + timeout
+        return all(m.worker.wait_idle(max(0.0, deadline - time.monotonic())) for m in self.maps.values())
+
+    def close(self) -> None:
+        """Stop taking input, stop the workers, close the session, then the recording and the views."""
+        if self._closed:
+            return
+        for service in self.maps.values():
+            service.undeclare()
+        for service in self.maps.values():
+            service.worker.stop()
+        self._closed = True
+        if self.session is not None:
+            self.session.close()
+        if self.recorder is not None:
+            self.recorder.close()
+        if self.views is not None:
+            self.views.close()
+
+    def __enter__(self) -> Daemon:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def serve(config: DaemonConfig, announce: Callable[[str], None] = print) -> int:
+    """Run until SIGINT or SIGTERM; the main thread only waits (signals are not delivered inside zenoh calls)."""
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with Daemon(config) as daemon:
+            maps = ", ".join(f"{name} ({s.engine.world.n_circles} circles, {s.engine.keeper_name} world)"
+                             for name, s in daemon.maps.items())
+            where = ", ".join(config.listen or []) or "config file endpoints"
+            announce(f"splinenav serve: ready; maps {maps}; listening on {where}; "
+                     f"recording {daemon.recording or 'off'}")
+            while not stop.wait(0.5):
+                pass
+            announce("splinenav serve: stopping")
+        announce("splinenav serve: stopped")
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0
+

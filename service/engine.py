@@ -1,0 +1,318 @@
+"""One map's state machine: wire messages in, wire messages out, no I/O and no threads.
+
+The daemon's worker and the replay both drive a ``MapEngine`` with the same inputs in the same order, so a
+recording can be checked against a fresh engine. The world keeper is the living world of ``planner_core``
+(incremental graph, homotopy-aware repairs) when it is available, else ``service.rebuild_world``.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from planner_core.optimize import IterationRecord
+from planner_core.planner import PlanOutcome
+from planner_core.world import World
+from schemas import (
+    CostTerms,
+    ErrorCode,
+    Goal,
+    IterationMessage,
+    MapSnapshot,
+    ObstacleUpdate,
+    PathUpdate,
+    PlanReply,
+    PlanRequest,
+    PlanStatus,
+    PoseUpdate,
+    RobotStatus,
+    ServiceLimits,
+    StatusReply,
+    Timings,
+)
+from service.codec import WireError
+
+KEEPERS = ("auto", "living", "rebuild")
+
+
+def make_keeper(world: World, kind: str = "auto") -> tuple[Any, str]:
+    """The living world when ``planner_core.living`` exists (or is asked for), else the rebuild stand-in."""
+    if kind not in KEEPERS:
+        raise ValueError(f"world keeper must be one of {', '.join(KEEPERS)}, got {kind!r}")
+    if kind in ("auto", "living"):
+        try:
+            from planner_core.living import LivingWorld
+        except ImportError:
+            if kind == "living":
+                raise
+        else:
+            return LivingWorld(world), "living"
+    from service.rebuild_world import RebuildWorld
+
+    return RebuildWorld(world), "rebuild"
+
+
+def _points(a: Any) -> list[list[float]]:
+    """Points as plain lists (``tolist`` is ten times faster than a tuple per row)."""
+    return np.asarray(a, dtype=float).reshape(-1, 2).tolist() if a is not None else []
+
+
+def _signature(h: Any) -> list[tuple[str, int]]:
+    """A homotopy class as on the wire: (reference circle id, winding number) pairs."""
+    return [(str(ref), int(m)) for ref, m in (h or ())]
+
+
+def _cost(terms: Any) -> CostTerms | None:
+    if terms is None or isinstance(terms, CostTerms):
+        return terms
+    return CostTerms(T=terms.T, R=terms.R, L=terms.L, A=terms.A, total=terms.total)
+
+
+def _finite_or_none(value: Any) -> float | None:
+    return float(value) if value is not None and np.isfinite(value) else None
+
+
+@dataclass
+class _Robot:
+    goal: Goal
+    pose: tuple[float, float]
+    last: PathUpdate
+
+
+@dataclass
+class Emitted:
+    """What one input produced: path updates and/or a plan reply, with the outcomes behind them (for views)."""
+
+    paths: list[tuple[PathUpdate, PlanOutcome | None]] = field(default_factory=list)
+    reply: tuple[PlanReply, PlanOutcome] | None = None
+    world_changed: bool = False
+
+
+class MapEngine:
+    """The world keeper of one map plus the robots' goals, speaking wire models."""
+
+    def __init__(self, name: str, world: World, limits: ServiceLimits | None = None, *,
+                 on_iteration: Callable[[IterationMessage], None] | None = None, keeper: str = "auto") -> None:
+        self.name = name
+        self.limits = limits or ServiceLimits()
+        self.on_iteration = on_iteration
+        self.keeper, self.keeper_name = make_keeper(world, keeper)
+        self._robots: dict[str, _Robot] = {}
+        self._path_seq = 0
+        self._iter_seq = 0
+        self._plan_ms: deque[float] = deque(maxlen=512)
+        self._update_ms: deque[float] = deque(maxlen=512)
+        self._counts = {"plans": 0, "updates": 0, "path_updates": 0, "errors": 0}
+        self._started = time.monotonic()
+        self._status = self._make_status()
+
+    # --- the world ----------------------------------------------------------------------------------------
+    @property
+    def world(self) -> World:
+        return self.keeper.world
+
+    @property
+    def graph(self) -> Any:
+        return self.keeper.graph
+
+    @property
+    def revision(self) -> int:
+        return int(self.keeper.revision)
+
+    def snapshot(self) -> MapSnapshot:
+        w = self.world
+        return MapSnapshot(map=self.name, revision=self.revision, bounds=tuple(w.bounds.tolist()),
+                           robot_radius=w.robot_radius, circles=[tuple(c) for c in w.circles.tolist()],
+                           ids=list(w.ids), engine=self.keeper_name, limits=self.limits)
+
+    # --- inputs -------------------------------------------------------------------------------------------
+    def obstacles(self, update: ObstacleUpdate,
+                  early: Callable[[PathUpdate, PlanOutcome | None], None] | None = None) -> Emitted:
+        """Apply a batch all or nothing; robots whose path changed get path updates.
+
+        A blocked robot's quick class switch (the living world's first valid path) goes to ``early`` at once,
+        before its refinement is planned; the refined path follows in the result with reason ``refine``.
+        WireError leaves the world as it was.
+        """
+        self._check_ops(update)
+        switched_early: set[str] = set()
+
+        def on_switch(repair: Any) -> None:
+            switched_early.add(repair.robot_id)
+            if early is not None:
+                early(*self._publish(repair, refining=True))
+
+        try:
+            report = self.keeper.apply(update.ops, observer=self._observer(f"update:{update.seq}"),
+                                       on_switch=on_switch)
+        except ValueError as exc:
+            raise WireError(ErrorCode.INVALID_MESSAGE, str(exc), seq=update.seq) from exc
+        self._counts["updates"] += 1
+        self._update_ms.append(float(report.update_ms))
+        out = Emitted(world_changed=True)
+        for repair in report.repairs:
+            if not getattr(repair, "changed", True):
+                continue
+            reason = "refine" if repair.robot_id in switched_early else None
+            out.paths.append(self._publish(repair, reason))
+        self._refresh()
+        return out
+
+    def goal(self, robot_id: str, message: Goal) -> Emitted:
+        if message.robot_id is not None and message.robot_id != robot_id:
+            raise WireError(ErrorCode.ROBOT_ID_MISMATCH,
+                            f"goal for robot {message.robot_id!r} sent on the key of robot {robot_id!r}")
+        if robot_id not in self._robots and len(self._robots) >= self.limits.max_robots:
+            raise WireError(ErrorCode.LIMIT_EXCEEDED, f"map {self.name!r} already has the maximum of "
+                            f"{self.limits.max_robots} robots")
+        radius = message.robot_radius if message.robot_radius is not None else self.world.robot_radius
+        t0 = time.perf_counter()
+        repair = self.keeper.set_goal(robot_id, np.asarray(message.start, float), np.asarray(message.goal, float),
+                                      float(radius), message.params, observer=self._observer(f"robot:{robot_id}"))
+        self._plan_ms.append((time.perf_counter() - t0) * 1e3)
+        self._counts["plans"] += 1
+        self._robots[robot_id] = _Robot(message, tuple(message.start), None)  # type: ignore[arg-type]
+        out = Emitted(paths=[self._publish(repair)])
+        self._refresh()
+        return out
+
+    def pose(self, robot_id: str, message: PoseUpdate) -> Emitted:
+        if message.robot_id is not None and message.robot_id != robot_id:
+            raise WireError(ErrorCode.ROBOT_ID_MISMATCH,
+                            f"pose of robot {message.robot_id!r} sent on the key of robot {robot_id!r}")
+        if robot_id not in self._robots:
+            raise WireError(ErrorCode.UNKNOWN_ROBOT, f"robot {robot_id!r} has no goal on map {self.name!r}; "
+                            "send a goal first")
+        try:
+            repair = self.keeper.update_pose(robot_id, np.asarray(message.pose, float),
+                                             observer=self._observer(f"robot:{robot_id}"))
+        except KeyError as exc:
+            raise WireError(ErrorCode.UNKNOWN_ROBOT, f"robot {robot_id!r} is unknown") from exc
+        self._robots[robot_id].pose = tuple(message.pose)
+        out = Emitted()
+        if repair is not None:
+            out.paths.append(self._publish(repair))
+        self._refresh()
+        return out
+
+    def plan(self, request: PlanRequest) -> Emitted:
+        context = f"plan:{request.request_id or ''}"
+        outcome = self.keeper.plan(np.asarray(request.start, float), np.asarray(request.goal, float), request.params,
+                                   robot_radius=request.robot_radius, observer=self._observer(context))
+        self._plan_ms.append(float(outcome.time_ms))
+        self._counts["plans"] += 1
+        return Emitted(reply=(self.reply_of(outcome, request.request_id), outcome))
+
+    def run(self, kind: str, message: Any, robot: str | None,
+            early: Callable[[PathUpdate, PlanOutcome | None], None] | None = None) -> Emitted:
+        """Dispatch one decoded input by kind (the daemon's worker and the replay both come through here)."""
+        if kind == "obstacles":
+            return self.obstacles(message, early)
+        if kind == "goal":
+            return self.goal(robot, message)  # type: ignore[arg-type]
+        if kind == "pose":
+            return self.pose(robot, message)  # type: ignore[arg-type]
+        if kind == "plan":
+            return self.plan(message)
+        raise ValueError(f"unknown input kind {kind!r}")
+
+    def count_error(self) -> None:
+        self._counts["errors"] += 1
+
+    # --- outputs ------------------------------------------------------------------------------------------
+    def reply_of(self, outcome: PlanOutcome, request_id: str | None) -> PlanReply:
+        """The wire reply of a plan: the fields of ``outcome.to_result()`` plus map, request id and revision.
+
+        Built from the outcome directly: ``to_result`` validates every coordinate in Python, which costs more
+        than the rest of a query's service overhead together.
+        """
+        candidates = [{"homotopy": _signature(c.homotopy), "valid": c.valid, "path": _points(c.path),
+                       "cost": c.cost, "length": c.length, "min_clearance": c.min_clearance,
+                       "iterations": c.iterations, "evaluations": c.evaluations, "message": c.message}
+                      for c in outcome.candidates]
+        return PlanReply.model_validate({
+            "map": self.name, "request_id": request_id, "revision": self.revision, "status": outcome.status,
+            "message": outcome.message, "method": outcome.method, "path": _points(outcome.path),
+            "via_points": _points(outcome.via_points), "initial_path": _points(outcome.initial_path),
+            "cost": outcome.cost, "length": outcome.length, "min_clearance": outcome.min_clearance,
+            "iterations": outcome.iterations, "evaluations": outcome.evaluations, "time_ms": outcome.time_ms,
+            "homotopy": _signature(outcome.homotopy), "candidates": candidates, "chosen": outcome.chosen})
+
+    def _publish(self, repair: Any, reason: str | None = None,
+                 refining: bool = False) -> tuple[PathUpdate, PlanOutcome | None]:
+        self._path_seq += 1
+        self._counts["path_updates"] += 1
+        status = PlanStatus(repair.status)
+        update = PathUpdate(map=self.name, robot_id=repair.robot_id, status=status, message=repair.message,
+                            path=_points(repair.path) if status is PlanStatus.OK else [],
+                            homotopy=_signature(repair.homotopy), switched=bool(repair.switched),
+                            revision=int(repair.revision), reason=reason or repair.reason, refining=refining,
+                            time_ms=float(repair.time_ms), seq=self._path_seq)
+        robot = self._robots.get(repair.robot_id)
+        if robot is not None:
+            robot.last = update
+        return update, repair.outcome
+
+    def _observer(self, context: str) -> Callable[[IterationRecord], None]:
+        """Turns the optimiser's records into IterationMessages, numbered per map (the views' sequence)."""
+
+        def observe(rec: IterationRecord) -> None:
+            self._iter_seq += 1
+            if self.on_iteration is None:
+                return
+            terms = getattr(rec, "terms", None) or getattr(rec, "cost", None)
+            self.on_iteration(IterationMessage(
+                map=self.name, context=context, candidate=int(getattr(rec, "candidate", 0)), seq=self._iter_seq,
+                iteration=rec.iteration, via_points=_points(rec.via_points), path=_points(getattr(rec, "path", None)),
+                cost=_cost(terms), evaluations=rec.evaluations, elapsed_s=rec.elapsed_s, feasible=bool(rec.feasible),
+                min_clearance=_finite_or_none(rec.min_clearance)))
+
+        return observe
+
+    def _check_ops(self, update: ObstacleUpdate) -> None:
+        """Unknown and duplicate ids by name, and the circle limit, before the keeper sees the batch."""
+        ids = set(self.world.ids)
+        for k, op in enumerate(update.ops):
+            if op.op == "add":
+                if op.id in ids:
+                    raise WireError(ErrorCode.DUPLICATE_ID, f"ops[{k}]: add of id {op.id!r}, which already exists",
+                                    seq=update.seq)
+                ids.add(op.id)
+            elif op.id not in ids:
+                raise WireError(ErrorCode.UNKNOWN_ID, f"ops[{k}]: {op.op} of unknown circle id {op.id!r}",
+                                seq=update.seq)
+            elif op.op == "remove":
+                ids.discard(op.id)
+        if len(ids) > self.limits.max_circles:
+            raise WireError(ErrorCode.LIMIT_EXCEEDED, f"the update would leave {len(ids)} circles, more than the "
+                            f"limit of {self.limits.max_circles}", seq=update.seq)
+
+    # --- status -------------------------------------------------------------------------------------------
+    def _make_status(self) -> StatusReply:
+        """World and robots as of now; timings are added when asked (``status``)."""
+        w = self.world
+        robots = [RobotStatus(robot_id=rid, status=r.last.status, goal=r.goal.goal, pose=r.pose,
+                              homotopy=r.last.homotopy, revision=r.last.revision, path_points=len(r.last.path))
+                  for rid, r in sorted(self._robots.items()) if r.last is not None]
+        return StatusReply(map=self.name, revision=self.revision, circles=w.n_circles,
+                           bounds=tuple(w.bounds.tolist()), robot_radius=w.robot_radius, robots=robots,
+                           engine=self.keeper_name)
+
+    def _refresh(self) -> None:
+        self._status = self._make_status()  # one reference swap: readable from other threads at any time
+
+    def status(self, queue_depth: int = 0) -> StatusReply:
+        """The last consistent status (safe to call from a zenoh callback while the worker plans)."""
+        plan_ms, update_ms = tuple(self._plan_ms), tuple(self._update_ms)  # C-level copies: atomic under the GIL
+        timings = Timings(**self._counts, queue_depth=queue_depth,
+                          plan_ms_median=statistics.median(plan_ms) if plan_ms else None,
+                          plan_ms_max=max(plan_ms) if plan_ms else None,
+                          update_ms_median=statistics.median(update_ms) if update_ms else None,
+                          update_ms_last=update_ms[-1] if update_ms else None)
+        return self._status.model_copy(update={"timings": timings, "uptime_s": time.monotonic() - self._started})

@@ -1,0 +1,260 @@
+"""Replay a recording into a fresh planner and compare what it produces; optionally log it to rerun.
+
+The daemon records each map's initial world (``MapSnapshot``), every input when received, and, from the
+map's worker, an ``AppliedInput`` before the outputs that input caused. Replay walks the file in order,
+feeds each applied input to a fresh ``MapEngine`` and compares its path updates, plan reply and refusal
+with the recorded ones: same statuses, codes, classes and revisions; paths equal to a tolerance relative
+to the scene's size. A truncated recording is replayed up to its last complete chunk; the outputs of its
+last input may be cut off, so they only have to be a prefix of the replayed ones.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from planner_core.world import World
+from schemas import (
+    AppliedInput,
+    ErrorMessage,
+    Goal,
+    MapSnapshot,
+    ObstacleUpdate,
+    PathUpdate,
+    PlanReply,
+    PlanRequest,
+    PoseUpdate,
+)
+from service.codec import WireError
+from service.engine import MapEngine
+from service.recorder import Recorded, read_recording
+
+RTOL = 1e-6
+"""Path points may differ by this fraction of the scene's diagonal (float noise, not behaviour)."""
+
+INPUTS = {"obstacles": ObstacleUpdate, "goal": Goal, "pose": PoseUpdate, "plan": PlanRequest}
+
+
+@dataclass
+class Difference:
+    where: str
+    what: str
+
+    def __str__(self) -> str:
+        return f"{self.where}: {self.what}"
+
+
+@dataclass
+class _Group:
+    """One applied input: what the recording says it caused, and what the replay produced."""
+
+    applied: AppliedInput
+    log_time_s: float
+    recorded: list[Any] = field(default_factory=list)
+    replayed: list[Any] = field(default_factory=list)
+
+
+@dataclass
+class ReplayReport:
+    file: Path
+    truncated: bool
+    read_error: str = ""
+    maps: list[str] = field(default_factory=list)
+    inputs: int = 0
+    outputs: int = 0
+    differences: list[Difference] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    checked: bool = True
+
+    @property
+    def equal(self) -> bool:
+        return not self.differences
+
+    def summary(self) -> str:
+        head = (f"{self.file}: {self.inputs} input(s) replayed on map(s) {', '.join(self.maps) or '-'}, "
+                f"{self.outputs} recorded output(s) compared")
+        lines = [head]
+        if self.truncated:
+            lines.append(f"  the recording is truncated ({self.read_error or 'no footer'}): replayed up to its end")
+        lines.extend(f"  note: {n}" for n in self.notes)
+        if not self.checked:
+            lines.append("  not compared (--no-check)")
+        elif self.equal:
+            lines.append("  no differences")
+        else:
+            lines.append(f"  {len(self.differences)} difference(s):")
+            lines.extend(f"    {d}" for d in self.differences[:50])
+        return "\n".join(lines)
+
+
+class _MapReplay:
+    """A fresh engine for one map, fed the recorded inputs in the recorded order."""
+
+    def __init__(self, snapshot: MapSnapshot, views: Any, log_time_s: float, notes: list[str]) -> None:
+        world = World(np.asarray(snapshot.circles, float).reshape(-1, 3), np.asarray(snapshot.bounds, float),
+                      snapshot.robot_radius, tuple(snapshot.ids))
+        keeper = snapshot.engine
+        try:
+            self.engine = MapEngine(snapshot.map, world, snapshot.limits, keeper=keeper,
+                                    on_iteration=self._on_iteration)
+        except ImportError:
+            notes.append(f"map {snapshot.map}: recorded with the {keeper} world, which is not available here")
+            self.engine = MapEngine(snapshot.map, world, snapshot.limits, on_iteration=self._on_iteration)
+        self.scale = world.extent
+        self.views = views
+        self.now = log_time_s
+        self.group: _Group | None = None
+        if views is not None:
+            views.world(snapshot.map, world, self.engine.graph, log_time_s)
+
+    def _on_iteration(self, message: Any) -> None:
+        if self.views is not None:
+            self.views.iteration(message, self.now)
+
+    def feed(self, applied: AppliedInput, message: Any, log_time_s: float) -> list[Any]:
+        """Run one input; its outputs in the daemon's order (paths, then reply), or the refusal."""
+        self.now = log_time_s
+        views, name = self.views, self.engine.name
+        out: list[Any] = []
+
+        def early(update: PathUpdate, outcome: Any) -> None:
+            out.append(update)
+            if views is not None:
+                views.path(update, outcome, log_time_s)
+
+        try:
+            emitted = self.engine.run(applied.kind, message, applied.robot_id, early)
+        except WireError as exc:
+            return [*out, exc.to_message(applied.topic, applied.rx)]
+        if views is not None:
+            if applied.kind == "goal":
+                views.goal(name, applied.robot_id, message, log_time_s)
+            if applied.kind == "pose":
+                views.pose(name, applied.robot_id, message.pose, log_time_s=log_time_s)
+            if emitted.world_changed:
+                views.world(name, self.engine.world, self.engine.graph, log_time_s)
+        for update, outcome in emitted.paths:
+            out.append(update)
+            if views is not None:
+                views.path(update, outcome, log_time_s)
+        if emitted.reply is not None:
+            out.append(emitted.reply[0])
+            if views is not None:
+                views.reply(*emitted.reply, log_time_s)
+        return out
+
+
+def _close(group: _Group, scale: float, last: bool, truncated: bool, diffs: list[Difference]) -> int:
+    """Compare one group; returns the number of recorded outputs compared."""
+    a = group.applied
+    where = f"{a.topic} (rx {a.rx})"
+    rec, rep = group.recorded, group.replayed
+    if len(rec) != len(rep) and not (last and truncated and len(rec) < len(rep)):
+        diffs.append(Difference(where, f"{len(rec)} recorded output(s) "
+                                       f"({', '.join(type(m).__name__ for m in rec) or 'none'}), "
+                                       f"{len(rep)} replayed ({', '.join(type(m).__name__ for m in rep) or 'none'})"))
+    for k, (r, p) in enumerate(zip(rec, rep, strict=False)):
+        for what in _compare(r, p, scale):
+            diffs.append(Difference(f"{where} output {k} ({type(r).__name__})", what))
+    return len(rec)
+
+
+def _compare(recorded: Any, replayed: Any, scale: float) -> list[str]:
+    if type(recorded) is not type(replayed):
+        return [f"recorded a {type(recorded).__name__}, replay produced a {type(replayed).__name__}"]
+    out = []
+    fields: tuple[str, ...] = ()
+    if isinstance(recorded, PathUpdate):
+        fields = ("robot_id", "status", "reason", "switched", "revision")
+    elif isinstance(recorded, PlanReply):
+        fields = ("status", "revision", "method")
+    elif isinstance(recorded, ErrorMessage):
+        fields = ("code",)
+    for name in fields:
+        a, b = getattr(recorded, name), getattr(replayed, name)
+        if a != b:
+            out.append(f"{name}: recorded {a!r}, replayed {b!r}")
+    if isinstance(recorded, PathUpdate | PlanReply):
+        out.extend(_compare_path(recorded.path, replayed.path, scale))
+        ha = [tuple(x) for x in recorded.homotopy or []]
+        hb = [tuple(x) for x in replayed.homotopy or []]
+        if ha != hb:  # classes are integers: equal or not
+            out.append(f"homotopy: recorded {ha}, replayed {hb}")
+    return out
+
+
+def _compare_path(a: list, b: list, scale: float) -> list[str]:
+    pa, pb = np.asarray(a, float).reshape(-1, 2), np.asarray(b, float).reshape(-1, 2)
+    if pa.shape != pb.shape:
+        return [f"path: recorded {len(pa)} points, replayed {len(pb)}"]
+    if len(pa) == 0:
+        return []
+    err = float(np.hypot(*(pa - pb).T).max())
+    if err > RTOL * scale:
+        i = int(np.argmax(np.hypot(*(pa - pb).T)))
+        return [f"path point {i}: recorded {pa[i].tolist()}, replayed {pb[i].tolist()} "
+                f"({err / scale:.2e} of the scene's size)"]
+    return []
+
+
+def _model(rec: Recorded) -> Any:
+    models = {m.__name__: m for m in (PathUpdate, PlanReply, ErrorMessage, AppliedInput, MapSnapshot)}
+    return models[rec.schema].model_validate(rec.data)
+
+
+def replay_file(path: Path, *, rrd: Path | None = None, check: bool = True) -> ReplayReport:
+    """Replay ``path``; with ``rrd`` also write a rerun recording of the replay."""
+    recording = read_recording(path)
+    report = ReplayReport(path, recording.truncated, recording.error, checked=check)
+    views = None
+    if rrd is not None:
+        from service.views import open_views
+
+        views = open_views(f"save:{rrd}", app_id="splinenav-replay")
+    inputs: dict[int, Recorded] = {}
+    maps: dict[str, _MapReplay] = {}
+    groups: list[tuple[_Group, _MapReplay]] = []
+    try:
+        for rec in recording.messages:
+            t = rec.log_time_ns * 1e-9
+            if rec.schema in {m.__name__ for m in INPUTS.values()} and rec.sequence:
+                inputs[rec.sequence] = rec
+            elif rec.schema == "MapSnapshot":
+                snap = _model(rec)
+                if snap.map not in maps:
+                    maps[snap.map] = _MapReplay(snap, views, t, report.notes)
+                    report.maps.append(snap.map)
+            elif rec.schema == "AppliedInput":
+                applied = _model(rec)
+                replay = maps.get(applied.map)
+                if applied.outcome != "applied" or replay is None:
+                    continue
+                source = inputs.get(applied.rx)
+                if source is None:
+                    report.differences.append(Difference(applied.topic, f"input rx {applied.rx} is not in the file"))
+                    continue
+                group = _Group(applied, t)
+                group.replayed = replay.feed(applied, INPUTS[applied.kind].model_validate(source.data), t)
+                replay.group = group
+                groups.append((group, replay))
+                report.inputs += 1
+            elif rec.schema in ("PathUpdate", "PlanReply", "ErrorMessage"):
+                message = _model(rec)
+                replay = maps.get(message.key.split("/")[1] if isinstance(message, ErrorMessage) and message.key
+                                  else getattr(message, "map", ""))
+                if replay is None or replay.group is None:
+                    continue
+                if isinstance(message, ErrorMessage) and message.rx != replay.group.applied.rx:
+                    continue  # refused in a callback (never reached the worker): not an output of this input
+                replay.group.recorded.append(message)
+    finally:
+        if views is not None:
+            views.close()
+    last_of = {id(r): g for g, r in groups}
+    for group, replay in groups:
+        report.outputs += _close(group, replay.scale, last_of[id(replay)] is group, recording.truncated,
+                                 report.differences if check else [])
+    return report
