@@ -49,17 +49,31 @@ def winding_numbers(path: np.ndarray, refs: References) -> np.ndarray:
     path = np.asarray(path, dtype=float)
     if len(refs.ids) == 0 or len(path) < 2:
         return np.zeros(len(refs.ids), dtype=np.int64)
-    return _loop_winding(np.concatenate([path, path[:1]]), refs)
+    return _loop_winding(np.concatenate([path, path[:1]]), refs.points)
 
 
-def _loop_winding(loop: np.ndarray, refs: References) -> np.ndarray:
-    """Winding number of the closed polyline ``loop`` (last point == first) around every reference point."""
-    m = np.zeros(len(refs.ids), dtype=np.int64)
+def same_class(a: np.ndarray, b: np.ndarray, points: np.ndarray) -> bool:
+    """Whether two paths with the same ends pass every point in ``points`` on the same side: the loop
+    ``a`` then ``b`` backwards winds around none of them.
+
+    Given every circle centre, this needs no choice of reference points, so it also compares a path that a
+    new obstacle now blocks (and that may run through it) with the path that replaces it.
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if len(points) == 0:
+        return True
+    loop = np.concatenate([a, b[::-1], a[:1]])
+    return not _loop_winding(loop, np.asarray(points, dtype=float)).any()
+
+
+def _loop_winding(loop: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Winding number of the closed polyline ``loop`` (last point == first) around each of ``points``."""
+    m = np.zeros(len(points), dtype=np.int64)
     lo, hi = loop.min(axis=0), loop.max(axis=0)
-    inside = np.flatnonzero(((refs.points >= lo) & (refs.points <= hi)).all(axis=1))
+    inside = np.flatnonzero(((points >= lo) & (points <= hi)).all(axis=1))
     if len(inside) == 0:
         return m
-    p = refs.points[inside]
+    p = points[inside]
     a, b = loop[:-1], loop[1:]
     ay, by = a[:, 1, None], b[:, 1, None]
     py = p[None, :, 1]
@@ -164,7 +178,7 @@ def _closed_winding(loop: np.ndarray, refs: References) -> tuple[list[str], list
     """Non-zero winding numbers of the closed polyline ``loop`` (last point joined to the first)."""
     if len(refs.ids) == 0 or len(loop) < 3:
         return [], []
-    turns = _loop_winding(np.concatenate([loop, loop[:1]]), refs)
+    turns = _loop_winding(np.concatenate([loop, loop[:1]]), refs.points)
     nz = np.flatnonzero(turns)
     return [refs.ids[i] for i in nz], [int(turns[i]) for i in nz]
 

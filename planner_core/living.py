@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner_core.geometry import point_segment_distance
-from planner_core.homotopy import HomotopyClass, References, distinct_routes, homotopy_class
+from planner_core.homotopy import HomotopyClass, References, distinct_routes, homotopy_class, same_class
 from planner_core.optimize import Observer
 from planner_core.planner import Candidate, PlanOutcome, plan, refine
 from planner_core.safety import check_path
@@ -209,22 +209,24 @@ class LivingWorld:
             return repair
         if len(robot.path) == 0:  # there was no path: try again, a way may have opened
             return self._replan(robot, "update", t0, observer)
-        # Blocked: the best still-valid candidate of another class, at once. Classes are compared with the
-        # reference points of the updated world (a moved obstacle can move its reference point).
-        blocked_class = homotopy_class(robot.path, refs)
-        quick = self._quick_switch(robot, world, refs, blocked_class)
+        # Blocked: a valid path of another class at once, then its refinement. "Another class" compares paths
+        # with every circle centre of the updated world, so a blocker that merged with an obstacle (and
+        # moved its reference point) does not hide the switch.
+        blocked = robot.path
+        centres = world.circles[:, :2]
+        quick = self._quick_switch(robot, world, refs, blocked)
         switch_ms = _ms(t0)
         if quick is None:
-            return self._replan(robot, "update", t0, observer, previous_class=blocked_class)
+            return self._replan(robot, "update", t0, observer)
         path, cls, via = quick
         if on_switch is not None:
             on_switch(Repair(robot.robot_id, PlanStatus.OK, "switched class: first valid path", path, cls,
-                             cls != blocked_class, self.revision, switch_ms, "update"))
+                             not same_class(path, blocked, centres), self.revision, switch_ms, "update"))
         # Then refine that class: optimise its spline (the other classes wait for the next full replan).
         outcome = refine(world, robot.start, robot.goal, path, robot.params, via=via, observer=observer)
-        robot.candidates = [c for c in robot.candidates if c.valid and c.homotopy != blocked_class]
+        robot.candidates = [c for c in robot.candidates if c.valid and not same_class(c.path, blocked, centres)]
         robot.candidates += outcome.candidates
-        repair = self._adopt(robot, outcome, "update", t0, blocked_class)
+        repair = self._adopt(robot, outcome, "update", t0)
         repair.switch_ms, repair.refine_ms = switch_ms, repair.time_ms
         return repair
 
@@ -235,7 +237,7 @@ class LivingWorld:
                 path = rejoin(cand.path, robot.start)
                 if path is not None and check_path(world, path, robot.start, robot.goal).valid:
                     return
-        spare = self._route_polyline(robot, world, refs, robot.homotopy)
+        spare = self._route_polyline(robot, world, refs, robot.path)
         if spare is not None:
             path, cls, _ = spare
             robot.candidates = [c for c in robot.candidates if c.valid and c.homotopy == robot.homotopy]
@@ -243,32 +245,31 @@ class LivingWorld:
                                               message="spare: via-point polyline of a Voronoi route"))
 
     def _route_polyline(self, robot: RobotGoal, world: World, refs: References,
-                        avoid: HomotopyClass) -> tuple[np.ndarray, HomotopyClass, np.ndarray] | None:
-        """The via-point polyline (collision free by construction) of the shortest route not of class ``avoid``."""
+                        avoid: np.ndarray) -> tuple[np.ndarray, HomotopyClass, np.ndarray] | None:
+        """The via-point polyline (collision free by construction) of the shortest route that is not in the
+        class of the path ``avoid``."""
         graph = self.layer(robot.robot_radius).graph
         for found in distinct_routes(graph, robot.start, robot.goal, max(robot.params.homotopies, 2)):
             via = line_of_sight_via_points(world, found.route.points, found.route.clearance)
             path = np.concatenate([robot.start[None], via, robot.goal[None]])
-            if check_path(world, path, robot.start, robot.goal).valid:
-                cls = homotopy_class(path, refs)
-                if cls != avoid:
-                    return path, cls, via
+            if check_path(world, path, robot.start, robot.goal).valid and \
+                    not same_class(path, avoid, world.circles[:, :2]):
+                return path, homotopy_class(path, refs), via
         return None
 
     def _quick_switch(self, robot: RobotGoal, world: World, refs: References,
-                      blocked: HomotopyClass) -> tuple[np.ndarray, HomotopyClass, np.ndarray] | None:
-        """A valid path of another class without optimising, and via points to refine it from: the cheapest
-        candidate of the last plan still valid from the robot's position (its via points ahead of the robot),
-        else the via-point polyline of a route on the updated graph."""
+                      blocked: np.ndarray) -> tuple[np.ndarray, HomotopyClass, np.ndarray] | None:
+        """A valid path of another class than ``blocked`` without optimising, and via points to refine it
+        from: the cheapest candidate of the last plan still valid from the robot's position (its via points
+        ahead of the robot), else the via-point polyline of a route on the updated graph."""
         ranked = sorted((c for c in robot.candidates if c.valid),
                         key=lambda c: np.inf if c.cost is None else c.cost.total)
         for cand in ranked:
             path = rejoin(cand.path, robot.start)
             if path is None or not check_path(world, path, robot.start, robot.goal).valid:
                 continue
-            cls = homotopy_class(path, refs)
-            if cls != blocked:
-                return path, cls, _ahead(cand.via_points, cand.path, robot.start)
+            if not same_class(path, blocked, world.circles[:, :2]):
+                return path, homotopy_class(path, refs), _ahead(cand.via_points, cand.path, robot.start)
         return self._route_polyline(robot, world, refs, blocked)
 
     def _reconsider(self, robot: RobotGoal, t0: float, observer: Observer | None) -> Repair:
@@ -282,25 +283,26 @@ class LivingWorld:
         same = [c.cost.total for c in outcome.candidates if c.valid and c.homotopy == robot.homotopy]
         current = min(same) if same else robot.cost
         if outcome.cost.total < current * (1 - robot.params.hysteresis):
-            return self._adopt(robot, outcome, "update", t0, robot.homotopy)
+            return self._adopt(robot, outcome, "update", t0)
         return self._record(robot, keep)
 
-    def _replan(self, robot: RobotGoal, reason: str, t0: float, observer: Observer | None,
-                previous_class: HomotopyClass | None = None) -> Repair:
+    def _replan(self, robot: RobotGoal, reason: str, t0: float, observer: Observer | None) -> Repair:
         outcome = self.plan(robot.start, robot.goal, robot.params, robot.robot_radius, observer)
         robot.candidates = outcome.candidates
-        before = robot.homotopy if previous_class is None else previous_class
-        return self._adopt(robot, outcome, reason, t0, before)
+        return self._adopt(robot, outcome, reason, t0)
 
-    def _adopt(self, robot: RobotGoal, outcome: PlanOutcome, reason: str, t0: float,
-               before: HomotopyClass) -> Repair:
-        had_path = len(robot.path) > 0
+    def _adopt(self, robot: RobotGoal, outcome: PlanOutcome, reason: str, t0: float) -> Repair:
+        """Take ``outcome`` as the robot's plan; ``switched`` when both the old and the new path exist and
+        pass some circle on different sides."""
+        before = robot.path
         robot.status = outcome.status
         if len(outcome.path):  # OK, or TIMEOUT with the best valid path so far
             robot.path, robot.homotopy, robot.cost = outcome.path, outcome.homotopy, outcome.cost.total
         else:
             robot.path, robot.cost = _EMPTY.copy(), np.inf
-        switched = had_path and len(robot.path) > 0 and robot.homotopy != before
+        world = self.layer(robot.robot_radius).world
+        switched = (len(before) > 0 and len(robot.path) > 0 and np.allclose(before[0], robot.path[0])
+                    and not same_class(robot.path, before, world.circles[:, :2]))
         return self._record(robot, Repair(robot.robot_id, outcome.status, outcome.message, robot.path,
                                           robot.homotopy, switched, self.revision, _ms(t0), reason, outcome))
 

@@ -2,29 +2,13 @@
 
 from __future__ import annotations
 
-import math
 from enum import StrEnum
 from typing import Annotated
 
-from pydantic import AfterValidator, BeforeValidator, Field
+from pydantic import AfterValidator, Field
 
-
-def _finite(value: object) -> object:
-    """Reject NaN and infinities before any range check, so the message says what is wrong."""
-    if isinstance(value, float | int) and not isinstance(value, bool) and not math.isfinite(value):
-        raise ValueError(f"must be a finite number, got {value!r}")
-    if isinstance(value, str):
-        try:
-            number = float(value)
-        except ValueError:
-            return value
-        if not math.isfinite(number):
-            raise ValueError(f"must be a finite number, got {value!r}")
-    return value
-
-
-Finite = Annotated[float, BeforeValidator(_finite)]
-"""A float that is neither NaN nor infinite."""
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+"""A float that is neither NaN nor infinite (checked in pydantic-core: fast for long point lists)."""
 
 PositiveFinite = Annotated[Finite, Field(gt=0)]
 Point = tuple[Finite, Finite]

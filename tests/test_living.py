@@ -172,3 +172,19 @@ def test_warm_plan_does_not_rebuild_the_graph(load, monkeypatch):
     monkeypatch.setattr(planner_module, "build_graph", no_build)
     out = lw.plan(sc.start, sc.goal, PlannerParams(homotopies=1))
     assert out.status is PlanStatus.OK
+
+
+def test_a_blocker_that_merges_and_becomes_the_reference_still_counts_as_a_switch():
+    # The path passes below one circle; a larger circle dropped on it merges with that circle (and becomes
+    # its compound obstacle's reference point). The repaired path goes over the top: another class.
+    lw = LivingWorld(World(np.array([[10.0, 5.0, 1.5]]), (0, 0, 20, 12), 0.3))
+    first = lw.set_goal("r", (1.0, 2.5), (19.0, 2.5), 0.3, PlannerParams(homotopies=2))
+    assert first.status is PlanStatus.OK and first.path[:, 1].min() < 5.0 - 1.5
+    below = first.path[np.argmin(np.abs(first.path[:, 0] - 10.0)), 1] < 5.0
+    assert below
+    repair = lw.apply([AddCircle(op="add", id="blocker", circle=(10.0, 1.75, 1.9))]).repairs[0]
+    assert lw.world.n_compound == 1
+    assert repair.status is PlanStatus.OK
+    assert repair.path[np.argmin(np.abs(repair.path[:, 0] - 10.0)), 1] > 5.0  # over the top now
+    assert repair.switched
+    assert_valid_path(repair.path, lw.world.circles, lw.world.bounds, 0.3, (1.0, 2.5), (19.0, 2.5))

@@ -184,7 +184,7 @@ def test_weights_parse() -> None:
         ("1,2,x,4", "could not convert"),
         ("1,2,-1,4", r"g3[\s\S]*greater than or equal to 0"),
         ("1,nan,1,1", r"\ng2\n"),
-        ("1,1,1,inf", r"\ng4\n  Value error, must be a finite number"),
+        ("1,1,1,inf", r"\ng4\n  Input should be a finite number"),
     ],
 )
 def test_bad_weights_are_rejected(text: str, pattern: str) -> None:
