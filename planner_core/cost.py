@@ -62,17 +62,15 @@ class CostFunction:
         return max(float(np.hypot(*(self.goal - self.start))), self.world.robot_radius)
 
     @property
-    def reach(self) -> float:
-        """How far from a circle's centre it still matters: its potential's tail, or the safety distance."""
-        w = self.world
-        tail = 2.0 * (w.r_max + w.robot_radius)
-        alpha = 0.0 if self.alpha is None else 2.0 * self.alpha
-        return max(tail, w.r_max + alpha, w.r_max + 4 * w.robot_radius)
+    def margin(self) -> float:
+        """How far beyond its boundary a circle must be seen exactly: the safety distance's reach."""
+        rr = self.world.robot_radius
+        return max(4 * rr, 0.0 if self.alpha is None else 2.0 * max(self.alpha, rr))
 
     def potential(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Obstacle potential and clearance at points (M, 2).
 
-        The clearance is exact up to ``reach - r_max``; beyond, that bound is returned (nothing closer exists).
+        The clearance is exact up to ``margin``; beyond, that bound is returned (nothing closer exists).
         """
         phi, clear, _, _ = self._potential(points, gradient=False)
         return phi, clear
@@ -96,7 +94,7 @@ class CostFunction:
         clear_j = dist - grid.r[cand]
         nearest = clear_j.argmin(axis=1)
         rows = np.arange(m)
-        cap = grid.reach - w.r_max
+        cap = grid.margin
         clear = np.minimum(clear_j[rows, nearest], cap)
         if not gradient:
             return phi, clear, None, None
@@ -110,7 +108,7 @@ class CostFunction:
 
     @cached_property
     def _lookup(self) -> tuple[NeighborGrid, np.ndarray]:
-        grid = self.world.neighbor_grid(self.reach)
+        grid = self.world.neighbor_grid(self.margin)
         return grid, 1.0 / (grid.r + self.world.robot_radius)
 
     def terms(self, basis: SplineBasis, knot_values: np.ndarray) -> Terms:

@@ -75,12 +75,12 @@ class World:
         """Spatial index of the circle centres."""
         return cKDTree(self.circles[:, :2] if self.n_circles else np.zeros((0, 2)))
 
-    def neighbor_grid(self, reach: float) -> NeighborGrid:
-        """The cached candidate grid for lookups of circles within ``reach`` (see ``spatial``)."""
+    def neighbor_grid(self, margin: float) -> NeighborGrid:
+        """The cached candidate grid whose lists hold every circle within ``margin`` of a point (``spatial``)."""
         cache = self.__dict__.setdefault("_grids", {})
-        if reach not in cache:
-            cache[reach] = NeighborGrid.build(self.circles, self.bounds, reach)
-        return cache[reach]
+        if margin not in cache:
+            cache[margin] = NeighborGrid.build(self.circles, self.bounds, self.robot_radius, margin)
+        return cache[margin]
 
     # --- compound obstacles -------------------------------------------------------------------------------
     @cached_property

@@ -67,6 +67,6 @@ def test_potential_grows_towards_obstacles():
     cf = CostFunction(w, np.array([-5.0, 0]), np.array([5.0, 0]), (1, 1, 1, 1))
     phi, clear = cf.potential(np.array([[0.0, 0.5], [0.0, 1.2], [0.0, 2.0], [0.0, 5.0]]))
     assert (np.diff(phi) < 0).all()
-    np.testing.assert_allclose(clear[:3], [-0.5, 0.2, 1.0])
-    # Beyond the lookup's reach the clearance is the bound that nothing is closer than.
-    assert clear[3] == pytest.approx(min(4.0, cf.reach - 1.0))
+    # Exact up to the lookup's margin; beyond it, the margin: nothing is closer than that.
+    np.testing.assert_allclose(clear, np.minimum([-0.5, 0.2, 1.0, 4.0], cf.margin))
+    assert cf.margin == pytest.approx(4 * 0.2)
