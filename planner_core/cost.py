@@ -98,8 +98,8 @@ class CostFunction:
         clear = np.minimum(clear_j[rows, nearest], cap)
         if not gradient:
             return phi, clear, None, None
-        with np.errstate(invalid="ignore", divide="ignore"):
-            ux, uy = np.nan_to_num(dx / dist), np.nan_to_num(dy / dist)
+        ux = np.divide(dx, dist, out=np.zeros_like(dx), where=dist > 0)
+        uy = np.divide(dy, dist, out=np.zeros_like(dy), where=dist > 0)
         dphi_dd = -(2.0 * BETA) * sig * (1.0 - sig) * (2.0 * STEEPNESS) * inv
         grad_phi = np.column_stack(((dphi_dd * ux).sum(axis=1), (dphi_dd * uy).sum(axis=1)))
         grad_clear = np.column_stack((ux[rows, nearest], uy[rows, nearest]))
@@ -158,8 +158,7 @@ class CostFunction:
         if not gradient:
             return terms, None
         wt = basis.weights
-        with np.errstate(invalid="ignore", divide="ignore"):
-            unit = np.nan_to_num(dq / speed[:, None])
+        unit = np.divide(dq, speed[:, None], out=np.zeros_like(dq), where=speed[:, None] > 0)
         g_q = (g1 / l0) * ds[:, None] * grad_phi
         g_dq = ((g1 / l0) * phi * wt + (0.5 * g3 / l0) * wt)[:, None] * unit
         g_ddq = (g2 / (np.sqrt(s2) * l0)) * wt[:, None] * ddq if s2 > 0 else np.zeros_like(ddq)
