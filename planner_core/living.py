@@ -93,8 +93,7 @@ class LivingWorld:
     """A map that changes: circles by id, incremental Voronoi graphs, and robots whose paths are kept valid."""
 
     def __init__(self, world: World) -> None:
-        self._circles: dict[str, np.ndarray] = {cid: c.copy() for cid, c in zip(world.ids, world.circles,
-                                                                                  strict=True)}
+        self._table = _CircleTable(list(world.ids), world.circles.copy())
         self._bounds = world.bounds.copy()
         self.default_radius = world.robot_radius
         self._layers: dict[float, _Layer] = {world.robot_radius: _Layer(world, VoronoiGraph(world))}
@@ -119,13 +118,11 @@ class LivingWorld:
         return self._layers[rr]
 
     def _snapshot(self, robot_radius: float) -> World:
-        ids = tuple(self._circles)
-        circles = np.array([self._circles[i] for i in ids]).reshape(-1, 3)
-        return World(circles, self._bounds, robot_radius, ids)
+        return World(self._table.rows.copy(), self._bounds, robot_radius, tuple(self._table.ids))
 
     def validate(self, ops: Sequence[ObstacleOp]) -> None:
         """Raise ValueError naming the first op that cannot apply (unknown id, duplicate add); no change."""
-        check_ids(set(self._circles), ops)
+        check_ids(set(self._table.ids), ops)
 
     def apply(self, ops: Sequence[ObstacleOp], *, observer: Observer | None = None,
               on_switch: Callable[[Repair], None] | None = None) -> UpdateReport:
@@ -139,9 +136,9 @@ class LivingWorld:
         changed: list[str] = []
         for op in ops:
             if op.op == "remove":
-                del self._circles[op.id]
+                self._table.remove(op.id)
             else:
-                self._circles[op.id] = np.asarray(op.circle, dtype=float)
+                self._table.put(op.id, np.asarray(op.circle, dtype=float))
             changed.append(op.id)
         rebuilt = False
         for rr, layer in self._layers.items():
@@ -310,6 +307,34 @@ class LivingWorld:
     def _record(robot: RobotGoal, repair: Repair) -> Repair:
         robot.last = repair
         return repair
+
+
+class _CircleTable:
+    """Circles by id as one array (a removal moves the last row into the gap: no copy of the table)."""
+
+    def __init__(self, ids: list[str], rows: np.ndarray) -> None:
+        self.ids = ids
+        self.rows = np.asarray(rows, dtype=float).reshape(-1, 3)
+        self.row_of = {cid: i for i, cid in enumerate(ids)}
+
+    def put(self, cid: str, circle: np.ndarray) -> None:
+        i = self.row_of.get(cid)
+        if i is None:
+            self.row_of[cid] = len(self.ids)
+            self.ids.append(cid)
+            self.rows = np.vstack([self.rows, circle[None]])
+        else:
+            self.rows[i] = circle
+
+    def remove(self, cid: str) -> None:
+        i = self.row_of.pop(cid)
+        last = len(self.ids) - 1
+        if i != last:
+            moved = self.ids[last]
+            self.ids[i], self.rows[i] = moved, self.rows[last]
+            self.row_of[moved] = i
+        self.ids.pop()
+        self.rows = self.rows[:last]
 
 
 def rejoin(path: np.ndarray, pose: np.ndarray) -> np.ndarray | None:

@@ -66,6 +66,7 @@ class Triangulation:
         cc, cr2 = circumcircles(self.pts.view, self.tri.view)
         self.cc = Buffer(cc)
         self.cr2 = Buffer(cr2)
+        self.cr = Buffer(np.sqrt(cr2))
 
     def replace(self, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray,
                 new_ord: np.ndarray) -> Replacement | None:
@@ -75,13 +76,15 @@ class Triangulation:
         tri, nbr, alive = self.tri.view, self.nbr.view, self.alive.view
         gone = np.zeros(self.pts.n, dtype=bool)
         gone[removed] = True
-        bad = alive & gone[tri].any(axis=1)
+        bad = alive & (gone[tri[:, 0]] | gone[tri[:, 1]] | gone[tri[:, 2]])
         if len(new_pts):
             cc, cr2 = self.cc.view, self.cr2.view
             lo, hi = new_pts.min(axis=0), new_pts.max(axis=0)
             centre, half = 0.5 * (lo + hi), 0.5 * np.hypot(*(hi - lo))
+            cr = self.cr.view
+            dx, dy = cc[:, 0] - centre[0], cc[:, 1] - centre[1]
             with np.errstate(invalid="ignore"):
-                cand = np.flatnonzero(alive & ~bad & (np.hypot(*(cc - centre).T) < np.sqrt(cr2) + half))
+                cand = np.flatnonzero(alive & ~bad & (dx * dx + dy * dy < (cr + half) ** 2))
             if len(cand):
                 d2 = ((cc[cand, None, :] - new_pts[None]) ** 2).sum(-1)
                 bad[cand[(d2 < cr2[cand, None]).any(axis=1)]] = True
@@ -120,6 +123,7 @@ class Triangulation:
         cc_new, cr2_new = circumcircles(self.pts.view, new_tris)
         self.cc.append(cc_new)
         self.cr2.append(cr2_new)
+        self.cr.append(np.sqrt(cr2_new))
         outer = np.array([o for o, _, _ in outer_links], dtype=np.int64)
         return Replacement(idx_pts, idx, outer, cavity)
 
@@ -139,35 +143,53 @@ def _stitch(tri: np.ndarray, nbr: np.ndarray, cavity: np.ndarray, new_tris: np.n
             base: int) -> tuple[np.ndarray, list[tuple[int, int, int]]] | None:
     """Neighbours of the new triangles: each side is shared with another new triangle or with the triangle
     outside the cavity that had it. None when the sides do not match up (the cavity was not tiled)."""
-    cav = set(cavity.tolist())
-    outside: dict[tuple[int, int], tuple[int, int]] = {}
-    for t in cavity.tolist():
-        for k in range(3):
-            o = int(nbr[t, k])
-            if o < 0 or o not in cav:
-                a, b = int(tri[t, (k + 1) % 3]), int(tri[t, (k + 2) % 3])
-                outside[(min(a, b), max(a, b))] = (o, int(np.argmax(nbr[o] == t)) if o >= 0 else -1)
-    new_nbr = np.full((len(new_tris), 3), -1, dtype=np.int64)
-    open_sides: dict[tuple[int, int], tuple[int, int]] = {}
-    links: list[tuple[int, int, int]] = []
-    matched = 0
-    for j, (a0, b0, c0) in enumerate(new_tris.tolist()):
-        for k, (a, b) in enumerate(((b0, c0), (c0, a0), (a0, b0))):
-            key = (min(a, b), max(a, b))
-            if key in open_sides:
-                jj, kk = open_sides.pop(key)
-                new_nbr[j, k], new_nbr[jj, kk] = base + jj, base + j
-            elif key in outside:
-                o, ok = outside[key]
-                new_nbr[j, k] = o
-                matched += 1
-                if o >= 0:
-                    links.append((o, ok, j))
-            else:
-                open_sides[key] = (j, k)
-    if open_sides or matched != len(outside):
+    n_old, n_new = len(cavity), len(new_tris)
+    # Sides of the cavity's triangles that face outside (or the hull), with the triangle beyond.
+    k = np.tile(np.arange(3), n_old)
+    t = np.repeat(cavity, 3)
+    o = nbr[t, k]
+    in_cavity = np.zeros(len(nbr), dtype=bool)
+    in_cavity[cavity] = True
+    rim = (o < 0) | ~in_cavity[np.maximum(o, 0)]
+    t, k, o = t[rim], k[rim], o[rim]
+    rim_keys = _side_keys(tri[t, (k + 1) % 3], tri[t, (k + 2) % 3])
+    # Sides of the new triangles (side k is opposite vertex k).
+    j = np.repeat(np.arange(n_new), 3)
+    kj = np.tile(np.arange(3), n_new)
+    new_keys = _side_keys(new_tris[j, (kj + 1) % 3], new_tris[j, (kj + 2) % 3])
+    order = np.argsort(new_keys, kind="stable")
+    keys = new_keys[order]
+    first = np.r_[True, keys[1:] != keys[:-1]]
+    count = np.diff(np.r_[np.flatnonzero(first), len(keys)])
+    if (count > 2).any():
         return None
+    new_nbr = np.full((n_new, 3), -1, dtype=np.int64)
+    # Shared by two new triangles: they are each other's neighbours.
+    pair = np.flatnonzero(first)[count == 2]
+    a, b = order[pair], order[pair + 1]
+    new_nbr[j[a], kj[a]] = base + j[b]
+    new_nbr[j[b], kj[b]] = base + j[a]
+    # Alone: it must be a rim side, linked to the triangle outside.
+    single = order[np.flatnonzero(first)[count == 1]]
+    pos = np.searchsorted(np.sort(rim_keys), new_keys[single])
+    rim_order = np.argsort(rim_keys, kind="stable")
+    sorted_rim = rim_keys[rim_order]
+    if len(single) != len(rim_keys) or not np.array_equal(sorted_rim[np.minimum(pos, len(sorted_rim) - 1)],
+                                                            new_keys[single]):
+        return None
+    which = rim_order[pos]
+    outer = o[which]
+    new_nbr[j[single], kj[single]] = outer
+    inward = outer >= 0
+    back = np.argmax(nbr[outer[inward]] == t[which][inward, None], axis=1)
+    links = list(zip(outer[inward].tolist(), back.tolist(), j[single][inward].tolist(), strict=True))
     return new_nbr, links
+
+
+def _side_keys(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """One integer per undirected triangle side."""
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    return lo * np.int64(1 << 31) + hi
 
 
 def _points_in_triangles(p: np.ndarray, pts: np.ndarray, tris: np.ndarray) -> np.ndarray:

@@ -135,10 +135,10 @@ class VoronoiGraph:
         alive, vclear = self._mesh.alive.view, self._vclear.view
         ok = (n >= 0) & alive[t]
         n_safe = np.maximum(n, 0)
+        # A vertex's clearance includes the walls (and is -inf if not finite): >= rr also means in the bounds.
         ok &= alive[n_safe] & (vclear[t] >= rr) & (vclear[n_safe] >= rr)
         ok &= self._labels_of_samples(p) != self._labels_of_samples(q)
         cc = self._mesh.cc.view
-        ok &= self.world.inside_bounds(np.nan_to_num(cc[t])) & self.world.inside_bounds(np.nan_to_num(cc[n_safe]))
         # Clearance is 1-Lipschitz along an edge: its ends bound it; check exactly only where they don't.
         length = np.hypot(*(cc[t] - cc[n_safe]).T)
         lower = 0.5 * (vclear[t] + vclear[n_safe] - length)
@@ -174,8 +174,7 @@ class VoronoiGraph:
         old = self.world
         if world.robot_radius != old.robot_radius or not np.array_equal(world.bounds, old.bounds):
             raise ValueError("an update keeps the bounds and the robot radius")
-        old_index = {cid: i for i, cid in enumerate(old.ids)}
-        new_index = {cid: i for i, cid in enumerate(world.ids)}
+        old_index, new_index = old.index, world.index
         old_disks = [old.circles[old_index[c]] for c in changed if c in old_index]
         new_rows = [new_index[c] for c in changed if c in new_index]
         # Circles whose buried samples may change: those overlapping a changed circle, before or after.
@@ -187,9 +186,12 @@ class VoronoiGraph:
                 self._slot[cid] = len(self._slot_ids)
                 self._slot_ids.append(cid)
                 self._slot_label.append(np.zeros(1, dtype=np.int64))
-        common = np.array([self._slot[c] for c in world.ids if c in old_index], dtype=np.int64)
+        slots = np.fromiter((self._slot[c] for c in world.ids), dtype=np.int64, count=world.n_circles)
+        existed = np.ones(world.n_circles, dtype=bool)
+        existed[[new_index[c] for c in changed if c in new_index and c not in old_index]] = False
+        common = slots[existed]
         label_before = self._slot_label.view[common].copy()
-        self._slot_label.view[[self._slot[c] for c in world.ids]] = world.labels
+        self._slot_label.view[slots] = world.labels
         # Changed circles lose all their samples; their neighbours only those whose burial changed.
         removed = [self._samples_of.pop(c) for c in changed if c in self._samples_of]
         rows = [new_index[c] for c in changed if c in new_index and not world.redundant[new_index[c]]]

@@ -11,8 +11,6 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from planner_core.geometry import point_segment_distance, split_long_segments
@@ -62,6 +60,11 @@ class World:
         return len(self.circles)
 
     @cached_property
+    def index(self) -> dict[str, int]:
+        """Row of every circle id."""
+        return {cid: i for i, cid in enumerate(self.ids)}
+
+    @cached_property
     def extent(self) -> float:
         """Diagonal of the workspace: the scene's length scale."""
         return float(np.hypot(self.bounds[2] - self.bounds[0], self.bounds[3] - self.bounds[1]))
@@ -99,12 +102,20 @@ class World:
     def labels(self) -> np.ndarray:
         """Compound obstacle index of every circle (intersecting circles share one)."""
         n = self.n_circles
-        if n == 0:
-            return np.zeros(0, dtype=np.int64)
         i, j, _ = self._overlaps
-        adjacency = coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
-        _, labels = connected_components(adjacency, directed=False)
-        return labels.astype(np.int64)
+        # Min-label propagation with pointer jumping: a few vectorised passes even for long chains.
+        label = np.arange(n)
+        while True:
+            low = np.minimum(label[i], label[j])
+            new = label.copy()
+            np.minimum.at(new, i, low)
+            np.minimum.at(new, j, low)
+            new = new[new]
+            if np.array_equal(new, label):
+                break
+            label = new
+        _, dense = np.unique(label, return_inverse=True)
+        return dense.astype(np.int64)
 
     @property
     def n_compound(self) -> int:
