@@ -18,6 +18,7 @@ WALL = -1  # owner of the workspace-edge samples
 _MIN_PER_CIRCLE = 8
 _MAX_PER_CIRCLE = 96
 _MAX_SAMPLES = 80_000
+JITTER = 1e-4  # relative radial jitter of the samples: breaks exact co-circularity and collinearity
 
 
 def sample_spacing(world: World) -> float:
@@ -37,7 +38,7 @@ def circle_samples(circles: np.ndarray, ids: Iterable[str], spacing: float) -> t
 
     The angular phase and a tiny outward jitter depend on the circle's id only, so one circle always gets
     the same samples (an updated graph equals a rebuilt one), tangent circles do not share samples, and the
-    samples of one circle are not exactly co-circular (which would make the triangulation ambiguous).
+    samples of one circle are not co-circular (which makes the triangulation ambiguous and Qhull slow).
     """
     counts = np.clip(np.ceil(2 * np.pi * circles[:, 2] / spacing), _MIN_PER_CIRCLE, _MAX_PER_CIRCLE).astype(int)
     which = np.repeat(np.arange(len(circles)), counts)
@@ -45,22 +46,27 @@ def circle_samples(circles: np.ndarray, ids: Iterable[str], spacing: float) -> t
     k = np.arange(len(which)) - first[which]
     phase = np.array([(zlib.crc32(i.encode()) % 997) / 997.0 for i in ids], dtype=float).reshape(-1)
     angle = 2 * np.pi * (k + phase[which]) / counts[which]
-    radius = circles[which, 2] * (1.0 + 1e-7 * ((k * 0.6180339887) % 1.0))
+    radius = circles[which, 2] * (1.0 + JITTER * ((k * 0.6180339887) % 1.0))
     pts = circles[which, :2] + radius[:, None] * np.column_stack((np.cos(angle), np.sin(angle)))
     return pts, which
 
 
 def wall_samples(world: World, spacing: float) -> np.ndarray:
-    """Points along the workspace edges (they never change)."""
+    """Points along the workspace edges (they never change), pushed outwards by a tiny varying amount so that
+    they are not collinear (which makes Qhull slow); clearance to the walls is computed exactly anyway."""
     xmin, ymin, xmax, ymax = world.bounds
     step = max(spacing, world.extent / 600.0)
     nx = max(2, int(np.ceil((xmax - xmin) / step)))
     ny = max(2, int(np.ceil((ymax - ymin) / step)))
     xs = np.linspace(xmin, xmax, nx + 1)
     ys = np.linspace(ymin, ymax, ny + 1)[1:-1]
+
+    def out(n: int) -> np.ndarray:
+        return step * JITTER * ((np.arange(n) * 0.6180339887) % 1.0)
+
     return np.concatenate([
-        np.column_stack((xs, np.full_like(xs, ymin))), np.column_stack((xs, np.full_like(xs, ymax))),
-        np.column_stack((np.full_like(ys, xmin), ys)), np.column_stack((np.full_like(ys, xmax), ys)),
+        np.column_stack((xs, ymin - out(len(xs)))), np.column_stack((xs, ymax + out(len(xs)))),
+        np.column_stack((xmin - out(len(ys)), ys)), np.column_stack((xmax + out(len(ys)), ys)),
     ])
 
 

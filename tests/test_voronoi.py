@@ -64,8 +64,10 @@ def test_narrow_gap_is_not_in_the_graph():
 
 def test_graph_build_is_scale_free(load):
     sc = load("paper_fig1_compound")
-    sizes = []
+    sizes, lengths = [], []
     for f in (0.01, 1.0, 1000.0):
         g = build_graph(World.from_scenario(sc.scaled(f)))
-        sizes.append((len(g.vertices), len(g.edges)))
+        sizes.append((len(g.used_vertices()), len(g.edges)))
+        lengths.append(g.route(np.array(sc.start) * f, np.array(sc.goal) * f).length / f)
     assert sizes[0] == sizes[1] == sizes[2]
+    assert lengths[0] == pytest.approx(lengths[1], rel=1e-9) and lengths[2] == pytest.approx(lengths[1], rel=1e-9)
