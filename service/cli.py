@@ -160,7 +160,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
                           ([] if args.zenoh_config else [DEFAULT_ENDPOINT]),
                           connect=args.connect or [], zenoh_config=Path(args.zenoh_config) if args.zenoh_config
                           else None, mode=args.mode, scouting=True if args.scouting else None, record=record,
-                          rerun=args.rerun, limits=limits, keeper=args.keeper)
+                          rerun=args.rerun, limits=limits)
     return serve(config, announce=lambda line: print(line, flush=True))
 
 
@@ -351,8 +351,6 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--record", default="recordings", metavar="DIR|FILE.mcap|off",
                     help="MCAP recording: a directory (one file per run), a file, or off (default: recordings)")
     sv.add_argument("--rerun", default="off", metavar="MODE", help="spawn | save:FILE.rrd | connect:ADDR | off")
-    sv.add_argument("--keeper", choices=("auto", "living", "rebuild"), default="auto",
-                    help="world keeper: the living world (incremental) or a full rebuild per update")
     sv.add_argument("--max-payload-bytes", type=int, default=1_000_000, help="payload size limit (1000000)")
     sv.add_argument("--max-ops", type=int, default=1000, help="ops per obstacle update (1000)")
     sv.add_argument("--queue-size", type=int, default=256, help="pending inputs per map before BUSY (256)")

@@ -68,7 +68,6 @@ class DaemonConfig:
     record: Path | None = None  # a directory (one file per run, named by time) or an explicit .mcap file
     rerun: str = "off"
     limits: ServiceLimits = field(default_factory=ServiceLimits)
-    keeper: str = "auto"
 
 
 class MapService:
@@ -79,7 +78,7 @@ class MapService:
         self.keys = MapKeys(spec.name)
         self.limits = daemon.config.limits
         self.engine = MapEngine(spec.name, World.from_scenario(spec.scenario), self.limits,
-                                on_iteration=self._on_iteration, keeper=daemon.config.keeper)
+                                on_iteration=self._on_iteration)
         self.worker = Worker(spec.name, self._handle, self._on_drop, self.limits.queue_size)
         self._declared: list[Any] = []
 

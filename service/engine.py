@@ -2,7 +2,7 @@
 
 The daemon's worker and the replay both drive a ``MapEngine`` with the same inputs in the same order, so a
 recording can be checked against a fresh engine. The world keeper is the living world of ``planner_core``
-(incremental graph, homotopy-aware repairs) when it is available, else ``service.rebuild_world``.
+(incremental graph, homotopy-aware repairs).
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from planner_core.living import LivingWorld
 from planner_core.optimize import IterationRecord
 from planner_core.planner import PlanOutcome
 from planner_core.world import World
@@ -38,24 +39,12 @@ from schemas import (
 )
 from service.codec import WireError
 
-KEEPERS = ("auto", "living", "rebuild")
 
-
-def make_keeper(world: World, kind: str = "auto") -> tuple[Any, str]:
-    """The living world when ``planner_core.living`` exists (or is asked for), else the rebuild stand-in."""
-    if kind not in KEEPERS:
-        raise ValueError(f"world keeper must be one of {', '.join(KEEPERS)}, got {kind!r}")
-    if kind in ("auto", "living"):
-        try:
-            from planner_core.living import LivingWorld
-        except ImportError:
-            if kind == "living":
-                raise
-        else:
-            return LivingWorld(world), "living"
-    from service.rebuild_world import RebuildWorld
-
-    return RebuildWorld(world), "rebuild"
+def make_keeper(world: World, kind: str = "living") -> tuple[LivingWorld, str]:
+    """The world keeper: the living world of ``planner_core`` (the only kind; recordings name it)."""
+    if kind != "living":
+        raise ValueError(f"world keeper must be 'living', got {kind!r}")
+    return LivingWorld(world), "living"
 
 
 def _points(a: Any) -> list[list[float]]:
@@ -98,7 +87,7 @@ class MapEngine:
     """The world keeper of one map plus the robots' goals, speaking wire models."""
 
     def __init__(self, name: str, world: World, limits: ServiceLimits | None = None, *,
-                 on_iteration: Callable[[IterationMessage], None] | None = None, keeper: str = "auto") -> None:
+                 on_iteration: Callable[[IterationMessage], None] | None = None, keeper: str = "living") -> None:
         self.name = name
         self.limits = limits or ServiceLimits()
         self.on_iteration = on_iteration

@@ -100,7 +100,7 @@ class _MapReplay:
         try:
             self.engine = MapEngine(snapshot.map, world, snapshot.limits, keeper=keeper,
                                     on_iteration=self._on_iteration)
-        except ImportError:
+        except ValueError:
             notes.append(f"map {snapshot.map}: recorded with the {keeper} world, which is not available here")
             self.engine = MapEngine(snapshot.map, world, snapshot.limits, on_iteration=self._on_iteration)
         self.scale = world.extent
