@@ -323,12 +323,17 @@ class VoronoiGraph:
         return self._side.view
 
     def _update_sides(self, tris: np.ndarray) -> None:
+        """Longest side of each triangle's Voronoi edges that could ever be kept: both ends in the workspace
+        (an edge to a vertex outside it never leaves the robot room, whatever changes)."""
         nbr, cc = self._mesh.nbr.view, self._mesh.cc.view
-        other = cc[np.maximum(nbr[tris], 0)]
+        mine = np.nan_to_num(cc[tris], nan=np.inf)
+        other = np.nan_to_num(cc[np.maximum(nbr[tris], 0)], nan=np.inf)
+        inside_mine = self.world.inside_bounds(mine)
+        inside_other = self.world.inside_bounds(other.reshape(-1, 2)).reshape(len(tris), 3)
         with np.errstate(invalid="ignore"):
-            length = np.hypot(other[..., 0] - cc[tris, None, 0], other[..., 1] - cc[tris, None, 1])
-        length = np.where(nbr[tris] >= 0, length, 0.0)
-        self._side.view[tris] = np.nan_to_num(length.max(axis=1), nan=np.inf)
+            length = np.hypot(other[..., 0] - mine[:, None, 0], other[..., 1] - mine[:, None, 1])
+        usable = (nbr[tris] >= 0) & inside_mine[:, None] & inside_other
+        self._side.view[tris] = np.where(usable, length, 0.0).max(axis=1)
 
     # --- the graph for searching and drawing ----------------------------------------------------------------
     @property
