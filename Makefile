@@ -16,7 +16,7 @@ test: $(STAMP)
 setup: $(STAMP)
 
 # Re-installs only when pyproject.toml changes (or the venv is new); the stamp lives inside .venv.
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml Makefile
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	@$(BIN)/python -m pip install -q --disable-pip-version-check -e ".[test]"
+	@$(BIN)/python -m pip install -q --disable-pip-version-check -e ".[test,bench]"
 	@touch $@

@@ -13,9 +13,9 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from schemas.common import Bounds, Circle, PlanStatus, Point, PositiveFinite
+from schemas.common import Bounds, Circle, Finite, PlanStatus, Point, PositiveFinite
 from schemas.params import PlannerParams
-from schemas.plan import CostTerms, HomotopySignature
+from schemas.plan import CandidateResult, CostTerms, HomotopySignature
 from schemas.scenario import ObstacleEvent
 
 WIRE_SCHEMA_VERSION = 1
@@ -24,10 +24,8 @@ WIRE_SCHEMA_VERSION = 1
 RobotId = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.\-]+$",
                                description="one key segment: letters, digits, '_', '.', '-'")]
 
-WireFloat = Annotated[float, Field(allow_inf_nan=False)]
-"""A finite float checked in pydantic's core: outputs carry long paths, and a Python validator per coordinate
-costs milliseconds per message."""
-WirePoint = tuple[WireFloat, WireFloat]
+WireFloat = Finite
+WirePoint = Point
 
 
 class ErrorCode(StrEnum):
@@ -101,18 +99,8 @@ class PlanRequest(WireMessage):
 # --- outputs --------------------------------------------------------------------------------------------------
 
 
-class ReplyCandidate(BaseModel):
-    """One optimised homotopy class of a plan (the fields of ``schemas.CandidateResult``)."""
-
-    homotopy: HomotopySignature
-    valid: bool
-    path: list[WirePoint] = Field(default_factory=list)
-    cost: CostTerms | None = None
-    length: float | None = None
-    min_clearance: float | None = None
-    iterations: int = 0
-    evaluations: int = 0
-    message: str = ""
+ReplyCandidate = CandidateResult
+"""One optimised homotopy class of a plan: the CLI result's candidate, as it is."""
 
 
 class PlanReply(WireOutput):
