@@ -101,6 +101,19 @@ def _endpoints(outcome: PlanOutcome, start: Sequence[float] | None, goal: Sequen
     return start_pt, goal_pt
 
 
+def _frame(ax, bounds: np.ndarray, handles: list, start, goal, title: str) -> None:  # noqa: ANN001
+    """Start, goal, the workspace as limits, the title and the legend below the axes."""
+    if start is not None:
+        handles += ax.plot(*start, "s", color="tab:cyan", mec="k", ms=9, zorder=7, label="start")
+    if goal is not None:
+        handles += ax.plot(*goal, "*", color="gold", mec="k", ms=14, zorder=7, label="goal")
+    ax.set_xlim(bounds[0], bounds[2])
+    ax.set_ylim(bounds[1], bounds[3])
+    ax.set_aspect("equal")
+    ax.set_title(title)
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=4, fontsize=8)
+
+
 def plot_outcome(
     world: World,
     outcome: PlanOutcome,
@@ -121,18 +134,10 @@ def plot_outcome(
     _draw_field(fig, ax, world)
     handles = _draw_obstacles(ax, world) + _draw_graph(ax, outcome) + _draw_paths(ax, outcome)
     start_pt, goal_pt = _endpoints(outcome, start, goal)
-    if start_pt is not None:
-        handles += ax.plot(*start_pt, "s", color="tab:cyan", mec="k", ms=9, zorder=7, label="start")
-    if goal_pt is not None:
-        handles += ax.plot(*goal_pt, "*", color="gold", mec="k", ms=14, zorder=7, label="goal")
-
-    ax.set_xlim(bounds[0], bounds[2])
-    ax.set_ylim(bounds[1], bounds[3])
-    ax.set_aspect("equal")
     status = getattr(outcome.status, "value", str(outcome.status))
     head = f"{title} - " if title else ""
-    ax.set_title(f"{head}{outcome.method}: {status} ({outcome.iterations} iterations)")
-    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=4, fontsize=8)
+    heading = f"{head}{outcome.method}: {status} ({outcome.iterations} iterations)"
+    _frame(ax, bounds, handles, start_pt, goal_pt, heading)
 
     out = Path(path_png)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -171,15 +176,7 @@ def plot_paths(
         pts = _points(path)
         if len(pts):
             handles += ax.plot(*pts.T, color=_PATH_COLOURS[k % len(_PATH_COLOURS)], lw=1.8, zorder=5, label=name)
-    if start is not None:
-        handles += ax.plot(*start, "s", color="tab:cyan", mec="k", ms=8, zorder=7, label="start")
-    if goal is not None:
-        handles += ax.plot(*goal, "*", color="gold", mec="k", ms=13, zorder=7, label="goal")
-    ax.set_xlim(bounds[0], bounds[2])
-    ax.set_ylim(bounds[1], bounds[3])
-    ax.set_aspect("equal")
-    ax.set_title(title)
-    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=4, fontsize=8)
+    _frame(ax, bounds, handles, start, goal, title)
     out = Path(path_png)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, bbox_inches="tight")

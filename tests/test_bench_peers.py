@@ -19,19 +19,12 @@ from planner_core.world import World
 from service.bench_peers import RESOLUTION, CircleChecker, PeerUnavailable
 from service.cli import main
 from service.path_metrics import max_curvature
+from tests.scenes import small_scene
 
 ROW_KEYS = {"scene", "planner", "success", "cold_ms", "warm_ms", "length_ratio", "min_clearance", "max_curvature",
             "curvature_continuous", "classes", "optimum_length", "max_clearance"}
 
-SCENE = {
-    "name": "peers",
-    "bounds": [0.0, 0.0, 20.0, 10.0],
-    "robot_radius": 0.3,
-    "circles": [[10.0, 5.2, 1.5], [6.0, 2.0, 1.0], [14.0, 8.0, 1.0]],
-    "start": [1.0, 5.0],
-    "goal": [19.0, 5.0],
-    "expect": "path",
-}
+SCENE = small_scene("peers")
 ang = np.linspace(0, 2 * np.pi, 14, endpoint=False)
 WALLED_IN = {**SCENE, "name": "walled_in", "expect": "no_path", "goal": [15.0, 5.0],
              "circles": np.column_stack((15 + 2.6 * np.cos(ang), 5 + 2.6 * np.sin(ang), np.full(14, 0.9))).tolist(),

@@ -13,6 +13,7 @@ import pytest
 
 from schemas import CostWeights
 from service.cli import main
+from tests.scenes import small_scene
 
 REPO = Path(__file__).parents[1]
 RESULT_KEYS = {"status", "message", "method", "path", "via_points", "cost", "length", "min_clearance",
@@ -20,15 +21,7 @@ RESULT_KEYS = {"status", "message", "method", "path", "via_points", "cost", "len
 BENCH_KEYS = {"scene", "method", "optimizer", "status", "median_ms", "max_ms", "iterations", "evaluations",
               "length", "min_clearance", "graph_ms"}
 
-SMALL = {
-    "name": "small",
-    "bounds": [0.0, 0.0, 20.0, 10.0],
-    "robot_radius": 0.3,
-    "circles": [[10.0, 5.2, 1.5], [6.0, 2.0, 1.0], [14.0, 8.0, 1.0]],
-    "start": [1.0, 5.0],
-    "goal": [19.0, 5.0],
-    "expect": "path",
-}
+SMALL = small_scene("small")
 
 
 def write_scene(tmp_path: Path, name: str = "small", **changes: object) -> Path:
