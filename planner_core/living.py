@@ -8,7 +8,8 @@ the cavity the changed circles can affect. Then every robot with an active goal 
   better class) finds a class cheaper by more than the hysteresis margin: no oscillation between near-equal
   classes;
 - blocked: it switches at once to the best still-valid candidate of another class from its last plan (an
-  exact check per candidate, no optimisation), then a full replan on the warm graph refines it;
+  exact check per candidate, no optimisation; else a via-point polyline of a new Voronoi route), then the
+  optimiser refines that class (the other classes are optimised again at the next full replan);
 - nothing valid: NO_VALID_PATH, retried after every later update, so the plan comes back by itself.
 """
 
