@@ -166,7 +166,7 @@ def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, o
         obj = _Objective(cost, basis, points, np.arange(1, n + 1), sigma, deadline)
         try:
             res = minimize(obj.with_gradient, np.zeros(2 * n), jac=True, method="L-BFGS-B",
-                           options={"maxiter": min(max_iter, 100), "ftol": 1e-6, "gtol": 1e-6})
+                           options={"maxiter": min(max_iter, 60), "ftol": 1e-6, "gtol": 1e-6})
         except _Deadline:
             raise _Deadline(obj.knot_values(obj.best_x) if obj.best_x is not None else points, obj.calls) from None
         x = res.x if res.fun <= obj.best_f else obj.best_x
