@@ -139,8 +139,10 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
     cost = CostFunction(world, start, goal, params.weights.as_tuple(), params.alpha, params.safety)
     if np.hypot(*(goal - start)) <= 1e-9 * max(world.extent, world.robot_radius):
         path = np.stack([start, goal])
+        zero = CostTerms(T=0.0, R=0.0, L=0.0, A=0.0, total=0.0)
         return _finish(PlanOutcome(PlanStatus.OK, "start and goal coincide", method, path=path, length=0.0,
-                                   min_clearance=float(world.clearance(start[None])[0]) - world.robot_radius), t0)
+                                   cost=zero, min_clearance=float(world.clearance(start[None])[0]) - world.robot_radius,
+                                   homotopy=()), t0)
 
     refs = References.of(world)
     if method == "smart":

@@ -224,7 +224,13 @@ class ServiceLimits(BaseModel):
     max_payload_bytes: int = Field(1_000_000, ge=256, description="checked before the payload is parsed")
     max_ops_per_update: int = Field(1_000, ge=1)
     max_circles: int = Field(20_000, ge=1, description="circles a map may hold")
-    max_robots: int = Field(256, ge=1)
+    max_robots: int = Field(256, ge=1, description="robots with a goal a map may hold")
+    max_robot_radii: int = Field(4, ge=1, description="distinct robot radii a map keeps a Voronoi graph for (the "
+                                 "map's own included): every one is updated on every obstacle change")
+    max_reach: float = Field(1.0, gt=0, le=1e6, allow_inf_nan=False,
+                             description="how far outside the bounds a circle may reach, and how large a circle "
+                                         "or robot radius may be, in workspace diagonals (keeps the geometry "
+                                         "finite)")
     queue_size: int = Field(256, ge=1, description="pending inputs per map before BUSY")
     max_time_budget_s: float = Field(30.0, gt=0, description="cap on a request's params.time_budget_s")
 
@@ -243,6 +249,8 @@ class MapSnapshot(WireMessage):
     ids: list[str]
     engine: str
     limits: ServiceLimits | None = None
+    restored: int = Field(0, ge=0, description="inputs re-run from an earlier recording at start (a restart); "
+                          "a file with fewer applied inputs was cut during that restore")
 
 
 class AppliedInput(WireMessage):

@@ -152,7 +152,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
     try:
         parse_mode(args.rerun)
         limits = ServiceLimits(max_payload_bytes=args.max_payload_bytes, max_ops_per_update=args.max_ops,
-                               queue_size=args.queue_size)
+                               queue_size=args.queue_size, max_circles=args.max_circles,
+                               max_robots=args.max_robots, max_robot_radii=args.max_robot_radii,
+                               max_time_budget_s=args.max_time_budget)
     except ValueError as exc:
         raise InputError(str(exc)) from exc
     record = None if args.record in ("off", "none") else Path(args.record)
@@ -160,7 +162,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
                           ([] if args.zenoh_config else [DEFAULT_ENDPOINT]),
                           connect=args.connect or [], zenoh_config=Path(args.zenoh_config) if args.zenoh_config
                           else None, mode=args.mode, scouting=True if args.scouting else None, record=record,
-                          rerun=args.rerun, limits=limits)
+                          rerun=args.rerun, limits=limits, restore=not args.fresh)
     return serve(config, announce=lambda line: print(line, flush=True))
 
 
@@ -354,6 +356,14 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--max-payload-bytes", type=int, default=1_000_000, help="payload size limit (1000000)")
     sv.add_argument("--max-ops", type=int, default=1000, help="ops per obstacle update (1000)")
     sv.add_argument("--queue-size", type=int, default=256, help="pending inputs per map before BUSY (256)")
+    sv.add_argument("--fresh", action="store_true",
+                    help="with --record DIR: start from the scenario, not from the history in DIR's newest "
+                         "recording (by default a restart continues where the last run stopped or crashed)")
+    sv.add_argument("--max-circles", type=int, default=20_000, help="circles a map may hold (20000)")
+    sv.add_argument("--max-robots", type=int, default=256, help="robots with a goal per map (256)")
+    sv.add_argument("--max-robot-radii", type=int, default=4,
+                    help="distinct robot radii per map, each a graph kept up to date (4)")
+    sv.add_argument("--max-time-budget", type=float, default=30.0, help="cap on a request's time_budget_s (30)")
     sv.set_defaults(func=cmd_serve)
 
     def client_options(p: argparse.ArgumentParser) -> None:

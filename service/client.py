@@ -138,7 +138,9 @@ class Client:
         """Publish bytes on ``key``, after the daemon's subscriber matched (ClientError NO_REPLY otherwise)."""
         pub = self._publishers.get(key)
         if pub is None:
-            pub = self._publishers[key] = self.session.declare_publisher(key)
+            # BLOCK, not zenoh's default DROP: a burst of inputs waits for the link instead of vanishing
+            pub = self._publishers[key] = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK)
         if wait:
             deadline = time.monotonic() + self.timeout
             while not pub.matching_status:
@@ -167,12 +169,28 @@ class Client:
 
     # --- queries ------------------------------------------------------------------------------------------
     def query_raw(self, key: str, payload: bytes | None = None, timeout: float | None = None) -> bytes:
-        """One query; the first reply's bytes, ClientError for an error reply or no reply."""
-        replies = self.session.get(key, payload=payload, timeout=timeout or self.timeout)
+        """One query; the first good reply's bytes, ClientError for a refusal or no reply.
+
+        No consolidation: with zenoh's default a query returns only once every queryable has answered, so
+        with two daemons on a map (failover) a hung one would hold every query until its timeout. Here the
+        first good reply returns at once; a daemon's refusal (an ErrorMessage) is raised at once too (every
+        daemon would refuse it alike); zenoh's own error replies (a timeout) only when nothing better came.
+        """
+        replies = self.session.get(key, payload=payload, timeout=timeout or self.timeout,
+                                   consolidation=zenoh.ConsolidationMode.NONE)
+        other: bytes | None = None
         for reply in replies:
             if reply.ok is not None:
                 return reply.ok.payload.to_bytes()
-            raise ClientError.from_payload(reply.err.payload.to_bytes())
+            err = reply.err.payload.to_bytes()
+            try:
+                refusal = ErrorMessage.model_validate_json(err)
+            except ValidationError:  # not the daemon's: zenoh's timeout of a queryable that never answered
+                other = other or err
+                continue
+            raise ClientError(refusal.code, refusal.message, refusal.details)
+        if other is not None:
+            raise ClientError.from_payload(other)
         raise ClientError("NO_REPLY", f"no daemon answers on {key} (is it running, reachable, serving this map?)")
 
     def plan_request(self, request: PlanRequest, timeout: float | None = None) -> PlanReply:

@@ -46,6 +46,9 @@ def decode(model: type[M], payload: bytes | None, limits: ServiceLimits) -> M:
         raw = json.loads(payload)  # NaN/Infinity literals parse here and are refused by name by the models
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise WireError(ErrorCode.MALFORMED_JSON, f"not valid JSON: {exc}") from exc
+    except RecursionError as exc:  # '[[[[...' within the size limit: the decoder gives up, we refuse
+        raise WireError(ErrorCode.MALFORMED_JSON, "JSON nested too deeply (no message of this service nests "
+                        "more than a few levels)") from exc
     if not isinstance(raw, dict):
         raise WireError(ErrorCode.INVALID_MESSAGE, f"expected a JSON object, got {type(raw).__name__}")
     seq, request_id = _int_or_none(raw.get("seq")), raw.get("request_id")
@@ -61,6 +64,8 @@ def decode(model: type[M], payload: bytes | None, limits: ServiceLimits) -> M:
                         f"{len(ops)} ops in one update exceed the limit of {limits.max_ops_per_update}", seq=seq)
     try:
         message = model.model_validate(raw)
+    except RecursionError as exc:  # nesting the JSON decoder still took, too deep for the validator
+        raise WireError(ErrorCode.MALFORMED_JSON, "JSON nested too deeply", seq=seq, request_id=request_id) from exc
     except ValidationError as exc:
         lines = describe_validation(exc).splitlines()
         raise WireError(ErrorCode.INVALID_MESSAGE, f"invalid {model.__name__} ({exc.error_count()} error(s))",

@@ -40,6 +40,7 @@ from service.codec import WireError, decode, encode
 from service.engine import Emitted, MapEngine
 from service.keys import MapKeys
 from service.recorder import Recorder, recording_path
+from service.restore import History, find_history
 from service.worker import Job, Worker
 from service.zconfig import DEFAULT_ENDPOINT, make_config
 
@@ -68,6 +69,7 @@ class DaemonConfig:
     record: Path | None = None  # a directory (one file per run, named by time) or an explicit .mcap file
     rerun: str = "off"
     limits: ServiceLimits = field(default_factory=ServiceLimits)
+    restore: bool = True  # with a recording directory: start from the history in its newest recording
 
 
 class MapService:
@@ -166,8 +168,26 @@ class MapService:
             self._refuse(WireError(ErrorCode.BUSY, "the daemon is shutting down"), job.extra["key"],
                          rx=job.extra["rx"], query=query)
 
+    def restore(self, history: History) -> None:
+        """Re-run a crashed run's applied inputs through the worker path (recorded again, nothing published:
+        the session is not open yet), so the world, the robots' goals and this run's recording continue it."""
+        for applied, message in history.inputs:
+            rx = self.daemon.next_rx()
+            self.daemon.record(applied.topic, message, sequence=rx)
+            self._handle(Job(applied.kind, message, extra={"key": applied.topic, "robot": applied.robot_id,
+                                                           "rx": rx}))
+
+    def publish_paths(self) -> None:
+        """Every robot's current path again (after a restore: the robots get their paths without asking)."""
+        for robot in self.engine.status().robots:
+            last = self.engine.last_path(robot.robot_id)
+            if last is not None:
+                self.daemon.put(self.keys.path(robot.robot_id), last)
+
     def _handle(self, job: Job) -> None:
         self._record_applied(job, "applied")
+        if job.kind != "plan":
+            self.daemon.flush()  # in the file before any client can see the effect (service.restore)
         query, key, rx = job.extra.get("query"), job.extra["key"], job.extra["rx"]
         try:
             emitted = self.engine.run(job.kind, job.payload, job.extra["robot"],
@@ -225,6 +245,7 @@ class Daemon:
         self.views: Any = None
         self.maps: dict[str, MapService] = {}
         self._rx = itertools.count(1)
+        self.restored: dict[str, History] = {}
         self._closed = False
 
     @property
@@ -238,6 +259,10 @@ class Daemon:
         if self.recorder is not None:
             self.recorder.write(topic, message, sequence=sequence)
 
+    def flush(self) -> None:
+        if self.recorder is not None:
+            self.recorder.flush()
+
     def put(self, key: str, message: BaseModel) -> None:
         if self.session is not None and not self._closed:
             self.session.put(key, encode(message))
@@ -249,8 +274,10 @@ class Daemon:
         names = [m.name for m in cfg.maps]
         if len(set(names)) != len(names):
             raise ValueError(f"map names must be unique, got {names}")
+        restore_from = None
         if cfg.record is not None:
             path = cfg.record if cfg.record.suffix == ".mcap" else recording_path(cfg.record)
+            restore_from = cfg.record if cfg.restore and cfg.record.suffix != ".mcap" else None
             self.recorder = Recorder(path)
         if cfg.rerun != "off":
             from service.views import open_views
@@ -260,7 +287,15 @@ class Daemon:
             for spec in cfg.maps:
                 service = MapService(self, spec)
                 self.maps[spec.name] = service
-                self.record(service.keys.world, service.engine.snapshot())
+                snapshot = service.engine.snapshot()
+                history = None
+                if restore_from is not None and self.recorder is not None:
+                    history = find_history(restore_from, snapshot, exclude=self.recorder.path)
+                self.record(service.keys.world, snapshot.model_copy(
+                    update={"restored": len(history.inputs) if history else 0}))
+                if history is not None:
+                    service.restore(history)
+                    self.restored[spec.name] = history
                 if self.views is not None:
                     self.views.world(spec.name, service.engine.world, service.engine.graph)
             conf = make_config(mode=cfg.mode, listen=cfg.listen, connect=cfg.connect,
@@ -268,6 +303,9 @@ class Daemon:
             self.session = zenoh.open(conf)
             for service in self.maps.values():
                 service.declare(self.session)
+            self.flush()
+            for name in self.restored:
+                self.maps[name].publish_paths()
         except BaseException:
             self.close()
             raise
@@ -309,6 +347,11 @@ def serve(config: DaemonConfig, announce: Callable[[str], None] = print) -> int:
         with Daemon(config) as daemon:
             maps = ", ".join(f"{name} ({s.engine.world.n_circles} circles, {s.engine.keeper_name} world)"
                              for name, s in daemon.maps.items())
+            for name, history in daemon.restored.items():
+                status = daemon.maps[name].engine.status()
+                announce(f"splinenav serve: map {name} restored from {history.file} "
+                         f"({len(history.inputs)} inputs{', truncated file' if history.truncated else ''}): "
+                         f"revision {status.revision}, {status.circles} circles, {len(status.robots)} robot(s)")
             where = ", ".join(config.listen or []) or "config file endpoints"
             announce(f"splinenav serve: ready; maps {maps}; listening on {where}; "
                      f"recording {daemon.recording or 'off'}")

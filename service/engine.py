@@ -39,12 +39,35 @@ from schemas import (
 )
 from service.codec import WireError
 
+MIN_RADIUS = 1e-6
+"""Smallest robot or circle radius, in workspace diagonals. The graph samples boundaries about two robot radii
+apart and small circles finer: a robot radius of 1e-300 broke the sampling, and two coincident circles of
+radius 1e-9 broke the graph's local update (found by tests/test_service_fuzz.py)."""
+
+_ZERO_COST = CostTerms(T=0.0, R=0.0, L=0.0, A=0.0, total=0.0)
+
+
+class _Keeper(LivingWorld):
+    """The living world, with a cost on the plan of a robot whose start and goal coincide.
+
+    ``planner_core`` answers such a plan OK with the two-point path and no cost; the living world then fails
+    on adopting it (``cost.total`` of None) and, having kept the robot, on every later repair, so one goal
+    with start == goal (or a robot that sends its goal as its pose) would refuse every obstacle update after
+    it. A zero-length path costs nothing.
+    """
+
+    def plan(self, *args: Any, **kw: Any) -> PlanOutcome:
+        outcome = super().plan(*args, **kw)
+        if outcome.cost is None and len(outcome.path):
+            outcome.cost = _ZERO_COST
+        return outcome
+
 
 def make_keeper(world: World, kind: str = "living") -> tuple[LivingWorld, str]:
     """The world keeper: the living world of ``planner_core`` (the only kind; recordings name it)."""
     if kind != "living":
         raise ValueError(f"world keeper must be 'living', got {kind!r}")
-    return LivingWorld(world), "living"
+    return _Keeper(world), "living"
 
 
 def _points(a: Any) -> list[list[float]]:
@@ -92,6 +115,7 @@ class MapEngine:
         self.limits = limits or ServiceLimits()
         self.on_iteration = on_iteration
         self.keeper, self.keeper_name = make_keeper(world, keeper)
+        self._radii: set[float] = {float(world.robot_radius)}  # the keeper builds a graph for each, kept forever
         self._robots: dict[str, _Robot] = {}
         self._path_seq = 0
         self._iter_seq = 0
@@ -137,11 +161,14 @@ class MapEngine:
             if early is not None:
                 early(*self._publish(repair, refining=True))
 
+        before = self.world  # a snapshot: the keeper replaces its worlds, it does not change them
         try:
             report = self.keeper.apply(update.ops, observer=self._observer(f"update:{update.seq}"),
                                        on_switch=on_switch)
-        except ValueError as exc:
-            raise WireError(ErrorCode.INVALID_MESSAGE, str(exc), seq=update.seq) from exc
+        except Exception as exc:  # the keeper may be half updated: start again from the world before
+            self._restore(before)
+            raise WireError(ErrorCode.INTERNAL_ERROR, f"the update could not be applied ({type(exc).__name__}: "
+                            f"{exc}); the world stays at revision {self.revision}", seq=update.seq) from exc
         self._counts["updates"] += 1
         self._update_ms.append(float(report.update_ms))
         out = Emitted(world_changed=True)
@@ -153,6 +180,22 @@ class MapEngine:
         self._refresh()
         return out
 
+    def _restore(self, world: World) -> None:
+        """A fresh keeper on ``world`` at the same revision, every robot's goal planned again on it.
+
+        Without this, a batch that fails inside the keeper (a bug, or geometry the checks did not foresee)
+        would leave its circle table and graphs out of step, and every later update would fail too.
+        """
+        old = self.keeper
+        keeper, _ = make_keeper(world, self.keeper_name)
+        keeper.revision = old.revision
+        for rid, robot in old.robots.items():
+            repair = keeper.set_goal(rid, robot.start, robot.goal, robot.robot_radius, robot.params)
+            if rid in self._robots:
+                self._publish(repair)
+        self.keeper = keeper
+        self._refresh()
+
     def goal(self, robot_id: str, message: Goal) -> Emitted:
         if message.robot_id is not None and message.robot_id != robot_id:
             raise WireError(ErrorCode.ROBOT_ID_MISMATCH,
@@ -160,7 +203,8 @@ class MapEngine:
         if robot_id not in self._robots and len(self._robots) >= self.limits.max_robots:
             raise WireError(ErrorCode.LIMIT_EXCEEDED, f"map {self.name!r} already has the maximum of "
                             f"{self.limits.max_robots} robots")
-        radius = message.robot_radius if message.robot_radius is not None else self.world.robot_radius
+        self._check_points(message, ("start", "goal"))
+        radius = self._check_radius(message.robot_radius)
         t0 = time.perf_counter()
         repair = self.keeper.set_goal(robot_id, np.asarray(message.start, float), np.asarray(message.goal, float),
                                       float(radius), message.params, observer=self._observer(f"robot:{robot_id}"))
@@ -178,6 +222,7 @@ class MapEngine:
         if robot_id not in self._robots:
             raise WireError(ErrorCode.UNKNOWN_ROBOT, f"robot {robot_id!r} has no goal on map {self.name!r}; "
                             "send a goal first")
+        self._check_points(message, ("pose",))
         try:
             repair = self.keeper.update_pose(robot_id, np.asarray(message.pose, float),
                                              observer=self._observer(f"robot:{robot_id}"))
@@ -192,6 +237,8 @@ class MapEngine:
 
     def plan(self, request: PlanRequest) -> Emitted:
         context = f"plan:{request.request_id or ''}"
+        self._check_points(request, ("start", "goal"), request.request_id)
+        self._check_radius(request.robot_radius, request.request_id)
         outcome = self.keeper.plan(np.asarray(request.start, float), np.asarray(request.goal, float), request.params,
                                    robot_radius=request.robot_radius, observer=self._observer(context))
         self._plan_ms.append(float(outcome.time_ms))
@@ -210,6 +257,11 @@ class MapEngine:
         if kind == "plan":
             return self.plan(message)
         raise ValueError(f"unknown input kind {kind!r}")
+
+    def last_path(self, robot_id: str) -> PathUpdate | None:
+        """The robot's last published path update (None for a robot without a goal)."""
+        robot = self._robots.get(robot_id)
+        return robot.last if robot is not None else None
 
     def count_error(self) -> None:
         self._counts["errors"] += 1
@@ -264,10 +316,60 @@ class MapEngine:
 
         return observe
 
+    @property
+    def _reach(self) -> float:
+        return self.limits.max_reach * self.world.extent
+
+    def _check_radius(self, radius: float | None, request_id: str | None = None) -> float:
+        """A request's robot radius: in range, and one of at most ``max_robot_radii`` graphs."""
+        if radius is None:
+            return float(self.world.robot_radius)
+        radius = float(radius)
+        low, high = MIN_RADIUS * self.world.extent, self._reach
+        if not low <= radius <= high:
+            raise WireError(ErrorCode.INVALID_MESSAGE, f"robot_radius {radius:g} is outside [{low:g}, {high:g}] "
+                            "(workspace diagonals times the limits)", [f"robot_radius: out of range: {radius!r}"],
+                            request_id=request_id)
+        if radius not in self._radii:
+            if len(self._radii) >= self.limits.max_robot_radii:
+                raise WireError(ErrorCode.LIMIT_EXCEEDED, f"map {self.name!r} already keeps graphs for "
+                                f"{len(self._radii)} robot radii (limit {self.limits.max_robot_radii}); use one "
+                                "of " + ", ".join(f"{r:g}" for r in sorted(self._radii)), request_id=request_id)
+            self._radii.add(radius)
+        return radius
+
+    def _check_points(self, message: Any, names: tuple[str, ...], request_id: str | None = None) -> None:
+        """Points within ``max_reach`` diagonals of the bounds: nearer ones outside are a planning status
+        (START_OUTSIDE_BOUNDS, ...); a pose of 1e300 broke the living world's path check."""
+        xmin, ymin, xmax, ymax = self.world.bounds.tolist()
+        reach = self._reach
+        for name in names:
+            x, y = getattr(message, name)
+            if not (xmin - reach <= x <= xmax + reach and ymin - reach <= y <= ymax + reach):
+                raise WireError(ErrorCode.INVALID_MESSAGE, f"{name} {[x, y]} is farther than "
+                                f"{self.limits.max_reach:g} workspace diagonal(s) ({reach:g}) from the bounds",
+                                [f"{name}: out of range: {[x, y]}"], request_id=request_id)
+
+    def _check_circle(self, k: int, op: Any, seq: int) -> None:
+        """A circle stays within ``max_reach`` diagonals of the bounds: 1e300 overflows the graph's arithmetic
+        (and a failed rebuild would leave the keeper refusing every later update)."""
+        x, y, r = op.circle
+        xmin, ymin, xmax, ymax = self.world.bounds.tolist()
+        reach = self._reach
+        smallest = MIN_RADIUS * self.world.extent
+        if not (xmin - reach <= x <= xmax + reach and ymin - reach <= y <= ymax + reach and smallest <= r <= reach):
+            raise WireError(ErrorCode.INVALID_MESSAGE, f"ops[{k}]: circle {list(op.circle)} of id {op.id!r} is out "
+                            f"of range: centre within {reach:g} of the bounds ({self.limits.max_reach:g} workspace "
+                            f"diagonals), radius in [{smallest:g}, {reach:g}]",
+                            [f"ops.{k}.circle: out of range: {list(op.circle)}"], seq=seq)
+
     def _check_ops(self, update: ObstacleUpdate) -> None:
-        """Unknown and duplicate ids by name, and the circle limit, before the keeper sees the batch."""
+        """Unknown and duplicate ids by name, circles in range, and the circle limit, before the keeper sees
+        the batch."""
         ids = set(self.world.ids)
         for k, op in enumerate(update.ops):
+            if op.op != "remove":
+                self._check_circle(k, op, update.seq)
             if op.op == "add":
                 if op.id in ids:
                     raise WireError(ErrorCode.DUPLICATE_ID, f"ops[{k}]: add of id {op.id!r}, which already exists",

@@ -57,7 +57,7 @@ class DaemonProcess:
             except queue.Empty as exc:
                 self.kill()
                 raise RuntimeError(f"daemon did not start:\n{''.join(self.output)}") from exc
-            if "ready" in line:
+            if "splinenav serve: ready" in line:  # not "Address already in use"
                 return self
 
     def _pump(self) -> None:

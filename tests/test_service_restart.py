@@ -1,0 +1,104 @@
+"""Crashes and restarts: a daemon killed with SIGKILL and started again on its recording directory continues
+with the same world (every obstacle update it had applied) and the robots' active goals."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from schemas import AddCircle, MoveCircle, PlannerParams, PlanStatus, RemoveCircle, StatusReply
+from service.client import Client
+from tests.service_support import SCALE, TWO_WAYS, DaemonProcess
+
+FAST = PlannerParams(homotopies=2, max_knots=2, max_nm_iterations=60)
+START, GOAL = TWO_WAYS["start"], TWO_WAYS["goal"]
+
+
+def on_dir(tmp: Path, directory: Path, *extra: str) -> DaemonProcess:
+    """A daemon recording into ``directory`` (one file per run): the restart setup of the README."""
+    return DaemonProcess(tmp, record=False, extra=("--record", str(directory), *extra)).start()
+
+
+def wait_status(c: Client, ready, timeout: float = 20.0) -> StatusReply:  # noqa: ANN001 - predicate
+    deadline = time.monotonic() + timeout
+    while True:
+        status = c.status()
+        if ready(status) or time.monotonic() > deadline:
+            return status
+        time.sleep(0.02)
+
+
+def world_and_goals(status: StatusReply) -> tuple:
+    """What must survive: revision, circle count, and per robot its goal, position, status and class."""
+    return status.revision, status.circles, [(r.robot_id, r.goal, r.pose, r.status, [tuple(h) for h in r.homotopy])
+                                             for r in status.robots]
+
+
+def same_path(a: list, b: list) -> bool:
+    pa, pb = np.asarray(a, float), np.asarray(b, float)
+    return pa.shape == pb.shape and float(np.abs(pa - pb).max()) <= 1e-6 * SCALE
+
+
+@pytest.mark.timeout(150)
+def test_sigkill_then_restart_on_the_same_directory_keeps_every_applied_update_and_goal(tmp_path: Path) -> None:
+    rec = tmp_path / "rec"
+    updates = [[AddCircle(op="add", id=f"rock{i}", circle=(3.0 + 2.5 * i, 8.6, 0.4))] for i in range(5)]
+    updates += [[MoveCircle(op="move", id="rock0", circle=(3.0, 1.4, 0.4))], [RemoveCircle(op="remove", id="2")],
+                [RemoveCircle(op="remove", id="never-there")]]  # refused: not part of the world
+    applied = len(updates) - 1
+
+    first = on_dir(tmp_path, rec)
+    try:
+        with first.client() as c:
+            paths = c.follow_paths("r1")
+            c.set_goal("r1", START, GOAL, params=FAST)
+            path = paths.wait_for(lambda u: u.reason == "goal", timeout=20).path
+            for ops in updates:
+                c.send_obstacles(ops)
+            c.send_pose("r1", path[len(path) // 4])
+            c.set_goal("r2", (1.0, 1.0), (19.0, 9.0), params=FAST)
+            before = wait_status(c, lambda s: s.revision == applied and len(s.robots) == 2
+                                 and s.timings.queue_depth == 0 and s.robots[0].pose == tuple(path[len(path) // 4]))
+            query = c.plan((2.0, 8.0), (18.0, 2.0), params=FAST)
+    finally:
+        first.kill()  # SIGKILL right after the status showed it all: no footer, no final flush
+    assert first.proc.returncode == -9
+    assert before.revision == applied and before.circles == 3 + 5 - 1
+    assert [r.robot_id for r in before.robots] == ["r1", "r2"] and query.status is PlanStatus.OK
+
+    second = on_dir(tmp_path, rec)
+    try:
+        assert "map t restored from" in "".join(second.output)
+        with second.client() as c:
+            after = c.status()
+            assert world_and_goals(after) == world_and_goals(before)
+            again = c.plan((2.0, 8.0), (18.0, 2.0), params=FAST)
+            assert again.revision == query.revision and same_path(again.path, query.path)
+            # the restored goal is live: an update onto r1's path is repaired and published
+            paths = c.follow_paths("r1")
+            r1 = next(r for r in after.robots if r.robot_id == "r1")
+            assert r1.status is PlanStatus.OK and r1.path_points > 0
+            c.send_obstacles([AddCircle(op="add", id="late", circle=(10.0, 5.0, 2.6))])
+            repaired = paths.wait_for(lambda u: u.revision == applied + 1, timeout=20)
+            assert repaired.robot_id == "r1" and repaired.reason in ("update", "refine")
+            later = wait_status(c, lambda s: s.revision == applied + 1 and s.timings.queue_depth == 0)
+    finally:
+        second.kill()
+
+    third = on_dir(tmp_path, rec)  # a restart of a restart: the second run's file holds the whole history
+    try:
+        with third.client() as c:
+            assert world_and_goals(c.status()) == world_and_goals(later)
+    finally:
+        third.terminate()
+
+    fresh = on_dir(tmp_path, rec, "--fresh")
+    try:
+        with fresh.client() as c:
+            status = c.status()
+            assert (status.revision, status.circles, status.robots) == (0, 3, [])
+    finally:
+        fresh.terminate()
