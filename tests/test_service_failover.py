@@ -36,6 +36,16 @@ KILL_DELAY = 0.03  # seconds after the slower query was sent
 HANG = 2.0  # seconds a daemon is stopped (well under the 10 s zenoh lease: its link stays up)
 
 
+
+def wait_for_revision(c: Client, revision: int, daemons: int = 2, timeout: float = 10.0) -> list[StatusReply]:
+    """The statuses of every daemon, once they all report ``revision`` (or at the timeout)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        both = statuses_of_all(c, daemons)
+        if [s.revision for s in both] == [revision] * daemons or time.monotonic() > deadline:
+            return both
+        time.sleep(0.05)
+
 def behind(router: DaemonProcess, tmp: Path, name: str) -> DaemonProcess:
     """A client-mode daemon serving map ``t``, connected to the router (and listening on a free port of its own,
     not on the default 7447)."""
@@ -86,12 +96,7 @@ def test_plan_queries_survive_the_sigkill_of_one_of_two_daemons(tmp_path: Path, 
             # both daemons apply the updates sent before the kill (their publisher matches both subscribers)
             for i in range(4):
                 c.send_obstacles([corner_rock(i)])
-            deadline = time.monotonic() + 10
-            while True:
-                both = statuses_of_all(c, 2)
-                if [s.revision for s in both] == [revision0 + 4] * 2 or time.monotonic() > deadline:
-                    break
-                time.sleep(0.05)
+            both = wait_for_revision(c, revision0 + 4)
             assert [(s.revision, s.circles) for s in both] == [(revision0 + 4, 7)] * 2
 
             # continuous plan queries across the kill, and more updates after it; the kill lands while a
@@ -184,12 +189,7 @@ def test_plan_queries_are_answered_while_one_of_two_daemons_hangs(tmp_path: Path
             print("hang figures:", json.dumps({"queries": len(outcomes), "answered_ok": outcomes.count("OK"),
                                                "max_latency_ms": round(max(latencies) * 1000, 1)}))
             assert len(outcomes) >= 5 and set(outcomes) == {"OK"} and max(latencies) < 1.0
-            deadline = time.monotonic() + 10
-            while True:
-                both = statuses_of_all(c, 2)
-                if [s.revision for s in both] == [revision0 + 2] * 2 or time.monotonic() > deadline:
-                    break
-                time.sleep(0.05)
+            both = wait_for_revision(c, revision0 + 2)
             assert [(s.revision, s.circles) for s in both] == [(revision0 + 2, 5)] * 2
     finally:
         for p in procs:
