@@ -11,6 +11,12 @@ the cavity the changed circles can affect. Then every robot with an active goal 
   exact check per candidate, no optimisation; else a via-point polyline of a new Voronoi route), then the
   optimiser refines that class (the other classes are optimised again at the next full replan);
 - nothing valid: NO_VALID_PATH, retried after every later update, so the plan comes back by itself.
+
+With ``apply(..., defer=True)`` (the daemon's mode) a batch does only what cannot wait: the exact check of
+every path and the quick switch of the blocked ones. What needs the optimiser (refining a switched class,
+reconsidering classes after a removal, retrying a robot without a path) is left as the robot's
+``pending`` replan, run later by ``run_pending``. A robot has at most one pending replan, and it always
+works on the newest world, so a burst of updates costs one optimisation per robot, not one per update.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -53,6 +60,24 @@ class Repair:
     switch_ms: float | None = None  # blocked -> first valid path of another class
     refine_ms: float | None = None  # blocked -> refined (optimised) path
     changed: bool = True  # whether the path differs from the one before
+    refining: bool = False  # a quick switch whose refinement is pending (defer mode)
+
+
+@dataclass
+class PendingReplan:
+    """Optimiser work an obstacle batch left for later (``apply(defer=True)``).
+
+    refine: optimise the class of the quick switch from ``via``; reconsider: a full plan after a removal or
+    move, adopted only when cheaper by the hysteresis margin; retry: a full plan for a robot without a path.
+    """
+
+    kind: Literal["refine", "reconsider", "retry"]
+    via: np.ndarray = field(default_factory=lambda: _EMPTY.copy())
+    switched: bool = False  # the quick switch changed class: its refinement reports the switch too
+
+
+_RANK = {"refine": 0, "reconsider": 1, "retry": 2}
+"""When two batches leave work for one robot, the larger kind covers the smaller (a full plan covers a refine)."""
 
 
 @dataclass
@@ -70,6 +95,7 @@ class RobotGoal:
     cost: float = np.inf
     candidates: list[Candidate] = field(default_factory=list)
     last: Repair | None = None
+    pending: PendingReplan | None = None
 
 
 @dataclass
@@ -80,6 +106,7 @@ class UpdateReport:
     update_ms: float  # circle table, world snapshots and incremental graph updates
     repairs: list[Repair]
     rebuilt: bool = False  # a graph fell back to a full rebuild
+    pending: list[str] = field(default_factory=list)  # robots with a pending replan after it (defer mode)
 
 
 @dataclass
@@ -126,11 +153,12 @@ class LivingWorld:
         check_ids(set(self._table.ids), ops)
 
     def apply(self, ops: Sequence[ObstacleOp], *, observer: Observer | None = None,
-              on_switch: Callable[[Repair], None] | None = None) -> UpdateReport:
+              on_switch: Callable[[Repair], None] | None = None, defer: bool = False) -> UpdateReport:
         """Apply a batch of circle changes, update the graphs locally and repair every robot's path.
 
         ``on_switch`` is called with the quick class switch of a blocked robot before its refinement runs,
-        so that a server can publish the first valid path at once.
+        so that a server can publish the first valid path at once. With ``defer`` the refinement (and every
+        other optimisation) is left pending for ``run_pending``; the quick switch is the robot's repair.
         """
         self.validate(ops)
         t0 = time.perf_counter()
@@ -150,8 +178,33 @@ class LivingWorld:
         update_ms = (time.perf_counter() - t0) * 1e3
         self.revision += 1
         may_open = any(op.op != "add" for op in ops)
-        repairs = [self._after_update(robot, may_open, observer, on_switch) for robot in self.robots.values()]
-        return UpdateReport(self.revision, update_ms, repairs, rebuilt)
+        if defer:
+            repairs = [self._check_after_update(robot, may_open) for robot in self.robots.values()]
+        else:
+            repairs = [self._after_update(robot, may_open, observer, on_switch) for robot in self.robots.values()]
+        pending = [rid for rid, robot in self.robots.items() if robot.pending is not None]
+        return UpdateReport(self.revision, update_ms, repairs, rebuilt, pending)
+
+    def run_pending(self, robot_id: str, observer: Observer | None = None) -> Repair | None:
+        """Run the robot's pending replan on the current world (None: nothing pending, or no such robot)."""
+        robot = self.robots.get(robot_id)
+        if robot is None or robot.pending is None:
+            return None
+        pending, robot.pending = robot.pending, None
+        t0 = time.perf_counter()
+        world = self.layer(robot.robot_radius).world
+        valid = len(robot.path) > 0 and check_path(world, robot.path, robot.start, robot.goal).valid
+        if pending.kind == "retry" or not valid:
+            return self._replan(robot, "update", t0, observer)
+        if pending.kind == "reconsider":
+            return self._reconsider(robot, t0, observer)
+        via = _ahead(pending.via, robot.path, robot.start)
+        outcome = refine(world, robot.start, robot.goal, robot.path, robot.params, via=via, observer=observer)
+        robot.candidates += outcome.candidates
+        repair = self._adopt(robot, outcome, "refine", t0)
+        repair.refine_ms = repair.time_ms
+        repair.switched |= pending.switched  # as without defer: switched against the path before the update
+        return repair
 
     # --- planning -----------------------------------------------------------------------------------------
     def plan(self, start, goal, params: PlannerParams | None = None, robot_radius: float | None = None,  # noqa: ANN001
@@ -190,6 +243,49 @@ class LivingWorld:
         return self._replan(robot, "pose", t0, observer)
 
     # --- repairs ------------------------------------------------------------------------------------------
+    @staticmethod
+    def _leave(robot: RobotGoal, kind: Literal["refine", "reconsider", "retry"],
+               via: np.ndarray | None = None, switched: bool = False) -> None:
+        """Leave optimiser work for ``run_pending``; a larger kind replaces a smaller one."""
+        if robot.pending is None or _RANK[kind] >= _RANK[robot.pending.kind]:
+            robot.pending = PendingReplan(kind, _EMPTY.copy() if via is None else via, switched)
+
+    def _check_after_update(self, robot: RobotGoal, may_open: bool) -> Repair:
+        """``defer`` mode: the exact check, and a quick switch when blocked; optimisation is left pending."""
+        t0 = time.perf_counter()
+        world = self.layer(robot.robot_radius).world
+        refs = References.of(world)
+        if len(robot.path) == 0:
+            self._leave(robot, "retry")
+            return self._record(robot, Repair(robot.robot_id, robot.status, "no path yet: a replan is pending",
+                                              robot.path, robot.homotopy, False, self.revision, _ms(t0), "update",
+                                              changed=False))
+        if check_path(world, robot.path, robot.start, robot.goal).valid:
+            robot.homotopy = homotopy_class(robot.path, refs)
+            if may_open:
+                self._leave(robot, "reconsider")
+            self._keep_a_spare(robot, world, refs)
+            return self._record(robot, Repair(robot.robot_id, PlanStatus.OK, "path still valid", robot.path,
+                                              robot.homotopy, False, self.revision, _ms(t0), "update",
+                                              changed=False))
+        blocked, centres = robot.path, world.circles[:, :2]
+        quick = self._quick_switch(robot, world, refs, blocked) or self._route_polyline(robot, world, refs, None)
+        if quick is None:  # no route at all: the robot stops now; a retry after every later update
+            robot.status, robot.path, robot.cost = PlanStatus.NO_VALID_PATH, _EMPTY.copy(), np.inf
+            self._leave(robot, "retry")
+            return self._record(robot, Repair(robot.robot_id, PlanStatus.NO_VALID_PATH,
+                                              "blocked, and no route of any class is free; retried after every "
+                                              "update", robot.path, (), False, self.revision, _ms(t0), "update"))
+        path, cls, via = quick
+        robot.candidates = [c for c in robot.candidates if c.valid and not same_class(c.path, blocked, centres)]
+        robot.status, robot.path, robot.homotopy, robot.cost = PlanStatus.OK, path, cls, np.inf
+        switched = not same_class(path, blocked, centres)
+        self._leave(robot, "refine", via, switched)
+        repair = self._record(robot, Repair(robot.robot_id, PlanStatus.OK, "switched class: first valid path",
+                                            path, cls, switched, self.revision, _ms(t0), "update", refining=True))
+        repair.switch_ms = repair.time_ms
+        return repair
+
     def _after_update(self, robot: RobotGoal, may_open: bool, observer: Observer | None,
                       on_switch: Callable[[Repair], None] | None) -> Repair:
         t0 = time.perf_counter()
@@ -243,15 +339,15 @@ class LivingWorld:
                                               message="spare: via-point polyline of a Voronoi route"))
 
     def _route_polyline(self, robot: RobotGoal, world: World, refs: References,
-                        avoid: np.ndarray) -> tuple[np.ndarray, HomotopyClass, np.ndarray] | None:
+                        avoid: np.ndarray | None) -> tuple[np.ndarray, HomotopyClass, np.ndarray] | None:
         """The via-point polyline (collision free by construction) of the shortest route that is not in the
-        class of the path ``avoid``."""
+        class of the path ``avoid`` (None: of any class)."""
         graph = self.layer(robot.robot_radius).graph
         for found in distinct_routes(graph, robot.start, robot.goal, max(robot.params.homotopies, 2)):
             via = line_of_sight_via_points(world, found.route.points, found.route.clearance)
             path = np.concatenate([robot.start[None], via, robot.goal[None]])
             if check_path(world, path, robot.start, robot.goal).valid and \
-                    not same_class(path, avoid, world.circles[:, :2]):
+                    (avoid is None or not same_class(path, avoid, world.circles[:, :2])):
                 return path, homotopy_class(path, refs), via
         return None
 
@@ -285,6 +381,7 @@ class LivingWorld:
         return self._record(robot, keep)
 
     def _replan(self, robot: RobotGoal, reason: str, t0: float, observer: Observer | None) -> Repair:
+        robot.pending = None  # a full plan covers whatever was left for later
         outcome = self.plan(robot.start, robot.goal, robot.params, robot.robot_radius, observer)
         robot.candidates = outcome.candidates
         return self._adopt(robot, outcome, reason, t0)

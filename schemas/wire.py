@@ -183,6 +183,12 @@ class Timings(BaseModel):
     updates: int = 0
     path_updates: int = 0
     errors: int = 0
+    replans: int = Field(0, description="pending replans run (refine, reconsider, retry after an update)")
+    busy: int = Field(0, description="inputs refused with BUSY: the queue was full")
+    superseded: int = Field(0, description="pending poses and goals replaced by a newer one of the same robot")
+    replans_coalesced: int = Field(0, description="replans asked for a robot that already had one pending")
+    replans_pending: int = Field(0, description="robots with a replan waiting now")
+    queue_depth_max: int = Field(0, description="the most inputs ever pending at once")
     plan_ms_median: float | None = None
     plan_ms_max: float | None = None
     update_ms_median: float | None = None
@@ -249,8 +255,16 @@ class MapSnapshot(WireMessage):
     ids: list[str]
     engine: str
     limits: ServiceLimits | None = None
+    defer_replans: bool = Field(False, description="obstacle updates leave optimisation to DeferredReplan inputs")
     restored: int = Field(0, ge=0, description="inputs re-run from an earlier recording at start (a restart); "
                           "a file with fewer applied inputs was cut during that restore")
+
+
+class DeferredReplan(WireMessage):
+    """Recording only: the worker ran a robot's pending replan (defer mode) here, between two inputs."""
+
+    robot_id: RobotId
+    revision: int = Field(description="world revision it ran on")
 
 
 class AppliedInput(WireMessage):
@@ -259,6 +273,6 @@ class AppliedInput(WireMessage):
     map: str
     rx: int = Field(description="receive counter (the MCAP sequence) of the input message")
     topic: str
-    kind: Literal["obstacles", "goal", "pose", "plan"]
+    kind: Literal["obstacles", "goal", "pose", "plan", "replan"]
     robot_id: RobotId | None = None
     outcome: Literal["applied", "rejected", "superseded"] = "applied"

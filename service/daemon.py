@@ -26,6 +26,7 @@ from pydantic import BaseModel
 from planner_core.world import World
 from schemas import (
     AppliedInput,
+    DeferredReplan,
     ErrorCode,
     Goal,
     IterationMessage,
@@ -70,6 +71,7 @@ class DaemonConfig:
     rerun: str = "off"
     limits: ServiceLimits = field(default_factory=ServiceLimits)
     restore: bool = True  # with a recording directory: start from the history in its newest recording
+    defer_replans: bool = True  # obstacle updates only check and quick-switch; optimisation runs in the background
 
 
 class MapService:
@@ -80,7 +82,7 @@ class MapService:
         self.keys = MapKeys(spec.name)
         self.limits = daemon.config.limits
         self.engine = MapEngine(spec.name, World.from_scenario(spec.scenario), self.limits,
-                                on_iteration=self._on_iteration)
+                                on_iteration=self._on_iteration, defer_replans=daemon.config.defer_replans)
         self.worker = Worker(spec.name, self._handle, self._on_drop, self.limits.queue_size)
         self._declared: list[Any] = []
 
@@ -128,7 +130,7 @@ class MapService:
         self._enqueue(Job("plan", request, extra={"key": key, "robot": None, "query": query}))
 
     def _on_status_query(self, query: zenoh.Query) -> None:
-        status = self.engine.status(self.worker.depth)
+        status = self.engine.status(self.worker.depth, self.worker.stats())
         query.reply(self.keys.status, encode(status))
         query.drop()
         self.daemon.record(self.keys.status, status)
@@ -175,7 +177,8 @@ class MapService:
             rx = self.daemon.next_rx()
             self.daemon.record(applied.topic, message, sequence=rx)
             self._handle(Job(applied.kind, message, extra={"key": applied.topic, "robot": applied.robot_id,
-                                                           "rx": rx}))
+                                                           "rx": rx}), schedule=False)
+        self._schedule_replans(self.engine.pending())  # what the crashed run had not got round to
 
     def publish_paths(self) -> None:
         """Every robot's current path again (after a restore: the robots get their paths without asking)."""
@@ -184,7 +187,16 @@ class MapService:
             if last is not None:
                 self.daemon.put(self.keys.path(robot.robot_id), last)
 
-    def _handle(self, job: Job) -> None:
+    def _schedule_replans(self, robots: list[str]) -> None:
+        for rid in robots:
+            self.worker.submit_replan(Job("replan", None, coalesce=("replan", rid),
+                                          extra={"key": self.keys.replan(rid), "robot": rid}))
+
+    def _handle(self, job: Job, schedule: bool = True) -> None:
+        if job.kind == "replan" and job.payload is None:  # recorded as an input when it runs, for the replay
+            job.payload = DeferredReplan(robot_id=job.extra["robot"], revision=self.engine.revision)
+            job.extra["rx"] = self.daemon.next_rx()
+            self.daemon.record(job.extra["key"], job.payload, sequence=job.extra["rx"])
         self._record_applied(job, "applied")
         if job.kind != "plan":
             self.daemon.flush()  # in the file before any client can see the effect (service.restore)
@@ -201,6 +213,8 @@ class MapService:
                          query=query)
             return
         self._emit(job, emitted)
+        if schedule:
+            self._schedule_replans(emitted.pending)
 
     def _emit(self, job: Job, emitted: Emitted) -> None:
         views, k = self.daemon.views, self.keys

@@ -22,6 +22,7 @@ from planner_core.planner import PlanOutcome
 from planner_core.world import World
 from schemas import (
     CostTerms,
+    DeferredReplan,
     ErrorCode,
     Goal,
     IterationMessage,
@@ -104,14 +105,17 @@ class Emitted:
     paths: list[tuple[PathUpdate, PlanOutcome | None]] = field(default_factory=list)
     reply: tuple[PlanReply, PlanOutcome] | None = None
     world_changed: bool = False
+    pending: list[str] = field(default_factory=list)  # robots left with a replan for later (defer mode)
 
 
 class MapEngine:
     """The world keeper of one map plus the robots' goals, speaking wire models."""
 
     def __init__(self, name: str, world: World, limits: ServiceLimits | None = None, *,
-                 on_iteration: Callable[[IterationMessage], None] | None = None, keeper: str = "living") -> None:
+                 on_iteration: Callable[[IterationMessage], None] | None = None, keeper: str = "living",
+                 defer_replans: bool = False) -> None:
         self.name = name
+        self.defer_replans = defer_replans
         self.limits = limits or ServiceLimits()
         self.on_iteration = on_iteration
         self.keeper, self.keeper_name = make_keeper(world, keeper)
@@ -121,7 +125,7 @@ class MapEngine:
         self._iter_seq = 0
         self._plan_ms: deque[float] = deque(maxlen=512)
         self._update_ms: deque[float] = deque(maxlen=512)
-        self._counts = {"plans": 0, "updates": 0, "path_updates": 0, "errors": 0}
+        self._counts = {"plans": 0, "updates": 0, "path_updates": 0, "errors": 0, "replans": 0}
         self._started = time.monotonic()
         self._status = self._make_status()
 
@@ -142,7 +146,8 @@ class MapEngine:
         w = self.world
         return MapSnapshot(map=self.name, revision=self.revision, bounds=tuple(w.bounds.tolist()),
                            robot_radius=w.robot_radius, circles=[tuple(c) for c in w.circles.tolist()],
-                           ids=list(w.ids), engine=self.keeper_name, limits=self.limits)
+                           ids=list(w.ids), engine=self.keeper_name, limits=self.limits,
+                           defer_replans=self.defer_replans)
 
     # --- inputs -------------------------------------------------------------------------------------------
     def obstacles(self, update: ObstacleUpdate,
@@ -151,7 +156,8 @@ class MapEngine:
 
         A blocked robot's quick class switch (the living world's first valid path) goes to ``early`` at once,
         before its refinement is planned; the refined path follows in the result with reason ``refine``.
-        WireError leaves the world as it was.
+        With ``defer_replans`` the quick switch is in the result (``refining``) and the optimisation is left
+        pending: ``pending`` names the robots for ``replan``. WireError leaves the world as it was.
         """
         self._check_ops(update)
         switched_early: set[str] = set()
@@ -164,21 +170,39 @@ class MapEngine:
         before = self.world  # a snapshot: the keeper replaces its worlds, it does not change them
         try:
             report = self.keeper.apply(update.ops, observer=self._observer(f"update:{update.seq}"),
-                                       on_switch=on_switch)
+                                       on_switch=on_switch, defer=self.defer_replans)
         except Exception as exc:  # the keeper may be half updated: start again from the world before
             self._restore(before)
             raise WireError(ErrorCode.INTERNAL_ERROR, f"the update could not be applied ({type(exc).__name__}: "
                             f"{exc}); the world stays at revision {self.revision}", seq=update.seq) from exc
         self._counts["updates"] += 1
         self._update_ms.append(float(report.update_ms))
-        out = Emitted(world_changed=True)
+        out = Emitted(world_changed=True, pending=list(report.pending))
         for repair in report.repairs:
             if not getattr(repair, "changed", True):
                 continue
             reason = "refine" if repair.robot_id in switched_early else None
-            out.paths.append(self._publish(repair, reason))
+            out.paths.append(self._publish(repair, reason, refining=repair.refining))
         self._refresh()
         return out
+
+    def replan(self, message: DeferredReplan) -> Emitted:
+        """Run a robot's pending replan (defer mode); nothing when none is pending (a newer goal replaced it)."""
+        t0 = time.perf_counter()
+        repair = self.keeper.run_pending(message.robot_id, observer=self._observer(f"robot:{message.robot_id}"))
+        out = Emitted()
+        if repair is None:
+            return out
+        self._plan_ms.append((time.perf_counter() - t0) * 1e3)
+        self._counts["replans"] += 1
+        if repair.changed:
+            out.paths.append(self._publish(repair))
+        self._refresh()
+        return out
+
+    def pending(self) -> list[str]:
+        """Robots with a replan left for later (after a restore, the daemon schedules them again)."""
+        return [rid for rid, robot in self.keeper.robots.items() if robot.pending is not None]
 
     def _restore(self, world: World) -> None:
         """A fresh keeper on ``world`` at the same revision, every robot's goal planned again on it.
@@ -256,6 +280,8 @@ class MapEngine:
             return self.pose(robot, message)  # type: ignore[arg-type]
         if kind == "plan":
             return self.plan(message)
+        if kind == "replan":
+            return self.replan(message)
         raise ValueError(f"unknown input kind {kind!r}")
 
     def last_path(self, robot_id: str) -> PathUpdate | None:
@@ -398,10 +424,11 @@ class MapEngine:
     def _refresh(self) -> None:
         self._status = self._make_status()  # one reference swap: readable from other threads at any time
 
-    def status(self, queue_depth: int = 0) -> StatusReply:
-        """The last consistent status (safe to call from a zenoh callback while the worker plans)."""
+    def status(self, queue_depth: int = 0, load: dict[str, int] | None = None) -> StatusReply:
+        """The last consistent status (safe to call from a zenoh callback while the worker plans); ``load`` is
+        the worker's counters (``Worker.stats``)."""
         plan_ms, update_ms = tuple(self._plan_ms), tuple(self._update_ms)  # C-level copies: atomic under the GIL
-        timings = Timings(**self._counts, queue_depth=queue_depth,
+        timings = Timings(**self._counts, **(load or {}), queue_depth=queue_depth,
                           plan_ms_median=statistics.median(plan_ms) if plan_ms else None,
                           plan_ms_max=max(plan_ms) if plan_ms else None,
                           update_ms_median=statistics.median(update_ms) if update_ms else None,

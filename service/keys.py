@@ -45,6 +45,10 @@ class MapKeys:
     def path(self, robot: str) -> str:
         return f"{self.prefix}/robots/{robot}/path"
 
+    def replan(self, robot: str) -> str:
+        """Recording only: where a robot's deferred replans are logged as inputs."""
+        return f"{self.prefix}/robots/{robot}/replan"
+
     def robot_of(self, key: str) -> str:
         """The robot id in ``.../robots/<id>/<leaf>`` (ValueError when the key is not a robot key)."""
         parts = key.split("/")

@@ -19,6 +19,7 @@ import numpy as np
 from planner_core.world import World
 from schemas import (
     AppliedInput,
+    DeferredReplan,
     ErrorMessage,
     Goal,
     MapSnapshot,
@@ -35,7 +36,8 @@ from service.recorder import Recorded, read_recording
 RTOL = 1e-6
 """Path points may differ by this fraction of the scene's diagonal (float noise, not behaviour)."""
 
-INPUTS = {"obstacles": ObstacleUpdate, "goal": Goal, "pose": PoseUpdate, "plan": PlanRequest}
+INPUTS = {"obstacles": ObstacleUpdate, "goal": Goal, "pose": PoseUpdate, "plan": PlanRequest,
+          "replan": DeferredReplan}
 
 
 @dataclass
@@ -99,10 +101,11 @@ class _MapReplay:
         keeper = snapshot.engine
         try:
             self.engine = MapEngine(snapshot.map, world, snapshot.limits, keeper=keeper,
-                                    on_iteration=self._on_iteration)
+                                    on_iteration=self._on_iteration, defer_replans=snapshot.defer_replans)
         except ValueError:
             notes.append(f"map {snapshot.map}: recorded with the {keeper} world, which is not available here")
-            self.engine = MapEngine(snapshot.map, world, snapshot.limits, on_iteration=self._on_iteration)
+            self.engine = MapEngine(snapshot.map, world, snapshot.limits, on_iteration=self._on_iteration,
+                                    defer_replans=snapshot.defer_replans)
         self.scale = world.extent
         self.views = views
         self.now = log_time_s

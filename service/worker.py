@@ -3,6 +3,11 @@
 Pending inputs are coalesced: a newer pose of a robot replaces its pending pose, and a new goal drops the
 robot's pending goal and poses (they would be overwritten anyway). Obstacle batches and plan queries are
 never dropped; when the queue is full ``submit`` refuses, and the caller answers BUSY.
+
+Beside the inputs there is a background lane of replans (``submit_replan``): one slot per robot, taken only
+when no input waits. A replan asked for a robot that already has one pending is coalesced into it (the
+pending one will run on the newest world anyway), so the lane never holds more jobs than there are robots,
+and inputs (world updates, goals, plan queries) are never delayed by optimisation that can wait.
 """
 
 from __future__ import annotations
@@ -35,7 +40,9 @@ class Worker:
                  maxsize: int) -> None:
         self._handle, self._on_drop, self._maxsize = handle, on_drop, maxsize
         self._jobs: deque[Job] = deque()
+        self._replans: dict[Hashable, Job] = {}  # insertion order: first asked, first run
         self._cv = threading.Condition()
+        self._stats = {"busy": 0, "superseded": 0, "replans_coalesced": 0, "queue_depth_max": 0}
         self._stopping = False
         self._busy = False
         self._thread = threading.Thread(target=self._run, name=f"worker-{name}", daemon=True)
@@ -44,6 +51,21 @@ class Worker:
     @property
     def depth(self) -> int:
         return len(self._jobs)
+
+    def stats(self) -> dict[str, int]:
+        """Load counters for the status reply: refusals, coalesced inputs and replans, the deepest queue."""
+        return {**self._stats, "replans_pending": len(self._replans)}
+
+    def submit_replan(self, job: Job) -> None:
+        """Queue a background job in its ``coalesce`` slot, unless that slot is already waiting."""
+        with self._cv:
+            if self._stopping:
+                return
+            if job.coalesce in self._replans:
+                self._stats["replans_coalesced"] += 1
+                return
+            self._replans[job.coalesce] = job
+            self._cv.notify()
 
     def submit(self, job: Job) -> bool:
         """Queue ``job`` (coalescing); False when the queue is full or the worker is stopping."""
@@ -60,8 +82,11 @@ class Worker:
                 self._jobs = keep
             if len(self._jobs) >= self._maxsize:
                 self._jobs = original  # refused: leave the queue as it was
+                self._stats["busy"] += 1
                 return False
             self._jobs.append(job)
+            self._stats["superseded"] += len(dropped)
+            self._stats["queue_depth_max"] = max(self._stats["queue_depth_max"], len(self._jobs))
             self._cv.notify()
         for old in dropped:
             self._on_drop(old, "superseded")
@@ -70,11 +95,11 @@ class Worker:
     def _run(self) -> None:
         while True:
             with self._cv:
-                while not self._jobs and not self._stopping:
+                while not self._jobs and not self._replans and not self._stopping:
                     self._cv.wait()
                 if self._stopping:
                     return
-                job = self._jobs.popleft()
+                job = self._jobs.popleft() if self._jobs else self._replans.pop(next(iter(self._replans)))
                 self._busy = True
             try:
                 self._handle(job)
@@ -88,14 +113,16 @@ class Worker:
     def wait_idle(self, timeout: float | None = None) -> bool:
         """Block until the queue is empty and no job runs (for tests and the demo)."""
         with self._cv:
-            return self._cv.wait_for(lambda: not self._jobs and not self._busy, timeout)
+            return self._cv.wait_for(lambda: not self._jobs and not self._replans and not self._busy, timeout)
 
     def stop(self, timeout: float = 30.0) -> None:
-        """Finish the running job, drop the pending ones (``on_drop(job, 'shutdown')``), join the thread."""
+        """Finish the running job, drop the pending ones (``on_drop(job, 'shutdown')``; replans silently: a
+        restart schedules them again), join the thread."""
         with self._cv:
             self._stopping = True
             pending = list(self._jobs)
             self._jobs.clear()
+            self._replans.clear()
             self._cv.notify_all()
         for job in pending:
             self._on_drop(job, "shutdown")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from planner_core.homotopy import same_class
 from planner_core.living import LivingWorld
 from planner_core.safety import check_path
 from planner_core.voronoi import VoronoiGraph, build_graph
@@ -188,3 +189,63 @@ def test_a_blocker_that_merges_and_becomes_the_reference_still_counts_as_a_switc
     assert repair.path[np.argmin(np.abs(repair.path[:, 0] - 10.0)), 1] > 5.0  # over the top now
     assert repair.switched
     assert_valid_path(repair.path, lw.world.circles, lw.world.bounds, 0.3, (1.0, 2.5), (19.0, 2.5))
+
+
+def test_deferred_update_switches_at_once_and_its_pending_replan_refines_the_same_class(load):
+    """defer=True: a blocked robot gets a valid path of another class in the batch, the optimiser later."""
+    sc = load("dynamic_block")
+    lw = LivingWorld(World.from_scenario(sc))
+    path = lw.set_goal("r1", sc.start, sc.goal, sc.robot_radius, FAST).path
+    blocked_steps = 0
+    for event in sc.events:
+        report = lw.apply([event], defer=True)
+        (repair,) = report.repairs
+        assert repair.status is PlanStatus.OK, repair.message
+        assert_valid_path(repair.path, lw.world.circles, sc.bounds, sc.robot_radius, sc.start, sc.goal)
+        blocked = not check_path(lw.world, path, sc.start, sc.goal).valid
+        assert repair.refining == blocked and repair.switched == blocked and repair.changed == blocked
+        if blocked or event.op != "add":  # a block leaves a refine, a move or removal a reconsider
+            assert report.pending == ["r1"]
+        else:
+            assert report.pending == []
+            assert lw.run_pending("r1") is None
+            continue
+        refined = lw.run_pending("r1")
+        assert refined is not None and refined.status is PlanStatus.OK
+        assert_valid_path(refined.path, lw.world.circles, sc.bounds, sc.robot_radius, sc.start, sc.goal)
+        if blocked:
+            blocked_steps += 1
+            assert refined.reason == "refine" and refined.switched  # the switch of its update, refined
+            assert same_class(refined.path, repair.path, lw.world.circles[:, :2])
+            assert refined.outcome is not None and refined.outcome.iterations > 0
+        assert lw.run_pending("r1") is None  # one replan, then nothing is left
+        path = lw.robots["r1"].path
+    assert blocked_steps >= 1
+
+
+def test_a_burst_of_deferred_updates_leaves_one_replan_per_robot(load):
+    """Twelve moves in a row cost one optimisation per robot, run on the newest world."""
+    sc = load("forest_200")
+    lw = LivingWorld(World.from_scenario(sc))
+    rng = np.random.default_rng(3)
+    b = np.asarray(sc.bounds)
+    ends = [(np.array(sc.start), np.array(sc.goal)), (b[:2] + (b[2:] - b[:2]) * (0.05, 0.9),
+                                                      b[:2] + (b[2:] - b[:2]) * (0.9, 0.1))]
+    for k, (s, g) in enumerate(ends):
+        assert lw.set_goal(f"r{k}", s, g, sc.robot_radius, PlannerParams(homotopies=2)).status is PlanStatus.OK
+    circles = dict(zip(lw.world.ids, lw.world.circles.tolist(), strict=True))
+    for _ in range(12):
+        cid = list(circles)[rng.integers(len(circles))]
+        x, y, r = circles[cid]
+        circles[cid] = [x + rng.normal(0, 1), y + rng.normal(0, 1), r]
+        report = lw.apply([MoveCircle(op="move", id=cid, circle=tuple(circles[cid]))], defer=True)
+        assert sorted(report.pending) == ["r0", "r1"]  # a move may open a better class: reconsider, once
+        for repair in report.repairs:
+            assert repair.status is PlanStatus.OK
+            assert check_path(lw.world, repair.path, repair.path[0], repair.path[-1]).valid
+    for rid in ("r0", "r1"):
+        done = lw.run_pending(rid)
+        assert done is not None and done.revision == 12 and done.status is PlanStatus.OK
+        assert lw.run_pending(rid) is None
+        robot = lw.robots[rid]
+        assert_valid_path(robot.path, lw.world.circles, sc.bounds, sc.robot_radius, robot.start, robot.goal)

@@ -67,7 +67,8 @@ def test_sigterm_exits_cleanly_and_the_recording_replays_identically(tmp_path: P
     prefix = "splinenav/t"
     assert {f"{prefix}/world", f"{prefix}/obstacles", f"{prefix}/robots/a/goal", f"{prefix}/robots/b/goal",
             f"{prefix}/robots/a/path", f"{prefix}/plan", f"{prefix}/plan/reply", f"{prefix}/status",
-            f"{prefix}/iterations", f"{prefix}/errors", f"{prefix}/applied"} <= topics
+            f"{prefix}/iterations", f"{prefix}/errors", f"{prefix}/applied",
+            f"{prefix}/robots/a/replan"} <= topics  # the deferred replans, recorded as the inputs they are
     schemas = {m.topic: m.schema for m in recording.messages}
     assert schemas[f"{prefix}/robots/a/path"] == "PathUpdate" and schemas[f"{prefix}/plan/reply"] == "PlanReply"
     published = [m for m in recording.messages if m.schema == "PathUpdate"]

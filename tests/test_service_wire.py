@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -223,3 +224,23 @@ def test_recorder_reads_back_and_survives_a_cut(tmp_path: Path) -> None:
     half = read_recording(cut)
     assert half.truncated and 0 < len(half.messages) < 200
     assert [m.data["pose"][0] for m in half.messages] == list(range(len(half.messages)))
+
+
+def test_worker_runs_replans_only_when_no_input_waits_and_coalesces_them_per_robot() -> None:
+    worker, done, dropped, gate = _collecting_worker(maxsize=4)
+    worker.submit(Job("obstacles", "blocker"))  # occupies the thread until the gate opens
+    deadline = time.monotonic() + 10
+    while worker.depth and time.monotonic() < deadline:  # until the thread has taken it
+        time.sleep(0.001)
+    worker.submit_replan(Job("replan", "ra", coalesce=("replan", "a")))
+    worker.submit_replan(Job("replan", "rb", coalesce=("replan", "b")))
+    worker.submit_replan(Job("replan", "ra-again", coalesce=("replan", "a")))  # a is already waiting
+    for k in range(3):
+        assert worker.submit(Job("obstacles", f"u{k}"))
+    stats = worker.stats()
+    assert stats["replans_pending"] == 2 and stats["replans_coalesced"] == 1 and stats["queue_depth_max"] == 3
+    gate.set()
+    assert worker.wait_idle(10)
+    worker.stop()
+    assert done == ["blocker", "u0", "u1", "u2", "ra", "rb"] and dropped == []
+    assert worker.stats()["replans_pending"] == 0
