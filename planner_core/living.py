@@ -32,7 +32,7 @@ from planner_core.geometry import point_segment_distance
 from planner_core.homotopy import HomotopyClass, References, distinct_routes, homotopy_class, same_class
 from planner_core.optimize import Observer
 from planner_core.planner import Candidate, PlanOutcome, plan, refine
-from planner_core.safety import check_path
+from planner_core.safety import check_path, clear_of
 from planner_core.via_points import line_of_sight_via_points
 from planner_core.voronoi import VoronoiGraph
 from planner_core.world import World
@@ -96,6 +96,7 @@ class RobotGoal:
     candidates: list[Candidate] = field(default_factory=list)
     last: Repair | None = None
     pending: PendingReplan | None = None
+    spare: tuple[np.ndarray, np.ndarray, Candidate] | None = None  # (start, path, candidate) checked from start
 
 
 @dataclass
@@ -139,11 +140,14 @@ class LivingWorld:
 
     def layer(self, robot_radius: float | None) -> _Layer:
         """World and graph for a robot radius (built once, then kept up to date)."""
-        rr = self.default_radius if robot_radius is None else float(robot_radius)
+        rr = self._key(robot_radius)
         if rr not in self._layers:
             world = self._snapshot(rr)
             self._layers[rr] = _Layer(world, VoronoiGraph(world))
         return self._layers[rr]
+
+    def _key(self, robot_radius: float | None) -> float:
+        return self.default_radius if robot_radius is None else float(robot_radius)
 
     def _snapshot(self, robot_radius: float) -> World:
         return World(self._table.rows.copy(), self._bounds, robot_radius, tuple(self._table.ids))
@@ -179,7 +183,10 @@ class LivingWorld:
         self.revision += 1
         may_open = any(op.op != "add" for op in ops)
         if defer:
-            repairs = [self._check_after_update(robot, may_open) for robot in self.robots.values()]
+            moved = np.asarray([op.circle for op in ops if op.op != "remove"], dtype=float).reshape(-1, 3)
+            refs = {rr: References.of(layer.world) for rr, layer in self._layers.items()}  # once per batch
+            repairs = [self._check_after_update(robot, may_open, moved, refs[self._key(robot.robot_radius)])
+                       for robot in self.robots.values()]
         else:
             repairs = [self._after_update(robot, may_open, observer, on_switch) for robot in self.robots.values()]
         pending = [rid for rid, robot in self.robots.items() if robot.pending is not None]
@@ -250,21 +257,25 @@ class LivingWorld:
         if robot.pending is None or _RANK[kind] >= _RANK[robot.pending.kind]:
             robot.pending = PendingReplan(kind, _EMPTY.copy() if via is None else via, switched)
 
-    def _check_after_update(self, robot: RobotGoal, may_open: bool) -> Repair:
-        """``defer`` mode: the exact check, and a quick switch when blocked; optimisation is left pending."""
+    def _check_after_update(self, robot: RobotGoal, may_open: bool, moved: np.ndarray,
+                            refs: References) -> Repair:
+        """``defer`` mode: the exact check, and a quick switch when blocked; optimisation is left pending.
+
+        The robot's path was valid before the batch (every path it gets is checked), so checking it against
+        the circles the batch added or moved (``moved``) is the exact check against the whole new world.
+        """
         t0 = time.perf_counter()
         world = self.layer(robot.robot_radius).world
-        refs = References.of(world)
         if len(robot.path) == 0:
             self._leave(robot, "retry")
             return self._record(robot, Repair(robot.robot_id, robot.status, "no path yet: a replan is pending",
                                               robot.path, robot.homotopy, False, self.revision, _ms(t0), "update",
                                               changed=False))
-        if check_path(world, robot.path, robot.start, robot.goal).valid:
+        if clear_of(robot.path, moved, robot.robot_radius):
             robot.homotopy = homotopy_class(robot.path, refs)
             if may_open:
                 self._leave(robot, "reconsider")
-            self._keep_a_spare(robot, world, refs)
+            self._keep_a_spare(robot, world, refs, moved)
             return self._record(robot, Repair(robot.robot_id, PlanStatus.OK, "path still valid", robot.path,
                                               robot.homotopy, False, self.revision, _ms(t0), "update",
                                               changed=False))
@@ -324,19 +335,33 @@ class LivingWorld:
         repair.switch_ms, repair.refine_ms = switch_ms, repair.time_ms
         return repair
 
-    def _keep_a_spare(self, robot: RobotGoal, world: World, refs: References) -> None:
-        """Make sure a valid candidate of another class is at hand for the next block (off the switch path)."""
+    def _keep_a_spare(self, robot: RobotGoal, world: World, refs: References,
+                      moved: np.ndarray | None = None) -> None:
+        """Make sure a valid candidate of another class is at hand for the next block (off the switch path).
+
+        With ``moved`` (defer mode) a spare fully checked from the same robot position last time only needs
+        checking against the added and moved circles.
+        """
+        if moved is not None and robot.spare is not None:
+            start, path, cand = robot.spare
+            if np.array_equal(start, robot.start) and cand.homotopy != robot.homotopy \
+                    and any(c is cand for c in robot.candidates) and clear_of(path, moved, robot.robot_radius):
+                return
+        robot.spare = None
         for cand in robot.candidates:
             if cand.valid and cand.homotopy != robot.homotopy:
                 path = rejoin(cand.path, robot.start)
                 if path is not None and check_path(world, path, robot.start, robot.goal).valid:
+                    robot.spare = (robot.start.copy(), path, cand)
                     return
         spare = self._route_polyline(robot, world, refs, robot.path)
         if spare is not None:
             path, cls, _ = spare
+            cand = Candidate(cls, True, path, path[1:-1], path, None, None, None,
+                             message="spare: via-point polyline of a Voronoi route")
             robot.candidates = [c for c in robot.candidates if c.valid and c.homotopy == robot.homotopy]
-            robot.candidates.append(Candidate(cls, True, path, path[1:-1], path, None, None, None,
-                                              message="spare: via-point polyline of a Voronoi route"))
+            robot.candidates.append(cand)
+            robot.spare = (robot.start.copy(), path, cand)
 
     def _route_polyline(self, robot: RobotGoal, world: World, refs: References,
                         avoid: np.ndarray | None) -> tuple[np.ndarray, HomotopyClass, np.ndarray] | None:

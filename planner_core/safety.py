@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner_core.geometry import point_segment_distance
 from planner_core.world import World
 
 
@@ -36,3 +37,20 @@ def check_path(world: World, path: np.ndarray, start: np.ndarray | None = None,
     if clearance < 0:
         return PathCheck(False, clearance, "the path comes closer to an obstacle than the robot radius")
     return PathCheck(True, clearance)
+
+
+def clear_of(path: np.ndarray, circles: np.ndarray, robot_radius: float) -> bool:
+    """Whether every segment of ``path`` keeps the robot's disk off each of ``circles`` (K, 3), exactly.
+
+    A path valid in a world stays valid after an update exactly when it is clear of the circles the update
+    added or moved: the others did not change, and a removal cannot block. Segments x changed circles, one
+    vectorised distance, instead of a check against the whole world for every robot on every update.
+    """
+    path = np.asarray(path, dtype=float).reshape(-1, 2)
+    circles = np.asarray(circles, dtype=float).reshape(-1, 3)
+    if len(circles) == 0 or len(path) < 2:
+        return True
+    k, m = len(circles), len(path) - 1
+    dist = point_segment_distance(np.repeat(circles[:, :2], m, 0), np.tile(path[:-1], (k, 1)),
+                                  np.tile(path[1:], (k, 1)))
+    return bool((dist - np.repeat(circles[:, 2], m) - robot_radius >= 0).all())

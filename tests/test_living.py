@@ -249,3 +249,44 @@ def test_a_burst_of_deferred_updates_leaves_one_replan_per_robot(load):
         assert lw.run_pending(rid) is None
         robot = lw.robots[rid]
         assert_valid_path(robot.path, lw.world.circles, sc.bounds, sc.robot_radius, robot.start, robot.goal)
+
+
+def test_deferred_checks_against_the_changed_circles_agree_with_the_full_exact_check(load):
+    """Blocks on purpose (circles dropped on paths and spares), random moves and removals, pending replans now
+    and then: after every batch each robot's path is OK and passes the independent exact check, or it has none."""
+    sc = load("forest_200")
+    lw = LivingWorld(World.from_scenario(sc))
+    rng = np.random.default_rng(11)
+    b = np.asarray(sc.bounds)
+    ends = [(np.array(sc.start), np.array(sc.goal)), (b[:2] + (b[2:] - b[:2]) * (0.05, 0.95),
+                                                      b[:2] + (b[2:] - b[:2]) * (0.95, 0.05))]
+    for k, (s, g) in enumerate(ends):
+        lw.set_goal(f"r{k}", s, g, sc.robot_radius, PlannerParams(homotopies=2))
+    blocked = 0
+    for step in range(30):
+        robot = lw.robots[f"r{step % 2}"]
+        ids = list(lw.world.ids)
+        if step % 3 == 0 and len(robot.path) > 2:  # on the path: it must be noticed
+            p = robot.path[rng.integers(1, len(robot.path) - 1)]
+            ops = [AddCircle(op="add", id=f"drop{step}", circle=(*p, sc.robot_radius * 1.5))]
+        elif step % 3 == 1 and robot.spare is not None:  # on the spare: the next block must not use it
+            p = robot.spare[1][len(robot.spare[1]) // 2]
+            ops = [AddCircle(op="add", id=f"spare{step}", circle=(*p, sc.robot_radius * 1.5))]
+        else:
+            cid = ids[rng.integers(len(ids))]
+            ops = [MoveCircle(op="move", id=cid, circle=(*rng.uniform(b[:2], b[2:]), 1.0)),
+                   RemoveCircle(op="remove", id=ids[rng.integers(len(ids))])]
+            if ops[0].id == ops[1].id:
+                ops = ops[:1]
+        report = lw.apply(ops, defer=True)
+        for repair in report.repairs:
+            rb = lw.robots[repair.robot_id]
+            blocked += repair.refining
+            if rb.status is PlanStatus.OK:
+                assert_valid_path(rb.path, lw.world.circles, sc.bounds, sc.robot_radius, rb.start, rb.goal)
+            else:
+                assert len(rb.path) == 0
+        if step % 4 == 3:
+            for rid in report.pending:
+                lw.run_pending(rid)
+    assert blocked >= 8
