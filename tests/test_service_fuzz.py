@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from planner_core.world import World
-from schemas import ErrorCode, Goal, ObstacleUpdate, PlanRequest, PlanStatus, PoseUpdate, ServiceLimits
+from schemas import DeferredReplan, ErrorCode, Goal, ObstacleUpdate, PlanRequest, PlanStatus, PoseUpdate, ServiceLimits
 from service.codec import WireError, decode
 from service.engine import MIN_RADIUS, Emitted, MapEngine
 from tests.adversarial import FREE_B, Case, any_bad, dump, valid_body
@@ -29,19 +29,23 @@ EXTENT = float(np.hypot(BOUNDS[2] - BOUNDS[0], BOUNDS[3] - BOUNDS[1]))
 
 def new_engine(limits: ServiceLimits = LIMITS) -> MapEngine:
     world = World(np.asarray(TWO_WAYS["circles"], float), np.asarray(BOUNDS, float), TWO_WAYS["robot_radius"])
-    return MapEngine("fuzz", world, limits)
+    return MapEngine("fuzz", world, limits, defer_replans=True)  # as in the daemon
 
 
 def feed(engine: MapEngine, kind: str, payload: bytes, robot: str = "r") -> Emitted | ErrorCode:
     """What the daemon does with one input: decode with the limits, run it; a refusal is its code.
 
     Anything but a WireError propagates and fails the test: that would be an INTERNAL_ERROR in the daemon.
+    The replans an update leaves are run next, as the idle worker would.
     """
     try:
-        return engine.run(kind, decode(MODELS[kind], payload, engine.limits), robot if kind in ("goal", "pose")
-                          else None)
+        emitted = engine.run(kind, decode(MODELS[kind], payload, engine.limits), robot if kind in ("goal", "pose")
+                             else None)
     except WireError as exc:
         return exc.code
+    for rid in emitted.pending:
+        engine.run("replan", DeferredReplan(robot_id=rid, revision=engine.revision), rid)
+    return emitted
 
 
 def state(engine: MapEngine) -> tuple[int, tuple[str, ...], list[list[float]]]:
