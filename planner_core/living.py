@@ -76,8 +76,10 @@ class PendingReplan:
     switched: bool = False  # the quick switch changed class: its refinement reports the switch too
 
 
-_RANK = {"refine": 0, "reconsider": 1, "retry": 2}
-"""When two batches leave work for one robot, the larger kind covers the smaller (a full plan covers a refine)."""
+_RANK = {"reconsider": 0, "refine": 1, "retry": 2}
+"""When two batches leave work for one robot, the larger kind wins: a robot on a quick switch's polyline is
+refined (one class) before anything else; a reconsideration (all classes) asked meanwhile waits for the next
+move; a retry (no path) covers both."""
 
 
 @dataclass
@@ -397,7 +399,11 @@ class LivingWorld:
         robot.candidates = outcome.candidates
         keep = Repair(robot.robot_id, PlanStatus.OK, "path still valid", robot.path, robot.homotopy, False,
                       self.revision, _ms(t0), "update", outcome, changed=False)
-        if not outcome.ok or outcome.homotopy == robot.homotopy:
+        if not outcome.ok:
+            return self._record(robot, keep)
+        if outcome.homotopy == robot.homotopy:  # the same class, now optimised: better than an unrefined path
+            if outcome.cost.total < robot.cost * (1 - robot.params.hysteresis):
+                return self._adopt(robot, outcome, "update", t0)
             return self._record(robot, keep)
         same = [c.cost.total for c in outcome.candidates if c.valid and c.homotopy == robot.homotopy]
         current = min(same) if same else robot.cost

@@ -237,7 +237,11 @@ class ServiceLimits(BaseModel):
                              description="how far outside the bounds a circle may reach, and how large a circle "
                                          "or robot radius may be, in workspace diagonals (keeps the geometry "
                                          "finite)")
-    queue_size: int = Field(256, ge=1, description="pending inputs per map before BUSY")
+    queue_size: int = Field(256, ge=1, description="pending inputs per map before BUSY (world updates and "
+                            "robots' inputs each)")
+    reconsider_period_s: float = Field(2.0, ge=0, allow_inf_nan=False,
+                                       description="after obstacle moves or removals, a robot's valid path is "
+                                                   "re-planned for a cheaper class at most this often")
     max_time_budget_s: float = Field(30.0, gt=0, description="cap on a request's params.time_budget_s")
 
 

@@ -54,6 +54,22 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from service.bench import format_table, run_bench
     from service.scenes import InputError, scene_files
 
+    if args.load:
+        from service.bench_load import run_load_bench
+
+        try:
+            robots = [int(n) for n in _csv(args.robots)]
+        except ValueError as exc:
+            raise InputError(f"--robots: expected a comma list of fleet sizes, got {args.robots!r}") from exc
+        if (not robots and args.no_overload) or any(n < 1 for n in robots):
+            raise InputError(f"--robots: expected a comma list of fleet sizes >= 1, got {args.robots!r}")
+        for flag, value in (("--seconds", args.seconds), ("--update-hz", args.update_hz),
+                            ("--pose-hz", args.pose_hz), ("--speed", args.speed), ("--deadline-ms", args.deadline_ms)):
+            if not value > 0:
+                raise InputError(f"{flag} must be > 0, got {value:g}")
+        return run_load_bench(robots=robots, seconds=args.seconds, update_hz=args.update_hz, pose_hz=args.pose_hz,
+                              speed=args.speed, deadline_ms=args.deadline_ms, overload=not args.no_overload,
+                              json_out=Path(args.json) if args.json else None)
     if args.service:
         from service.bench_service import run_service_bench
 
@@ -154,7 +170,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
         limits = ServiceLimits(max_payload_bytes=args.max_payload_bytes, max_ops_per_update=args.max_ops,
                                queue_size=args.queue_size, max_circles=args.max_circles,
                                max_robots=args.max_robots, max_robot_radii=args.max_robot_radii,
-                               max_time_budget_s=args.max_time_budget)
+                               max_time_budget_s=args.max_time_budget,
+                               reconsider_period_s=args.reconsider_period)
     except ValueError as exc:
         raise InputError(str(exc)) from exc
     record = None if args.record in ("off", "none") else Path(args.record)
@@ -331,7 +348,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="benchmark the daemon instead: query overhead and queries per second (see bench_service)")
     b.add_argument("--queries", type=int, default=1000, help="--service: plan queries for the overhead (1000)")
     b.add_argument("--clients", type=int, default=8, help="--service: concurrent clients for the throughput (8)")
-    b.add_argument("--seconds", type=float, default=20.0, help="--service: duration of the throughput run (20)")
+    b.add_argument("--seconds", type=float, default=20.0,
+                   help="--service: duration of the throughput run; --load: of each fleet run (20)")
+    b.add_argument("--load", action="store_true",
+                   help="benchmark the daemon under a simulated fleet, moving obstacles and an overload run: plan "
+                        "and repair latency, late, dropped and shed inputs, path safety (see bench_load)")
+    b.add_argument("--robots", default="1,8,32", metavar="N,N,...",
+                   help="--load: fleet sizes, one run each (1,8,32; empty: the overload run only)")
+    b.add_argument("--update-hz", type=float, default=5.0, help="--load: obstacle batches per second (5)")
+    b.add_argument("--pose-hz", type=float, default=5.0, help="--load: poses per second of a driving robot (5)")
+    b.add_argument("--speed", type=float, default=8.0, help="--load: robot speed, units per second (8)")
+    b.add_argument("--deadline-ms", type=float, default=1000.0,
+                   help="--load: a plan reply slower than this is late (1000)")
+    b.add_argument("--no-overload", action="store_true",
+                   help="--load: skip the overload run (32 robots, queue 16, poses and updates at 20 Hz, 10 s)")
     b.set_defaults(func=cmd_bench)
 
     d = sub.add_parser("demo", help="the daemon, a simulated robot and obstacles that block its way")
@@ -355,7 +385,11 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--rerun", default="off", metavar="MODE", help="spawn | save:FILE.rrd | connect:ADDR | off")
     sv.add_argument("--max-payload-bytes", type=int, default=1_000_000, help="payload size limit (1000000)")
     sv.add_argument("--max-ops", type=int, default=1000, help="ops per obstacle update (1000)")
-    sv.add_argument("--queue-size", type=int, default=256, help="pending inputs per map before BUSY (256)")
+    sv.add_argument("--queue-size", type=int, default=256,
+                    help="pending world updates, and pending robot inputs, per map before BUSY (256 each)")
+    sv.add_argument("--reconsider-period", type=float, default=2.0, metavar="S",
+                    help="after obstacle moves, re-plan a robot's valid path for a cheaper class at most every S "
+                         "seconds (2); blocked paths are switched and refined at once")
     sv.add_argument("--fresh", action="store_true",
                     help="with --record DIR: start from the scenario, not from the history in DIR's newest "
                          "recording (by default a restart continues where the last run stopped or crashed)")

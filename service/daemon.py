@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import zenoh
 from pydantic import BaseModel
 
@@ -84,6 +85,7 @@ class MapService:
         self.engine = MapEngine(spec.name, World.from_scenario(spec.scenario), self.limits,
                                 on_iteration=self._on_iteration, defer_replans=daemon.config.defer_replans)
         self.worker = Worker(spec.name, self._handle, self._on_drop, self.limits.queue_size)
+        self._last_replan: dict[str, float] = {}  # worker thread only
         self._declared: list[Any] = []
 
     # --- zenoh side (callbacks: never plan here) ---------------------------------------------------------
@@ -116,7 +118,7 @@ class MapService:
         self._enqueue(Job(kind, message, coalesce=(kind, robot) if kind == "pose" else
                           (kind, robot) if kind == "goal" else None,
                           clears=(("pose", robot),) if kind == "goal" else (),
-                          extra={"key": key, "robot": robot}))
+                          extra={"key": key, "robot": robot}, urgent=kind == "obstacles"))
         return None
 
     def _on_plan_query(self, query: zenoh.Query) -> None:
@@ -141,8 +143,10 @@ class MapService:
         self.daemon.record(job.extra["key"], job.payload, sequence=rx)
         if not self.worker.submit(job):
             self._record_applied(job, "rejected")
-            self._refuse(WireError(ErrorCode.BUSY, f"map {self.keys.map!r} has {self.worker.depth} pending "
-                                   f"inputs (limit {self.limits.queue_size}); try again later"),
+            lane = "world updates" if job.urgent else "inputs"
+            self._refuse(WireError(ErrorCode.BUSY, f"map {self.keys.map!r} has {self.limits.queue_size} pending "
+                                   f"{lane} (the limit); try again later", seq=getattr(job.payload, "seq", None),
+                                   request_id=getattr(job.payload, "request_id", None)),
                          job.extra["key"], rx=rx, query=job.extra.get("query"))
 
     def _refuse(self, exc: WireError, key: str, *, rx: int | None = None, query: zenoh.Query | None = None) -> None:
@@ -188,12 +192,19 @@ class MapService:
                 self.daemon.put(self.keys.path(robot.robot_id), last)
 
     def _schedule_replans(self, robots: list[str]) -> None:
+        """A replan job per robot: at once when the robot drives an unoptimised path or has none; a
+        reconsideration (is another class cheaper now?) not sooner than ``reconsider_period_s`` after the
+        robot's last replan, so a stream of obstacle moves does not keep the worker optimising."""
+        now = time.monotonic()
         for rid in robots:
-            self.worker.submit_replan(Job("replan", None, coalesce=("replan", rid),
+            ready = now if self.engine.pending_is_urgent(rid) else \
+                self._last_replan.get(rid, -np.inf) + self.limits.reconsider_period_s
+            self.worker.submit_replan(Job("replan", None, coalesce=("replan", rid), ready=ready,
                                           extra={"key": self.keys.replan(rid), "robot": rid}))
 
     def _handle(self, job: Job, schedule: bool = True) -> None:
         if job.kind == "replan" and job.payload is None:  # recorded as an input when it runs, for the replay
+            self._last_replan[job.extra["robot"]] = time.monotonic()
             job.payload = DeferredReplan(robot_id=job.extra["robot"], revision=self.engine.revision)
             job.extra["rx"] = self.daemon.next_rx()
             self.daemon.record(job.extra["key"], job.payload, sequence=job.extra["rx"])

@@ -200,6 +200,13 @@ class MapEngine:
         self._refresh()
         return out
 
+    def pending_is_urgent(self, robot_id: str) -> bool:
+        """Whether the robot's pending replan should run at once: it drives a quick switch's unoptimised path,
+        or has no path (a reconsideration of a refined path can wait)."""
+        robot = self.keeper.robots.get(robot_id)
+        return robot is not None and robot.pending is not None and (
+            robot.pending.kind != "reconsider" or not np.isfinite(robot.cost))
+
     def pending(self) -> list[str]:
         """Robots with a replan left for later (after a restore, the daemon schedules them again)."""
         return [rid for rid, robot in self.keeper.robots.items() if robot.pending is not None]

@@ -1,19 +1,24 @@
-"""A map's worker thread behind a bounded queue, so that planning never runs inside a zenoh callback.
+"""A map's worker thread behind bounded queues, so that planning never runs inside a zenoh callback.
 
-Pending inputs are coalesced: a newer pose of a robot replaces its pending pose, and a new goal drops the
-robot's pending goal and poses (they would be overwritten anyway). Obstacle batches and plan queries are
-never dropped; when the queue is full ``submit`` refuses, and the caller answers BUSY.
+Three lanes, taken in this order:
+1. world updates (``urgent`` jobs: obstacle batches), first in first out: the world is what every path is
+   checked against, so it never waits behind robots' requests;
+2. inputs (goals, poses, plan queries), first in first out. A newer pose of a robot replaces its pending
+   pose *in place* (it keeps the older one's turn: under load a robot's pose is not pushed back forever),
+   and a new goal replaces the robot's pending goal and drops its pending poses;
+3. replans (``submit_replan``): one slot per robot, run only when no input waits, each not before its
+   ``ready`` time. A replan asked for a robot that already has one waiting is coalesced into it (it runs on
+   the newest world anyway; the earlier ready time wins), so this lane never holds more jobs than robots.
 
-Beside the inputs there is a background lane of replans (``submit_replan``): one slot per robot, taken only
-when no input waits. A replan asked for a robot that already has one pending is coalesced into it (the
-pending one will run on the newest world anyway), so the lane never holds more jobs than there are robots,
-and inputs (world updates, goals, plan queries) are never delayed by optimisation that can wait.
+Lanes 1 and 2 each hold at most ``maxsize`` jobs; beyond that ``submit`` refuses and the caller answers
+BUSY. Nothing is dropped silently: a superseded job goes to ``on_drop``.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections import deque
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
@@ -24,21 +29,28 @@ log = logging.getLogger("splinenav.worker")
 
 @dataclass
 class Job:
-    """One input for the worker: ``coalesce`` is its slot (None: never replaced); ``clears`` are slots it empties."""
+    """One input for the worker: ``coalesce`` is its slot (None: never replaced); ``clears`` are slots it empties.
+
+    ``urgent`` jobs (world updates) go before every other input; ``ready`` (monotonic seconds) is when a
+    replan may run at the earliest.
+    """
 
     kind: str
     payload: Any
     coalesce: Hashable | None = None
     clears: tuple[Hashable, ...] = ()
     extra: dict[str, Any] = field(default_factory=dict)
+    urgent: bool = False
+    ready: float = 0.0
 
 
 class Worker:
-    """Runs ``handle(job)`` for every job in order on one thread; ``on_drop(job, why)`` for the ones it skips."""
+    """Runs ``handle(job)`` for every job on one thread; ``on_drop(job, why)`` for the ones it skips."""
 
     def __init__(self, name: str, handle: Callable[[Job], None], on_drop: Callable[[Job, str], None],
                  maxsize: int) -> None:
         self._handle, self._on_drop, self._maxsize = handle, on_drop, maxsize
+        self._urgent: deque[Job] = deque()
         self._jobs: deque[Job] = deque()
         self._replans: dict[Hashable, Job] = {}  # insertion order: first asked, first run
         self._cv = threading.Condition()
@@ -50,56 +62,79 @@ class Worker:
 
     @property
     def depth(self) -> int:
-        return len(self._jobs)
+        """Inputs waiting (world updates and robots' inputs; not the replans)."""
+        return len(self._urgent) + len(self._jobs)
 
     def stats(self) -> dict[str, int]:
         """Load counters for the status reply: refusals, coalesced inputs and replans, the deepest queue."""
         return {**self._stats, "replans_pending": len(self._replans)}
 
     def submit_replan(self, job: Job) -> None:
-        """Queue a background job in its ``coalesce`` slot, unless that slot is already waiting."""
+        """Queue a background job in its ``coalesce`` slot; if that slot waits already, keep the earlier time."""
         with self._cv:
             if self._stopping:
                 return
-            if job.coalesce in self._replans:
+            waiting = self._replans.get(job.coalesce)
+            if waiting is not None:
                 self._stats["replans_coalesced"] += 1
-                return
-            self._replans[job.coalesce] = job
+                waiting.ready = min(waiting.ready, job.ready)
+            else:
+                self._replans[job.coalesce] = job
             self._cv.notify()
 
     def submit(self, job: Job) -> bool:
-        """Queue ``job`` (coalescing); False when the queue is full or the worker is stopping."""
+        """Queue ``job`` (coalescing in place); False when its lane is full or the worker is stopping."""
         dropped: list[Job] = []
         with self._cv:
             if self._stopping:
                 return False
-            original = self._jobs
-            slots = {s for s in (job.coalesce, *job.clears) if s is not None}
-            if slots:
-                keep = deque()
-                for old in self._jobs:
-                    (dropped if old.coalesce in slots else keep).append(old)
-                self._jobs = keep
-            if len(self._jobs) >= self._maxsize:
-                self._jobs = original  # refused: leave the queue as it was
+            lane = self._urgent if job.urgent else self._jobs
+            cleared = {s for s in job.clears if s is not None}
+            kept = [old for old in lane if old.coalesce not in cleared] if cleared else list(lane)
+            dropped = [old for old in lane if cleared and old.coalesce in cleared]
+            slot = next((k for k, old in enumerate(kept) if job.coalesce is not None and old.coalesce == job.coalesce),
+                        None)
+            if slot is not None:  # a newer input of the same slot takes the older one's turn
+                dropped.append(kept[slot])
+                kept[slot] = job
+            elif len(kept) >= self._maxsize:
                 self._stats["busy"] += 1
                 return False
-            self._jobs.append(job)
+            else:
+                kept.append(job)
+            lane.clear()
+            lane.extend(kept)
             self._stats["superseded"] += len(dropped)
-            self._stats["queue_depth_max"] = max(self._stats["queue_depth_max"], len(self._jobs))
+            self._stats["queue_depth_max"] = max(self._stats["queue_depth_max"], self.depth)
             self._cv.notify()
         for old in dropped:
             self._on_drop(old, "superseded")
         return True
 
+    def _next(self) -> Job | None | float:
+        """The job to run now, or how long to wait for the next replan (None: wait for a submit)."""
+        if self._urgent:
+            return self._urgent.popleft()
+        if self._jobs:
+            return self._jobs.popleft()
+        if not self._replans:
+            return None
+        now = time.monotonic()
+        for slot, job in self._replans.items():
+            if job.ready <= now:
+                return self._replans.pop(slot)
+        return min(job.ready for job in self._replans.values()) - now
+
     def _run(self) -> None:
         while True:
             with self._cv:
-                while not self._jobs and not self._replans and not self._stopping:
-                    self._cv.wait()
-                if self._stopping:
-                    return
-                job = self._jobs.popleft() if self._jobs else self._replans.pop(next(iter(self._replans)))
+                while True:
+                    if self._stopping:
+                        return
+                    job = self._next()
+                    if isinstance(job, Job):
+                        break
+                    self._cv.wait(job)
                 self._busy = True
             try:
                 self._handle(job)
@@ -111,16 +146,17 @@ class Worker:
                     self._cv.notify_all()
 
     def wait_idle(self, timeout: float | None = None) -> bool:
-        """Block until the queue is empty and no job runs (for tests and the demo)."""
+        """Block until every lane is empty and no job runs (for tests and the demo)."""
         with self._cv:
-            return self._cv.wait_for(lambda: not self._jobs and not self._replans and not self._busy, timeout)
+            return self._cv.wait_for(lambda: not self.depth and not self._replans and not self._busy, timeout)
 
     def stop(self, timeout: float = 30.0) -> None:
         """Finish the running job, drop the pending ones (``on_drop(job, 'shutdown')``; replans silently: a
         restart schedules them again), join the thread."""
         with self._cv:
             self._stopping = True
-            pending = list(self._jobs)
+            pending = [*self._urgent, *self._jobs]
+            self._urgent.clear()
             self._jobs.clear()
             self._replans.clear()
             self._cv.notify_all()

@@ -181,18 +181,21 @@ def _collecting_worker(maxsize: int = 10) -> tuple[Worker, list, list, threading
     return Worker("w", handle, lambda job, why: dropped.append((job.payload, why)), maxsize), done, dropped, gate
 
 
-def test_worker_coalesces_poses_and_a_goal_clears_them() -> None:
+def test_worker_coalesces_poses_in_place_a_goal_clears_them_and_world_updates_go_first() -> None:
     worker, done, dropped, gate = _collecting_worker()
-    worker.submit(Job("obstacles", "blocker"))  # occupies the thread until the gate opens
-    for job in [Job("pose", "p1", coalesce=("pose", "r")), Job("obstacles", "u1"),
-                Job("pose", "p2", coalesce=("pose", "r")), Job("pose", "q1", coalesce=("pose", "other")),
+    worker.submit(Job("obstacles", "blocker", urgent=True))  # occupies the thread until the gate opens
+    for job in [Job("pose", "p1", coalesce=("pose", "r")), Job("plan", "query"),
+                Job("obstacles", "u1", urgent=True),
+                Job("pose", "p2", coalesce=("pose", "r")),  # takes p1's turn, ahead of the query
+                Job("pose", "q1", coalesce=("pose", "other")),
                 Job("goal", "g", coalesce=("goal", "other"), clears=(("pose", "other"),))]:
         assert worker.submit(job)
     gate.set()
     assert worker.wait_idle(10)
     worker.stop()
-    assert done == ["blocker", "u1", "p2", "g"]
+    assert done == ["blocker", "u1", "p2", "query", "g"]
     assert sorted(dropped) == [("p1", "superseded"), ("q1", "superseded")]
+    assert worker.stats()["superseded"] == 2
 
 
 def test_worker_refuses_when_full() -> None:
@@ -244,3 +247,18 @@ def test_worker_runs_replans_only_when_no_input_waits_and_coalesces_them_per_rob
     worker.stop()
     assert done == ["blocker", "u0", "u1", "u2", "ra", "rb"] and dropped == []
     assert worker.stats()["replans_pending"] == 0
+
+
+def test_a_replan_waits_for_its_ready_time_unless_an_urgent_one_is_coalesced_into_it() -> None:
+    ran: list[tuple[str, float]] = []
+    worker = Worker("w", lambda job: ran.append((job.payload, time.monotonic())), lambda job, why: None, 4)
+    t0 = time.monotonic()
+    worker.submit_replan(Job("replan", "later", coalesce=("replan", "a"), ready=t0 + 0.3))
+    worker.submit_replan(Job("replan", "now", coalesce=("replan", "b"), ready=t0))
+    assert worker.wait_idle(5)
+    worker.submit_replan(Job("replan", "c-late", coalesce=("replan", "c"), ready=time.monotonic() + 30))
+    worker.submit_replan(Job("replan", "c-urgent", coalesce=("replan", "c"), ready=0.0))  # pulls it forward
+    assert worker.wait_idle(5)
+    worker.stop()
+    assert [name for name, _ in ran] == ["now", "later", "c-late"]
+    assert ran[1][1] - t0 >= 0.3 and ran[2][1] - t0 < 5

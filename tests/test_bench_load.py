@@ -1,0 +1,27 @@
+"""``splinenav bench --load`` end to end, small: a real daemon subprocess, two robots, three seconds of movers.
+
+What must hold at any load is checked here: every robot is served, every published path is valid on the world
+of the revision it names, and every goal and obstacle batch is accounted for (applied, or refused explicitly).
+"""
+
+from __future__ import annotations
+
+from service.bench_load import LoadConfig, format_load, run_load
+
+
+def test_two_robots_among_movers_are_served_safely() -> None:
+    result = run_load(LoadConfig(robots=2, seconds=3.0))
+
+    assert result["robots_with_path"] == 2
+    safety = result["safety"]
+    assert safety["invalid"] == 0, safety["examples"]
+    assert safety["checked"] > 0 and safety["unchecked"] == 0
+    batches = result["batches"]
+    assert batches["sent"] > 10  # the movers' batch and ~5 per second
+    assert batches["applied"] + batches["refused"] == batches["sent"], batches
+    assert batches["applied_in_recording"] == batches["applied"]  # one revision per applied batch
+    assert result["dropped"] == 0
+    assert result["poses_per_s"] > 0 and result["updates_per_s"] > 0
+    assert result["max_queue_depth"] is not None and result["max_queue_depth"] <= 256
+    table = format_load([result])
+    assert table.splitlines()[2].startswith("2 robots")
