@@ -195,11 +195,23 @@ class LivingWorld:
         return UpdateReport(self.revision, update_ms, repairs, rebuilt, pending)
 
     def run_pending(self, robot_id: str, observer: Observer | None = None) -> Repair | None:
-        """Run the robot's pending replan on the current world (None: nothing pending, or no such robot)."""
+        """Run the robot's pending replan on the current world (None: nothing pending, or no such robot).
+
+        An exception out of it (an observer may raise one to yield to more urgent work) changes nothing but
+        the time spent: the robot keeps its path and its pending replan.
+        """
         robot = self.robots.get(robot_id)
         if robot is None or robot.pending is None:
             return None
         pending, robot.pending = robot.pending, None
+        try:
+            return self._run(robot, pending, observer)
+        except BaseException:  # e.g. the observer stopped it for more urgent work: the replan stays pending
+            if robot.pending is None:
+                robot.pending = pending
+            raise
+
+    def _run(self, robot: RobotGoal, pending: PendingReplan, observer: Observer | None) -> Repair:
         t0 = time.perf_counter()
         world = self.layer(robot.robot_radius).world
         valid = len(robot.path) > 0 and check_path(world, robot.path, robot.start, robot.goal).valid

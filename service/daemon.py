@@ -39,7 +39,7 @@ from schemas import (
     ServiceLimits,
 )
 from service.codec import WireError, decode, encode
-from service.engine import Emitted, MapEngine
+from service.engine import Emitted, MapEngine, Preempted
 from service.keys import MapKeys
 from service.recorder import Recorder, recording_path
 from service.restore import History, find_history
@@ -203,11 +203,9 @@ class MapService:
                                           extra={"key": self.keys.replan(rid), "robot": rid}))
 
     def _handle(self, job: Job, schedule: bool = True) -> None:
-        if job.kind == "replan" and job.payload is None:  # recorded as an input when it runs, for the replay
-            self._last_replan[job.extra["robot"]] = time.monotonic()
-            job.payload = DeferredReplan(robot_id=job.extra["robot"], revision=self.engine.revision)
-            job.extra["rx"] = self.daemon.next_rx()
-            self.daemon.record(job.extra["key"], job.payload, sequence=job.extra["rx"])
+        if job.kind == "replan" and job.payload is None and schedule:
+            self._run_replan(job)
+            return
         self._record_applied(job, "applied")
         if job.kind != "plan":
             self.daemon.flush()  # in the file before any client can see the effect (service.restore)
@@ -226,6 +224,27 @@ class MapService:
         self._emit(job, emitted)
         if schedule:
             self._schedule_replans(emitted.pending)
+
+    def _run_replan(self, job: Job) -> None:
+        """A robot's pending replan, stopped (and asked again) as soon as a world update waits; recorded as an
+        input (``DeferredReplan``) once it has run, before its path is published, so the replay runs it at
+        the same place among the inputs."""
+        rid = job.extra["robot"]
+        message = DeferredReplan(robot_id=rid, revision=self.engine.revision)
+        try:
+            emitted = self.engine.replan(message, yield_to=self.worker.urgent_waiting)
+        except Preempted:
+            self.worker.submit_replan(Job("replan", None, coalesce=job.coalesce, extra=job.extra))
+            return
+        except Exception:  # never let a bug stop the map's worker; the robot keeps its valid path
+            log.error("replan of %s failed: %s", rid, traceback.format_exc())
+            return
+        self._last_replan[rid] = time.monotonic()
+        job.payload, job.extra["rx"] = message, self.daemon.next_rx()
+        self.daemon.record(job.extra["key"], message, sequence=job.extra["rx"])
+        self._record_applied(job, "applied")
+        self.daemon.flush()
+        self._emit(job, emitted)
 
     def _emit(self, job: Job, emitted: Emitted) -> None:
         views, k = self.daemon.views, self.keys

@@ -91,6 +91,10 @@ def _finite_or_none(value: Any) -> float | None:
     return float(value) if value is not None and np.isfinite(value) else None
 
 
+class Preempted(Exception):  # noqa: N818 - a signal, not an error
+    """A pending replan stopped for more urgent work; it is still pending and nothing changed."""
+
+
 @dataclass
 class _Robot:
     goal: Goal
@@ -186,10 +190,21 @@ class MapEngine:
         self._refresh()
         return out
 
-    def replan(self, message: DeferredReplan) -> Emitted:
-        """Run a robot's pending replan (defer mode); nothing when none is pending (a newer goal replaced it)."""
+    def replan(self, message: DeferredReplan, yield_to: Callable[[], bool] | None = None) -> Emitted:
+        """Run a robot's pending replan (defer mode); nothing when none is pending (a newer goal replaced it).
+
+        ``yield_to`` is asked after every optimiser iteration; when it says True the replan stops with
+        ``Preempted`` and nothing has changed (the daemon's worker uses it to put world updates first).
+        """
         t0 = time.perf_counter()
-        repair = self.keeper.run_pending(message.robot_id, observer=self._observer(f"robot:{message.robot_id}"))
+        observe = self._observer(f"robot:{message.robot_id}")
+        if yield_to is not None:
+            def observe_or_yield(rec: IterationRecord, observe: Callable[[IterationRecord], None] = observe) -> None:
+                observe(rec)
+                if yield_to():
+                    raise Preempted(message.robot_id)
+            observe = observe_or_yield
+        repair = self.keeper.run_pending(message.robot_id, observer=observe)
         out = Emitted()
         if repair is None:
             return out

@@ -65,6 +65,10 @@ class Worker:
         """Inputs waiting (world updates and robots' inputs; not the replans)."""
         return len(self._urgent) + len(self._jobs)
 
+    def urgent_waiting(self) -> bool:
+        """Whether a world update waits (a running replan asks this to yield; a racy read is fine)."""
+        return bool(self._urgent)
+
     def stats(self) -> dict[str, int]:
         """Load counters for the status reply: refusals, coalesced inputs and replans, the deepest queue."""
         return {**self._stats, "replans_pending": len(self._replans)}

@@ -25,3 +25,17 @@ def test_two_robots_among_movers_are_served_safely() -> None:
     assert result["max_queue_depth"] is not None and result["max_queue_depth"] <= 256
     table = format_load([result])
     assert table.splitlines()[2].startswith("2 robots")
+
+
+def test_an_overloaded_daemon_refuses_busy_and_its_queue_stays_within_the_limit() -> None:
+    """Eight robots and 20 Hz poses and updates against queues of 3: BUSY refusals, bounded depth, nothing
+    unaccounted for (every batch applied or refused, every refusal with its code)."""
+    result = run_load(LoadConfig(robots=8, seconds=3.0, update_hz=20.0, pose_hz=20.0, queue_size=3,
+                                 label="overload"))
+    shed = result["shed"]
+    assert sum(shed.values()) > 0 and result["daemon"]["busy"] == sum(shed.values()), (shed, result["daemon"])
+    assert result["daemon"]["queue_depth_max"] <= 2 * 3  # two lanes (world updates, robots' inputs) of 3
+    batches = result["batches"]
+    assert batches["applied"] + batches["refused"] == batches["sent"], batches
+    assert result["safety"]["invalid"] == 0
+    assert result["daemon"]["superseded"] > 0  # poses coalesced per robot
