@@ -175,6 +175,15 @@ def applied_batches(path: Path | None, keys: MapKeys) -> list[int] | None:
     return [seq_of[rx] for rx in order if rx in seq_of]
 
 
+def _sleep_until(t: float) -> float:
+    """Sleep until ``t`` (perf_counter); the next tick's base: ``t``, or now when the loop is behind."""
+    delay = t - time.perf_counter()
+    if delay > 0:
+        time.sleep(delay)
+        return t
+    return time.perf_counter()
+
+
 def _pct(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
 
@@ -389,12 +398,7 @@ class _LoadRun:
             robot.goal_t0 = robot.goal_t
         next_t = last
         while not self.done.is_set():
-            next_t += period
-            delay = next_t - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            else:
-                next_t = time.perf_counter()
+            next_t = _sleep_until(next_t + period)
             now = time.perf_counter()
             dt, last = min(now - last, 0.25), now
             self._handle_inbox()
@@ -448,12 +452,7 @@ class _LoadRun:
         period = 1.0 / self.cfg.update_hz
         next_t = time.perf_counter() - period  # the first batch at once
         while True:
-            next_t += period
-            delay = next_t - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            else:
-                next_t = time.perf_counter()
+            next_t = _sleep_until(next_t + period)
             if not self.sending.is_set():
                 return
             self._sensor_tick(period)

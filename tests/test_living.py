@@ -223,16 +223,24 @@ def test_deferred_update_switches_at_once_and_its_pending_replan_refines_the_sam
     assert blocked_steps >= 1
 
 
-def test_a_burst_of_deferred_updates_leaves_one_replan_per_robot(load):
-    """Twelve moves in a row cost one optimisation per robot, run on the newest world."""
+def _two_robots_across_forest_200(load, start: tuple, goal: tuple) -> tuple:
+    """forest_200 with two robots planned (K = 2): the scene's own start and goal, and one across the other
+    diagonal, from ``start`` to ``goal`` (fractions of the bounds)."""
     sc = load("forest_200")
     lw = LivingWorld(World.from_scenario(sc))
-    rng = np.random.default_rng(3)
     b = np.asarray(sc.bounds)
-    ends = [(np.array(sc.start), np.array(sc.goal)), (b[:2] + (b[2:] - b[:2]) * (0.05, 0.9),
-                                                      b[:2] + (b[2:] - b[:2]) * (0.9, 0.1))]
+    lo, span = b[:2], b[2:] - b[:2]
+    ends = [(np.array(sc.start), np.array(sc.goal)),
+            (lo + span * start, lo + span * goal)]
     for k, (s, g) in enumerate(ends):
         assert lw.set_goal(f"r{k}", s, g, sc.robot_radius, PlannerParams(homotopies=2)).status is PlanStatus.OK
+    return sc, lw
+
+
+def test_a_burst_of_deferred_updates_leaves_one_replan_per_robot(load):
+    """Twelve moves in a row cost one optimisation per robot, run on the newest world."""
+    sc, lw = _two_robots_across_forest_200(load, (0.05, 0.9), (0.9, 0.1))
+    rng = np.random.default_rng(3)
     circles = dict(zip(lw.world.ids, lw.world.circles.tolist(), strict=True))
     for _ in range(12):
         cid = list(circles)[rng.integers(len(circles))]
@@ -254,14 +262,9 @@ def test_a_burst_of_deferred_updates_leaves_one_replan_per_robot(load):
 def test_deferred_checks_against_the_changed_circles_agree_with_the_full_exact_check(load):
     """Blocks on purpose (circles dropped on paths and spares), random moves and removals, pending replans now
     and then: after every batch each robot's path is OK and passes the independent exact check, or it has none."""
-    sc = load("forest_200")
-    lw = LivingWorld(World.from_scenario(sc))
+    sc, lw = _two_robots_across_forest_200(load, (0.05, 0.95), (0.95, 0.05))
     rng = np.random.default_rng(11)
     b = np.asarray(sc.bounds)
-    ends = [(np.array(sc.start), np.array(sc.goal)), (b[:2] + (b[2:] - b[:2]) * (0.05, 0.95),
-                                                      b[:2] + (b[2:] - b[:2]) * (0.95, 0.05))]
-    for k, (s, g) in enumerate(ends):
-        lw.set_goal(f"r{k}", s, g, sc.robot_radius, PlannerParams(homotopies=2))
     blocked = 0
     for step in range(30):
         robot = lw.robots[f"r{step % 2}"]
