@@ -255,8 +255,8 @@ class LivingWorld:
         robot.start = np.asarray(pose, float).reshape(2)
         if len(robot.path):
             world = self.layer(robot.robot_radius).world
-            rest = rejoin(robot.path, robot.start)
-            if rest is not None and check_path(world, rest, robot.start, robot.goal).valid:
+            rest = rejoin_valid(world, robot.path, robot.start)
+            if rest is not None:
                 robot.path = rest
                 robot.homotopy = homotopy_class(rest, References.of(world))
                 return self._record(robot, Repair(robot_id, PlanStatus.OK, "moved along the path", rest,
@@ -281,6 +281,7 @@ class LivingWorld:
         t0 = time.perf_counter()
         world = self.layer(robot.robot_radius).world
         if len(robot.path) == 0:
+            robot.spare = None
             self._leave(robot, "retry")
             return self._record(robot, Repair(robot.robot_id, robot.status, "no path yet: a replan is pending",
                                               robot.path, robot.homotopy, False, self.revision, _ms(t0), "update",
@@ -293,6 +294,7 @@ class LivingWorld:
             return self._record(robot, Repair(robot.robot_id, PlanStatus.OK, "path still valid", robot.path,
                                               robot.homotopy, False, self.revision, _ms(t0), "update",
                                               changed=False))
+        robot.spare = None  # not re-checked on this path: found again on the next update
         blocked, centres = robot.path, world.circles[:, :2]
         quick = self._quick_switch(robot, world, refs, blocked) or self._route_polyline(robot, world, refs, None)
         if quick is None:  # no route at all: the robot stops now; a retry after every later update
@@ -358,9 +360,12 @@ class LivingWorld:
         """
         if moved is not None and robot.spare is not None:
             start, path, cand = robot.spare
-            if np.array_equal(start, robot.start) and cand.homotopy != robot.homotopy \
-                    and any(c is cand for c in robot.candidates) and clear_of(path, moved, robot.robot_radius):
-                return
+            if cand.homotopy != robot.homotopy and any(c is cand for c in robot.candidates) \
+                    and clear_of(path, moved, robot.robot_radius):
+                rest = path if np.array_equal(start, robot.start) else rejoin_valid(world, path, robot.start)
+                if rest is not None:
+                    robot.spare = (robot.start.copy(), rest, cand)
+                    return
         robot.spare = None
         for cand in robot.candidates:
             if cand.valid and cand.homotopy != robot.homotopy:
@@ -433,6 +438,7 @@ class LivingWorld:
         """Take ``outcome`` as the robot's plan; ``switched`` when both the old and the new path exist and
         pass some circle on different sides."""
         before = robot.path
+        robot.spare = None  # the candidates change with the plan
         robot.status = outcome.status
         if len(outcome.path):  # OK, or TIMEOUT with the best valid path so far
             robot.path, robot.homotopy, robot.cost = outcome.path, outcome.homotopy, outcome.cost.total
@@ -486,6 +492,15 @@ def rejoin(path: np.ndarray, pose: np.ndarray) -> np.ndarray | None:
     d = point_segment_distance(np.repeat(pose[None], len(path) - 1, 0), path[:-1], path[1:])
     j = int(np.argmin(d))
     return np.concatenate([pose[None], path[j + 1:]])
+
+
+def rejoin_valid(world: World, path: np.ndarray, pose: np.ndarray) -> np.ndarray | None:
+    """``rejoin(path, pose)`` when it is valid, for a ``path`` valid in ``world``: its tail is part of that path,
+    so the exact check of the one new segment, pose to tail, decides (None: not valid, or no path)."""
+    rest = rejoin(path, pose)
+    if rest is None or not check_path(world, rest[:2]).valid:
+        return None
+    return rest
 
 
 def _ahead(via: np.ndarray, path: np.ndarray, pose: np.ndarray) -> np.ndarray:

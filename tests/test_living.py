@@ -292,4 +292,27 @@ def test_deferred_checks_against_the_changed_circles_agree_with_the_full_exact_c
         if step % 4 == 3:
             for rid in report.pending:
                 lw.run_pending(rid)
+        for rb in lw.robots.values():  # drive a little, off the path (the new first segment must be checked)
+            if len(rb.path) > 2:
+                ahead = rb.path[1] + (rb.path[2] - rb.path[1]) * rng.uniform(0, 0.5)
+                pose = ahead + rng.normal(0, sc.robot_radius, 2)
+                if lw.world.clearance(pose[None])[0] > sc.robot_radius:
+                    moved = lw.update_pose(rb.robot_id, pose)
+                    if moved.status is PlanStatus.OK:
+                        assert_valid_path(moved.path, lw.world.circles, sc.bounds, sc.robot_radius, pose, rb.goal)
     assert blocked >= 8
+
+
+def test_a_pose_off_the_path_whose_way_back_crosses_an_obstacle_is_replanned():
+    """The rejoined path keeps the valid tail and checks the one new segment: here that segment crosses
+    the circle (the robot is above it, its path below), so the robot gets a new valid path."""
+    lw = LivingWorld(World(np.array([[10.0, 5.0, 1.5]]), (0, 0, 20, 12), 0.3))
+    first = lw.set_goal("r", (1.0, 2.5), (19.0, 2.5), 0.3, PlannerParams(homotopies=1))
+    assert first.status is PlanStatus.OK
+    assert first.path[np.argmin(np.abs(first.path[:, 0] - 10.0)), 1] < 5.0  # below the circle
+    pose = np.array([10.0, 7.2])  # above it, free
+    rest_first = first.path[np.argmin(np.hypot(*(first.path - pose).T)) + 1]
+    assert not check_path(lw.world, np.array([pose, rest_first])).valid  # the way back crosses the circle
+    moved = lw.update_pose("r", pose)
+    assert moved.status is PlanStatus.OK and moved.reason == "pose"
+    assert_valid_path(moved.path, lw.world.circles, lw.world.bounds, 0.3, pose, (19.0, 2.5))
