@@ -98,7 +98,8 @@ class RobotGoal:
     candidates: list[Candidate] = field(default_factory=list)
     last: Repair | None = None
     pending: PendingReplan | None = None
-    spare: tuple[np.ndarray, np.ndarray, Candidate] | None = None  # (start, path, candidate) checked from start
+    spare: tuple[np.ndarray, np.ndarray, Candidate] | None = None  # (start, path, candidate) found valid from start
+    spare_searched: bool = False  # spares were looked for since the last plan
 
 
 @dataclass
@@ -290,11 +291,11 @@ class LivingWorld:
             robot.homotopy = homotopy_class(robot.path, refs)
             if may_open:
                 self._leave(robot, "reconsider")
-            self._keep_a_spare(robot, world, refs, moved)
+            self._keep_a_spare(robot, world, refs, once=True)
             return self._record(robot, Repair(robot.robot_id, PlanStatus.OK, "path still valid", robot.path,
                                               robot.homotopy, False, self.revision, _ms(t0), "update",
                                               changed=False))
-        robot.spare = None  # not re-checked on this path: found again on the next update
+        robot.spare, robot.spare_searched = None, False  # a new path: look for a spare of another class again
         blocked, centres = robot.path, world.circles[:, :2]
         quick = self._quick_switch(robot, world, refs, blocked) or self._route_polyline(robot, world, refs, None)
         if quick is None:  # no route at all: the robot stops now; a retry after every later update
@@ -351,22 +352,15 @@ class LivingWorld:
         repair.switch_ms, repair.refine_ms = switch_ms, repair.time_ms
         return repair
 
-    def _keep_a_spare(self, robot: RobotGoal, world: World, refs: References,
-                      moved: np.ndarray | None = None) -> None:
+    def _keep_a_spare(self, robot: RobotGoal, world: World, refs: References, once: bool = False) -> None:
         """Make sure a valid candidate of another class is at hand for the next block (off the switch path).
 
-        With ``moved`` (defer mode) a spare fully checked from the same robot position last time only needs
-        checking against the added and moved circles.
+        With ``once`` (defer mode) only the first update after a plan looks: the quick switch checks every
+        candidate exactly anyway, so re-checking spares on every update would only cost time.
         """
-        if moved is not None and robot.spare is not None:
-            start, path, cand = robot.spare
-            if cand.homotopy != robot.homotopy and any(c is cand for c in robot.candidates) \
-                    and clear_of(path, moved, robot.robot_radius):
-                rest = path if np.array_equal(start, robot.start) else rejoin_valid(world, path, robot.start)
-                if rest is not None:
-                    robot.spare = (robot.start.copy(), rest, cand)
-                    return
-        robot.spare = None
+        if once and robot.spare_searched:
+            return
+        robot.spare, robot.spare_searched = None, True
         for cand in robot.candidates:
             if cand.valid and cand.homotopy != robot.homotopy:
                 path = rejoin(cand.path, robot.start)
@@ -438,7 +432,7 @@ class LivingWorld:
         """Take ``outcome`` as the robot's plan; ``switched`` when both the old and the new path exist and
         pass some circle on different sides."""
         before = robot.path
-        robot.spare = None  # the candidates change with the plan
+        robot.spare, robot.spare_searched = None, False  # the candidates change with the plan
         robot.status = outcome.status
         if len(outcome.path):  # OK, or TIMEOUT with the best valid path so far
             robot.path, robot.homotopy, robot.cost = outcome.path, outcome.homotopy, outcome.cost.total
