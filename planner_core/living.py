@@ -236,14 +236,28 @@ class LivingWorld:
         return plan(layer.world, start, goal, params, observer=observer, graph=layer.graph)
 
     def set_goal(self, robot_id: str, start, goal, robot_radius: float | None = None,  # noqa: ANN001
-                 params: PlannerParams | None = None, observer: Observer | None = None) -> Repair:
-        """Start (or replace) a robot's goal and plan it."""
+                 params: PlannerParams | None = None, observer: Observer | None = None,
+                 defer: bool = False) -> Repair:
+        """Start (or replace) a robot's goal and plan it.
+
+        With ``defer`` only the class of the shortest Voronoi route is optimised now (a third of the work
+        with three classes); comparing all ``params.homotopies`` classes is left as a pending
+        reconsideration, which switches only when another class is cheaper by the hysteresis margin.
+        """
         robot = RobotGoal(robot_id, np.asarray(start, float).reshape(2), np.asarray(goal, float).reshape(2),
                           self.default_radius if robot_radius is None else float(robot_radius),
                           params or PlannerParams())
         self.robots[robot_id] = robot
         t0 = time.perf_counter()
-        return self._replan(robot, "goal", t0, observer)
+        if not defer or robot.params.homotopies <= 1 or robot.params.method != "smart":
+            return self._replan(robot, "goal", t0, observer)
+        outcome = self.plan(robot.start, robot.goal, robot.params.model_copy(update={"homotopies": 1}),
+                            robot.robot_radius, observer)
+        robot.candidates = outcome.candidates
+        repair = self._adopt(robot, outcome, "goal", t0)
+        if outcome.ok:
+            self._leave(robot, "reconsider")
+        return repair
 
     def clear_goal(self, robot_id: str) -> None:
         """Forget a robot's goal (KeyError if unknown)."""

@@ -187,7 +187,7 @@ class Timings(BaseModel):
     busy: int = Field(0, description="inputs refused with BUSY: the queue was full")
     superseded: int = Field(0, description="pending poses and goals replaced by a newer one of the same robot")
     replans_coalesced: int = Field(0, description="replans asked for a robot that already had one pending")
-    replans_pending: int = Field(0, description="robots with a replan waiting now")
+    replans_pending: int = Field(0, description="robots with a replan waiting or running now")
     queue_depth_max: int = Field(0, description="the most inputs ever pending at once")
     plan_ms_median: float | None = None
     plan_ms_max: float | None = None

@@ -118,7 +118,7 @@ class MapService:
         self._enqueue(Job(kind, message, coalesce=(kind, robot) if kind == "pose" else
                           (kind, robot) if kind == "goal" else None,
                           clears=(("pose", robot),) if kind == "goal" else (),
-                          extra={"key": key, "robot": robot}, urgent=kind == "obstacles"))
+                          extra={"key": key, "robot": robot}, urgent=kind == "obstacles", preempts=kind == "goal"))
         return None
 
     def _on_plan_query(self, query: zenoh.Query) -> None:
@@ -129,7 +129,7 @@ class MapService:
         except WireError as exc:
             self._refuse(exc, key, query=query)
             return
-        self._enqueue(Job("plan", request, extra={"key": key, "robot": None, "query": query}))
+        self._enqueue(Job("plan", request, extra={"key": key, "robot": None, "query": query}, preempts=True))
 
     def _on_status_query(self, query: zenoh.Query) -> None:
         status = self.engine.status(self.worker.depth, self.worker.stats())
@@ -226,13 +226,13 @@ class MapService:
             self._schedule_replans(emitted.pending)
 
     def _run_replan(self, job: Job) -> None:
-        """A robot's pending replan, stopped (and asked again) as soon as a world update waits; recorded as an
-        input (``DeferredReplan``) once it has run, before its path is published, so the replay runs it at
-        the same place among the inputs."""
+        """A robot's pending replan, stopped (and asked again) as soon as a world update, a goal or a plan query
+        waits; recorded as an input (``DeferredReplan``) once it has run, before its path is published, so the
+        replay runs it at the same place among the inputs."""
         rid = job.extra["robot"]
         message = DeferredReplan(robot_id=rid, revision=self.engine.revision)
         try:
-            emitted = self.engine.replan(message, yield_to=self.worker.urgent_waiting)
+            emitted = self.engine.replan(message, yield_to=self.worker.should_yield)
         except Preempted:
             self.worker.submit_replan(Job("replan", None, coalesce=job.coalesce, extra=job.extra))
             return

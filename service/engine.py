@@ -253,11 +253,13 @@ class MapEngine:
         radius = self._check_radius(message.robot_radius)
         t0 = time.perf_counter()
         repair = self.keeper.set_goal(robot_id, np.asarray(message.start, float), np.asarray(message.goal, float),
-                                      float(radius), message.params, observer=self._observer(f"robot:{robot_id}"))
+                                      float(radius), message.params, observer=self._observer(f"robot:{robot_id}"),
+                                      defer=self.defer_replans)
         self._plan_ms.append((time.perf_counter() - t0) * 1e3)
         self._counts["plans"] += 1
         self._robots[robot_id] = _Robot(message, tuple(message.start), None)  # type: ignore[arg-type]
-        out = Emitted(paths=[self._publish(repair)])
+        waiting = self.keeper.robots[robot_id].pending is not None  # defer mode: the other classes, later
+        out = Emitted(paths=[self._publish(repair)], pending=[robot_id] if waiting else [])
         self._refresh()
         return out
 

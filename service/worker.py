@@ -31,8 +31,9 @@ log = logging.getLogger("splinenav.worker")
 class Job:
     """One input for the worker: ``coalesce`` is its slot (None: never replaced); ``clears`` are slots it empties.
 
-    ``urgent`` jobs (world updates) go before every other input; ``ready`` (monotonic seconds) is when a
-    replan may run at the earliest.
+    ``urgent`` jobs (world updates) go before every other input; a running replan yields to those and to
+    ``preempts`` jobs (goals, plan queries); ``ready`` (monotonic seconds) is when a replan may run at the
+    earliest.
     """
 
     kind: str
@@ -41,6 +42,7 @@ class Job:
     clears: tuple[Hashable, ...] = ()
     extra: dict[str, Any] = field(default_factory=dict)
     urgent: bool = False
+    preempts: bool = False
     ready: float = 0.0
 
 
@@ -57,6 +59,7 @@ class Worker:
         self._stats = {"busy": 0, "superseded": 0, "replans_coalesced": 0, "queue_depth_max": 0}
         self._stopping = False
         self._busy = False
+        self._running: Job | None = None
         self._thread = threading.Thread(target=self._run, name=f"worker-{name}", daemon=True)
         self._thread.start()
 
@@ -65,13 +68,15 @@ class Worker:
         """Inputs waiting (world updates and robots' inputs; not the replans)."""
         return len(self._urgent) + len(self._jobs)
 
-    def urgent_waiting(self) -> bool:
-        """Whether a world update waits (a running replan asks this to yield; a racy read is fine)."""
-        return bool(self._urgent)
+    def should_yield(self) -> bool:
+        """Whether a world update or a job marked ``preempts`` waits: a running replan asks this after every
+        optimiser iteration and yields (a racy read is fine; the deque holds at most ``maxsize`` jobs)."""
+        return bool(self._urgent) or any(job.preempts for job in tuple(self._jobs))
 
     def stats(self) -> dict[str, int]:
         """Load counters for the status reply: refusals, coalesced inputs and replans, the deepest queue."""
-        return {**self._stats, "replans_pending": len(self._replans)}
+        running = self._running is not None and self._running.kind == "replan"
+        return {**self._stats, "replans_pending": len(self._replans) + running}
 
     def submit_replan(self, job: Job) -> None:
         """Queue a background job in its ``coalesce`` slot; if that slot waits already, keep the earlier time."""
@@ -139,14 +144,14 @@ class Worker:
                     if isinstance(job, Job):
                         break
                     self._cv.wait(job)
-                self._busy = True
+                self._busy, self._running = True, job
             try:
                 self._handle(job)
             except Exception:  # a failing job must not take the map's worker down with it
                 log.exception("worker job %s failed", job.kind)
             finally:
                 with self._cv:
-                    self._busy = False
+                    self._busy, self._running = False, None
                     self._cv.notify_all()
 
     def wait_idle(self, timeout: float | None = None) -> bool:

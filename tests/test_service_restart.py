@@ -61,7 +61,8 @@ def test_sigkill_then_restart_on_the_same_directory_keeps_every_applied_update_a
             c.send_pose("r1", path[len(path) // 4])
             c.set_goal("r2", (1.0, 1.0), (19.0, 9.0), params=FAST)
             before = wait_status(c, lambda s: s.revision == applied and len(s.robots) == 2
-                                 and s.timings.queue_depth == 0 and s.robots[0].pose == tuple(path[len(path) // 4]))
+                                 and s.timings.queue_depth == 0 and s.timings.replans_pending == 0
+                                 and s.robots[0].pose == tuple(path[len(path) // 4]))
             query = c.plan((2.0, 8.0), (18.0, 2.0), params=FAST)
     finally:
         first.kill()  # SIGKILL right after the status showed it all: no footer, no final flush
@@ -77,14 +78,16 @@ def test_sigkill_then_restart_on_the_same_directory_keeps_every_applied_update_a
             assert world_and_goals(after) == world_and_goals(before)
             again = c.plan((2.0, 8.0), (18.0, 2.0), params=FAST)
             assert again.revision == query.revision and same_path(again.path, query.path)
-            # the restored goal is live: an update onto r1's path is repaired and published
+            # the restored goal is live: an update across r1's way (whichever class it drives) is published
             paths = c.follow_paths("r1")
             r1 = next(r for r in after.robots if r.robot_id == "r1")
             assert r1.status is PlanStatus.OK and r1.path_points > 0
-            c.send_obstacles([AddCircle(op="add", id="late", circle=(10.0, 5.0, 2.6))])
+            c.send_obstacles([AddCircle(op="add", id="late", circle=(12.0, 5.0, 5.1))])  # floor to ceiling
             repaired = paths.wait_for(lambda u: u.revision == applied + 1, timeout=20)
-            assert repaired.robot_id == "r1" and repaired.reason in ("update", "refine")
-            later = wait_status(c, lambda s: s.revision == applied + 1 and s.timings.queue_depth == 0)
+            assert repaired.robot_id == "r1" and repaired.reason == "update"
+            assert repaired.status is PlanStatus.NO_VALID_PATH
+            later = wait_status(c, lambda s: s.revision == applied + 1 and s.timings.queue_depth == 0
+                                and s.timings.replans_pending == 0)
     finally:
         second.kill()
 
