@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -25,18 +26,42 @@ START, GOAL = TWO_WAYS["start"], TWO_WAYS["goal"]
 SETTLE = 0.5  # seconds
 
 
-@pytest.fixture(scope="module")
-def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[DaemonProcess]:
-    d = DaemonProcess(tmp_path_factory.mktemp("acl"), map_name="acl", record=False,
-                      extra=("--zenoh-config", str(ACL / "daemon.json5"))).start()  # --listen: a free port on top
+@dataclass
+class Served:
+    """Where the fleet connects (the daemon itself, or the router in front of it) and the map it serves."""
+
+    map: str
+    endpoint: str
+
+
+@pytest.fixture(scope="module", params=["direct", "router"])
+def daemon(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
+    """direct: the daemon enforces docs/acl/daemon.json5; router: a router enforces docs/acl/router.json5 and
+    the daemon behind it logs in as user ``daemon`` (docs/acl/daemon-behind-router.json5). Both unchanged."""
+    tmp = tmp_path_factory.mktemp(f"acl-{request.param}")
+    procs: list[DaemonProcess] = []
     try:
-        yield d
+        if request.param == "direct":
+            d = DaemonProcess(tmp, map_name="acl", record=False,
+                              extra=("--zenoh-config", str(ACL / "daemon.json5"))).start()  # --listen: a free port
+            procs.append(d)
+            yield Served(d.map, d.endpoint)
+        else:
+            router = DaemonProcess(tmp, map_name="hub", record=False,
+                                   extra=("--mode", "router", "--zenoh-config", str(ACL / "router.json5"))).start()
+            procs.append(router)
+            behind = DaemonProcess(tmp, map_name="acl", record=False,
+                                   extra=("--mode", "client", "--connect", router.endpoint,
+                                          "--zenoh-config", str(ACL / "daemon-behind-router.json5"))).start()
+            procs.append(behind)
+            yield Served(behind.map, router.endpoint)
     finally:
-        if d.proc is not None and d.proc.poll() is None:
-            assert d.terminate() == 0
+        for d in reversed(procs):
+            if d.proc is not None and d.proc.poll() is None:
+                assert d.terminate() == 0
 
 
-def as_user(d: DaemonProcess, user: str, **kw: object) -> Client:
+def as_user(d: Served, user: str, **kw: object) -> Client:
     return Client(d.map, [d.endpoint], config_file=ACL / f"client-{user}.json5", timeout=10, **kw)  # type: ignore[arg-type]
 
 
@@ -54,7 +79,7 @@ def wait_status(c: Client, revision: int, timeout: float = 10.0) -> StatusReply:
         time.sleep(0.02)
 
 
-def test_robot_cannot_change_the_world_sensor_can(daemon: DaemonProcess) -> None:
+def test_robot_cannot_change_the_world_sensor_can(daemon: Served) -> None:
     with as_user(daemon, "robot") as robot, as_user(daemon, "sensor") as sensor:
         before = robot.status()
         assert before.map == "acl" and before.circles == 3
@@ -80,7 +105,7 @@ def test_robot_cannot_change_the_world_sensor_can(daemon: DaemonProcess) -> None
         assert (final.revision, final.circles) == (before.revision + 2, 3)
 
 
-def test_robot_keeps_its_allowed_uses(daemon: DaemonProcess) -> None:
+def test_robot_keeps_its_allowed_uses(daemon: Served) -> None:
     """The policy does not get in the way of a robot: goals, published paths, plan and status queries."""
     with as_user(daemon, "robot") as robot:
         paths = robot.follow_paths("r-acl")
@@ -91,7 +116,7 @@ def test_robot_keeps_its_allowed_uses(daemon: DaemonProcess) -> None:
 
 
 @pytest.mark.parametrize("config", [None, "wrong-password"])
-def test_a_session_without_valid_credentials_is_not_admitted(daemon: DaemonProcess, tmp_path: Path,
+def test_a_session_without_valid_credentials_is_not_admitted(daemon: Served, tmp_path: Path,
                                                              config: str | None) -> None:
     path = None
     if config is not None:
@@ -106,7 +131,7 @@ def test_a_session_without_valid_credentials_is_not_admitted(daemon: DaemonProce
     assert time.monotonic() - t0 < 10
 
 
-def test_cli_with_the_example_client_configs(daemon: DaemonProcess, tmp_path: Path,
+def test_cli_with_the_example_client_configs(daemon: Served, tmp_path: Path,
                                              capsys: pytest.CaptureFixture[str]) -> None:
     """The README's commands: status as robot, send-obstacles as sensor."""
     common = ["--map", daemon.map, "--connect", daemon.endpoint]
