@@ -264,6 +264,66 @@ class MapSnapshot(WireMessage):
                           "a file with fewer applied inputs was cut during that restore")
 
 
+class CandidateState(BaseModel):
+    """One optimised class a robot keeps for its next class switch (checkpoint only)."""
+
+    homotopy: HomotopySignature
+    valid: bool
+    path: list[WirePoint]
+    via_points: list[WirePoint]
+    initial_path: list[WirePoint]
+    cost: CostTerms | None = None
+    length: float | None = None
+    min_clearance: float | None = None
+    iterations: int = 0
+    evaluations: int = 0
+    message: str = ""
+
+
+class RobotState(BaseModel):
+    """A robot with a goal, as the world keeper holds it (checkpoint only): enough to go on without re-planning."""
+
+    robot_id: RobotId
+    goal_message: Goal
+    pose: WirePoint
+    start: WirePoint
+    goal: WirePoint
+    robot_radius: float
+    params: PlannerParams
+    status: PlanStatus
+    path: list[WirePoint]
+    homotopy: HomotopySignature
+    cost: float | None = Field(None, description="None: not optimised (a quick switch's polyline)")
+    candidates: list[CandidateState] = Field(default_factory=list)
+    pending: Literal["refine", "reconsider", "retry"] | None = None
+    pending_via: list[WirePoint] = Field(default_factory=list)
+    pending_switched: bool = False
+    last: PathUpdate | None = Field(None, description="the robot's last published path update")
+
+
+class MapCheckpoint(WireMessage):
+    """Recording only: a map's whole state, so a restart starts here instead of re-running the whole history.
+
+    Written by the worker after every ``--checkpoint-after`` seconds of work (between two inputs, flushed); a
+    restarted daemon starts from the newest one and re-runs the inputs applied after it, and records the state
+    it started from with ``restored`` set, so that its own recording replays from there.
+    """
+
+    map: str
+    revision: int
+    bounds: Bounds
+    robot_radius: PositiveFinite
+    circles: list[Circle]
+    ids: list[str]
+    engine: str
+    defer_replans: bool = False
+    robot_radii: list[float] = Field(default_factory=list, description="radii the map keeps a graph for")
+    robots: list[RobotState] = Field(default_factory=list)
+    path_seq: int = 0
+    iteration_seq: int = 0
+    restored: bool = Field(False, description="the state a restarted daemon started from")
+
+
 class DeferredReplan(WireMessage):
     """Recording only: the worker ran a robot's pending replan (defer mode) here, between two inputs."""
 

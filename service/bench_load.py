@@ -48,6 +48,7 @@ import collections
 import contextlib
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -96,6 +97,8 @@ class LoadConfig:
     deadline_ms: float = 1000.0
     movers: int = 6
     queue_size: int | None = None
+    checkpoint_after: float | None = None  # the daemon's --checkpoint-after (None: its default)
+    restart: bool = False  # afterwards, time a restart on the run's recording directory
     seed: int = 1
     drain_s: float = DRAIN_S
     label: str = ""
@@ -109,17 +112,21 @@ class _Serve:
     """``splinenav serve --fresh`` on ``scenario`` in a subprocess, its output in a log file (a pipe nobody
     reads would block the daemon once full)."""
 
-    def __init__(self, scenario: Scenario, workdir: Path, queue_size: int | None, timeout: float = 60.0) -> None:
+    def __init__(self, scenario: Scenario, workdir: Path, queue_size: int | None, timeout: float = 60.0, *,
+                 fresh: bool = True, checkpoint_after: float | None = None, log: str = "serve.log") -> None:
         workdir.mkdir(parents=True, exist_ok=True)
         scene = workdir / "scene.json"
         scene.write_text(scenario.model_dump_json(), encoding="utf-8")
         self.record_dir = workdir / "recording"
-        self.log = workdir / "serve.log"
+        self.log = workdir / log
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         argv = [sys.executable, "-m", "service.cli", "serve", "--map", f"{MAP}={scene}", "--listen", self.endpoint,
-                "--record", str(self.record_dir), "--fresh"]
+                "--record", str(self.record_dir), *(["--fresh"] if fresh else [])]
         if queue_size is not None:
             argv += ["--queue-size", str(queue_size)]
+        if checkpoint_after is not None:
+            argv += ["--checkpoint-after", str(checkpoint_after)]
+        self.t0 = time.perf_counter()
         with open(self.log, "wb") as out:
             self.proc = subprocess.Popen(argv, cwd=REPO, stdout=out, stderr=subprocess.STDOUT,
                                          env={**os.environ, "PYTHONUNBUFFERED": "1"})
@@ -129,6 +136,7 @@ class _Serve:
                 self.stop()
                 raise RuntimeError(f"the daemon did not start:\n{self.output()}")
             time.sleep(0.05)
+        self.start_s = time.perf_counter() - self.t0  # spawn to ready: with a restore, the restart time
 
     def output(self) -> str:
         return self.log.read_text(encoding="utf-8", errors="replace") if self.log.exists() else ""
@@ -486,7 +494,7 @@ class _LoadRun:
 
     # --- the run ------------------------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
-        daemon = _Serve(self.scenario, self.workdir, self.cfg.queue_size)
+        daemon = _Serve(self.scenario, self.workdir, self.cfg.queue_size, checkpoint_after=self.cfg.checkpoint_after)
         t_start, cpu_start, daemon_cpu = time.perf_counter(), time.process_time(), None
         try:
             final, warmup_s = self._exercise(daemon.endpoint)
@@ -500,7 +508,28 @@ class _LoadRun:
                       daemon_cpu_s=daemon_cpu)
         if final is None:
             result["daemon_log_tail"] = daemon.output()[-2000:]
+        if self.cfg.restart:
+            result["restart"] = self._restart(final)
         return result
+
+    def _restart(self, final: Any) -> dict[str, Any]:
+        """A daemon started again on the run's recording directory: how long until it serves, from what (a
+        checkpoint and the inputs after it, or the whole history), and whether it has the same world."""
+        again = _Serve(self.scenario, self.workdir, self.cfg.queue_size, fresh=False,
+                       checkpoint_after=self.cfg.checkpoint_after, log="restart.log", timeout=600.0)
+        try:
+            line = next((x for x in again.output().splitlines() if "restored from" in x), "")
+            with Client(MAP, [again.endpoint], timeout=30) as c:
+                status = c.status()
+        finally:
+            again.stop()
+        inputs = re.search(r"(\d+) inputs", line)
+        checkpoint = re.search(r"a checkpoint at revision (\d+)", line)
+        same = final is not None and (status.revision, status.circles, len(status.robots)) == (
+            final.revision, final.circles, len(final.robots))
+        return {"seconds": again.start_s, "inputs_rerun": int(inputs.group(1)) if inputs else None,
+                "checkpoint_revision": int(checkpoint.group(1)) if checkpoint else None, "same_world": same,
+                "revision": status.revision}
 
     def _exercise(self, endpoint: str) -> tuple[Any, float]:
         cfg = self.cfg
@@ -659,10 +688,17 @@ def _ms(value: float | None) -> str:
     return "-" if value is None else f"{value:.0f}"
 
 
+def _restart_cell(restart: dict[str, Any] | None) -> str:
+    if restart is None:
+        return "-"
+    same = "" if restart["same_world"] else ", DIFFERENT WORLD"
+    return f"{restart['seconds']:.1f} ({restart['inputs_rerun']}{same})"
+
+
 def format_load(results: list[dict[str, Any]]) -> str:
     """One row per run."""
     head = ("run", "robots", "upd/s", "pose/s", "goals", "plan p50", "p99", "max", "repair p50", "p99", "late",
-            "dropped", "shed g/p/o", "batches s/a/r", "maxQ", "invalid")
+            "dropped", "shed g/p/o", "batches s/a/r", "maxQ", "invalid", "restart s (inputs)")
     rows = [head]
     for r in results:
         b, s = r["batches"], r["shed"]
@@ -672,21 +708,23 @@ def format_load(results: list[dict[str, Any]]) -> str:
                      f"{s['goal']}/{s['pose']}/{s['obstacles']}",
                      f"{b['sent']}/{'-' if b['applied'] is None else b['applied']}/{b['refused']}",
                      "-" if r["max_queue_depth"] is None else str(r["max_queue_depth"]),
-                     str(r["safety"]["invalid"])))
+                     str(r["safety"]["invalid"]), _restart_cell(r.get("restart"))))
     widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
     lines = ["  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths, strict=True)))
              for row in rows]
     lines.insert(1, "-" * len(lines[0]))
     return "\n".join(lines) + "\nlatencies in ms; shed = BUSY refusals of goals / poses / obstacle batches; batches " \
-        "sent / applied (the daemon's final revision) / refused\n"
+        "sent / applied (the daemon's final revision) / refused; restart: seconds until a daemon started again on " \
+        "the run's recording serves, and the inputs it re-ran after the newest checkpoint\n"
 
 
 def run_load_bench(*, robots: list[int], seconds: float = 20.0, update_hz: float = 5.0, pose_hz: float = 5.0,
                    speed: float = 8.0, deadline_ms: float = 1000.0, overload: bool = True,
-                   json_out: Path | None = None) -> int:
-    """Every fleet size, then the overload run; prints the table and writes the JSON."""
+                   checkpoint_after: float | None = None, json_out: Path | None = None) -> int:
+    """Every fleet size (each followed by a timed restart on its recording), then the overload run; prints the
+    table and writes the JSON."""
     configs = [LoadConfig(robots=n, seconds=seconds, update_hz=update_hz, pose_hz=pose_hz, speed=speed,
-                          deadline_ms=deadline_ms) for n in robots]
+                          deadline_ms=deadline_ms, checkpoint_after=checkpoint_after, restart=True) for n in robots]
     if overload:
         configs.append(LoadConfig(robots=32, seconds=10.0, update_hz=20.0, pose_hz=20.0, speed=speed,
                                   deadline_ms=deadline_ms, queue_size=16, label="overload q16"))

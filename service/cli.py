@@ -67,9 +67,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
                             ("--pose-hz", args.pose_hz), ("--speed", args.speed), ("--deadline-ms", args.deadline_ms)):
             if not value > 0:
                 raise InputError(f"{flag} must be > 0, got {value:g}")
+        if args.checkpoint_after is not None and not args.checkpoint_after >= 0:
+            raise InputError(f"--checkpoint-after must be >= 0, got {args.checkpoint_after:g}")
         return run_load_bench(robots=robots, seconds=args.seconds, update_hz=args.update_hz, pose_hz=args.pose_hz,
                               speed=args.speed, deadline_ms=args.deadline_ms, overload=not args.no_overload,
-                              json_out=Path(args.json) if args.json else None)
+                              checkpoint_after=args.checkpoint_after, json_out=Path(args.json) if args.json else None)
     if args.service:
         from service.bench_service import run_service_bench
 
@@ -174,12 +176,15 @@ def cmd_serve(args: argparse.Namespace) -> int:
                                reconsider_period_s=args.reconsider_period)
     except ValueError as exc:
         raise InputError(str(exc)) from exc
+    if not args.checkpoint_after >= 0:
+        raise InputError(f"--checkpoint-after must be >= 0 (0: never), got {args.checkpoint_after:g}")
     record = None if args.record in ("off", "none") else Path(args.record)
     config = DaemonConfig(maps=specs, listen=args.listen if args.listen is not None else
                           ([] if args.zenoh_config else [DEFAULT_ENDPOINT]),
                           connect=args.connect or [], zenoh_config=Path(args.zenoh_config) if args.zenoh_config
                           else None, mode=args.mode, scouting=True if args.scouting else None, record=record,
-                          rerun=args.rerun, limits=limits, restore=not args.fresh)
+                          rerun=args.rerun, limits=limits, restore=not args.fresh,
+                          checkpoint_after_s=args.checkpoint_after)
     return serve(config, announce=lambda line: print(line, flush=True))
 
 
@@ -360,6 +365,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--speed", type=float, default=8.0, help="--load: robot speed, units per second (8)")
     b.add_argument("--deadline-ms", type=float, default=1000.0,
                    help="--load: a plan reply slower than this is late (1000)")
+    b.add_argument("--checkpoint-after", type=float, metavar="S",
+                   help="--load: the daemon's --checkpoint-after (default: its own, 2 s); 0 shows a restart that "
+                        "re-runs the whole history")
     b.add_argument("--no-overload", action="store_true",
                    help="--load: skip the overload run (32 robots, queue 16, poses and updates at 20 Hz, 10 s)")
     b.set_defaults(func=cmd_bench)
@@ -387,6 +395,10 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--max-ops", type=int, default=1000, help="ops per obstacle update (1000)")
     sv.add_argument("--queue-size", type=int, default=256,
                     help="pending world updates, and pending robot inputs, per map before BUSY (256 each)")
+    sv.add_argument("--checkpoint-after", type=float, default=2.0, metavar="S",
+                    help="record the whole map state after every S seconds of worker time on inputs that change "
+                         "it, so that a restart re-runs about S seconds of work (2; 0: never, a restart re-runs "
+                         "the whole history)")
     sv.add_argument("--reconsider-period", type=float, default=2.0, metavar="S",
                     help="after obstacle moves, re-plan a robot's valid path for a cheaper class at most every S "
                          "seconds (2); blocked paths are switched and refined at once")

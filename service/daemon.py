@@ -73,6 +73,7 @@ class DaemonConfig:
     limits: ServiceLimits = field(default_factory=ServiceLimits)
     restore: bool = True  # with a recording directory: start from the history in its newest recording
     defer_replans: bool = True  # obstacle updates only check and quick-switch; optimisation runs in the background
+    checkpoint_after_s: float = 2.0  # worker seconds on state inputs between two MapCheckpoints (0: never)
 
 
 class MapService:
@@ -86,6 +87,7 @@ class MapService:
                                 on_iteration=self._on_iteration, defer_replans=daemon.config.defer_replans)
         self.worker = Worker(spec.name, self._handle, self._on_drop, self.limits.queue_size)
         self._last_replan: dict[str, float] = {}  # worker thread only
+        self._work_since_checkpoint = 0.0  # worker thread only
         self._declared: list[Any] = []
 
     # --- zenoh side (callbacks: never plan here) ---------------------------------------------------------
@@ -175,8 +177,12 @@ class MapService:
                          rx=job.extra["rx"], query=query)
 
     def restore(self, history: History) -> None:
-        """Re-run a crashed run's applied inputs through the worker path (recorded again, nothing published:
-        the session is not open yet), so the world, the robots' goals and this run's recording continue it."""
+        """Start from the crashed run's newest checkpoint, if any (recorded again, ``restored``), then re-run
+        the inputs it applied after it through the worker path (recorded again, nothing published: the session
+        is not open yet), so the world, the robots' goals and this run's recording continue it."""
+        if history.checkpoint is not None:
+            self.engine = MapEngine.from_checkpoint(history.checkpoint, self.limits, on_iteration=self._on_iteration)
+            self.daemon.record(self.keys.checkpoint, self.engine.checkpoint(restored=True))
         for applied, message in history.inputs:
             rx = self.daemon.next_rx()
             self.daemon.record(applied.topic, message, sequence=rx)
@@ -202,9 +208,20 @@ class MapService:
             self.worker.submit_replan(Job("replan", None, coalesce=("replan", rid), ready=ready,
                                           extra={"key": self.keys.replan(rid), "robot": rid}))
 
+    def _count_applied(self, seconds: float) -> None:
+        """After ``checkpoint_after_s`` seconds of worker time on inputs that change the map, its whole state
+        goes into the recording (flushed): a restart then re-runs about that much work, not the whole run."""
+        limit = self.daemon.config.checkpoint_after_s
+        self._work_since_checkpoint += seconds
+        if limit > 0 and self._work_since_checkpoint >= limit and self.daemon.recorder is not None:
+            self._work_since_checkpoint = 0.0
+            self.daemon.record(self.keys.checkpoint, self.engine.checkpoint())
+            self.daemon.flush()
+
     def _handle(self, job: Job, schedule: bool = True) -> None:
+        t0 = time.perf_counter()
         if job.kind == "replan" and job.payload is None and schedule:
-            self._run_replan(job)
+            self._run_replan(job, t0)
             return
         self._record_applied(job, "applied")
         if job.kind != "plan":
@@ -224,8 +241,10 @@ class MapService:
         self._emit(job, emitted)
         if schedule:
             self._schedule_replans(emitted.pending)
+            if job.kind != "plan":
+                self._count_applied(time.perf_counter() - t0)
 
-    def _run_replan(self, job: Job) -> None:
+    def _run_replan(self, job: Job, t0: float) -> None:
         """A robot's pending replan, stopped (and asked again) as soon as a world update, a goal or a plan query
         waits; recorded as an input (``DeferredReplan``) once it has run, before its path is published, so the
         replay runs it at the same place among the inputs."""
@@ -245,6 +264,7 @@ class MapService:
         self._record_applied(job, "applied")
         self.daemon.flush()
         self._emit(job, emitted)
+        self._count_applied(time.perf_counter() - t0)
 
     def _emit(self, job: Job, emitted: Emitted) -> None:
         views, k = self.daemon.views, self.keys
@@ -393,8 +413,9 @@ def serve(config: DaemonConfig, announce: Callable[[str], None] = print) -> int:
                              for name, s in daemon.maps.items())
             for name, history in daemon.restored.items():
                 status = daemon.maps[name].engine.status()
+                since = f"a checkpoint at revision {history.checkpoint.revision} and " if history.checkpoint else ""
                 announce(f"splinenav serve: map {name} restored from {history.file} "
-                         f"({len(history.inputs)} inputs{', truncated file' if history.truncated else ''}): "
+                         f"({since}{len(history.inputs)} inputs{', truncated file' if history.truncated else ''}): "
                          f"revision {status.revision}, {status.circles} circles, {len(status.robots)} robot(s)")
             where = ", ".join(config.listen or []) or "config file endpoints"
             announce(f"splinenav serve: ready; maps {maps}; listening on {where}; "

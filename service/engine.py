@@ -16,16 +16,18 @@ from typing import Any
 
 import numpy as np
 
-from planner_core.living import LivingWorld
+from planner_core.living import LivingWorld, PendingReplan, RobotGoal
 from planner_core.optimize import IterationRecord
-from planner_core.planner import PlanOutcome
+from planner_core.planner import Candidate, PlanOutcome
 from planner_core.world import World
 from schemas import (
+    CandidateState,
     CostTerms,
     DeferredReplan,
     ErrorCode,
     Goal,
     IterationMessage,
+    MapCheckpoint,
     MapSnapshot,
     ObstacleUpdate,
     PathUpdate,
@@ -33,6 +35,7 @@ from schemas import (
     PlanRequest,
     PlanStatus,
     PoseUpdate,
+    RobotState,
     RobotStatus,
     ServiceLimits,
     StatusReply,
@@ -79,6 +82,14 @@ def _points(a: Any) -> list[list[float]]:
 def _signature(h: Any) -> list[tuple[str, int]]:
     """A homotopy class as on the wire: (reference circle id, winding number) pairs."""
     return [(str(ref), int(m)) for ref, m in (h or ())]
+
+
+def _array(points: list) -> np.ndarray:
+    return np.asarray(points, dtype=float).reshape(-1, 2)
+
+
+def _homotopy(signature: list) -> tuple[tuple[str, int], ...]:
+    return tuple((str(ref), int(m)) for ref, m in signature)
 
 
 def _cost(terms: Any) -> CostTerms | None:
@@ -214,6 +225,65 @@ class MapEngine:
             out.paths.append(self._publish(repair))
         self._refresh()
         return out
+
+    # --- checkpoints ----------------------------------------------------------------------------------------
+    def checkpoint(self, restored: bool = False) -> MapCheckpoint:
+        """The whole state: world, every robot's goal, path, candidates and pending replan, the counters.
+
+        JSON floats round-trip exactly, so an engine made from it (``from_checkpoint``) holds the same paths;
+        its Voronoi graphs are built anew for the same world (the incremental graph equals a rebuilt one).
+        """
+        w = self.world
+        robots = []
+        for rid, rg in self.keeper.robots.items():
+            mine = self._robots.get(rid)
+            if mine is None:
+                continue
+            pending = rg.pending
+            robots.append(RobotState(
+                robot_id=rid, goal_message=mine.goal, pose=mine.pose, start=tuple(rg.start.tolist()),
+                goal=tuple(rg.goal.tolist()), robot_radius=rg.robot_radius, params=rg.params, status=rg.status,
+                path=_points(rg.path), homotopy=_signature(rg.homotopy),
+                cost=float(rg.cost) if np.isfinite(rg.cost) else None,
+                candidates=[CandidateState(homotopy=_signature(c.homotopy), valid=c.valid, path=_points(c.path),
+                                           via_points=_points(c.via_points), initial_path=_points(c.initial_path),
+                                           cost=_cost(c.cost), length=c.length, min_clearance=c.min_clearance,
+                                           iterations=c.iterations, evaluations=c.evaluations, message=c.message)
+                            for c in rg.candidates],
+                pending=pending.kind if pending is not None else None,
+                pending_via=_points(pending.via) if pending is not None else [],
+                pending_switched=bool(pending.switched) if pending is not None else False, last=mine.last))
+        return MapCheckpoint(map=self.name, revision=self.revision, bounds=tuple(w.bounds.tolist()),
+                             robot_radius=w.robot_radius, circles=[tuple(c) for c in w.circles.tolist()],
+                             ids=list(w.ids), engine=self.keeper_name, defer_replans=self.defer_replans,
+                             robot_radii=sorted(self._radii), robots=robots, path_seq=self._path_seq,
+                             iteration_seq=self._iter_seq, restored=restored)
+
+    @classmethod
+    def from_checkpoint(cls, cp: MapCheckpoint, limits: ServiceLimits | None = None, *,
+                        on_iteration: Callable[[IterationMessage], None] | None = None) -> MapEngine:
+        """An engine in the state ``cp`` describes (see ``checkpoint``)."""
+        world = World(np.asarray(cp.circles, float).reshape(-1, 3), np.asarray(cp.bounds, float), cp.robot_radius,
+                      tuple(cp.ids))
+        engine = cls(cp.map, world, limits, on_iteration=on_iteration, keeper=cp.engine,
+                     defer_replans=cp.defer_replans)
+        engine.keeper.revision = cp.revision
+        engine._radii |= set(cp.robot_radii)
+        engine._path_seq, engine._iter_seq = cp.path_seq, cp.iteration_seq
+        for r in cp.robots:
+            rg = RobotGoal(r.robot_id, np.asarray(r.start, float), np.asarray(r.goal, float), r.robot_radius,
+                           r.params, path=_array(r.path), status=r.status, homotopy=_homotopy(r.homotopy),
+                           cost=np.inf if r.cost is None else r.cost,
+                           candidates=[Candidate(_homotopy(c.homotopy), c.valid, _array(c.path),
+                                                 _array(c.via_points), _array(c.initial_path), c.cost, c.length,
+                                                 c.min_clearance, c.iterations, c.evaluations, c.message)
+                                       for c in r.candidates])
+            if r.pending is not None:
+                rg.pending = PendingReplan(r.pending, _array(r.pending_via), r.pending_switched)
+            engine.keeper.robots[r.robot_id] = rg
+            engine._robots[r.robot_id] = _Robot(r.goal_message, tuple(r.pose), r.last)  # type: ignore[arg-type]
+        engine._refresh()
+        return engine
 
     def pending_is_urgent(self, robot_id: str) -> bool:
         """Whether the robot's pending replan should run at once: it drives a quick switch's unoptimised path,

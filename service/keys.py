@@ -35,6 +35,7 @@ class MapKeys:
         self.iterations = f"{self.prefix}/iterations"
         self.world = f"{self.prefix}/world"
         self.applied = f"{self.prefix}/applied"
+        self.checkpoint = f"{self.prefix}/checkpoint"
 
     def goal(self, robot: str) -> str:
         return f"{self.prefix}/robots/{robot}/goal"

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
@@ -120,19 +120,21 @@ class Recording:
     error: str = ""
 
 
-def iter_recording(path: str | Path) -> Iterator[Recorded]:
-    """Messages in file order; stops (with McapError/EOFError and friends) where a truncated file ends."""
+def iter_recording(path: str | Path, schemas: Collection[str] | None = None) -> Iterator[Recorded]:
+    """Messages in file order (only those of ``schemas``, when given: the others are not decoded); stops (with
+    McapError/EOFError and friends) where a truncated file ends."""
     with open(path, "rb") as f:
         for schema, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
-            yield Recorded(channel.topic, schema.name if schema else "", message.log_time, message.sequence,
-                           json.loads(message.data))
+            name = schema.name if schema else ""
+            if schemas is None or name in schemas:
+                yield Recorded(channel.topic, name, message.log_time, message.sequence, json.loads(message.data))
 
 
-def read_recording(path: str | Path) -> Recording:
-    """Every complete message of ``path``, also of a file cut short by a crash (``truncated`` then)."""
+def read_recording(path: str | Path, schemas: Collection[str] | None = None) -> Recording:
+    """Every complete message of ``path`` (of ``schemas``), also of a file cut short by a crash (``truncated``)."""
     messages: list[Recorded] = []
     try:
-        for rec in iter_recording(path):
+        for rec in iter_recording(path, schemas):
             messages.append(rec)
     except Exception as exc:  # a torn record raises McapError, EOFError, struct or decode errors
         return Recording(messages, True, f"{type(exc).__name__}: {exc}")

@@ -22,6 +22,7 @@ from schemas import (
     DeferredReplan,
     ErrorMessage,
     Goal,
+    MapCheckpoint,
     MapSnapshot,
     ObstacleUpdate,
     PathUpdate,
@@ -116,6 +117,30 @@ class _MapReplay:
     def _on_iteration(self, message: Any) -> None:
         if self.views is not None:
             self.views.iteration(message, self.now)
+
+    def checkpoint(self, cp: MapCheckpoint) -> list[Difference]:
+        """A restarted daemon's starting state (``restored``): continue from it, as the daemon did. A periodic
+        one: the replayed state must equal it (world exactly; robots' goals, statuses, classes and paths)."""
+        if cp.restored:
+            self.engine = MapEngine.from_checkpoint(cp, self.engine.limits, on_iteration=self._on_iteration)
+            self.group = None
+            return []
+        mine = self.engine.checkpoint()
+        where = f"{cp.map} checkpoint at revision {cp.revision}"
+        if (mine.revision, mine.ids, mine.circles) != (cp.revision, cp.ids, cp.circles):
+            return [Difference(where, f"world: replayed revision {mine.revision} with {len(mine.ids)} circles")]
+        out = []
+        theirs = {r.robot_id: r for r in cp.robots}
+        for r in mine.robots:
+            t = theirs.pop(r.robot_id, None)
+            if t is None or (r.status, r.homotopy, r.pending) != (t.status, t.homotopy, t.pending):
+                out.append(Difference(where, f"robot {r.robot_id}: replayed {r.status} {r.homotopy} "
+                                             f"{r.pending}, recorded {t and (t.status, t.homotopy, t.pending)}"))
+            else:
+                out.extend(Difference(where, f"robot {r.robot_id} {d}") for d in _compare_path(t.path, r.path,
+                                                                                                self.scale))
+        out.extend(Difference(where, f"robot {rid} recorded, not replayed") for rid in theirs)
+        return out
 
     def feed(self, applied: AppliedInput, message: Any, log_time_s: float) -> list[Any]:
         """Run one input; its outputs in the daemon's order (paths, then reply), or the refusal."""
@@ -230,6 +255,11 @@ def replay_file(path: Path, *, rrd: Path | None = None, check: bool = True) -> R
                 if snap.map not in maps:
                     maps[snap.map] = _MapReplay(snap, views, t, report.notes)
                     report.maps.append(snap.map)
+            elif rec.schema == "MapCheckpoint":
+                cp = MapCheckpoint.model_validate(rec.data)
+                replay = maps.get(cp.map)
+                if replay is not None:
+                    report.differences.extend(replay.checkpoint(cp))
             elif rec.schema == "AppliedInput":
                 applied = _model(rec)
                 replay = maps.get(applied.map)

@@ -1,5 +1,9 @@
 """Restart after a crash: find a map's history in the newest usable recording of the recording directory.
 
+With checkpoints (``serve --checkpoint-after S``) the history is the newest ``MapCheckpoint`` in the file and
+the inputs applied after it, which took the crashed worker about S seconds: that bounds the re-run, however
+long the run was (the file is still read to its end; only the records a restore needs are decoded).
+
 The daemon records every input when received and, from the map's worker, an ``AppliedInput`` before running
 it; obstacle updates, goals and poses are flushed to the file before their effect is visible (daemon
 ``_handle``). So the inputs a recording marks as applied are every change any client could have seen, and
@@ -17,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel
 
-from schemas import AppliedInput, DeferredReplan, Goal, MapSnapshot, ObstacleUpdate, PoseUpdate
+from schemas import AppliedInput, DeferredReplan, Goal, MapCheckpoint, MapSnapshot, ObstacleUpdate, PoseUpdate
 from service.recorder import read_recording
 
 STATE_INPUTS: dict[str, type[BaseModel]] = {"obstacles": ObstacleUpdate, "goal": Goal, "pose": PoseUpdate,
@@ -33,6 +37,7 @@ class History:
     snapshot: MapSnapshot
     inputs: list[tuple[AppliedInput, BaseModel]] = field(default_factory=list)
     truncated: bool = False
+    checkpoint: MapCheckpoint | None = None  # the newest state in the file: ``inputs`` are those after it
 
 
 def same_world(a: MapSnapshot, b: MapSnapshot) -> bool:
@@ -47,7 +52,8 @@ def same_world(a: MapSnapshot, b: MapSnapshot) -> bool:
 def history_of(path: Path, initial: MapSnapshot) -> History | None:
     """The map's history in ``path``, or None: no snapshot of the map, another initial world, or a file cut
     short while it was itself being restored (fewer applied inputs than its snapshot says it re-ran)."""
-    recording = read_recording(path)
+    recording = read_recording(path, {"MapSnapshot", "MapCheckpoint", "AppliedInput",
+                                      *(m.__name__ for m in STATE_INPUTS.values())})
     inputs: dict[int, object] = {}
     history: History | None = None
     applied = 0
@@ -61,6 +67,9 @@ def history_of(path: Path, initial: MapSnapshot) -> History | None:
             continue
         elif rec.schema in {m.__name__ for m in STATE_INPUTS.values()} and rec.sequence:
             inputs[rec.sequence] = rec.data
+        elif rec.schema == "MapCheckpoint" and rec.data.get("map") == initial.map:
+            history.checkpoint = MapCheckpoint.model_validate(rec.data)
+            history.inputs = []  # what the checkpoint holds need not run again
         elif rec.schema == "AppliedInput" and rec.data.get("map") == initial.map:
             done = AppliedInput.model_validate(rec.data)
             if done.outcome != "applied":

@@ -9,15 +9,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from planner_core.safety import check_path
+from planner_core.world import World
 from schemas import AddCircle, MoveCircle, PlannerParams, PlanStatus, RemoveCircle, StatusReply
 from service.client import Client
+from service.replay import replay_file
 from tests.service_support import SCALE, TWO_WAYS, DaemonProcess
 
 FAST = PlannerParams(homotopies=2, max_knots=2, max_nm_iterations=60)
 START, GOAL = TWO_WAYS["start"], TWO_WAYS["goal"]
 
 
-def on_dir(tmp: Path, directory: Path, *extra: str) -> DaemonProcess:
+def on_dir_with(tmp: Path, directory: Path, *extra: str) -> DaemonProcess:
     """A daemon recording into ``directory`` (one file per run): the restart setup of the README."""
     return DaemonProcess(tmp, record=False, extra=("--record", str(directory), *extra)).start()
 
@@ -29,6 +32,20 @@ def wait_status(c: Client, ready, timeout: float = 20.0) -> StatusReply:  # noqa
         if ready(status) or time.monotonic() > deadline:
             return status
         time.sleep(0.02)
+
+
+def world_after(updates: list) -> World:
+    """TWO_WAYS after the batches ``updates`` (the ones that apply)."""
+    circles = {str(k): c for k, c in enumerate(TWO_WAYS["circles"])}
+    for ops in updates:
+        if all(op.op == "add" or op.id in circles for op in ops):
+            for op in ops:
+                if op.op == "remove":
+                    del circles[op.id]
+                else:
+                    circles[op.id] = list(op.circle)
+    return World(np.asarray(list(circles.values()), float), np.asarray(TWO_WAYS["bounds"], float),
+                 TWO_WAYS["robot_radius"], tuple(circles))
 
 
 def world_and_goals(status: StatusReply) -> tuple:
@@ -43,8 +60,16 @@ def same_path(a: list, b: list) -> bool:
 
 
 @pytest.mark.timeout(150)
-def test_sigkill_then_restart_on_the_same_directory_keeps_every_applied_update_and_goal(tmp_path: Path) -> None:
+@pytest.mark.parametrize("every", ["0", "0.02"])
+def test_sigkill_then_restart_on_the_same_directory_keeps_every_applied_update_and_goal(tmp_path: Path,
+                                                                                       every: str) -> None:
+    """every = 0: the restart re-runs the whole history; 0.02: it starts from the newest checkpoint (one after
+    every 20 ms of worker time) and re-runs the inputs after it."""
     rec = tmp_path / "rec"
+
+    def on_dir(tmp: Path, directory: Path, *extra: str) -> DaemonProcess:
+        return on_dir_with(tmp, directory, "--checkpoint-after", every, *extra)
+
     updates = [[AddCircle(op="add", id=f"rock{i}", circle=(3.0 + 2.5 * i, 8.6, 0.4))] for i in range(5)]
     updates += [[MoveCircle(op="move", id="rock0", circle=(3.0, 1.4, 0.4))], [RemoveCircle(op="remove", id="2")],
                 [RemoveCircle(op="remove", id="never-there")]]  # refused: not part of the world
@@ -72,12 +97,19 @@ def test_sigkill_then_restart_on_the_same_directory_keeps_every_applied_update_a
 
     second = on_dir(tmp_path, rec)
     try:
-        assert "map t restored from" in "".join(second.output)
+        restored = "".join(second.output)
+        assert "map t restored from" in restored
+        assert ("a checkpoint at revision" in restored) == (every != "0")
         with second.client() as c:
             after = c.status()
             assert world_and_goals(after) == world_and_goals(before)
             again = c.plan((2.0, 8.0), (18.0, 2.0), params=FAST)
-            assert again.revision == query.revision and same_path(again.path, query.path)
+            assert again.revision == query.revision and again.status is PlanStatus.OK
+            if every == "0":  # the same graph, grown by the same updates: the same plan
+                assert same_path(again.path, query.path)
+            else:  # the graph is built anew on the checkpoint's world: the same class, a valid path
+                assert again.homotopy == query.homotopy
+                assert check_path(world_after(updates), np.asarray(again.path), (2.0, 8.0), (18.0, 2.0)).valid
             # the restored goal is live: an update across r1's way (whichever class it drives) is published
             paths = c.follow_paths("r1")
             r1 = next(r for r in after.robots if r.robot_id == "r1")
@@ -90,6 +122,13 @@ def test_sigkill_then_restart_on_the_same_directory_keeps_every_applied_update_a
                                 and s.timings.replans_pending == 0)
     finally:
         second.kill()
+
+    # both runs' files replay identically: the first one's checkpoints equal the replayed state, the second
+    # one continues from the state it was restored to
+    for run in sorted(rec.glob("*.mcap")):
+        report = replay_file(run)
+        assert report.equal, report.summary()
+        assert report.inputs > 0
 
     third = on_dir(tmp_path, rec)  # a restart of a restart: the second run's file holds the whole history
     try:
