@@ -13,9 +13,11 @@ import pytest
 import schemas
 from planner_core.world import World
 from schemas import (
+    DeferredReplan,
     ErrorCode,
     Goal,
     MapSnapshot,
+    MoveCircle,
     ObstacleUpdate,
     PathUpdate,
     PlannerParams,
@@ -30,7 +32,7 @@ from service.codec import WireError, decode, encode
 from service.engine import MapEngine
 from service.recorder import Recorder, read_recording
 from service.worker import Job, Worker
-from tests.service_support import TWO_WAYS
+from tests.service_support import SCALE, TWO_WAYS
 
 LIMITS = ServiceLimits()
 FAST = PlannerParams(max_knots=2, max_nm_iterations=60)
@@ -262,3 +264,29 @@ def test_a_replan_waits_for_its_ready_time_unless_an_urgent_one_is_coalesced_int
     worker.stop()
     assert [name for name, _ in ran] == ["now", "later", "c-late"]
     assert ran[1][1] - t0 >= 0.3 and ran[2][1] - t0 < 5
+
+
+def test_a_checkpoint_round_trips_exactly_and_the_engine_made_from_it_goes_on_alike() -> None:
+    """Goals, a deferred update (robots left with pending replans), then checkpoint -> engine -> checkpoint:
+    the same JSON; and the next inputs publish the same paths from both engines."""
+    engine = MapEngine("m", World(np.asarray(TWO_WAYS["circles"], float), np.asarray(TWO_WAYS["bounds"], float),
+                                  TWO_WAYS["robot_radius"]), LIMITS, defer_replans=True)
+    engine.goal("a", Goal(start=TWO_WAYS["start"], goal=TWO_WAYS["goal"], params=FAST))
+    engine.goal("b", Goal(start=(1.0, 1.0), goal=(19.0, 9.0), params=FAST))
+    moved = engine.obstacles(ObstacleUpdate(seq=1, ops=[MoveCircle(op="move", id="1", circle=(4.0, 2.5, 0.6))]))
+    assert sorted(moved.pending) == ["a", "b"]
+    cp = engine.checkpoint()
+    assert {r.robot_id: r.pending for r in cp.robots} == {"a": "reconsider", "b": "reconsider"}
+    copy = MapEngine.from_checkpoint(cp, LIMITS)
+    assert copy.checkpoint().model_dump_json() == cp.model_dump_json()
+    assert copy.status().model_dump(exclude={"timings", "uptime_s"}) == \
+        engine.status().model_dump(exclude={"timings", "uptime_s"})
+    pose = engine.last_path("a").path[2]
+    for kind, message, robot in [("pose", PoseUpdate(pose=pose), "a"),
+                                 ("replan", DeferredReplan(robot_id="b", revision=1), "b")]:
+        mine = [u for u, _ in engine.run(kind, message, robot).paths]
+        theirs = [u for u, _ in copy.run(kind, message, robot).paths]
+        assert [(u.robot_id, u.status, u.homotopy, u.reason) for u in mine] == \
+            [(u.robot_id, u.status, u.homotopy, u.reason) for u in theirs]
+        for u, v in zip(mine, theirs, strict=True):
+            assert np.allclose(np.asarray(u.path), np.asarray(v.path), atol=1e-6 * SCALE)
