@@ -313,7 +313,7 @@ class LivingWorld:
         blocked, centres = robot.path, world.circles[:, :2]
         quick = self._quick_switch(robot, world, refs, blocked) or self._route_polyline(robot, world, refs, None)
         if quick is None:  # no route at all: the robot stops now; a retry after every later update
-            robot.status, robot.path, robot.cost = PlanStatus.NO_VALID_PATH, _EMPTY.copy(), np.inf
+            robot.status, robot.path, robot.cost, robot.homotopy = PlanStatus.NO_VALID_PATH, _EMPTY.copy(), np.inf, ()
             self._leave(robot, "retry")
             return self._record(robot, Repair(robot.robot_id, PlanStatus.NO_VALID_PATH,
                                               "blocked, and no route of any class is free; retried after every "
@@ -450,8 +450,8 @@ class LivingWorld:
         robot.status = outcome.status
         if len(outcome.path):  # OK, or TIMEOUT with the best valid path so far
             robot.path, robot.homotopy, robot.cost = outcome.path, outcome.homotopy, outcome.cost.total
-        else:
-            robot.path, robot.cost = _EMPTY.copy(), np.inf
+        else:  # no path: no class either
+            robot.path, robot.cost, robot.homotopy = _EMPTY.copy(), np.inf, ()
         world = self.layer(robot.robot_radius).world
         switched = (len(before) > 0 and len(robot.path) > 0 and np.allclose(before[0], robot.path[0])
                     and not same_class(robot.path, before, world.circles[:, :2]))

@@ -189,6 +189,8 @@ class Timings(BaseModel):
     replans_coalesced: int = Field(0, description="replans asked for a robot that already had one pending")
     replans_pending: int = Field(0, description="robots with a replan waiting or running now")
     queue_depth_max: int = Field(0, description="the most inputs ever pending at once")
+    worker_busy: bool = Field(False, description="the worker is running an input or a replan now (idle: not busy, "
+                              "queue_depth 0 and replans_pending 0)")
     plan_ms_median: float | None = None
     plan_ms_max: float | None = None
     update_ms_median: float | None = None

@@ -518,7 +518,7 @@ class MapEngine:
     def _refresh(self) -> None:
         self._status = self._make_status()  # one reference swap: readable from other threads at any time
 
-    def status(self, queue_depth: int = 0, load: dict[str, int] | None = None) -> StatusReply:
+    def status(self, queue_depth: int = 0, load: dict[str, int | bool] | None = None) -> StatusReply:
         """The last consistent status (safe to call from a zenoh callback while the worker plans); ``load`` is
         the worker's counters (``Worker.stats``)."""
         plan_ms, update_ms = tuple(self._plan_ms), tuple(self._update_ms)  # C-level copies: atomic under the GIL

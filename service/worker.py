@@ -73,10 +73,11 @@ class Worker:
         optimiser iteration and yields (a racy read is fine; the deque holds at most ``maxsize`` jobs)."""
         return bool(self._urgent) or any(job.preempts for job in tuple(self._jobs))
 
-    def stats(self) -> dict[str, int]:
+    def stats(self) -> dict[str, int | bool]:
         """Load counters for the status reply: refusals, coalesced inputs and replans, the deepest queue."""
         running = self._running is not None and self._running.kind == "replan"
-        return {**self._stats, "replans_pending": len(self._replans) + running}
+        return {**self._stats, "replans_pending": len(self._replans) + running,
+                "worker_busy": self._running is not None}
 
     def submit_replan(self, job: Job) -> None:
         """Queue a background job in its ``coalesce`` slot; if that slot waits already, keep the earlier time."""

@@ -34,6 +34,12 @@ def wait_status(c: Client, ready, timeout: float = 20.0) -> StatusReply:  # noqa
         time.sleep(0.02)
 
 
+def idle(status: StatusReply) -> bool:
+    """Nothing waits and nothing runs: the state can no longer change by itself."""
+    t = status.timings
+    return t.queue_depth == 0 and t.replans_pending == 0 and not t.worker_busy
+
+
 def world_after(updates: list) -> World:
     """TWO_WAYS after the batches ``updates`` (the ones that apply)."""
     circles = {str(k): c for k, c in enumerate(TWO_WAYS["circles"])}
@@ -86,8 +92,7 @@ def test_sigkill_then_restart_on_the_same_directory_keeps_every_applied_update_a
             c.send_pose("r1", path[len(path) // 4])
             c.set_goal("r2", (1.0, 1.0), (19.0, 9.0), params=FAST)
             before = wait_status(c, lambda s: s.revision == applied and len(s.robots) == 2
-                                 and s.timings.queue_depth == 0 and s.timings.replans_pending == 0
-                                 and s.robots[0].pose == tuple(path[len(path) // 4]))
+                                 and idle(s) and s.robots[0].pose == tuple(path[len(path) // 4]))
             query = c.plan((2.0, 8.0), (18.0, 2.0), params=FAST)
     finally:
         first.kill()  # SIGKILL right after the status showed it all: no footer, no final flush
@@ -118,8 +123,7 @@ def test_sigkill_then_restart_on_the_same_directory_keeps_every_applied_update_a
             repaired = paths.wait_for(lambda u: u.revision == applied + 1, timeout=20)
             assert repaired.robot_id == "r1" and repaired.reason == "update"
             assert repaired.status is PlanStatus.NO_VALID_PATH
-            later = wait_status(c, lambda s: s.revision == applied + 1 and s.timings.queue_depth == 0
-                                and s.timings.replans_pending == 0)
+            later = wait_status(c, lambda s: s.revision == applied + 1 and idle(s))
     finally:
         second.kill()
 
