@@ -98,7 +98,7 @@ class RobotGoal:
     candidates: list[Candidate] = field(default_factory=list)
     last: Repair | None = None
     pending: PendingReplan | None = None
-    spare: tuple[np.ndarray, np.ndarray, Candidate] | None = None  # (start, path, candidate) found valid from start
+    spare: np.ndarray | None = None  # the path of the spare last found valid (what a block would switch to first)
     spare_searched: bool = False  # spares were looked for since the last plan
 
 
@@ -379,7 +379,7 @@ class LivingWorld:
             if cand.valid and cand.homotopy != robot.homotopy:
                 path = rejoin(cand.path, robot.start)
                 if path is not None and check_path(world, path, robot.start, robot.goal).valid:
-                    robot.spare = (robot.start.copy(), path, cand)
+                    robot.spare = path
                     return
         spare = self._route_polyline(robot, world, refs, robot.path)
         if spare is not None:
@@ -388,7 +388,7 @@ class LivingWorld:
                              message="spare: via-point polyline of a Voronoi route")
             robot.candidates = [c for c in robot.candidates if c.valid and c.homotopy == robot.homotopy]
             robot.candidates.append(cand)
-            robot.spare = (robot.start.copy(), path, cand)
+            robot.spare = path
 
     def _route_polyline(self, robot: RobotGoal, world: World, refs: References,
                         avoid: np.ndarray | None) -> tuple[np.ndarray, HomotopyClass, np.ndarray] | None:

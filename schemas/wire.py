@@ -250,8 +250,8 @@ class ServiceLimits(BaseModel):
 # --- recording only -------------------------------------------------------------------------------------------
 
 
-class MapSnapshot(WireMessage):
-    """A map's whole world at a revision: the first record of a map in a recording, so replay starts from it."""
+class MapWorld(WireMessage):
+    """A map's world at a revision: its circles by id, bounds and robot radius, and the world keeper."""
 
     map: str
     revision: int
@@ -260,26 +260,23 @@ class MapSnapshot(WireMessage):
     circles: list[Circle]
     ids: list[str]
     engine: str
+
+
+class MapSnapshot(MapWorld):
+    """A map's whole world at a revision: the first record of a map in a recording, so replay starts from it."""
+
     limits: ServiceLimits | None = None
     defer_replans: bool = Field(False, description="obstacle updates leave optimisation to DeferredReplan inputs")
     restored: int = Field(0, ge=0, description="inputs re-run from an earlier recording at start (a restart); "
                           "a file with fewer applied inputs was cut during that restore")
 
 
-class CandidateState(BaseModel):
-    """One optimised class a robot keeps for its next class switch (checkpoint only)."""
+class CandidateState(CandidateResult):
+    """One optimised class a robot keeps for its next class switch (checkpoint only): a plan's candidate, plus
+    what a refinement or a quick switch starts from."""
 
-    homotopy: HomotopySignature
-    valid: bool
-    path: list[WirePoint]
-    via_points: list[WirePoint]
-    initial_path: list[WirePoint]
-    cost: CostTerms | None = None
-    length: float | None = None
-    min_clearance: float | None = None
-    iterations: int = 0
-    evaluations: int = 0
-    message: str = ""
+    via_points: list[WirePoint] = Field(default_factory=list)
+    initial_path: list[WirePoint] = Field(default_factory=list)
 
 
 class RobotState(BaseModel):
@@ -303,7 +300,7 @@ class RobotState(BaseModel):
     last: PathUpdate | None = Field(None, description="the robot's last published path update")
 
 
-class MapCheckpoint(WireMessage):
+class MapCheckpoint(MapWorld):
     """Recording only: a map's whole state, so a restart starts here instead of re-running the whole history.
 
     Written by the worker after every ``--checkpoint-after`` seconds of work (between two inputs, flushed); a
@@ -311,13 +308,6 @@ class MapCheckpoint(WireMessage):
     it started from with ``restored`` set, so that its own recording replays from there.
     """
 
-    map: str
-    revision: int
-    bounds: Bounds
-    robot_radius: PositiveFinite
-    circles: list[Circle]
-    ids: list[str]
-    engine: str
     defer_replans: bool = False
     robot_radii: list[float] = Field(default_factory=list, description="radii the map keeps a graph for")
     robots: list[RobotState] = Field(default_factory=list)

@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import zenoh
 from pydantic import BaseModel
 
@@ -204,7 +203,7 @@ class MapService:
         now = time.monotonic()
         for rid in robots:
             ready = now if self.engine.pending_is_urgent(rid) else \
-                self._last_replan.get(rid, -np.inf) + self.limits.reconsider_period_s
+                self._last_replan.get(rid, float("-inf")) + self.limits.reconsider_period_s
             self.worker.submit_replan(Job("replan", None, coalesce=("replan", rid), ready=ready,
                                           extra={"key": self.keys.replan(rid), "robot": rid}))
 

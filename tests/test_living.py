@@ -273,7 +273,7 @@ def test_deferred_checks_against_the_changed_circles_agree_with_the_full_exact_c
             p = robot.path[rng.integers(1, len(robot.path) - 1)]
             ops = [AddCircle(op="add", id=f"drop{step}", circle=(*p, sc.robot_radius * 1.5))]
         elif step % 3 == 1 and robot.spare is not None:  # on the spare: the next block must not use it
-            p = robot.spare[1][len(robot.spare[1]) // 2]
+            p = robot.spare[len(robot.spare) // 2]
             ops = [AddCircle(op="add", id=f"spare{step}", circle=(*p, sc.robot_radius * 1.5))]
         else:
             cid = ids[rng.integers(len(ids))]
