@@ -98,8 +98,6 @@ class RobotGoal:
     candidates: list[Candidate] = field(default_factory=list)
     last: Repair | None = None
     pending: PendingReplan | None = None
-    spare: np.ndarray | None = None  # the path of the spare last found valid (what a block would switch to first)
-    spare_searched: bool = False  # spares were looked for since the last plan
 
 
 @dataclass
@@ -296,7 +294,6 @@ class LivingWorld:
         t0 = time.perf_counter()
         world = self.layer(robot.robot_radius).world
         if len(robot.path) == 0:
-            robot.spare = None
             self._leave(robot, "retry")
             return self._record(robot, Repair(robot.robot_id, robot.status, "no path yet: a replan is pending",
                                               robot.path, robot.homotopy, False, self.revision, _ms(t0), "update",
@@ -305,11 +302,11 @@ class LivingWorld:
             robot.homotopy = homotopy_class(robot.path, refs)
             if may_open:
                 self._leave(robot, "reconsider")
-            self._keep_a_spare(robot, world, refs, once=True)
+            # no spare kept: the quick switch checks the candidates itself, and the pending reconsideration
+            # of a deferred goal brings candidates of the other classes
             return self._record(robot, Repair(robot.robot_id, PlanStatus.OK, "path still valid", robot.path,
                                               robot.homotopy, False, self.revision, _ms(t0), "update",
                                               changed=False))
-        robot.spare, robot.spare_searched = None, False  # a new path: look for a spare of another class again
         blocked, centres = robot.path, world.circles[:, :2]
         quick = self._quick_switch(robot, world, refs, blocked) or self._route_polyline(robot, world, refs, None)
         if quick is None:  # no route at all: the robot stops now; a retry after every later update
@@ -366,29 +363,19 @@ class LivingWorld:
         repair.switch_ms, repair.refine_ms = switch_ms, repair.time_ms
         return repair
 
-    def _keep_a_spare(self, robot: RobotGoal, world: World, refs: References, once: bool = False) -> None:
-        """Make sure a valid candidate of another class is at hand for the next block (off the switch path).
-
-        With ``once`` (defer mode) only the first update after a plan looks: the quick switch checks every
-        candidate exactly anyway, so re-checking spares on every update would only cost time.
-        """
-        if once and robot.spare_searched:
-            return
-        robot.spare, robot.spare_searched = None, True
+    def _keep_a_spare(self, robot: RobotGoal, world: World, refs: References) -> None:
+        """Make sure a valid candidate of another class is at hand for the next block (off the switch path)."""
         for cand in robot.candidates:
             if cand.valid and cand.homotopy != robot.homotopy:
                 path = rejoin(cand.path, robot.start)
                 if path is not None and check_path(world, path, robot.start, robot.goal).valid:
-                    robot.spare = path
                     return
         spare = self._route_polyline(robot, world, refs, robot.path)
         if spare is not None:
             path, cls, _ = spare
-            cand = Candidate(cls, True, path, path[1:-1], path, None, None, None,
-                             message="spare: via-point polyline of a Voronoi route")
             robot.candidates = [c for c in robot.candidates if c.valid and c.homotopy == robot.homotopy]
-            robot.candidates.append(cand)
-            robot.spare = path
+            robot.candidates.append(Candidate(cls, True, path, path[1:-1], path, None, None, None,
+                                              message="spare: via-point polyline of a Voronoi route"))
 
     def _route_polyline(self, robot: RobotGoal, world: World, refs: References,
                         avoid: np.ndarray | None) -> tuple[np.ndarray, HomotopyClass, np.ndarray] | None:
@@ -446,7 +433,6 @@ class LivingWorld:
         """Take ``outcome`` as the robot's plan; ``switched`` when both the old and the new path exist and
         pass some circle on different sides."""
         before = robot.path
-        robot.spare, robot.spare_searched = None, False  # the candidates change with the plan
         robot.status = outcome.status
         if len(outcome.path):  # OK, or TIMEOUT with the best valid path so far
             robot.path, robot.homotopy, robot.cost = outcome.path, outcome.homotopy, outcome.cost.total

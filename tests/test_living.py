@@ -260,8 +260,9 @@ def test_a_burst_of_deferred_updates_leaves_one_replan_per_robot(load):
 
 
 def test_deferred_checks_against_the_changed_circles_agree_with_the_full_exact_check(load):
-    """Blocks on purpose (circles dropped on paths and spares), random moves and removals, pending replans now
-    and then: after every batch each robot's path is OK and passes the independent exact check, or it has none."""
+    """Blocks on purpose (circles dropped on paths and on kept candidates), random moves and removals, pending
+    replans now and then: after every batch each robot's path is OK and passes the independent exact check, or
+    it has none."""
     sc, lw = _two_robots_across_forest_200(load, (0.05, 0.95), (0.95, 0.05))
     rng = np.random.default_rng(11)
     b = np.asarray(sc.bounds)
@@ -272,8 +273,8 @@ def test_deferred_checks_against_the_changed_circles_agree_with_the_full_exact_c
         if step % 3 == 0 and len(robot.path) > 2:  # on the path: it must be noticed
             p = robot.path[rng.integers(1, len(robot.path) - 1)]
             ops = [AddCircle(op="add", id=f"drop{step}", circle=(*p, sc.robot_radius * 1.5))]
-        elif step % 3 == 1 and robot.spare is not None:  # on the spare: the next block must not use it
-            p = robot.spare[len(robot.spare) // 2]
+        elif step % 3 == 1 and (others := [c for c in robot.candidates if c.valid and c.homotopy != robot.homotopy]):
+            p = others[0].path[len(others[0].path) // 2]  # on a kept candidate: the next block must not use it
             ops = [AddCircle(op="add", id=f"spare{step}", circle=(*p, sc.robot_radius * 1.5))]
         else:
             cid = ids[rng.integers(len(ids))]
