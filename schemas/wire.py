@@ -269,6 +269,8 @@ class MapSnapshot(MapWorld):
     defer_replans: bool = Field(False, description="obstacle updates leave optimisation to DeferredReplan inputs")
     restored: int = Field(0, ge=0, description="inputs re-run from an earlier recording at start (a restart); "
                           "a file with fewer applied inputs was cut during that restore")
+    from_checkpoint: bool = Field(False, description="a restart that starts from a checkpoint: a file without "
+                                  "that restored MapCheckpoint was cut during the restore")
 
 
 class CandidateState(CandidateResult):

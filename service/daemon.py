@@ -355,7 +355,8 @@ class Daemon:
                 if restore_from is not None and self.recorder is not None:
                     history = find_history(restore_from, snapshot, exclude=self.recorder.path)
                 self.record(service.keys.world, snapshot.model_copy(
-                    update={"restored": len(history.inputs) if history else 0}))
+                    update={"restored": len(history.inputs) if history else 0,
+                            "from_checkpoint": history is not None and history.checkpoint is not None}))
                 if history is not None:
                     service.restore(history)
                     self.restored[spec.name] = history

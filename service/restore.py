@@ -51,12 +51,14 @@ def same_world(a: MapSnapshot, b: MapSnapshot) -> bool:
 
 def history_of(path: Path, initial: MapSnapshot) -> History | None:
     """The map's history in ``path``, or None: no snapshot of the map, another initial world, or a file cut
-    short while it was itself being restored (fewer applied inputs than its snapshot says it re-ran)."""
+    short while it was itself being restored (fewer applied inputs than its snapshot says it re-ran, or no
+    trace of the checkpoint it says it started from)."""
     recording = read_recording(path, {"MapSnapshot", "MapCheckpoint", "AppliedInput",
                                       *(m.__name__ for m in STATE_INPUTS.values())})
     inputs: dict[int, object] = {}
     history: History | None = None
     applied = 0
+    started_from_checkpoint = False
     for rec in recording.messages:
         if rec.schema == "MapSnapshot" and history is None and rec.data.get("map") == initial.map:
             snapshot = MapSnapshot.model_validate(rec.data)
@@ -69,6 +71,7 @@ def history_of(path: Path, initial: MapSnapshot) -> History | None:
             inputs[rec.sequence] = rec.data
         elif rec.schema == "MapCheckpoint" and rec.data.get("map") == initial.map:
             history.checkpoint = MapCheckpoint.model_validate(rec.data)
+            started_from_checkpoint |= history.checkpoint.restored
             history.inputs = []  # what the checkpoint holds need not run again
         elif rec.schema == "AppliedInput" and rec.data.get("map") == initial.map:
             done = AppliedInput.model_validate(rec.data)
@@ -79,6 +82,8 @@ def history_of(path: Path, initial: MapSnapshot) -> History | None:
                 history.inputs.append((done, STATE_INPUTS[done.kind].model_validate(inputs[done.rx])))
     if history is None or applied < history.snapshot.restored:
         return None
+    if history.snapshot.from_checkpoint and not started_from_checkpoint:
+        return None  # cut before the checkpoint it started from was in the file: it holds no usable history
     return history
 
 

@@ -11,9 +11,22 @@ import pytest
 
 from planner_core.safety import check_path
 from planner_core.world import World
-from schemas import AddCircle, MoveCircle, PlannerParams, PlanStatus, RemoveCircle, StatusReply
+from schemas import (
+    AddCircle,
+    AppliedInput,
+    MoveCircle,
+    ObstacleUpdate,
+    PlannerParams,
+    PlanStatus,
+    RemoveCircle,
+    StatusReply,
+)
 from service.client import Client
+from service.engine import MapEngine
+from service.keys import MapKeys
+from service.recorder import Recorder
 from service.replay import replay_file
+from service.restore import find_history
 from tests.service_support import SCALE, TWO_WAYS, DaemonProcess
 
 FAST = PlannerParams(homotopies=2, max_knots=2, max_nm_iterations=60)
@@ -148,3 +161,23 @@ def test_sigkill_then_restart_on_the_same_directory_keeps_every_applied_update_a
             assert (status.revision, status.circles, status.robots) == (0, 3, [])
     finally:
         fresh.terminate()
+
+
+def test_a_file_cut_before_the_checkpoint_it_started_from_is_passed_over_for_the_one_before(tmp_path: Path) -> None:
+    """A restarted daemon killed before its starting checkpoint reached the file: that file is unusable, and
+    the history comes from the file before it (which still holds everything)."""
+    keys = MapKeys("t")
+    engine = MapEngine("t", world_after([]), defer_replans=True)
+    initial = engine.snapshot()
+    update = ObstacleUpdate(seq=1, ops=[AddCircle(op="add", id="rock", circle=(5.0, 8.0, 0.5))])
+    older = Recorder(tmp_path / "splinenav-20260101-000000-000000.mcap")
+    older.write(keys.world, initial)
+    older.write(keys.obstacles, update, sequence=1)
+    older.write(keys.applied, AppliedInput(map="t", rx=1, topic=keys.obstacles, kind="obstacles"))
+    older.close()
+    newer = Recorder(tmp_path / "splinenav-20260101-000001-000000.mcap")
+    newer.write(keys.world, initial.model_copy(update={"from_checkpoint": True}))  # and then the kill
+    newer.close()
+    history = find_history(tmp_path, initial)
+    assert history is not None and history.file.name.startswith("splinenav-20260101-000000")
+    assert [a.rx for a, _ in history.inputs] == [1] and history.checkpoint is None
