@@ -47,10 +47,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import json
-import os
 import re
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -62,12 +59,12 @@ import numpy as np
 
 from planner_core.safety import check_path
 from planner_core.world import World
-from schemas import AddCircle, ErrorCode, ErrorMessage, MoveCircle, ObstacleUpdate, PathUpdate, PlanStatus, Scenario
+from schemas import AddCircle, ErrorCode, ErrorMessage, MoveCircle, ObstacleUpdate, PathUpdate, PlanStatus
 from service.bench_service import forest, free_points
 from service.client import Client, ClientError
-from service.demo import free_port
 from service.keys import MapKeys
 from service.recorder import read_recording
+from service.serve_process import ServeProcess
 
 MAP = "load"
 MOVER_RADIUS = 2.0
@@ -79,7 +76,6 @@ MIN_LEG = 30.0  # start-goal distance of every goal
 GIVE_UP_S = 3.0  # a robot stopped on a not-OK path this long picks another goal
 DRAIN_S = 5.0
 WARMUP_S = 120.0  # at most, for every robot's first path
-REPO = Path(__file__).resolve().parents[1]
 LOAD_FIELDS = ("busy", "superseded", "replans", "replans_coalesced", "replans_pending", "replans_deferred",
                "queue_depth_max")
 """The worker's load counters in ``Timings``, read with a default (a daemon of another version may lack some)."""
@@ -106,62 +102,6 @@ class LoadConfig:
     @property
     def name(self) -> str:
         return self.label or f"{self.robots} robot{'s' if self.robots != 1 else ''}"
-
-
-class _Serve:
-    """``splinenav serve --fresh`` on ``scenario`` in a subprocess, its output in a log file (a pipe nobody
-    reads would block the daemon once full)."""
-
-    def __init__(self, scenario: Scenario, workdir: Path, queue_size: int | None, timeout: float = 60.0, *,
-                 fresh: bool = True, checkpoint_after: float | None = None, log: str = "serve.log") -> None:
-        workdir.mkdir(parents=True, exist_ok=True)
-        scene = workdir / "scene.json"
-        scene.write_text(scenario.model_dump_json(), encoding="utf-8")
-        self.record_dir = workdir / "recording"
-        self.log = workdir / log
-        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-        argv = [sys.executable, "-m", "service.cli", "serve", "--map", f"{MAP}={scene}", "--listen", self.endpoint,
-                "--record", str(self.record_dir), *(["--fresh"] if fresh else [])]
-        if queue_size is not None:
-            argv += ["--queue-size", str(queue_size)]
-        if checkpoint_after is not None:
-            argv += ["--checkpoint-after", str(checkpoint_after)]
-        self.t0 = time.perf_counter()
-        with open(self.log, "wb") as out:
-            self.proc = subprocess.Popen(argv, cwd=REPO, stdout=out, stderr=subprocess.STDOUT,
-                                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
-        deadline = time.monotonic() + timeout
-        while "splinenav serve: ready" not in self.output():
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                self.stop()
-                raise RuntimeError(f"the daemon did not start:\n{self.output()}")
-            time.sleep(0.05)
-        self.start_s = time.perf_counter() - self.t0  # spawn to ready: with a restore, the restart time
-
-    def output(self) -> str:
-        return self.log.read_text(encoding="utf-8", errors="replace") if self.log.exists() else ""
-
-    def stop(self, timeout: float = 60.0) -> None:
-        """SIGTERM (the worker finishes its job, the recording gets its footer); SIGKILL after ``timeout``."""
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
-
-    def cpu_s(self) -> float | None:
-        """CPU seconds the daemon used so far (Linux /proc; None elsewhere)."""
-        try:
-            fields = Path(f"/proc/{self.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
-        except (OSError, IndexError):
-            return None
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-    def recording(self) -> Path | None:
-        files = sorted(self.record_dir.glob("*.mcap"))
-        return files[-1] if files else None
 
 
 def applied_batches(path: Path | None, keys: MapKeys) -> list[int] | None:
@@ -494,7 +434,7 @@ class _LoadRun:
 
     # --- the run ------------------------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
-        daemon = _Serve(self.scenario, self.workdir, self.cfg.queue_size, checkpoint_after=self.cfg.checkpoint_after)
+        daemon = ServeProcess(self.scenario, self.workdir, MAP, extra=self._serve_options())
         t_start, cpu_start, daemon_cpu = time.perf_counter(), time.process_time(), None
         try:
             final, warmup_s = self._exercise(daemon.endpoint)
@@ -512,11 +452,16 @@ class _LoadRun:
             result["restart"] = self._restart(final)
         return result
 
+    def _serve_options(self) -> list[str]:
+        cfg = self.cfg
+        return [*(["--queue-size", str(cfg.queue_size)] if cfg.queue_size is not None else []),
+                *(["--checkpoint-after", str(cfg.checkpoint_after)] if cfg.checkpoint_after is not None else [])]
+
     def _restart(self, final: Any) -> dict[str, Any]:
         """A daemon started again on the run's recording directory: how long until it serves, from what (a
         checkpoint and the inputs after it, or the whole history), and whether it has the same world."""
-        again = _Serve(self.scenario, self.workdir, self.cfg.queue_size, fresh=False,
-                       checkpoint_after=self.cfg.checkpoint_after, log="restart.log", timeout=600.0)
+        again = ServeProcess(self.scenario, self.workdir, MAP, fresh=False, extra=self._serve_options(),
+                             log="restart.log", timeout=600.0)
         try:
             line = next((x for x in again.output().splitlines() if "restored from" in x), "")
             with Client(MAP, [again.endpoint], timeout=30) as c:

@@ -12,10 +12,7 @@ The daemon runs as a separate process (``splinenav serve``) on a free loopback p
 from __future__ import annotations
 
 import json
-import os
 import statistics
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -26,7 +23,8 @@ import numpy as np
 from planner_core.world import World
 from schemas import PlannerParams, PlanRequest, PlanStatus, Scenario
 from service.client import Client
-from service.demo import bundled, free_port
+from service.demo import bundled
+from service.serve_process import ServeProcess
 
 CHEAP = PlannerParams(homotopies=1, max_knots=1, max_nm_iterations=10)
 
@@ -54,29 +52,6 @@ def free_points(scenario: Scenario, count: int, seed: int) -> np.ndarray:
         p = rng.uniform(b[:2] + rr, b[2:] - rr, (count, 2))
         out.extend(p[world.clearance(p) > 2 * rr])
     return np.asarray(out[:count])
-
-
-class _Daemon:
-    """``splinenav serve`` on ``scenario`` in a subprocess."""
-
-    def __init__(self, scenario: Scenario, workdir: Path) -> None:
-        workdir.mkdir(parents=True, exist_ok=True)
-        scene = workdir / "scene.json"
-        scene.write_text(scenario.model_dump_json(), encoding="utf-8")
-        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "service.cli", "serve", "--map", f"bench={scene}", "--listen", self.endpoint,
-             "--record", str(workdir)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"})
-        for line in self.proc.stdout:  # type: ignore[union-attr]
-            if "ready" in line:
-                break
-        else:
-            raise RuntimeError("the daemon did not start")
-
-    def stop(self) -> None:
-        self.proc.terminate()
-        self.proc.wait(30)
 
 
 def overhead(endpoint: str, points: np.ndarray, queries: int) -> dict:
@@ -137,24 +112,18 @@ def run_service_bench(*, queries: int = 1000, clients: int = 8, qps_seconds: flo
     results: dict = {}
     with tempfile.TemporaryDirectory(prefix="splinenav-bench-") as tmp:
         demo = bundled("demo_world")
-        daemon = _Daemon(demo, Path(tmp) / "overhead")
-        try:
+        with ServeProcess(demo, Path(tmp) / "overhead", "bench") as daemon:
             results["overhead"] = {"world": demo.name, "params": CHEAP.model_dump(include={"homotopies", "max_knots",
                                                                                           "max_nm_iterations"}),
                                    **overhead(daemon.endpoint, free_points(demo, 400, 1), queries)}
-        finally:
-            daemon.stop()
         o = results["overhead"]
         print(f"overhead on {demo.name}, {o['queries']} queries: median {o['overhead_ms_median']:.3f} ms, "
               f"p99 {o['overhead_ms_p99']:.3f} ms (round trip median {o['round_trip_ms_median']:.2f} ms, "
               f"planning median {o['plan_ms_median']:.2f} ms, {o['ok']} OK)", flush=True)
         woods = forest()
-        daemon = _Daemon(woods, Path(tmp) / "throughput")
-        try:
+        with ServeProcess(woods, Path(tmp) / "throughput", "bench") as daemon:
             results["throughput"] = {"world": woods.name, **throughput(daemon.endpoint, free_points(woods, 400, 2),
                                                                        clients, qps_seconds)}
-        finally:
-            daemon.stop()
         t = results["throughput"]
         print(f"throughput on {woods.name}, {t['clients']} clients, default params: {t['queries_per_s']:.2f} "
               f"plan queries/s ({t['queries']} in {t['seconds']:.1f} s, {t['ok']} OK, client latency median "
