@@ -11,7 +11,7 @@ from __future__ import annotations
 from enum import StrEnum
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictInt
 
 from schemas.common import Bounds, Circle, Finite, PlanStatus, Point, PositiveFinite
 from schemas.params import PlannerParams
@@ -49,7 +49,8 @@ class WireMessage(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    schema_version: int = Field(WIRE_SCHEMA_VERSION, description="wire format version of this message")
+    schema_version: StrictInt = Field(WIRE_SCHEMA_VERSION, description="wire format version of this message "
+                                      "(an integer: true or 1.0 is refused)")
 
 
 class WireOutput(WireMessage):

@@ -49,12 +49,15 @@ def decode(model: type[M], payload: bytes | None, limits: ServiceLimits) -> M:
     except RecursionError as exc:  # '[[[[...' within the size limit: the decoder gives up, we refuse
         raise WireError(ErrorCode.MALFORMED_JSON, "JSON nested too deeply (no message of this service nests "
                         "more than a few levels)") from exc
+    except ValueError as exc:  # an integer literal of more than 4300 digits (Python's int conversion limit)
+        raise WireError(ErrorCode.MALFORMED_JSON, f"a number the decoder cannot read: {str(exc).split(';')[0]} "
+                        "(no field of this service takes such a number)") from exc
     if not isinstance(raw, dict):
         raise WireError(ErrorCode.INVALID_MESSAGE, f"expected a JSON object, got {type(raw).__name__}")
     seq, request_id = _int_or_none(raw.get("seq")), raw.get("request_id")
     request_id = request_id if isinstance(request_id, str) else None
     version = raw.get("schema_version", WIRE_SCHEMA_VERSION)
-    if version != WIRE_SCHEMA_VERSION:
+    if type(version) is not int or version != WIRE_SCHEMA_VERSION:  # strictly: True and 1.0 equal 1 in Python
         raise WireError(ErrorCode.UNSUPPORTED_VERSION,
                         f"schema_version {version!r} is not supported (this daemon speaks {WIRE_SCHEMA_VERSION})",
                         seq=seq, request_id=request_id)
