@@ -299,7 +299,7 @@ class LivingWorld:
                                               robot.path, robot.homotopy, False, self.revision, _ms(t0), "update",
                                               changed=False))
         if clear_of(robot.path, moved, robot.robot_radius):
-            robot.homotopy = homotopy_class(robot.path, refs)
+            robot.homotopy, robot.status = homotopy_class(robot.path, refs), PlanStatus.OK
             if may_open:
                 self._leave(robot, "reconsider")
             # no spare kept: the quick switch checks the candidates itself, and the pending reconsideration
@@ -307,6 +307,22 @@ class LivingWorld:
             return self._record(robot, Repair(robot.robot_id, PlanStatus.OK, "path still valid", robot.path,
                                               robot.homotopy, False, self.revision, _ms(t0), "update",
                                               changed=False))
+        return self._blocked(robot, world, refs, t0)
+
+    def recheck(self, robot_id: str) -> Repair | None:
+        """The exact check of the robot's path against the whole world now (a restored or republished path, which
+        no batch checked); when blocked, a quick switch or no path, as after an update (None: still valid)."""
+        robot = self.robots[robot_id]
+        if len(robot.path) == 0:
+            return None
+        world = self.layer(robot.robot_radius).world
+        if check_path(world, robot.path, robot.start, robot.goal).valid:
+            return None
+        return self._blocked(robot, world, References.of(world), time.perf_counter())
+
+    def _blocked(self, robot: RobotGoal, world: World, refs: References, t0: float) -> Repair:
+        """A robot whose path is blocked: a valid path of another class at once (its refinement left pending),
+        else no path and a retry after every later update."""
         blocked, centres = robot.path, world.circles[:, :2]
         quick = self._quick_switch(robot, world, refs, blocked) or self._route_polyline(robot, world, refs, None)
         if quick is None:  # no route at all: the robot stops now; a retry after every later update
@@ -433,16 +449,24 @@ class LivingWorld:
         """Take ``outcome`` as the robot's plan; ``switched`` when both the old and the new path exist and
         pass some circle on different sides."""
         before = robot.path
-        robot.status = outcome.status
-        if len(outcome.path):  # OK, or TIMEOUT with the best valid path so far
+        status, message, refining = outcome.status, outcome.message, False
+        if len(outcome.path):  # OK, or TIMEOUT with the best valid path so far (exactly checked: drive it)
             robot.path, robot.homotopy, robot.cost = outcome.path, outcome.homotopy, outcome.cost.total
         else:  # no path: no class either
             robot.path, robot.cost, robot.homotopy = _EMPTY.copy(), np.inf, ()
+        if status is PlanStatus.TIMEOUT:  # the budget ran out: try again later, never leave the robot without
+            if len(robot.path):
+                status, refining = PlanStatus.OK, True
+                message += "; a replan is pending"
+                self._leave(robot, "reconsider")
+            else:
+                self._leave(robot, "retry")
+        robot.status = status
         world = self.layer(robot.robot_radius).world
         switched = (len(before) > 0 and len(robot.path) > 0 and np.allclose(before[0], robot.path[0])
                     and not same_class(robot.path, before, world.circles[:, :2]))
-        return self._record(robot, Repair(robot.robot_id, outcome.status, outcome.message, robot.path,
-                                          robot.homotopy, switched, self.revision, _ms(t0), reason, outcome))
+        return self._record(robot, Repair(robot.robot_id, status, message, robot.path, robot.homotopy, switched,
+                                          self.revision, _ms(t0), reason, outcome, refining=refining))
 
     @staticmethod
     def _record(robot: RobotGoal, repair: Repair) -> Repair:

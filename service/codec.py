@@ -21,6 +21,7 @@ class WireError(Exception):
         super().__init__(message)
         self.code, self.message, self.details = code, message, details or []
         self.seq, self.request_id = seq, request_id
+        self.paths: list = []  # path updates the refused input still caused (a world keeper rolled back)
 
     def to_message(self, key: str, rx: int | None = None) -> ErrorMessage:
         return ErrorMessage(code=self.code, message=self.message, key=key, details=self.details, seq=self.seq,

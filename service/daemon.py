@@ -191,10 +191,8 @@ class MapService:
 
     def publish_paths(self) -> None:
         """Every robot's current path again (after a restore: the robots get their paths without asking)."""
-        for robot in self.engine.status().robots:
-            last = self.engine.last_path(robot.robot_id)
-            if last is not None:
-                self.daemon.put(self.keys.path(robot.robot_id), last)
+        for last in self.engine.paths_in_force():  # each checked in the world of now, replaced when blocked
+            self.daemon.put(self.keys.path(last.robot_id), last)
 
     def _schedule_replans(self, robots: list[str]) -> None:
         """A replan job per robot: at once when the robot drives an unoptimised path or has none; a
@@ -230,6 +228,8 @@ class MapService:
             emitted = self.engine.run(job.kind, job.payload, job.extra["robot"],
                                       early=lambda update, outcome: self._emit_path(update, outcome))
         except WireError as exc:
+            for update, outcome in exc.paths:  # a rolled-back world keeper re-planned every robot
+                self._emit_path(update, outcome)
             self._refuse(exc, key, rx=rx, query=query)
             return
         except Exception as exc:  # never let a bug stop the map's worker
@@ -256,6 +256,7 @@ class MapService:
             return
         except Exception:  # never let a bug stop the map's worker; the robot keeps its valid path
             log.error("replan of %s failed: %s", rid, traceback.format_exc())
+            self._retry_replan(job)
             return
         self._last_replan[rid] = time.monotonic()
         job.payload, job.extra["rx"] = message, self.daemon.next_rx()
@@ -264,6 +265,13 @@ class MapService:
         self.daemon.flush()
         self._emit(job, emitted)
         self._count_applied(time.perf_counter() - t0)
+
+    def _retry_replan(self, job: Job) -> None:
+        """A replan that raised keeps its place: still pending in the keeper, asked again after the reconsider
+        period (not dropped, so a robot waiting on a retry is not left pathless; not at once, so a replan that
+        always fails does not spin the worker)."""
+        self.worker.submit_replan(Job("replan", None, coalesce=job.coalesce, extra=job.extra,
+                                      ready=time.monotonic() + self.limits.reconsider_period_s))
 
     def _emit(self, job: Job, emitted: Emitted) -> None:
         views, k = self.daemon.views, self.keys

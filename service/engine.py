@@ -187,14 +187,18 @@ class MapEngine:
             report = self.keeper.apply(update.ops, observer=self._observer(f"update:{update.seq}"),
                                        on_switch=on_switch, defer=self.defer_replans)
         except Exception as exc:  # the keeper may be half updated: start again from the world before
-            self._restore(before)
-            raise WireError(ErrorCode.INTERNAL_ERROR, f"the update could not be applied ({type(exc).__name__}: "
-                            f"{exc}); the world stays at revision {self.revision}", seq=update.seq) from exc
+            replanned = self._restore(before)
+            error = WireError(ErrorCode.INTERNAL_ERROR, f"the update could not be applied ({type(exc).__name__}: "
+                              f"{exc}); the world stays at revision {self.revision}, every robot re-planned on it",
+                              seq=update.seq)
+            error.paths = replanned  # published: a robot never drives a path the engine does not track
+            raise error from exc
         self._counts["updates"] += 1
         self._update_ms.append(float(report.update_ms))
         out = Emitted(world_changed=True, pending=list(report.pending))
         for repair in report.repairs:
             if not getattr(repair, "changed", True):
+                self._still_valid(repair)
                 continue
             reason = "refine" if repair.robot_id in switched_early else None
             out.paths.append(self._publish(repair, reason, refining=repair.refining))
@@ -282,22 +286,25 @@ class MapEngine:
                 rg.pending = PendingReplan(r.pending, _array(r.pending_via), r.pending_switched)
             engine.keeper.robots[r.robot_id] = rg
             engine._robots[r.robot_id] = _Robot(r.goal_message, tuple(r.pose), r.last)  # type: ignore[arg-type]
-        engine._refresh()
+        engine.paths_in_force()  # a checkpoint's paths are not trusted: each is checked against its world
         return engine
 
     def pending_is_urgent(self, robot_id: str) -> bool:
         """Whether the robot's pending replan should run at once: it drives a quick switch's unoptimised path,
         or has no path (a reconsideration of a refined path can wait)."""
         robot = self.keeper.robots.get(robot_id)
-        return robot is not None and robot.pending is not None and (
-            robot.pending.kind != "reconsider" or not np.isfinite(robot.cost))
+        if robot is None or robot.pending is None or robot.status is PlanStatus.TIMEOUT:
+            return False  # a plan that ran out of time is tried again after the period, not in a loop
+        return robot.pending.kind != "reconsider" or not np.isfinite(robot.cost)
 
     def pending(self) -> list[str]:
         """Robots with a replan left for later (after a restore, the daemon schedules them again)."""
         return [rid for rid, robot in self.keeper.robots.items() if robot.pending is not None]
 
-    def _restore(self, world: World) -> None:
-        """A fresh keeper on ``world`` at the same revision, every robot's goal planned again on it.
+    def _restore(self, world: World) -> list[tuple[PathUpdate, PlanOutcome | None]]:
+        """A fresh keeper on ``world`` at the same revision, every robot's goal planned again on it; returns the
+        path updates to publish (every robot's: the paths it drove, quick switches sent during the failed batch
+        included, may come from the world that was rolled back or from the keeper that failed).
 
         Without this, a batch that fails inside the keeper (a bug, or geometry the checks did not foresee)
         would leave its circle table and graphs out of step, and every later update would fail too.
@@ -305,12 +312,36 @@ class MapEngine:
         old = self.keeper
         keeper, _ = make_keeper(world, self.keeper_name)
         keeper.revision = old.revision
-        for rid, robot in old.robots.items():
-            repair = keeper.set_goal(rid, robot.start, robot.goal, robot.robot_radius, robot.params)
-            if rid in self._robots:
-                self._publish(repair)
         self.keeper = keeper
+        published = []
+        for rid, robot in old.robots.items():
+            repair = keeper.set_goal(rid, robot.start, robot.goal, robot.robot_radius, robot.params,
+                                     defer=self.defer_replans)
+            if rid in self._robots:
+                published.append(self._publish(repair, "update", refining=repair.refining))
         self._refresh()
+        return published
+
+    def _still_valid(self, repair: Any) -> None:
+        """An update left the robot's path as it was, checked on this revision: its status says so."""
+        robot = self._robots.get(repair.robot_id)
+        if robot is not None and robot.last is not None and repair.status is PlanStatus.OK:
+            robot.last = robot.last.model_copy(update={"status": PlanStatus.OK, "revision": int(repair.revision)})
+
+    def paths_in_force(self) -> list[PathUpdate]:
+        """Every robot's path as of now, for publishing again (a restart): each checked exactly against the world
+        of now first; a blocked one is replaced (a quick switch, or no path and a retry)."""
+        out = []
+        for rid in list(self._robots):
+            if rid in self.keeper.robots:
+                repair = self.keeper.recheck(rid)
+                if repair is not None:
+                    self._publish(repair, "update", refining=repair.refining)
+            last = self.last_path(rid)
+            if last is not None:
+                out.append(last)
+        self._refresh()
+        return out
 
     def goal(self, robot_id: str, message: Goal) -> Emitted:
         if message.robot_id is not None and message.robot_id != robot_id:
@@ -413,7 +444,8 @@ class MapEngine:
         update = PathUpdate(map=self.name, robot_id=repair.robot_id, status=status, message=repair.message,
                             path=_points(repair.path) if status is PlanStatus.OK else [],
                             homotopy=_signature(repair.homotopy), switched=bool(repair.switched),
-                            revision=int(repair.revision), reason=reason or repair.reason, refining=refining,
+                            revision=int(repair.revision), reason=reason or repair.reason,
+                            refining=refining or bool(getattr(repair, "refining", False)),
                             time_ms=float(repair.time_ms), seq=self._path_seq)
         robot = self._robots.get(repair.robot_id)
         if robot is not None:

@@ -156,7 +156,7 @@ class _MapReplay:
         try:
             emitted = self.engine.run(applied.kind, message, applied.robot_id, early)
         except WireError as exc:
-            return [*out, exc.to_message(applied.topic, applied.rx)]
+            return [*out, *(u for u, _ in exc.paths), exc.to_message(applied.topic, applied.rx)]
         if views is not None:
             if applied.kind == "goal":
                 views.goal(name, applied.robot_id, message, log_time_s)

@@ -48,3 +48,193 @@ def test_schema_version_must_be_the_integer_1(version: str) -> None:
 def test_schema_version_1_and_absent_are_accepted() -> None:
     assert decode(PoseUpdate, b'{"schema_version": 1, "pose": [1, 2]}', LIMITS).pose == (1.0, 2.0)
     assert decode(PoseUpdate, b'{"pose": [1, 2]}', LIMITS).schema_version == 1
+
+
+# --- the oracle: every robot's path in force, checked in the world the test built ------------------------------
+
+from typing import Any  # noqa: E402
+
+from schemas import AddCircle, DeferredReplan, MoveCircle, PathUpdate, PlannerParams, PlanStatus  # noqa: E402
+from service.engine import Emitted, MapEngine  # noqa: E402
+from tests.exact import assert_valid_path  # noqa: E402
+
+FAST = PlannerParams(max_knots=2, max_nm_iterations=60)
+START, GOAL = tuple(TWO_WAYS["start"]), tuple(TWO_WAYS["goal"])
+BOUNDS, RR = TWO_WAYS["bounds"], TWO_WAYS["robot_radius"]
+
+
+class ClientSide:
+    """What a client knows: the circles it sent (by id), each robot's pose and goal, the paths it was sent."""
+
+    def __init__(self, engine: MapEngine) -> None:
+        self.engine = engine
+        self.circles: dict[str, tuple[float, float, float]] = {
+            str(i): tuple(c) for i, c in enumerate(TWO_WAYS["circles"])}
+        self.robots: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {}
+        self.received: dict[str, PathUpdate] = {}
+
+    def take(self, updates: list[PathUpdate]) -> None:
+        for u in updates:
+            self.received[u.robot_id] = u
+
+    def run(self, kind: str, message: Any, robot: str | None = None) -> Emitted | WireError:
+        """One input as the daemon's worker runs it: what it publishes (paths of the result, or of a refusal)."""
+        early: list[PathUpdate] = []
+        try:
+            emitted = self.engine.run(kind, message, robot, lambda u, _o: early.append(u))
+        except WireError as exc:
+            self.take(early + [u for u, _ in getattr(exc, "paths", [])])
+            return exc
+        self.take(early + [u for u, _ in emitted.paths])
+        if kind == "goal":
+            self.robots[robot] = (tuple(message.start), tuple(message.goal))
+        elif kind == "pose":
+            self.robots[robot] = (tuple(message.pose), self.robots[robot][1])
+        elif kind == "obstacles":
+            for op in message.ops:
+                if op.op == "remove":
+                    del self.circles[op.id]
+                else:
+                    self.circles[op.id] = tuple(op.circle)
+        return emitted
+
+    def check_every_robot(self) -> int:
+        """Every robot's path in force (the last one it was sent) is valid in the world now, from its own pose to
+        its own goal, and is the path the engine tracks; returns how many robots drive one."""
+        circles = np.asarray(list(self.circles.values()), float).reshape(-1, 3)
+        driving = 0
+        for rid, (pose, goal) in self.robots.items():
+            got = self.received.get(rid)
+            assert got is not None, f"robot {rid} was never sent a path"
+            tracked = self.engine.last_path(rid)
+            assert tracked is not None and tracked.seq == got.seq, \
+                f"robot {rid} drives path seq {got.seq}, the engine tracks seq {tracked and tracked.seq}"
+            keeper = self.engine.keeper.robots[rid]
+            if got.status is PlanStatus.OK:
+                driving += 1
+                path = np.asarray(got.path, float)
+                assert_valid_path(path, circles, BOUNDS, RR, pose, goal)
+                assert np.array_equal(keeper.path, path), f"robot {rid}: the keeper's path is not the one sent"
+            else:
+                assert len(got.path) == 0 and len(keeper.path) == 0
+        return driving
+
+
+def defer_engine(limits: ServiceLimits = LIMITS) -> MapEngine:
+    world = World(np.asarray(TWO_WAYS["circles"], float), np.asarray(BOUNDS, float), RR)
+    return MapEngine("m", world, limits, defer_replans=True)
+
+
+def on_path(update: PathUpdate, radius: float = 0.4) -> tuple[float, float, float]:
+    p = update.path[len(update.path) // 2]
+    return (float(p[0]), float(p[1]), radius)
+
+
+# --- hole 1: a restored path is checked against the restored world --------------------------------------------
+
+
+def test_a_restored_path_is_rechecked_exactly_against_the_restored_world() -> None:
+    engine = defer_engine()
+    side = ClientSide(engine)
+    side.run("goal", Goal(start=START, goal=GOAL, params=FAST), "a")
+    side.run("goal", Goal(start=(1.0, 1.0), goal=(19.0, 9.0), params=FAST), "b")
+    side.check_every_robot()
+    cp = engine.checkpoint()
+    rock = on_path(engine.last_path("a"))
+    cp = cp.model_copy(update={"circles": [*cp.circles, rock], "ids": [*cp.ids, "rock"]})
+    restored = MapEngine.from_checkpoint(cp, LIMITS)
+    side.engine = restored
+    side.circles["rock"] = rock
+    side.take(restored.paths_in_force())  # what a restarted daemon republishes
+    side.check_every_robot()
+    assert restored.last_path("a").seq > cp.robots[0].last.seq  # a new path for a (a quick switch or none)
+    assert "a" in restored.pending()
+    side.run("obstacles", ObstacleUpdate(seq=1, ops=[AddCircle(op="add", id="far", circle=(18.0, 1.0, 0.3))]))
+    side.check_every_robot()
+    for rid in restored.pending():
+        side.run("replan", DeferredReplan(robot_id=rid, revision=restored.revision), rid)
+    assert side.check_every_robot() == 2
+
+
+
+# --- hole 2: a world-keeper failure publishes what it re-planned ------------------------------------------------
+
+
+def test_a_keeper_failure_publishes_every_replanned_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    from planner_core.voronoi import VoronoiGraph
+
+    engine = defer_engine()
+    side = ClientSide(engine)
+    side.run("goal", Goal(start=START, goal=GOAL, params=FAST), "a")
+    side.run("goal", Goal(start=(1.0, 1.0), goal=(19.0, 9.0), params=FAST), "b")
+    real = VoronoiGraph.update
+
+    def broken(self: VoronoiGraph, *args: Any, **kw: Any) -> Any:
+        monkeypatch.setattr(VoronoiGraph, "update", real)  # fails once
+        raise IndexError("made by the test")
+
+    monkeypatch.setattr(VoronoiGraph, "update", broken)
+    got = side.run("obstacles", ObstacleUpdate(seq=1, ops=[AddCircle(op="add", id="z", circle=(5.0, 8.0, 0.5))]))
+    assert isinstance(got, WireError) and got.code is ErrorCode.INTERNAL_ERROR
+    side.check_every_robot()  # the robots drive what the engine tracks, valid in the world as it stayed
+    assert side.run("obstacles", ObstacleUpdate(seq=1, ops=[AddCircle(op="add", id="z", circle=on_path(
+        engine.last_path("a")))])) is not None
+    side.check_every_robot()
+
+
+# --- hole 3: TIMEOUT keeps the best valid path and a retry; still valid updates the status -------------------
+
+
+def test_a_timeout_goal_keeps_its_best_valid_path_and_leaves_a_replan() -> None:
+    world = World(np.asarray(TWO_WAYS["circles"], float), np.asarray(BOUNDS, float), RR)
+    for engine in (MapEngine("m", world, LIMITS), defer_engine()):
+        side = ClientSide(engine)
+        side.run("goal", Goal(start=START, goal=GOAL, params=PlannerParams(time_budget_s=1e-6)), "a")
+        assert side.received["a"].status is PlanStatus.OK and len(side.received["a"].path) >= 2
+        assert side.received["a"].refining  # a better path may follow
+        assert engine.pending() == ["a"]
+        side.check_every_robot()
+
+
+def test_a_still_valid_path_updates_the_robots_status_to_the_revision_it_was_checked_on() -> None:
+    engine = defer_engine()
+    side = ClientSide(engine)
+    side.run("goal", Goal(start=START, goal=GOAL, params=FAST), "a")
+    side.run("obstacles", ObstacleUpdate(seq=1, ops=[AddCircle(op="add", id="far", circle=(18.0, 1.0, 0.3))]))
+    (robot,) = engine.status().robots
+    assert robot.status is PlanStatus.OK and robot.revision == engine.revision == 1
+    side.check_every_robot()
+
+
+def test_a_replan_that_raises_is_retried_not_dropped(monkeypatch: pytest.MonkeyPatch) -> None:
+    from planner_core.living import LivingWorld
+    from schemas import Scenario
+    from service.daemon import Daemon, DaemonConfig, MapService, MapSpec
+    from service.worker import Job
+
+    scenario = Scenario.model_validate(TWO_WAYS)
+    spec = MapSpec("m", scenario)
+    daemon = Daemon(DaemonConfig(maps=[spec], record=None, limits=ServiceLimits(reconsider_period_s=0.0)))
+    svc = MapService(daemon, spec)  # no session: nothing is published, the worker runs as in the daemon
+    try:
+        def submit(kind: str, message: Any, robot: str | None = None) -> None:
+            key = svc.keys.goal(robot) if kind == "goal" else svc.keys.obstacles
+            svc._enqueue(Job(kind, message, extra={"key": key, "robot": robot}, urgent=kind == "obstacles"))
+
+        submit("goal", Goal(start=START, goal=GOAL, params=FAST), "a")
+        assert svc.worker.wait_idle(30)
+        real = LivingWorld._run
+        calls = []
+
+        def failing(self: LivingWorld, *args: Any, **kw: Any) -> Any:
+            calls.append(1)
+            if len(calls) == 1:
+                raise RuntimeError("made by the test")
+            return real(self, *args, **kw)
+
+        monkeypatch.setattr(LivingWorld, "_run", failing)
+        submit("obstacles", ObstacleUpdate(seq=1, ops=[MoveCircle(op="move", id="1", circle=(4.0, 2.5, 0.6))]))
+        assert svc.worker.wait_idle(30)
+        assert len(calls) == 2 and svc.engine.pending() == []
+    finally:
+        svc.worker.stop()
