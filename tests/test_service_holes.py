@@ -6,14 +6,29 @@ Every path a robot is handed is checked here with ``tests.exact`` (brute force, 
 
 from __future__ import annotations
 
-import json
+from typing import Any
 
 import numpy as np
 import pytest
 
 from planner_core.world import World
-from schemas import ErrorCode, Goal, ObstacleUpdate, PlanRequest, PoseUpdate, ServiceLimits
+from schemas import (
+    AddCircle,
+    DeferredReplan,
+    ErrorCode,
+    Goal,
+    MoveCircle,
+    ObstacleUpdate,
+    PathUpdate,
+    PlannerParams,
+    PlanRequest,
+    PlanStatus,
+    PoseUpdate,
+    ServiceLimits,
+)
 from service.codec import WireError, decode
+from service.engine import Emitted, MapEngine
+from tests.exact import assert_valid_path
 from tests.service_support import TWO_WAYS
 
 LIMITS = ServiceLimits()
@@ -41,7 +56,7 @@ def test_an_integer_of_more_than_4300_digits_is_a_clean_decode_error(model: type
 
 @pytest.mark.parametrize("version", ["true", "false", "1.0", '"1"'])
 def test_schema_version_must_be_the_integer_1(version: str) -> None:
-    err = refused(PoseUpdate, ('{"schema_version": %s, "pose": [1, 2]}' % version).encode())
+    err = refused(PoseUpdate, f'{{"schema_version": {version}, "pose": [1, 2]}}'.encode())
     assert err.code is ErrorCode.UNSUPPORTED_VERSION
 
 
@@ -51,12 +66,6 @@ def test_schema_version_1_and_absent_are_accepted() -> None:
 
 
 # --- the oracle: every robot's path in force, checked in the world the test built ------------------------------
-
-from typing import Any  # noqa: E402
-
-from schemas import AddCircle, DeferredReplan, MoveCircle, PathUpdate, PlannerParams, PlanStatus  # noqa: E402
-from service.engine import Emitted, MapEngine  # noqa: E402
-from tests.exact import assert_valid_path  # noqa: E402
 
 FAST = PlannerParams(max_knots=2, max_nm_iterations=60)
 START, GOAL = tuple(TWO_WAYS["start"]), tuple(TWO_WAYS["goal"])
