@@ -87,6 +87,12 @@ class PoseUpdate(WireMessage):
     stamp: float | None = Field(None, description="sender's time in seconds (informational)")
 
 
+class CancelGoal(WireMessage):
+    """Forget the robot's goal: the daemon stops planning for it and frees its slot (``max_robots``)."""
+
+    robot_id: RobotId | None = Field(None, description="optional; must equal the key's robot id when given")
+
+
 class PlanRequest(WireMessage):
     """A one-off plan on the map's current world; registers no robot."""
 
@@ -127,7 +133,7 @@ class PlanReply(WireOutput):
     chosen: int | None = Field(None, description="index of the chosen candidate")
 
 
-PathReason = Literal["goal", "pose", "update", "refine"]
+PathReason = Literal["goal", "pose", "update", "refine", "cancel"]
 
 
 class PathUpdate(WireOutput):
@@ -332,6 +338,6 @@ class AppliedInput(WireMessage):
     map: str
     rx: int = Field(description="receive counter (the MCAP sequence) of the input message")
     topic: str
-    kind: Literal["obstacles", "goal", "pose", "plan", "replan"]
+    kind: Literal["obstacles", "goal", "pose", "plan", "replan", "cancel"]
     robot_id: RobotId | None = None
     outcome: Literal["applied", "rejected", "superseded"] = "applied"

@@ -17,6 +17,7 @@ import zenoh
 from pydantic import BaseModel, ValidationError
 
 from schemas import (
+    CancelGoal,
     ErrorCode,
     ErrorMessage,
     Goal,
@@ -162,6 +163,11 @@ class Client:
                        params=params or PlannerParams())
         self.put_raw(self.keys.goal(robot_id), encode(message))
         return message
+
+    def cancel_goal(self, robot_id: str) -> None:
+        """Forget the robot's goal: the daemon stops planning for it and frees its slot (a last path update,
+        reason ``cancel``, follows)."""
+        self.put_raw(self.keys.cancel(robot_id), encode(CancelGoal(robot_id=robot_id)))
 
     def send_pose(self, robot_id: str, pose: Sequence[float]) -> None:
         self.put_raw(self.keys.pose(robot_id), encode(PoseUpdate(robot_id=robot_id, pose=tuple(pose),

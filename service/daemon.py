@@ -26,6 +26,7 @@ from pydantic import BaseModel
 from planner_core.world import World
 from schemas import (
     AppliedInput,
+    CancelGoal,
     DeferredReplan,
     ErrorCode,
     Goal,
@@ -48,7 +49,8 @@ from service.zconfig import DEFAULT_ENDPOINT, make_config
 log = logging.getLogger("splinenav.daemon")
 
 INPUT_MODELS: dict[str, type[BaseModel]] = {"obstacles": ObstacleUpdate, "goal": Goal, "pose": PoseUpdate,
-                                            "plan": PlanRequest}
+                                            "plan": PlanRequest, "cancel": CancelGoal}
+ROBOT_INPUTS = ("goal", "pose", "cancel")
 
 
 @dataclass
@@ -96,6 +98,7 @@ class MapService:
             session.declare_subscriber(k.obstacles, lambda s: self._on_sample("obstacles", s)),
             session.declare_subscriber(k.goals, lambda s: self._on_sample("goal", s)),
             session.declare_subscriber(k.poses, lambda s: self._on_sample("pose", s)),
+            session.declare_subscriber(k.cancels, lambda s: self._on_sample("cancel", s)),
             session.declare_queryable(k.plan, self._on_plan_query),
             session.declare_queryable(k.status, self._on_status_query),
         ]
@@ -109,7 +112,7 @@ class MapService:
     def _on_sample(self, kind: str, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
         try:
-            robot = self.keys.robot_of(key) if kind in ("goal", "pose") else None
+            robot = self.keys.robot_of(key) if kind in ROBOT_INPUTS else None
         except ValueError as exc:
             return self._refuse(WireError(ErrorCode.INVALID_MESSAGE, str(exc)), key)
         try:
@@ -117,9 +120,10 @@ class MapService:
         except WireError as exc:
             return self._refuse(exc, key)
         self._enqueue(Job(kind, message, coalesce=(kind, robot) if kind == "pose" else
-                          (kind, robot) if kind == "goal" else None,
-                          clears=(("pose", robot),) if kind == "goal" else (),
-                          extra={"key": key, "robot": robot}, urgent=kind == "obstacles", preempts=kind == "goal"))
+                          ("goal", robot) if kind in ("goal", "cancel") else None,  # a cancel replaces a pending goal
+                          clears=(("pose", robot),) if kind in ("goal", "cancel") else (),
+                          extra={"key": key, "robot": robot}, urgent=kind == "obstacles",
+                          preempts=kind in ("goal", "cancel")))
         return None
 
     def _on_plan_query(self, query: zenoh.Query) -> None:

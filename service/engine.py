@@ -21,6 +21,7 @@ from planner_core.optimize import IterationRecord
 from planner_core.planner import Candidate, PlanOutcome
 from planner_core.world import World
 from schemas import (
+    CancelGoal,
     CandidateState,
     CostTerms,
     DeferredReplan,
@@ -384,6 +385,23 @@ class MapEngine:
         self._refresh()
         return out
 
+    def cancel(self, robot_id: str, message: CancelGoal) -> Emitted:
+        """Forget the robot's goal and free its slot; a last path update (no path, reason ``cancel``) tells it."""
+        if message.robot_id is not None and message.robot_id != robot_id:
+            raise WireError(ErrorCode.ROBOT_ID_MISMATCH,
+                            f"cancel for robot {message.robot_id!r} sent on the key of robot {robot_id!r}")
+        if robot_id not in self._robots:
+            raise WireError(ErrorCode.UNKNOWN_ROBOT, f"robot {robot_id!r} has no goal on map {self.name!r}")
+        self.keeper.robots.pop(robot_id, None)
+        self._path_seq += 1
+        self._counts["path_updates"] += 1
+        update = PathUpdate(map=self.name, robot_id=robot_id, status=PlanStatus.NO_VALID_PATH,
+                            message="goal cancelled: no path is kept for this robot, its slot is free",
+                            revision=self.revision, reason="cancel", seq=self._path_seq)
+        del self._robots[robot_id]
+        self._refresh()
+        return Emitted(paths=[(update, None)])
+
     def plan(self, request: PlanRequest) -> Emitted:
         context = f"plan:{request.request_id or ''}"
         self._check_points(request, ("start", "goal"), request.request_id)
@@ -403,6 +421,8 @@ class MapEngine:
             return self.goal(robot, message)  # type: ignore[arg-type]
         if kind == "pose":
             return self.pose(robot, message)  # type: ignore[arg-type]
+        if kind == "cancel":
+            return self.cancel(robot, message)  # type: ignore[arg-type]
         if kind == "plan":
             return self.plan(message)
         if kind == "replan":

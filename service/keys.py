@@ -29,6 +29,7 @@ class MapKeys:
         self.errors = f"{self.prefix}/errors"
         self.goals = self.goal("*")
         self.poses = self.pose("*")
+        self.cancels = self.cancel("*")
         self.paths = self.path("*")
         # recording-only topics
         self.plan_reply = f"{self.plan}/reply"
@@ -42,6 +43,9 @@ class MapKeys:
 
     def pose(self, robot: str) -> str:
         return f"{self.prefix}/robots/{robot}/pose"
+
+    def cancel(self, robot: str) -> str:
+        return f"{self.prefix}/robots/{robot}/cancel"
 
     def path(self, robot: str) -> str:
         return f"{self.prefix}/robots/{robot}/path"

@@ -19,6 +19,7 @@ import numpy as np
 from planner_core.world import World
 from schemas import (
     AppliedInput,
+    CancelGoal,
     DeferredReplan,
     ErrorMessage,
     Goal,
@@ -38,7 +39,7 @@ RTOL = 1e-6
 """Path points may differ by this fraction of the scene's diagonal (float noise, not behaviour)."""
 
 INPUTS = {"obstacles": ObstacleUpdate, "goal": Goal, "pose": PoseUpdate, "plan": PlanRequest,
-          "replan": DeferredReplan}
+          "replan": DeferredReplan, "cancel": CancelGoal}
 
 
 @dataclass

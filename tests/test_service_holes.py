@@ -247,3 +247,67 @@ def test_a_replan_that_raises_is_retried_not_dropped(monkeypatch: pytest.MonkeyP
         assert len(calls) == 2 and svc.engine.pending() == []
     finally:
         svc.worker.stop()
+
+
+# --- hole 9: a goal can be cancelled, its slot is freed ---------------------------------------------------------
+
+
+def test_a_cancelled_goal_frees_its_slot_and_its_robot_is_forgotten() -> None:
+    from schemas import CancelGoal
+
+    engine = defer_engine(ServiceLimits(max_robots=2))
+    side = ClientSide(engine)
+    for rid in ("a", "b"):
+        side.run("goal", Goal(start=START, goal=GOAL, params=FAST), rid)
+    full = side.run("goal", Goal(start=START, goal=GOAL, params=FAST), "c")
+    assert isinstance(full, WireError) and full.code is ErrorCode.LIMIT_EXCEEDED
+    mismatch = side.run("cancel", CancelGoal(robot_id="b"), "a")
+    assert isinstance(mismatch, WireError) and mismatch.code is ErrorCode.ROBOT_ID_MISMATCH
+    done = side.run("cancel", CancelGoal(), "a")
+    assert isinstance(done, Emitted) and side.received["a"].reason == "cancel"
+    assert side.received["a"].status is not PlanStatus.OK and side.received["a"].path == []
+    del side.robots["a"]
+    assert [r.robot_id for r in engine.status().robots] == ["b"] and "a" not in engine.keeper.robots
+    again = side.run("cancel", CancelGoal(), "a")
+    assert isinstance(again, WireError) and again.code is ErrorCode.UNKNOWN_ROBOT
+    pose = side.run("pose", PoseUpdate(pose=START), "a")
+    assert isinstance(pose, WireError) and pose.code is ErrorCode.UNKNOWN_ROBOT
+    assert isinstance(side.run("goal", Goal(start=START, goal=GOAL, params=FAST), "c"), Emitted)  # the freed slot
+    side.run("obstacles", ObstacleUpdate(seq=1, ops=[AddCircle(op="add", id="x", circle=on_path(
+        engine.last_path("b")))]))
+    side.check_every_robot()
+    assert {r.robot_id for r in engine.checkpoint().robots} == {"b", "c"}
+
+
+def test_a_cancel_is_recorded_replayed_and_restored(tmp_path: Any) -> None:
+    from schemas import CancelGoal, Scenario
+    from service.daemon import Daemon, DaemonConfig, MapService, MapSpec
+    from service.recorder import Recorder
+    from service.replay import replay_file
+    from service.restore import history_of
+    from service.worker import Job
+
+    spec = MapSpec("m", Scenario.model_validate(TWO_WAYS))
+    daemon = Daemon(DaemonConfig(maps=[spec], record=None))
+    daemon.recorder = Recorder(tmp_path / "run.mcap")
+    svc = MapService(daemon, spec)
+    daemon.record(svc.keys.world, svc.engine.snapshot())
+    try:
+        for kind, message, robot in [("goal", Goal(start=START, goal=GOAL, params=FAST), "a"),
+                                     ("goal", Goal(start=(1.0, 1.0), goal=(19.0, 9.0), params=FAST), "b"),
+                                     ("cancel", CancelGoal(), "a")]:
+            key = svc.keys.cancel(robot) if kind == "cancel" else svc.keys.goal(robot)
+            svc._enqueue(Job(kind, message, extra={"key": key, "robot": robot}))
+            assert svc.worker.wait_idle(30)
+    finally:
+        svc.worker.stop()
+        daemon.recorder.close()
+    report = replay_file(tmp_path / "run.mcap")
+    assert report.equal and report.inputs >= 3, report.summary()
+    history = history_of(tmp_path / "run.mcap", svc.engine.snapshot())
+    assert [a.kind for a, _ in history.inputs if a.kind != "replan"] == ["goal", "goal", "cancel"]
+    restored = MapEngine("m", World(np.asarray(TWO_WAYS["circles"], float), np.asarray(BOUNDS, float), RR),
+                         LIMITS, defer_replans=True)
+    for applied, message in history.inputs:
+        restored.run(applied.kind, message, applied.robot_id)
+    assert [r.robot_id for r in restored.status().robots] == ["b"]
