@@ -30,8 +30,8 @@ import numpy as np
 
 from planner_core.geometry import point_segment_distance
 from planner_core.homotopy import HomotopyClass, References, distinct_routes, homotopy_class, same_class
-from planner_core.optimize import Observer
-from planner_core.planner import Candidate, PlanOutcome, plan, refine
+from planner_core.optimize import Interrupt, Observer
+from planner_core.planner import Candidate, PlanOutcome, first_path, plan, refine
 from planner_core.safety import check_path, clear_of
 from planner_core.via_points import line_of_sight_via_points
 from planner_core.voronoi import VoronoiGraph
@@ -67,16 +67,17 @@ class Repair:
 class PendingReplan:
     """Optimiser work an obstacle batch left for later (``apply(defer=True)``).
 
-    refine: optimise the class of the quick switch from ``via``; reconsider: a full plan after a removal or
+    refine: optimise the class of the quick switch from ``via``; goal: the same for a goal's (or an off-path
+    pose's) first path, then a reconsideration of all classes; reconsider: a full plan after a removal or
     move, adopted only when cheaper by the hysteresis margin; retry: a full plan for a robot without a path.
     """
 
-    kind: Literal["refine", "reconsider", "retry"]
+    kind: Literal["refine", "goal", "reconsider", "retry"]
     via: np.ndarray = field(default_factory=lambda: _EMPTY.copy())
     switched: bool = False  # the quick switch changed class: its refinement reports the switch too
 
 
-_RANK = {"reconsider": 0, "refine": 1, "retry": 2}
+_RANK = {"reconsider": 0, "refine": 1, "goal": 1, "retry": 2}
 """When two batches leave work for one robot, the larger kind wins: a robot on a quick switch's polyline is
 refined (one class) before anything else; a reconsideration (all classes) asked meanwhile waits for the next
 move; a retry (no path) covers both."""
@@ -129,6 +130,7 @@ class LivingWorld:
         self._layers: dict[float, _Layer] = {world.robot_radius: _Layer(world, VoronoiGraph(world))}
         self.revision = 0
         self.robots: dict[str, RobotGoal] = {}
+        self._interrupt: Interrupt | None = None  # set while run_pending runs: asked before every cost evaluation
 
     # --- the world ----------------------------------------------------------------------------------------
     @property
@@ -193,22 +195,26 @@ class LivingWorld:
         pending = [rid for rid, robot in self.robots.items() if robot.pending is not None]
         return UpdateReport(self.revision, update_ms, repairs, rebuilt, pending)
 
-    def run_pending(self, robot_id: str, observer: Observer | None = None) -> Repair | None:
+    def run_pending(self, robot_id: str, observer: Observer | None = None,
+                    interrupt: Interrupt | None = None) -> Repair | None:
         """Run the robot's pending replan on the current world (None: nothing pending, or no such robot).
 
-        An exception out of it (an observer may raise one to yield to more urgent work) changes nothing but
+        An exception out of it (``interrupt``, asked before every cost evaluation, raises
+        ``optimize.Interrupted`` to yield to more urgent work; an observer may raise too) changes nothing but
         the time spent: the robot keeps its path and its pending replan.
         """
         robot = self.robots.get(robot_id)
         if robot is None or robot.pending is None:
             return None
         pending, robot.pending = robot.pending, None
+        self._interrupt = interrupt
         try:
             return self._run(robot, pending, observer)
-        except BaseException:  # e.g. the observer stopped it for more urgent work: the replan stays pending
-            if robot.pending is None:
-                robot.pending = pending
+        except BaseException:  # e.g. stopped for more urgent work: the replan stays pending
+            robot.pending = pending
             raise
+        finally:
+            self._interrupt = None
 
     def _run(self, robot: RobotGoal, pending: PendingReplan, observer: Observer | None) -> Repair:
         t0 = time.perf_counter()
@@ -219,50 +225,73 @@ class LivingWorld:
         if pending.kind == "reconsider":
             return self._reconsider(robot, t0, observer)
         via = _ahead(pending.via, robot.path, robot.start)
-        outcome = refine(world, robot.start, robot.goal, robot.path, robot.params, via=via, observer=observer)
+        outcome = refine(world, robot.start, robot.goal, robot.path, robot.params, via=via, observer=observer,
+                         interrupt=self._interrupt)
         robot.candidates += outcome.candidates
         repair = self._adopt(robot, outcome, "refine", t0)
         repair.refine_ms = repair.time_ms
         repair.switched |= pending.switched  # as without defer: switched against the path before the update
+        if pending.kind == "goal" and robot.params.homotopies > 1 and repair.status is PlanStatus.OK:
+            self._leave(robot, "reconsider")  # the first path's class is optimised; now compare all classes
         return repair
 
     # --- planning -----------------------------------------------------------------------------------------
     def plan(self, start, goal, params: PlannerParams | None = None, robot_radius: float | None = None,  # noqa: ANN001
              observer: Observer | None = None) -> PlanOutcome:
-        """A one-off plan on the warm graph (no graph is built or rebuilt)."""
+        """A one-off plan on the warm graph (no graph is built or rebuilt); within ``run_pending`` it may be
+        interrupted (``optimize.Interrupted``)."""
         layer = self.layer(robot_radius)
-        return plan(layer.world, start, goal, params, observer=observer, graph=layer.graph)
+        return plan(layer.world, start, goal, params, observer=observer, graph=layer.graph, interrupt=self._interrupt)
 
     def set_goal(self, robot_id: str, start, goal, robot_radius: float | None = None,  # noqa: ANN001
                  params: PlannerParams | None = None, observer: Observer | None = None,
                  defer: bool = False) -> Repair:
         """Start (or replace) a robot's goal and plan it.
 
-        With ``defer`` only the class of the shortest Voronoi route is optimised now (a third of the work
-        with three classes); comparing all ``params.homotopies`` classes is left as a pending
-        reconsideration, which switches only when another class is cheaper by the hysteresis margin.
+        With ``defer`` nothing is optimised now, whatever the request's parameters: the robot gets the via-point
+        polyline of the shortest Voronoi route (``first_path``, exactly checked) and the optimisation is left
+        pending (``goal``: refine that class, then compare all ``params.homotopies`` classes, switching only
+        when another is cheaper by the hysteresis margin), where it yields to world updates.
         """
         robot = RobotGoal(robot_id, np.asarray(start, float).reshape(2), np.asarray(goal, float).reshape(2),
                           self.default_radius if robot_radius is None else float(robot_radius),
                           params or PlannerParams())
         self.robots[robot_id] = robot
         t0 = time.perf_counter()
-        if not defer or robot.params.homotopies <= 1 or robot.params.method != "smart":
+        if not defer:
             return self._replan(robot, "goal", t0, observer)
-        outcome = self.plan(robot.start, robot.goal, robot.params.model_copy(update={"homotopies": 1}),
-                            robot.robot_radius, observer)
-        robot.candidates = outcome.candidates
-        repair = self._adopt(robot, outcome, "goal", t0)
-        if outcome.ok:
-            self._leave(robot, "reconsider")
-        return repair
+        return self._quick_plan(robot, "goal", t0)
+
+    def _quick_plan(self, robot: RobotGoal, reason: str, t0: float) -> Repair:
+        """``defer`` mode: a first valid path without the optimiser; its optimisation left pending (smart: refine
+        its class, then reconsider; original: a full plan)."""
+        robot.pending = None
+        layer = self.layer(robot.robot_radius)
+        outcome = first_path(layer.world, robot.start, robot.goal, robot.params, graph=layer.graph)
+        before = robot.path
+        robot.status = outcome.status
+        if outcome.ok and len(outcome.path):
+            robot.path, robot.homotopy, robot.cost = outcome.path, outcome.homotopy, np.inf
+            robot.candidates = [*(c for c in robot.candidates if c.valid and reason == "pose"), *outcome.candidates]
+            if np.hypot(*(robot.goal - robot.start)) > 0:  # start == goal: the two-point path is final
+                self._leave(robot, "goal" if robot.params.method == "smart" else "retry", outcome.via_points)
+        else:
+            robot.path, robot.cost, robot.homotopy = _EMPTY.copy(), np.inf, ()
+        world = layer.world
+        switched = (len(before) > 0 and len(robot.path) > 0 and np.allclose(before[0], robot.path[0])
+                    and not same_class(robot.path, before, world.circles[:, :2]))
+        return self._record(robot, Repair(robot.robot_id, outcome.status, outcome.message, robot.path,
+                                          robot.homotopy, switched, self.revision, _ms(t0), reason, outcome,
+                                          refining=robot.pending is not None))
 
     def clear_goal(self, robot_id: str) -> None:
         """Forget a robot's goal (KeyError if unknown)."""
         del self.robots[robot_id]
 
-    def update_pose(self, robot_id: str, pose, observer: Observer | None = None) -> Repair:  # noqa: ANN001
-        """The robot is at ``pose``: drop the part already driven, keep the rest if it is still valid."""
+    def update_pose(self, robot_id: str, pose, observer: Observer | None = None,  # noqa: ANN001
+                    defer: bool = False) -> Repair:
+        """The robot is at ``pose``: drop the part already driven, keep the rest if it is still valid (else a new
+        plan; with ``defer`` a first path at once and the optimisation pending, as for a goal)."""
         robot = self.robots[robot_id]
         t0 = time.perf_counter()
         robot.start = np.asarray(pose, float).reshape(2)
@@ -274,11 +303,13 @@ class LivingWorld:
                 robot.homotopy = homotopy_class(rest, References.of(world))
                 return self._record(robot, Repair(robot_id, PlanStatus.OK, "moved along the path", rest,
                                                   robot.homotopy, False, self.revision, _ms(t0), "pose"))
+        if defer:
+            return self._quick_plan(robot, "pose", t0)
         return self._replan(robot, "pose", t0, observer)
 
     # --- repairs ------------------------------------------------------------------------------------------
     @staticmethod
-    def _leave(robot: RobotGoal, kind: Literal["refine", "reconsider", "retry"],
+    def _leave(robot: RobotGoal, kind: Literal["refine", "goal", "reconsider", "retry"],
                via: np.ndarray | None = None, switched: bool = False) -> None:
         """Leave optimiser work for ``run_pending``; a larger kind replaces a smaller one."""
         if robot.pending is None or _RANK[kind] >= _RANK[robot.pending.kind]:

@@ -62,13 +62,21 @@ class _Deadline(Exception):
     """Raised inside the objective when the time budget is spent."""
 
 
+class Interrupted(Exception):  # noqa: N818 - a signal, not an error
+    """Raised out of the optimisation when its ``interrupt`` callback says so (checked before every cost
+    evaluation): more urgent work waits. Nothing is returned; the caller may run the same work again later."""
+
+
+Interrupt = Callable[[], bool]
+
+
 class _Objective:
     """F plus the barrier as a function of the normalised via-point offsets; remembers its best point."""
 
     def __init__(self, cost: CostFunction, basis: SplineBasis, base: np.ndarray, free: np.ndarray,
-                 sigma: float, deadline: float) -> None:
+                 sigma: float, deadline: float, interrupt: Interrupt | None = None) -> None:
         self.cost, self.basis, self.base, self.free = cost, basis, base, free
-        self.sigma, self.deadline = sigma, deadline
+        self.sigma, self.deadline, self.interrupt = sigma, deadline, interrupt
         self.calls = 0
         self.best_f = np.inf
         self.best_x: np.ndarray | None = None
@@ -78,9 +86,14 @@ class _Objective:
         y[self.free] += self.sigma * x.reshape(-1, 2)
         return y
 
-    def __call__(self, x: np.ndarray) -> float:
+    def _stop(self) -> None:
+        if self.interrupt is not None and self.interrupt():
+            raise Interrupted
         if time.perf_counter() > self.deadline:
             raise _Deadline
+
+    def __call__(self, x: np.ndarray) -> float:
+        self._stop()
         self.calls += 1
         t = self.cost.terms(self.basis, self.knot_values(x))
         f = t.total + t.barrier
@@ -89,8 +102,7 @@ class _Objective:
         return f
 
     def with_gradient(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        if time.perf_counter() > self.deadline:
-            raise _Deadline
+        self._stop()
         self.calls += 1
         t, grad = self.cost.value_and_gradient(self.basis, self.knot_values(x))
         f = t.total + t.barrier
@@ -109,8 +121,11 @@ def _nelder_mead(obj: _Objective, dims: int, max_iter: int, xatol: float) -> np.
 
 def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "nelder-mead", max_knots: int = 18,
                     max_nm_iterations: int = 250, deadline: float = np.inf, observer: Observer | None = None,
-                    t0: float | None = None) -> SplineResult:
-    """Run the iterative optimisation from the via points ``via0`` (n, 2); see the module docstring."""
+                    t0: float | None = None, interrupt: Interrupt | None = None) -> SplineResult:
+    """Run the iterative optimisation from the via points ``via0`` (n, 2); see the module docstring.
+
+    ``interrupt`` is asked before every cost evaluation; True stops the run with ``Interrupted``.
+    """
     world = cost.world
     rr = world.robot_radius
     t0 = time.perf_counter() if t0 is None else t0
@@ -125,7 +140,8 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
         sigma = max(rr, 0.25 * spacing_mean)
         timed_out = False
         try:
-            points, evals = _optimise_once(cost, basis, points, optimizer, sigma, max_nm_iterations, deadline)
+            points, evals = _optimise_once(cost, basis, points, optimizer, sigma, max_nm_iterations, deadline,
+                                           interrupt)
         except _Deadline as stop:
             timed_out = True
             points, evals = stop.args if stop.args else (points, 0)
@@ -158,12 +174,12 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
 
 
 def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, optimizer: str, sigma: float,
-                   max_iter: int, deadline: float) -> tuple[np.ndarray, int]:
+                   max_iter: int, deadline: float, interrupt: Interrupt | None = None) -> tuple[np.ndarray, int]:
     """One optimisation iteration; returns the optimised knot values and the evaluations spent."""
     n = len(points) - 2
     xatol = 0.1 * cost.world.robot_radius / sigma
     if optimizer == "gradient":
-        obj = _Objective(cost, basis, points, np.arange(1, n + 1), sigma, deadline)
+        obj = _Objective(cost, basis, points, np.arange(1, n + 1), sigma, deadline, interrupt)
         try:
             res = minimize(obj.with_gradient, np.zeros(2 * n), jac=True, method="L-BFGS-B",
                            options={"maxiter": min(max_iter, 60), "ftol": 1e-6, "gtol": 1e-6})
@@ -183,7 +199,7 @@ def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, o
     evals = 0
     current = points.copy()
     for free in groups:
-        obj = _Objective(cost, basis, current, free, sigma, deadline)
+        obj = _Objective(cost, basis, current, free, sigma, deadline, interrupt)
         try:
             x = _nelder_mead(obj, 2 * len(free), max_iter if optimizer == "nelder-mead" else 40 * len(free), xatol)
         except _Deadline:

@@ -17,7 +17,7 @@ from threadpoolctl import threadpool_limits
 from planner_core.cost import CostFunction
 from planner_core.geometry import polyline_length
 from planner_core.homotopy import HomotopyClass, References, distinct_routes, homotopy_class
-from planner_core.optimize import IterationRecord, Observer, optimize_spline
+from planner_core.optimize import Interrupt, IterationRecord, Observer, optimize_spline
 from planner_core.safety import check_path
 from planner_core.spline import SplineBasis, chord_knots
 from planner_core.via_points import line_of_sight_via_points
@@ -25,7 +25,7 @@ from planner_core.voronoi import VoronoiGraph, build_graph
 from planner_core.world import World
 from schemas import CandidateResult, CostTerms, PlannerParams, PlanResult, PlanStatus
 
-__all__ = ["Candidate", "IterationRecord", "PlanOutcome", "optimise_candidate", "plan", "refine"]
+__all__ = ["Candidate", "IterationRecord", "PlanOutcome", "first_path", "optimise_candidate", "plan", "refine"]
 
 _EMPTY = np.zeros((0, 2))
 
@@ -114,35 +114,25 @@ def _cost_terms(terms) -> CostTerms:  # noqa: ANN001 - planner_core.cost.Terms
 
 
 def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # noqa: ANN001 - array-likes
-         observer: Observer | None = None, graph: VoronoiGraph | None = None) -> PlanOutcome:
+         observer: Observer | None = None, graph: VoronoiGraph | None = None,
+         interrupt: Interrupt | None = None) -> PlanOutcome:
     """Plan a smooth, exactly checked path from ``start`` to ``goal``.
 
     The smart method optimises one candidate per homotopy class (``params.homotopies`` of them, from the
     Voronoi graph) and chooses the valid one of lowest cost F; the original method has one candidate, the
     straight line. ``graph`` is a Voronoi graph already built for ``world`` (a warm world); without it one is
-    built. ``observer`` is called with an ``IterationRecord`` after every optimisation iteration.
+    built. ``observer`` is called with an ``IterationRecord`` after every optimisation iteration;
+    ``interrupt`` before every cost evaluation (True: ``optimize.Interrupted`` is raised, nothing returned).
     """
     params = params or PlannerParams()
     t0 = time.perf_counter()
     deadline = t0 + params.time_budget_s
     method = params.method
-    try:
-        start = np.asarray(start, dtype=float).reshape(-1)
-        goal = np.asarray(goal, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        return _finish(PlanOutcome(PlanStatus.INVALID_REQUEST, "start and goal must be numbers", method), t0)
-    for point, which in ((start, "start"), (goal, "goal")):
-        problem = _endpoint_status(world, point, which)
-        if problem is not None:
-            return _finish(PlanOutcome(problem[0], problem[1], method), t0)
-
+    early = _trivial(world, start, goal, method, t0)
+    if isinstance(early, PlanOutcome):
+        return early
+    start, goal = early
     cost = CostFunction(world, start, goal, params.weights.as_tuple(), params.alpha, params.safety)
-    if np.hypot(*(goal - start)) <= 1e-9 * max(world.extent, world.robot_radius):
-        path = np.stack([start, goal])
-        zero = CostTerms(T=0.0, R=0.0, L=0.0, A=0.0, total=0.0)
-        return _finish(PlanOutcome(PlanStatus.OK, "start and goal coincide", method, path=path, length=0.0,
-                                   cost=zero, min_clearance=float(world.clearance(start[None])[0]) - world.robot_radius,
-                                   homotopy=()), t0)
 
     refs = References.of(world)
     if method == "smart":
@@ -161,7 +151,7 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
     with threadpool_limits(limits=1, user_api="blas"):
         for index, (initial, via) in enumerate(seeds):
             candidates.append(optimise_candidate(cost, initial, via, params, refs, deadline, index, observer,
-                                                 history, t0))
+                                                 history, t0, interrupt=interrupt))
     out = _choose(candidates, method, params.homotopies)
     out.graph, out.history = graph, history
     if any(c.timed_out for c in candidates):
@@ -171,8 +161,67 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
     return _finish(out, t0)
 
 
+def _trivial(world: World, start, goal, method: str,  # noqa: ANN001 - array-likes
+             t0: float) -> PlanOutcome | tuple[np.ndarray, np.ndarray]:
+    """The answer when there is nothing to plan (bad numbers, start or goal outside or occupied, start == goal),
+    else start and goal as arrays."""
+    try:
+        start = np.asarray(start, dtype=float).reshape(-1)
+        goal = np.asarray(goal, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        return _finish(PlanOutcome(PlanStatus.INVALID_REQUEST, "start and goal must be numbers", method), t0)
+    for point, which in ((start, "start"), (goal, "goal")):
+        problem = _endpoint_status(world, point, which)
+        if problem is not None:
+            return _finish(PlanOutcome(problem[0], problem[1], method), t0)
+    if np.hypot(*(goal - start)) <= 1e-9 * max(world.extent, world.robot_radius):
+        path = np.stack([start, goal])
+        zero = CostTerms(T=0.0, R=0.0, L=0.0, A=0.0, total=0.0)
+        return _finish(PlanOutcome(PlanStatus.OK, "start and goal coincide", method, path=path, length=0.0,
+                                   cost=zero, min_clearance=float(world.clearance(start[None])[0]) - world.robot_radius,
+                                   homotopy=()), t0)
+    return start, goal
+
+
+def first_path(world: World, start, goal, params: PlannerParams | None = None, *,  # noqa: ANN001 - array-likes
+               graph: VoronoiGraph | None = None) -> PlanOutcome:
+    """A valid path at once, without the optimiser: the via-point polyline of the shortest Voronoi route
+    (collision free by construction, exactly checked), or the status that says why there is none.
+
+    A server hands it to a robot while the optimisation (``refine`` of its class) waits for a free moment, so a
+    goal costs a route search, not a plan, in the lane that world updates share. Its cost is left None (not
+    optimised).
+    """
+    params = params or PlannerParams()
+    t0 = time.perf_counter()
+    early = _trivial(world, start, goal, params.method, t0)
+    if isinstance(early, PlanOutcome):
+        return early
+    start, goal = early
+    graph = graph if graph is not None else build_graph(world)
+    routes = distinct_routes(graph, start, goal, 1)
+    if not routes:
+        return _finish(PlanOutcome(PlanStatus.NO_VALID_PATH, "start and goal are not connected through free space "
+                                   "wide enough for the robot (Voronoi graph)", params.method, graph=graph), t0)
+    route = routes[0].route
+    via = line_of_sight_via_points(world, route.points, route.clearance)
+    path = np.concatenate([start[None], via, goal[None]])
+    check = check_path(world, path, start, goal)
+    if not check.valid:
+        return _finish(PlanOutcome(PlanStatus.NO_VALID_PATH, f"the shortest route's polyline fails the exact check "
+                                   f"({check.reason})", params.method, graph=graph), t0)
+    cls = homotopy_class(path, References.of(world))
+    length = polyline_length(path)
+    cand = Candidate(cls, True, path, via, route.points, None, length, check.min_clearance,
+                     message="first valid path: the via-point polyline of the shortest Voronoi route (not optimised)")
+    return _finish(PlanOutcome(PlanStatus.OK, cand.message, params.method, path=path, via_points=via,
+                               initial_path=route.points, length=length, min_clearance=check.min_clearance,
+                               homotopy=cls, candidates=[cand], chosen=0, graph=graph), t0)
+
+
 def refine(world: World, start: np.ndarray, goal: np.ndarray, path: np.ndarray, params: PlannerParams, *,
-           via: np.ndarray | None = None, observer: Observer | None = None) -> PlanOutcome:
+           via: np.ndarray | None = None, observer: Observer | None = None,
+           interrupt: Interrupt | None = None) -> PlanOutcome:
     """Optimise the class of one collision-free polyline ``path`` into a smooth, exactly checked path: the
     refinement of a quick class switch, without searching other classes.
 
@@ -186,7 +235,7 @@ def refine(world: World, start: np.ndarray, goal: np.ndarray, path: np.ndarray, 
     history: list[IterationRecord] = []
     with threadpool_limits(limits=1, user_api="blas"):
         cand = optimise_candidate(cost, path, via, params, References.of(world), t0 + params.time_budget_s,
-                                  0, observer, history, t0, fallback=path)
+                                  0, observer, history, t0, fallback=path, interrupt=interrupt)
     out = _choose([cand], params.method, 1)
     out.history = history
     if cand.timed_out:
@@ -197,7 +246,7 @@ def refine(world: World, start: np.ndarray, goal: np.ndarray, path: np.ndarray, 
 def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray | None, params: PlannerParams,
                        refs: References, deadline: float, index: int = 0, observer: Observer | None = None,
                        history: list[IterationRecord] | None = None, t0: float | None = None,
-                       fallback: np.ndarray | None = None) -> Candidate:
+                       fallback: np.ndarray | None = None, interrupt: Interrupt | None = None) -> Candidate:
     """Optimise the spline from the via points ``via`` (None: the straight line) and check it exactly.
 
     With via points, their polyline is the default fallback: line-of-sight via points make it collision
@@ -217,7 +266,8 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
             observer(record)
 
     result = optimize_spline(cost, via0, optimizer=params.optimizer, max_knots=params.max_knots,
-                             max_nm_iterations=params.max_nm_iterations, deadline=deadline, observer=observe, t0=t0)
+                             max_nm_iterations=params.max_nm_iterations, deadline=deadline, observer=observe, t0=t0,
+                             interrupt=interrupt)
     common = {"initial_path": initial, "iterations": result.iterations, "evaluations": result.evaluations,
               "timed_out": result.timed_out}
     if result.path is not None:

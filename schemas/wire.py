@@ -252,6 +252,9 @@ class ServiceLimits(BaseModel):
                                        description="after obstacle moves or removals, a robot's valid path is "
                                                    "re-planned for a cheaper class at most this often")
     max_time_budget_s: float = Field(30.0, gt=0, description="cap on a request's params.time_budget_s")
+    max_homotopies: int = Field(8, ge=1, description="cap on a request's params.homotopies (classes optimised)")
+    max_knots: int = Field(32, ge=1, description="cap on a request's params.max_knots (optimiser iterations)")
+    max_nm_iterations: int = Field(5000, ge=1, description="cap on a request's params.max_nm_iterations")
 
 
 # --- recording only -------------------------------------------------------------------------------------------
@@ -303,7 +306,7 @@ class RobotState(BaseModel):
     homotopy: HomotopySignature
     cost: float | None = Field(None, description="None: not optimised (a quick switch's polyline)")
     candidates: list[CandidateState] = Field(default_factory=list)
-    pending: Literal["refine", "reconsider", "retry"] | None = None
+    pending: Literal["refine", "goal", "reconsider", "retry"] | None = None
     pending_via: list[WirePoint] = Field(default_factory=list)
     pending_switched: bool = False
     last: PathUpdate | None = Field(None, description="the robot's last published path update")

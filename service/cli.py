@@ -172,7 +172,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
         limits = ServiceLimits(max_payload_bytes=args.max_payload_bytes, max_ops_per_update=args.max_ops,
                                queue_size=args.queue_size, max_circles=args.max_circles,
                                max_robots=args.max_robots, max_robot_radii=args.max_robot_radii,
-                               max_time_budget_s=args.max_time_budget,
+                               max_time_budget_s=args.max_time_budget, max_homotopies=args.max_homotopies,
+                               max_knots=args.max_knots, max_nm_iterations=args.max_nm_iterations,
                                reconsider_period_s=args.reconsider_period)
     except ValueError as exc:
         raise InputError(str(exc)) from exc
@@ -410,6 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--max-robot-radii", type=int, default=4,
                     help="distinct robot radii per map, each a graph kept up to date (4)")
     sv.add_argument("--max-time-budget", type=float, default=30.0, help="cap on a request's time_budget_s (30)")
+    serve_work_limits(sv)
     sv.set_defaults(func=cmd_serve)
 
     def client_options(p: argparse.ArgumentParser) -> None:
@@ -451,6 +453,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, metavar="DIR", help="output directory")
     s.set_defaults(func=cmd_schemas)
     return parser
+
+
+def serve_work_limits(sv: argparse.ArgumentParser) -> None:
+    """``serve`` caps on the request parameters that multiply a plan's work (``ServiceLimits``)."""
+    sv.add_argument("--max-homotopies", type=int, default=8, help="cap on a request's homotopies (8)")
+    sv.add_argument("--max-knots", type=int, default=32, help="cap on a request's max_knots (32)")
+    sv.add_argument("--max-nm-iterations", type=int, default=5000, help="cap on a request's max_nm_iterations (5000)")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -75,7 +75,24 @@ def decode(model: type[M], payload: bytes | None, limits: ServiceLimits) -> M:
         raise WireError(ErrorCode.INVALID_MESSAGE, f"invalid {model.__name__} ({exc.error_count()} error(s))",
                         [line.strip() for line in lines], seq=seq, request_id=request_id) from exc
     params = getattr(message, "params", None)
-    if params is not None and params.time_budget_s > limits.max_time_budget_s:
-        raise WireError(ErrorCode.LIMIT_EXCEEDED, f"params.time_budget_s {params.time_budget_s:g} exceeds the "
-                        f"limit of {limits.max_time_budget_s:g} s", request_id=request_id)
+    if params is not None:
+        check_params(params, limits, request_id)
     return message
+
+
+PARAM_LIMITS = (("time_budget_s", "max_time_budget_s", "--max-time-budget"),
+                ("homotopies", "max_homotopies", "--max-homotopies"),
+                ("max_knots", "max_knots", "--max-knots"),
+                ("max_nm_iterations", "max_nm_iterations", "--max-nm-iterations"))
+"""The request parameters that multiply a plan's work, the ``ServiceLimits`` field capping each, its serve flag."""
+
+
+def check_params(params: object, limits: ServiceLimits, request_id: str | None = None) -> None:
+    """LIMIT_EXCEEDED, one detail line per parameter over its cap (the work of a plan grows with each)."""
+    over = [(name, getattr(params, name), getattr(limits, cap), flag) for name, cap, flag in PARAM_LIMITS
+            if getattr(params, name) > getattr(limits, cap)]
+    if over:
+        raise WireError(ErrorCode.LIMIT_EXCEEDED, "request parameters over the daemon's limits: " + ", ".join(
+            f"params.{name} {value:g} > {cap:g} (serve {flag})" for name, value, cap, flag in over),
+            [f"params.{name}: {value:g} exceeds the limit of {cap:g}" for name, value, cap, _ in over],
+            request_id=request_id)

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from planner_core.living import LivingWorld, PendingReplan, RobotGoal
-from planner_core.optimize import IterationRecord
+from planner_core.optimize import Interrupted, IterationRecord
 from planner_core.planner import Candidate, PlanOutcome
 from planner_core.world import World
 from schemas import (
@@ -220,7 +220,10 @@ class MapEngine:
                 if yield_to():
                     raise Preempted(message.robot_id)
             observe = observe_or_yield
-        repair = self.keeper.run_pending(message.robot_id, observer=observe)
+        try:
+            repair = self.keeper.run_pending(message.robot_id, observer=observe, interrupt=yield_to)
+        except Interrupted as exc:  # before a cost evaluation: the replan is still pending, nothing changed
+            raise Preempted(message.robot_id) from exc
         out = Emitted()
         if repair is None:
             return out
@@ -375,7 +378,7 @@ class MapEngine:
         self._check_points(message, ("pose",))
         try:
             repair = self.keeper.update_pose(robot_id, np.asarray(message.pose, float),
-                                             observer=self._observer(f"robot:{robot_id}"))
+                                             observer=self._observer(f"robot:{robot_id}"), defer=self.defer_replans)
         except KeyError as exc:
             raise WireError(ErrorCode.UNKNOWN_ROBOT, f"robot {robot_id!r} is unknown") from exc
         self._robots[robot_id].pose = tuple(message.pose)

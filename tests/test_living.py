@@ -319,20 +319,27 @@ def test_a_pose_off_the_path_whose_way_back_crosses_an_obstacle_is_replanned():
     assert_valid_path(moved.path, lw.world.circles, lw.world.bounds, 0.3, pose, (19.0, 2.5))
 
 
-def test_a_deferred_goal_plans_one_class_now_and_compares_all_classes_in_its_pending_replan(load):
-    """forest_200: the best of three classes is not the shortest route's; a deferred goal drives the shortest
-    route's class at once, and its pending reconsideration switches to the best class (cheaper by > 10 %)."""
+def test_a_deferred_goal_drives_a_first_path_at_once_and_optimises_and_compares_all_classes_later(load):
+    """forest_200: the best of three classes is not the shortest route's; a deferred goal gets the shortest
+    route's via-point polyline at once (no optimiser in the goal: it shares a lane with world updates), its
+    pending replan refines that class, and the reconsideration that follows switches to the best class (cheaper
+    by > 10 %)."""
     sc = load("forest_200")
     full = LivingWorld(World.from_scenario(sc))
     best = full.set_goal("r", sc.start, sc.goal, sc.robot_radius, FAST)
     lw = LivingWorld(World.from_scenario(sc))
     first = lw.set_goal("r", sc.start, sc.goal, sc.robot_radius, FAST, defer=True)
-    assert first.status is PlanStatus.OK and len(first.outcome.candidates) == 1
-    assert lw.robots["r"].pending is not None and lw.robots["r"].pending.kind == "reconsider"
+    assert first.status is PlanStatus.OK and first.refining and first.outcome.iterations == 0
+    assert_valid_path(first.path, sc.circles, sc.bounds, sc.robot_radius, sc.start, sc.goal)
+    assert lw.robots["r"].pending is not None and lw.robots["r"].pending.kind == "goal"
     assert not same_class(first.path, best.path, lw.world.circles[:, :2])
+    refined = lw.run_pending("r")
+    assert refined.status is PlanStatus.OK and refined.reason == "refine" and refined.outcome.iterations > 0
+    assert same_class(refined.path, first.path, lw.world.circles[:, :2])
+    assert lw.robots["r"].pending.kind == "reconsider"
     later = lw.run_pending("r")
     assert later.status is PlanStatus.OK and later.switched and len(later.outcome.candidates) == 3
     assert same_class(later.path, best.path, lw.world.circles[:, :2])
-    assert later.outcome.cost.total < first.outcome.cost.total * (1 - FAST.hysteresis)
+    assert later.outcome.cost.total < refined.outcome.cost.total * (1 - FAST.hysteresis)
     assert_valid_path(later.path, sc.circles, sc.bounds, sc.robot_radius, sc.start, sc.goal)
     assert lw.run_pending("r") is None

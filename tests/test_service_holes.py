@@ -6,6 +6,7 @@ Every path a robot is handed is checked here with ``tests.exact`` (brute force, 
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 import numpy as np
@@ -311,3 +312,63 @@ def test_a_cancel_is_recorded_replayed_and_restored(tmp_path: Any) -> None:
     for applied, message in history.inputs:
         restored.run(applied.kind, message, applied.robot_id)
     assert [r.robot_id for r in restored.status().robots] == ["b"]
+
+
+# --- hole 4: robots' work yields to world updates; parameters that multiply work have limits -------------------
+
+HOSTILE = PlannerParams(homotopies=16, max_knots=64, max_nm_iterations=5000, optimizer="nelder-mead",
+                        time_budget_s=30)
+
+
+def counting_engine() -> tuple[MapEngine, list]:
+    seen: list = []
+    world = World(np.asarray(TWO_WAYS["circles"], float), np.asarray(BOUNDS, float), RR)
+    return MapEngine("m", world, LIMITS, defer_replans=True, on_iteration=seen.append), seen
+
+
+def test_a_goal_does_no_optimisation_in_the_lane_world_updates_share() -> None:
+    """Whatever its parameters: the robot gets an exactly checked first path, the optimiser runs later."""
+    engine, iterations = counting_engine()
+    side = ClientSide(engine)
+    side.run("goal", Goal(start=START, goal=GOAL, params=HOSTILE), "a")
+    assert iterations == [] and side.received["a"].status is PlanStatus.OK and side.received["a"].refining
+    assert engine.pending() == ["a"]
+    side.check_every_robot()
+    # an off-path pose whose way back is blocked: a first path again, no optimiser
+    side.run("pose", PoseUpdate(pose=(10.0, 9.0)), "a")
+    assert iterations == [] and side.received["a"].reason == "pose"
+    side.check_every_robot()
+
+
+def test_a_replan_stops_before_its_next_cost_evaluation_when_a_world_update_waits() -> None:
+    from service.engine import Preempted
+
+    engine, iterations = counting_engine()
+    side = ClientSide(engine)
+    side.run("goal", Goal(start=START, goal=GOAL, params=HOSTILE), "a")
+    asked = []
+
+    def world_update_waits() -> bool:
+        asked.append(1)
+        return len(asked) >= 3  # a world update arrives during the third cost evaluation's predecessor
+
+    with pytest.raises(Preempted):
+        engine.replan(DeferredReplan(robot_id="a", revision=0), yield_to=world_update_waits)
+    assert len(asked) == 3 and iterations == []  # stopped inside the first optimiser iteration
+    assert engine.pending() == ["a"] and engine.keeper.robots["a"].pending.kind == "goal"
+    side.check_every_robot()  # nothing changed: the first path is still the one in force
+
+
+@pytest.mark.parametrize("field,value,limit", [("homotopies", 9, "max_homotopies"), ("max_knots", 33, "max_knots"),
+                                               ("max_nm_iterations", 5001, "max_nm_iterations"),
+                                               ("time_budget_s", 31.0, "max_time_budget_s")])
+def test_parameters_that_multiply_work_have_per_request_limits(field: str, value: float, limit: str) -> None:
+    limits = ServiceLimits(**{limit: value - 1})
+    body = {"start": [1, 1], "goal": [2, 2], "params": {field: value}}
+    for model in (PlanRequest, Goal):
+        err = refused(model, json.dumps({**body, "request_id": "q"} if model is PlanRequest else body).encode(),
+                      limits)
+        assert err.code is ErrorCode.LIMIT_EXCEEDED and any(d.startswith(f"params.{field}") for d in err.details)
+        assert f"--{limit.removesuffix('_s').replace('_', '-')}" in err.message
+    ok = {"start": [1, 1], "goal": [2, 2], "params": {field: value - 1}}
+    assert decode(Goal, json.dumps(ok).encode(), limits).params.model_dump()[field] == value - 1

@@ -276,7 +276,7 @@ def test_a_checkpoint_round_trips_exactly_and_the_engine_made_from_it_goes_on_al
     moved = engine.obstacles(ObstacleUpdate(seq=1, ops=[MoveCircle(op="move", id="1", circle=(4.0, 2.5, 0.6))]))
     assert sorted(moved.pending) == ["a", "b"]
     cp = engine.checkpoint()
-    assert {r.robot_id: r.pending for r in cp.robots} == {"a": "reconsider", "b": "reconsider"}
+    assert {r.robot_id: r.pending for r in cp.robots} == {"a": "goal", "b": "goal"}  # first paths, not optimised yet
     copy = MapEngine.from_checkpoint(cp, LIMITS)
     assert copy.checkpoint().model_dump_json() == cp.model_dump_json()
     assert copy.status().model_dump(exclude={"timings", "uptime_s"}) == \
