@@ -196,6 +196,8 @@ class Timings(BaseModel):
     replans_coalesced: int = Field(0, description="replans asked for a robot that already had one pending")
     replans_pending: int = Field(0, description="robots with a replan waiting or running now")
     queue_depth_max: int = Field(0, description="the most inputs ever pending at once")
+    plan_queries_pending: int = Field(0, description="plan queries waiting for the query thread (beside the world "
+                                      "lane; counted in queue_depth too)")
     worker_busy: bool = Field(False, description="the worker is running an input or a replan now (idle: not busy, "
                               "queue_depth 0 and replans_pending 0)")
     plan_ms_median: float | None = None
@@ -335,12 +337,21 @@ class DeferredReplan(WireMessage):
     revision: int = Field(description="world revision it ran on")
 
 
+class RadiusClaim(WireMessage):
+    """Recording only: a plan query was the first to use this robot radius (it takes one of ``max_robot_radii``
+    slots); restart and replay re-run it so that the map's slots agree before and after."""
+
+    robot_radius: PositiveFinite
+
+
 class AppliedInput(WireMessage):
     """The worker took the input recorded as ``rx`` on ``topic``: replay feeds inputs in this order."""
 
     map: str
     rx: int = Field(description="receive counter (the MCAP sequence) of the input message")
     topic: str
-    kind: Literal["obstacles", "goal", "pose", "plan", "replan", "cancel"]
+    kind: Literal["obstacles", "goal", "pose", "plan", "replan", "cancel", "radius"]
     robot_id: RobotId | None = None
+    revision: int | None = Field(None, description="a plan query: the world revision it was answered on (plan "
+                                 "queries run beside the world lane, on a keeper that follows its batches)")
     outcome: Literal["applied", "rejected", "superseded"] = "applied"

@@ -35,6 +35,7 @@ from schemas import (
     PathUpdate,
     PlanRequest,
     PoseUpdate,
+    RadiusClaim,
     Scenario,
     ServiceLimits,
 )
@@ -51,6 +52,8 @@ log = logging.getLogger("splinenav.daemon")
 INPUT_MODELS: dict[str, type[BaseModel]] = {"obstacles": ObstacleUpdate, "goal": Goal, "pose": PoseUpdate,
                                             "plan": PlanRequest, "cancel": CancelGoal}
 ROBOT_INPUTS = ("goal", "pose", "cancel")
+CATCH_UP_AFTER = 32
+"""Applied batches after which the query thread, when idle, brings the plans keeper up to date (bounds the log)."""
 
 
 @dataclass
@@ -87,6 +90,8 @@ class MapService:
         self.engine = MapEngine(spec.name, World.from_scenario(spec.scenario), self.limits,
                                 on_iteration=self._on_iteration, defer_replans=daemon.config.defer_replans)
         self.worker = Worker(spec.name, self._handle, self._on_drop, self.limits.queue_size)
+        # plan queries beside the world lane: a second thread, on the engine's plans keeper (MapEngine.plan)
+        self.queries = Worker(f"{spec.name}-plan", self._handle_query, self._on_drop, self.limits.queue_size)
         self._last_replan: dict[str, float] = {}  # worker thread only
         self._work_since_checkpoint = 0.0  # worker thread only
         self._declared: list[Any] = []
@@ -134,21 +139,22 @@ class MapService:
         except WireError as exc:
             self._refuse(exc, key, query=query)
             return
-        self._enqueue(Job("plan", request, extra={"key": key, "robot": None, "query": query}, preempts=True))
+        self._enqueue(Job("plan", request, extra={"key": key, "robot": None, "query": query}), self.queries)
 
     def _on_status_query(self, query: zenoh.Query) -> None:
-        status = self.engine.status(self.worker.depth, self.worker.stats())
+        status = self.engine.status(self.worker.depth + self.queries.depth,
+                                    {**self.worker.stats(), "plan_queries_pending": self.queries.depth})
         query.reply(self.keys.status, encode(status))
         query.drop()
         self.daemon.record(self.keys.status, status)
 
-    def _enqueue(self, job: Job) -> None:
+    def _enqueue(self, job: Job, worker: Worker | None = None) -> None:
         rx = self.daemon.next_rx()
         job.extra["rx"] = rx
         self.daemon.record(job.extra["key"], job.payload, sequence=rx)
-        if not self.worker.submit(job):
+        if not (worker or self.worker).submit(job):
             self._record_applied(job, "rejected")
-            lane = "world updates" if job.urgent else "inputs"
+            lane = "world updates" if job.urgent else "plan queries" if worker is self.queries else "inputs"
             self._refuse(WireError(ErrorCode.BUSY, f"map {self.keys.map!r} has {self.limits.queue_size} pending "
                                    f"{lane} (the limit); try again later", seq=getattr(job.payload, "seq", None),
                                    request_id=getattr(job.payload, "request_id", None)),
@@ -167,10 +173,10 @@ class MapService:
         self.daemon.record(self.keys.errors, message, sequence=rx or 0)
 
     # --- worker side ---------------------------------------------------------------------------------------
-    def _record_applied(self, job: Job, outcome: str) -> None:
+    def _record_applied(self, job: Job, outcome: str, revision: int | None = None) -> None:
         self.daemon.record(self.keys.applied, AppliedInput(
             map=self.keys.map, rx=job.extra["rx"], topic=job.extra["key"], kind=job.kind,  # type: ignore[arg-type]
-            robot_id=job.extra["robot"], outcome=outcome))  # type: ignore[arg-type]
+            robot_id=job.extra["robot"], outcome=outcome, revision=revision))  # type: ignore[arg-type]
 
     def _on_drop(self, job: Job, why: str) -> None:
         self._record_applied(job, "superseded")
@@ -242,10 +248,42 @@ class MapService:
                          query=query)
             return
         self._emit(job, emitted)
+        if job.kind == "obstacles" and schedule and self.engine.backlog() > CATCH_UP_AFTER:
+            self.queries.submit_replan(Job("catch-up", None, coalesce="catch-up", extra={"key": "", "robot": None}))
         if schedule:
             self._schedule_replans(emitted.pending)
             if job.kind != "plan":
                 self._count_applied(time.perf_counter() - t0)
+
+    def _handle_query(self, job: Job) -> None:
+        """A plan query, on the query thread: planned at the newest applied revision on the engine's plans keeper
+        (a world update never waits for it), that revision recorded with its ``AppliedInput`` so that a replay
+        plans on the same world. Between queries the same thread brings that keeper up to date (catch-up)."""
+        if job.kind == "catch-up":
+            self.engine.catch_up()
+            return
+        engine, query, key, rx = self.engine, job.extra.get("query"), job.extra["key"], job.extra["rx"]
+        revision = engine.plan_revision()
+        self._record_applied(job, "applied", revision)
+        try:
+            emitted = engine.plan(job.payload, revision, on_claim=self._record_claim)
+        except WireError as exc:
+            self._refuse(exc, key, rx=rx, query=query)
+            return
+        except Exception as exc:  # never let a bug stop the query thread
+            log.error("internal error on %s: %s", key, traceback.format_exc())
+            self._refuse(WireError(ErrorCode.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}"), key, rx=rx,
+                         query=query)
+            return
+        self._emit(job, emitted)
+
+    def _record_claim(self, radius: float) -> None:
+        """A plan query took a robot-radius slot: a state input (``RadiusClaim``), recorded and flushed before the
+        plan is answered, so a restart and a replay take the same slots."""
+        rx = self.daemon.next_rx()
+        self.daemon.record(self.keys.radius, RadiusClaim(robot_radius=radius), sequence=rx)
+        self._record_applied(Job("radius", None, extra={"rx": rx, "key": self.keys.radius, "robot": None}), "applied")
+        self.daemon.flush()
 
     def _run_replan(self, job: Job, t0: float) -> None:
         """A robot's pending replan, stopped (and asked again) as soon as a world update, a goal or a plan query
@@ -390,7 +428,8 @@ class Daemon:
     def wait_idle(self, timeout: float = 60.0) -> bool:
         """Every map's queue empty and its worker idle (for the demo and tests)."""
         deadline = time.monotonic() + timeout
-        return all(m.worker.wait_idle(max(0.0, deadline - time.monotonic())) for m in self.maps.values())
+        return all(w.wait_idle(max(0.0, deadline - time.monotonic())) for m in self.maps.values()
+                   for w in (m.worker, m.queries))
 
     def close(self) -> None:
         """Stop taking input, stop the workers, close the session, then the recording and the views."""
@@ -400,6 +439,7 @@ class Daemon:
             service.undeclare()
         for service in self.maps.values():
             service.worker.stop()
+            service.queries.stop()
         self._closed = True
         if self.session is not None:
             self.session.close()

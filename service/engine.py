@@ -8,6 +8,7 @@ recording can be checked against a fresh engine. The world keeper is the living 
 from __future__ import annotations
 
 import statistics
+import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -139,6 +140,9 @@ class MapEngine:
         self._robots: dict[str, _Robot] = {}
         self._path_seq = 0
         self._iter_seq = 0
+        self._lock = threading.Lock()  # counters and radius slots: plan queries run on their own thread
+        self._plans, self._plans_at = make_keeper(world, keeper)[0], int(self.keeper.revision)
+        self._batches: deque[tuple[int, list]] = deque()  # applied batches the plans' keeper has not seen yet
         self._plan_ms: deque[float] = deque(maxlen=512)
         self._update_ms: deque[float] = deque(maxlen=512)
         self._counts = {"plans": 0, "updates": 0, "path_updates": 0, "errors": 0, "replans": 0}
@@ -194,6 +198,8 @@ class MapEngine:
                               seq=update.seq)
             error.paths = replanned  # published: a robot never drives a path the engine does not track
             raise error from exc
+        with self._lock:
+            self._batches.append((self.revision, list(update.ops)))
         self._counts["updates"] += 1
         self._update_ms.append(float(report.update_ms))
         out = Emitted(world_changed=True, pending=list(report.pending))
@@ -275,7 +281,7 @@ class MapEngine:
                       tuple(cp.ids))
         engine = cls(cp.map, world, limits, on_iteration=on_iteration, keeper=cp.engine,
                      defer_replans=cp.defer_replans)
-        engine.keeper.revision = cp.revision
+        engine.keeper.revision = engine._plans.revision = engine._plans_at = cp.revision
         engine._radii |= set(cp.robot_radii)
         engine._path_seq, engine._iter_seq = cp.path_seq, cp.iteration_seq
         for r in cp.robots:
@@ -405,19 +411,60 @@ class MapEngine:
         self._refresh()
         return Emitted(paths=[(update, None)])
 
-    def plan(self, request: PlanRequest) -> Emitted:
+    def plan(self, request: PlanRequest, at_revision: int | None = None,
+             on_claim: Callable[[float], None] | None = None) -> Emitted:
+        """A one-off plan on the world of revision ``at_revision`` (default: the newest applied), on a keeper of
+        its own that follows the applied batches: so plan queries run apart from the lane of world updates
+        (the daemon's query thread) and a replay, given the recorded revision, plans on the same world.
+
+        ``on_claim`` hears of a robot radius this request is the first to use (a state change: the daemon
+        records it, restart and replay re-run it).
+        """
         context = f"plan:{request.request_id or ''}"
         self._check_points(request, ("start", "goal"), request.request_id)
-        self._check_radius(request.robot_radius, request.request_id)
-        outcome = self.keeper.plan(np.asarray(request.start, float), np.asarray(request.goal, float), request.params,
-                                   robot_radius=request.robot_radius, observer=self._observer(context))
-        self._plan_ms.append(float(outcome.time_ms))
-        self._counts["plans"] += 1
-        return Emitted(reply=(self.reply_of(outcome, request.request_id), outcome))
+        radius = self._check_radius(request.robot_radius, request.request_id, on_claim)
+        revision = self.catch_up(at_revision)
+        outcome = self._plans.plan(np.asarray(request.start, float), np.asarray(request.goal, float), request.params,
+                                   robot_radius=radius, observer=self._observer(context))
+        with self._lock:
+            self._plan_ms.append(float(outcome.time_ms))
+            self._counts["plans"] += 1
+        return Emitted(reply=(self.reply_of(outcome, request.request_id, revision), outcome))
+
+    def plan_revision(self) -> int:
+        """The newest revision a plan query can be answered on (its batch is logged for the plans' keeper)."""
+        with self._lock:
+            return self._batches[-1][0] if self._batches else self._plans_at
+
+    def backlog(self) -> int:
+        """Applied batches the plans' keeper has not caught up with."""
+        return len(self._batches)
+
+    def catch_up(self, revision: int | None = None) -> int:
+        """Bring the plans' keeper to ``revision`` (default: the newest), batch by batch as the world keeper
+        applied them (so its graph is the same whenever it catches up); returns the revision it is at."""
+        with self._lock:
+            if revision is None:
+                revision = self._batches[-1][0] if self._batches else self._plans_at
+            todo = [(rev, ops) for rev, ops in self._batches if self._plans_at < rev <= revision]
+        for rev, ops in todo:
+            self._plans.apply(ops)
+            self._plans.revision = rev
+            with self._lock:
+                self._plans_at = rev
+                while self._batches and self._batches[0][0] <= rev:
+                    self._batches.popleft()
+        return self._plans_at
+
+    def claim_radius(self, radius: float) -> None:
+        """A robot radius a plan query was the first to use (re-run from a recording)."""
+        self._check_radius(radius)
 
     def run(self, kind: str, message: Any, robot: str | None,
-            early: Callable[[PathUpdate, PlanOutcome | None], None] | None = None) -> Emitted:
-        """Dispatch one decoded input by kind (the daemon's worker and the replay both come through here)."""
+            early: Callable[[PathUpdate, PlanOutcome | None], None] | None = None,
+            at_revision: int | None = None) -> Emitted:
+        """Dispatch one decoded input by kind (the daemon's worker and the replay both come through here);
+        ``at_revision``: the world revision a plan query was answered on."""
         if kind == "obstacles":
             return self.obstacles(message, early)
         if kind == "goal":
@@ -427,7 +474,10 @@ class MapEngine:
         if kind == "cancel":
             return self.cancel(robot, message)  # type: ignore[arg-type]
         if kind == "plan":
-            return self.plan(message)
+            return self.plan(message, at_revision)
+        if kind == "radius":
+            self.claim_radius(message.robot_radius)
+            return Emitted()
         if kind == "replan":
             return self.replan(message)
         raise ValueError(f"unknown input kind {kind!r}")
@@ -441,7 +491,7 @@ class MapEngine:
         self._counts["errors"] += 1
 
     # --- outputs ------------------------------------------------------------------------------------------
-    def reply_of(self, outcome: PlanOutcome, request_id: str | None) -> PlanReply:
+    def reply_of(self, outcome: PlanOutcome, request_id: str | None, revision: int | None = None) -> PlanReply:
         """The wire reply of a plan: the fields of ``outcome.to_result()`` plus map, request id and revision.
 
         Built from the outcome directly: ``to_result`` validates every coordinate in Python, which costs more
@@ -452,7 +502,8 @@ class MapEngine:
                        "iterations": c.iterations, "evaluations": c.evaluations, "message": c.message}
                       for c in outcome.candidates]
         return PlanReply.model_validate({
-            "map": self.name, "request_id": request_id, "revision": self.revision, "status": outcome.status,
+            "map": self.name, "request_id": request_id, "revision": self.revision if revision is None else revision,
+            "status": outcome.status,
             "message": outcome.message, "method": outcome.method, "path": _points(outcome.path),
             "via_points": _points(outcome.via_points), "initial_path": _points(outcome.initial_path),
             "cost": outcome.cost, "length": outcome.length, "min_clearance": outcome.min_clearance,
@@ -479,12 +530,14 @@ class MapEngine:
         """Turns the optimiser's records into IterationMessages, numbered per map (the views' sequence)."""
 
         def observe(rec: IterationRecord) -> None:
-            self._iter_seq += 1
+            with self._lock:
+                self._iter_seq += 1
+                seq = self._iter_seq
             if self.on_iteration is None:
                 return
             terms = getattr(rec, "terms", None) or getattr(rec, "cost", None)
             self.on_iteration(IterationMessage(
-                map=self.name, context=context, candidate=int(getattr(rec, "candidate", 0)), seq=self._iter_seq,
+                map=self.name, context=context, candidate=int(getattr(rec, "candidate", 0)), seq=seq,
                 iteration=rec.iteration, via_points=_points(rec.via_points), path=_points(getattr(rec, "path", None)),
                 cost=_cost(terms), evaluations=rec.evaluations, elapsed_s=rec.elapsed_s, feasible=bool(rec.feasible),
                 min_clearance=_finite_or_none(rec.min_clearance)))
@@ -495,7 +548,8 @@ class MapEngine:
     def _reach(self) -> float:
         return self.limits.max_reach * self.world.extent
 
-    def _check_radius(self, radius: float | None, request_id: str | None = None) -> float:
+    def _check_radius(self, radius: float | None, request_id: str | None = None,
+                      on_claim: Callable[[float], None] | None = None) -> float:
         """A request's robot radius: in range, and one of at most ``max_robot_radii`` graphs."""
         if radius is None:
             return float(self.world.robot_radius)
@@ -505,12 +559,16 @@ class MapEngine:
             raise WireError(ErrorCode.INVALID_MESSAGE, f"robot_radius {radius:g} is outside [{low:g}, {high:g}] "
                             "(workspace diagonals times the limits)", [f"robot_radius: out of range: {radius!r}"],
                             request_id=request_id)
-        if radius not in self._radii:
+        with self._lock:  # goals (world lane) and plan queries (their own thread) both take slots
+            if radius in self._radii:
+                return radius
             if len(self._radii) >= self.limits.max_robot_radii:
                 raise WireError(ErrorCode.LIMIT_EXCEEDED, f"map {self.name!r} already keeps graphs for "
                                 f"{len(self._radii)} robot radii (limit {self.limits.max_robot_radii}); use one "
                                 "of " + ", ".join(f"{r:g}" for r in sorted(self._radii)), request_id=request_id)
             self._radii.add(radius)
+        if on_claim is not None:
+            on_claim(radius)
         return radius
 
     def _check_points(self, message: Any, names: tuple[str, ...], request_id: str | None = None) -> None:

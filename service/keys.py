@@ -37,6 +37,7 @@ class MapKeys:
         self.world = f"{self.prefix}/world"
         self.applied = f"{self.prefix}/applied"
         self.checkpoint = f"{self.prefix}/checkpoint"
+        self.radius = f"{self.prefix}/radius"  # robot radii first used by plan queries
 
     def goal(self, robot: str) -> str:
         return f"{self.prefix}/robots/{robot}/goal"

@@ -30,6 +30,7 @@ from schemas import (
     PlanReply,
     PlanRequest,
     PoseUpdate,
+    RadiusClaim,
 )
 from service.codec import WireError
 from service.engine import MapEngine
@@ -38,8 +39,12 @@ from service.recorder import Recorded, read_recording
 RTOL = 1e-6
 """Path points may differ by this fraction of the scene's diagonal (float noise, not behaviour)."""
 
+SIDE_INPUTS = ("plan", "radius")
+"""Inputs of the daemon's query thread: their outputs are recorded in parallel with the world lane's."""
+
 INPUTS = {"obstacles": ObstacleUpdate, "goal": Goal, "pose": PoseUpdate, "plan": PlanRequest,
-          "replan": DeferredReplan, "cancel": CancelGoal}
+          "replan": DeferredReplan, "cancel": CancelGoal,
+          "radius": RadiusClaim}
 
 
 @dataclass
@@ -111,7 +116,8 @@ class _MapReplay:
         self.scale = world.extent
         self.views = views
         self.now = log_time_s
-        self.group: _Group | None = None
+        self.group: _Group | None = None  # the world lane's input whose outputs are being recorded
+        self.side: _Group | None = None  # the query thread's (plan queries, radius claims): recorded in parallel
         if views is not None:
             views.world(snapshot.map, world, self.engine.graph, log_time_s)
 
@@ -124,7 +130,7 @@ class _MapReplay:
         one: the replayed state must equal it (world exactly; robots' goals, statuses, classes and paths)."""
         if cp.restored:
             self.engine = MapEngine.from_checkpoint(cp, self.engine.limits, on_iteration=self._on_iteration)
-            self.group = None
+            self.group = self.side = None
             return []
         mine = self.engine.checkpoint()
         where = f"{cp.map} checkpoint at revision {cp.revision}"
@@ -155,7 +161,7 @@ class _MapReplay:
                 views.path(update, outcome, log_time_s)
 
         try:
-            emitted = self.engine.run(applied.kind, message, applied.robot_id, early)
+            emitted = self.engine.run(applied.kind, message, applied.robot_id, early, at_revision=applied.revision)
         except WireError as exc:
             return [*out, *(u for u, _ in exc.paths), exc.to_message(applied.topic, applied.rx)]
         if views is not None:
@@ -272,18 +278,25 @@ def replay_file(path: Path, *, rrd: Path | None = None, check: bool = True) -> R
                     continue
                 group = _Group(applied, t)
                 group.replayed = replay.feed(applied, INPUTS[applied.kind].model_validate(source.data), t)
-                replay.group = group
+                if applied.kind == "plan":
+                    replay.side = group
+                elif applied.kind not in SIDE_INPUTS:  # a radius claim has no outputs of its own
+                    replay.group = group
                 groups.append((group, replay))
                 report.inputs += 1
             elif rec.schema in ("PathUpdate", "PlanReply", "ErrorMessage"):
                 message = _model(rec)
                 replay = maps.get(message.key.split("/")[1] if isinstance(message, ErrorMessage) and message.key
                                   else getattr(message, "map", ""))
-                if replay is None or replay.group is None:
+                if replay is None:
                     continue
-                if isinstance(message, ErrorMessage) and message.rx != replay.group.applied.rx:
-                    continue  # refused in a callback (never reached the worker): not an output of this input
-                replay.group.recorded.append(message)
+                if isinstance(message, ErrorMessage):  # the output of the input it names, in either lane
+                    target = next((g for g in (replay.group, replay.side) if g is not None
+                                   and message.rx == g.applied.rx), None)  # None: refused in a callback
+                else:
+                    target = replay.side if isinstance(message, PlanReply) else replay.group
+                if target is not None:
+                    target.recorded.append(message)
     finally:
         if views is not None:
             views.close()

@@ -30,12 +30,15 @@ from schemas import (
     MapSnapshot,
     ObstacleUpdate,
     PoseUpdate,
+    RadiusClaim,
 )
 from service.recorder import read_recording
 
 STATE_INPUTS: dict[str, type[BaseModel]] = {"obstacles": ObstacleUpdate, "goal": Goal, "pose": PoseUpdate,
-                                            "replan": DeferredReplan, "cancel": CancelGoal}
-"""Inputs that change a map's state; plan queries do not (and cannot be answered again), so they are skipped."""
+                                            "replan": DeferredReplan, "cancel": CancelGoal,
+                                            "radius": RadiusClaim}
+"""Inputs that change a map's state; plan queries are not answered again (the robot radius one was first to use is
+re-run as its RadiusClaim)."""
 
 
 @dataclass

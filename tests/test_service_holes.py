@@ -372,3 +372,125 @@ def test_parameters_that_multiply_work_have_per_request_limits(field: str, value
         assert f"--{limit.removesuffix('_s').replace('_', '-')}" in err.message
     ok = {"start": [1, 1], "goal": [2, 2], "params": {field: value - 1}}
     assert decode(Goal, json.dumps(ok).encode(), limits).params.model_dump()[field] == value - 1
+
+
+# --- hole 4: plan queries run beside the world lane; item 7: the slots they take are recorded -------------------
+
+
+class FakeQuery:
+    """What the daemon's query callback gets from zenoh: reply, reply_err, drop."""
+
+    def __init__(self) -> None:
+        import threading
+
+        self.replies: list[bytes] = []
+        self.errors: list[bytes] = []
+        self.done = threading.Event()
+
+    def reply(self, key: str, payload: bytes) -> None:
+        self.replies.append(payload)
+
+    def reply_err(self, payload: bytes) -> None:
+        self.errors.append(payload)
+
+    def drop(self) -> None:
+        self.done.set()
+
+
+def service_on(tmp_path: Any, limits: ServiceLimits = LIMITS) -> tuple[Any, Any]:
+    """A MapService on a Daemon that never opens a session (nothing is published), recording to a file."""
+    from schemas import Scenario
+    from service.daemon import Daemon, DaemonConfig, MapService, MapSpec
+    from service.recorder import Recorder
+
+    spec = MapSpec("m", Scenario.model_validate(TWO_WAYS))
+    daemon = Daemon(DaemonConfig(maps=[spec], record=None, limits=limits))
+    daemon.recorder = Recorder(tmp_path / "run.mcap")
+    svc = MapService(daemon, spec)
+    daemon.record(svc.keys.world, svc.engine.snapshot())
+    return daemon, svc
+
+
+def submit(svc: Any, kind: str, message: Any, robot: str | None = None, query: FakeQuery | None = None) -> None:
+    from service.worker import Job
+
+    keys = svc.keys
+    key = {"goal": keys.goal, "pose": keys.pose, "cancel": keys.cancel}[kind](robot) if robot else \
+        keys.obstacles if kind == "obstacles" else keys.plan
+    job = Job(kind, message, extra={"key": key, "robot": robot, **({"query": query} if query else {})},
+              urgent=kind == "obstacles")
+    svc._enqueue(job, svc.queries if kind == "plan" else None)
+
+
+def test_a_plan_query_in_flight_does_not_hold_up_world_updates(tmp_path: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    import threading
+
+    from schemas import PlanReply
+    from service.replay import replay_file
+
+    daemon, svc = service_on(tmp_path)
+    release, planning = threading.Event(), threading.Event()
+    keeper = svc.engine._plans
+    real = type(keeper).plan
+
+    def held(self: Any, *args: Any, **kw: Any) -> Any:
+        planning.set()
+        assert release.wait(30)  # the query thread is busy with this plan until the test lets it go
+        return real(self, *args, **kw)
+
+    monkeypatch.setattr(keeper, "plan", held.__get__(keeper))
+    try:
+        slow = FakeQuery()
+        submit(svc, "plan", PlanRequest(request_id="slow", start=START, goal=GOAL, params=FAST), query=slow)
+        assert planning.wait(30)
+        submit(svc, "obstacles", ObstacleUpdate(seq=1, ops=[AddCircle(op="add", id="x", circle=(3.0, 8.5, 0.3))]))
+        assert svc.worker.wait_idle(30), "the world update waited for the plan query"
+        assert svc.engine.revision == 1 and not slow.done.is_set()
+        release.set()
+        assert slow.done.wait(30)
+        monkeypatch.undo()
+        reply = PlanReply.model_validate_json(slow.replies[0])
+        assert reply.status is PlanStatus.OK and reply.revision == 0  # planned on the world it started on
+        later = FakeQuery()
+        submit(svc, "plan", PlanRequest(request_id="later", start=START, goal=GOAL, params=FAST), query=later)
+        assert later.done.wait(30)
+        again = PlanReply.model_validate_json(later.replies[0])
+        assert again.revision == 1
+        circles = np.asarray([*TWO_WAYS["circles"], (3.0, 8.5, 0.3)], float)
+        assert_valid_path(np.asarray(again.path), circles, BOUNDS, RR, START, GOAL)
+    finally:
+        release.set()
+        svc.worker.stop()
+        svc.queries.stop()
+        daemon.recorder.close()
+    report = replay_file(tmp_path / "run.mcap")
+    assert report.equal and report.inputs == 3, report.summary()
+
+
+def test_a_robot_radius_first_used_by_a_plan_query_is_recorded_and_taken_again_on_restart(tmp_path: Any) -> None:
+    from service.replay import replay_file
+    from service.restore import history_of
+
+    limits = ServiceLimits(max_robot_radii=2)
+    daemon, svc = service_on(tmp_path, limits)
+    try:
+        q = FakeQuery()
+        submit(svc, "plan", PlanRequest(start=START, goal=GOAL, robot_radius=0.2, params=FAST), query=q)
+        assert q.done.wait(30) and q.replies
+        q = FakeQuery()
+        submit(svc, "plan", PlanRequest(start=START, goal=GOAL, robot_radius=0.25, params=FAST), query=q)
+        assert q.done.wait(30) and q.errors  # the map's 0.3 and 0.2 take both slots
+    finally:
+        svc.worker.stop()
+        svc.queries.stop()
+        daemon.recorder.close()
+    assert replay_file(tmp_path / "run.mcap").equal
+    history = history_of(tmp_path / "run.mcap", svc.engine.snapshot())
+    restored = MapEngine("m", World(np.asarray(TWO_WAYS["circles"], float), np.asarray(BOUNDS, float), RR),
+                         limits, defer_replans=True)
+    for applied, message in history.inputs:
+        restored.run(applied.kind, message, applied.robot_id)
+    side = ClientSide(restored)
+    third = side.run("goal", Goal(start=START, goal=GOAL, robot_radius=0.25, params=FAST), "a")
+    assert isinstance(third, WireError) and third.code is ErrorCode.LIMIT_EXCEEDED  # as before the restart
+    assert isinstance(side.run("goal", Goal(start=START, goal=GOAL, robot_radius=0.2, params=FAST), "b"), Emitted)
