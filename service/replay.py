@@ -300,8 +300,8 @@ def replay_file(path: Path, *, rrd: Path | None = None, check: bool = True) -> R
     finally:
         if views is not None:
             views.close()
-    last_of = {id(r): g for g, r in groups}
+    last_of = {(id(r), g.applied.kind == "plan"): g for g, r in groups}  # the last input of each lane
     for group, replay in groups:
-        report.outputs += _close(group, replay.scale, last_of[id(replay)] is group, recording.truncated,
-                                 report.differences if check else [])
+        last = last_of[(id(replay), group.applied.kind == "plan")] is group
+        report.outputs += _close(group, replay.scale, last, recording.truncated, report.differences if check else [])
     return report
