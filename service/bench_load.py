@@ -34,9 +34,13 @@ and the background replans are done):
   ``update`` and revision r (the quick class switch or a plain update); refined paths (``refine``) counted;
 - shed: BUSY refusals by the kind of input (goal / pose / obstacles); batches sent against the daemon's final
   revision (one per applied batch, from 0) and the refused ones: every batch must be applied or refused;
-- safety: every OK path is checked exactly (``planner_core.safety.check_path``) against the world of the
-  revision it names. Which batch became which revision is read from the daemon's recording (the worker's
-  ``AppliedInput`` records in order; a BUSY refusal does not say which batch it refused);
+- safety, by a brute-force check that shares no code with the daemon's (``service.oracle``), on the world
+  this process sent (the scenario plus the movers of each batch): every OK path against the world of the
+  revision it names, and, after every revision, *every* robot's path then in force (its newest path update of
+  that revision or before, whether or not it was published for that revision), from the robot's own position
+  when that batch was sent to a goal it was given. Which batch became which revision is read from the
+  daemon's recording (the worker's ``AppliedInput`` records in order; a BUSY refusal does not say which batch
+  it refused);
 - daemon side: the largest queue depth (the worker's own maximum, else the polled one), and the worker's
   ``Timings`` at the end. The JSON adds the median latencies per quarter of the window (a growing queue
   shows as a growing median), the polled queue depths and both processes' CPU seconds.
@@ -57,12 +61,11 @@ from typing import Any
 
 import numpy as np
 
-from planner_core.safety import check_path
-from planner_core.world import World
 from schemas import AddCircle, ErrorCode, ErrorMessage, MoveCircle, ObstacleUpdate, PathUpdate, PlanStatus
 from service.bench_service import forest, free_points
 from service.client import Client, ClientError
 from service.keys import MapKeys
+from service.oracle import ahead_of, path_problem
 from service.recorder import read_recording
 from service.serve_process import ServeProcess
 
@@ -167,6 +170,7 @@ class _Robot:
     stopped_since: float = 0.0
     next_pose: float = 0.0
     first_path: bool = False
+    goals_sent: list[np.ndarray] = field(default_factory=list)
 
     def follow(self, path: list, here: np.ndarray) -> np.ndarray:
         """Take ``path`` from its point nearest to ``here``; returns that point (the robot's new position)."""
@@ -195,6 +199,7 @@ class _Batch:
     seq: int
     t: float
     movers: np.ndarray  # (M, 3) every mover's circle after this batch
+    robots: np.ndarray | None = None  # (N, 2) every simulated robot's position when the batch was sent
 
 
 @dataclass
@@ -280,6 +285,7 @@ class _LoadRun:
             robot.goal = self._pick_goal(self.pos[robot.index])
             robot.goal_t0 = now
         robot.state, robot.resend_at, robot.path = "waiting", None, None
+        robot.goals_sent.append(robot.goal.copy())
         robot.goal_t = now
         self.log.goals.append(now)
         self.fleet.set_goal(robot.rid, self.pos[robot.index], robot.goal)
@@ -376,7 +382,7 @@ class _LoadRun:
     def _send_batch(self, ops: list[Any], movers: np.ndarray) -> None:
         assert self.sensor is not None
         seq = len(self.log.batches)
-        self.log.batches.append(_Batch(seq, time.perf_counter(), self._circles(movers)))
+        self.log.batches.append(_Batch(seq, time.perf_counter(), self._circles(movers), self.pos.copy()))
         self.sensor.send_obstacles(ObstacleUpdate(seq=seq, ops=ops))
 
     def _sensor_tick(self, dt: float) -> None:
@@ -527,6 +533,10 @@ class _LoadRun:
                     client.close()
 
     # --- the numbers --------------------------------------------------------------------------------------
+    def _check_in_force(self, rev_batch: dict[int, _Batch], world_at: Any) -> dict[str, Any]:
+        return _in_force_check(self.robots, [u for _, u in self.log.paths], rev_batch, world_at, self.bounds,
+                               self.rr)
+
     def _analyse(self, final: Any, applied: list[int] | None) -> dict[str, Any]:
         cfg, log = self.cfg, self.log
         start, end = self.window
@@ -556,17 +566,17 @@ class _LoadRun:
             applied = [b.seq for b in log.batches]
         order = [s for s in (applied or []) if s not in refused_seqs]
         rev_batch = {r + 1: by_seq[s] for r, s in enumerate(order) if s in by_seq}
-        worlds: dict[int, World] = {}
+        worlds: dict[int, np.ndarray] = {}
 
-        def world_at(rev: int) -> World | None:
+        def world_at(rev: int) -> np.ndarray | None:
+            """The circles of revision ``rev``, as this process sent them."""
             if rev not in worlds:
                 if rev == 0:
-                    circles = self.base
+                    worlds[rev] = self.base
                 elif rev in rev_batch:
-                    circles = np.vstack([self.base, rev_batch[rev].movers])
+                    worlds[rev] = np.vstack([self.base, rev_batch[rev].movers])
                 else:
                     return None
-                worlds[rev] = World(circles, self.bounds, self.rr)
             return worlds[rev]
 
         invalid, unchecked, checked = [], 0, 0
@@ -580,11 +590,10 @@ class _LoadRun:
                     unchecked += 1
                 else:
                     checked += 1
-                    path = np.asarray(u.path, dtype=float)
-                    verdict = check_path(world, path, path[0], path[-1]) if len(path) >= 2 else None
-                    if verdict is None or not verdict.valid:
+                    why = path_problem(np.asarray(u.path, dtype=float), world, self.bounds, self.rr)
+                    if why is not None:
                         invalid.append({"robot": u.robot_id, "revision": u.revision, "reason": u.reason,
-                                        "seq": u.seq, "why": verdict.reason if verdict else "fewer than 2 points"})
+                                        "seq": u.seq, "why": why})
             batch = rev_batch.get(u.revision)
             if batch is not None and batch.t >= start:
                 if u.reason == "update":
@@ -594,6 +603,7 @@ class _LoadRun:
                         switch_ms.append((t - batch.t) * 1e3)
                 elif u.reason == "refine":
                     refined += 1
+        in_force = self._check_in_force(rev_batch, world_at)
         dropped = sum(r.state == "waiting" and r.resend_at is None for r in self.robots)
         timings = final.timings if final is not None else None
         daemon = {} if timings is None else {**timings.model_dump(),
@@ -618,9 +628,43 @@ class _LoadRun:
                         "applied_in_recording": None if applied is None else len(order)},
             "max_queue_depth": max_depth, "max_queue_depth_polled": polled, "status_polls": len(log.depths),
             "status_failures": log.status_failures,
-            "safety": {"checked": checked, "invalid": len(invalid), "unchecked": unchecked, "examples": invalid[:10]},
+            "safety": {"checked": checked, "invalid": len(invalid), "unchecked": unchecked, "examples": invalid[:10],
+                       "in_force": in_force},
             "gave_up": log.gave_up, "holds": log.holds, "daemon": daemon,
         }
+
+
+def _in_force_check(robots: list[_Robot], paths: list[PathUpdate], rev_batch: dict[int, _Batch],
+                    world_at: Any, bounds: np.ndarray, rr: float) -> dict[str, Any]:
+    """After every revision r with a known batch: each robot's path in force (its newest update of revision <= r,
+    by the daemon's per-map ``seq``), from the robot's position when batch r was sent on, must be safe in the
+    world of r and end at a goal the robot was given; a robot without an OK path is counted, not checked."""
+    by_robot = {r.rid: r for r in robots}
+    ordered = sorted(paths, key=lambda u: (u.revision, u.seq))
+    current: dict[str, PathUpdate] = {}
+    k, checked, idle, bad = 0, 0, 0, []
+    for rev in sorted(rev_batch):
+        while k < len(ordered) and ordered[k].revision <= rev:
+            current[ordered[k].robot_id] = ordered[k]
+            k += 1
+        circles, batch = world_at(rev), rev_batch[rev]
+        for rid, u in current.items():
+            robot = by_robot.get(rid)
+            if robot is None or batch.robots is None:
+                continue
+            if u.status is not PlanStatus.OK or len(u.path) < 2:
+                idle += 1
+                continue
+            path = np.asarray(u.path, dtype=float)
+            checked += 1
+            if not any(np.hypot(*(path[-1] - g)) <= 1e-9 * float(np.ptp(bounds)) for g in robot.goals_sent):
+                why: str | None = "does not end at a goal the robot was given"
+            else:
+                why = path_problem(ahead_of(path, batch.robots[robot.index]), circles, bounds, rr)
+            if why is not None:
+                bad.append({"robot": rid, "revision": rev, "path_seq": u.seq, "path_revision": u.revision, "why": why})
+    return {"revisions": len(rev_batch), "checked": checked, "without_path": idle, "invalid": len(bad),
+            "examples": bad[:10]}
 
 
 def run_load(cfg: LoadConfig) -> dict[str, Any]:
@@ -633,6 +677,10 @@ def _ms(value: float | None) -> str:
     return "-" if value is None else f"{value:.0f}"
 
 
+def _in_force_cell(in_force: dict[str, Any] | None) -> str:
+    return "-" if in_force is None else f"{in_force['checked']}/{in_force['invalid']}"
+
+
 def _restart_cell(restart: dict[str, Any] | None) -> str:
     if restart is None:
         return "-"
@@ -643,7 +691,8 @@ def _restart_cell(restart: dict[str, Any] | None) -> str:
 def format_load(results: list[dict[str, Any]]) -> str:
     """One row per run."""
     head = ("run", "robots", "upd/s", "pose/s", "goals", "plan p50", "p99", "max", "repair p50", "p99", "late",
-            "dropped", "shed g/p/o", "batches s/a/r", "maxQ", "invalid", "restart s (inputs)")
+            "dropped", "shed g/p/o", "batches s/a/r", "maxQ", "invalid", "in force checked/invalid",
+            "restart s (inputs)")
     rows = [head]
     for r in results:
         b, s = r["batches"], r["shed"]
@@ -653,7 +702,8 @@ def format_load(results: list[dict[str, Any]]) -> str:
                      f"{s['goal']}/{s['pose']}/{s['obstacles']}",
                      f"{b['sent']}/{'-' if b['applied'] is None else b['applied']}/{b['refused']}",
                      "-" if r["max_queue_depth"] is None else str(r["max_queue_depth"]),
-                     str(r["safety"]["invalid"]), _restart_cell(r.get("restart"))))
+                     str(r["safety"]["invalid"]), _in_force_cell(r["safety"].get("in_force")),
+                     _restart_cell(r.get("restart"))))
     widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
     lines = ["  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths, strict=True)))
              for row in rows]

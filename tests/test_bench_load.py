@@ -15,6 +15,9 @@ def test_two_robots_among_movers_are_served_safely() -> None:
     assert result["robots_with_path"] == 2
     safety = result["safety"]
     assert safety["invalid"] == 0, safety["examples"]
+    in_force = safety["in_force"]  # every robot's path in force after every revision, by service.oracle
+    assert in_force["invalid"] == 0, in_force["examples"]
+    assert in_force["revisions"] > 10 and in_force["checked"] >= in_force["revisions"], in_force
     assert safety["checked"] > 0 and safety["unchecked"] == 0
     batches = result["batches"]
     assert batches["sent"] > 10  # the movers' batch and ~5 per second
@@ -37,5 +40,5 @@ def test_an_overloaded_daemon_refuses_busy_and_its_queue_stays_within_the_limit(
     assert result["daemon"]["queue_depth_max"] <= 2 * 3  # two lanes (world updates, robots' inputs) of 3
     batches = result["batches"]
     assert batches["applied"] + batches["refused"] == batches["sent"], batches
-    assert result["safety"]["invalid"] == 0
+    assert result["safety"]["invalid"] == 0 and result["safety"]["in_force"]["invalid"] == 0, result["safety"]
     assert result["daemon"]["superseded"] > 0  # poses coalesced per robot

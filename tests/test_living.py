@@ -261,15 +261,35 @@ def test_a_burst_of_deferred_updates_leaves_one_replan_per_robot(load):
 
 def test_deferred_checks_against_the_changed_circles_agree_with_the_full_exact_check(load):
     """Blocks on purpose (circles dropped on paths and on kept candidates), random moves and removals, pending
-    replans now and then: after every batch each robot's path is OK and passes the independent exact check, or
-    it has none."""
+    replans now and then, poses off the path: the test keeps the world itself (from the ops it sent) and each
+    robot's pose and goal, and after every batch checks *every* robot's path in force (the last one a repair
+    handed it, whichever call made it) with the brute-force check of ``tests.exact``: OK and valid from the
+    robot's own pose to its own goal, and the path the keeper tracks; or no path at all."""
     sc, lw = _two_robots_across_forest_200(load, (0.05, 0.95), (0.95, 0.05))
     rng = np.random.default_rng(11)
     b = np.asarray(sc.bounds)
+    circles = {str(i): tuple(c) for i, c in enumerate(sc.circles)}  # the client's world, by id
+    ends = {rid: [robot.start.copy(), robot.goal.copy()] for rid, robot in lw.robots.items()}  # pose, goal
+    sent = {rid: robot.last for rid, robot in lw.robots.items()}
+
+    def take(repair) -> None:
+        if repair is not None and (repair.changed or repair.reason != "update"):
+            sent[repair.robot_id] = repair
+
+    def check_every_robot() -> None:
+        world = np.asarray(list(circles.values()), float).reshape(-1, 3)
+        for rid, (pose, goal) in ends.items():
+            got, robot = sent[rid], lw.robots[rid]
+            assert np.array_equal(got.path, robot.path), f"{rid}: the keeper tracks another path than it handed"
+            if got.status is PlanStatus.OK:
+                assert_valid_path(got.path, world, sc.bounds, sc.robot_radius, pose, goal)
+            else:
+                assert len(got.path) == 0
+
     blocked = 0
     for step in range(30):
         robot = lw.robots[f"r{step % 2}"]
-        ids = list(lw.world.ids)
+        ids = list(circles)
         if step % 3 == 0 and len(robot.path) > 2:  # on the path: it must be noticed
             p = robot.path[rng.integers(1, len(robot.path) - 1)]
             ops = [AddCircle(op="add", id=f"drop{step}", circle=(*p, sc.robot_radius * 1.5))]
@@ -283,24 +303,27 @@ def test_deferred_checks_against_the_changed_circles_agree_with_the_full_exact_c
             if ops[0].id == ops[1].id:
                 ops = ops[:1]
         report = lw.apply(ops, defer=True)
-        for repair in report.repairs:
-            rb = lw.robots[repair.robot_id]
-            blocked += repair.refining
-            if rb.status is PlanStatus.OK:
-                assert_valid_path(rb.path, lw.world.circles, sc.bounds, sc.robot_radius, rb.start, rb.goal)
+        for op in ops:
+            if op.op == "remove":
+                del circles[op.id]
             else:
-                assert len(rb.path) == 0
+                circles[op.id] = tuple(op.circle)
+        for repair in report.repairs:
+            blocked += repair.refining
+            take(repair)
+        check_every_robot()
         if step % 4 == 3:
             for rid in report.pending:
-                lw.run_pending(rid)
-        for rb in lw.robots.values():  # drive a little, off the path (the new first segment must be checked)
+                take(lw.run_pending(rid))
+            check_every_robot()
+        for rid, rb in lw.robots.items():  # drive a little, off the path (the new first segment must be checked)
             if len(rb.path) > 2:
                 ahead = rb.path[1] + (rb.path[2] - rb.path[1]) * rng.uniform(0, 0.5)
                 pose = ahead + rng.normal(0, sc.robot_radius, 2)
                 if lw.world.clearance(pose[None])[0] > sc.robot_radius:
-                    moved = lw.update_pose(rb.robot_id, pose)
-                    if moved.status is PlanStatus.OK:
-                        assert_valid_path(moved.path, lw.world.circles, sc.bounds, sc.robot_radius, pose, rb.goal)
+                    take(lw.update_pose(rid, pose, defer=True))
+                    ends[rid][0] = pose
+        check_every_robot()
     assert blocked >= 8
 
 

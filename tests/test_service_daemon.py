@@ -191,3 +191,86 @@ def test_sigint_stops_the_daemon_cleanly(tmp_path: Path) -> None:
     daemon.proc.send_signal(signal.SIGINT)
     assert daemon.proc.wait(20) == 0
     assert "stopped" in "".join(daemon.output)
+
+
+def test_every_robots_path_in_force_is_valid_after_every_revision(tmp_path: Path) -> None:
+    """The independent oracle: the client keeps the world from what it sent and, after every revision, checks
+    every robot's path then in force (the newest one it was sent, whether or not that revision touched it) with
+    the brute-force check of ``tests.exact``, from the robot's own pose to its own goal."""
+    import threading
+    import time
+
+    from schemas import MoveCircle, RemoveCircle
+    from tests.exact import assert_valid_path
+
+    d = DaemonProcess(tmp_path, map_name="oracle").start()
+    received: dict[str, object] = {}
+    lock = threading.Lock()
+
+    def on_path(u) -> None:  # noqa: ANN001 - PathUpdate
+        with lock:
+            if u.robot_id not in received or received[u.robot_id].seq < u.seq:
+                received[u.robot_id] = u
+
+    circles = {str(i): tuple(c) for i, c in enumerate(TWO_WAYS["circles"])}
+    robots = {"a": [tuple(START), tuple(GOAL)], "b": [(1.0, 1.0), (19.0, 9.0)], "c": [(1.0, 9.0), (19.0, 1.0)]}
+    try:
+        with d.client() as c:
+            c.follow_paths("*", callback=on_path)
+
+            def settle(revision: int) -> None:
+                deadline = time.monotonic() + 60
+                while True:
+                    s = c.status()
+                    t = s.timings
+                    if s.revision >= revision and not t.queue_depth and not t.worker_busy and not t.replans_pending:
+                        c.status()  # paths published before this reply are in (same link)
+                        return
+                    assert time.monotonic() < deadline, f"the daemon did not settle at revision {revision}"
+                    time.sleep(0.05)
+
+            def check_every_robot(revision: int) -> None:
+                world = np.asarray(list(circles.values()), float)
+                with lock:
+                    got = dict(received)
+                for rid, (pose, goal) in robots.items():
+                    u = got[rid]
+                    assert u.revision <= revision
+                    if u.status is PlanStatus.OK:
+                        assert_valid_path(u.path, world, TWO_WAYS["bounds"], TWO_WAYS["robot_radius"], pose, goal)
+                    else:
+                        assert u.path == []
+
+            for rid, (s, g) in robots.items():
+                c.set_goal(rid, s, g, params=FAST)
+            settle(0)
+            check_every_robot(0)
+            rng = np.random.default_rng(5)
+            for rev in range(1, 9):
+                with lock:
+                    target = received["abc"[rev % 3]]
+                if rev % 4 == 0:
+                    cid = sorted(circles)[rng.integers(len(circles))]
+                    op = MoveCircle(op="move", id=cid, circle=(*rng.uniform((2, 2), (18, 8)), 0.5)) \
+                        if rev % 8 else RemoveCircle(op="remove", id=cid)
+                else:  # onto a robot's path in force
+                    p = target.path[len(target.path) // 2] if target.path else rng.uniform((2, 2), (18, 8))
+                    op = AddCircle(op="add", id=f"drop{rev}", circle=(float(p[0]), float(p[1]), 0.35))
+                c.send_obstacles([op])
+                if op.op == "remove":
+                    del circles[op.id]
+                else:
+                    circles[op.id] = tuple(op.circle)
+                settle(rev)
+                check_every_robot(rev)
+                if rev % 3 == 0:  # every robot drives a little along its path: its pose comes from here
+                    with lock:
+                        got = dict(received)
+                    for rid, u in got.items():
+                        if u.status is PlanStatus.OK and len(u.path) > 2:
+                            robots[rid][0] = tuple(u.path[1])
+                            c.send_pose(rid, u.path[1])
+                    settle(rev)
+                    check_every_robot(rev)
+    finally:
+        d.terminate()
