@@ -54,6 +54,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from service.bench import format_table, run_bench
     from service.scenes import InputError, scene_files
 
+    if args.hostile:
+        return _bench_hostile(args)
     if args.load:
         from service.bench_load import run_load_bench
 
@@ -109,6 +111,26 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps([r.as_json() for r in rows], indent=2) + "\n", encoding="utf-8")
     return EXIT_OK
+
+
+def _bench_hostile(args: argparse.Namespace) -> int:
+    from service.bench_hostile import run_hostile_bench
+    from service.scenes import InputError
+
+    for flag, value in (("--seconds", args.seconds), ("--update-hz", args.update_hz), ("--circles", args.circles)):
+        if not value > 0:
+            raise InputError(f"{flag} must be > 0, got {value:g}")
+    return run_hostile_bench(seconds=args.seconds, update_hz=args.update_hz, circles=args.circles,
+                             repo=Path(args.repo) if args.repo else None,
+                             json_out=Path(args.json) if args.json else None)
+
+
+def bench_hostile_options(b: argparse.ArgumentParser) -> None:
+    """``bench --hostile``: update apply latency with and without a hostile client (service.bench_hostile)."""
+    b.add_argument("--hostile", action="store_true",
+                   help="obstacle updates against a daemon with and without a client sending expensive plans")
+    b.add_argument("--circles", type=int, default=1000, help="--hostile: circles of the forest (1000)")
+    b.add_argument("--repo", metavar="DIR", help="--hostile: run this checkout's daemon (before/after figures)")
 
 
 def _bench_compare(args: argparse.Namespace, methods: list[str], files: list[Path]) -> int:
@@ -369,6 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--checkpoint-after", type=float, metavar="S",
                    help="--load: the daemon's --checkpoint-after (default: its own, 2 s); 0 shows a restart that "
                         "re-runs the whole history")
+    bench_hostile_options(b)
     b.add_argument("--no-overload", action="store_true",
                    help="--load: skip the overload run (32 robots, queue 16, poses and updates at 20 Hz, 10 s)")
     b.set_defaults(func=cmd_bench)

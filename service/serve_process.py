@@ -22,12 +22,14 @@ class ServeProcess:
     """A daemon serving ``scenario`` as map ``map_name``, recording into ``workdir/recording``.
 
     ``fresh`` starts from the scenario (no restore from an earlier recording in that directory); ``extra`` are
-    more ``serve`` options. The constructor returns once the daemon is ready (``start_s`` after its spawn:
+    more ``serve`` options; ``repo`` another checkout whose daemon to run (a before/after benchmark). The
+    constructor returns once the daemon is ready (``start_s`` after its spawn:
     with a restore, the restart time). Use as a context manager, or call ``stop``.
     """
 
     def __init__(self, scenario: Scenario, workdir: Path, map_name: str, *, fresh: bool = True,
-                 extra: Sequence[str] = (), log: str = "serve.log", timeout: float = 60.0) -> None:
+                 extra: Sequence[str] = (), log: str = "serve.log", timeout: float = 60.0,
+                 repo: Path | None = None) -> None:
         workdir.mkdir(parents=True, exist_ok=True)
         scene = workdir / "scene.json"
         scene.write_text(scenario.model_dump_json(), encoding="utf-8")
@@ -38,8 +40,8 @@ class ServeProcess:
                 self.endpoint, "--record", str(self.record_dir), *(["--fresh"] if fresh else []), *extra]
         t0 = time.perf_counter()
         with open(self.log, "wb") as out:
-            self.proc = subprocess.Popen(argv, cwd=REPO, stdout=out, stderr=subprocess.STDOUT,
-                                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
+            env = {**os.environ, "PYTHONUNBUFFERED": "1", **({"PYTHONPATH": str(repo)} if repo else {})}
+            self.proc = subprocess.Popen(argv, cwd=repo or REPO, stdout=out, stderr=subprocess.STDOUT, env=env)
         deadline = time.monotonic() + timeout
         while "splinenav serve: ready" not in self.output():
             if self.proc.poll() is not None or time.monotonic() > deadline:
