@@ -237,11 +237,12 @@ class LivingWorld:
 
     # --- planning -----------------------------------------------------------------------------------------
     def plan(self, start, goal, params: PlannerParams | None = None, robot_radius: float | None = None,  # noqa: ANN001
-             observer: Observer | None = None) -> PlanOutcome:
-        """A one-off plan on the warm graph (no graph is built or rebuilt); within ``run_pending`` it may be
-        interrupted (``optimize.Interrupted``)."""
+             observer: Observer | None = None, interrupt: Interrupt | None = None) -> PlanOutcome:
+        """A one-off plan on the warm graph (no graph is built or rebuilt); ``interrupt`` (or, within
+        ``run_pending``, its own) is asked before every cost evaluation."""
         layer = self.layer(robot_radius)
-        return plan(layer.world, start, goal, params, observer=observer, graph=layer.graph, interrupt=self._interrupt)
+        return plan(layer.world, start, goal, params, observer=observer, graph=layer.graph,
+                    interrupt=interrupt or self._interrupt)
 
     def set_goal(self, robot_id: str, start, goal, robot_radius: float | None = None,  # noqa: ANN001
                  params: PlannerParams | None = None, observer: Observer | None = None,

@@ -52,6 +52,8 @@ log = logging.getLogger("splinenav.daemon")
 INPUT_MODELS: dict[str, type[BaseModel]] = {"obstacles": ObstacleUpdate, "goal": Goal, "pose": PoseUpdate,
                                             "plan": PlanRequest, "cancel": CancelGoal}
 ROBOT_INPUTS = ("goal", "pose", "cancel")
+PAUSE_S = 0.0005
+"""How often a paused plan query looks whether the world update it waits for is done."""
 CATCH_UP_AFTER = 32
 """Applied batches after which the query thread, when idle, brings the plans keeper up to date (bounds the log)."""
 
@@ -266,7 +268,7 @@ class MapService:
         revision = engine.plan_revision()
         self._record_applied(job, "applied", revision)
         try:
-            emitted = engine.plan(job.payload, revision, on_claim=self._record_claim)
+            emitted = engine.plan(job.payload, revision, on_claim=self._record_claim, pause=self._pause_for_world)
         except WireError as exc:
             self._refuse(exc, key, rx=rx, query=query)
             return
@@ -276,6 +278,15 @@ class MapService:
                          query=query)
             return
         self._emit(job, emitted)
+
+    def _pause_for_world(self) -> None:
+        """Called by a plan query before each cost evaluation: while a world update runs or waits, the query
+        thread sleeps, so the update does not share the interpreter (the GIL) with an expensive plan."""
+        while self.worker.world_update_pending() and not self._stopping():
+            time.sleep(PAUSE_S)
+
+    def _stopping(self) -> bool:
+        return self.daemon._closed
 
     def _record_claim(self, radius: float) -> None:
         """A plan query took a robot-radius slot: a state input (``RadiusClaim``), recorded and flushed before the

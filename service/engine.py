@@ -412,20 +412,26 @@ class MapEngine:
         return Emitted(paths=[(update, None)])
 
     def plan(self, request: PlanRequest, at_revision: int | None = None,
-             on_claim: Callable[[float], None] | None = None) -> Emitted:
+             on_claim: Callable[[float], None] | None = None, pause: Callable[[], None] | None = None) -> Emitted:
         """A one-off plan on the world of revision ``at_revision`` (default: the newest applied), on a keeper of
         its own that follows the applied batches: so plan queries run apart from the lane of world updates
         (the daemon's query thread) and a replay, given the recorded revision, plans on the same world.
 
         ``on_claim`` hears of a robot radius this request is the first to use (a state change: the daemon
-        records it, restart and replay re-run it).
+        records it, restart and replay re-run it); ``pause`` is called before every cost evaluation (the daemon
+        waits there while a world update runs, so the update has the interpreter to itself).
         """
         context = f"plan:{request.request_id or ''}"
         self._check_points(request, ("start", "goal"), request.request_id)
         radius = self._check_radius(request.robot_radius, request.request_id, on_claim)
         revision = self.catch_up(at_revision)
+        def paused() -> bool:
+            pause()  # type: ignore[misc]
+            return False
+
         outcome = self._plans.plan(np.asarray(request.start, float), np.asarray(request.goal, float), request.params,
-                                   robot_radius=radius, observer=self._observer(context))
+                                   robot_radius=radius, observer=self._observer(context),
+                                   interrupt=paused if pause is not None else None)
         with self._lock:
             self._plan_ms.append(float(outcome.time_ms))
             self._counts["plans"] += 1

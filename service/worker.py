@@ -73,6 +73,11 @@ class Worker:
         optimiser iteration and yields (a racy read is fine; the deque holds at most ``maxsize`` jobs)."""
         return bool(self._urgent) or any(job.preempts for job in tuple(self._jobs))
 
+    def world_update_pending(self) -> bool:
+        """Whether an ``urgent`` job (a world update) runs or waits (a racy read, for a pause elsewhere)."""
+        running = self._running
+        return bool(self._urgent) or (running is not None and running.urgent)
+
     def stats(self) -> dict[str, int | bool]:
         """Load counters for the status reply: refusals, coalesced inputs and replans, the deepest queue."""
         running = self._running is not None and self._running.kind == "replan"
