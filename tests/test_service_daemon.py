@@ -266,10 +266,16 @@ def test_every_robots_path_in_force_is_valid_after_every_revision(tmp_path: Path
                 if rev % 3 == 0:  # every robot drives a little along its path: its pose comes from here
                     with lock:
                         got = dict(received)
+                    moved = {}
                     for rid, u in got.items():
                         if u.status is PlanStatus.OK and len(u.path) > 2:
                             robots[rid][0] = tuple(u.path[1])
+                            moved[rid] = u.seq
                             c.send_pose(rid, u.path[1])
+                    deadline = time.monotonic() + 60
+                    while any(received[rid].seq == seq for rid, seq in moved.items()):  # each pose answered
+                        assert time.monotonic() < deadline, "a pose was not answered"
+                        time.sleep(0.02)
                     settle(rev)
                     check_every_robot(rev)
     finally:
