@@ -1,22 +1,30 @@
 # The README's two commands: `make demo` and `make test`. Both set up .venv from pyproject.toml first.
+# demo installs the project alone; test adds the test tools and OMPL (the benchmarks' peer).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.splinenav-install.stamp
+DEMO_STAMP := $(VENV)/.splinenav-demo.stamp
+TEST_STAMP := $(VENV)/.splinenav-test.stamp
 
 .PHONY: demo test setup
 
-demo: $(STAMP)
+demo: $(DEMO_STAMP)
 	$(BIN)/splinenav demo
 
-test: $(STAMP)
+test: $(TEST_STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 
-setup: $(STAMP)
+setup: $(TEST_STAMP)
 
-# Re-installs only when pyproject.toml changes (or the venv is new); the stamp lives inside .venv.
-$(STAMP): pyproject.toml Makefile
-	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	@$(BIN)/python -m pip install -q --disable-pip-version-check -e ".[test,bench]"
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+
+# Re-installs only when pyproject.toml (or this file) changes; the stamps live inside .venv.
+$(DEMO_STAMP): pyproject.toml Makefile | $(BIN)/python
+	@$(BIN)/python -m pip install -q --disable-pip-version-check -e .
 	@touch $@
+
+$(TEST_STAMP): pyproject.toml Makefile | $(BIN)/python
+	@$(BIN)/python -m pip install -q --disable-pip-version-check -e ".[test,bench]"
+	@touch $@ $(DEMO_STAMP)

@@ -256,7 +256,9 @@ def _choose(candidates: list[Candidate], method: str, k: int) -> PlanOutcome:
     chosen = min(best_by_class.values(), key=lambda i: candidates[i].cost.total)
     c = candidates[chosen]
     classes = len(best_by_class)
-    message = c.message + (f"; lowest cost of {classes} homotopy classes" if k > 1 else "")
+    # The candidate's message counts its own iterations; the plan's counts are over all classes: say which.
+    message = c.message + (f" of the chosen class; lowest cost of {classes} homotopy classes, {iterations} "
+                           f"iterations in all" if k > 1 else "")
     return PlanOutcome(PlanStatus.OK, message, method, path=c.path, via_points=c.via_points,
                        initial_path=c.initial_path, cost=c.cost, length=c.length, min_clearance=c.min_clearance,
                        iterations=iterations, evaluations=evaluations, homotopy=c.homotopy, candidates=candidates,

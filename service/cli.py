@@ -314,6 +314,15 @@ def cmd_schemas(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("splinenav")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        return "unknown"
+
+
 METHODS = get_args(Method)
 PEERS = ("ompl", "none")
 OPTIMIZERS = get_args(Optimizer)
@@ -321,7 +330,8 @@ OPTIMIZERS = get_args(Optimizer)
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="splinenav", description="Spline path planning among circular obstacles.")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     p = sub.add_parser("plan", help="plan one scenario file")
     p.add_argument("scene", help="scenario JSON file; its params are the defaults")
@@ -456,7 +466,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     from service.scenes import InputError
 
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:  # a bare `splinenav`: what it can do, not an error
+        parser.print_help()
+        return EXIT_OK
     try:
         return args.func(args)
     except InputError as exc:

@@ -22,7 +22,8 @@ def summary(result: PlanResult, name: str = "") -> str:
     lines = [
         f"{head}{result.status.value} ({result.method}) - {result.message}",
         f"  length {fmt_number(result.length)}   min clearance {fmt_number(result.min_clearance)}",
-        f"  iterations {result.iterations}   evaluations {result.evaluations}   time {result.time_ms:.1f} ms",
+        f"  iterations {result.iterations}   evaluations {result.evaluations} (all classes)   "
+        f"time {result.time_ms:.1f} ms",
     ]
     valid = [c for c in result.candidates if c.valid]
     if len(result.candidates) > 1:

@@ -209,3 +209,28 @@ def test_subprocess_usage_error_exits_2() -> None:
     proc = subprocess.run([sys.executable, "-m", "service.cli", "plan"], cwd=REPO, capture_output=True, text=True,
                           timeout=60, check=False)
     assert proc.returncode == 2 and "scene" in proc.stderr
+
+
+def test_bare_command_prints_help(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: splinenav") and "plan" in out and "serve" in out
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert done.value.code == 0
+    assert capsys.readouterr().out.strip() == f"splinenav {version('splinenav')}"
+
+
+def test_plan_message_counts_agree(small: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The summary's iteration count and the message's must not contradict each other."""
+    main(["plan", str(small), "--json"])
+    result = json.loads(capsys.readouterr().out)
+    chosen = result["candidates"][result["chosen"]]
+    assert result["iterations"] == sum(c["iterations"] for c in result["candidates"])
+    assert f"after {chosen['iterations']} iteration(s) of the chosen class" in result["message"]
+    assert f"{result['iterations']} iterations in all" in result["message"]
