@@ -28,7 +28,7 @@ from typing import Literal
 
 import numpy as np
 
-from planner_core.geometry import point_segment_distance
+from planner_core.geometry import nearest_on_path
 from planner_core.homotopy import HomotopyClass, References, distinct_routes, homotopy_class, same_class
 from planner_core.optimize import Observer
 from planner_core.planner import Candidate, PlanOutcome, plan, refine
@@ -483,9 +483,7 @@ def rejoin(path: np.ndarray, pose: np.ndarray) -> np.ndarray | None:
     path = np.asarray(path, dtype=float)
     if len(path) < 2:
         return None
-    d = point_segment_distance(np.repeat(pose[None], len(path) - 1, 0), path[:-1], path[1:])
-    j = int(np.argmin(d))
-    return np.concatenate([pose[None], path[j + 1:]])
+    return np.concatenate([pose[None], path[nearest_on_path(path, pose).segment + 1:]])
 
 
 def rejoin_valid(world: World, path: np.ndarray, pose: np.ndarray) -> np.ndarray | None:
@@ -501,8 +499,7 @@ def _ahead(via: np.ndarray, path: np.ndarray, pose: np.ndarray) -> np.ndarray:
     """The via points that lie ahead of ``pose`` along ``path``."""
     if len(via) == 0:
         return via
-    d = point_segment_distance(np.repeat(pose[None], len(path) - 1, 0), path[:-1], path[1:])
-    here = int(np.argmin(d))
+    here = nearest_on_path(path, pose).segment
     nearest = np.argmin(np.hypot(*(path[None, :, :] - via[:, None, :]).transpose(2, 0, 1)), axis=1)
     return via[nearest > here]
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from planner_core.geometry import nearest_on_path, point_at_arc
 from schemas import AddCircle, PathUpdate, PlannerParams, PlanStatus, RemoveCircle, Scenario, load_scenario
 from service.client import Client
 from service.daemon import Daemon, DaemonConfig, MapSpec
@@ -55,15 +56,7 @@ class DemoStats:
 
 def _advance(path: np.ndarray, pose: np.ndarray, distance: float) -> np.ndarray:
     """The point ``distance`` further along ``path`` from its point nearest to ``pose``."""
-    seg = np.diff(path, axis=0)
-    lengths = np.hypot(*seg.T)
-    d = seg / np.maximum(lengths, np.finfo(float).tiny)[:, None]
-    t = np.clip(((pose - path[:-1]) * d).sum(1), 0, lengths)
-    i = int(np.argmin(np.hypot(*(path[:-1] + t[:, None] * d - pose).T)))
-    s = np.concatenate([[0.0], np.cumsum(lengths)])
-    target = min(s[i] + t[i] + distance, s[-1])
-    j = min(int(np.searchsorted(s, target, side="right")) - 1, len(lengths) - 1)
-    return path[j] + (target - s[j]) * d[j]
+    return point_at_arc(path, nearest_on_path(path, pose).s + distance)
 
 
 def _gap_of(path: np.ndarray) -> float | None:

@@ -63,3 +63,27 @@ def test_empty_world_has_infinite_clearance():
     w = World(np.zeros((0, 3)), BOUNDS, 0.5)
     assert np.isinf(w.clearance(np.array([[1.0, 1.0]]))).all()
     assert np.isinf(w.segment_clearance(np.array([[1.0, 1.0]]), np.array([[2.0, 2.0]]))).all()
+
+
+def test_path_position_against_brute_force() -> None:
+    """The path follower's place on a polyline: nearest point and arc length against dense sampling."""
+    from planner_core.geometry import nearest_on_path, point_at_arc
+
+    rng = np.random.default_rng(7)
+    for scale in (0.01, 1.0, 1e4):
+        path = np.cumsum(rng.normal(size=(6, 2)), axis=0) * scale
+        lengths = np.hypot(*np.diff(path, axis=0).T)
+        cum = np.concatenate([[0.0], np.cumsum(lengths)])
+        # dense samples of the path, the brute-force oracle
+        ts = np.linspace(0.0, 1.0, 2001)
+        dense = np.concatenate([path[i] + ts[:, None] * (path[i + 1] - path[i]) for i in range(len(path) - 1)])
+        for _ in range(20):
+            p = path.mean(axis=0) + rng.normal(size=2) * scale * 2
+            pos = nearest_on_path(path, p)
+            j = int(np.argmin(np.hypot(*(dense - p).T)))
+            step = lengths.max() / 2000
+            assert np.hypot(*(pos.point - p)) <= np.hypot(*(dense[j] - p)) + 1e-12 * scale
+            assert np.hypot(*(pos.point - p)) >= np.hypot(*(dense[j] - p)) - step
+            back = point_at_arc(path, pos.s)
+            assert np.allclose(back, pos.point, atol=1e-9 * scale)
+        assert np.allclose(point_at_arc(path, -1.0), path[0]) and np.allclose(point_at_arc(path, cum[-1] * 2), path[-1])
