@@ -280,3 +280,16 @@ def test_every_robots_path_in_force_is_valid_after_every_revision(tmp_path: Path
                     check_every_robot(rev)
     finally:
         d.terminate()
+
+
+def test_an_integer_too_long_to_read_gets_a_clean_error_published_and_as_a_query_reply(client: Client) -> None:
+    """Issue 12, hole 5: more than 4300 digits escaped the decoder; a plan query holding one got no reply."""
+    errors = client.follow_errors()
+    big = "9" * 5000
+    client.put_raw(client.keys.obstacles, f'{{"seq": {big}, "ops": [{{"op": "remove", "id": "0"}}]}}'.encode())
+    err = errors.get(timeout=10)
+    assert err.code is ErrorCode.MALFORMED_JSON and err.key == client.keys.obstacles
+    with pytest.raises(ClientError) as info:
+        client.query_raw(client.keys.plan, f'{{"start": [{big}, 1], "goal": [2, 2]}}'.encode(), timeout=10)
+    assert info.value.code == ErrorCode.MALFORMED_JSON
+    assert client.plan(START, GOAL, params=FAST).status is PlanStatus.OK
