@@ -7,6 +7,7 @@ recording can be checked against a fresh engine. The world keeper is the living 
 
 from __future__ import annotations
 
+import logging
 import statistics
 import threading
 import time
@@ -44,6 +45,8 @@ from schemas import (
     Timings,
 )
 from service.codec import WireError
+
+log = logging.getLogger("splinenav.engine")
 
 MIN_RADIUS = 1e-6
 """Smallest robot or circle radius, in workspace diagonals. The graph samples boundaries about two robot radii
@@ -143,6 +146,7 @@ class MapEngine:
         self._lock = threading.Lock()  # counters and radius slots: plan queries run on their own thread
         self._plans, self._plans_at = make_keeper(world, keeper)[0], int(self.keeper.revision)
         self._batches: deque[tuple[int, list]] = deque()  # applied batches the plans' keeper has not seen yet
+        self._newest: tuple[int, World] | None = None  # the world of the newest logged batch
         self._plan_ms: deque[float] = deque(maxlen=512)
         self._update_ms: deque[float] = deque(maxlen=512)
         self._counts = {"plans": 0, "updates": 0, "path_updates": 0, "errors": 0, "replans": 0}
@@ -200,6 +204,7 @@ class MapEngine:
             raise error from exc
         with self._lock:
             self._batches.append((self.revision, list(update.ops)))
+            self._newest = (self.revision, self.world)  # for a plans keeper that has to start again
         self._counts["updates"] += 1
         self._update_ms.append(float(report.update_ms))
         out = Emitted(world_changed=True, pending=list(report.pending))
@@ -454,7 +459,16 @@ class MapEngine:
                 revision = self._batches[-1][0] if self._batches else self._plans_at
             todo = [(rev, ops) for rev, ops in self._batches if self._plans_at < rev <= revision]
         for rev, ops in todo:
-            self._plans.apply(ops)
+            try:
+                self._plans.apply(ops)
+            except Exception:  # half updated: start again on the newest logged world (a jump ahead)
+                log.exception("the plans keeper failed on revision %d; rebuilt on the newest world", rev)
+                with self._lock:
+                    newest, world = self._newest  # type: ignore[misc]
+                    self._batches = deque(b for b in self._batches if b[0] > newest)
+                self._plans, self._plans_at = make_keeper(world, self.keeper_name)[0], newest
+                self._plans.revision = newest
+                return newest
             self._plans.revision = rev
             with self._lock:
                 self._plans_at = rev

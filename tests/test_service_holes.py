@@ -494,3 +494,21 @@ def test_a_robot_radius_first_used_by_a_plan_query_is_recorded_and_taken_again_o
     third = side.run("goal", Goal(start=START, goal=GOAL, robot_radius=0.25, params=FAST), "a")
     assert isinstance(third, WireError) and third.code is ErrorCode.LIMIT_EXCEEDED  # as before the restart
     assert isinstance(side.run("goal", Goal(start=START, goal=GOAL, robot_radius=0.2, params=FAST), "b"), Emitted)
+
+
+def test_a_plans_keeper_that_fails_starts_again_on_the_newest_world(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A failure inside the plan queries' keeper must not leave every later query on a half-updated world."""
+    engine = defer_engine()
+    for k in range(3):
+        engine.obstacles(ObstacleUpdate(seq=k, ops=[AddCircle(op="add", id=f"c{k}", circle=(3.0 + k, 8.5, 0.3))]))
+    keeper = engine._plans
+
+    def broken(*args: Any, **kw: Any) -> Any:
+        raise IndexError("made by the test")
+
+    monkeypatch.setattr(keeper, "apply", broken)
+    reply, _ = engine.plan(PlanRequest(start=START, goal=GOAL, params=FAST)).reply
+    assert reply.revision == 3 and reply.status is PlanStatus.OK
+    circles = np.asarray([*TWO_WAYS["circles"], *[(3.0 + k, 8.5, 0.3) for k in range(3)]], float)
+    assert_valid_path(np.asarray(reply.path), circles, BOUNDS, RR, START, GOAL)
+    assert engine.backlog() == 0
