@@ -300,8 +300,9 @@ def replay_file(path: Path, *, rrd: Path | None = None, check: bool = True) -> R
     finally:
         if views is not None:
             views.close()
-    last_of = {(id(r), g.applied.kind == "plan"): g for g, r in groups}  # the last input of each lane
+    # the last input of each lane (a radius claim has no outputs: it is nobody's last)
+    last_of = {(id(r), g.applied.kind == "plan"): g for g, r in groups if g.applied.kind != "radius"}
     for group, replay in groups:
-        last = last_of[(id(replay), group.applied.kind == "plan")] is group
+        last = last_of.get((id(replay), group.applied.kind == "plan")) is group
         report.outputs += _close(group, replay.scale, last, recording.truncated, report.differences if check else [])
     return report
