@@ -199,12 +199,17 @@ class MapService:
             self.daemon.record(applied.topic, message, sequence=rx)
             self._handle(Job(applied.kind, message, extra={"key": applied.topic, "robot": applied.robot_id,
                                                            "rx": rx}), schedule=False)
+        self.engine.paths_in_force()  # every path checked in the world it restored (here: no worker runs yet)
         self._schedule_replans(self.engine.pending())  # what the crashed run had not got round to
 
     def publish_paths(self) -> None:
-        """Every robot's current path again (after a restore: the robots get their paths without asking)."""
-        for last in self.engine.paths_in_force():  # each checked in the world of now, replaced when blocked
-            self.daemon.put(self.keys.path(last.robot_id), last)
+        """Every robot's current path again (after a restore: the robots get their paths without asking). Only
+        read here (the worker may run already): each was checked in the world restored, and every input since
+        keeps the robot's last path valid or replaces it."""
+        for robot in self.engine.status().robots:
+            last = self.engine.last_path(robot.robot_id)
+            if last is not None:
+                self.daemon.put(self.keys.path(robot.robot_id), last)
 
     def _schedule_replans(self, robots: list[str]) -> None:
         """A replan job per robot: at once when the robot drives an unoptimised path or has none; a
@@ -243,6 +248,8 @@ class MapService:
             for update, outcome in exc.paths:  # a rolled-back world keeper re-planned every robot
                 self._emit_path(update, outcome)
             self._refuse(exc, key, rx=rx, query=query)
+            if exc.paths and schedule:
+                self._schedule_replans(self.engine.pending())  # their optimisation, as after any goal
             return
         except Exception as exc:  # never let a bug stop the map's worker
             log.error("internal error on %s: %s", key, traceback.format_exc())
@@ -317,6 +324,7 @@ class MapService:
         self._record_applied(job, "applied")
         self.daemon.flush()
         self._emit(job, emitted)
+        self._schedule_replans(emitted.pending)  # what this replan left (a goal's refinement: reconsider)
         self._count_applied(time.perf_counter() - t0)
 
     def _retry_replan(self, job: Job) -> None:

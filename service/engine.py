@@ -242,6 +242,9 @@ class MapEngine:
         self._counts["replans"] += 1
         if repair.changed:
             out.paths.append(self._publish(repair))
+        robot = self.keeper.robots.get(message.robot_id)
+        if robot is not None and robot.pending is not None:  # e.g. a goal's refinement leaves a reconsideration
+            out.pending.append(message.robot_id)
         self._refresh()
         return out
 

@@ -512,3 +512,29 @@ def test_a_plans_keeper_that_fails_starts_again_on_the_newest_world(monkeypatch:
     circles = np.asarray([*TWO_WAYS["circles"], *[(3.0 + k, 8.5, 0.3) for k in range(3)]], float)
     assert_valid_path(np.asarray(reply.path), circles, BOUNDS, RR, START, GOAL)
     assert engine.backlog() == 0
+
+
+def test_after_a_keeper_failure_the_replanned_robots_get_their_optimisation_scheduled(
+        tmp_path: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    from planner_core.voronoi import VoronoiGraph
+
+    daemon, svc = service_on(tmp_path, ServiceLimits(reconsider_period_s=0.0))
+    try:
+        submit(svc, "goal", Goal(start=START, goal=GOAL, params=FAST), "a")
+        assert svc.worker.wait_idle(30) and svc.engine.pending() == []
+        real = VoronoiGraph.update
+
+        def broken(self: VoronoiGraph, *args: Any, **kw: Any) -> Any:
+            monkeypatch.setattr(VoronoiGraph, "update", real)
+            raise IndexError("made by the test")
+
+        monkeypatch.setattr(VoronoiGraph, "update", broken)
+        submit(svc, "obstacles", ObstacleUpdate(seq=1, ops=[AddCircle(op="add", id="z", circle=(5.0, 8.0, 0.5))]))
+        assert svc.worker.wait_idle(30)
+        assert svc.engine.pending() == []  # the re-planned first path was refined, not left pending
+        last = svc.engine.last_path("a")
+        assert last.status is PlanStatus.OK and not last.refining and last.reason in ("refine", "update")
+    finally:
+        svc.worker.stop()
+        svc.queries.stop()
+        daemon.recorder.close()
