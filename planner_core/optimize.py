@@ -133,6 +133,8 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
     via = np.asarray(via0, dtype=float).reshape(-1, 2)
     best_quality = np.inf
     for k in range(max_knots):
+        if interrupt is not None and interrupt():  # also between iterations (the exact check, the re-seeding)
+            raise Interrupted
         points = np.concatenate([cost.start[None], via, cost.goal[None]])
         knots = chord_knots(points)
         basis = SplineBasis.create(knots, samples_per_piece(points, SAMPLE_SPACING * rr))

@@ -17,7 +17,7 @@ from threadpoolctl import threadpool_limits
 from planner_core.cost import CostFunction
 from planner_core.geometry import polyline_length
 from planner_core.homotopy import HomotopyClass, References, distinct_routes, homotopy_class
-from planner_core.optimize import Interrupt, IterationRecord, Observer, optimize_spline
+from planner_core.optimize import Interrupt, Interrupted, IterationRecord, Observer, optimize_spline
 from planner_core.safety import check_path
 from planner_core.spline import SplineBasis, chord_knots
 from planner_core.via_points import line_of_sight_via_points
@@ -141,8 +141,10 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
         if not routes:
             return _finish(PlanOutcome(PlanStatus.NO_VALID_PATH, "start and goal are not connected through free "
                                        "space wide enough for the robot (Voronoi graph)", method, graph=graph), t0)
-        seeds = [(r.route.points, line_of_sight_via_points(world, r.route.points, r.route.clearance))
-                 for r in routes]
+        seeds = []
+        for r in routes:  # via points of a route cost milliseconds on a large map: a place to stop, too
+            _check_interrupt(interrupt)
+            seeds.append((r.route.points, line_of_sight_via_points(world, r.route.points, r.route.clearance)))
     else:
         seeds = [(np.stack([start, goal]), None)]
     history: list[IterationRecord] = []
@@ -159,6 +161,11 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
         out.message = f"time budget of {params.time_budget_s:g} s spent; " + (
             "this is the best valid path found so far" if len(out.path) else "no valid path found yet")
     return _finish(out, t0)
+
+
+def _check_interrupt(interrupt: Interrupt | None) -> None:
+    if interrupt is not None and interrupt():
+        raise Interrupted
 
 
 def _trivial(world: World, start, goal, method: str,  # noqa: ANN001 - array-likes
