@@ -33,6 +33,11 @@ def sample_spacing(world: World) -> float:
     return h
 
 
+def samples_per_circle(radius: np.ndarray, spacing: float) -> np.ndarray:
+    """How many samples a circle of ``radius`` gets: its ordinals count them around it."""
+    return np.clip(np.ceil(2 * np.pi * np.asarray(radius, float) / spacing), _MIN_PER_CIRCLE, _MAX_PER_CIRCLE)
+
+
 def circle_samples(circles: np.ndarray, ids: Iterable[str], spacing: float) -> tuple[np.ndarray, np.ndarray]:
     """Points on each circle about ``spacing`` apart, and the row of the circle each point belongs to.
 
@@ -40,7 +45,7 @@ def circle_samples(circles: np.ndarray, ids: Iterable[str], spacing: float) -> t
     the same samples (an updated graph equals a rebuilt one), tangent circles do not share samples, and the
     samples of one circle are not co-circular (which makes the triangulation ambiguous and Qhull slow).
     """
-    counts = np.clip(np.ceil(2 * np.pi * circles[:, 2] / spacing), _MIN_PER_CIRCLE, _MAX_PER_CIRCLE).astype(int)
+    counts = samples_per_circle(circles[:, 2], spacing).astype(int)
     which = np.repeat(np.arange(len(circles)), counts)
     first = np.cumsum(counts) - counts
     k = np.arange(len(which)) - first[which]

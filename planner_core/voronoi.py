@@ -2,9 +2,11 @@
 
 Boundaries are sampled and the samples triangulated (Qhull, as ``scipy.spatial.Delaunay``; its dual is the
 classical Voronoi diagram and comes twice as fast as ``scipy.spatial.Voronoi``). A Voronoi vertex is a
-triangle's circumcentre and a Voronoi edge joins two triangles that share a side. An edge is kept only where
-it separates samples of *different* obstacles (labels, not point-in-obstacle tests) and leaves the robot
-room; any route on the graph is then collision free and locally as far from obstacles as possible.
+triangle's circumcentre and a Voronoi edge joins two triangles that share a side. An edge is kept where it
+separates samples of different obstacles, or of one obstacle far apart along its boundary (the walls of a
+room or a corridor: the paper's label pruning dropped those and left rooms unreachable), and where it leaves
+the robot room (exact checks); any route on the graph is then collision free and locally as far from
+obstacles as possible.
 
 The graph is kept on that triangulation (``planner_core.triangulation``) so that a changed circle
 re-triangulates only the cavity of the triangles it can affect; everything else keeps its triangles,
@@ -27,10 +29,15 @@ from planner_core.sampling import (
     inside_workspace,
     on_outer_boundary,
     sample_spacing,
+    samples_per_circle,
     wall_samples,
 )
 from planner_core.triangulation import Buffer, Triangulation
 from planner_core.world import World
+
+KAPPA = 2.0
+"""An edge between two samples of one obstacle is kept when they are more than this many times their distance
+apart along its boundary: two walls meeting at 60 degrees or less form a corridor, a flat boundary does not."""
 
 
 @dataclass
@@ -71,6 +78,7 @@ class VoronoiGraph:
         self._slot: dict[str, int] = {cid: i for i, cid in enumerate(world.ids)}  # circle id -> slot
         self._slot_ids: list[str] = list(world.ids)
         self._slot_label = Buffer(world.labels.copy())
+        self._slot_circle = Buffer(world.circles.copy())
         rows = np.flatnonzero(~world.redundant)
         pts, owner, ordinal = self._circle_samples(world, rows)
         wall = wall_samples(world, self.spacing)
@@ -115,11 +123,64 @@ class VoronoiGraph:
         return out
 
     # --- edge flags ---------------------------------------------------------------------------------------
-    def _labels_of_samples(self, s: np.ndarray) -> np.ndarray:
-        """Compound obstacle of each sample (WALL for the workspace edges)."""
-        owner = self._mesh.owner.view[s]
-        table = np.append(self._slot_label.view, WALL)
-        return table[np.where(owner >= 0, owner, len(table) - 1)]
+    def _far_along_boundary(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Whether the Voronoi edge between samples ``p`` and ``q`` can be part of the medial axis: they are on
+        different obstacles, or on one obstacle but farther apart along its boundary than ``KAPPA`` times
+        their distance (two walls of a room or a corridor facing each other). Neighbouring samples of one
+        smooth boundary are not: their edge is a sampling artefact.
+
+        The distance along the boundary is estimated from the two samples and their circles alone: the arc on
+        one circle (from the sample ordinals), the path through an intersection point of two circles, or the
+        path through the corner of the workspace's edges; samples of circles that do not intersect count as
+        far apart (kept; the clearance checks decide). So the flag of an edge depends on its two samples'
+        circles only, and an incremental update, which replaces every sample of a changed circle, gives
+        the same flags as a rebuild. Keeping too much is safe (every kept edge is checked exactly), dropping
+        an edge of a corridor is what made rooms unreachable.
+        """
+        pts, owner, ordinal = self._mesh.pts.view, self._mesh.owner.view, self._mesh.ordinal.view
+        op, oq = owner[p], owner[q]
+        a, b = pts[p], pts[q]
+        chord = np.hypot(*(a - b).T)
+        along = np.full(len(p), np.inf)
+        # One circle: the arc between the samples (their ordinals count the samples around it).
+        same = np.flatnonzero((op == oq) & (op >= 0))
+        if len(same):
+            r = self._slot_circle.view[op[same], 2]
+            n = samples_per_circle(r, self.spacing)
+            k = np.abs(ordinal[p[same]] - ordinal[q[same]]) % n
+            along[same] = r * 2 * np.pi * np.minimum(k, n - k) / n
+        # Two circles: through the nearer of their intersection points (none: far apart).
+        two = np.flatnonzero((op != oq) & (op >= 0) & (oq >= 0))
+        if len(two):
+            c1, c2 = self._slot_circle.view[op[two]], self._slot_circle.view[oq[two]]
+            d_vec = c2[:, :2] - c1[:, :2]
+            d = np.hypot(*d_vec.T)
+            meet = np.flatnonzero((d <= c1[:, 2] + c2[:, 2]) & (d > np.abs(c1[:, 2] - c2[:, 2])))
+            if len(meet):
+                r1, r2, dm = c1[meet, 2], c2[meet, 2], d[meet]
+                x = (dm**2 + r1**2 - r2**2) / (2 * dm)
+                h = np.sqrt(np.maximum(r1**2 - x**2, 0.0))
+                u = d_vec[meet] / dm[:, None]
+                base = c1[meet, :2] + x[:, None] * u
+                normal = np.column_stack((-u[:, 1], u[:, 0])) * h[:, None]
+                pa, pb = a[two[meet]], b[two[meet]]
+                via = [np.hypot(*(pa - X).T) + np.hypot(*(X - pb).T) for X in (base + normal, base - normal)]
+                along[two[meet]] = np.minimum(*via)
+        # Two workspace-edge samples: the same side, or through the corner of two adjacent sides.
+        walls = np.flatnonzero((op == WALL) & (oq == WALL))
+        if len(walls):
+            xmin, ymin, xmax, ymax = self.world.bounds
+            def side(z: np.ndarray) -> np.ndarray:
+                return np.argmin(np.abs(np.column_stack((z[:, 0] - xmin, z[:, 1] - ymin, xmax - z[:, 0],
+                                                         ymax - z[:, 1]))), axis=1)
+            sa, sb = side(a[walls]), side(b[walls])
+            corner_x = np.where((sa == 0) | (sb == 0), xmin, xmax)
+            corner_y = np.where((sa == 1) | (sb == 1), ymin, ymax)
+            corner = np.column_stack((corner_x, corner_y))
+            through = np.hypot(*(a[walls] - corner).T) + np.hypot(*(corner - b[walls]).T)
+            opposite = (sa - sb) % 4 == 2
+            along[walls] = np.where(sa == sb, chord[walls], np.where(opposite, np.inf, through))
+        return along > KAPPA * chord
 
     def _refresh_slots(self, tris: np.ndarray, recheck_segments: bool = False) -> None:
         """Recompute the kept flag of the three edges of ``tris`` (and of the same edges seen from the other side)."""
@@ -137,7 +198,8 @@ class VoronoiGraph:
         n_safe = np.maximum(n, 0)
         # A vertex's clearance includes the walls (and is -inf if not finite): >= rr also means in the bounds.
         ok &= alive[n_safe] & (vclear[t] >= rr) & (vclear[n_safe] >= rr)
-        ok &= self._labels_of_samples(p) != self._labels_of_samples(q)
+        todo = np.flatnonzero(ok)
+        ok[todo] = self._far_along_boundary(p[todo], q[todo])
         cc = self._mesh.cc.view
         # Clearance is 1-Lipschitz along an edge: its ends bound it; check exactly only where they don't.
         length = np.hypot(*(cc[t] - cc[n_safe]).T)
@@ -186,6 +248,10 @@ class VoronoiGraph:
                 self._slot[cid] = len(self._slot_ids)
                 self._slot_ids.append(cid)
                 self._slot_label.append(np.zeros(1, dtype=np.int64))
+                self._slot_circle.append(np.zeros((1, 3)))
+        for cid in changed:
+            if cid in new_index:
+                self._slot_circle.view[self._slot[cid]] = world.circles[new_index[cid]]
         slots = np.fromiter((self._slot[c] for c in world.ids), dtype=np.int64, count=world.n_circles)
         existed = np.ones(world.n_circles, dtype=bool)
         existed[[new_index[c] for c in changed if c in new_index and c not in old_index]] = False
