@@ -28,6 +28,7 @@ from schemas import CandidateResult, CostTerms, PlannerParams, PlanResult, PlanS
 __all__ = ["Candidate", "IterationRecord", "PlanOutcome", "optimise_candidate", "plan", "refine"]
 
 _EMPTY = np.zeros((0, 2))
+_TIE = 1e-4  # relative cost difference below which two classes are a tie
 
 
 @dataclass
@@ -253,7 +254,10 @@ def _choose(candidates: list[Candidate], method: str, k: int) -> PlanOutcome:
     if not best_by_class:
         return PlanOutcome(PlanStatus.NO_VALID_PATH, candidates[0].message, method, candidates=candidates,
                            iterations=iterations, evaluations=evaluations, initial_path=candidates[0].initial_path)
-    chosen = min(best_by_class.values(), key=lambda i: candidates[i].cost.total)
+    # Costs within _TIE of the lowest count as equal and the first (the shortest route's) wins: symmetric
+    # scenes (two equal ways round) must not choose by the optimiser's rounding, which differs with the scale.
+    lowest = min(candidates[i].cost.total for i in best_by_class.values())
+    chosen = min(i for i in best_by_class.values() if candidates[i].cost.total <= lowest * (1 + _TIE))
     c = candidates[chosen]
     classes = len(best_by_class)
     message = c.message + (f"; lowest cost of {classes} homotopy classes" if k > 1 else "")

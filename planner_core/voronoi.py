@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.sparse import csr_matrix
@@ -38,6 +38,9 @@ from planner_core.world import World
 KAPPA = 2.0
 """An edge between two samples of one obstacle is kept when they are more than this many times their distance
 apart along its boundary: two walls meeting at 60 degrees or less form a corridor, a flat boundary does not."""
+
+
+_ANCHORS = 64  # nearest graph vertices a start or goal tries to see
 
 
 @dataclass
@@ -456,13 +459,17 @@ class VoronoiGraph:
         return csr_matrix((data, indices, indptr), shape=(m, m))
 
     def visible_vertices(self, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Graph vertices joined to ``point`` by a collision-free segment (nearest first), with distances."""
+        """Graph vertices joined to ``point`` by a collision-free segment (nearest first), with distances.
+
+        All visible ones among the ``_ANCHORS`` nearest are returned, not only the first: one of them may
+        lie on a dead-end piece of the graph; further ones are tried only while none is visible.
+        """
         used = self.used_vertices()
         if len(used) == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
         dist = np.hypot(*(self.vertices[used] - point).T)
         order = np.argsort(dist)
-        k = 16
+        k = _ANCHORS
         tried = 0
         while tried < len(order):
             batch = order[tried:k]
@@ -475,10 +482,26 @@ class VoronoiGraph:
                 break
         return np.zeros(0, dtype=np.int64), np.zeros(0)
 
+    def join(self, point: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """How ``point`` joins the graph: vertices, path lengths to them, and the points between (the lead).
+
+        Straight segments first; when no vertex is in sight (a pocket whose nearest vertices are hidden),
+        the point retracts onto the medial axis (``retract``), and the retraction point's visible vertices
+        are joined through it.
+        """
+        idx, d = self.visible_vertices(point)
+        if len(idx):
+            return idx, d, np.zeros((0, 2))
+        lead = retract(self.world, point)
+        if lead is None:
+            return idx, d, np.zeros((0, 2))
+        idx, d = self.visible_vertices(lead)
+        return idx, d + float(np.hypot(*(lead - point))), lead[None]
+
     def shortest_paths(self, start: np.ndarray, goal: np.ndarray) -> RouteSearch | None:
         """Dijkstra from the start and from the goal over the graph (None when either cannot join it)."""
-        s_idx, s_d = self.visible_vertices(start)
-        g_idx, g_d = self.visible_vertices(goal)
+        s_idx, s_d, s_lead = self.join(start)
+        g_idx, g_d, g_lead = self.join(goal)
         if len(s_idx) == 0 or len(g_idx) == 0:
             return None
         graph = self._augmented([(s_idx, s_d), (g_idx, g_d)])
@@ -487,7 +510,7 @@ class VoronoiGraph:
         total = dist[0][g_idx] + g_d
         best = int(np.argmin(total))
         return RouteSearch(self, start, goal, dist[0], pred[0], dist[1], pred[1], n, int(g_idx[best]),
-                           float(total[best]))
+                           float(total[best]), s_lead, g_lead)
 
     def route(self, start: np.ndarray, goal: np.ndarray) -> Route | None:
         """Shortest collision-free route start -> graph -> goal, or None when there is none."""
@@ -514,6 +537,8 @@ class RouteSearch:
     n: int
     goal_entry: int  # the graph vertex the shortest route leaves the graph from
     length: float  # of the shortest route
+    start_lead: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # start -> these -> graph
+    goal_lead: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # graph -> these -> goal
 
     def _walk(self, pred: np.ndarray, node: int, root: int) -> list[int]:
         """Vertices from ``node`` up the tree to (and without) ``root``."""
@@ -538,9 +563,10 @@ class RouteSearch:
         """The polyline start, vertices ``nodes``, goal."""
         idx = np.array(nodes, dtype=np.int64)
         g = self.graph
-        pts = np.concatenate([self.start[None], g.vertices[idx], self.goal[None]])
-        ends = g.world.clearance(np.stack([self.start, self.goal]))
-        return Route(pts, np.concatenate([ends[:1], g.clearance[idx], ends[1:]]))
+        head = np.concatenate([self.start[None], self.start_lead])
+        tail = np.concatenate([self.goal_lead[::-1], self.goal[None]])
+        pts = np.concatenate([head, g.vertices[idx], tail])
+        return Route(pts, np.concatenate([g.world.clearance(head), g.clearance[idx], g.world.clearance(tail)]))
 
     def route_through(self, edge: tuple[int, int] | None) -> Route:
         """The route over ``edge`` (see ``nodes_through``)."""
@@ -586,4 +612,55 @@ def _without_loops(nodes: list[int]) -> list[int]:
             out.append(v)
     return out
 
+
+def retract(world: World, point: np.ndarray) -> np.ndarray | None:
+    """The point's retraction onto the medial axis of the free space: along the ray away from its nearest
+    obstacle (circle or workspace edge) clearance grows as fast as the distance travelled, until another
+    obstacle is as near; that first point is in closed form per circle (``|w + t u| - r = d0 + t``) and per
+    edge. The segment from ``point`` to it keeps at least the point's own clearance; it is checked exactly
+    anyway. None when the point has no free direction or the segment fails the check.
+    """
+    point = np.asarray(point, float)
+    xmin, ymin, xmax, ymax = world.bounds
+    walls = np.array([point[0] - xmin, xmax - point[0], point[1] - ymin, ymax - point[1]])
+    normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])  # into the workspace
+    c = world.circles
+    circle_d = np.hypot(*(c[:, :2] - point).T) - c[:, 2] if len(c) else np.zeros(0)
+    j = int(np.argmin(circle_d)) if len(c) else -1
+    if j >= 0 and circle_d[j] <= walls.min():
+        d0 = float(circle_d[j])
+        away = point - c[j, :2]
+        norm = float(np.hypot(*away))
+        if norm == 0.0:
+            return None
+        u = away / norm
+        others = np.arange(len(c)) != j
+        wall_skip = -1
+    else:
+        wall_skip = int(np.argmin(walls))
+        d0 = float(walls[wall_skip])
+        u = normals[wall_skip]
+        others = np.ones(len(c), dtype=bool)
+    t = np.inf
+    if others.any():
+        w = point - c[others, :2]
+        reach = d0 + c[others, 2]
+        den = 2.0 * (reach - w @ u)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tc = ((w**2).sum(1) - reach**2) / den
+        good = (den > 0) & (tc > 0)
+        if good.any():
+            t = float(tc[good].min())
+    for k in range(4):
+        if k == wall_skip:
+            continue
+        rate = 1.0 - float(normals[k] @ u)  # the gap to edge k closes at this rate
+        if rate > 0 and walls[k] > d0:
+            t = min(t, float((walls[k] - d0) / rate))
+    if not np.isfinite(t) or t <= 0:
+        return None
+    lead = point + t * u
+    if world.segment_clearance(point[None], lead[None])[0] < world.robot_radius or not world.inside_bounds(lead)[0]:
+        return None
+    return lead
 
