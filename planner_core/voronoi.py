@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
 from planner_core.sampling import (
     WALL,
@@ -41,6 +42,7 @@ apart along its boundary: two walls meeting at 60 degrees or less form a corrido
 
 
 _ANCHORS = 64  # nearest graph vertices a start or goal tries to see
+_BRIDGE = 2.0  # bridges join free vertices up to this many sample spacings apart
 
 
 @dataclass
@@ -99,6 +101,7 @@ class VoronoiGraph:
         self._side = Buffer(np.zeros(len(cc)))
         self._update_sides(np.arange(len(cc)))
         self._csr: tuple[np.ndarray, np.ndarray] | None = None
+        self._bridge: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._refresh_slots(np.arange(len(cc)))
 
     def _circle_samples(self, world: World, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -225,6 +228,7 @@ class VoronoiGraph:
         keep[nb_t, nb_k] = ok[back]
         seg[nb_t, nb_k] = seg[t[back], k[back]]
         self._csr = None
+        self._bridge = None
 
     # --- incremental update -------------------------------------------------------------------------------
     def update(self, world: World, changed: Iterable[str]) -> UpdateStats:
@@ -447,8 +451,10 @@ class VoronoiGraph:
         w = np.where(keep, w, 1.0)
         return idx.ravel(), w.ravel()
 
-    def _augmented(self, anchors: list[tuple[np.ndarray, np.ndarray]]) -> csr_matrix:
-        """The graph plus one extra vertex per anchor (start, goal) joined to its visible vertices."""
+    def _augmented(self, anchors: list[tuple[np.ndarray, np.ndarray]],
+                   bridges: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> csr_matrix:
+        """The graph plus one extra vertex per anchor (start, goal) joined to its visible vertices, and the
+        ``bridges`` (both ways) when given."""
         idx, w = self._base_csr()
         n = len(self._keep.view)
         counts = [len(a) for a, _ in anchors]
@@ -456,15 +462,27 @@ class VoronoiGraph:
         indices = np.concatenate([idx] + [a for a, _ in anchors])
         data = np.concatenate([w] + [d for _, d in anchors])
         m = n + len(anchors)
-        return csr_matrix((data, indices, indptr), shape=(m, m))
+        graph = csr_matrix((data, indices, indptr), shape=(m, m))
+        if bridges is not None and len(bridges[0]):
+            coo = graph.tocoo()
+            u, v, length = bridges
+            rows = np.concatenate([coo.row, u, v])
+            cols = np.concatenate([coo.col, v, u])
+            data = np.concatenate([coo.data, length, length])
+            order = np.lexsort((data, cols, rows))  # parallel edges: keep the shortest
+            rows, cols, data = rows[order], cols[order], data[order]
+            first = np.r_[True, (rows[1:] != rows[:-1]) | (cols[1:] != cols[:-1])]
+            graph = csr_matrix((data[first], (rows[first], cols[first])), shape=(m, m))
+        return graph
 
-    def visible_vertices(self, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Graph vertices joined to ``point`` by a collision-free segment (nearest first), with distances.
+    def visible_vertices(self, point: np.ndarray, pool: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Vertices of ``pool`` (default: the graph's) joined to ``point`` by a collision-free segment, nearest
+        first, with distances.
 
         All visible ones among the ``_ANCHORS`` nearest are returned, not only the first: one of them may
         lie on a dead-end piece of the graph; further ones are tried only while none is visible.
         """
-        used = self.used_vertices()
+        used = self.used_vertices() if pool is None else pool
         if len(used) == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
         dist = np.hypot(*(self.vertices[used] - point).T)
@@ -482,35 +500,71 @@ class VoronoiGraph:
                 break
         return np.zeros(0, dtype=np.int64), np.zeros(0)
 
-    def join(self, point: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def join(self, point: np.ndarray, pool: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """How ``point`` joins the graph: vertices, path lengths to them, and the points between (the lead).
 
         Straight segments first; when no vertex is in sight (a pocket whose nearest vertices are hidden),
         the point retracts onto the medial axis (``retract``), and the retraction point's visible vertices
         are joined through it.
         """
-        idx, d = self.visible_vertices(point)
+        idx, d = self.visible_vertices(point, pool)
         if len(idx):
             return idx, d, np.zeros((0, 2))
         lead = retract(self.world, point)
         if lead is None:
             return idx, d, np.zeros((0, 2))
-        idx, d = self.visible_vertices(lead)
+        idx, d = self.visible_vertices(lead, pool)
         return idx, d + float(np.hypot(*(lead - point))), lead[None]
 
     def shortest_paths(self, start: np.ndarray, goal: np.ndarray) -> RouteSearch | None:
-        """Dijkstra from the start and from the goal over the graph (None when either cannot join it)."""
-        s_idx, s_d, s_lead = self.join(start)
-        g_idx, g_d, g_lead = self.join(goal)
+        """Dijkstra from the start and from the goal over the graph (None when either cannot join it).
+
+        When the graph does not join them, the search is repeated on the graph bridged through its tight
+        spots (``_bridges``), so that "no route" is only answered where the free space is really cut.
+        """
+        found = self._search(start, goal, bridged=False)
+        if found is None or not np.isfinite(found.length):
+            again = self._search(start, goal, bridged=True)
+            if again is not None and np.isfinite(again.length):
+                return again
+        return found
+
+    def _search(self, start: np.ndarray, goal: np.ndarray, bridged: bool) -> RouteSearch | None:
+        pool = self._free_vertices() if bridged else None
+        s_idx, s_d, s_lead = self.join(start, pool)
+        g_idx, g_d, g_lead = self.join(goal, pool)
         if len(s_idx) == 0 or len(g_idx) == 0:
             return None
-        graph = self._augmented([(s_idx, s_d), (g_idx, g_d)])
+        graph = self._augmented([(s_idx, s_d), (g_idx, g_d)], self._bridges() if bridged else None)
         n = len(self._keep.view)
         dist, pred = dijkstra(graph, directed=True, indices=[n, n + 1], return_predecessors=True)
         total = dist[0][g_idx] + g_d
         best = int(np.argmin(total))
         return RouteSearch(self, start, goal, dist[0], pred[0], dist[1], pred[1], n, int(g_idx[best]),
                            float(total[best]), s_lead, g_lead)
+
+    def _free_vertices(self) -> np.ndarray:
+        """Live vertices that leave the robot room, in an edge or not."""
+        return np.flatnonzero(self._mesh.alive.view & (self._vclear.view >= self.world.robot_radius))
+
+    def _bridges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Extra edges between free vertices less than ``_BRIDGE`` sample spacings apart whose segment passes
+        the exact check: where a passage is barely wider than the robot, the Voronoi edges of the samples
+        swerve closer than the robot radius to a wall and the graph falls apart, though the vertices
+        around them leave room. Built only when a search fails; cached until the next change."""
+        if self._bridge is None:
+            free = self._free_vertices()
+            cc, vclear, rr = self.vertices, self._vclear.view, self.world.robot_radius
+            pairs = cKDTree(cc[free]).query_pairs(_BRIDGE * self.spacing, output_type="ndarray") if len(free) \
+                else np.zeros((0, 2), dtype=np.int64)
+            u, v = free[pairs[:, 0]], free[pairs[:, 1]]
+            length = np.hypot(*(cc[u] - cc[v]).T)
+            ok = 0.5 * (vclear[u] + vclear[v] - length) >= rr  # 1-Lipschitz: surely free
+            unsure = np.flatnonzero(~ok)
+            if len(unsure):
+                ok[unsure] = self.world.segment_clearance(cc[u[unsure]], cc[v[unsure]]) >= rr
+            self._bridge = (u[ok], v[ok], length[ok])
+        return self._bridge
 
     def route(self, start: np.ndarray, goal: np.ndarray) -> Route | None:
         """Shortest collision-free route start -> graph -> goal, or None when there is none."""

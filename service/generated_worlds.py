@@ -192,7 +192,8 @@ def serpentine(seed: int, scale: float = 1.0, turns: int | None = None) -> dict:
 def l_corridor(seed: int, scale: float = 1.0) -> dict:
     """An L-shaped corridor closed at both ends, start at one end, goal at the other."""
     rng = np.random.default_rng(seed)
-    w = float(rng.uniform(1.0, 3.0)) if rng.random() < 0.85 else float(rng.uniform(0.5, 0.8))
+    w = float(rng.uniform(1.0, 3.0))
+    pinch = float(rng.uniform(0.2, 1.2)) if rng.random() < 0.25 else None  # a narrowing half way
     a, b = float(rng.uniform(8.0, 20.0)), float(rng.uniform(8.0, 20.0))
     t = w + 2 * WALL_R  # centre line to centre line across the corridor
     o = 2.0
@@ -201,9 +202,12 @@ def l_corridor(seed: int, scale: float = 1.0) -> dict:
     inner = [wall_line((o, o + t), (o + a - t, o + t)), wall_line((o + a - t, o + t), (o + a - t, o + b))]
     caps = [wall_line((o, o), (o, o + t)), wall_line((o + a - t, o + b), (o + a, o + b))]
     circles = np.concatenate(outer + inner + caps)
+    if pinch is not None and t - WALL_R - pinch > 0.05:  # a circle on the outer wall leaves ``pinch`` open
+        circles = np.concatenate([circles, [[o + 0.5 * a, o, t - WALL_R - pinch]]])
     start = (o + WALL_R + ROBOT * 2 + 0.2, o + 0.5 * t)
     goal = (o + a - 0.5 * t, o + b - WALL_R - ROBOT * 2 - 0.2)
-    return _scene(f"l_corridor_{seed}", f"closed L-shaped corridor {w:.2f} wide, arms {a:.1f} and {b:.1f} "
+    narrow = f", narrowed to {pinch:.2f}" if pinch is not None else ""
+    return _scene(f"l_corridor_{seed}", f"closed L-shaped corridor {w:.2f} wide{narrow}, arms {a:.1f} and {b:.1f} "
                   f"(seed {seed})", (0.0, 0.0, o + a + 2.0, o + b + 2.0), circles, start, goal, scale)
 
 
