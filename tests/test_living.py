@@ -336,3 +336,92 @@ def test_a_deferred_goal_plans_one_class_now_and_compares_all_classes_in_its_pen
     assert later.outcome.cost.total < first.outcome.cost.total * (1 - FAST.hysteresis)
     assert_valid_path(later.path, sc.circles, sc.bounds, sc.robot_radius, sc.start, sc.goal)
     assert lw.run_pending("r") is None
+
+
+def _wall_ops(rng: np.random.Generator, circles: dict, bounds, step: int) -> list:
+    """Changes that matter in a building: a door closed by a circle touching both jambs, a wall circle moved
+    a little (its neighbours' intersection points move), one removed (a gap opens), or a random circle."""
+    ids = list(circles)
+    kind = rng.choice(["add_on_wall", "nudge", "remove", "add"])
+    cid = ids[rng.integers(len(ids))]
+    x, y, r = circles[cid]
+    if kind == "add_on_wall":
+        return [AddCircle(op="add", id=f"w{step}", circle=(x + rng.normal(0, 0.6), y + rng.normal(0, 0.6),
+                                                           rng.uniform(0.4, 1.5)))]
+    if kind == "nudge":
+        return [MoveCircle(op="move", id=cid, circle=(x + rng.normal(0, 0.2), y + rng.normal(0, 0.2), r))]
+    if kind == "remove":
+        return [RemoveCircle(op="remove", id=cid)]
+    return _random_ops(rng, circles, bounds, step)
+
+
+@pytest.mark.parametrize("family,seed", [("building", 3), ("serpentine", 4), ("spiral", 5), ("mixed", 6)])
+def test_incremental_graph_equals_a_rebuilt_one_in_buildings(family, seed):
+    """The same edge equality in worlds of walls of touching circles, where edges between samples of one
+    compound obstacle are kept by their distance along its boundary, and changes move intersection points."""
+    from service.generated_worlds import generate
+
+    sc = generate(family, seed)
+    lw = LivingWorld(World(np.array(sc["circles"]), sc["bounds"], sc["robot_radius"]))
+    rng = np.random.default_rng(seed)
+    circles = {cid: tuple(c) for cid, c in zip(lw.world.ids, lw.world.circles, strict=True)}
+    bounds = np.array(sc["bounds"])
+    for step in range(20):
+        ops = _wall_ops(rng, circles, bounds, step)
+        lw.apply(ops)
+        for op in ops:
+            if op.op == "remove":
+                del circles[op.id]
+            else:
+                circles[op.id] = op.circle
+        fresh = build_graph(lw.world, spacing=lw.graph.spacing)
+        assert _edge_keys(lw.graph, lw.world.extent) == _edge_keys(fresh, lw.world.extent), f"step {step}: {ops}"
+        s, g = np.array(sc["start"]), np.array(sc["goal"])
+        if lw.world.clearance(np.stack([s, g])).min() >= lw.world.robot_radius:
+            a, b = lw.graph.route(s, g), fresh.route(s, g)
+            assert (a is None) == (b is None)
+            if a is not None:
+                assert a.length == pytest.approx(b.length, rel=1e-9)
+
+
+def test_a_room_with_two_doors_switches_class_when_the_used_door_closes():
+    """Start inside a room, goal outside: the two doors are two classes (K = 2 finds both). A circle that
+    closes the door in use makes the robot switch to the other door; closing that one too leaves no path,
+    and opening the first again brings the plan back."""
+    from service.generated_worlds import room_two_doors
+
+    sc = room_two_doors(0)
+    world = World(np.array(sc["circles"]), sc["bounds"], sc["robot_radius"])
+    lw = LivingWorld(world)
+    first = lw.set_goal("r", sc["start"], sc["goal"], sc["robot_radius"], PlannerParams(homotopies=2))
+    assert first.status is PlanStatus.OK
+    classes = {c.homotopy for c in first.outcome.candidates if c.valid}
+    assert len(classes) == 2  # one class per door
+    room_y = (5.0, 15.0)  # bottom and top walls of the room
+
+    def door_used(path: np.ndarray) -> int:
+        """0 if the path leaves the room through the bottom wall, 1 through the top."""
+        inside = (path[:, 0] > 5.0) & (path[:, 0] < 15.0)
+        return int(path[inside, 1].max() > room_y[1] - 0.5)
+
+    used = door_used(first.path)
+    # The door centres (from the generator's seeded positions): close the one in use with a big circle.
+    doors = {0: _door_centre(world, room_y[0]), 1: _door_centre(world, room_y[1])}
+    close = AddCircle(op="add", id="gate", circle=(*doors[used], 1.9))
+    repair = lw.apply([close]).repairs[0]
+    assert repair.status is PlanStatus.OK and repair.switched
+    assert door_used(repair.path) == 1 - used
+    assert_valid_path(repair.path, lw.world.circles, sc["bounds"], sc["robot_radius"], sc["start"], sc["goal"])
+    both = lw.apply([AddCircle(op="add", id="gate2", circle=(*doors[1 - used], 1.9))]).repairs[0]
+    assert both.status is PlanStatus.NO_VALID_PATH
+    back = lw.apply([RemoveCircle(op="remove", id="gate")]).repairs[0]
+    assert back.status is PlanStatus.OK and door_used(back.path) == used
+    assert_valid_path(back.path, lw.world.circles, sc["bounds"], sc["robot_radius"], sc["start"], sc["goal"])
+
+
+def _door_centre(world: World, y: float) -> np.ndarray:
+    """The middle of the widest gap between the circles of the wall at height ``y``."""
+    row = world.circles[np.abs(world.circles[:, 1] - y) < 1e-9]
+    xs = np.sort(row[:, 0])
+    k = int(np.argmax(np.diff(xs)))
+    return np.array([0.5 * (xs[k] + xs[k + 1]), y])
