@@ -228,6 +228,16 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
                              cost=_cost_terms(result.terms), length=polyline_length(result.path),
                              min_clearance=check.min_clearance,
                              message=f"smooth path after {result.iterations} iteration(s)", **common)
+    retry = _dense_retry(cost, initial, params, deadline, observe, t0) if via is not None else None
+    common["timed_out"] = common["timed_out"] or time.perf_counter() > deadline
+    if retry is not None:
+        res, path, check = retry
+        common["iterations"] += res.iterations
+        common["evaluations"] += res.evaluations
+        return Candidate(homotopy_class(path, refs), True, path, res.via_points, cost=_cost_terms(res.terms),
+                         length=polyline_length(path), min_clearance=check.min_clearance,
+                         message=f"smooth path after {common['iterations']} iteration(s), the last from "
+                         f"{len(res.via_points)} via points along the route", **common)
     if fallback is not None:
         check = check_path(world, fallback, start, goal)
         if check.valid:
@@ -238,6 +248,38 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
                              "free; this is the collision-free polyline it started from", **common)
     return Candidate((), False, _EMPTY.copy(), _EMPTY.copy(), cost=None, length=None, min_clearance=None,
                      message="the optimisation did not reach a collision-free spline", **common)
+
+
+RETRY_STEPS = (3.0, 1.5)
+"""Via-point spacings, in robot radii, of the retries from the route when the optimised spline is not
+collision free (long winding corridors): knots along the whole route keep the spline near it."""
+
+
+def _dense_retry(cost: CostFunction, route: np.ndarray, params: PlannerParams, deadline: float,
+                 observe: Observer, t0: float | None) -> tuple:  # (SplineResult, path, PathCheck) | None
+    """A smooth, exactly checked spline from via points every ``RETRY_STEPS`` robot radii along ``route``
+    (the Voronoi route: the spline starts on the medial axis), two iterations each; None when none is valid."""
+    route = np.asarray(route, dtype=float)
+    if len(route) < 3 or time.perf_counter() > deadline:
+        return None
+    world = cost.world
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(route, axis=0).T))])
+    for step in RETRY_STEPS:
+        h = step * world.robot_radius
+        n = int(arc[-1] // h)
+        if n < 1:
+            continue
+        at = np.linspace(0.0, arc[-1], n + 2)[1:-1]
+        via = np.column_stack((np.interp(at, arc, route[:, 0]), np.interp(at, arc, route[:, 1])))
+        res = optimize_spline(cost, via, optimizer=params.optimizer, max_knots=2,
+                              max_nm_iterations=params.max_nm_iterations, deadline=deadline, observer=observe, t0=t0)
+        if res.path is not None:
+            check = check_path(world, res.path, cost.start, cost.goal)
+            if check.valid:
+                return res, res.path, check
+        if res.timed_out:
+            return None
+    return None
 
 
 def _choose(candidates: list[Candidate], method: str, k: int) -> PlanOutcome:
