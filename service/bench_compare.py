@@ -215,8 +215,10 @@ class SceneResult:
 
 
 def compare_scene(name: str, scenario: Scenario, methods: Sequence[str], peers: str, repeat: int,
-                  weights: str | None = None, tick: Callable[[], None] = lambda: None) -> SceneResult:
-    """Every planner ``repeat`` times on one scene; OMPL seeds are 1..repeat, the same for every scene."""
+                  weights: str | None = None, tick: Callable[[], None] = lambda: None,
+                  peer_planners: Sequence[str] | None = None, peer_budget_s: float | None = None) -> SceneResult:
+    """Every planner ``repeat`` times on one scene; OMPL seeds are 1..repeat, the same for every scene
+    (``peer_planners``: a subset of OMPL's, ``peer_budget_s``: their budget instead of the scene's)."""
     ref = scene_reference(scenario)
     world = World.from_scenario(scenario)
     rows = []
@@ -230,10 +232,11 @@ def compare_scene(name: str, scenario: Scenario, methods: Sequence[str], peers: 
     if peers == "ompl":
         from service.bench_peers import PLANNERS
 
-        for planner in PLANNERS:
+        for planner in PLANNERS if peer_planners is None else peer_planners:
             runs = []
+            budget = scenario.params.time_budget_s if peer_budget_s is None else peer_budget_s
             for seed in range(1, repeat + 1):
-                runs.append(run_peer(scenario, planner, seed, scenario.params.time_budget_s))
+                runs.append(run_peer(scenario, planner, seed, budget))
                 tick()
             rows.append(summarise(name, planner, ref, runs, world, ours=False))
     return SceneResult(name, scenario, ref, rows)
@@ -254,6 +257,106 @@ def run_comparison(files: Sequence[Path], methods: Sequence[str], peers: str, re
             progress.set_postfix_str(name)
             results.append(compare_scene(name, scenario, methods, peers, repeat, weights, lambda: progress.update()))
     return results
+
+
+# --- the generated family ----------------------------------------------------------------------------------
+GENERATED_PEERS = ("ompl-rrtconnect",)
+GENERATED_PEER_BUDGET_S = 2.0
+"""OMPL's budget per generated world: RRTConnect spends all of it where there is no path (many of them)."""
+
+
+def generated_scenes(count: int, seed: int = 0) -> list[tuple[str, Scenario]]:
+    """The ``count`` worlds of ``service.generated_worlds.suite`` (buildings, corridors, spirals at three scales)."""
+    from service.generated_worlds import suite
+
+    return [(d["name"], Scenario.model_validate(d)) for d in suite(count, seed)]
+
+
+def run_generated(count: int, methods: Sequence[str], peers: str, repeat: int, seed: int = 0,
+                  weights: str | None = None) -> list[SceneResult]:
+    """Our methods (and OMPL RRTConnect) on the generated worlds; the right outcome is the exact reference's."""
+    if peers == "ompl":
+        from service.bench_peers import load_ompl
+
+        load_ompl()
+    scenes = generated_scenes(count, seed)
+    per_scene = repeat * (len(methods) + (len(GENERATED_PEERS) if peers == "ompl" else 0))
+    results = []
+    with tqdm(total=len(scenes) * per_scene, desc="bench", unit="run", leave=False, disable=None) as progress:
+        for name, scenario in scenes:
+            progress.set_postfix_str(name)
+            results.append(compare_scene(name, scenario, methods, peers, repeat, weights, lambda: progress.update(),
+                                         GENERATED_PEERS, GENERATED_PEER_BUDGET_S))
+    return results
+
+
+@dataclass(frozen=True)
+class FamilyRow:
+    """One world family x planner over the generated worlds."""
+
+    family: str
+    planner: str
+    worlds: int
+    with_path: int  # worlds where the reference finds a path
+    success: float  # fraction of worlds with the right outcome
+    smooth: float | None  # fraction of the right path answers that are curvature continuous (ours)
+    median_ms: float
+    max_ms: float
+    length_ratio: float | None  # median over the right path answers
+    min_clearance: float | None  # median over the right path answers, above the robot radius, in robot radii
+
+
+def family_of(name: str) -> str:
+    """``building_3_x0.01`` -> ``building``; ``l_corridor_7_x1`` -> ``l_corridor``."""
+    return name.rsplit("_", 2)[0]
+
+
+def summarise_families(results: Sequence[SceneResult]) -> list[FamilyRow]:
+    """Per family and planner: success against the reference, smooth fraction, times, lengths, clearances;
+    and an ``all`` row per planner."""
+    groups: dict[tuple[str, str], list[tuple[SceneResult, CompareRow]]] = {}
+    for res in results:
+        for row in res.rows:
+            for fam in (family_of(res.name), "all"):
+                groups.setdefault((fam, row.planner), []).append((res, row))
+    out = []
+    for (fam, planner), items in groups.items():
+        rows = [r for _, r in items]
+        good_paths = [r for r in rows if r.expect == "path" and r.success > 0]
+        ratios = [r.length_ratio for r in good_paths if r.length_ratio is not None]
+        clear = [r.min_clearance / res.scenario.robot_radius for res, r in items
+                 if r.expect == "path" and r.success > 0 and r.min_clearance is not None]
+        smooth = [bool(r.curvature_continuous) for r in good_paths]
+        ours = planner.startswith("splinenav")
+        out.append(FamilyRow(
+            family=fam, planner=planner, worlds=len(rows), with_path=sum(r.expect == "path" for r in rows),
+            success=float(np.mean([r.success for r in rows])),
+            smooth=(float(np.mean(smooth)) if smooth else None) if ours else None,
+            median_ms=float(statistics.median(r.cold_ms for r in rows)), max_ms=float(max(r.cold_ms for r in rows)),
+            length_ratio=float(statistics.median(ratios)) if ratios else None,
+            min_clearance=float(statistics.median(clear)) if clear else None))
+    order = {f: i for i, f in enumerate(dict.fromkeys([family_of(r.name) for r in results] + ["all"]))}
+    return sorted(out, key=lambda r: (order[r.family], r.planner))
+
+
+def format_families(rows: Sequence[FamilyRow], repeat: int, count: int, seed: int) -> str:
+    """The family table: one line per family x planner."""
+    heads = ("family", "planner", "worlds", "with path", "success", "smooth", "median ms", "max ms", "len/opt",
+             "clear/rr")
+    cells = [[r.family, r.planner, str(r.worlds), str(r.with_path), f"{r.success:.3f}",
+              "-" if r.smooth is None else f"{r.smooth:.3f}", f"{r.median_ms:.1f}", f"{r.max_ms:.1f}",
+              "-" if r.length_ratio is None else f"{r.length_ratio:.3f}", fmt_number(r.min_clearance)] for r in rows]
+    widths = [max(len(h), *(len(c[i]) for c in cells)) for i, h in enumerate(heads)]
+    out = [f"generated worlds: {count} (seed {seed}; buildings, serpentines, L corridors, spirals, buildings in "
+           f"forests; scales 0.01, 1, 1000), {repeat} run(s) each"]
+    for row in [list(heads), *cells]:
+        out.append("  " + "  ".join(v.ljust(w) for v, w in zip(row, widths, strict=True)).rstrip())
+    out.append("success: right outcome against the exact reference (tangent graph of planner_core.reference: an "
+               "exactly valid path where it finds one, 'no path' where it finds none);")
+    out.append(f"smooth: curvature-continuous share of our right path answers (else the via-point polyline); "
+               f"OMPL RRTConnect + simplifyMax with a {GENERATED_PEER_BUDGET_S:g} s budget per world; ms: cold "
+               "query (graph build included); clear/rr: median exact clearance above the robot radius, in robot radii.")
+    return "\n".join(out) + "\n"
 
 
 # --- the table -----------------------------------------------------------------------------------------------

@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from dataclasses import asdict
 from importlib import resources
 from pathlib import Path
 from typing import get_args
@@ -77,8 +78,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
         return run_service_bench(queries=args.queries, clients=args.clients, qps_seconds=args.seconds,
                                  json_out=Path(args.json) if args.json else None)
+    if args.generated is not None:
+        return _bench_generated(args)
     if not args.paths:
-        raise InputError("give scenario files or directories, or --service")
+        raise InputError("give scenario files or directories, or --service, or --generated N")
     if args.dynamic:
         from service.bench_dynamic import format_dynamic, run_dynamic
 
@@ -108,6 +111,30 @@ def cmd_bench(args: argparse.Namespace) -> int:
     print(format_table(rows, args.repeat), end="")
     if args.json:
         Path(args.json).write_text(json.dumps([r.as_json() for r in rows], indent=2) + "\n", encoding="utf-8")
+    return EXIT_OK
+
+
+def _bench_generated(args: argparse.Namespace) -> int:
+    """``bench --generated N``: the generated indoor worlds against the exact reference, OMPL beside."""
+    from service.bench_compare import format_families, run_generated, summarise_families
+    from service.bench_peers import PeerUnavailable
+    from service.scenes import InputError
+
+    if args.generated < 1 or args.repeat < 1:
+        raise InputError(f"--generated and --repeat must be >= 1, got {args.generated} and {args.repeat}")
+    methods = _csv(args.methods) if args.methods != "original,smart" else ["smart"]
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown or not methods:
+        raise InputError(f"--methods: expected a comma list of {', '.join(METHODS)}, got {args.methods}")
+    try:
+        results = run_generated(args.generated, methods, args.peers or "none", args.repeat, args.seed, args.weights)
+    except PeerUnavailable as exc:
+        raise InputError(str(exc)) from exc
+    rows = summarise_families(results)
+    print(format_families(rows, args.repeat, args.generated, args.seed), end="")
+    if args.json:
+        data = {"families": [asdict(r) for r in rows], "worlds": [row.as_json() for res in results for row in res.rows]}
+        Path(args.json).write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
     return EXIT_OK
 
 
@@ -347,6 +374,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="compare with other planners (ompl: needs the 'bench' extra; none: ours only) against "
                         "the exact shortest path and the widest route")
     b.add_argument("--plot", metavar="DIR", help="with --peers: one figure of every planner's path per scene")
+    b.add_argument("--generated", type=int, metavar="N",
+                   help="the generated indoor worlds (buildings, corridors, spirals; service.generated_worlds): N "
+                        "of them against the exact reference, smart method only unless --methods; with --peers ompl "
+                        "RRTConnect beside")
+    b.add_argument("--seed", type=int, default=0, help="--generated: seed of the first world (0)")
     b.add_argument("--dynamic", action="store_true",
                    help="living world: incremental updates vs rebuilds, class switches, K = 1, 3, 5")
     b.add_argument("--service", action="store_true",

@@ -21,6 +21,8 @@ ROBOT = 0.4  # robot radius, in units of the scale
 WALL_R = 0.5  # radius of a wall circle
 WALL_STEP = 0.5  # spacing of the wall circles' centres (they overlap: one compound obstacle)
 FAMILIES = ("building", "serpentine", "l_corridor", "spiral", "mixed", "room_two_doors")
+"""The example scenes in the repository's ``scenes/`` folder are ``example_scenes()``; rewrite them with
+``python -c "from service.generated_worlds import write_examples; write_examples('scenes')"``."""
 
 
 def wall_line(a: Sequence[float], b: Sequence[float], r: float = WALL_R, step: float = WALL_STEP) -> np.ndarray:
@@ -250,8 +252,54 @@ def room_two_doors(seed: int = 0, scale: float = 1.0) -> dict:
     circles = np.concatenate(walls)
     start = (o + 0.3 * size, o + 0.5 * size)
     goal = (o + size + 3.5, o + 0.5 * size)
-    return _scene(f"room_two_doors_{seed}", "a room with a door at the top and one at the bottom; start inside, goal "
-                  "outside to the right", (0.0, 0.0, 2 * o + size, 2 * o + size), circles, start, goal, scale)
+    scene = _scene(f"room_two_doors_{seed}", "a room with a door at the top and one at the bottom; start inside, "
+                   "goal outside to the right; the events close the top door (the way in use), then the bottom one, "
+                   "then open the top one again", (0.0, 0.0, 2 * o + size, 2 * o + size), circles, start, goal, scale)
+    gates = {"bottom": (o + bottom, o, 1.9), "top": (o + top, o + size, 1.9)}  # circles that close the doors
+    scene["events"] = [
+        {"op": "add", "id": "gate_top", "circle": [v * scale for v in gates["top"]]},
+        {"op": "add", "id": "gate_bottom", "circle": [v * scale for v in gates["bottom"]]},
+        {"op": "remove", "id": "gate_top"},
+    ]
+    return scene
+
+
+def issue_room(scale: float = 1.0) -> dict:
+    """Issue 10's first example: a square room of circles (r 0.5, spaced 0.5: one compound obstacle), a door
+    3.5 wide, an inner wall attached to the top wall; start inside, goal outside."""
+    o, size = 3.0, 12.0
+    circles = np.concatenate([
+        wall_with_doors((o, o), (o + size, o), [(6.0, 3.5)]), wall_line((o, o + size), (o + size, o + size)),
+        wall_line((o, o), (o, o + size)), wall_line((o + size, o), (o + size, o + size)),
+        wall_line((o + 6.0, o + size), (o + 6.0, o + 4.0))])
+    return _scene("room_door_inner_wall", "a room whose walls are one compound obstacle, a door 3.5 wide in the "
+                  "bottom wall and an inner wall hanging from the top wall; start behind the inner wall",
+                  (0.0, 0.0, 2 * o + size, 2 * o + size), circles, (o + 3.0, o + 9.0), (o + 9.0, 1.0), scale)
+
+
+def example_scenes() -> list[dict]:
+    """The example scenes shipped in ``scenes/`` (written by ``write_examples``)."""
+    return [building(17, rows=3, cols=3), serpentine(2), spiral(2), room_two_doors(0), issue_room()]
+
+
+def write_examples(folder, expect: bool = True) -> list:  # noqa: ANN001 - a path
+    """Write ``example_scenes`` as scenario files into ``folder``; ``expect`` from the exact reference."""
+    import json
+    from pathlib import Path
+
+    from planner_core.reference import shortest_path
+    from planner_core.world import World
+
+    out = []
+    for scene in example_scenes():
+        if expect:
+            world = World(np.array(scene["circles"]), scene["bounds"], scene["robot_radius"])
+            found = shortest_path(world, np.array(scene["start"]), np.array(scene["goal"]))
+            scene["expect"] = "path" if found is not None else "no_path"
+        path = Path(folder) / f"{scene['name']}.json"
+        path.write_text(json.dumps(scene, indent=1) + "\n", encoding="utf-8")
+        out.append(path)
+    return out
 
 
 def generate(family: str, seed: int, scale: float = 1.0) -> dict:
