@@ -146,3 +146,19 @@ def test_curvature_does_not_depend_on_sampling(points: int) -> None:
                  np.column_stack((np.zeros(points), np.linspace(0, 5, points)))[1:]]
     assert max_curvature(legs, rr) == pytest.approx(np.pi / 2 / rr, rel=1e-9)
     assert max_curvature(np.array([[0.0, 0.0], [1.0, 1.0], [3.0, 3.0]]), rr) == 0.0
+
+
+def test_bench_generated_family_table_and_json(tmp_path, capsys):
+    """``bench --generated N --peers none``: one row per family and an ``all`` row, every world judged against
+    the exact reference; the JSON has the family rows and the per-world rows."""
+    out = tmp_path / "gen.json"
+    assert main(["bench", "--generated", "5", "--repeat", "1", "--peers", "none", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "generated worlds: 5" in text and "splinenav-smart" in text
+    data = json.loads(out.read_text())
+    fams = {r["family"] for r in data["families"]}
+    assert fams == {"building", "serpentine", "l_corridor", "spiral", "mixed", "all"}
+    (total,) = [r for r in data["families"] if r["family"] == "all"]
+    assert total["worlds"] == 5 and 0.0 <= total["success"] <= 1.0
+    assert len(data["worlds"]) == 5 and all(r["expect"] in ("path", "no_path") for r in data["worlds"])
+    assert main(["bench", "--generated", "0"]) != 0

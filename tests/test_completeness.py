@@ -54,6 +54,7 @@ def test_planner_agrees_with_the_grid_on_generated_worlds():
         out = plan(_world(sc), sc["start"], sc["goal"], ONE)
         assert out.status in (PlanStatus.OK, PlanStatus.NO_VALID_PATH), (sc["name"], out.status, out.message)
         verdicts[_agree(sc, sc["start"], sc["goal"], out.ok, out.path)] += 1
+    print(f"plan vs grid over {WORLDS} worlds: {verdicts}")
     # The family must exercise both answers, and the margin must leave most worlds decided.
     assert verdicts["path"] >= WORLDS // 3 and verdicts["no_path"] >= WORLDS // 10, verdicts
     assert verdicts["ambiguous"] <= WORLDS // 5, verdicts
@@ -64,6 +65,7 @@ def test_graph_routes_agree_with_the_grid_for_random_starts_and_goals():
     has a route exactly when the grid says so (a route is what ``plan`` optimises; none means NO_VALID_PATH)."""
     rng = np.random.default_rng(1)
     decided = 0
+    verdicts = {"path": 0, "no_path": 0, "ambiguous": 0}
     for sc in suite(WORLDS // 2, seed=500):
         w = _world(sc)
         g = build_graph(w)
@@ -75,7 +77,10 @@ def test_graph_routes_agree_with_the_grid_for_random_starts_and_goals():
                 pts.append(p)
         for s, t in zip(pts[::2], pts[1::2], strict=True):
             routes = distinct_routes(g, s, t, 1)
-            decided += _agree(sc, s, t, bool(routes), routes[0].route.points if routes else None) != "ambiguous"
+            verdict = _agree(sc, s, t, bool(routes), routes[0].route.points if routes else None)
+            verdicts[verdict] += 1
+            decided += verdict != "ambiguous"
+    print(f"graph routes vs grid, {PAIRS} random pairs in each of {WORLDS // 2} worlds: {verdicts}")
     assert decided >= 0.8 * PAIRS * (WORLDS // 2)
 
 
@@ -186,3 +191,34 @@ def test_generated_worlds_are_seeded_and_scale_free():
         assert w.inside_bounds(np.array([sc["start"], sc["goal"]])).all()
     with pytest.raises(ValueError, match="unknown world family"):
         generate("castle", 0)
+
+
+SCENES = __import__("pathlib").Path(__file__).resolve().parents[1] / "scenes"
+
+
+def test_the_shipped_example_scenes_are_the_generators_and_plan_as_expected():
+    """scenes/*.json are ``example_scenes()`` as written (the files stay in sync with the generator), load with
+    the scenario schema, and the planner gives the expected outcome with an exactly valid path; the two-door
+    room's events switch class when the door in use closes and give NO_VALID_PATH when both are closed."""
+    import json
+
+    from schemas import load_scenario
+    from service.generated_worlds import example_scenes
+    from service.scenes import solve_with_events
+
+    made = {s["name"]: s for s in example_scenes()}
+    files = sorted(SCENES.glob("*.json"))
+    assert {f.stem for f in files} == set(made)
+    for f in files:
+        data = json.loads(f.read_text(encoding="utf-8"))
+        data.pop("expect")
+        assert data == made[f.stem]
+        sc = load_scenario(f)
+        assert sc.expect == "path"
+        out = plan(World.from_scenario(sc), sc.start, sc.goal, ONE)
+        assert out.status is PlanStatus.OK, (f.stem, out.message)
+        assert_valid_path(out.path, sc.circles, sc.bounds, sc.robot_radius, sc.start, sc.goal)
+    room = load_scenario(SCENES / "room_two_doors_0.json")
+    _, _, replans = solve_with_events(room, PlannerParams(homotopies=2))
+    statuses = [(r.status, r.switched) for r in replans]
+    assert statuses == [(PlanStatus.OK, True), (PlanStatus.NO_VALID_PATH, False), (PlanStatus.OK, False)]
