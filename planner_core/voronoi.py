@@ -41,7 +41,7 @@ KAPPA = 2.0
 apart along its boundary: two walls meeting at 60 degrees or less form a corridor, a flat boundary does not."""
 
 
-_ANCHORS = 64  # nearest graph vertices a start or goal tries to see
+_ANCHORS = 64  # nearest free vertices a start or goal tries to see in the bridged search
 _BRIDGE = 2.0  # bridges join free vertices up to this many sample spacings apart
 
 
@@ -475,19 +475,17 @@ class VoronoiGraph:
             graph = csr_matrix((data[first], (rows[first], cols[first])), shape=(m, m))
         return graph
 
-    def visible_vertices(self, point: np.ndarray, pool: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def visible_vertices(self, point: np.ndarray, pool: np.ndarray | None = None,
+                         first: int = 16) -> tuple[np.ndarray, np.ndarray]:
         """Vertices of ``pool`` (default: the graph's) joined to ``point`` by a collision-free segment, nearest
-        first, with distances.
-
-        All visible ones among the ``_ANCHORS`` nearest are returned, not only the first: one of them may
-        lie on a dead-end piece of the graph; further ones are tried only while none is visible.
-        """
+        first, with distances: the visible ones among the ``first`` nearest, further ones (4x as many each
+        time) only while none is visible."""
         used = self.used_vertices() if pool is None else pool
         if len(used) == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
         dist = np.hypot(*(self.vertices[used] - point).T)
         order = np.argsort(dist)
-        k = _ANCHORS
+        k = first
         tried = 0
         while tried < len(order):
             batch = order[tried:k]
@@ -500,20 +498,21 @@ class VoronoiGraph:
                 break
         return np.zeros(0, dtype=np.int64), np.zeros(0)
 
-    def join(self, point: np.ndarray, pool: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def join(self, point: np.ndarray, pool: np.ndarray | None = None,
+             first: int = 16) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """How ``point`` joins the graph: vertices, path lengths to them, and the points between (the lead).
 
         Straight segments first; when no vertex is in sight (a pocket whose nearest vertices are hidden),
         the point retracts onto the medial axis (``retract``), and the retraction point's visible vertices
         are joined through it.
         """
-        idx, d = self.visible_vertices(point, pool)
+        idx, d = self.visible_vertices(point, pool, first)
         if len(idx):
             return idx, d, np.zeros((0, 2))
         lead = retract(self.world, point)
         if lead is None:
             return idx, d, np.zeros((0, 2))
-        idx, d = self.visible_vertices(lead, pool)
+        idx, d = self.visible_vertices(lead, pool, first)
         return idx, d + float(np.hypot(*(lead - point))), lead[None]
 
     def shortest_paths(self, start: np.ndarray, goal: np.ndarray) -> RouteSearch | None:
@@ -530,9 +529,10 @@ class VoronoiGraph:
         return found
 
     def _search(self, start: np.ndarray, goal: np.ndarray, bridged: bool) -> RouteSearch | None:
-        pool = self._free_vertices() if bridged else None
-        s_idx, s_d, s_lead = self.join(start, pool)
-        g_idx, g_d, g_lead = self.join(goal, pool)
+        # The bridged search joins more vertices: the nearest visible ones may lie on a dead-end piece.
+        pool, first = (self._free_vertices(), _ANCHORS) if bridged else (None, 16)
+        s_idx, s_d, s_lead = self.join(start, pool, first)
+        g_idx, g_d, g_lead = self.join(goal, pool, first)
         if len(s_idx) == 0 or len(g_idx) == 0:
             return None
         graph = self._augmented([(s_idx, s_d), (g_idx, g_d)], self._bridges() if bridged else None)
