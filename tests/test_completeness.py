@@ -222,3 +222,20 @@ def test_the_shipped_example_scenes_are_the_generators_and_plan_as_expected():
     _, _, replans = solve_with_events(room, PlannerParams(homotopies=2))
     statuses = [(r.status, r.switched) for r in replans]
     assert statuses == [(PlanStatus.OK, True), (PlanStatus.NO_VALID_PATH, False), (PlanStatus.OK, False)]
+
+
+def test_a_narrow_l_corridor_is_smooth_thanks_to_the_retry_along_the_route(monkeypatch):
+    """A closed L corridor 1.5 wide (robot 0.8): the spline through the line-of-sight via points overshoots the
+    corner in every iteration; the retry from via points along the route gives a smooth, exactly valid path,
+    where without it the answer is the via-point polyline."""
+    import planner_core.planner as planner_module
+
+    sc = generate("l_corridor", 2)
+    w = _world(sc)
+    smooth = plan(w, sc["start"], sc["goal"], ONE)
+    assert smooth.status is PlanStatus.OK and "along the route" in smooth.message
+    assert len(smooth.path) > len(smooth.via_points) + 2  # a sampled spline, not the polyline
+    assert_valid_path(smooth.path, sc["circles"], sc["bounds"], sc["robot_radius"], sc["start"], sc["goal"])
+    monkeypatch.setattr(planner_module, "RETRY_STEPS", ())
+    poly = plan(w, sc["start"], sc["goal"], ONE)
+    assert poly.status is PlanStatus.OK and len(poly.path) == len(poly.via_points) + 2
