@@ -42,7 +42,7 @@ apart along its boundary: two walls meeting at 60 degrees or less form a corrido
 
 
 _ANCHORS = 64  # nearest free vertices a start or goal tries to see in the bridged search
-_BRIDGE = 2.0  # bridges join free vertices up to this many sample spacings apart
+_BRIDGE = 3.0  # bridges join free vertices up to this many sample spacings apart (a wall of circles is two thick)
 
 
 @dataclass
@@ -462,18 +462,20 @@ class VoronoiGraph:
         indices = np.concatenate([idx] + [a for a, _ in anchors])
         data = np.concatenate([w] + [d for _, d in anchors])
         m = n + len(anchors)
-        graph = csr_matrix((data, indices, indptr), shape=(m, m))
-        if bridges is not None and len(bridges[0]):
-            coo = graph.tocoo()
-            u, v, length = bridges
-            rows = np.concatenate([coo.row, u, v])
-            cols = np.concatenate([coo.col, v, u])
-            data = np.concatenate([coo.data, length, length])
-            order = np.lexsort((data, cols, rows))  # parallel edges: keep the shortest
-            rows, cols, data = rows[order], cols[order], data[order]
-            first = np.r_[True, (rows[1:] != rows[:-1]) | (cols[1:] != cols[:-1])]
-            graph = csr_matrix((data[first], (rows[first], cols[first])), shape=(m, m))
-        return graph
+        if bridges is None or len(bridges[0]) == 0:
+            return csr_matrix((data, indices, indptr), shape=(m, m))
+        # With bridges: the kept edges, the anchors and the bridges both ways, parallel edges cut to the shortest.
+        t, k = np.nonzero(self._keep.view)
+        u, v, length = bridges
+        rows = np.concatenate([t, *(np.full(len(a), n + j) for j, (a, _) in enumerate(anchors)), u, v])
+        cols = np.concatenate([self._mesh.nbr.view[t, k], *(a for a, _ in anchors), v, u])
+        data = np.concatenate([w.reshape(n, 3)[t, k], *(d for _, d in anchors), length, length])
+        order = np.lexsort((data, cols, rows))
+        rows, cols, data = rows[order], cols[order], data[order]
+        first = np.r_[True, (rows[1:] != rows[:-1]) | (cols[1:] != cols[:-1])]
+        rows, cols, data = rows[first], cols[first], data[first]
+        indptr = np.searchsorted(rows, np.arange(m + 1)).astype(np.int32)
+        return csr_matrix((data, cols.astype(np.int32), indptr), shape=(m, m))
 
     def visible_vertices(self, point: np.ndarray, pool: np.ndarray | None = None,
                          first: int = 16) -> tuple[np.ndarray, np.ndarray]:
