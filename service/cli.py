@@ -158,6 +158,17 @@ def _bench_compare(args: argparse.Namespace, methods: list[str], files: list[Pat
     return EXIT_OK
 
 
+def cmd_scenes(args: argparse.Namespace) -> int:
+    """Write the example scenes (service.generated_worlds.example_scenes) and the door-closing batch."""
+    from service.generated_worlds import write_examples
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for path in write_examples(out):
+        print(path)
+    return EXIT_OK
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """The daemon on the bundled world, a simulated robot, obstacles that block its way; see service.demo."""
     from service.demo import run_demo
@@ -413,6 +424,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--no-overload", action="store_true",
                    help="--load: skip the overload run (32 robots, queue 16, poses and updates at 20 Hz, 10 s)")
     b.set_defaults(func=cmd_bench)
+
+    sc = sub.add_parser("scenes", help="write the example scenes (buildings, corridors, a spiral, rooms with doors)")
+    sc.add_argument("--out", default="scenes", metavar="DIR", help="output directory (default: scenes)")
+    sc.set_defaults(func=cmd_scenes)
 
     d = sub.add_parser("demo", help="the daemon, a simulated robot and obstacles that block its way")
     d.add_argument("--out-dir", default="recordings", help="where the recording, .rrd and figures go")

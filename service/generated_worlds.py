@@ -21,8 +21,8 @@ ROBOT = 0.4  # robot radius, in units of the scale
 WALL_R = 0.5  # radius of a wall circle
 WALL_STEP = 0.5  # spacing of the wall circles' centres (they overlap: one compound obstacle)
 FAMILIES = ("building", "serpentine", "l_corridor", "spiral", "mixed", "room_two_doors")
-"""The example scenes in the repository's ``scenes/`` folder are ``example_scenes()``; rewrite them with
-``python -c "from service.generated_worlds import write_examples; write_examples('scenes')"``."""
+"""The example scenes in the repository's ``scenes/`` folder are ``example_scenes()``; ``splinenav scenes``
+rewrites them."""
 
 
 def wall_line(a: Sequence[float], b: Sequence[float], r: float = WALL_R, step: float = WALL_STEP) -> np.ndarray:
@@ -94,13 +94,15 @@ def _free_point(rng: np.random.Generator, circles: np.ndarray, lo: np.ndarray, h
 
 
 def building(seed: int, scale: float = 1.0, rows: int | None = None, cols: int | None = None,
-             forest: int = 0) -> dict:
+             forest: int = 0, size: float | None = None) -> dict:
     """Rooms on a grid, walls of touching circles, random doors (some too narrow), some rooms closed;
-    start and goal in random rooms or outside. ``forest`` random circles are scattered around it."""
+    start and goal in random rooms or outside. ``forest`` random circles are scattered around it. The
+    scene's extra field ``doors`` lists every door as ``[x, y, clear width]`` (its middle)."""
     rng = np.random.default_rng(seed)
     rows = int(rng.integers(2, 4)) if rows is None else rows
     cols = int(rng.integers(2, 4)) if cols is None else cols
-    size = float(rng.uniform(5.0, 8.0))
+    drawn = float(rng.uniform(5.0, 8.0))  # drawn either way: a given size keeps the rest of the seed's world
+    size = drawn if size is None else float(size)
     margin = 4.0
     x0 = y0 = margin
     xs = x0 + size * np.arange(cols + 1)
@@ -120,17 +122,19 @@ def building(seed: int, scale: float = 1.0, rows: int | None = None, cols: int |
                 out.append((float(rng.uniform(lo + k * part, lo + (k + 1) * part)), width))
         return out
 
-    walls = []
+    walls, door_list = [], []
     for j, y in enumerate(ys):  # horizontal walls: between rooms (i, j-1) and (i, j)
         for i in range(cols):
             rooms = tuple(c for c in ((i, j - 1), (i, j)) if 0 <= c[1] < rows)
             doors = doors_of(size, rooms) if len(rooms) == 2 or rng.random() < 0.3 else []
             walls.append(wall_with_doors((xs[i], y), (xs[i + 1], y), doors))
+            door_list += [(xs[i] + mid, y, width) for mid, width in doors]
     for i, x in enumerate(xs):  # vertical walls
         for j in range(rows):
             rooms = tuple(c for c in ((i - 1, j), (i, j)) if 0 <= c[0] < cols)
             doors = doors_of(size, rooms) if len(rooms) == 2 or rng.random() < 0.3 else []
             walls.append(wall_with_doors((x, ys[j]), (x, ys[j + 1]), doors))
+            door_list += [(x, ys[j] + mid, width) for mid, width in doors]
     circles = np.concatenate(walls)
     width, height = xs[-1] + margin, ys[-1] + margin
     if forest:
@@ -157,9 +161,11 @@ def building(seed: int, scale: float = 1.0, rows: int | None = None, cols: int |
 
     start, goal = endpoint(), endpoint()
     name = "mixed" if forest else "building"
-    return _scene(f"{name}_{seed}", f"{rows}x{cols} rooms of {size:.1f} with walls of touching circles, random "
-                  f"doors, {len(closed)} closed room(s){f', {forest} trees' if forest else ''} (seed {seed})",
-                  (0.0, 0.0, width, height), circles, start, goal, scale)
+    scene = _scene(f"{name}_{seed}", f"{rows}x{cols} rooms of {size:.1f} with walls of touching circles, random "
+                   f"doors, {len(closed)} closed room(s){f', {forest} trees' if forest else ''} (seed {seed})",
+                   (0.0, 0.0, width, height), circles, start, goal, scale)
+    scene["doors"] = [[float(v) * scale for v in door] for door in door_list]
+    return scene
 
 
 def serpentine(seed: int, scale: float = 1.0, turns: int | None = None) -> dict:
@@ -277,13 +283,35 @@ def issue_room(scale: float = 1.0) -> dict:
                   (0.0, 0.0, 2 * o + size, 2 * o + size), circles, (o + 3.0, o + 9.0), (o + 9.0, 1.0), scale)
 
 
+EXAMPLE_BUILDING = {"seed": 1, "rows": 3, "cols": 3, "size": 8.0}
+
+
+def _named(scene: dict, name: str) -> dict:
+    return {**scene, "name": name}
+
+
 def example_scenes() -> list[dict]:
-    """The example scenes shipped in ``scenes/`` (written by ``write_examples``)."""
-    return [building(17, rows=3, cols=3), serpentine(2), spiral(2), room_two_doors(0), issue_room()]
+    """The example scenes shipped in ``scenes/`` (``splinenav scenes`` writes them)."""
+    return [_named(building(**EXAMPLE_BUILDING), "building"), _named(serpentine(2), "serpentine"),
+            _named(spiral(2), "spiral"), _named(room_two_doors(0), "room-two-doors"),
+            _named(issue_room(), "room-door-inner-wall")]
 
 
-def write_examples(folder, expect: bool = True) -> list:  # noqa: ANN001 - a path
-    """Write ``example_scenes`` as scenario files into ``folder``; ``expect`` from the exact reference."""
+def close_door_batch(scene: dict, path: np.ndarray) -> dict:
+    """An obstacle update batch (``splinenav send-obstacles``) that closes the door of ``scene`` nearest to
+    the middle of ``path``: a circle touching both jambs."""
+    doors = np.array(scene["doors"], dtype=float).reshape(-1, 3)
+    middle = path[len(path) // 2]
+    d = np.hypot(*(doors[:, :2] - middle).T) if len(doors) else np.zeros(0)
+    x, y, width = doors[int(np.argmin(d))]
+    return {"seq": 1, "ops": [{"op": "add", "id": "door_closed", "circle": [float(x), float(y),
+                                                                            float(0.5 * width + WALL_R * 2)]}]}
+
+
+def write_examples(folder) -> list:  # noqa: ANN001 - a path
+    """Write ``example_scenes`` as scenario files into ``folder``, with ``expect`` from the exact reference
+    (``planner_core.reference``), and ``close-door.json``: the batch that closes the building's door on its
+    shortest path."""
     import json
     from pathlib import Path
 
@@ -292,13 +320,16 @@ def write_examples(folder, expect: bool = True) -> list:  # noqa: ANN001 - a pat
 
     out = []
     for scene in example_scenes():
-        if expect:
-            world = World(np.array(scene["circles"]), scene["bounds"], scene["robot_radius"])
-            found = shortest_path(world, np.array(scene["start"]), np.array(scene["goal"]))
-            scene["expect"] = "path" if found is not None else "no_path"
+        world = World(np.array(scene["circles"]), scene["bounds"], scene["robot_radius"])
+        found = shortest_path(world, np.array(scene["start"]), np.array(scene["goal"]))
+        scene["expect"] = "path" if found is not None else "no_path"
         path = Path(folder) / f"{scene['name']}.json"
         path.write_text(json.dumps(scene, indent=1) + "\n", encoding="utf-8")
         out.append(path)
+        if scene["name"] == "building" and found is not None:
+            batch = Path(folder) / "close-door.json"
+            batch.write_text(json.dumps(close_door_batch(scene, found.path), indent=1) + "\n", encoding="utf-8")
+            out.append(batch)
     return out
 
 

@@ -196,32 +196,44 @@ def test_generated_worlds_are_seeded_and_scale_free():
 SCENES = __import__("pathlib").Path(__file__).resolve().parents[1] / "scenes"
 
 
-def test_the_shipped_example_scenes_are_the_generators_and_plan_as_expected():
-    """scenes/*.json are ``example_scenes()`` as written (the files stay in sync with the generator), load with
-    the scenario schema, and the planner gives the expected outcome with an exactly valid path; the two-door
-    room's events switch class when the door in use closes and give NO_VALID_PATH when both are closed."""
+def test_the_shipped_example_scenes_are_the_generators_and_plan_as_expected(tmp_path):
+    """scenes/*.json are what ``splinenav scenes`` writes (the files stay in sync with the generator), load
+    with the scenario schema, and plan as expected with an exactly valid path; the two-door room's events
+    switch class when the door in use closes and give NO_VALID_PATH when both are closed; close-door.json is
+    a valid obstacle batch that closes the building's door on its way (the robot switches)."""
     import json
 
-    from schemas import load_scenario
-    from service.generated_worlds import example_scenes
+    from planner_core.living import LivingWorld
+    from schemas import AddCircle, ObstacleUpdate, load_scenario
+    from service.cli import main
     from service.scenes import solve_with_events
 
-    made = {s["name"]: s for s in example_scenes()}
-    files = sorted(SCENES.glob("*.json"))
-    assert {f.stem for f in files} == set(made)
-    for f in files:
-        data = json.loads(f.read_text(encoding="utf-8"))
-        data.pop("expect")
-        assert data == made[f.stem]
+    assert main(["scenes", "--out", str(tmp_path)]) == 0
+    written = sorted(p.name for p in tmp_path.glob("*.json"))
+    assert written == sorted(p.name for p in SCENES.glob("*.json"))
+    for name in written:
+        assert json.loads((tmp_path / name).read_text()) == json.loads((SCENES / name).read_text()), name
+    for f in sorted(SCENES.glob("*.json")):
+        if f.stem == "close-door":
+            continue
         sc = load_scenario(f)
-        assert sc.expect == "path"
+        assert sc.expect == "path" and sc.name == f.stem
         out = plan(World.from_scenario(sc), sc.start, sc.goal, ONE)
         assert out.status is PlanStatus.OK, (f.stem, out.message)
         assert_valid_path(out.path, sc.circles, sc.bounds, sc.robot_radius, sc.start, sc.goal)
-    room = load_scenario(SCENES / "room_two_doors_0.json")
+    room = load_scenario(SCENES / "room-two-doors.json")
     _, _, replans = solve_with_events(room, PlannerParams(homotopies=2))
     statuses = [(r.status, r.switched) for r in replans]
     assert statuses == [(PlanStatus.OK, True), (PlanStatus.NO_VALID_PATH, False), (PlanStatus.OK, False)]
+    batch = ObstacleUpdate.model_validate(json.loads((SCENES / "close-door.json").read_text()))
+    house = load_scenario(SCENES / "building.json")
+    lw = LivingWorld(World.from_scenario(house))
+    first = lw.set_goal("r", house.start, house.goal, house.robot_radius, PlannerParams())
+    assert first.status is PlanStatus.OK
+    repair = lw.apply([AddCircle(**op.model_dump()) for op in batch.ops]).repairs[0]
+    assert min_segment_circle_clearance(first.path, lw.world.circles) < house.robot_radius  # the door was in use
+    assert repair.status is PlanStatus.OK and repair.switched
+    assert_valid_path(repair.path, lw.world.circles, house.bounds, house.robot_radius, house.start, house.goal)
 
 
 def test_a_narrow_l_corridor_is_smooth_thanks_to_the_retry_along_the_route(monkeypatch):
