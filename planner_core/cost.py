@@ -22,6 +22,7 @@ from functools import cached_property
 
 import numpy as np
 
+from planner_core import kernels
 from planner_core.spatial import NeighborGrid
 from planner_core.spline import SplineBasis
 from planner_core.world import World
@@ -111,6 +112,16 @@ class CostFunction:
         grid = self.world.neighbor_grid(self.margin)
         return grid, 1.0 / (grid.r + self.world.robot_radius)
 
+    @cached_property
+    def _kernel_args(self) -> tuple:
+        """The world's side of the compiled kernel's arguments, laid out once (contiguous, fixed dtypes)."""
+        grid, inv_inflated = self._lookup
+        f = np.ascontiguousarray
+        return (f(grid.origin, dtype=float), float(grid.cell), int(grid.shape[0]), int(grid.shape[1]),
+                f(grid.table, dtype=np.int64), f(grid.cx, dtype=float), f(grid.cy, dtype=float),
+                f(grid.r, dtype=float), f(inv_inflated, dtype=float), float(grid.margin),
+                f(self.world.bounds, dtype=float))
+
     def terms(self, basis: SplineBasis, knot_values: np.ndarray) -> Terms:
         """F's terms for the spline through ``knot_values`` (start, via points, goal) at ``basis``'s knots."""
         return self._evaluate(basis, knot_values, gradient=False)[0]
@@ -121,6 +132,29 @@ class CostFunction:
         return terms, grad
 
     def _evaluate(self, basis: SplineBasis, knot_values: np.ndarray, gradient: bool) -> tuple[Terms, np.ndarray | None]:
+        """The compiled kernel where numba is there and the world has circles, else the numpy reference."""
+        if kernels.AVAILABLE and self.world.n_circles:
+            return self._evaluate_kernel(basis, knot_values, gradient)
+        return self._evaluate_numpy(basis, knot_values, gradient)
+
+    def _evaluate_kernel(self, basis: SplineBasis, knot_values: np.ndarray,
+                         gradient: bool) -> tuple[Terms, np.ndarray | None]:
+        """``_evaluate_numpy`` in one compiled pass (planner_core.kernels)."""
+        g1, g2, g3, g4 = (float(g) for g in self.weights)
+        y = np.ascontiguousarray(knot_values, dtype=float)
+        out = np.empty(8)
+        grad = np.empty_like(y)
+        alpha = np.nan if self.alpha is None else float(self.alpha)
+        kernels.cost_kernel(basis.b0, basis.b1, basis.b2, basis.weights, y, *self._kernel_args,
+                            float(self.world.robot_radius), float(self.l0), g1, g2, g3, g4, alpha,
+                            self.safety == "paper", STEEPNESS, BETA, BARRIER_WEIGHT, BARRIER_MARGIN, gradient,
+                            out, grad)
+        terms = Terms(*(float(v) for v in out))
+        return terms, (grad if gradient else None)
+
+    def _evaluate_numpy(self, basis: SplineBasis, knot_values: np.ndarray,
+                        gradient: bool) -> tuple[Terms, np.ndarray | None]:
+        """The reference evaluation in numpy (the kernel is tested against it)."""
         g1, g2, g3, g4 = self.weights
         w = self.world
         rr = w.robot_radius

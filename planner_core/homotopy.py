@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner_core import kernels
 from planner_core.voronoi import Route, RouteSearch, VoronoiGraph
 from planner_core.world import World
 
@@ -68,6 +69,16 @@ def same_class(a: np.ndarray, b: np.ndarray, points: np.ndarray) -> bool:
 
 def _loop_winding(loop: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Winding number of the closed polyline ``loop`` (last point == first) around each of ``points``."""
+    if kernels.AVAILABLE:
+        out = np.empty(len(points), dtype=np.int64)
+        kernels.loop_winding_kernel(np.ascontiguousarray(loop, dtype=float),
+                                    np.ascontiguousarray(points, dtype=float), out)
+        return out
+    return _loop_winding_numpy(loop, points)
+
+
+def _loop_winding_numpy(loop: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """The numpy reference of ``_loop_winding`` (the compiled kernel is tested against it)."""
     m = np.zeros(len(points), dtype=np.int64)
     lo, hi = loop.min(axis=0), loop.max(axis=0)
     inside = np.flatnonzero(((points >= lo) & (points <= hi)).all(axis=1))

@@ -57,7 +57,8 @@ class SplineBasis:
             b2 = np.zeros_like(b0)
         else:
             b0, b1, b2 = spline(t), spline(t, 1), spline(t, 2)
-        return cls(knots, t, w, b0, b1, b2)
+        c = np.ascontiguousarray  # one memory layout: the compiled cost kernel is specialised on it
+        return cls(knots, c(t), c(w), c(b0, dtype=float), c(b1, dtype=float), c(b2, dtype=float))
 
 
 def samples_per_piece(points: np.ndarray, spacing: float, total_cap: int = 4000) -> np.ndarray:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from planner_core import kernels
 from planner_core.world import World
 
 SIGHT_MARGIN = 0.5  # a shortcut may give up this fraction of the route's clearance above the robot radius
@@ -31,7 +32,7 @@ def line_of_sight_via_points(world: World, route: np.ndarray, route_clearance: n
             running = np.minimum.accumulate(route_clearance[i + 1:hi])[js - i - 1]
             running = np.minimum(running, route_clearance[i])
             need = rr + SIGHT_MARGIN * np.maximum(running - rr, 0.0)
-            clear = world.segment_clearance(np.repeat(route[i][None], len(js), 0), route[js])
+            clear = sight_clearance(world, np.repeat(route[i][None], len(js), 0), route[js], need)
             fail = np.flatnonzero(clear < need)
             if len(fail):
                 j_stop = max(js[fail[0]] - 1, i + 1)  # always progress: a route edge itself is safe
@@ -42,3 +43,25 @@ def line_of_sight_via_points(world: World, route: np.ndarray, route_clearance: n
         kept.append(j_stop)
         i = j_stop
     return route[kept].copy() if kept else np.zeros((0, 2))
+
+
+def sight_clearance(world: World, a: np.ndarray, b: np.ndarray, need: np.ndarray) -> np.ndarray:
+    """Segment clearances, exact wherever they decide ``clearance < need``.
+
+    The compiled grid pass (``kernels.grid_segment_clearance``) is exact below the grid's margin; a
+    segment whose answer is above the margin while ``need`` is too (or that leaves the grid) is measured by
+    ``world.segment_clearance``. Without numba every segment is.
+    """
+    if not kernels.AVAILABLE or world.n_circles == 0 or len(a) == 0:
+        return world.segment_clearance(a, b)
+    grid = world.neighbor_grid(4 * world.robot_radius)  # the cost function's grid without alpha: shared
+    out = np.empty(len(a))
+    inside = np.empty(len(a), dtype=np.bool_)
+    f = np.ascontiguousarray
+    kernels.grid_segment_clearance(f(a, dtype=float), f(b, dtype=float), f(grid.origin, dtype=float),
+                                   float(grid.cell), int(grid.shape[0]), int(grid.shape[1]), grid.table,
+                                   f(grid.cx), f(grid.cy), f(grid.r), out, inside)
+    unsure = np.flatnonzero(~inside | ((out >= grid.margin) & (need > grid.margin)))
+    if len(unsure):
+        out[unsure] = world.segment_clearance(a[unsure], b[unsure])
+    return out

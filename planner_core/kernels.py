@@ -1,0 +1,356 @@
+"""Compiled kernels (numba) for the optimiser's inner loop: F, its barrier and its gradient in one pass.
+
+``cost.CostFunction._evaluate_numpy`` is the reference: the kernel computes the same numbers term by term
+(a test compares them to rounding), but in one loop over the spline samples and their candidate circles
+instead of some sixty numpy calls on small arrays, which cost more in call overhead than in arithmetic.
+``cache=True`` keeps the machine code on disk beside this file (or in numba's user cache when that is not
+writable), so a fresh process loads it instead of compiling; ``warm_up`` makes the daemon pay that at start.
+
+Without numba (``AVAILABLE`` false) the numpy path is used: same answers, slower.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+try:  # numba is a dependency; the guard keeps the planner usable where it cannot be installed
+    from numba import njit
+
+    AVAILABLE = True
+except ImportError:  # pragma: no cover - exercised only on machines without numba
+    AVAILABLE = False
+
+    def njit(*_args, **_kwargs):  # noqa: ANN001, ANN202 - stand-in decorator
+        return lambda f: f
+
+
+SIG_CUT = 37.0
+"""Where the potential's sigmoid 1 / (1 + e^z) is below 1e-16 of its peak and is skipped (rounding level)."""
+
+# Indices into the kernel's ``out`` vector (the fields of cost.Terms, in order).
+T_, R_, L_, A_, TOTAL_, BARRIER_, LENGTH_, MINCLEAR_ = range(8)
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds,  # noqa: ANN001
+                rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad):
+    """F's terms into ``out`` (8,) and, with ``gradient``, d(F + barrier)/d(knot values) into ``grad`` (m, 2).
+
+    ``alpha`` NaN means no safety term; ``paper`` the two-sided A. Same formulas as the numpy reference.
+    """
+    s_count, m = b0.shape
+    kk = table.shape[1]
+    dummy = len(cx) - 1
+    xmin, ymin, xmax, ymax = bounds[0], bounds[1], bounds[2], bounds[3]
+    # Per-sample values kept for the gradient pass.
+    qx = np.empty(s_count)
+    qy = np.empty(s_count)
+    dqx = np.empty(s_count)
+    dqy = np.empty(s_count)
+    ddx = np.empty(s_count)
+    ddy = np.empty(s_count)
+    speed = np.empty(s_count)
+    phi = np.empty(s_count)
+    gpx = np.zeros(s_count)
+    gpy = np.zeros(s_count)
+    clear = np.empty(s_count)
+    gcx = np.zeros(s_count)
+    gcy = np.zeros(s_count)
+    wall = np.empty(s_count)
+    side = np.empty(s_count, dtype=np.int64)
+    length = 0.0
+    t_sum = 0.0
+    s2 = 0.0
+    min_clear = np.inf
+    min_wall = np.inf
+    k2 = 2.0 * steep
+    for s in range(s_count):
+        px = 0.0
+        py = 0.0
+        vx = 0.0
+        vy = 0.0
+        ax = 0.0
+        ay = 0.0
+        for j in range(m):
+            yx = y[j, 0]
+            yy = y[j, 1]
+            px += b0[s, j] * yx
+            py += b0[s, j] * yy
+            vx += b1[s, j] * yx
+            vy += b1[s, j] * yy
+            ax += b2[s, j] * yx
+            ay += b2[s, j] * yy
+        qx[s] = px
+        qy[s] = py
+        dqx[s] = vx
+        dqy[s] = vy
+        ddx[s] = ax
+        ddy[s] = ay
+        sp = np.sqrt(vx * vx + vy * vy)
+        speed[s] = sp
+        ds = sp * wt[s]
+        length += ds
+        s2 += (ax * ax + ay * ay) * wt[s]
+        # Candidate circles of the sample's grid cell (spatial.NeighborGrid.candidates).
+        fx = np.floor((px - origin[0]) / cell)
+        fy = np.floor((py - origin[1]) / cell)
+        ix = 0 if not np.isfinite(fx) else int(min(max(fx, 0.0), nx - 1.0))
+        iy = 0 if not np.isfinite(fy) else int(min(max(fy, 0.0), ny - 1.0))
+        row = ix * ny + iy
+        sig_sum = 0.0
+        best = np.inf
+        bux = 0.0
+        buy = 0.0
+        hx = 0.0
+        hy = 0.0
+        for c in range(kk):
+            idx = table[row, c]
+            if idx == dummy:  # the rest of the row is padding (spatial.NeighborGrid: candidates come first)
+                break
+            dx = px - cx[idx]
+            dy = py - cy[idx]
+            d = np.sqrt(dx * dx + dy * dy)
+            ux = dx / d if d > 0 else 0.0
+            uy = dy / d if d > 0 else 0.0
+            cj = d - cr[idx]
+            if cj < best:
+                best = cj
+                bux = ux
+                buy = uy
+            inv = inv_inf[idx]
+            z = k2 * (d * inv - 1.0)
+            if z > SIG_CUT:  # sigmoid below 1e-16 of its peak: no exp for circles the potential has left
+                continue
+            sig = 1.0 / (1.0 + np.exp(z))
+            sig_sum += sig
+            if gradient:
+                dphi = -(2.0 * beta) * sig * (1.0 - sig) * k2 * inv
+                hx += dphi * ux
+                hy += dphi * uy
+        phi[s] = (2.0 * beta) * sig_sum
+        gpx[s] = hx
+        gpy[s] = hy
+        if best >= cap:
+            clear[s] = cap
+            gcx[s] = 0.0
+            gcy[s] = 0.0
+        else:
+            clear[s] = best
+            gcx[s] = bux
+            gcy[s] = buy
+        t_sum += phi[s] * ds
+        w0 = px - xmin
+        w1 = xmax - px
+        w2 = py - ymin
+        w3 = ymax - py
+        sd = 0
+        wv = w0
+        if w1 < wv:
+            sd = 1
+            wv = w1
+        if w2 < wv:
+            sd = 2
+            wv = w2
+        if w3 < wv:
+            sd = 3
+            wv = w3
+        wall[s] = wv
+        side[s] = sd
+        if clear[s] < min_clear:
+            min_clear = clear[s]
+        if wv < min_wall:
+            min_wall = wv
+    t_term = t_sum / l0
+    r_root = np.sqrt(s2)
+    r_term = r_root / l0
+    l_term = 0.5 * length / l0
+    a_term = 0.0
+    use_a = not np.isnan(alpha) and length > 0
+    a_eff = max(alpha, rr)
+    a_sum = 0.0
+    if use_a:
+        for s in range(s_count):
+            below = a_eff - clear[s]
+            if not paper and below < 0.0:
+                below = 0.0
+            a_sum += (below / a_eff) ** 2 * speed[s] * wt[s]
+        a_term = a_sum / length
+    need = rr * (1.0 + bmargin)
+    b_sum = 0.0
+    for s in range(s_count):
+        ws = wall[s] + rr * bmargin
+        closest = ws if ws < clear[s] else clear[s]
+        short = need - closest
+        if short > 0.0:
+            short /= rr
+            b_sum += short * short * speed[s] * wt[s]
+    barrier = bweight * b_sum / l0
+    out[T_] = t_term
+    out[R_] = r_term
+    out[L_] = l_term
+    out[A_] = a_term
+    out[TOTAL_] = g1 * t_term + g2 * r_term + g3 * l_term + g4 * a_term
+    out[BARRIER_] = barrier
+    out[LENGTH_] = length
+    out[MINCLEAR_] = min(min_clear, min_wall) - rr
+    if not gradient:
+        return
+    for j in range(m):
+        grad[j, 0] = 0.0
+        grad[j, 1] = 0.0
+    do_a = use_a and g4 != 0.0
+    do_b = barrier > 0.0
+    for s in range(s_count):
+        w = wt[s]
+        sp = speed[s]
+        ds = sp * w
+        ux = dqx[s] / sp if sp > 0 else 0.0
+        uy = dqy[s] / sp if sp > 0 else 0.0
+        gqx = (g1 / l0) * ds * gpx[s]
+        gqy = (g1 / l0) * ds * gpy[s]
+        f = (g1 / l0) * phi[s] * w + (0.5 * g3 / l0) * w
+        if do_a:
+            below = a_eff - clear[s]
+            if not paper and below < 0.0:
+                below = 0.0
+            a_s = (below / a_eff) ** 2
+            ca = (g4 / length) * (ds * (-2.0 * below / (a_eff * a_eff)))
+            gqx += ca * gcx[s]
+            gqy += ca * gcy[s]
+            f += (g4 / length) * (w * (a_s - a_term))
+        if do_b:
+            ws = wall[s] + rr * bmargin
+            by_wall = ws < clear[s]
+            closest = ws if by_wall else clear[s]
+            short = need - closest
+            if short < 0.0:
+                short = 0.0
+            short /= rr
+            if by_wall:
+                sd = side[s]
+                cgx = 1.0 if sd == 0 else (-1.0 if sd == 1 else 0.0)
+                cgy = 1.0 if sd == 2 else (-1.0 if sd == 3 else 0.0)
+            else:
+                cgx = gcx[s]
+                cgy = gcy[s]
+            cb = (bweight / l0) * (ds * 2.0 * short * (-1.0 / rr))
+            gqx += cb * cgx
+            gqy += cb * cgy
+            f += (bweight / l0) * (w * short * short)
+        gdx = f * ux
+        gdy = f * uy
+        cr2 = (g2 / (r_root * l0)) * w if s2 > 0 else 0.0
+        gax = cr2 * ddx[s]
+        gay = cr2 * ddy[s]
+        for j in range(m):
+            grad[j, 0] += b0[s, j] * gqx + b1[s, j] * gdx + b2[s, j] * gax
+            grad[j, 1] += b0[s, j] * gqy + b1[s, j] * gdy + b2[s, j] * gay
+
+
+@njit(cache=True, nogil=True)
+def loop_winding_kernel(loop, points, out):  # noqa: ANN001
+    """Winding number of the closed polyline ``loop`` (last point == first) around each of ``points`` into
+    ``out``: signed crossings of a ray from each point, exactly as ``homotopy._loop_winding`` counts them."""
+    n_seg = len(loop) - 1
+    lox = np.inf
+    loy = np.inf
+    hix = -np.inf
+    hiy = -np.inf
+    for i in range(len(loop)):
+        lox = min(lox, loop[i, 0])
+        loy = min(loy, loop[i, 1])
+        hix = max(hix, loop[i, 0])
+        hiy = max(hiy, loop[i, 1])
+    for k in range(len(points)):
+        px = points[k, 0]
+        py = points[k, 1]
+        out[k] = 0
+        if not (px >= lox and px <= hix and py >= loy and py <= hiy):
+            continue
+        m = 0
+        for i in range(n_seg):
+            ay = loop[i, 1]
+            by = loop[i + 1, 1]
+            if ay <= py:
+                if by > py:
+                    ax = loop[i, 0]
+                    cross = (loop[i + 1, 0] - ax) * (py - ay) - (px - ax) * (by - ay)
+                    if cross > 0:
+                        m += 1
+            elif by <= py:
+                ax = loop[i, 0]
+                cross = (loop[i + 1, 0] - ax) * (py - ay) - (px - ax) * (by - ay)
+                if cross < 0:
+                    m -= 1
+        out[k] = m
+
+
+@njit(cache=True, nogil=True)
+def grid_segment_clearance(a, b, origin, cell, nx, ny, table, cx, cy, cr, out, inside):  # noqa: ANN001
+    """Smallest ``distance(segment, centre) - r`` over the grid candidates of every cell segment i touches.
+
+    ``NeighborGrid`` lists in a cell every circle within its margin of any point of the cell, so the result is
+    the exact segment clearance wherever it is below that margin (above, it is only an upper bound: the true
+    clearance is then at least the margin). Cells are found by conservative rasterisation (per column, the
+    segment's y-range widened by a rounding slack), so no touched cell is missed. ``inside[i]`` is false when
+    the segment leaves the grid, where the lists prove nothing.
+    """
+    dummy = len(cx) - 1
+    kk = table.shape[1]
+    slack = 1e-9
+    for i in range(len(a)):
+        ax = a[i, 0]
+        ay = a[i, 1]
+        bx = b[i, 0]
+        by = b[i, 1]
+        ua = (ax - origin[0]) / cell
+        va = (ay - origin[1]) / cell
+        ub = (bx - origin[0]) / cell
+        vb = (by - origin[1]) / cell
+        best = np.inf
+        ok = True
+        for v in (ua, ub):
+            if not (v >= 0.0 and v <= nx):
+                ok = False
+        for v in (va, vb):
+            if not (v >= 0.0 and v <= ny):
+                ok = False
+        inside[i] = ok
+        if not ok:
+            out[i] = np.inf
+            continue
+        ex = bx - ax
+        ey = by - ay
+        den = ex * ex + ey * ey
+        u_lo = min(ua, ub)
+        u_hi = max(ua, ub)
+        c0 = max(int(np.floor(u_lo - slack)), 0)
+        c1 = min(int(np.floor(u_hi + slack)), nx - 1)
+        for col in range(c0, c1 + 1):
+            # The segment's v-range over the column's u-interval (clamped to the segment).
+            lo = max(float(col), u_lo)
+            hi = min(float(col + 1), u_hi)
+            if ub != ua:
+                v1 = va + (vb - va) * (lo - ua) / (ub - ua)
+                v2 = va + (vb - va) * (hi - ua) / (ub - ua)
+            else:
+                v1 = va
+                v2 = vb
+            r0 = max(int(np.floor(min(v1, v2) - slack)), 0)
+            r1 = min(int(np.floor(max(v1, v2) + slack)), ny - 1)
+            for rw in range(r0, r1 + 1):
+                row = col * ny + rw
+                for c in range(kk):
+                    idx = table[row, c]
+                    if idx == dummy:
+                        break
+                    px = cx[idx] - ax
+                    py = cy[idx] - ay
+                    t = (px * ex + py * ey) / den if den > 0 else 0.0
+                    t = min(max(t, 0.0), 1.0)
+                    dx = px - t * ex
+                    dy = py - t * ey
+                    d = np.sqrt(dx * dx + dy * dy) - cr[idx]
+                    if d < best:
+                        best = d
+        out[i] = best

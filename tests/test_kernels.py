@@ -1,0 +1,123 @@
+"""The compiled kernels against their references: the numpy cost, finite differences, brute-force geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner_core import kernels
+from planner_core.cost import CostFunction
+from planner_core.geometry import point_segment_distance
+from planner_core.homotopy import _loop_winding, _loop_winding_numpy
+from planner_core.spline import SplineBasis, chord_knots, samples_per_piece
+from planner_core.via_points import sight_clearance
+from planner_core.world import World
+
+SCALES = (0.01, 1.0, 1e5)
+
+
+def test_numba_is_there():
+    """numba is a dependency: without it the planner runs the (slow) numpy path, which this suite must notice."""
+    assert kernels.AVAILABLE
+
+
+def _forest(scale: float, seed: int, n: int = 60) -> World:
+    rng = np.random.default_rng(seed)
+    xy = rng.random((n, 2)) * 40
+    r = 0.4 + rng.random(n) * 1.6
+    return World(np.column_stack((xy, r)) * scale, np.array([0, 0, 40, 40]) * scale, 0.5 * scale,
+                 tuple(str(i) for i in range(n)))
+
+
+def _spline(world: World, seed: int, n_via: int) -> tuple[SplineBasis, np.ndarray, np.ndarray, np.ndarray]:
+    """A random wiggly spline across the world: it runs through circles and along the walls (barrier on)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = world.bounds[:2], world.bounds[2:]
+    span = hi - lo
+    start, goal = lo + 0.02 * span, hi - 0.03 * span
+    line = np.linspace(start, goal, n_via + 2)
+    pts = line.copy()
+    pts[1:-1] += rng.normal(0, 0.15, (n_via, 2)) * span
+    pts[1:-1] = np.clip(pts[1:-1], lo + 0.005 * span, hi - 0.005 * span)
+    basis = SplineBasis.create(chord_knots(pts), samples_per_piece(pts, world.robot_radius))
+    return basis, pts, start, goal
+
+
+@pytest.mark.parametrize("scale", SCALES)
+@pytest.mark.parametrize(("alpha", "safety"), [(None, "at-least"), (3.0, "at-least"), (3.0, "paper")])
+def test_cost_kernel_equals_numpy_reference(scale, alpha, safety):
+    for seed in range(4):
+        world = _forest(scale, seed)
+        basis, pts, start, goal = _spline(world, seed, 3 + 2 * seed)
+        cost = CostFunction(world, start, goal, (5.0, 0.1, 0.1, 1.0), None if alpha is None else alpha * scale, safety)
+        ref, g_ref = cost._evaluate_numpy(basis, pts, True)
+        got, g_got = cost._evaluate_kernel(basis, pts, True)
+        for name in ("T", "R", "L", "A", "total", "barrier", "length"):
+            assert getattr(got, name) == pytest.approx(getattr(ref, name), rel=1e-9, abs=0), name
+        assert got.min_clearance == pytest.approx(ref.min_clearance, rel=1e-9, abs=1e-12 * scale)
+        np.testing.assert_allclose(g_got, g_ref, rtol=0, atol=1e-9 * np.abs(g_ref).max())
+        value_only, none = cost._evaluate_kernel(basis, pts, False)
+        assert none is None and value_only == got
+
+
+def test_cost_kernel_gradient_matches_finite_differences():
+    """An oracle independent of both implementations: central differences of F + barrier."""
+    world = _forest(1.0, 7)
+    basis, pts, start, goal = _spline(world, 7, 5)
+    cost = CostFunction(world, start, goal, (5.0, 0.1, 0.1, 1.0), 3.0, "at-least")
+    _, grad = cost._evaluate_kernel(basis, pts, True)
+    h = 1e-6 * world.extent
+
+    def f(y: np.ndarray) -> float:
+        t, _ = cost._evaluate_kernel(basis, y, False)
+        return t.total + t.barrier
+
+    for i in range(1, len(pts) - 1):
+        for d in range(2):
+            e = np.zeros_like(pts)
+            e[i, d] = h
+            fd = (f(pts + e) - f(pts - e)) / (2 * h)
+            assert fd == pytest.approx(grad[i, d], rel=1e-4, abs=1e-6 * np.abs(grad).max())
+
+
+def test_loop_winding_kernel_equals_reference_and_closed_form():
+    rng = np.random.default_rng(3)
+    theta = np.linspace(0, 2 * np.pi, 90)
+    circle = np.column_stack((np.cos(theta), np.sin(theta)))
+    circle[-1] = circle[0]
+    pts = rng.uniform(-1.5, 1.5, (500, 2))
+    inside = np.hypot(*pts.T) < 0.99
+    outside = np.hypot(*pts.T) > 1.01
+    for loop, sign in ((circle, 1), (circle[::-1], -1)):
+        w = _loop_winding(loop, pts)
+        assert (w[inside] == sign).all() and (w[outside] == 0).all()
+    twice = np.concatenate([circle, circle[1:]])
+    assert (_loop_winding(twice, pts)[inside] == 2).all()
+    for seed in range(5):  # random self-crossing loops, points on vertices' rows included
+        r = np.random.default_rng(seed)
+        loop = r.uniform(-1, 1, (40, 2))
+        loop = np.concatenate([loop, loop[:1]])
+        q = np.concatenate([r.uniform(-1.2, 1.2, (300, 2)), loop[:10] + [0.01, 0.0]])
+        np.testing.assert_array_equal(_loop_winding(loop, q), _loop_winding_numpy(loop, q))
+
+
+@pytest.mark.parametrize("scale", SCALES)
+def test_sight_clearance_decides_as_brute_force(scale):
+    world = _forest(scale, 11, n=120)
+    rng = np.random.default_rng(5)
+    lo, hi = world.bounds[:2], world.bounds[2:]
+    a = lo + rng.random((600, 2)) * (hi - lo)
+    b = np.clip(a + rng.normal(0, 0.25, (600, 2)) * (hi - lo), lo, hi)
+    b[:20] = a[:20]  # points
+    b[20:40, 0] = a[20:40, 0]  # vertical
+    b[40:60, 1] = a[40:60, 1]  # horizontal
+    c = world.circles
+    brute = np.array([(point_segment_distance(c[:, :2], np.repeat(p[None], len(c), 0), np.repeat(q[None], len(c), 0))
+                       - c[:, 2]).min() for p, q in zip(a, b, strict=True)])
+    rr = world.robot_radius
+    for need_rr in (1.0, 2.5, 12.0):  # below and above the grid's margin (4 rr)
+        need = np.full(len(a), need_rr * rr)
+        got = sight_clearance(world, a, b, need)
+        np.testing.assert_array_equal(got < need, brute < need)
+        small = brute < 4 * rr
+        np.testing.assert_allclose(got[small], brute[small], rtol=1e-9, atol=1e-12 * scale)
