@@ -141,10 +141,11 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
     # Candidates are told apart by the loop they make with the shortest route: it is small for the many
     # near-copies, so their winding numbers are cheap; the full signature is computed for new classes only.
     seen_loops: set[HomotopyClass] = {()}
+    through = _RouteNodes(search)
     for edge in _ranked_edges(graph, search, max_stretch)[:max_tries]:
         if len(out) >= k:
             break
-        nodes = search.nodes_through(edge)
+        nodes = through(edge)
         loop = _loop_class(search, nodes, best_nodes, refs)
         if loop in seen_loops:
             continue
@@ -155,6 +156,27 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
             seen.add(cls)
             out.append(ClassRoute(route, cls))
     return out[:k]
+
+
+class _RouteNodes:
+    """``search.nodes_through(edge)`` for many edges: the compiled walk (``kernels.route_nodes``) on arrays
+    laid out once, instead of two Python tree walks and a loop removal per edge."""
+
+    def __init__(self, search: RouteSearch) -> None:
+        self.search = search
+        if kernels.AVAILABLE:
+            self.pred_s = np.ascontiguousarray(search.pred_s, dtype=np.int64)
+            self.pred_g = np.ascontiguousarray(search.pred_g, dtype=np.int64)
+            self.pos = np.full(len(self.pred_s), -1, dtype=np.int64)
+            self.buf = np.empty(len(self.pred_s), dtype=np.int64)
+
+    def __call__(self, edge: tuple[int, int]) -> list[int]:
+        if not kernels.AVAILABLE:
+            return self.search.nodes_through(edge)
+        size = kernels.route_nodes(self.pred_s, self.pred_g, self.search.n, edge[0], edge[1], self.pos, self.buf)
+        if size < 0:
+            return self.search.nodes_through(edge)  # raises the search's own error for an unreached vertex
+        return self.buf[:size].tolist()
 
 
 def _loop_class(search: RouteSearch, nodes: list[int], best: list[int], refs: References) -> HomotopyClass:

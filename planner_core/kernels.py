@@ -354,3 +354,53 @@ def grid_segment_clearance(a, b, origin, cell, nx, ny, table, cx, cy, cr, out, i
                     if d < best:
                         best = d
         out[i] = best
+
+
+@njit(cache=True, nogil=True)
+def route_nodes(pred_s, pred_g, n, u, v, pos, out):  # noqa: ANN001
+    """Vertices of the route start ~ u, (u, v), v ~ goal over two shortest-path trees, every revisit cut out
+    (``voronoi.RouteSearch.nodes_through`` without the lists): written to ``out``, their count returned, -1
+    when a vertex is not reached. ``pos`` (one per vertex, all -1) is scratch and is left all -1."""
+    chain = np.empty(len(pred_s), dtype=np.int64)
+    c = 0
+    x = u
+    while True:  # u up the start tree
+        if c >= len(chain):
+            return -1
+        chain[c] = x
+        c += 1
+        nxt = pred_s[x]
+        if nxt == n:
+            break
+        if nxt < 0:
+            return -1
+        x = nxt
+    size = 0
+    for step in range(c + len(pred_g) + 1):
+        if step < c:
+            x = chain[c - 1 - step]
+        elif step == c:
+            x = v
+        else:
+            nxt = pred_g[x]
+            if nxt == n + 1:
+                break
+            if nxt < 0:
+                size = -1
+                break
+            x = nxt
+        p = pos[x]
+        if p >= 0:  # a revisit: cut the loop back to the first visit
+            for i in range(p + 1, size):
+                pos[out[i]] = -1
+            size = p + 1
+        else:
+            pos[x] = size
+            out[size] = x
+            size += 1
+    for i in range(max(size, 0)):
+        pos[out[i]] = -1
+    if size < 0:
+        for i in range(len(pos)):
+            pos[i] = -1
+    return size

@@ -121,3 +121,21 @@ def test_sight_clearance_decides_as_brute_force(scale):
         np.testing.assert_array_equal(got < need, brute < need)
         small = brute < 4 * rr
         np.testing.assert_allclose(got[small], brute[small], rtol=1e-9, atol=1e-12 * scale)
+
+
+def test_route_nodes_kernel_equals_nodes_through():
+    from planner_core.homotopy import _ranked_edges, _RouteNodes
+    from planner_core.voronoi import build_graph
+
+    for seed in (0, 1, 3):
+        world = _forest(1.0, seed, n=80)
+        graph = build_graph(world)
+        free = np.array([[x, y] for x in np.linspace(1, 39, 20) for y in np.linspace(1, 39, 20)])
+        free = free[world.clearance(free) > 2 * world.robot_radius]
+        search = graph.shortest_paths(free[0], free[-1])
+        assert search is not None and np.isfinite(search.length)
+        through = _RouteNodes(search)
+        edges = _ranked_edges(graph, search, 3.0)
+        assert len(edges) > 20
+        for edge in edges:
+            assert through(edge) == search.nodes_through(edge)
