@@ -131,6 +131,16 @@ class CostFunction:
         terms, grad = self._evaluate(basis, knot_values, gradient=True)
         return terms, grad
 
+    def objective(self, basis: SplineBasis, knot_values: np.ndarray,
+                  gradient: bool) -> tuple[float, np.ndarray | None]:
+        """F + barrier (what the optimiser minimises) and, with ``gradient``, its gradient: the optimiser's
+        inner call, without building ``Terms``."""
+        if kernels.AVAILABLE and self.world.n_circles:
+            out, grad = self._run_kernel(basis, knot_values, gradient)
+            return float(out[kernels.TOTAL_] + out[kernels.BARRIER_]), grad
+        terms, grad = self._evaluate_numpy(basis, knot_values, gradient)
+        return terms.total + terms.barrier, grad
+
     def _evaluate(self, basis: SplineBasis, knot_values: np.ndarray, gradient: bool) -> tuple[Terms, np.ndarray | None]:
         """The compiled kernel where numba is there and the world has circles, else the numpy reference."""
         if kernels.AVAILABLE and self.world.n_circles:
@@ -140,6 +150,11 @@ class CostFunction:
     def _evaluate_kernel(self, basis: SplineBasis, knot_values: np.ndarray,
                          gradient: bool) -> tuple[Terms, np.ndarray | None]:
         """``_evaluate_numpy`` in one compiled pass (planner_core.kernels)."""
+        out, grad = self._run_kernel(basis, knot_values, gradient)
+        return Terms(*(float(v) for v in out)), grad
+
+    def _run_kernel(self, basis: SplineBasis, knot_values: np.ndarray,
+                    gradient: bool) -> tuple[np.ndarray, np.ndarray | None]:
         g1, g2, g3, g4 = (float(g) for g in self.weights)
         y = np.ascontiguousarray(knot_values, dtype=float)
         out = np.empty(8)
@@ -149,8 +164,7 @@ class CostFunction:
                             float(self.world.robot_radius), float(self.l0), g1, g2, g3, g4, alpha,
                             self.safety == "paper", STEEPNESS, BETA, BARRIER_WEIGHT, BARRIER_MARGIN, gradient,
                             out, grad)
-        terms = Terms(*(float(v) for v in out))
-        return terms, (grad if gradient else None)
+        return out, (grad if gradient else None)
 
     def _evaluate_numpy(self, basis: SplineBasis, knot_values: np.ndarray,
                         gradient: bool) -> tuple[Terms, np.ndarray | None]:

@@ -82,8 +82,7 @@ class _Objective:
         if time.perf_counter() > self.deadline:
             raise _Deadline
         self.calls += 1
-        t = self.cost.terms(self.basis, self.knot_values(x))
-        f = t.total + t.barrier
+        f, _ = self.cost.objective(self.basis, self.knot_values(x), False)
         if f < self.best_f:
             self.best_f, self.best_x = f, x.copy()
         return f
@@ -92,11 +91,67 @@ class _Objective:
         if time.perf_counter() > self.deadline:
             raise _Deadline
         self.calls += 1
-        t, grad = self.cost.value_and_gradient(self.basis, self.knot_values(x))
-        f = t.total + t.barrier
+        f, grad = self.cost.objective(self.basis, self.knot_values(x), True)
         if f < self.best_f:
             self.best_f, self.best_x = f, x.copy()
         return f, self.sigma * grad[self.free].ravel()
+
+
+def lbfgsb(fun_and_grad: Callable[[np.ndarray], tuple[float, np.ndarray]], x0: np.ndarray, *, maxiter: int,
+           ftol: float, gtol: float, maxcor: int = 10, maxls: int = 20) -> tuple[np.ndarray, float]:
+    """Unbounded L-BFGS-B: ``scipy.optimize.minimize(method="L-BFGS-B", jac=True)``'s own loop around its
+    ``setulb`` routine, the same iterates and result, without the per-evaluation wrapper layers that cost
+    more than a compiled evaluation. Falls back to ``minimize`` where scipy's internals differ."""
+    if _setulb is None:
+        res = minimize(fun_and_grad, x0, jac=True, method="L-BFGS-B",
+                       options={"maxiter": maxiter, "ftol": ftol, "gtol": gtol, "maxcor": maxcor, "maxls": maxls})
+        return res.x, float(res.fun)
+    n, m = len(x0), maxcor
+    x = np.array(x0, dtype=np.float64)
+    f = np.array(0.0, dtype=np.float64)
+    g = np.zeros(n, dtype=np.float64)
+    nbd = np.zeros(n, np.int32)
+    lo = np.zeros(n, np.float64)
+    hi = np.zeros(n, np.float64)
+    wa = np.zeros(2 * m * n + 5 * n + 11 * m * m + 8 * m, np.float64)
+    iwa = np.zeros(3 * n, dtype=np.int32)
+    task = np.zeros(2, dtype=np.int32)
+    ln_task = np.zeros(2, dtype=np.int32)
+    lsave = np.zeros(4, dtype=np.int32)
+    isave = np.zeros(44, dtype=np.int32)
+    dsave = np.zeros(29, dtype=np.float64)
+    factr = ftol / np.finfo(float).eps
+    last: tuple[np.ndarray, float, np.ndarray] | None = None
+    iterations = 0
+    while True:
+        _setulb(m, x, lo, hi, nbd, f, g, factr, gtol, wa, iwa, task, lsave, isave, dsave, maxls, ln_task)
+        if task[0] == 3:  # f and g wanted at x (scipy's wrapper re-uses them when x did not move)
+            if last is not None and np.array_equal(last[0], x):
+                fx, gx = last[1], last[2]
+            else:
+                fx, gx = fun_and_grad(x)
+                last = (x.copy(), fx, gx)
+            f[()] = fx
+            g[:] = gx
+        elif task[0] == 1:  # a new iterate
+            iterations += 1
+            if iterations >= maxiter:
+                task[0], task[1] = 5, 504
+        else:
+            break
+    return x, float(f)
+
+
+def _find_setulb():  # noqa: ANN202 - the private routine or None
+    try:
+        from scipy.optimize import _lbfgsb
+
+        return _lbfgsb.setulb
+    except (ImportError, AttributeError):  # pragma: no cover - another scipy layout
+        return None
+
+
+_setulb = _find_setulb()
 
 
 def _nelder_mead(obj: _Objective, dims: int, max_iter: int, xatol: float) -> np.ndarray:
@@ -109,8 +164,12 @@ def _nelder_mead(obj: _Objective, dims: int, max_iter: int, xatol: float) -> np.
 
 def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "nelder-mead", max_knots: int = 18,
                     max_nm_iterations: int = 250, deadline: float = np.inf, observer: Observer | None = None,
-                    t0: float | None = None) -> SplineResult:
-    """Run the iterative optimisation from the via points ``via0`` (n, 2); see the module docstring."""
+                    t0: float | None = None, proceed: Callable[[IterationRecord], bool] | None = None) -> SplineResult:
+    """Run the iterative optimisation from the via points ``via0`` (n, 2); see the module docstring.
+
+    ``proceed``, when given, sees the first iteration's record and may end the run there (the planner's lazy
+    classes: a class whose first iteration is far behind the best class found is not refined further).
+    """
     world = cost.world
     rr = world.robot_radius
     t0 = time.perf_counter() if t0 is None else t0
@@ -153,6 +212,8 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
         if timed_out:
             out.timed_out = True
             break
+        if k == 0 and proceed is not None and not proceed(record):
+            break
         via = reseed_equal_arc(path, len(via) + 1)
     return out
 
@@ -165,11 +226,10 @@ def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, o
     if optimizer == "gradient":
         obj = _Objective(cost, basis, points, np.arange(1, n + 1), sigma, deadline)
         try:
-            res = minimize(obj.with_gradient, np.zeros(2 * n), jac=True, method="L-BFGS-B",
-                           options={"maxiter": min(max_iter, 60), "ftol": 1e-6, "gtol": 1e-6})
+            x_end, f_end = lbfgsb(obj.with_gradient, np.zeros(2 * n), maxiter=min(max_iter, 60), ftol=1e-6, gtol=1e-6)
         except _Deadline:
             raise _Deadline(obj.knot_values(obj.best_x) if obj.best_x is not None else points, obj.calls) from None
-        x = res.x if res.fun <= obj.best_f else obj.best_x
+        x = x_end if f_end <= obj.best_f else obj.best_x
         return obj.knot_values(x), obj.calls
     if optimizer == "nelder-mead":
         groups = [np.arange(1, n + 1)]

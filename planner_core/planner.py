@@ -9,6 +9,7 @@ infeasible the smart method falls back to its via-point polyline, which is colli
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -19,7 +20,7 @@ from planner_core.geometry import polyline_length
 from planner_core.homotopy import HomotopyClass, References, distinct_routes, homotopy_class
 from planner_core.optimize import IterationRecord, Observer, optimize_spline
 from planner_core.safety import check_path
-from planner_core.spline import SplineBasis, chord_knots
+from planner_core.spline import SplineBasis, chord_knots, samples_per_piece
 from planner_core.via_points import line_of_sight_via_points
 from planner_core.voronoi import VoronoiGraph, build_graph
 from planner_core.world import World
@@ -156,12 +157,9 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
     else:
         seeds = [(np.stack([start, goal]), None)]
     history: list[IterationRecord] = []
-    candidates = []
     # The optimiser's linear algebra is tiny: BLAS threads cost more than they bring (measured 4x on L-BFGS-B).
     with threadpool_limits(limits=1, user_api="blas"):
-        for index, (initial, via) in enumerate(seeds):
-            candidates.append(optimise_candidate(cost, initial, via, params, refs, deadline, index, observer,
-                                                 history, t0))
+        candidates = _optimise_classes(cost, seeds, params, refs, deadline, observer, history, t0)
     out = _choose(candidates, method, params.homotopies)
     out.graph, out.history = graph, history
     if any(c.timed_out for c in candidates):
@@ -169,6 +167,54 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
         out.message = f"time budget of {params.time_budget_s:g} s spent; " + (
             "this is the best valid path found so far" if len(out.path) else "no valid path found yet")
     return _finish(out, t0)
+
+
+LAZY_CLASS_MARGIN = 0.25
+"""Lazy classes (a heuristic, see ``_optimise_classes``): a class is refined beyond its first iteration only
+while that iteration's F is within this fraction of the best class's final F."""
+
+
+def _optimise_classes(cost: CostFunction, seeds: list[tuple[np.ndarray, np.ndarray | None]], params: PlannerParams,
+                      refs: References, deadline: float, observer: Observer | None,
+                      history: list[IterationRecord], t0: float) -> list[Candidate]:
+    """One optimised candidate per seed, returned in the seeds' order.
+
+    The gradient and window optimisers take the classes most promising first (lowest F of the first spline,
+    one evaluation each) and refine a later class past its first iteration only when that iteration's F is
+    within ``LAZY_CLASS_MARGIN`` of the best final F so far. This is a heuristic, not a bound: F after the
+    first iteration is not a lower bound of what more knots reach, but on the benchmark scenes later
+    iterations lower F by under 16 %, and a class cut short still gives a valid candidate (its first
+    iteration), so every class keeps a path for quick switches. The paper's Nelder-Mead runs every class in
+    full, as before.
+    """
+    lazy = params.optimizer != "nelder-mead" and len(seeds) > 1 and np.isfinite(LAZY_CLASS_MARGIN)
+    order = list(range(len(seeds)))
+    if lazy:
+        order.sort(key=lambda i: _first_spline_cost(cost, seeds[i][1]))
+    found: dict[int, Candidate] = {}
+    best = np.inf
+
+    def proceed(record: IterationRecord) -> bool:
+        return record.terms.total <= best * (1 + LAZY_CLASS_MARGIN)
+
+    for index in order:
+        initial, via = seeds[index]
+        cand = optimise_candidate(cost, initial, via, params, refs, deadline, index, observer, history, t0,
+                                  proceed=proceed if lazy and np.isfinite(best) else None)
+        found[index] = cand
+        if cand.valid and cand.cost is not None:
+            best = min(best, cand.cost.total)
+    return [found[i] for i in range(len(seeds))]
+
+
+def _first_spline_cost(cost: CostFunction, via: np.ndarray | None) -> float:
+    """F + barrier of the spline through the seed's via points: the order in which lazy classes are tried."""
+    if via is None:
+        return 0.0
+    points = np.concatenate([cost.start[None], via, cost.goal[None]])
+    t = cost.terms(SplineBasis.create(chord_knots(points), samples_per_piece(points, cost.world.robot_radius)),
+                   points)
+    return t.total + t.barrier
 
 
 def refine(world: World, start: np.ndarray, goal: np.ndarray, path: np.ndarray, params: PlannerParams, *,
@@ -197,7 +243,8 @@ def refine(world: World, start: np.ndarray, goal: np.ndarray, path: np.ndarray, 
 def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray | None, params: PlannerParams,
                        refs: References, deadline: float, index: int = 0, observer: Observer | None = None,
                        history: list[IterationRecord] | None = None, t0: float | None = None,
-                       fallback: np.ndarray | None = None) -> Candidate:
+                       fallback: np.ndarray | None = None,
+                       proceed: Callable[[IterationRecord], bool] | None = None) -> Candidate:
     """Optimise the spline from the via points ``via`` (None: the straight line) and check it exactly.
 
     With via points, their polyline is the default fallback: line-of-sight via points make it collision
@@ -217,7 +264,8 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
             observer(record)
 
     result = optimize_spline(cost, via0, optimizer=params.optimizer, max_knots=params.max_knots,
-                             max_nm_iterations=params.max_nm_iterations, deadline=deadline, observer=observe, t0=t0)
+                             max_nm_iterations=params.max_nm_iterations, deadline=deadline, observer=observe, t0=t0,
+                             proceed=proceed)
     common = {"initial_path": initial, "iterations": result.iterations, "evaluations": result.evaluations,
               "timed_out": result.timed_out}
     if result.path is not None:

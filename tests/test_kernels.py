@@ -139,3 +139,23 @@ def test_route_nodes_kernel_equals_nodes_through():
         assert len(edges) > 20
         for edge in edges:
             assert through(edge) == search.nodes_through(edge)
+
+
+def test_lean_lbfgsb_takes_scipys_iterates():
+    """optimize.lbfgsb is scipy's L-BFGS-B loop without its wrappers: same point, same value, same calls."""
+    from scipy.optimize import minimize, rosen, rosen_der
+
+    from planner_core.optimize import lbfgsb
+
+    for x0 in (np.zeros(6), np.array([-1.2, 1.0, 0.5, -0.3]), np.full(10, 2.0)):
+        calls = {"lean": 0, "scipy": 0}
+
+        def fg(x: np.ndarray, key: str) -> tuple[float, np.ndarray]:
+            calls[key] += 1
+            return float(rosen(x)), rosen_der(x)
+
+        x, f = lbfgsb(lambda x: fg(x, "lean"), x0, maxiter=60, ftol=1e-6, gtol=1e-6)
+        res = minimize(lambda x: fg(x, "scipy"), x0, jac=True, method="L-BFGS-B",
+                       options={"maxiter": 60, "ftol": 1e-6, "gtol": 1e-6})
+        np.testing.assert_array_equal(x, res.x)
+        assert f == res.fun and calls["lean"] == calls["scipy"]
