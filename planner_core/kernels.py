@@ -42,13 +42,10 @@ def cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_
     kk = table.shape[1]
     dummy = len(cx) - 1
     xmin, ymin, xmax, ymax = bounds[0], bounds[1], bounds[2], bounds[3]
-    # Per-sample values kept for the gradient pass.
-    qx = np.empty(s_count)
-    qy = np.empty(s_count)
-    dqx = np.empty(s_count)
-    dqy = np.empty(s_count)
-    ddx = np.empty(s_count)
-    ddy = np.empty(s_count)
+    # Samples and derivatives: three small products (BLAS), kept for the gradient pass.
+    q = np.dot(b0, y)
+    dq = np.dot(b1, y)
+    dd = np.dot(b2, y)
     speed = np.empty(s_count)
     phi = np.empty(s_count)
     gpx = np.zeros(s_count)
@@ -65,27 +62,12 @@ def cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_
     min_wall = np.inf
     k2 = 2.0 * steep
     for s in range(s_count):
-        px = 0.0
-        py = 0.0
-        vx = 0.0
-        vy = 0.0
-        ax = 0.0
-        ay = 0.0
-        for j in range(m):
-            yx = y[j, 0]
-            yy = y[j, 1]
-            px += b0[s, j] * yx
-            py += b0[s, j] * yy
-            vx += b1[s, j] * yx
-            vy += b1[s, j] * yy
-            ax += b2[s, j] * yx
-            ay += b2[s, j] * yy
-        qx[s] = px
-        qy[s] = py
-        dqx[s] = vx
-        dqy[s] = vy
-        ddx[s] = ax
-        ddy[s] = ay
+        px = q[s, 0]
+        py = q[s, 1]
+        vx = dq[s, 0]
+        vy = dq[s, 1]
+        ax = dd[s, 0]
+        ay = dd[s, 1]
         sp = np.sqrt(vx * vx + vy * vy)
         speed[s] = sp
         ds = sp * wt[s]
@@ -195,17 +177,17 @@ def cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_
     out[MINCLEAR_] = min(min_clear, min_wall) - rr
     if not gradient:
         return
-    for j in range(m):
-        grad[j, 0] = 0.0
-        grad[j, 1] = 0.0
+    gq = np.empty((s_count, 2))
+    gd = np.empty((s_count, 2))
+    ga = np.empty((s_count, 2))
     do_a = use_a and g4 != 0.0
     do_b = barrier > 0.0
     for s in range(s_count):
         w = wt[s]
         sp = speed[s]
         ds = sp * w
-        ux = dqx[s] / sp if sp > 0 else 0.0
-        uy = dqy[s] / sp if sp > 0 else 0.0
+        ux = dq[s, 0] / sp if sp > 0 else 0.0
+        uy = dq[s, 1] / sp if sp > 0 else 0.0
         gqx = (g1 / l0) * ds * gpx[s]
         gqy = (g1 / l0) * ds * gpy[s]
         f = (g1 / l0) * phi[s] * w + (0.5 * g3 / l0) * w
@@ -237,14 +219,14 @@ def cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_
             gqx += cb * cgx
             gqy += cb * cgy
             f += (bweight / l0) * (w * short * short)
-        gdx = f * ux
-        gdy = f * uy
+        gq[s, 0] = gqx
+        gq[s, 1] = gqy
+        gd[s, 0] = f * ux
+        gd[s, 1] = f * uy
         cr2 = (g2 / (r_root * l0)) * w if s2 > 0 else 0.0
-        gax = cr2 * ddx[s]
-        gay = cr2 * ddy[s]
-        for j in range(m):
-            grad[j, 0] += b0[s, j] * gqx + b1[s, j] * gdx + b2[s, j] * gax
-            grad[j, 1] += b0[s, j] * gqy + b1[s, j] * gdy + b2[s, j] * gay
+        ga[s, 0] = cr2 * dd[s, 0]
+        ga[s, 1] = cr2 * dd[s, 1]
+    grad[:, :] = np.dot(b0.T, gq) + np.dot(b1.T, gd) + np.dot(b2.T, ga)
 
 
 @njit(cache=True, nogil=True)
@@ -404,3 +386,28 @@ def route_nodes(pred_s, pred_g, n, u, v, pos, out):  # noqa: ANN001
         for i in range(len(pos)):
             pos[i] = -1
     return size
+
+
+@njit(cache=True, nogil=True)
+def brute_segment_clearance(a, b, cx, cy, cr, out):  # noqa: ANN001
+    """Exact ``min_c distance(segment i, centre c) - r_c`` over every circle: for the few segments whose
+    clearance the grid cannot tell (above its margin), a compiled pass over all circles is cheaper than a
+    tree search along a long segment."""
+    for i in range(len(a)):
+        ax = a[i, 0]
+        ay = a[i, 1]
+        ex = b[i, 0] - ax
+        ey = b[i, 1] - ay
+        den = ex * ex + ey * ey
+        best = np.inf
+        for c in range(len(cx)):
+            px = cx[c] - ax
+            py = cy[c] - ay
+            t = (px * ex + py * ey) / den if den > 0 else 0.0
+            t = min(max(t, 0.0), 1.0)
+            dx = px - t * ex
+            dy = py - t * ey
+            d = np.sqrt(dx * dx + dy * dy) - cr[c]
+            if d < best:
+                best = d
+        out[i] = best

@@ -49,8 +49,9 @@ def sight_clearance(world: World, a: np.ndarray, b: np.ndarray, need: np.ndarray
     """Segment clearances, exact wherever they decide ``clearance < need``.
 
     The compiled grid pass (``kernels.grid_segment_clearance``) is exact below the grid's margin; a
-    segment whose answer is above the margin while ``need`` is too (or that leaves the grid) is measured by
-    ``world.segment_clearance``. Without numba every segment is.
+    segment whose answer is above the margin while ``need`` is too (or that leaves the grid) is measured
+    against every circle (``kernels.brute_segment_clearance``). Without numba ``world.segment_clearance``
+    measures every segment.
     """
     if not kernels.AVAILABLE or world.n_circles == 0 or len(a) == 0:
         return world.segment_clearance(a, b)
@@ -63,5 +64,8 @@ def sight_clearance(world: World, a: np.ndarray, b: np.ndarray, need: np.ndarray
                                    f(grid.cx), f(grid.cy), f(grid.r), out, inside)
     unsure = np.flatnonzero(~inside | ((out >= grid.margin) & (need > grid.margin)))
     if len(unsure):
-        out[unsure] = world.segment_clearance(a[unsure], b[unsure])
+        c = world.circles
+        exact = np.empty(len(unsure))
+        kernels.brute_segment_clearance(f(a[unsure]), f(b[unsure]), f(c[:, 0]), f(c[:, 1]), f(c[:, 2]), exact)
+        out[unsure] = exact
     return out

@@ -150,7 +150,7 @@ def test_lean_lbfgsb_takes_scipys_iterates():
     for x0 in (np.zeros(6), np.array([-1.2, 1.0, 0.5, -0.3]), np.full(10, 2.0)):
         calls = {"lean": 0, "scipy": 0}
 
-        def fg(x: np.ndarray, key: str) -> tuple[float, np.ndarray]:
+        def fg(x: np.ndarray, key: str, calls: dict[str, int] = calls) -> tuple[float, np.ndarray]:
             calls[key] += 1
             return float(rosen(x)), rosen_der(x)
 
