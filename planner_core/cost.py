@@ -116,11 +116,9 @@ class CostFunction:
     def _kernel_args(self) -> tuple:
         """The world's side of the compiled kernel's arguments, laid out once (contiguous, fixed dtypes)."""
         grid, inv_inflated = self._lookup
-        f = np.ascontiguousarray
-        return (f(grid.origin, dtype=float), float(grid.cell), int(grid.shape[0]), int(grid.shape[1]),
-                f(grid.table, dtype=np.int64), f(grid.cx, dtype=float), f(grid.cy, dtype=float),
-                f(grid.r, dtype=float), f(inv_inflated, dtype=float), float(grid.margin),
-                f(self.world.bounds, dtype=float))
+        f = kernels.arg
+        return (f(grid.origin), float(grid.cell), int(grid.shape[0]), int(grid.shape[1]), f(grid.table, np.int64),
+                f(grid.cx), f(grid.cy), f(grid.r), f(inv_inflated), float(grid.margin), f(self.world.bounds))
 
     def terms(self, basis: SplineBasis, knot_values: np.ndarray) -> Terms:
         """F's terms for the spline through ``knot_values`` (start, via points, goal) at ``basis``'s knots."""
@@ -135,15 +133,15 @@ class CostFunction:
                   gradient: bool) -> tuple[float, np.ndarray | None]:
         """F + barrier (what the optimiser minimises) and, with ``gradient``, its gradient: the optimiser's
         inner call, without building ``Terms``."""
-        if kernels.AVAILABLE and self.world.n_circles:
+        if kernels.active() is not None and self.world.n_circles:
             out, grad = self._run_kernel(basis, knot_values, gradient)
             return float(out[kernels.TOTAL_] + out[kernels.BARRIER_]), grad
         terms, grad = self._evaluate_numpy(basis, knot_values, gradient)
         return terms.total + terms.barrier, grad
 
     def _evaluate(self, basis: SplineBasis, knot_values: np.ndarray, gradient: bool) -> tuple[Terms, np.ndarray | None]:
-        """The compiled kernel where numba is there and the world has circles, else the numpy reference."""
-        if kernels.AVAILABLE and self.world.n_circles:
+        """The compiled kernel where the process turned it on and the world has circles, else numpy."""
+        if kernels.active() is not None and self.world.n_circles:
             return self._evaluate_kernel(basis, knot_values, gradient)
         return self._evaluate_numpy(basis, knot_values, gradient)
 
@@ -156,11 +154,13 @@ class CostFunction:
     def _run_kernel(self, basis: SplineBasis, knot_values: np.ndarray,
                     gradient: bool) -> tuple[np.ndarray, np.ndarray | None]:
         g1, g2, g3, g4 = (float(g) for g in self.weights)
-        y = np.ascontiguousarray(knot_values, dtype=float)
+        y = kernels.arg(knot_values)
         out = np.empty(8)
         grad = np.empty_like(y)
         alpha = np.nan if self.alpha is None else float(self.alpha)
-        kernels.cost_kernel(basis.b0, basis.b1, basis.b2, basis.weights, y, *self._kernel_args,
+        f = kernels.arg
+        jit = kernels.active() or _need_kernels()
+        jit.cost_kernel(f(basis.b0), f(basis.b1), f(basis.b2), f(basis.weights), y, *self._kernel_args,
                             float(self.world.robot_radius), float(self.l0), g1, g2, g3, g4, alpha,
                             self.safety == "paper", STEEPNESS, BETA, BARRIER_WEIGHT, BARRIER_MARGIN, gradient,
                             out, grad)
@@ -220,6 +220,13 @@ class CostFunction:
             g_dq += (BARRIER_WEIGHT / l0) * (wt * short**2)[:, None] * unit
         grad = basis.b0.T @ g_q + basis.b1.T @ g_dq + basis.b2.T @ g_ddq
         return terms, grad
+
+
+def _need_kernels():  # noqa: ANN202 - the kernels' module
+    """The compiled kernels, turned on for a direct call of ``_evaluate_kernel`` (tests compare both paths)."""
+    if not kernels.enable():
+        raise RuntimeError("the compiled kernels are not available (numba missing or SPLINENAV_KERNELS=0)")
+    return kernels.active()
 
 
 def potential_field(world: World, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:

@@ -69,10 +69,10 @@ def same_class(a: np.ndarray, b: np.ndarray, points: np.ndarray) -> bool:
 
 def _loop_winding(loop: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Winding number of the closed polyline ``loop`` (last point == first) around each of ``points``."""
-    if kernels.AVAILABLE:
+    jit = kernels.active()
+    if jit is not None:
         out = np.empty(len(points), dtype=np.int64)
-        kernels.loop_winding_kernel(np.ascontiguousarray(loop, dtype=float),
-                                    np.ascontiguousarray(points, dtype=float), out)
+        jit.loop_winding_kernel(kernels.arg(loop), kernels.arg(points), out)
         return out
     return _loop_winding_numpy(loop, points)
 
@@ -159,21 +159,23 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
 
 
 class _RouteNodes:
-    """``search.nodes_through(edge)`` for many edges: the compiled walk (``kernels.route_nodes``) on arrays
+    """``search.nodes_through(edge)`` for many edges: the compiled walk (``kernels_jit.route_nodes``) on arrays
     laid out once, instead of two Python tree walks and a loop removal per edge."""
 
     def __init__(self, search: RouteSearch) -> None:
         self.search = search
-        if kernels.AVAILABLE:
-            self.pred_s = np.ascontiguousarray(search.pred_s, dtype=np.int64)
-            self.pred_g = np.ascontiguousarray(search.pred_g, dtype=np.int64)
+        self.jit = kernels.active()
+        if self.jit is not None:
+            self.pred_s = kernels.arg(search.pred_s, np.int64)
+            self.pred_g = kernels.arg(search.pred_g, np.int64)
             self.pos = np.full(len(self.pred_s), -1, dtype=np.int64)
             self.buf = np.empty(len(self.pred_s), dtype=np.int64)
 
     def __call__(self, edge: tuple[int, int]) -> list[int]:
-        if not kernels.AVAILABLE:
+        if self.jit is None:
             return self.search.nodes_through(edge)
-        size = kernels.route_nodes(self.pred_s, self.pred_g, self.search.n, edge[0], edge[1], self.pos, self.buf)
+        size = self.jit.route_nodes(self.pred_s, self.pred_g, int(self.search.n), int(edge[0]), int(edge[1]),
+                                   self.pos, self.buf)
         if size < 0:
             return self.search.nodes_through(edge)  # raises the search's own error for an unreached vertex
         return self.buf[:size].tolist()

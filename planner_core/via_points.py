@@ -48,24 +48,25 @@ def line_of_sight_via_points(world: World, route: np.ndarray, route_clearance: n
 def sight_clearance(world: World, a: np.ndarray, b: np.ndarray, need: np.ndarray) -> np.ndarray:
     """Segment clearances, exact wherever they decide ``clearance < need``.
 
-    The compiled grid pass (``kernels.grid_segment_clearance``) is exact below the grid's margin; a
+    The compiled grid pass (``kernels_jit.grid_segment_clearance``) is exact below the grid's margin; a
     segment whose answer is above the margin while ``need`` is too (or that leaves the grid) is measured
-    against every circle (``kernels.brute_segment_clearance``). Without numba ``world.segment_clearance``
-    measures every segment.
+    against every circle (``kernels_jit.brute_segment_clearance``). With the kernels off
+    ``world.segment_clearance`` measures every segment.
     """
-    if not kernels.AVAILABLE or world.n_circles == 0 or len(a) == 0:
+    jit = kernels.active()
+    if jit is None or world.n_circles == 0 or len(a) == 0:
         return world.segment_clearance(a, b)
     grid = world.neighbor_grid(4 * world.robot_radius)  # the cost function's grid without alpha: shared
     out = np.empty(len(a))
     inside = np.empty(len(a), dtype=np.bool_)
-    f = np.ascontiguousarray
-    kernels.grid_segment_clearance(f(a, dtype=float), f(b, dtype=float), f(grid.origin, dtype=float),
-                                   float(grid.cell), int(grid.shape[0]), int(grid.shape[1]), grid.table,
+    f = kernels.arg
+    jit.grid_segment_clearance(f(a), f(b), f(grid.origin), float(grid.cell), int(grid.shape[0]),
+                                   int(grid.shape[1]), f(grid.table, np.int64),
                                    f(grid.cx), f(grid.cy), f(grid.r), out, inside)
     unsure = np.flatnonzero(~inside | ((out >= grid.margin) & (need > grid.margin)))
     if len(unsure):
         c = world.circles
         exact = np.empty(len(unsure))
-        kernels.brute_segment_clearance(f(a[unsure]), f(b[unsure]), f(c[:, 0]), f(c[:, 1]), f(c[:, 2]), exact)
+        jit.brute_segment_clearance(f(a[unsure]), f(b[unsure]), f(c[:, 0]), f(c[:, 1]), f(c[:, 2]), exact)
         out[unsure] = exact
     return out

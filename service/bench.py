@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from planner_core import kernels
 from planner_core.planner import PlanOutcome, plan
 from planner_core.voronoi import build_graph
 from planner_core.world import World
@@ -114,7 +115,9 @@ def run_bench(
     repeat: int,
     weights: str | None = None,
 ) -> list[BenchRow]:
-    """Every file is read (and validated) before the first timing, so a bad file fails fast."""
+    """Every file is read (and validated) before the first timing, so a bad file fails fast. The compiled
+    kernels are loaded first, as the daemon does at start: the times are a running planner's."""
+    kernels.warm_up()
     scenes = [(f.stem, read_scenario(f)) for f in files]
     total = len(scenes) * repeat * (1 + len(methods) * len(optimizers))
     rows: list[BenchRow] = []

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from planner_core import kernels
 from planner_core.geometry import polyline_length
 from planner_core.planner import PlanOutcome, plan
 from planner_core.reference import max_clearance, shortest_path
@@ -60,6 +61,7 @@ class Run:
     spline: bool = False
     classes: int | None = None
     status: str = ""
+    warm1_ms: float | None = None  # ours, smart: a warm plan with K = 1
 
 
 @dataclass
@@ -82,6 +84,8 @@ class CompareRow:
     optimum_length: float | None
     max_clearance: float | None
     example_path: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 2)))
+    warm1_ms: float | None = None  # smart: median warm plan with K = 1
+    plans_per_s: float | None = None  # smart: 1000 / warm1_ms, one planner on one core
 
     def as_json(self) -> dict:
         """Plain JSON values (no numpy, no non-finite numbers); the drawn path is left out."""
@@ -155,6 +159,7 @@ def run_ours(scenario: Scenario, params: PlannerParams) -> Run:
     cold = plan(world, start, goal, params)
     cold_ms = (time.perf_counter() - t0) * 1e3
     warm_ms, status = cold_ms, cold.status.value  # the original method builds nothing a query could reuse
+    warm1_ms = None
     if params.method == "smart":
         graph = cold.graph if cold.graph is not None else build_graph(world)
         t0 = time.perf_counter()
@@ -162,10 +167,14 @@ def run_ours(scenario: Scenario, params: PlannerParams) -> Run:
         warm_ms = (time.perf_counter() - t0) * 1e3
         if warm.status is not cold.status:
             status = f"{cold.status.value}(warm {warm.status.value})"
+        one = params.model_copy(update={"homotopies": 1})
+        t0 = time.perf_counter()
+        plan(world, start, goal, one, graph=graph)
+        warm1_ms = (time.perf_counter() - t0) * 1e3
     # Homotopy classes the planner optimised (``candidates`` once the planner keeps several), 0 without a path.
     classes = (len(getattr(cold, "candidates", None) or ()) or 1) if len(cold.path) else 0
     return Run(_our_outcome(world, cold, start, goal), cold.path, cold_ms, warm_ms, _is_spline(cold), classes,
-               status)
+               status, warm1_ms)
 
 
 def run_peer(scenario: Scenario, planner: str, seed: int, budget_s: float) -> Run:
@@ -191,6 +200,7 @@ def summarise(scene: str, planner: str, ref: SceneReference, runs: Sequence[Run]
     clear = [check_path(world, r.path).min_clearance for r in paths]
     curv = [max_curvature(r.path, world.robot_radius) for r in paths]
     classes = [r.classes for r in runs if r.classes is not None]
+    warm1 = median([r.warm1_ms for r in runs if r.warm1_ms is not None])
     return CompareRow(
         scene=scene, planner=planner, expect=ref.expect, runs=len(runs), success=len(good) / len(runs),
         statuses="/".join(dict.fromkeys(r.status for r in runs)),
@@ -201,6 +211,7 @@ def summarise(scene: str, planner: str, ref: SceneReference, runs: Sequence[Run]
         classes=int(statistics.median(classes)) if classes else None,
         optimum_length=ref.optimum_length, max_clearance=ref.max_clearance,
         example_path=paths[0].path if paths else np.zeros((0, 2)),
+        warm1_ms=warm1, plans_per_s=1e3 / warm1 if warm1 else None,
     )
 
 
@@ -241,7 +252,9 @@ def compare_scene(name: str, scenario: Scenario, methods: Sequence[str], peers: 
 
 def run_comparison(files: Sequence[Path], methods: Sequence[str], peers: str, repeat: int,
                    weights: str | None = None) -> list[SceneResult]:
-    """Every file is read (and validated) first, so a bad file fails before the first timing."""
+    """Every file is read (and validated) first, so a bad file fails before the first timing. The compiled
+    kernels are loaded first too, as the daemon does at start: the times are a running planner's."""
+    kernels.warm_up()
     if peers == "ompl":
         from service.bench_peers import load_ompl
 
@@ -258,6 +271,7 @@ def run_comparison(files: Sequence[Path], methods: Sequence[str], peers: str, re
 
 # --- the table -----------------------------------------------------------------------------------------------
 _COLUMNS = (("planner", "planner"), ("success", "success"), ("cold_ms", "cold ms"), ("warm_ms", "warm ms"),
+            ("warm1_ms", "warm K=1 ms"), ("plans_per_s", "plans/s K=1"),
             ("length_ratio", "len/opt"), ("min_clearance", "min clear"), ("max_curvature", "max curv"),
             ("curvature_continuous", "C2"), ("classes", "classes"), ("statuses", "status"))
 
@@ -266,8 +280,10 @@ def _cell(row: CompareRow, key: str) -> str:
     value = getattr(row, key)
     if value is None:
         return "-"
-    if key in ("cold_ms", "warm_ms"):
+    if key in ("cold_ms", "warm_ms", "warm1_ms"):
         return f"{value:.1f}"
+    if key == "plans_per_s":
+        return f"{value:.0f}"
     if key == "success":
         return f"{value:.2f}"
     if key == "length_ratio":
@@ -297,6 +313,8 @@ def format_comparison(results: Sequence[SceneResult], repeat: int) -> str:
                "'no path' status); len/opt: length / exact shortest path;")
     out.append("min clear: exact clearance above the robot radius; max curv: largest turning within one robot "
                "radius of arc, divided by it (1/units); C2: curvature continuous.")
+    out.append("warm K=1 ms: a warm plan (graph built) optimising one class; plans/s K=1: 1000 / that, one planner "
+               "on one core. Times are a running planner's (compiled kernels loaded before timing).")
     return "\n".join(out) + "\n"
 
 

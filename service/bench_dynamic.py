@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from planner_core import kernels
 from planner_core.living import LivingWorld
 from planner_core.voronoi import VoronoiGraph
 from planner_core.world import World
@@ -100,6 +101,7 @@ def measure_switches(living: LivingWorld, start: np.ndarray, goal: np.ndarray, p
 
 
 def run_dynamic(paths: Sequence[Path], repeat: int, ks: Sequence[int] = (1, 3, 5)) -> list[DynamicRow]:
+    kernels.warm_up()  # as the daemon does at start: the times are a running planner's
     rows: list[DynamicRow] = []
     rng = np.random.default_rng(0)
     for path in tqdm(paths, desc="bench --dynamic", unit="scene", disable=None):

@@ -23,6 +23,7 @@ from typing import Any
 import zenoh
 from pydantic import BaseModel
 
+from planner_core import kernels
 from planner_core.world import World
 from schemas import (
     AppliedInput,
@@ -408,6 +409,7 @@ def serve(config: DaemonConfig, announce: Callable[[str], None] = print) -> int:
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
+        kernels.warm_up()  # load the compiled planner kernels before "ready": the first plan does not wait for them
         with Daemon(config) as daemon:
             maps = ", ".join(f"{name} ({s.engine.world.n_circles} circles, {s.engine.keeper_name} world)"
                              for name, s in daemon.maps.items())

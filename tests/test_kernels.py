@@ -16,9 +16,34 @@ from planner_core.world import World
 SCALES = (0.01, 1.0, 1e5)
 
 
-def test_numba_is_there():
-    """numba is a dependency: without it the planner runs the (slow) numpy path, which this suite must notice."""
-    assert kernels.AVAILABLE
+@pytest.fixture(autouse=True)
+def _kernels_on():
+    """Every test here runs with the compiled kernels on, and leaves the process as it found it."""
+    was_on = kernels.active() is not None
+    assert kernels.warm_up(), "numba is a dependency: the compiled kernels must load"
+    yield
+    if not was_on:
+        kernels.disable()
+
+
+def test_kernels_are_used_when_on_and_not_when_off():
+    """The switch is real: with the kernels off the numpy reference answers (same numbers to rounding)."""
+    world = _forest(1.0, 2)
+    basis, pts, start, goal = _spline(world, 2, 4)
+    cost = CostFunction(world, start, goal, (5.0, 0.1, 0.1, 1.0))
+    calls = []
+    jit = kernels.active()
+    original = jit.cost_kernel
+    try:
+        jit.cost_kernel = lambda *a: (calls.append(1), original(*a))[1]
+        on = cost.terms(basis, pts)
+        kernels.disable()
+        off = cost.terms(basis, pts)
+    finally:
+        jit.cost_kernel = original
+        kernels.enable()
+    assert calls == [1]
+    assert on.total == pytest.approx(off.total, rel=1e-12)
 
 
 def _forest(scale: float, seed: int, n: int = 60) -> World:
