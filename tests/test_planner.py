@@ -109,8 +109,10 @@ def test_observer_sees_every_iteration(load):
         assert mine[-1].evaluations == cand.evaluations
     assert sum(c.evaluations for c in out.candidates) == out.evaluations
     assert all(b.elapsed_s >= a.elapsed_s for a, b in zip(seen, seen[1:], strict=False))
-    first = [r for r in seen if r.candidate == 0]
-    assert len(first[1].via_points) == len(first[0].via_points) + 1  # one knot more per iteration
+    # One knot more per iteration (in a class refined past its first iteration: lazy classes may stop there).
+    full = next(c for c, cand in enumerate(out.candidates) if cand.iterations >= 2)
+    first = [r for r in seen if r.candidate == full]
+    assert len(first[1].via_points) == len(first[0].via_points) + 1
     assert {r.candidate for r in seen} == set(range(len(out.candidates)))
     assert all(np.isfinite([r.terms.T, r.terms.R, r.terms.L, r.terms.A, r.terms.total]).all() for r in seen)
 
