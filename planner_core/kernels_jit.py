@@ -49,6 +49,11 @@ def cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_
     min_clear = np.inf
     min_wall = np.inf
     k2 = 2.0 * steep
+    use_a = not np.isnan(alpha)  # (and a curve of positive length, checked at the end)
+    a_eff = max(alpha, rr)
+    a_sum = 0.0
+    need = rr * (1.0 + bmargin)
+    b_sum = 0.0
     for s in range(s_count):
         px = q[s, 0]
         py = q[s, 1]
@@ -69,8 +74,9 @@ def cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_
         row = ix * ny + iy
         sig_sum = 0.0
         best = np.inf
-        bux = 0.0
-        buy = 0.0
+        bdx = 0.0
+        bdy = 0.0
+        bd = 0.0
         hx = 0.0
         hy = 0.0
         for c in range(kk):
@@ -80,23 +86,24 @@ def cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_
             dx = px - cx[idx]
             dy = py - cy[idx]
             d = np.sqrt(dx * dx + dy * dy)
-            ux = dx / d if d > 0 else 0.0
-            uy = dy / d if d > 0 else 0.0
             cj = d - cr[idx]
             if cj < best:
                 best = cj
-                bux = ux
-                buy = uy
+                bdx = dx
+                bdy = dy
+                bd = d
             inv = inv_inf[idx]
             z = k2 * (d * inv - 1.0)
             if z > SIG_CUT:  # sigmoid below 1e-16 of its peak: no exp for circles the potential has left
                 continue
             sig = 1.0 / (1.0 + np.exp(z))
             sig_sum += sig
-            if gradient:
-                dphi = -(2.0 * beta) * sig * (1.0 - sig) * k2 * inv
-                hx += dphi * ux
-                hy += dphi * uy
+            if gradient and d > 0:
+                dphi = -(2.0 * beta) * sig * (1.0 - sig) * k2 * inv / d
+                hx += dphi * dx
+                hy += dphi * dy
+        bux = bdx / bd if bd > 0 else 0.0
+        buy = bdy / bd if bd > 0 else 0.0
         phi[s] = (2.0 * beta) * sig_sum
         gpx[s] = hx
         gpy[s] = hy
@@ -130,30 +137,22 @@ def cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_
             min_clear = clear[s]
         if wv < min_wall:
             min_wall = wv
+        if use_a:
+            below = a_eff - clear[s]
+            if not paper and below < 0.0:
+                below = 0.0
+            a_sum += (below / a_eff) ** 2 * ds
+        ws = wv + rr * bmargin
+        short = need - (ws if ws < clear[s] else clear[s])
+        if short > 0.0:
+            short /= rr
+            b_sum += short * short * ds
+    use_a = use_a and length > 0
     t_term = t_sum / l0
     r_root = np.sqrt(s2)
     r_term = r_root / l0
     l_term = 0.5 * length / l0
-    a_term = 0.0
-    use_a = not np.isnan(alpha) and length > 0
-    a_eff = max(alpha, rr)
-    a_sum = 0.0
-    if use_a:
-        for s in range(s_count):
-            below = a_eff - clear[s]
-            if not paper and below < 0.0:
-                below = 0.0
-            a_sum += (below / a_eff) ** 2 * speed[s] * wt[s]
-        a_term = a_sum / length
-    need = rr * (1.0 + bmargin)
-    b_sum = 0.0
-    for s in range(s_count):
-        ws = wall[s] + rr * bmargin
-        closest = ws if ws < clear[s] else clear[s]
-        short = need - closest
-        if short > 0.0:
-            short /= rr
-            b_sum += short * short * speed[s] * wt[s]
+    a_term = a_sum / length if use_a else 0.0
     barrier = bweight * b_sum / l0
     out[T_] = t_term
     out[R_] = r_term
