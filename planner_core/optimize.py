@@ -16,9 +16,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize
 
+from planner_core import kernels
 from planner_core.cost import CostFunction, Terms
-from planner_core.safety import check_path
+from planner_core.safety import PathCheck, check_path
 from planner_core.spline import SplineBasis, chord_knots, dense_polyline, reseed_equal_arc, samples_per_piece
+from planner_core.via_points import grid_clearance
+from planner_core.world import World
 
 QUALITY_REL_TOL = 1e-2  # "stops improving": less than 1 % better than the best so far
 SAMPLE_SPACING = 1.0  # cost samples about one robot radius apart along the curve
@@ -190,7 +193,7 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
             points, evals = stop.args if stop.args else (points, 0)
         out.evaluations += evals
         path = dense_polyline(points, knots, rr)
-        check = check_path(world, path, cost.start, cost.goal)
+        check = _check_iteration(world, path, cost.start, cost.goal)
         terms = cost.terms(basis, points)
         out.iterations = k + 1
         record = IterationRecord(k + 1, points[1:-1].copy(), path, terms, out.evaluations, time.perf_counter() - t0,
@@ -216,6 +219,31 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
             break
         via = reseed_equal_arc(path, len(via) + 1)
     return out
+
+
+def _check_iteration(world: World, path: np.ndarray, start: np.ndarray, goal: np.ndarray) -> PathCheck:
+    """``check_path`` of an iteration's polyline, with the segment clearances from the compiled grid pass.
+
+    Exact: the pass is exact below the grid's margin, and when some segment is below it the minimum is
+    among those; otherwise (or with the kernels off, or a segment leaving the grid) ``check_path`` itself
+    decides. The planner still re-checks the path it returns with ``check_path``.
+    """
+    rr = world.robot_radius
+    if kernels.active() is None or world.n_circles == 0 or len(path) < 2 or not np.all(np.isfinite(path)):
+        return check_path(world, path, start, goal)
+    scale = max(world.extent, rr)
+    if np.hypot(*(start - path[0])) > 1e-9 * scale or np.hypot(*(goal - path[-1])) > 1e-9 * scale:
+        return check_path(world, path, start, goal)
+    clear, inside, margin = grid_clearance(world, path[:-1], path[1:])
+    near = clear < margin
+    if not inside.all() or not near.any():
+        return check_path(world, path, start, goal)
+    clearance = float(clear[near].min()) - rr
+    if not world.inside_bounds(path).all():
+        return PathCheck(False, clearance, "the robot leaves the workspace bounds")
+    if clearance < 0:
+        return PathCheck(False, clearance, "the path comes closer to an obstacle than the robot radius")
+    return PathCheck(True, clearance)
 
 
 def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, optimizer: str, sigma: float,

@@ -56,17 +56,26 @@ def sight_clearance(world: World, a: np.ndarray, b: np.ndarray, need: np.ndarray
     jit = kernels.active()
     if jit is None or world.n_circles == 0 or len(a) == 0:
         return world.segment_clearance(a, b)
-    grid = world.neighbor_grid(4 * world.robot_radius)  # the cost function's grid without alpha: shared
-    out = np.empty(len(a))
-    inside = np.empty(len(a), dtype=np.bool_)
+    out, inside, margin = grid_clearance(world, a, b)
     f = kernels.arg
-    jit.grid_segment_clearance(f(a), f(b), f(grid.origin), float(grid.cell), int(grid.shape[0]),
-                                   int(grid.shape[1]), f(grid.table, np.int64),
-                                   f(grid.cx), f(grid.cy), f(grid.r), out, inside)
-    unsure = np.flatnonzero(~inside | ((out >= grid.margin) & (need > grid.margin)))
+    unsure = np.flatnonzero(~inside | ((out >= margin) & (need > margin)))
     if len(unsure):
         c = world.circles
         exact = np.empty(len(unsure))
         jit.brute_segment_clearance(f(a[unsure]), f(b[unsure]), f(c[:, 0]), f(c[:, 1]), f(c[:, 2]), exact)
         out[unsure] = exact
     return out
+
+
+def grid_clearance(world: World, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """The compiled grid pass over segments ``a[i] - b[i]`` (kernels on, circles present): clearances exact
+    below the returned margin (above it, at least the margin), and whether each segment stayed in the grid."""
+    jit = kernels.active()
+    grid = world.neighbor_grid(4 * world.robot_radius)  # the cost function's grid without alpha: shared
+    out = np.empty(len(a))
+    inside = np.empty(len(a), dtype=np.bool_)
+    f = kernels.arg
+    jit.grid_segment_clearance(f(a), f(b), f(grid.origin), float(grid.cell), int(grid.shape[0]),
+                               int(grid.shape[1]), f(grid.table, np.int64), f(grid.cx), f(grid.cy), f(grid.r), out,
+                               inside)
+    return out, inside, float(grid.margin)

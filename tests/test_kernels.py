@@ -184,3 +184,31 @@ def test_lean_lbfgsb_takes_scipys_iterates():
                        options={"maxiter": 60, "ftol": 1e-6, "gtol": 1e-6})
         np.testing.assert_array_equal(x, res.x)
         assert f == res.fun and calls["lean"] == calls["scipy"]
+
+
+@pytest.mark.parametrize("scale", SCALES)
+def test_iteration_check_equals_check_path(scale):
+    """The optimiser's per-iteration check (grid pass) decides and measures as safety.check_path does."""
+    from planner_core.optimize import _check_iteration
+    from planner_core.safety import check_path
+    from planner_core.spline import dense_polyline
+
+    verdicts = set()
+    for seed in range(12):
+        world = _forest(scale, seed, n=40 + 10 * seed)
+        _, pts, start, goal = _spline(world, seed, 2 + seed % 5)
+        path = dense_polyline(pts, chord_knots(pts), world.robot_radius)
+        if seed % 2:  # clear the way: drop every circle the path's disk would touch (valid paths too)
+            c = world.circles
+            d = np.array([point_segment_distance(np.repeat(p[None], len(path) - 1, 0), path[:-1], path[1:]).min()
+                          for p in c[:, :2]])
+            keep = d - c[:, 2] > 1.5 * world.robot_radius
+            world = World(c[keep], world.bounds, world.robot_radius, tuple(np.array(world.ids)[keep]))
+        got, ref = _check_iteration(world, path, start, goal), check_path(world, path, start, goal)
+        assert got.valid == ref.valid and got.reason == ref.reason
+        assert got.min_clearance == pytest.approx(ref.min_clearance, rel=1e-9, abs=1e-12 * scale)
+        verdicts.add(got.valid)
+    line = np.linspace([0.01, 0.01], [0.02, 0.02], 5) * scale * 40  # far from every circle: check_path decides
+    world = World(np.array([[30.0, 30.0, 1.0]]) * scale, np.array([0, 0, 40, 40]) * scale, 0.005 * scale, ("a",))
+    assert _check_iteration(world, line, line[0], line[-1]) == check_path(world, line, line[0], line[-1])
+    assert verdicts == {True, False}
