@@ -17,6 +17,7 @@ paths are failures, not trade-offs).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -138,6 +139,30 @@ class CostFunction:
             return float(out[kernels.TOTAL_] + out[kernels.BARRIER_]), grad
         terms, grad = self._evaluate_numpy(basis, knot_values, gradient)
         return terms.total + terms.barrier, grad
+
+    def bound_objective(self, basis: SplineBasis) -> Callable[[np.ndarray, bool], tuple[float, np.ndarray | None]]:
+        """``objective`` for one basis with every argument but the knot values laid out once: the optimiser
+        calls it hundreds of times per basis, and the argument handling would cost a fifth of a kernel call."""
+        if kernels.active() is None or not self.world.n_circles:
+            return lambda y, gradient: self.objective(basis, y, gradient)
+        jit = kernels.active()
+        f = kernels.arg
+        g1, g2, g3, g4 = (float(g) for g in self.weights)
+        alpha = np.nan if self.alpha is None else float(self.alpha)
+        head = (f(basis.b0), f(basis.b1), f(basis.b2), f(basis.weights))
+        tail = (*self._kernel_args, float(self.world.robot_radius), float(self.l0), g1, g2, g3, g4, alpha,
+                self.safety == "paper", STEEPNESS, BETA, BARRIER_WEIGHT, BARRIER_MARGIN)
+        kernel = jit.cost_kernel
+        total, barrier = kernels.TOTAL_, kernels.BARRIER_
+
+        def run(y: np.ndarray, gradient: bool) -> tuple[float, np.ndarray | None]:
+            y = f(y)
+            out = np.empty(8)
+            grad = np.empty_like(y)
+            kernel(*head, y, *tail, gradient, out, grad)
+            return float(out[total] + out[barrier]), (grad if gradient else None)
+
+        return run
 
     def _evaluate(self, basis: SplineBasis, knot_values: np.ndarray, gradient: bool) -> tuple[Terms, np.ndarray | None]:
         """The compiled kernel where the process turned it on and the world has circles, else numpy."""

@@ -75,6 +75,7 @@ class _Objective:
         self.calls = 0
         self.best_f = np.inf
         self.best_x: np.ndarray | None = None
+        self._objective = cost.bound_objective(basis)
 
     def knot_values(self, x: np.ndarray) -> np.ndarray:
         y = self.base.copy()
@@ -85,7 +86,7 @@ class _Objective:
         if time.perf_counter() > self.deadline:
             raise _Deadline
         self.calls += 1
-        f, _ = self.cost.objective(self.basis, self.knot_values(x), False)
+        f, _ = self._objective(self.knot_values(x), False)
         if f < self.best_f:
             self.best_f, self.best_x = f, x.copy()
         return f
@@ -94,7 +95,7 @@ class _Objective:
         if time.perf_counter() > self.deadline:
             raise _Deadline
         self.calls += 1
-        f, grad = self.cost.objective(self.basis, self.knot_values(x), True)
+        f, grad = self._objective(self.knot_values(x), True)
         if f < self.best_f:
             self.best_f, self.best_x = f, x.copy()
         return f, self.sigma * grad[self.free].ravel()
