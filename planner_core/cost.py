@@ -17,11 +17,13 @@ paths are failures, not trade-offs).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
+from planner_core import kernels
 from planner_core.spatial import NeighborGrid
 from planner_core.spline import SplineBasis
 from planner_core.world import World
@@ -111,6 +113,14 @@ class CostFunction:
         grid = self.world.neighbor_grid(self.margin)
         return grid, 1.0 / (grid.r + self.world.robot_radius)
 
+    @cached_property
+    def _kernel_args(self) -> tuple:
+        """The world's side of the compiled kernel's arguments, laid out once (contiguous, fixed dtypes)."""
+        grid, inv_inflated = self._lookup
+        f = kernels.arg
+        return (f(grid.origin), float(grid.cell), int(grid.shape[0]), int(grid.shape[1]), f(grid.table, np.int64),
+                f(grid.cx), f(grid.cy), f(grid.r), f(inv_inflated), float(grid.margin), f(self.world.bounds))
+
     def terms(self, basis: SplineBasis, knot_values: np.ndarray) -> Terms:
         """F's terms for the spline through ``knot_values`` (start, via points, goal) at ``basis``'s knots."""
         return self._evaluate(basis, knot_values, gradient=False)[0]
@@ -120,7 +130,70 @@ class CostFunction:
         terms, grad = self._evaluate(basis, knot_values, gradient=True)
         return terms, grad
 
+    def objective(self, basis: SplineBasis, knot_values: np.ndarray,
+                  gradient: bool) -> tuple[float, np.ndarray | None]:
+        """F + barrier (what the optimiser minimises) and, with ``gradient``, its gradient: the optimiser's
+        inner call, without building ``Terms``."""
+        if kernels.active() is not None and self.world.n_circles:
+            out, grad = self._run_kernel(basis, knot_values, gradient)
+            return float(out[kernels.TOTAL_] + out[kernels.BARRIER_]), grad
+        terms, grad = self._evaluate_numpy(basis, knot_values, gradient)
+        return terms.total + terms.barrier, grad
+
+    def bound_objective(self, basis: SplineBasis) -> Callable[[np.ndarray, bool], tuple[float, np.ndarray | None]]:
+        """``objective`` for one basis with every argument but the knot values laid out once: the optimiser
+        calls it hundreds of times per basis, and the argument handling would cost a fifth of a kernel call."""
+        if kernels.active() is None or not self.world.n_circles:
+            return lambda y, gradient: self.objective(basis, y, gradient)
+        jit = kernels.active()
+        f = kernels.arg
+        g1, g2, g3, g4 = (float(g) for g in self.weights)
+        alpha = np.nan if self.alpha is None else float(self.alpha)
+        head = (f(basis.b0), f(basis.b1), f(basis.b2), f(basis.weights))
+        tail = (*self._kernel_args, float(self.world.robot_radius), float(self.l0), g1, g2, g3, g4, alpha,
+                self.safety == "paper", STEEPNESS, BETA, BARRIER_WEIGHT, BARRIER_MARGIN)
+        kernel = jit.cost_kernel
+        total, barrier = kernels.TOTAL_, kernels.BARRIER_
+
+        def run(y: np.ndarray, gradient: bool) -> tuple[float, np.ndarray | None]:
+            y = f(y)
+            out = np.empty(8)
+            grad = np.empty_like(y)
+            kernel(*head, y, *tail, gradient, out, grad)
+            return float(out[total] + out[barrier]), (grad if gradient else None)
+
+        return run
+
     def _evaluate(self, basis: SplineBasis, knot_values: np.ndarray, gradient: bool) -> tuple[Terms, np.ndarray | None]:
+        """The compiled kernel where the process turned it on and the world has circles, else numpy."""
+        if kernels.active() is not None and self.world.n_circles:
+            return self._evaluate_kernel(basis, knot_values, gradient)
+        return self._evaluate_numpy(basis, knot_values, gradient)
+
+    def _evaluate_kernel(self, basis: SplineBasis, knot_values: np.ndarray,
+                         gradient: bool) -> tuple[Terms, np.ndarray | None]:
+        """``_evaluate_numpy`` in one compiled pass (planner_core.kernels)."""
+        out, grad = self._run_kernel(basis, knot_values, gradient)
+        return Terms(*(float(v) for v in out)), grad
+
+    def _run_kernel(self, basis: SplineBasis, knot_values: np.ndarray,
+                    gradient: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        g1, g2, g3, g4 = (float(g) for g in self.weights)
+        y = kernels.arg(knot_values)
+        out = np.empty(8)
+        grad = np.empty_like(y)
+        alpha = np.nan if self.alpha is None else float(self.alpha)
+        f = kernels.arg
+        jit = kernels.active() or _need_kernels()
+        jit.cost_kernel(f(basis.b0), f(basis.b1), f(basis.b2), f(basis.weights), y, *self._kernel_args,
+                            float(self.world.robot_radius), float(self.l0), g1, g2, g3, g4, alpha,
+                            self.safety == "paper", STEEPNESS, BETA, BARRIER_WEIGHT, BARRIER_MARGIN, gradient,
+                            out, grad)
+        return out, (grad if gradient else None)
+
+    def _evaluate_numpy(self, basis: SplineBasis, knot_values: np.ndarray,
+                        gradient: bool) -> tuple[Terms, np.ndarray | None]:
+        """The reference evaluation in numpy (the kernel is tested against it)."""
         g1, g2, g3, g4 = self.weights
         w = self.world
         rr = w.robot_radius
@@ -172,6 +245,13 @@ class CostFunction:
             g_dq += (BARRIER_WEIGHT / l0) * (wt * short**2)[:, None] * unit
         grad = basis.b0.T @ g_q + basis.b1.T @ g_dq + basis.b2.T @ g_ddq
         return terms, grad
+
+
+def _need_kernels():  # noqa: ANN202 - the kernels' module
+    """The compiled kernels, turned on for a direct call of ``_evaluate_kernel`` (tests compare both paths)."""
+    if not kernels.enable():
+        raise RuntimeError("the compiled kernels are not available (numba missing or SPLINENAV_KERNELS=0)")
+    return kernels.active()
 
 
 def potential_field(world: World, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner_core import kernels
 from planner_core.voronoi import Route, RouteSearch, VoronoiGraph
 from planner_core.world import World
 
@@ -68,6 +69,16 @@ def same_class(a: np.ndarray, b: np.ndarray, points: np.ndarray) -> bool:
 
 def _loop_winding(loop: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Winding number of the closed polyline ``loop`` (last point == first) around each of ``points``."""
+    jit = kernels.active()
+    if jit is not None:
+        out = np.empty(len(points), dtype=np.int64)
+        jit.loop_winding_kernel(kernels.arg(loop), kernels.arg(points), out)
+        return out
+    return _loop_winding_numpy(loop, points)
+
+
+def _loop_winding_numpy(loop: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """The numpy reference of ``_loop_winding`` (the compiled kernel is tested against it)."""
     m = np.zeros(len(points), dtype=np.int64)
     lo, hi = loop.min(axis=0), loop.max(axis=0)
     inside = np.flatnonzero(((points >= lo) & (points <= hi)).all(axis=1))
@@ -130,10 +141,11 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
     # Candidates are told apart by the loop they make with the shortest route: it is small for the many
     # near-copies, so their winding numbers are cheap; the full signature is computed for new classes only.
     seen_loops: set[HomotopyClass] = {()}
+    through = _RouteNodes(search)
     for edge in _ranked_edges(graph, search, max_stretch)[:max_tries]:
         if len(out) >= k:
             break
-        nodes = search.nodes_through(edge)
+        nodes = through(edge)
         loop = _loop_class(search, nodes, best_nodes, refs)
         if loop in seen_loops:
             continue
@@ -144,6 +156,29 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
             seen.add(cls)
             out.append(ClassRoute(route, cls))
     return out[:k]
+
+
+class _RouteNodes:
+    """``search.nodes_through(edge)`` for many edges: the compiled walk (``kernels_jit.route_nodes``) on arrays
+    laid out once, instead of two Python tree walks and a loop removal per edge."""
+
+    def __init__(self, search: RouteSearch) -> None:
+        self.search = search
+        self.jit = kernels.active()
+        if self.jit is not None:
+            self.pred_s = kernels.arg(search.pred_s, np.int64)
+            self.pred_g = kernels.arg(search.pred_g, np.int64)
+            self.pos = np.full(len(self.pred_s), -1, dtype=np.int64)
+            self.buf = np.empty(len(self.pred_s), dtype=np.int64)
+
+    def __call__(self, edge: tuple[int, int]) -> list[int]:
+        if self.jit is None:
+            return self.search.nodes_through(edge)
+        size = self.jit.route_nodes(self.pred_s, self.pred_g, int(self.search.n), int(edge[0]), int(edge[1]),
+                                   self.pos, self.buf)
+        if size < 0:
+            return self.search.nodes_through(edge)  # raises the search's own error for an unreached vertex
+        return self.buf[:size].tolist()
 
 
 def _loop_class(search: RouteSearch, nodes: list[int], best: list[int], refs: References) -> HomotopyClass:

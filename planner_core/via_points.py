@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from planner_core import kernels
 from planner_core.world import World
 
 SIGHT_MARGIN = 0.5  # a shortcut may give up this fraction of the route's clearance above the robot radius
@@ -31,7 +32,7 @@ def line_of_sight_via_points(world: World, route: np.ndarray, route_clearance: n
             running = np.minimum.accumulate(route_clearance[i + 1:hi])[js - i - 1]
             running = np.minimum(running, route_clearance[i])
             need = rr + SIGHT_MARGIN * np.maximum(running - rr, 0.0)
-            clear = world.segment_clearance(np.repeat(route[i][None], len(js), 0), route[js])
+            clear = sight_clearance(world, np.repeat(route[i][None], len(js), 0), route[js], need)
             fail = np.flatnonzero(clear < need)
             if len(fail):
                 j_stop = max(js[fail[0]] - 1, i + 1)  # always progress: a route edge itself is safe
@@ -42,3 +43,39 @@ def line_of_sight_via_points(world: World, route: np.ndarray, route_clearance: n
         kept.append(j_stop)
         i = j_stop
     return route[kept].copy() if kept else np.zeros((0, 2))
+
+
+def sight_clearance(world: World, a: np.ndarray, b: np.ndarray, need: np.ndarray) -> np.ndarray:
+    """Segment clearances, exact wherever they decide ``clearance < need``.
+
+    The compiled grid pass (``kernels_jit.grid_segment_clearance``) is exact below the grid's margin; a
+    segment whose answer is above the margin while ``need`` is too (or that leaves the grid) is measured
+    against every circle (``kernels_jit.brute_segment_clearance``). With the kernels off
+    ``world.segment_clearance`` measures every segment.
+    """
+    jit = kernels.active()
+    if jit is None or world.n_circles == 0 or len(a) == 0:
+        return world.segment_clearance(a, b)
+    out, inside, margin = grid_clearance(world, a, b)
+    f = kernels.arg
+    unsure = np.flatnonzero(~inside | ((out >= margin) & (need > margin)))
+    if len(unsure):
+        c = world.circles
+        exact = np.empty(len(unsure))
+        jit.brute_segment_clearance(f(a[unsure]), f(b[unsure]), f(c[:, 0]), f(c[:, 1]), f(c[:, 2]), exact)
+        out[unsure] = exact
+    return out
+
+
+def grid_clearance(world: World, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """The compiled grid pass over segments ``a[i] - b[i]`` (kernels on, circles present): clearances exact
+    below the returned margin (above it, at least the margin), and whether each segment stayed in the grid."""
+    jit = kernels.active()
+    grid = world.neighbor_grid(4 * world.robot_radius)  # the cost function's grid without alpha: shared
+    out = np.empty(len(a))
+    inside = np.empty(len(a), dtype=np.bool_)
+    f = kernels.arg
+    jit.grid_segment_clearance(f(a), f(b), f(grid.origin), float(grid.cell), int(grid.shape[0]),
+                               int(grid.shape[1]), f(grid.table, np.int64), f(grid.cx), f(grid.cy), f(grid.r), out,
+                               inside)
+    return out, inside, float(grid.margin)

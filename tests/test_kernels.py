@@ -1,0 +1,214 @@
+"""The compiled kernels against their references: the numpy cost, finite differences, brute-force geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner_core import kernels
+from planner_core.cost import CostFunction
+from planner_core.geometry import point_segment_distance
+from planner_core.homotopy import _loop_winding, _loop_winding_numpy
+from planner_core.spline import SplineBasis, chord_knots, samples_per_piece
+from planner_core.via_points import sight_clearance
+from planner_core.world import World
+
+SCALES = (0.01, 1.0, 1e5)
+
+
+@pytest.fixture(autouse=True)
+def _kernels_on():
+    """Every test here runs with the compiled kernels on, and leaves the process as it found it."""
+    was_on = kernels.active() is not None
+    assert kernels.warm_up(), "numba is a dependency: the compiled kernels must load"
+    yield
+    if not was_on:
+        kernels.disable()
+
+
+def test_kernels_are_used_when_on_and_not_when_off():
+    """The switch is real: with the kernels off the numpy reference answers (same numbers to rounding)."""
+    world = _forest(1.0, 2)
+    basis, pts, start, goal = _spline(world, 2, 4)
+    cost = CostFunction(world, start, goal, (5.0, 0.1, 0.1, 1.0))
+    calls = []
+    jit = kernels.active()
+    original = jit.cost_kernel
+    try:
+        jit.cost_kernel = lambda *a: (calls.append(1), original(*a))[1]
+        on = cost.terms(basis, pts)
+        kernels.disable()
+        off = cost.terms(basis, pts)
+    finally:
+        jit.cost_kernel = original
+        kernels.enable()
+    assert calls == [1]
+    assert on.total == pytest.approx(off.total, rel=1e-12)
+
+
+def _forest(scale: float, seed: int, n: int = 60) -> World:
+    rng = np.random.default_rng(seed)
+    xy = rng.random((n, 2)) * 40
+    r = 0.4 + rng.random(n) * 1.6
+    return World(np.column_stack((xy, r)) * scale, np.array([0, 0, 40, 40]) * scale, 0.5 * scale,
+                 tuple(str(i) for i in range(n)))
+
+
+def _spline(world: World, seed: int, n_via: int) -> tuple[SplineBasis, np.ndarray, np.ndarray, np.ndarray]:
+    """A random wiggly spline across the world: it runs through circles and along the walls (barrier on)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = world.bounds[:2], world.bounds[2:]
+    span = hi - lo
+    start, goal = lo + 0.02 * span, hi - 0.03 * span
+    line = np.linspace(start, goal, n_via + 2)
+    pts = line.copy()
+    pts[1:-1] += rng.normal(0, 0.15, (n_via, 2)) * span
+    pts[1:-1] = np.clip(pts[1:-1], lo + 0.005 * span, hi - 0.005 * span)
+    basis = SplineBasis.create(chord_knots(pts), samples_per_piece(pts, world.robot_radius))
+    return basis, pts, start, goal
+
+
+@pytest.mark.parametrize("scale", SCALES)
+@pytest.mark.parametrize(("alpha", "safety"), [(None, "at-least"), (3.0, "at-least"), (3.0, "paper")])
+def test_cost_kernel_equals_numpy_reference(scale, alpha, safety):
+    for seed in range(4):
+        world = _forest(scale, seed)
+        basis, pts, start, goal = _spline(world, seed, 3 + 2 * seed)
+        cost = CostFunction(world, start, goal, (5.0, 0.1, 0.1, 1.0), None if alpha is None else alpha * scale, safety)
+        ref, g_ref = cost._evaluate_numpy(basis, pts, True)
+        got, g_got = cost._evaluate_kernel(basis, pts, True)
+        for name in ("T", "R", "L", "A", "total", "barrier", "length"):
+            assert getattr(got, name) == pytest.approx(getattr(ref, name), rel=1e-9, abs=0), name
+        assert got.min_clearance == pytest.approx(ref.min_clearance, rel=1e-9, abs=1e-12 * scale)
+        np.testing.assert_allclose(g_got, g_ref, rtol=0, atol=1e-9 * np.abs(g_ref).max())
+        value_only, none = cost._evaluate_kernel(basis, pts, False)
+        assert none is None and value_only == got
+
+
+def test_cost_kernel_gradient_matches_finite_differences():
+    """An oracle independent of both implementations: central differences of F + barrier."""
+    world = _forest(1.0, 7)
+    basis, pts, start, goal = _spline(world, 7, 5)
+    cost = CostFunction(world, start, goal, (5.0, 0.1, 0.1, 1.0), 3.0, "at-least")
+    _, grad = cost._evaluate_kernel(basis, pts, True)
+    h = 1e-6 * world.extent
+
+    def f(y: np.ndarray) -> float:
+        t, _ = cost._evaluate_kernel(basis, y, False)
+        return t.total + t.barrier
+
+    for i in range(1, len(pts) - 1):
+        for d in range(2):
+            e = np.zeros_like(pts)
+            e[i, d] = h
+            fd = (f(pts + e) - f(pts - e)) / (2 * h)
+            assert fd == pytest.approx(grad[i, d], rel=1e-4, abs=1e-6 * np.abs(grad).max())
+
+
+def test_loop_winding_kernel_equals_reference_and_closed_form():
+    rng = np.random.default_rng(3)
+    theta = np.linspace(0, 2 * np.pi, 90)
+    circle = np.column_stack((np.cos(theta), np.sin(theta)))
+    circle[-1] = circle[0]
+    pts = rng.uniform(-1.5, 1.5, (500, 2))
+    inside = np.hypot(*pts.T) < 0.99
+    outside = np.hypot(*pts.T) > 1.01
+    for loop, sign in ((circle, 1), (circle[::-1], -1)):
+        w = _loop_winding(loop, pts)
+        assert (w[inside] == sign).all() and (w[outside] == 0).all()
+    twice = np.concatenate([circle, circle[1:]])
+    assert (_loop_winding(twice, pts)[inside] == 2).all()
+    for seed in range(5):  # random self-crossing loops, points on vertices' rows included
+        r = np.random.default_rng(seed)
+        loop = r.uniform(-1, 1, (40, 2))
+        loop = np.concatenate([loop, loop[:1]])
+        q = np.concatenate([r.uniform(-1.2, 1.2, (300, 2)), loop[:10] + [0.01, 0.0]])
+        np.testing.assert_array_equal(_loop_winding(loop, q), _loop_winding_numpy(loop, q))
+
+
+@pytest.mark.parametrize("scale", SCALES)
+def test_sight_clearance_decides_as_brute_force(scale):
+    world = _forest(scale, 11, n=120)
+    rng = np.random.default_rng(5)
+    lo, hi = world.bounds[:2], world.bounds[2:]
+    a = lo + rng.random((600, 2)) * (hi - lo)
+    b = np.clip(a + rng.normal(0, 0.25, (600, 2)) * (hi - lo), lo, hi)
+    b[:20] = a[:20]  # points
+    b[20:40, 0] = a[20:40, 0]  # vertical
+    b[40:60, 1] = a[40:60, 1]  # horizontal
+    c = world.circles
+    brute = np.array([(point_segment_distance(c[:, :2], np.repeat(p[None], len(c), 0), np.repeat(q[None], len(c), 0))
+                       - c[:, 2]).min() for p, q in zip(a, b, strict=True)])
+    rr = world.robot_radius
+    for need_rr in (1.0, 2.5, 12.0):  # below and above the grid's margin (4 rr)
+        need = np.full(len(a), need_rr * rr)
+        got = sight_clearance(world, a, b, need)
+        np.testing.assert_array_equal(got < need, brute < need)
+        small = brute < 4 * rr
+        np.testing.assert_allclose(got[small], brute[small], rtol=1e-9, atol=1e-12 * scale)
+
+
+def test_route_nodes_kernel_equals_nodes_through():
+    from planner_core.homotopy import _ranked_edges, _RouteNodes
+    from planner_core.voronoi import build_graph
+
+    for seed in (0, 1, 3):
+        world = _forest(1.0, seed, n=80)
+        graph = build_graph(world)
+        free = np.array([[x, y] for x in np.linspace(1, 39, 20) for y in np.linspace(1, 39, 20)])
+        free = free[world.clearance(free) > 2 * world.robot_radius]
+        search = graph.shortest_paths(free[0], free[-1])
+        assert search is not None and np.isfinite(search.length)
+        through = _RouteNodes(search)
+        edges = _ranked_edges(graph, search, 3.0)
+        assert len(edges) > 20
+        for edge in edges:
+            assert through(edge) == search.nodes_through(edge)
+
+
+def test_lean_lbfgsb_takes_scipys_iterates():
+    """optimize.lbfgsb is scipy's L-BFGS-B loop without its wrappers: same point, same value, same calls."""
+    from scipy.optimize import minimize, rosen, rosen_der
+
+    from planner_core.optimize import lbfgsb
+
+    for x0 in (np.zeros(6), np.array([-1.2, 1.0, 0.5, -0.3]), np.full(10, 2.0)):
+        calls = {"lean": 0, "scipy": 0}
+
+        def fg(x: np.ndarray, key: str, calls: dict[str, int] = calls) -> tuple[float, np.ndarray]:
+            calls[key] += 1
+            return float(rosen(x)), rosen_der(x)
+
+        x, f = lbfgsb(lambda x: fg(x, "lean"), x0, maxiter=60, ftol=1e-6, gtol=1e-6)
+        res = minimize(lambda x: fg(x, "scipy"), x0, jac=True, method="L-BFGS-B",
+                       options={"maxiter": 60, "ftol": 1e-6, "gtol": 1e-6})
+        np.testing.assert_array_equal(x, res.x)
+        assert f == res.fun and calls["lean"] == calls["scipy"]
+
+
+@pytest.mark.parametrize("scale", SCALES)
+def test_iteration_check_equals_check_path(scale):
+    """The optimiser's per-iteration check (grid pass) decides and measures as safety.check_path does."""
+    from planner_core.optimize import _check_iteration
+    from planner_core.safety import check_path
+    from planner_core.spline import dense_polyline
+
+    verdicts = set()
+    for seed in range(12):
+        world = _forest(scale, seed, n=40 + 10 * seed)
+        _, pts, start, goal = _spline(world, seed, 2 + seed % 5)
+        path = dense_polyline(pts, chord_knots(pts), world.robot_radius)
+        if seed % 2:  # clear the way: drop every circle the path's disk would touch (valid paths too)
+            c = world.circles
+            d = np.array([point_segment_distance(np.repeat(p[None], len(path) - 1, 0), path[:-1], path[1:]).min()
+                          for p in c[:, :2]])
+            keep = d - c[:, 2] > 1.5 * world.robot_radius
+            world = World(c[keep], world.bounds, world.robot_radius, tuple(np.array(world.ids)[keep]))
+        got, ref = _check_iteration(world, path, start, goal), check_path(world, path, start, goal)
+        assert got.valid == ref.valid and got.reason == ref.reason
+        assert got.min_clearance == pytest.approx(ref.min_clearance, rel=1e-9, abs=1e-12 * scale)
+        verdicts.add(got.valid)
+    line = np.linspace([0.01, 0.01], [0.02, 0.02], 5) * scale * 40  # far from every circle: check_path decides
+    world = World(np.array([[30.0, 30.0, 1.0]]) * scale, np.array([0, 0, 40, 40]) * scale, 0.005 * scale, ("a",))
+    assert _check_iteration(world, line, line[0], line[-1]) == check_path(world, line, line[0], line[-1])
+    assert verdicts == {True, False}
