@@ -178,13 +178,18 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise InputError(str(exc)) from exc
     if not args.checkpoint_after >= 0:
         raise InputError(f"--checkpoint-after must be >= 0 (0: never), got {args.checkpoint_after:g}")
+    for name in ("record_rotate_mb", "record_rotate_s"):
+        if not getattr(args, name) >= 0:
+            raise InputError(f"--{name.replace('_', '-')} must be >= 0 (0: never), got {getattr(args, name):g}")
     record = None if args.record in ("off", "none") else Path(args.record)
     config = DaemonConfig(maps=specs, listen=args.listen if args.listen is not None else
                           ([] if args.zenoh_config else [DEFAULT_ENDPOINT]),
                           connect=args.connect or [], zenoh_config=Path(args.zenoh_config) if args.zenoh_config
                           else None, mode=args.mode, scouting=True if args.scouting else None, record=record,
                           rerun=args.rerun, limits=limits, restore=not args.fresh,
-                          checkpoint_after_s=args.checkpoint_after)
+                          checkpoint_after_s=args.checkpoint_after,
+                          rotate_bytes=int(args.record_rotate_mb * 1e6) if args.record_rotate_mb else None,
+                          rotate_s=args.record_rotate_s or None)
     return serve(config, announce=lambda line: print(line, flush=True))
 
 
@@ -290,12 +295,16 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    from service.recorder import NotARecording
     from service.replay import replay_file
     from service.scenes import InputError
 
     if not Path(args.file).is_file():
         raise InputError(f"{args.file}: no such file")
-    report = replay_file(Path(args.file), rrd=Path(args.rrd) if args.rrd else None, check=not args.no_check)
+    try:
+        report = replay_file(Path(args.file), rrd=Path(args.rrd) if args.rrd else None, check=not args.no_check)
+    except NotARecording as exc:
+        raise InputError(str(exc)) from exc
     print(report.summary())
     return EXIT_OK if report.equal else EXIT_NOT_OK
 
@@ -390,6 +399,11 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--scouting", action="store_true", help="enable multicast scouting and gossip")
     sv.add_argument("--record", default="recordings", metavar="DIR|FILE.mcap|off",
                     help="MCAP recording: a directory (one file per run), a file, or off (default: recordings)")
+    sv.add_argument("--record-rotate-mb", type=float, default=512.0, metavar="MB",
+                    help="start a new segment of the recording (<run>.0001.mcap, ...) after MB megabytes (512; "
+                         "0: never); a restart reads a run's segments in order")
+    sv.add_argument("--record-rotate-s", type=float, default=0.0, metavar="S",
+                    help="... or after S seconds (0: never)")
     sv.add_argument("--rerun", default="off", metavar="MODE", help="spawn | save:FILE.rrd | connect:ADDR | off")
     sv.add_argument("--max-payload-bytes", type=int, default=1_000_000, help="payload size limit (1000000)")
     sv.add_argument("--max-ops", type=int, default=1000, help="ops per obstacle update (1000)")

@@ -73,6 +73,8 @@ class DaemonConfig:
     restore: bool = True  # with a recording directory: start from the history in its newest recording
     defer_replans: bool = True  # obstacle updates only check and quick-switch; optimisation runs in the background
     checkpoint_after_s: float = 2.0  # worker seconds on state inputs between two MapCheckpoints (0: never)
+    rotate_bytes: int | None = None  # start a new recording segment after this many bytes (None: never)
+    rotate_s: float | None = None  # ... or after this many seconds
 
 
 class MapService:
@@ -141,7 +143,7 @@ class MapService:
     def _enqueue(self, job: Job) -> None:
         rx = self.daemon.next_rx()
         job.extra["rx"] = rx
-        self.daemon.record(job.extra["key"], job.payload, sequence=rx)
+        self.daemon.record(self.keys.input(job.kind), job.payload, sequence=rx)
         if not self.worker.submit(job):
             self._record_applied(job, "rejected")
             lane = "world updates" if job.urgent else "inputs"
@@ -184,7 +186,7 @@ class MapService:
             self.daemon.record(self.keys.checkpoint, self.engine.checkpoint(restored=True))
         for applied, message in history.inputs:
             rx = self.daemon.next_rx()
-            self.daemon.record(applied.topic, message, sequence=rx)
+            self.daemon.record(self.keys.input(applied.kind), message, sequence=rx)
             self._handle(Job(applied.kind, message, extra={"key": applied.topic, "robot": applied.robot_id,
                                                            "rx": rx}), schedule=False)
         self._schedule_replans(self.engine.pending())  # what the crashed run had not got round to
@@ -259,7 +261,7 @@ class MapService:
             return
         self._last_replan[rid] = time.monotonic()
         job.payload, job.extra["rx"] = message, self.daemon.next_rx()
-        self.daemon.record(job.extra["key"], message, sequence=job.extra["rx"])
+        self.daemon.record(self.keys.input("replan"), message, sequence=job.extra["rx"])
         self._record_applied(job, "applied")
         self.daemon.flush()
         self._emit(job, emitted)
@@ -341,7 +343,7 @@ class Daemon:
         if cfg.record is not None:
             path = cfg.record if cfg.record.suffix == ".mcap" else recording_path(cfg.record)
             restore_from = cfg.record if cfg.restore and cfg.record.suffix != ".mcap" else None
-            self.recorder = Recorder(path)
+            self.recorder = Recorder(path, rotate_bytes=cfg.rotate_bytes, rotate_s=cfg.rotate_s)
         if cfg.rerun != "off":
             from service.views import open_views
 
@@ -403,6 +405,14 @@ class Daemon:
         self.close()
 
 
+def _file_state(history: History) -> str:
+    """How the restored run's files ended: damaged (corruption, what was lost) is not a crash's cut."""
+    segments = f", {len(history.files)} segments" if len(history.files) > 1 else ""
+    if history.damage:
+        return f"{segments}; {history.damage}"
+    return f"{segments}, truncated file" if history.truncated else segments
+
+
 def serve(config: DaemonConfig, announce: Callable[[str], None] = print) -> int:
     """Run until SIGINT or SIGTERM; the main thread only waits (signals are not delivered inside zenoh calls)."""
     stop = threading.Event()
@@ -415,7 +425,7 @@ def serve(config: DaemonConfig, announce: Callable[[str], None] = print) -> int:
                 status = daemon.maps[name].engine.status()
                 since = f"a checkpoint at revision {history.checkpoint.revision} and " if history.checkpoint else ""
                 announce(f"splinenav serve: map {name} restored from {history.file} "
-                         f"({since}{len(history.inputs)} inputs{', truncated file' if history.truncated else ''}): "
+                         f"({since}{len(history.inputs)} inputs{_file_state(history)}): "
                          f"revision {status.revision}, {status.circles} circles, {len(status.robots)} robot(s)")
             where = ", ".join(config.listen or []) or "config file endpoints"
             announce(f"splinenav serve: ready; maps {maps}; listening on {where}; "

@@ -46,6 +46,11 @@ class MapKeys:
     def path(self, robot: str) -> str:
         return f"{self.prefix}/robots/{robot}/path"
 
+    def input(self, kind: str) -> str:
+        """Recording only: where inputs of a kind are logged when received (one channel per kind, not per robot
+        key: a flood of robot ids must not open a channel each; the key is in the input's ``AppliedInput``)."""
+        return f"{self.prefix}/inputs/{kind}"
+
     def replan(self, robot: str) -> str:
         """Recording only: where a robot's deferred replans are logged as inputs."""
         return f"{self.prefix}/robots/{robot}/replan"

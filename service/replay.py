@@ -32,7 +32,7 @@ from schemas import (
 )
 from service.codec import WireError
 from service.engine import MapEngine
-from service.recorder import Recorded, read_recording
+from service.recorder import NotARecording, Recorded, is_splinenav, read_recording
 
 RTOL = 1e-6
 """Path points may differ by this fraction of the scene's diagonal (float noise, not behaviour)."""
@@ -71,15 +71,21 @@ class ReplayReport:
     differences: list[Difference] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     checked: bool = True
+    damage: str = ""  # a corrupt recording: what the reader could not read (the replay is then not a check)
+    files: list[Path] = field(default_factory=list)
 
     @property
     def equal(self) -> bool:
-        return not self.differences
+        return not self.differences and not self.damage
 
     def summary(self) -> str:
         head = (f"{self.file}: {self.inputs} input(s) replayed on map(s) {', '.join(self.maps) or '-'}, "
                 f"{self.outputs} recorded output(s) compared")
         lines = [head]
+        if len(self.files) > 1:
+            lines.append(f"  {len(self.files)} segments: {', '.join(f.name for f in self.files)}")
+        if self.damage:
+            lines.append(f"  {self.damage}: replayed what is readable, the result is not a check")
         if self.truncated:
             lines.append(f"  the recording is truncated ({self.read_error or 'no footer'}): replayed up to its end")
         lines.extend(f"  note: {n}" for n in self.notes)
@@ -234,9 +240,15 @@ def _model(rec: Recorded) -> Any:
 
 
 def replay_file(path: Path, *, rrd: Path | None = None, check: bool = True) -> ReplayReport:
-    """Replay ``path``; with ``rrd`` also write a rerun recording of the replay."""
+    """Replay ``path`` (a run's first segment brings the later ones); with ``rrd`` also write a rerun recording
+    of the replay. NotARecording when it is not MCAP or not a splinenav recording (no map's initial world)."""
     recording = read_recording(path)
-    report = ReplayReport(path, recording.truncated, recording.error, checked=check)
+    if not any(m.schema == "MapSnapshot" for m in recording.messages):
+        what = "a splinenav recording without any map's initial world" if is_splinenav(recording) else \
+            f"an MCAP file, but not a splinenav recording (profile {recording.profile!r}, no map's initial world)"
+        raise NotARecording(f"{path}: {what}" + (f"; {recording.damage_summary()}" if recording.corrupt else ""))
+    report = ReplayReport(path, recording.truncated, recording.error, checked=check, files=recording.files,
+                          damage=recording.damage_summary() if recording.corrupt else "")
     views = None
     if rrd is not None:
         from service.views import open_views

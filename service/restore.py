@@ -15,6 +15,7 @@ restored from it the same way.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,7 +23,9 @@ import numpy as np
 from pydantic import BaseModel
 
 from schemas import AppliedInput, DeferredReplan, Goal, MapCheckpoint, MapSnapshot, ObstacleUpdate, PoseUpdate
-from service.recorder import read_recording
+from service.recorder import NotARecording, read_recording, run_of, runs
+
+log = logging.getLogger("splinenav.restore")
 
 STATE_INPUTS: dict[str, type[BaseModel]] = {"obstacles": ObstacleUpdate, "goal": Goal, "pose": PoseUpdate,
                                             "replan": DeferredReplan}
@@ -31,13 +34,23 @@ STATE_INPUTS: dict[str, type[BaseModel]] = {"obstacles": ObstacleUpdate, "goal":
 
 @dataclass
 class History:
-    """What to re-run for one map: the file it comes from, its initial world and the applied inputs in order."""
+    """What to re-run for one map: the file it comes from (a run's first segment), its initial world and the
+    applied inputs in order; ``damage`` says what a corrupt recording lost (empty: none)."""
 
     file: Path
     snapshot: MapSnapshot
     inputs: list[tuple[AppliedInput, BaseModel]] = field(default_factory=list)
     truncated: bool = False
     checkpoint: MapCheckpoint | None = None  # the newest state in the file: ``inputs`` are those after it
+    damage: str = ""
+    files: list[Path] = field(default_factory=list)
+
+
+def lost_inputs(received: set[int], applied_without_input: int) -> int:
+    """Inputs a damaged recording lost: receive numbers (consecutive in a run) missing between the first and
+    the last one read, plus applied inputs whose message was lost."""
+    gaps = (max(received) - min(received) + 1 - len(received)) if received else 0
+    return gaps + applied_without_input
 
 
 def same_world(a: MapSnapshot, b: MapSnapshot) -> bool:
@@ -49,22 +62,45 @@ def same_world(a: MapSnapshot, b: MapSnapshot) -> bool:
             and np.array_equal(arr(a.circles), arr(b.circles)))
 
 
-def history_of(path: Path, initial: MapSnapshot) -> History | None:
-    """The map's history in ``path``, or None: no snapshot of the map, another initial world, or a file cut
-    short while it was itself being restored (fewer applied inputs than its snapshot says it re-ran, or no
-    trace of the checkpoint it says it started from)."""
-    recording = read_recording(path, {"MapSnapshot", "MapCheckpoint", "AppliedInput",
-                                      *(m.__name__ for m in STATE_INPUTS.values())})
+def history_of(path: Path | list[Path], initial: MapSnapshot) -> History | None:
+    """The map's history in ``path`` (a file, or a run's segments in order), or None: not a recording, no
+    snapshot of the map, another initial world, or a file cut short while it was itself being restored (fewer
+    applied inputs than its snapshot says it re-ran, or no trace of the checkpoint it says it started from).
+    A damaged recording is restored from what is readable, and says so (``History.damage``, a warning)."""
+    files = [path] if isinstance(path, Path) else list(path)
+    try:
+        recording = read_recording(files, {"MapSnapshot", "MapCheckpoint", "AppliedInput", "PlanRequest",
+                                           *(m.__name__ for m in STATE_INPUTS.values())})
+    except (NotARecording, OSError) as exc:
+        log.warning("restore: %s is passed over: %s", files[0], exc)
+        return None
+    history = _history(recording.messages, initial, files, recording.truncated)
+    if recording.corrupt:
+        received = {rec.sequence for rec in recording.messages
+                    if rec.sequence and rec.schema in {"PlanRequest", *(m.__name__ for m in STATE_INPUTS.values())}}
+        missing = sum(1 for rec in recording.messages if rec.schema == "AppliedInput"
+                      and rec.data.get("outcome") == "applied" and rec.data.get("rx") not in received)
+        text = f"{recording.damage_summary()}; {lost_inputs(received, missing)} input(s) lost"
+        if history is None:
+            log.warning("restore: %s holds no usable history of map %s: %s", files[0], initial.map, text)
+        else:
+            history.damage = text
+            log.warning("restore: map %s from %s: %s", initial.map, files[0], text)
+    return history
+
+
+def _history(messages: list, initial: MapSnapshot, files: list[Path], truncated: bool) -> History | None:
+    path = files[0]
     inputs: dict[int, object] = {}
     history: History | None = None
     applied = 0
     started_from_checkpoint = False
-    for rec in recording.messages:
+    for rec in messages:
         if rec.schema == "MapSnapshot" and history is None and rec.data.get("map") == initial.map:
             snapshot = MapSnapshot.model_validate(rec.data)
             if not same_world(snapshot, initial):
                 return None
-            history = History(path, snapshot, truncated=recording.truncated)
+            history = History(path, snapshot, truncated=truncated, files=files)
         elif history is None:
             continue
         elif rec.schema in {m.__name__ for m in STATE_INPUTS.values()} and rec.sequence:
@@ -88,11 +124,13 @@ def history_of(path: Path, initial: MapSnapshot) -> History | None:
 
 
 def find_history(directory: Path, initial: MapSnapshot, exclude: Path | None = None) -> History | None:
-    """The map's history from the newest recording in ``directory`` that has a usable one."""
-    for path in sorted(directory.glob("*.mcap"), reverse=True):  # names sort by time (recorder.recording_path)
-        if exclude is not None and path.resolve() == exclude.resolve():
+    """The map's history from the newest run in ``directory`` that has a usable one (a run: its rotated
+    segments read in order as one stream); ``exclude`` is the new run's first file."""
+    skip = run_of(exclude)[0] if exclude is not None and exclude.parent.resolve() == directory.resolve() else None
+    for files in runs(directory):  # names sort by time (recorder.recording_path)
+        if run_of(files[0])[0] == skip:
             continue
-        history = history_of(path, initial)
+        history = history_of(files, initial)
         if history is not None:
             return history
     return None

@@ -65,10 +65,14 @@ def test_sigterm_exits_cleanly_and_the_recording_replays_identically(tmp_path: P
     assert not recording.truncated, recording.error  # the footer was written: closed cleanly
     topics = {m.topic for m in recording.messages}
     prefix = "splinenav/t"
-    assert {f"{prefix}/world", f"{prefix}/obstacles", f"{prefix}/robots/a/goal", f"{prefix}/robots/b/goal",
-            f"{prefix}/robots/a/path", f"{prefix}/plan", f"{prefix}/plan/reply", f"{prefix}/status",
+    assert {f"{prefix}/world", f"{prefix}/inputs/obstacles", f"{prefix}/inputs/goal", f"{prefix}/inputs/pose",
+            f"{prefix}/robots/a/path", f"{prefix}/inputs/plan", f"{prefix}/plan/reply", f"{prefix}/status",
             f"{prefix}/iterations", f"{prefix}/errors", f"{prefix}/applied",
-            f"{prefix}/robots/a/replan"} <= topics  # the deferred replans, recorded as the inputs they are
+            f"{prefix}/inputs/replan"} <= topics  # the deferred replans, recorded as the inputs they are
+    # inputs are on one channel per kind: a robot key gets a channel only for the paths the daemon sends it
+    assert not {t for t in topics if t.startswith(f"{prefix}/robots/") and not t.endswith("/path")}
+    keys = {m.data["topic"] for m in recording.messages if m.schema == "AppliedInput"}
+    assert {f"{prefix}/robots/a/goal", f"{prefix}/robots/b/goal", f"{prefix}/robots/a/replan"} <= keys
     schemas = {m.topic: m.schema for m in recording.messages}
     assert schemas[f"{prefix}/robots/a/path"] == "PathUpdate" and schemas[f"{prefix}/plan/reply"] == "PlanReply"
     published = [m for m in recording.messages if m.schema == "PathUpdate"]
