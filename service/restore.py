@@ -46,11 +46,15 @@ class History:
     files: list[Path] = field(default_factory=list)
 
 
-def lost_inputs(received: set[int], applied_without_input: int) -> int:
+def lost_inputs(received: set[int], accounted: set[int]) -> int:
     """Inputs a damaged recording lost: receive numbers (consecutive in a run) missing between the first and
-    the last one read, plus applied inputs whose message was lost."""
-    gaps = (max(received) - min(received) + 1 - len(received)) if received else 0
-    return gaps + applied_without_input
+    the last one read, inputs marked applied whose message was lost, and inputs read whose outcome was lost
+    (no ``AppliedInput`` although later inputs have one)."""
+    if not received:
+        return len(accounted)
+    gaps = max(received) - min(received) + 1 - len(received)
+    last = max(accounted, default=0)
+    return gaps + len(accounted - received) + sum(1 for rx in received - accounted if rx < last)
 
 
 def same_world(a: MapSnapshot, b: MapSnapshot) -> bool:
@@ -78,9 +82,8 @@ def history_of(path: Path | list[Path], initial: MapSnapshot) -> History | None:
     if recording.corrupt:
         received = {rec.sequence for rec in recording.messages
                     if rec.sequence and rec.schema in {"PlanRequest", *(m.__name__ for m in STATE_INPUTS.values())}}
-        missing = sum(1 for rec in recording.messages if rec.schema == "AppliedInput"
-                      and rec.data.get("outcome") == "applied" and rec.data.get("rx") not in received)
-        text = f"{recording.damage_summary()}; {lost_inputs(received, missing)} input(s) lost"
+        accounted = {rec.data.get("rx") for rec in recording.messages if rec.schema == "AppliedInput"}
+        text = f"{recording.damage_summary()}; {lost_inputs(received, accounted)} input(s) lost"
         if history is None:
             log.warning("restore: %s holds no usable history of map %s: %s", files[0], initial.map, text)
         else:

@@ -1,0 +1,80 @@
+"""Memory and file bytes per applied input of the recorder, as the daemon writes it (``python -m
+service.bench_recorder``): per input, the input on its kind's channel, its ``AppliedInput`` and a path
+update, then a flush (the daemon flushes before an input's effect is visible). ``--legacy FILE`` measures
+another ``recorder.py`` (e.g. the one before the bounded writer) the same way."""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import importlib.util
+import json
+import sys
+import tempfile
+import tracemalloc
+from pathlib import Path
+from types import ModuleType
+
+from schemas import AppliedInput, PathUpdate, PlanStatus, PoseUpdate
+
+
+def _load(path: Path | None) -> ModuleType:
+    if path is None:
+        import service.recorder as module
+
+        return module
+    spec = importlib.util.spec_from_file_location("legacy_recorder", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["legacy_recorder"] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)  # type: ignore[union-attr]
+    return module
+
+
+def measure(n: int, module: ModuleType, robots: int = 32, distinct_keys: bool = False) -> dict[str, float]:
+    """Traced memory growth and file bytes per input over ``n`` inputs (after a warm-up of 200)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = module.Recorder(Path(tmp) / "bench.mcap", flush_s=3600.0)
+        path = PathUpdate(map="m", robot_id="r0", status=PlanStatus.OK, path=[(float(i), 1.0) for i in range(40)],
+                          reason="pose",
+                          revision=1)
+
+        def one(i: int) -> None:
+            rid = f"r{i}" if distinct_keys else f"r{i % robots}"
+            key = f"splinenav/m/robots/{rid}/pose"
+            topic = key if getattr(module, "segment_path", None) is None else "splinenav/m/inputs/pose"
+            rec.write(topic, PoseUpdate(pose=(float(i), 1.0)), sequence=i + 1)
+            rec.write("splinenav/m/applied", AppliedInput(map="m", rx=i + 1, topic=key, kind="pose", robot_id=rid,
+                                                          outcome="applied"))
+            if not distinct_keys:
+                rec.write(f"splinenav/m/robots/{rid}/path", path)
+            rec.flush()
+
+        for i in range(200):
+            one(i)
+        gc.collect()
+        tracemalloc.start()
+        base = tracemalloc.get_traced_memory()[0]
+        size0 = sum(p.stat().st_size for p in Path(tmp).glob("*.mcap"))
+        for i in range(200, 200 + n):
+            one(i)
+        gc.collect()
+        grown = tracemalloc.get_traced_memory()[0] - base
+        tracemalloc.stop()
+        size = sum(p.stat().st_size for p in Path(tmp).glob("*.mcap")) - size0
+        rec.close()
+    return {"inputs": n, "memory_bytes_per_input": grown / n, "file_bytes_per_input": size / n}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("-n", type=int, default=20000, help="inputs (20000)")
+    parser.add_argument("--legacy", type=Path, help="another recorder.py to measure the same way")
+    parser.add_argument("--distinct-keys", action="store_true", help="every input from another robot id")
+    args = parser.parse_args(argv)
+    out = measure(args.n, _load(args.legacy), distinct_keys=args.distinct_keys)
+    print(json.dumps({"recorder": str(args.legacy or "service/recorder.py"), **out}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
