@@ -81,10 +81,7 @@ def on_outer_boundary(world: World, pts: np.ndarray, owner_rows: np.ndarray) -> 
     one compound obstacle, so a sample inside any other circle is on an inner boundary)."""
     if len(pts) == 0 or world.n_circles < 2:
         return np.ones(len(pts), dtype=bool)
-    near = world.tree.query_ball_point(pts, world.r_max, return_sorted=False)
-    counts = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
-    s_idx = np.repeat(np.arange(len(pts)), counts)
-    c_idx = np.fromiter((c for lst in near for c in lst), dtype=np.int64, count=int(counts.sum()))
+    s_idx, c_idx = world.near_circles(pts, 0.0)  # by radius bucket: one huge circle does not widen the search
     d = np.hypot(*(pts[s_idx] - world.circles[c_idx, :2]).T)
     covered = (c_idx != owner_rows[s_idx]) & (d < world.circles[c_idx, 2] * (1 - 1e-9))
     buried = np.zeros(len(pts), dtype=bool)

@@ -500,7 +500,7 @@ def _overlapping(world: World, disks: list[np.ndarray]) -> set[str]:
     """Ids of the circles of ``world`` that intersect any of ``disks``."""
     out: set[str] = set()
     for x, y, r in disks:
-        near = world.tree.query_ball_point((x, y), r + world.r_max) if world.n_circles else []
+        _, near = world.near_circles(np.array([[x, y]]), r)  # by radius bucket (``World.buckets``)
         out.update(world.ids[j] for j in near if np.hypot(*(world.circles[j, :2] - (x, y))) < r + world.circles[j, 2])
     return out
 

@@ -17,6 +17,17 @@ from planner_core.geometry import point_segment_distance, split_long_segments
 from planner_core.spatial import NeighborGrid
 
 _KNN = 8  # nearest centres looked at before the exact fallback of a clearance query
+_BUCKET_RATIO = 8.0  # radii within this factor share a radius bucket
+
+
+@dataclass(frozen=True, eq=False)
+class RadiusBucket:
+    """Circles of similar radius (``rows`` of ``World.circles``) and their own index: a search among them
+    reaches out by *their* largest radius, so one huge circle does not widen every search of the world."""
+
+    rows: np.ndarray
+    tree: cKDTree
+    r_max: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -78,6 +89,42 @@ class World:
         """Spatial index of the circle centres."""
         return cKDTree(self.circles[:, :2] if self.n_circles else np.zeros((0, 2)))
 
+    @cached_property
+    def buckets(self) -> tuple[RadiusBucket, ...]:
+        """The circles split by radius, smallest first (each bucket's radii within a factor ``_BUCKET_RATIO``);
+        usually one bucket (then its tree is ``tree``)."""
+        n = self.n_circles
+        if n == 0:
+            return ()
+        r = self.circles[:, 2]
+        order = np.argsort(r, kind="stable")
+        rs = r[order]
+        cuts, lo = [], 0
+        while lo < n:
+            hi = int(np.searchsorted(rs, rs[lo] * _BUCKET_RATIO, side="right"))
+            cuts.append((lo, hi))
+            lo = hi
+        if len(cuts) == 1:
+            return (RadiusBucket(np.arange(n), self.tree, self.r_max),)
+        return tuple(RadiusBucket(np.sort(order[a:b]), cKDTree(self.circles[np.sort(order[a:b]), :2]),
+                                  float(rs[b - 1])) for a, b in cuts)
+
+    def near_circles(self, points: np.ndarray, reach: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs (point index, circle row) of every circle whose boundary is within ``reach`` of a point
+        (``|p - c| - r <= reach``; a circle around the point counts), searched bucket by bucket."""
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        reach = np.broadcast_to(np.asarray(reach, dtype=float), (len(points),))
+        ps, cs = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+        for bucket in self.buckets:
+            near = bucket.tree.query_ball_point(points, reach + bucket.r_max, return_sorted=False)
+            counts = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
+            p = np.repeat(np.arange(len(points)), counts)
+            c = bucket.rows[np.fromiter((j for lst in near for j in lst), dtype=np.int64, count=int(counts.sum()))]
+            keep = np.hypot(*(points[p] - self.circles[c, :2]).T) - self.circles[c, 2] <= reach[p]
+            ps.append(p[keep])
+            cs.append(c[keep])
+        return np.concatenate(ps), np.concatenate(cs)
+
     def neighbor_grid(self, margin: float) -> NeighborGrid:
         """The cached candidate grid whose lists hold every circle within ``margin`` of a point (``spatial``)."""
         cache = self.__dict__.setdefault("_grids", {})
@@ -89,11 +136,21 @@ class World:
     @cached_property
     def _overlaps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pairs (i, j), i < j, of circles that intersect or touch, with their centre distance."""
+        empty = np.zeros(0, dtype=np.int64)
         if self.n_circles < 2:
-            empty = np.zeros(0, dtype=np.int64)
             return empty, empty, np.zeros(0)
-        pairs = self.tree.query_pairs(2 * self.r_max, output_type="ndarray")
-        i, j = pairs[:, 0], pairs[:, 1]
+        iis, jjs = [empty], [empty]
+        buckets = self.buckets
+        for k, low in enumerate(buckets):  # pairs within a bucket, and between it and each larger one
+            pairs = low.tree.query_pairs(2 * low.r_max, output_type="ndarray")
+            iis.append(low.rows[pairs[:, 0]])
+            jjs.append(low.rows[pairs[:, 1]])
+            for high in buckets[k + 1:]:
+                m = low.tree.sparse_distance_matrix(high.tree, low.r_max + high.r_max, output_type="ndarray")
+                iis.append(low.rows[m["i"]])
+                jjs.append(high.rows[m["j"]])
+        a, b = np.concatenate(iis), np.concatenate(jjs)
+        i, j = np.minimum(a, b), np.maximum(a, b)
         d = np.hypot(*(self.circles[i, :2] - self.circles[j, :2]).T)
         touch = d <= self.circles[i, 2] + self.circles[j, 2]
         return i[touch], j[touch], d[touch]
@@ -151,39 +208,46 @@ class World:
     def clearance(self, points: np.ndarray) -> np.ndarray:
         """Exact ``min_c |p - c| - r_c`` for points (M, 2); ``inf`` without circles."""
         points = np.asarray(points, dtype=float).reshape(-1, 2)
-        if self.n_circles == 0:
-            return np.full(len(points), np.inf)
-        k = min(_KNN, self.n_circles)
-        dist, idx = self.tree.query(points, k=k)
-        dist, idx = dist.reshape(len(points), k), idx.reshape(len(points), k)
-        clear = (dist - self.circles[idx, 2]).min(axis=1)
-        # A circle beyond the k nearest centres is at least dist[:, -1] - r_max away: exact unless that is smaller.
-        unsure = np.flatnonzero(clear > dist[:, -1] - self.r_max) if k < self.n_circles else np.zeros(0, int)
-        for m in unsure:  # rare: many large circles around one point
-            near = self.tree.query_ball_point(points[m], clear[m] + self.r_max)
-            clear[m] = np.min(np.hypot(*(self.circles[near, :2] - points[m]).T) - self.circles[near, 2])
-        return clear
+        best = np.full(len(points), np.inf)
+        for bucket in self.buckets:
+            rows, n = bucket.rows, len(bucket.rows)
+            k = min(_KNN, n)
+            dist, idx = bucket.tree.query(points, k=k)
+            dist, idx = dist.reshape(len(points), k), rows[idx.reshape(len(points), k)]
+            clear = np.minimum((dist - self.circles[idx, 2]).min(axis=1), best)
+            # A circle of the bucket beyond its k nearest centres is at least dist[:, -1] - r_max away: exact
+            # unless that could be smaller than what is known.
+            unsure = np.flatnonzero(clear > dist[:, -1] - bucket.r_max) if k < n else np.zeros(0, int)
+            for m in unsure:  # rare: many large circles around one point
+                near = rows[bucket.tree.query_ball_point(points[m], clear[m] + bucket.r_max)]
+                if len(near):
+                    clear[m] = min(clear[m], np.min(np.hypot(*(self.circles[near, :2] - points[m]).T)
+                                                    - self.circles[near, 2]))
+            best = clear
+        return best
 
     def segment_clearance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Exact minimum clearance along each segment ``a[i] - b[i]`` (segment-to-circle distance)."""
         a = np.asarray(a, dtype=float).reshape(-1, 2)
         b = np.asarray(b, dtype=float).reshape(-1, 2)
-        if self.n_circles == 0 or len(a) == 0:
-            return np.full(len(a), np.inf)
-        pa, pb, owner = split_long_segments(a, b, max(self.r_max, self.robot_radius) * 2)
-        mid = 0.5 * (pa + pb)
-        half = 0.5 * np.hypot(*(pb - pa).T)
-        # The minimising circle's boundary lies within clearance(mid) of the piece: search that far only.
-        reach = half + self.r_max + np.maximum(self.clearance(mid), 0.0) * (1 + 1e-9) + 1e-12 * self.extent
-        near = self.tree.query_ball_point(mid, reach, return_sorted=False)
-        counts = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
-        piece = np.repeat(np.arange(len(mid)), counts)
-        circle = np.fromiter((c for lst in near for c in lst), dtype=np.int64, count=int(counts.sum()))
-        dist = point_segment_distance(self.circles[circle, :2], pa[piece], pb[piece]) - self.circles[circle, 2]
-        piece_clear = np.full(len(mid), np.inf)
-        np.minimum.at(piece_clear, piece, dist)
         out = np.full(len(a), np.inf)
-        np.minimum.at(out, owner, piece_clear)
+        if self.n_circles == 0 or len(a) == 0:
+            return out
+        for bucket in self.buckets:  # pieces as long as the bucket's circles: its search stays local
+            pa, pb, owner = split_long_segments(a, b, max(bucket.r_max, self.robot_radius) * 2)
+            mid = 0.5 * (pa + pb)
+            half = 0.5 * np.hypot(*(pb - pa).T)
+            # The minimising circle's boundary lies within clearance(mid) of the piece: search that far only.
+            reach = half + bucket.r_max + np.maximum(self.clearance(mid), 0.0) * (1 + 1e-9) + 1e-12 * self.extent
+            near = bucket.tree.query_ball_point(mid, reach, return_sorted=False)
+            counts = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
+            piece = np.repeat(np.arange(len(mid)), counts)
+            circle = bucket.rows[np.fromiter((c for lst in near for c in lst), dtype=np.int64,
+                                             count=int(counts.sum()))]
+            dist = point_segment_distance(self.circles[circle, :2], pa[piece], pb[piece]) - self.circles[circle, 2]
+            piece_clear = np.full(len(mid), np.inf)
+            np.minimum.at(piece_clear, piece, dist)
+            np.minimum.at(out, owner, piece_clear)
         return out
 
     def inside_bounds(self, points: np.ndarray) -> np.ndarray:
