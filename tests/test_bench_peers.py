@@ -80,7 +80,7 @@ def test_unreachable_goal_is_a_success_only_as_no_path(tmp_path: Path, capsys: p
     by_planner = {r["planner"]: r for r in rows}
     assert by_planner["splinenav-smart"]["success"] == 1.0
     assert by_planner["ompl-rrtconnect"]["success"] == 1.0  # it gave up: the right answer, found by timeout
-    assert by_planner["ompl-rrtconnect"]["cold_ms"] >= 0.3e3 * 0.9
+    # (how long it searched before giving up is a timing: service/bench_timing.py, not an assert here)
     assert all(r["optimum_length"] is None and r["length_ratio"] is None for r in rows)
 
 

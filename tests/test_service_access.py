@@ -124,11 +124,9 @@ def test_a_session_without_valid_credentials_is_not_admitted(daemon: Served, tmp
         path.write_text(json.dumps({"mode": "client",
                                     "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
                                     "transport": {"auth": {"usrpwd": {"user": "sensor", "password": "guess"}}}}))
-    t0 = time.monotonic()
-    with pytest.raises(ClientError) as info:
+    with pytest.raises(ClientError) as info:  # (how fast it is refused is a timing, not asserted)
         Client(daemon.map, [daemon.endpoint], config_file=path, timeout=5).close()
     assert info.value.code == "NO_REPLY" and "cannot reach" in info.value.message
-    assert time.monotonic() - t0 < 10
 
 
 def test_cli_with_the_example_client_configs(daemon: Served, tmp_path: Path,
