@@ -84,7 +84,10 @@ def test_ten_thousand_bad_publications_at_a_daemon(tmp_path: Path) -> None:
             sent = [m for n in range(rounds) for m in bad_publications(c.keys, n)]
             deadline = time.monotonic() + 1500
             counted = 0
+            rss = []  # at each quarter: a leak grows on, an allocator's high-water mark levels off
             for k, (key, payload, _) in enumerate(sent, 1):
+                if k % max(1, len(sent) // 4) == 0:
+                    rss.append(_rss_kb(daemon.proc.pid) / 1024)
                 c.put_raw(key, payload)
                 while k % 20 == 0 or k == len(sent):  # in bursts: each refused before the next
                     if (counted := c.status().timings.errors - before.timings.errors) >= k:
@@ -109,5 +112,5 @@ def test_ten_thousand_bad_publications_at_a_daemon(tmp_path: Path) -> None:
     size = daemon.recording.stat().st_size
     print(f"\nlong fuzz daemon: {len(sent)} bad publications, all refused with their codes, in {took:.1f} s; "
           f"daemon RSS {rss0 / 1024:.1f} -> {rss1 / 1024:.1f} MB ({(rss1 - rss0) * 1024 / len(sent):.0f} bytes per "
-          f"message); recording {size / 1e6:.1f} MB ({size / len(sent):.0f} bytes per message), "
+          f"message; by quarter {', '.join(f'{x:.1f}' for x in rss)} MB); recording {size / 1e6:.1f} MB ({size / len(sent):.0f} bytes per message), "
           f"{len(topics)} topics")

@@ -82,17 +82,18 @@ def wait_status(c: Client, revision: int, timeout: float = 10.0) -> StatusReply:
 def test_robot_cannot_change_the_world_sensor_can(daemon: Served) -> None:
     with as_user(daemon, "robot") as robot, as_user(daemon, "sensor") as sensor:
         before = robot.status()
-        assert before.map == "acl" and before.circles == 3
+        assert before.map == "acl"
+        n = before.circles  # the module's daemon: other tests (any order) may have added circles
         # the robot's publisher matches the daemon's subscriber (put_raw waits for that), so the puts go out;
         # the daemon's access control drops them at ingress
         for seq in (101, 102, 103):
             robot.send_obstacles([AddCircle(op="add", id=f"robot-rock-{seq}", circle=(3.0, 8.5, 0.4))], seq=seq)
         sensor.send_obstacles([AddCircle(op="add", id="sensor-rock", circle=(3.0, 1.5, 0.4))], seq=104)
         applied = wait_status(robot, before.revision + 1)
-        assert (applied.revision, applied.circles) == (before.revision + 1, 4)
+        assert (applied.revision, applied.circles) == (before.revision + 1, n + 1)
         time.sleep(SETTLE)  # anything still on its way on loopback arrives well within this
         after = sensor.status()
-        assert (after.revision, after.circles) == (before.revision + 1, 4)  # the sensor's rock only
+        assert (after.revision, after.circles) == (before.revision + 1, n + 1)  # the sensor's rock only
         assert after.timings.errors == before.timings.errors  # denied at zenoh level: no refusal to count
 
         # the world holds the sensor's rock and none of the robot's: removing one of those is refused
@@ -102,7 +103,7 @@ def test_robot_cannot_change_the_world_sensor_can(daemon: Served) -> None:
         assert err.code == "UNKNOWN_ID" and err.seq == 105
         sensor.send_obstacles([{"op": "remove", "id": "sensor-rock"}], seq=106)
         final = wait_status(sensor, before.revision + 2)
-        assert (final.revision, final.circles) == (before.revision + 2, 3)
+        assert (final.revision, final.circles) == (before.revision + 2, n)
 
 
 def test_robot_keeps_its_allowed_uses(daemon: Served) -> None:

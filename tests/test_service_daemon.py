@@ -20,6 +20,7 @@ from tests.service_support import SCALE, TWO_WAYS, DaemonProcess
 
 FAST = PlannerParams(max_knots=3, max_nm_iterations=80)
 START, GOAL = TWO_WAYS["start"], TWO_WAYS["goal"]
+CLI_ROCK = [3.0, 8.5, 0.4]  # what test_cli_query_status_and_send_obstacles adds to the module's daemon
 
 
 def world_of(circles: list) -> World:
@@ -75,9 +76,9 @@ def test_goal_publishes_a_path_and_a_blocking_update_replans_it(client: Client) 
     # close the gap between the central circle and the wall on the side the path takes (a circle of its own,
     # 0.05 off the central one: the robot's 0.6 does not pass on either side of it)
     blocker = [10.0, 5.0 + side * 3.0, 1.45]
-    revision = client.status().revision
+    revision, circles = client.status().revision, client.status().circles  # the module's daemon: any order
     client.send_obstacles([AddCircle(op="add", id="gate-rb", circle=tuple(blocker))])
-    blocked_world = world_of([*TWO_WAYS["circles"], blocker])
+    blocked_world = world_of([*TWO_WAYS["circles"], blocker, CLI_ROCK])  # valid here: valid whatever ran before
     repaired = paths.wait_for(lambda u: u.reason in ("update", "refine"), timeout=20)
     updates = [repaired]
     if repaired.refining:  # the quick class switch came first; the refined path follows
@@ -89,7 +90,7 @@ def test_goal_publishes_a_path_and_a_blocking_update_replans_it(client: Client) 
         assert u.switched and u.homotopy != first.homotopy and first.homotopy
     status = client.status()
     robot = next(r for r in status.robots if r.robot_id == "rb")
-    assert robot.status is PlanStatus.OK and robot.revision == revision + 1 and status.circles == 4
+    assert robot.status is PlanStatus.OK and robot.revision == revision + 1 and status.circles == circles + 1
 
 
 def test_invalid_messages_get_clear_errors_and_the_daemon_keeps_serving(client: Client) -> None:
@@ -138,7 +139,7 @@ def test_cli_query_status_and_send_obstacles(daemon: DaemonProcess, tmp_path: Pa
     assert "--start" in capsys.readouterr().err
 
     ops = tmp_path / "ops.json"
-    ops.write_text(json.dumps([{"op": "add", "id": "cli-rock", "circle": [3.0, 8.5, 0.4]}]))
+    ops.write_text(json.dumps([{"op": "add", "id": "cli-rock", "circle": CLI_ROCK}]))
     assert main(["send-obstacles", *common, str(ops)]) == 0
     assert "sent 1 op(s)" in capsys.readouterr().out
     ops.write_text(json.dumps({"seq": 5, "ops": [{"op": "remove", "id": "never-added"}]}))
