@@ -210,21 +210,25 @@ class World:
         points = np.asarray(points, dtype=float).reshape(-1, 2)
         best = np.full(len(points), np.inf)
         for bucket in self.buckets:
-            rows, n = bucket.rows, len(bucket.rows)
-            k = min(_KNN, n)
-            dist, idx = bucket.tree.query(points, k=k)
-            dist, idx = dist.reshape(len(points), k), rows[idx.reshape(len(points), k)]
-            clear = np.minimum((dist - self.circles[idx, 2]).min(axis=1), best)
-            # A circle of the bucket beyond its k nearest centres is at least dist[:, -1] - r_max away: exact
-            # unless that could be smaller than what is known.
-            unsure = np.flatnonzero(clear > dist[:, -1] - bucket.r_max) if k < n else np.zeros(0, int)
-            for m in unsure:  # rare: many large circles around one point
-                near = rows[bucket.tree.query_ball_point(points[m], clear[m] + bucket.r_max)]
-                if len(near):
-                    clear[m] = min(clear[m], np.min(np.hypot(*(self.circles[near, :2] - points[m]).T)
-                                                    - self.circles[near, 2]))
-            best = clear
+            best = self._bucket_clearance(bucket, points, best)
         return best
+
+    def _bucket_clearance(self, bucket: RadiusBucket, points: np.ndarray, best: np.ndarray) -> np.ndarray:
+        """``min(best, clearance to the bucket's circles)``, exact."""
+        rows, n = bucket.rows, len(bucket.rows)
+        k = min(_KNN, n)
+        dist, idx = bucket.tree.query(points, k=k)
+        dist, idx = dist.reshape(len(points), k), rows[idx.reshape(len(points), k)]
+        clear = np.minimum((dist - self.circles[idx, 2]).min(axis=1), best)
+        # A circle of the bucket beyond its k nearest centres is at least dist[:, -1] - r_max away: exact unless
+        # that could be smaller than what is known.
+        unsure = np.flatnonzero(clear > dist[:, -1] - bucket.r_max) if k < n else np.zeros(0, int)
+        for m in unsure:  # rare: many large circles around one point
+            near = rows[bucket.tree.query_ball_point(points[m], clear[m] + bucket.r_max)]
+            if len(near):
+                clear[m] = min(clear[m], np.min(np.hypot(*(self.circles[near, :2] - points[m]).T)
+                                                - self.circles[near, 2]))
+        return clear
 
     def segment_clearance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Exact minimum clearance along each segment ``a[i] - b[i]`` (segment-to-circle distance)."""
@@ -237,8 +241,10 @@ class World:
             pa, pb, owner = split_long_segments(a, b, max(bucket.r_max, self.robot_radius) * 2)
             mid = 0.5 * (pa + pb)
             half = 0.5 * np.hypot(*(pb - pa).T)
-            # The minimising circle's boundary lies within clearance(mid) of the piece: search that far only.
-            reach = half + bucket.r_max + np.maximum(self.clearance(mid), 0.0) * (1 + 1e-9) + 1e-12 * self.extent
+            # The bucket's minimising circle lies within the bucket's clearance at mid of the piece: search that
+            # far only (the minimum over the buckets is taken at the end).
+            own = self._bucket_clearance(bucket, mid, np.full(len(mid), np.inf))
+            reach = half + bucket.r_max + np.maximum(own, 0.0) * (1 + 1e-9) + 1e-12 * self.extent
             near = bucket.tree.query_ball_point(mid, reach, return_sorted=False)
             counts = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
             piece = np.repeat(np.arange(len(mid)), counts)

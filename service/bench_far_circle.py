@@ -3,14 +3,15 @@
 A seeded 1000-circle forest (r 0.5-2.5 in 300 x 300, robot radius 0.5, like ``forest_1000``), with and
 without a circle ``[-100, -100, 100]`` outside the workspace that touches nothing. Timed: a plan with the
 default parameters, an obstacle update (one circle moved, two robots with paths, deferred replans, as the
-daemon runs it), building the world (compound obstacles included), and exact clearance / segment checks.
+daemon runs it), building the world (compound obstacles included), and exact clearance / segment checks;
+each the fastest of ``--repeat`` runs (5 for the update). ``python service/bench_far_circle.py`` with another
+checkout first on PYTHONPATH measures that one's planner_core the same way.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import time
 
 import numpy as np
@@ -39,7 +40,7 @@ def _ms(f, repeat: int) -> float:  # noqa: ANN001 - a callable
         t0 = time.perf_counter()
         f()
         times.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(times)
+    return min(times)  # the machine is shared: the fastest run is the least disturbed one
 
 
 def measure(far: bool, repeat: int = 3) -> dict[str, float]:
