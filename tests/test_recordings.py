@@ -207,6 +207,8 @@ def test_a_damaged_recording_restores_what_is_readable_and_says_it_is_corrupt(
     finally:
         again.kill()
     line = next(x for x in again.output if "restored from" in x)
+    with capsys.disabled():  # the line, for the docs (pytest -s)
+        print("\n" + line.rstrip())
     assert "CORRUPT recording" in line and "1 chunk(s) unreadable" in line and "truncated" not in line, line
     assert f"{lost_updates} input(s) lost" in line, line
     # every update in an intact chunk, also after the damaged one, was re-run
