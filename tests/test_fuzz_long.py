@@ -112,5 +112,5 @@ def test_ten_thousand_bad_publications_at_a_daemon(tmp_path: Path) -> None:
     size = daemon.recording.stat().st_size
     print(f"\nlong fuzz daemon: {len(sent)} bad publications, all refused with their codes, in {took:.1f} s; "
           f"daemon RSS {rss0 / 1024:.1f} -> {rss1 / 1024:.1f} MB ({(rss1 - rss0) * 1024 / len(sent):.0f} bytes per "
-          f"message; by quarter {', '.join(f'{x:.1f}' for x in rss)} MB); recording {size / 1e6:.1f} MB ({size / len(sent):.0f} bytes per message), "
-          f"{len(topics)} topics")
+          f"message; by quarter {', '.join(f'{x:.1f}' for x in rss)} MB); "
+          f"recording {size / 1e6:.1f} MB ({size / len(sent):.0f} bytes per message), {len(topics)} topics")
