@@ -108,7 +108,7 @@ def applied_batches(path: Path | None, keys: MapKeys) -> list[int] | None:
     """Seqs of the obstacle batches the worker took, in order, from the daemon's recording (None: no file).
 
     The worker records an ``AppliedInput`` (with the input's receive number ``rx``) before it runs an input;
-    the input itself is recorded on its topic with ``rx`` as the MCAP sequence. A file cut short by a kill
+    the input itself is recorded on its kind's topic with ``rx`` as the MCAP sequence. A file cut short by a kill
     gives what was read.
     """
     if path is None or not path.exists():
@@ -116,7 +116,7 @@ def applied_batches(path: Path | None, keys: MapKeys) -> list[int] | None:
     seq_of: dict[int, int] = {}
     order: list[int] = []
     for rec in read_recording(path).messages:
-        if rec.topic == keys.obstacles:
+        if rec.topic in (keys.input("obstacles"), keys.obstacles):  # its kind's channel (older files: its key)
             seq_of[rec.sequence] = int(rec.data["seq"])
         elif rec.topic == keys.applied and rec.data.get("kind") == "obstacles" and rec.data.get("outcome") == "applied":
             order.append(int(rec.data["rx"]))
