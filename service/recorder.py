@@ -333,9 +333,11 @@ class _Scan:
         except Exception:  # noqa: BLE001 - any parse failure means: not a record start
             return False
 
-    def _resync(self, data: Any, start: int) -> int | None:
-        """The first position after ``start`` where a trusted record starts (magic-free MCAP: scan for it)."""
-        marks = [bytes([int(op)]) for op in (Opcode.CHUNK, Opcode.SCHEMA, Opcode.CHANNEL)]
+    def _resync(self, data: Any, start: int, chunks_only: bool = False) -> int | None:
+        """The first position after ``start`` where a trusted record starts (MCAP has no record marks: scan for
+        one); ``chunks_only``: a chunk whose CRC holds (a schema or channel could be mimicked by cut bytes)."""
+        kinds = (Opcode.CHUNK,) if chunks_only else (Opcode.CHUNK, Opcode.SCHEMA, Opcode.CHANNEL)
+        marks = [bytes([int(op)]) for op in kinds]
         nxt = [data.find(m, start) for m in marks]
         while True:
             live = [p for p in nxt if p >= 0]
@@ -359,7 +361,7 @@ class _Scan:
             op, (length,) = data[pos], _U64.unpack_from(data, pos + 1)
             end = pos + 9 + length
             if op not in _KNOWN or end > n:
-                nxt = self._resync(data, pos + 1)
+                nxt = self._resync(data, pos + 1, chunks_only=op in _KNOWN)  # a known record cut: a crash's cut
                 if nxt is None:
                     if op in _KNOWN:
                         return False  # the last record runs past the end: cut by a crash

@@ -126,6 +126,25 @@ def test_a_bad_chunk_is_reported_and_the_chunks_after_it_are_read(tmp_path: Path
     assert got.messages[-1].sequence > max(lost)
 
 
+def test_a_file_cut_anywhere_is_truncated_not_damaged(tmp_path: Path) -> None:
+    """A crash cuts the file (it does not change bytes): at 300 random cuts the reader reports no damage and
+    reads a prefix of the messages."""
+    path = tmp_path / "r.mcap"
+    with Recorder(path, chunk_size=300) as rec:
+        for i in range(400):
+            model = PoseUpdate(pose=(float(i), 1.0)) if i % 3 else AddCircle(op="add", id=f"c{i}", circle=(1, 2, 3))
+            rec.write(f"splinenav/m/t{i % 7}", model, sequence=i + 1)  # channels and schemas mid-stream
+            if i % 4 == 0:
+                rec.flush()
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    for k in random.Random(5).sample(range(8, len(data)), 300):
+        cut.write_bytes(data[:k])
+        got = read_recording(cut)
+        assert got.truncated and not got.corrupt, (k, got.damage)
+        assert [m.sequence for m in got.messages] == list(range(1, len(got.messages) + 1))
+
+
 def test_garbage_over_record_headers_is_passed_over(tmp_path: Path) -> None:
     """Damage that hits record framing (opcode and length): the reader finds the next chunk by its CRC."""
     path = tmp_path / "r.mcap"
@@ -207,8 +226,6 @@ def test_a_damaged_recording_restores_what_is_readable_and_says_it_is_corrupt(
     finally:
         again.kill()
     line = next(x for x in again.output if "restored from" in x)
-    with capsys.disabled():  # the line, for the docs (pytest -s)
-        print("\n" + line.rstrip())
     assert "CORRUPT recording" in line and "1 chunk(s) unreadable" in line and "truncated" not in line, line
     assert f"{lost_updates} input(s) lost" in line, line
     # every update in an intact chunk, also after the damaged one, was re-run
