@@ -1,7 +1,7 @@
 """Memory and file bytes per applied input of the recorder, as the daemon writes it (``python -m
 service.bench_recorder``): per input, the input on its kind's channel, its ``AppliedInput`` and a path
-update, then a flush (the daemon flushes before an input's effect is visible). ``--legacy FILE`` measures
-another ``recorder.py`` (e.g. the one before the bounded writer) the same way."""
+update, then a flush (the daemon flushes before an input's effect is visible); then the time to read the file
+back. ``--legacy FILE`` measures another ``recorder.py`` (e.g. the one before the bounded writer) the same way."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import importlib.util
 import json
 import sys
 import tempfile
+import time
 import tracemalloc
 from pathlib import Path
 from types import ModuleType
@@ -62,7 +63,11 @@ def measure(n: int, module: ModuleType, robots: int = 32, distinct_keys: bool = 
         tracemalloc.stop()
         size = sum(p.stat().st_size for p in Path(tmp).glob("*.mcap")) - size0
         rec.close()
-    return {"inputs": n, "memory_bytes_per_input": grown / n, "file_bytes_per_input": size / n}
+        t0 = time.perf_counter()
+        messages = len(module.read_recording(rec.path).messages)  # what a restart or replay reads first
+        read_s = time.perf_counter() - t0
+    return {"inputs": n, "memory_bytes_per_input": grown / n, "file_bytes_per_input": size / n,
+            "read_s": read_s, "messages_read": messages}
 
 
 def main(argv: list[str] | None = None) -> int:
