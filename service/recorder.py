@@ -326,7 +326,8 @@ class _Scan:
         try:
             if op == Opcode.CHUNK:
                 chunk = Chunk.read(self._stream(body))
-                return bool(chunk.uncompressed_crc) and bool(_decompress(chunk) is not None)
+                _decompress(chunk)  # raises unless its size and CRC hold
+                return bool(chunk.uncompressed_crc)
             stream = self._stream(body)
             (Schema if op == Opcode.SCHEMA else Channel).read(stream)
             return stream.count == length and (end == n or (data[end] in _KNOWN and end + 9 <= n))
@@ -417,8 +418,8 @@ def _scan_file(path: Path, schemas: Collection[str] | None, out: Recording) -> b
     with open(path, "rb") as f:
         size = f.seek(0, 2)
         if size < len(MAGIC):
-            head = f.seek(0) or f.read()
-            if MAGIC.startswith(head):
+            f.seek(0)
+            if MAGIC.startswith(f.read()):
                 return False  # created and cut before its first flush
             raise NotARecording(f"{path}: not an MCAP file ({size} bytes)")
         with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
