@@ -408,6 +408,8 @@ class Daemon:
 def _file_state(history: History) -> str:
     """How the restored run's files ended: damaged (corruption, what was lost) is not a crash's cut."""
     segments = f", {len(history.files)} segments" if len(history.files) > 1 else ""
+    if history.read_from:
+        segments += f" (read from segment {history.read_from})"
     if history.damage:
         return f"{segments}; {history.damage}"
     return f"{segments}, truncated file" if history.truncated else segments

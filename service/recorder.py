@@ -20,7 +20,7 @@ import struct
 import threading
 import time
 import zlib
-from collections.abc import Collection, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from io import BytesIO
@@ -271,8 +271,10 @@ def _records(data: bytes) -> Iterator[tuple[int, bytes]]:
 class _Scan:
     """One file read record by record: chunks CRC-checked, damage passed over to the next valid record."""
 
-    def __init__(self, path: Path, schemas: Collection[str] | None, out: Recording) -> None:
-        self.path, self.schemas, self.out = path, schemas, out
+    def __init__(self, path: Path, schemas: Collection[str] | None, out: Recording,
+                 until: Callable[[Recorded], bool] | None = None) -> None:
+        self.path, self.schemas, self.out, self.until = path, schemas, out, until
+        self.done = False  # ``until`` matched a message: stop after its record
         self.channels: dict[int, tuple[str, int]] = {}
         self.schema_names: dict[int, str] = {}
         self.orphans = 0  # messages whose channel definition was lost
@@ -298,7 +300,9 @@ class _Scan:
         topic, schema_id = known
         name = self.schema_names.get(schema_id, "")
         if self.schemas is None or name in self.schemas:
-            into.append(Recorded(topic, name, message.log_time, message.sequence, json.loads(message.data)))
+            rec = Recorded(topic, name, message.log_time, message.sequence, json.loads(message.data))
+            into.append(rec)
+            self.done |= self.until is not None and self.until(rec)
 
     def _chunk(self, body: bytes) -> list[Recorded]:
         """The chunk's messages, all or none (ValueError and friends on damage)."""
@@ -403,6 +407,8 @@ class _Scan:
                 continue
             if op != Opcode.MESSAGE_INDEX:
                 lost_chunk = None
+            if self.done:
+                return True
             if op in (Opcode.DATA_END, Opcode.FOOTER):
                 return bytes(data[n - len(MAGIC):]) == MAGIC
             pos = end
@@ -413,38 +419,56 @@ class _Scan:
                                           self.orphans))
 
 
-def _scan_file(path: Path, schemas: Collection[str] | None, out: Recording) -> bool:
-    """Append ``path``'s messages (and damage) to ``out``; True when it has its footer."""
+def _scan_file(path: Path, schemas: Collection[str] | None, out: Recording,
+               until: Callable[[Recorded], bool] | None = None) -> tuple[bool, bool]:
+    """Append ``path``'s messages (and damage) to ``out``; (it has its footer, ``until`` matched)."""
     with open(path, "rb") as f:
         size = f.seek(0, 2)
         if size < len(MAGIC):
             f.seek(0)
             if MAGIC.startswith(f.read()):
-                return False  # created and cut before its first flush
+                return False, False  # created and cut before its first flush
             raise NotARecording(f"{path}: not an MCAP file ({size} bytes)")
         with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
             if data[:len(MAGIC)] != MAGIC:
                 raise NotARecording(f"{path}: not an MCAP file (it does not start with the MCAP magic bytes)")
-            scan = _Scan(path, schemas, out)
+            scan = _Scan(path, schemas, out, until)
             complete = scan.run(data)
             scan.finish()
-            return complete
+            return complete, scan.done
 
 
-def read_recording(path: str | Path | Sequence[Path], schemas: Collection[str] | None = None) -> Recording:
+def read_recording(path: str | Path | Sequence[Path], schemas: Collection[str] | None = None, *,
+                   until: Callable[[Recorded], bool] | None = None) -> Recording:
     """Every readable message of a recording (of ``schemas`` only, when given: the others are not decoded),
     also of a file cut short by a crash (``truncated``) or damaged (``damage``). A first segment brings the
-    run's later segments (``run_segments``). NotARecording when a file is not MCAP."""
+    run's later segments (``run_segments``). With ``until``, reading stops after the first message it accepts.
+    NotARecording when a file is not MCAP."""
     if isinstance(path, str | Path):
         files = run_segments(Path(path)) if run_of(Path(path))[1] == 0 else [Path(path)]
     else:
         files = [Path(p) for p in path]
     out = Recording([], False, files=files)
     for file in files:
-        if not _scan_file(file, schemas, out):
+        complete, stopped = _scan_file(file, schemas, out, until)
+        if stopped:
+            break
+        if not complete:
             out.truncated = True
             out.error = out.error or f"{file.name}: no footer"
     return out
+
+
+def segment_topics(path: Path) -> set[str] | None:
+    """The channel topics of a finished segment, from its summary alone (None: no readable summary)."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+    except Exception:  # noqa: BLE001 - a cut or damaged file: it has to be read through
+        return None
+    return None if summary is None else {c.topic for c in summary.channels.values()}
 
 
 def is_splinenav(recording: Recording) -> bool:

@@ -23,7 +23,8 @@ import numpy as np
 from pydantic import BaseModel
 
 from schemas import AppliedInput, DeferredReplan, Goal, MapCheckpoint, MapSnapshot, ObstacleUpdate, PoseUpdate
-from service.recorder import NotARecording, read_recording, run_of, runs
+from service.keys import MapKeys
+from service.recorder import NotARecording, Recorded, read_recording, run_of, runs, segment_topics
 
 log = logging.getLogger("splinenav.restore")
 
@@ -44,6 +45,8 @@ class History:
     checkpoint: MapCheckpoint | None = None  # the newest state in the file: ``inputs`` are those after it
     damage: str = ""
     files: list[Path] = field(default_factory=list)
+    read_from: int = 0  # the first segment read after the first one's initial world (0: the whole run)
+    unmatched: int = 0  # inputs applied after the checkpoint whose message was not read
 
 
 def lost_inputs(received: set[int], accounted: set[int]) -> int:
@@ -66,22 +69,60 @@ def same_world(a: MapSnapshot, b: MapSnapshot) -> bool:
             and np.array_equal(arr(a.circles), arr(b.circles)))
 
 
+SCHEMAS = {"MapSnapshot", "MapCheckpoint", "AppliedInput", "PlanRequest", *(m.__name__ for m in STATE_INPUTS.values())}
+
+
 def history_of(path: Path | list[Path], initial: MapSnapshot) -> History | None:
     """The map's history in ``path`` (a file, or a run's segments in order), or None: not a recording, no
     snapshot of the map, another initial world, or a file cut short while it was itself being restored (fewer
     applied inputs than its snapshot says it re-ran, or no trace of the checkpoint it says it started from).
-    A damaged recording is restored from what is readable, and says so (``History.damage``, a warning)."""
+    A damaged recording is restored from what is readable, and says so (``History.damage``, a warning).
+
+    A rotated run is read from the segment before the newest one whose summary lists the map's checkpoints
+    (and the first segment up to the map's initial world): the restart reads about two segments, not the whole
+    run. When that tail does not hold a complete history (no periodic checkpoint in it, or an input applied
+    after the checkpoint that was received further back), the whole run is read."""
     files = [path] if isinstance(path, Path) else list(path)
+    start = _tail_start(files, initial.map)
+    if start:
+        history = _read_history(files, initial, start)
+        if history is not None:
+            return history
+    return _read_history(files, initial, 0)
+
+
+def _tail_start(files: list[Path], map_name: str) -> int:
+    """The segment to read a rotated run from (0: all of it)."""
+    topic = MapKeys(map_name).checkpoint
+    for k in range(len(files) - 1, 1, -1):
+        topics = segment_topics(files[k])
+        if topics is not None and topic in topics:
+            return k - 1  # and the one before: inputs received before the rotation, applied after it
+    return 0
+
+
+def _read_history(files: list[Path], initial: MapSnapshot, start: int) -> History | None:
     try:
-        recording = read_recording(files, {"MapSnapshot", "MapCheckpoint", "AppliedInput", "PlanRequest",
-                                           *(m.__name__ for m in STATE_INPUTS.values())})
+        head: list = []
+        if start:
+            def initial_world(rec: Recorded) -> bool:
+                return rec.schema == "MapSnapshot" and rec.data.get("map") == initial.map
+
+            head = [m for m in read_recording([files[0]], {"MapSnapshot"}, until=initial_world).messages
+                    if initial_world(m)][:1]
+            if not head:
+                return None
+        recording = read_recording(files[start:], SCHEMAS)
     except (NotARecording, OSError) as exc:
         log.warning("restore: %s is passed over: %s", files[0], exc)
         return None
-    history = _history(recording.messages, initial, files, recording.truncated)
+    history = _history(head + recording.messages, initial, files, recording.truncated, tail=bool(start))
+    if start and (history is None or history.checkpoint is None or history.checkpoint.restored
+                  or history.unmatched):
+        return None
     if recording.corrupt:
         received = {rec.sequence for rec in recording.messages
-                    if rec.sequence and rec.schema in {"PlanRequest", *(m.__name__ for m in STATE_INPUTS.values())}}
+                    if rec.sequence and rec.schema in SCHEMAS - {"MapSnapshot", "MapCheckpoint", "AppliedInput"}}
         accounted = {rec.data.get("rx") for rec in recording.messages if rec.schema == "AppliedInput"}
         text = f"{recording.damage_summary()}; {lost_inputs(received, accounted)} input(s) lost"
         if history is None:
@@ -89,10 +130,15 @@ def history_of(path: Path | list[Path], initial: MapSnapshot) -> History | None:
         else:
             history.damage = text
             log.warning("restore: map %s from %s: %s", initial.map, files[0], text)
+    if history is not None:
+        history.read_from = start
     return history
 
 
-def _history(messages: list, initial: MapSnapshot, files: list[Path], truncated: bool) -> History | None:
+def _history(messages: list, initial: MapSnapshot, files: list[Path], truncated: bool,
+             tail: bool = False) -> History | None:
+    """The history in ``messages``; ``tail``: they are a run's last segments (after its initial world), so the
+    checks of a run cut while restoring, which look at its start, do not apply."""
     path = files[0]
     inputs: dict[int, object] = {}
     history: History | None = None
@@ -112,6 +158,7 @@ def _history(messages: list, initial: MapSnapshot, files: list[Path], truncated:
             history.checkpoint = MapCheckpoint.model_validate(rec.data)
             started_from_checkpoint |= history.checkpoint.restored
             history.inputs = []  # what the checkpoint holds need not run again
+            history.unmatched = 0
         elif rec.schema == "AppliedInput" and rec.data.get("map") == initial.map:
             done = AppliedInput.model_validate(rec.data)
             if done.outcome != "applied":
@@ -119,7 +166,11 @@ def _history(messages: list, initial: MapSnapshot, files: list[Path], truncated:
             applied += 1
             if done.kind in STATE_INPUTS and done.rx in inputs:
                 history.inputs.append((done, STATE_INPUTS[done.kind].model_validate(inputs[done.rx])))
-    if history is None or applied < history.snapshot.restored:
+            elif done.kind in STATE_INPUTS:
+                history.unmatched += 1
+    if history is None or tail:
+        return history
+    if applied < history.snapshot.restored:
         return None
     if history.snapshot.from_checkpoint and not started_from_checkpoint:
         return None  # cut before the checkpoint it started from was in the file: it holds no usable history

@@ -234,16 +234,21 @@ def test_a_damaged_recording_restores_what_is_readable_and_says_it_is_corrupt(
     assert "CORRUPT" in capsys.readouterr().out
 
 
-def test_a_restart_restores_across_the_rotated_segments(tmp_path: Path) -> None:
+@pytest.mark.parametrize("checkpoints", [False, True])
+def test_a_restart_restores_across_the_rotated_segments(tmp_path: Path, checkpoints: bool) -> None:
+    """Without checkpoints the whole run is re-run; with one after every input, the restart reads the run from
+    the segment before the newest finished one that holds a checkpoint (and the first up to its world)."""
     directory = tmp_path / "rec"
-    daemon = on_dir_with(tmp_path, directory, "--checkpoint-after", "0", "--record-rotate-mb", "0.02")
+    updates = 24 if checkpoints else 12
+    daemon = on_dir_with(tmp_path, directory, "--checkpoint-after", "0.000001" if checkpoints else "0",
+                         "--record-rotate-mb", "0.02")
     try:
         with daemon.client() as c:
             c.set_goal("a", (1.0, 5.0), (19.0, 5.5))
-            for k in range(12):
-                c.send_obstacles([AddCircle(op="add", id=f"rock-{k}", circle=(1.0 + 1.2 * k, 0.6, 0.2))])
+            for k in range(updates):
+                c.send_obstacles([AddCircle(op="add", id=f"rock-{k}", circle=(0.6 + 0.6 * k, 0.6, 0.2))])
             c.send_pose("a", (1.5, 5.0))
-            before = wait_status(c, lambda s: s.revision == 12 and idle(s) and s.robots
+            before = wait_status(c, lambda s: s.revision == updates and idle(s) and s.robots
                                  and s.robots[0].pose is not None and tuple(s.robots[0].pose) == (1.5, 5.0))
         time.sleep(0.7)  # the background flush: everything of the run is in the files
     finally:
@@ -260,6 +265,7 @@ def test_a_restart_restores_across_the_rotated_segments(tmp_path: Path) -> None:
     assert world_and_goals(after) == world_and_goals(before)
     line = next(x for x in again.output if "restored from" in x)
     assert f"{len(segments)} segments" in line, line
+    assert ("read from segment" in line) is checkpoints, line
     report = replay_file(first)
     assert report.equal and len(report.files) == len(segments), report.summary()
 
