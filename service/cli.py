@@ -409,8 +409,8 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--scouting", action="store_true", help="enable multicast scouting and gossip")
     sv.add_argument("--record", default="recordings", metavar="DIR|FILE.mcap|off",
                     help="MCAP recording: a directory (one file per run), a file, or off (default: recordings)")
-    sv.add_argument("--record-rotate-mb", type=float, default=512.0, metavar="MB",
-                    help="start a new segment of the recording (<run>.0001.mcap, ...) after MB megabytes (512; "
+    sv.add_argument("--record-rotate-mb", type=float, default=64.0, metavar="MB",
+                    help="start a new segment of the recording (<run>.0001.mcap, ...) after MB megabytes (64; "
                          "0: never); a restart reads a run's segments in order")
     sv.add_argument("--record-rotate-s", type=float, default=0.0, metavar="S",
                     help="... or after S seconds (0: never)")
