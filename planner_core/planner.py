@@ -9,6 +9,7 @@ infeasible the smart method falls back to its via-point polyline, which is colli
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -19,7 +20,7 @@ from planner_core.geometry import polyline_length
 from planner_core.homotopy import HomotopyClass, References, distinct_routes, homotopy_class
 from planner_core.optimize import Interrupt, Interrupted, IterationRecord, Observer, optimize_spline
 from planner_core.safety import check_path
-from planner_core.spline import SplineBasis, chord_knots
+from planner_core.spline import SplineBasis, chord_knots, samples_per_piece
 from planner_core.via_points import line_of_sight_via_points
 from planner_core.voronoi import VoronoiGraph, build_graph
 from planner_core.world import World
@@ -28,6 +29,7 @@ from schemas import CandidateResult, CostTerms, PlannerParams, PlanResult, PlanS
 __all__ = ["Candidate", "IterationRecord", "PlanOutcome", "first_path", "optimise_candidate", "plan", "refine"]
 
 _EMPTY = np.zeros((0, 2))
+_TIE = 1e-4  # relative cost difference below which two classes are a tie
 
 
 @dataclass
@@ -148,12 +150,9 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
     else:
         seeds = [(np.stack([start, goal]), None)]
     history: list[IterationRecord] = []
-    candidates = []
     # The optimiser's linear algebra is tiny: BLAS threads cost more than they bring (measured 4x on L-BFGS-B).
     with threadpool_limits(limits=1, user_api="blas"):
-        for index, (initial, via) in enumerate(seeds):
-            candidates.append(optimise_candidate(cost, initial, via, params, refs, deadline, index, observer,
-                                                 history, t0, interrupt=interrupt))
+        candidates = _optimise_classes(cost, seeds, params, refs, deadline, observer, history, t0, interrupt)
     out = _choose(candidates, method, params.homotopies)
     out.graph, out.history = graph, history
     if any(c.timed_out for c in candidates):
@@ -226,6 +225,55 @@ def first_path(world: World, start, goal, params: PlannerParams | None = None, *
                                homotopy=cls, candidates=[cand], chosen=0, graph=graph), t0)
 
 
+LAZY_CLASS_MARGIN = 0.25
+"""Lazy classes (a heuristic, see ``_optimise_classes``): a class is refined beyond its first iteration only
+while that iteration's F is within this fraction of the best class's final F."""
+
+
+def _optimise_classes(cost: CostFunction, seeds: list[tuple[np.ndarray, np.ndarray | None]], params: PlannerParams,
+                      refs: References, deadline: float, observer: Observer | None,
+                      history: list[IterationRecord], t0: float,
+                      interrupt: Interrupt | None = None) -> list[Candidate]:
+    """One optimised candidate per seed, returned in the seeds' order.
+
+    The gradient and window optimisers take the classes most promising first (lowest F of the first spline,
+    one evaluation each) and refine a later class past its first iteration only when that iteration's F is
+    within ``LAZY_CLASS_MARGIN`` of the best final F so far. This is a heuristic, not a bound: F after the
+    first iteration is not a lower bound of what more knots reach, but on the benchmark scenes later
+    iterations lower F by under 16 %, and a class cut short still gives a valid candidate (its first
+    iteration), so every class keeps a path for quick switches. The paper's Nelder-Mead runs every class in
+    full, as before.
+    """
+    lazy = params.optimizer != "nelder-mead" and len(seeds) > 1 and np.isfinite(LAZY_CLASS_MARGIN)
+    order = list(range(len(seeds)))
+    if lazy:
+        order.sort(key=lambda i: _first_spline_cost(cost, seeds[i][1]))
+    found: dict[int, Candidate] = {}
+    best = np.inf
+
+    def proceed(record: IterationRecord) -> bool:
+        return record.terms.total <= best * (1 + LAZY_CLASS_MARGIN)
+
+    for index in order:
+        initial, via = seeds[index]
+        cand = optimise_candidate(cost, initial, via, params, refs, deadline, index, observer, history, t0,
+                                  proceed=proceed if lazy and np.isfinite(best) else None, interrupt=interrupt)
+        found[index] = cand
+        if cand.valid and cand.cost is not None:
+            best = min(best, cand.cost.total)
+    return [found[i] for i in range(len(seeds))]
+
+
+def _first_spline_cost(cost: CostFunction, via: np.ndarray | None) -> float:
+    """F + barrier of the spline through the seed's via points: the order in which lazy classes are tried."""
+    if via is None:
+        return 0.0
+    points = np.concatenate([cost.start[None], via, cost.goal[None]])
+    t = cost.terms(SplineBasis.create(chord_knots(points), samples_per_piece(points, cost.world.robot_radius)),
+                   points)
+    return t.total + t.barrier
+
+
 def refine(world: World, start: np.ndarray, goal: np.ndarray, path: np.ndarray, params: PlannerParams, *,
            via: np.ndarray | None = None, observer: Observer | None = None,
            interrupt: Interrupt | None = None) -> PlanOutcome:
@@ -253,7 +301,9 @@ def refine(world: World, start: np.ndarray, goal: np.ndarray, path: np.ndarray, 
 def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray | None, params: PlannerParams,
                        refs: References, deadline: float, index: int = 0, observer: Observer | None = None,
                        history: list[IterationRecord] | None = None, t0: float | None = None,
-                       fallback: np.ndarray | None = None, interrupt: Interrupt | None = None) -> Candidate:
+                       fallback: np.ndarray | None = None,
+                       proceed: Callable[[IterationRecord], bool] | None = None,
+                       interrupt: Interrupt | None = None) -> Candidate:
     """Optimise the spline from the via points ``via`` (None: the straight line) and check it exactly.
 
     With via points, their polyline is the default fallback: line-of-sight via points make it collision
@@ -274,7 +324,7 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
 
     result = optimize_spline(cost, via0, optimizer=params.optimizer, max_knots=params.max_knots,
                              max_nm_iterations=params.max_nm_iterations, deadline=deadline, observer=observe, t0=t0,
-                             interrupt=interrupt)
+                             proceed=proceed, interrupt=interrupt)
     common = {"initial_path": initial, "iterations": result.iterations, "evaluations": result.evaluations,
               "timed_out": result.timed_out}
     if result.path is not None:
@@ -284,6 +334,16 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
                              cost=_cost_terms(result.terms), length=polyline_length(result.path),
                              min_clearance=check.min_clearance,
                              message=f"smooth path after {result.iterations} iteration(s)", **common)
+    retry = _dense_retry(cost, initial, params, deadline, observe, t0) if via is not None else None
+    common["timed_out"] = common["timed_out"] or time.perf_counter() > deadline
+    if retry is not None:
+        res, path, check = retry
+        common["iterations"] += res.iterations
+        common["evaluations"] += res.evaluations
+        return Candidate(homotopy_class(path, refs), True, path, res.via_points, cost=_cost_terms(res.terms),
+                         length=polyline_length(path), min_clearance=check.min_clearance,
+                         message=f"smooth path after {common['iterations']} iteration(s), the last from "
+                         f"{len(res.via_points)} via points along the route", **common)
     if fallback is not None:
         check = check_path(world, fallback, start, goal)
         if check.valid:
@@ -294,6 +354,38 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
                              "free; this is the collision-free polyline it started from", **common)
     return Candidate((), False, _EMPTY.copy(), _EMPTY.copy(), cost=None, length=None, min_clearance=None,
                      message="the optimisation did not reach a collision-free spline", **common)
+
+
+RETRY_STEPS = (3.0, 1.5)
+"""Via-point spacings, in robot radii, of the retries from the route when the optimised spline is not
+collision free (long winding corridors): knots along the whole route keep the spline near it."""
+
+
+def _dense_retry(cost: CostFunction, route: np.ndarray, params: PlannerParams, deadline: float,
+                 observe: Observer, t0: float | None) -> tuple:  # (SplineResult, path, PathCheck) | None
+    """A smooth, exactly checked spline from via points every ``RETRY_STEPS`` robot radii along ``route``
+    (the Voronoi route: the spline starts on the medial axis), two iterations each; None when none is valid."""
+    route = np.asarray(route, dtype=float)
+    if len(route) < 3 or time.perf_counter() > deadline:
+        return None
+    world = cost.world
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(route, axis=0).T))])
+    for step in RETRY_STEPS:
+        h = step * world.robot_radius
+        n = int(arc[-1] // h)
+        if n < 1:
+            continue
+        at = np.linspace(0.0, arc[-1], n + 2)[1:-1]
+        via = np.column_stack((np.interp(at, arc, route[:, 0]), np.interp(at, arc, route[:, 1])))
+        res = optimize_spline(cost, via, optimizer=params.optimizer, max_knots=2,
+                              max_nm_iterations=params.max_nm_iterations, deadline=deadline, observer=observe, t0=t0)
+        if res.path is not None:
+            check = check_path(world, res.path, cost.start, cost.goal)
+            if check.valid:
+                return res, res.path, check
+        if res.timed_out:
+            return None
+    return None
 
 
 def _choose(candidates: list[Candidate], method: str, k: int) -> PlanOutcome:
@@ -310,7 +402,10 @@ def _choose(candidates: list[Candidate], method: str, k: int) -> PlanOutcome:
     if not best_by_class:
         return PlanOutcome(PlanStatus.NO_VALID_PATH, candidates[0].message, method, candidates=candidates,
                            iterations=iterations, evaluations=evaluations, initial_path=candidates[0].initial_path)
-    chosen = min(best_by_class.values(), key=lambda i: candidates[i].cost.total)
+    # Costs within _TIE of the lowest count as equal and the first (the shortest route's) wins: symmetric
+    # scenes (two equal ways round) must not choose by the optimiser's rounding, which differs with the scale.
+    lowest = min(candidates[i].cost.total for i in best_by_class.values())
+    chosen = min(i for i in best_by_class.values() if candidates[i].cost.total <= lowest * (1 + _TIE))
     c = candidates[chosen]
     classes = len(best_by_class)
     # The candidate's message counts its own iterations; the plan's counts are over all classes: say which.

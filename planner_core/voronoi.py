@@ -2,9 +2,11 @@
 
 Boundaries are sampled and the samples triangulated (Qhull, as ``scipy.spatial.Delaunay``; its dual is the
 classical Voronoi diagram and comes twice as fast as ``scipy.spatial.Voronoi``). A Voronoi vertex is a
-triangle's circumcentre and a Voronoi edge joins two triangles that share a side. An edge is kept only where
-it separates samples of *different* obstacles (labels, not point-in-obstacle tests) and leaves the robot
-room; any route on the graph is then collision free and locally as far from obstacles as possible.
+triangle's circumcentre and a Voronoi edge joins two triangles that share a side. An edge is kept where it
+separates samples of different obstacles, or of one obstacle far apart along its boundary (the walls of a
+room or a corridor: the paper's label pruning dropped those and left rooms unreachable), and where it leaves
+the robot room (exact checks); any route on the graph is then collision free and locally as far from
+obstacles as possible.
 
 The graph is kept on that triangulation (``planner_core.triangulation``) so that a changed circle
 re-triangulates only the cavity of the triangles it can affect; everything else keeps its triangles,
@@ -15,11 +17,12 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
 from planner_core.sampling import (
     WALL,
@@ -27,10 +30,19 @@ from planner_core.sampling import (
     inside_workspace,
     on_outer_boundary,
     sample_spacing,
+    samples_per_circle,
     wall_samples,
 )
 from planner_core.triangulation import Buffer, Triangulation
 from planner_core.world import World
+
+KAPPA = 2.0
+"""An edge between two samples of one obstacle is kept when they are more than this many times their distance
+apart along its boundary: two walls meeting at 60 degrees or less form a corridor, a flat boundary does not."""
+
+
+_ANCHORS = 64  # nearest free vertices a start or goal tries to see in the bridged search
+_BRIDGE = 3.0  # bridges join free vertices up to this many sample spacings apart (a wall of circles is two thick)
 
 
 @dataclass
@@ -71,6 +83,7 @@ class VoronoiGraph:
         self._slot: dict[str, int] = {cid: i for i, cid in enumerate(world.ids)}  # circle id -> slot
         self._slot_ids: list[str] = list(world.ids)
         self._slot_label = Buffer(world.labels.copy())
+        self._slot_circle = Buffer(world.circles.copy())
         rows = np.flatnonzero(~world.redundant)
         pts, owner, ordinal = self._circle_samples(world, rows)
         wall = wall_samples(world, self.spacing)
@@ -88,6 +101,7 @@ class VoronoiGraph:
         self._side = Buffer(np.zeros(len(cc)))
         self._update_sides(np.arange(len(cc)))
         self._csr: tuple[np.ndarray, np.ndarray] | None = None
+        self._bridge: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._refresh_slots(np.arange(len(cc)))
 
     def _circle_samples(self, world: World, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -115,11 +129,64 @@ class VoronoiGraph:
         return out
 
     # --- edge flags ---------------------------------------------------------------------------------------
-    def _labels_of_samples(self, s: np.ndarray) -> np.ndarray:
-        """Compound obstacle of each sample (WALL for the workspace edges)."""
-        owner = self._mesh.owner.view[s]
-        table = np.append(self._slot_label.view, WALL)
-        return table[np.where(owner >= 0, owner, len(table) - 1)]
+    def _far_along_boundary(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Whether the Voronoi edge between samples ``p`` and ``q`` can be part of the medial axis: they are on
+        different obstacles, or on one obstacle but farther apart along its boundary than ``KAPPA`` times
+        their distance (two walls of a room or a corridor facing each other). Neighbouring samples of one
+        smooth boundary are not: their edge is a sampling artefact.
+
+        The distance along the boundary is estimated from the two samples and their circles alone: the arc on
+        one circle (from the sample ordinals), the path through an intersection point of two circles, or the
+        path through the corner of the workspace's edges; samples of circles that do not intersect count as
+        far apart (kept; the clearance checks decide). So the flag of an edge depends on its two samples'
+        circles only, and an incremental update, which replaces every sample of a changed circle, gives
+        the same flags as a rebuild. Keeping too much is safe (every kept edge is checked exactly), dropping
+        an edge of a corridor is what made rooms unreachable.
+        """
+        pts, owner, ordinal = self._mesh.pts.view, self._mesh.owner.view, self._mesh.ordinal.view
+        op, oq = owner[p], owner[q]
+        a, b = pts[p], pts[q]
+        chord = np.hypot(*(a - b).T)
+        along = np.full(len(p), np.inf)
+        # One circle: the arc between the samples (their ordinals count the samples around it).
+        same = np.flatnonzero((op == oq) & (op >= 0))
+        if len(same):
+            r = self._slot_circle.view[op[same], 2]
+            n = samples_per_circle(r, self.spacing)
+            k = np.abs(ordinal[p[same]] - ordinal[q[same]]) % n
+            along[same] = r * 2 * np.pi * np.minimum(k, n - k) / n
+        # Two circles: through the nearer of their intersection points (none: far apart).
+        two = np.flatnonzero((op != oq) & (op >= 0) & (oq >= 0))
+        if len(two):
+            c1, c2 = self._slot_circle.view[op[two]], self._slot_circle.view[oq[two]]
+            d_vec = c2[:, :2] - c1[:, :2]
+            d = np.hypot(*d_vec.T)
+            meet = np.flatnonzero((d <= c1[:, 2] + c2[:, 2]) & (d > np.abs(c1[:, 2] - c2[:, 2])))
+            if len(meet):
+                r1, r2, dm = c1[meet, 2], c2[meet, 2], d[meet]
+                x = (dm**2 + r1**2 - r2**2) / (2 * dm)
+                h = np.sqrt(np.maximum(r1**2 - x**2, 0.0))
+                u = d_vec[meet] / dm[:, None]
+                base = c1[meet, :2] + x[:, None] * u
+                normal = np.column_stack((-u[:, 1], u[:, 0])) * h[:, None]
+                pa, pb = a[two[meet]], b[two[meet]]
+                via = [np.hypot(*(pa - X).T) + np.hypot(*(X - pb).T) for X in (base + normal, base - normal)]
+                along[two[meet]] = np.minimum(*via)
+        # Two workspace-edge samples: the same side, or through the corner of two adjacent sides.
+        walls = np.flatnonzero((op == WALL) & (oq == WALL))
+        if len(walls):
+            xmin, ymin, xmax, ymax = self.world.bounds
+            def side(z: np.ndarray) -> np.ndarray:
+                return np.argmin(np.abs(np.column_stack((z[:, 0] - xmin, z[:, 1] - ymin, xmax - z[:, 0],
+                                                         ymax - z[:, 1]))), axis=1)
+            sa, sb = side(a[walls]), side(b[walls])
+            corner_x = np.where((sa == 0) | (sb == 0), xmin, xmax)
+            corner_y = np.where((sa == 1) | (sb == 1), ymin, ymax)
+            corner = np.column_stack((corner_x, corner_y))
+            through = np.hypot(*(a[walls] - corner).T) + np.hypot(*(corner - b[walls]).T)
+            opposite = (sa - sb) % 4 == 2
+            along[walls] = np.where(sa == sb, chord[walls], np.where(opposite, np.inf, through))
+        return along > KAPPA * chord
 
     def _refresh_slots(self, tris: np.ndarray, recheck_segments: bool = False) -> None:
         """Recompute the kept flag of the three edges of ``tris`` (and of the same edges seen from the other side)."""
@@ -137,7 +204,8 @@ class VoronoiGraph:
         n_safe = np.maximum(n, 0)
         # A vertex's clearance includes the walls (and is -inf if not finite): >= rr also means in the bounds.
         ok &= alive[n_safe] & (vclear[t] >= rr) & (vclear[n_safe] >= rr)
-        ok &= self._labels_of_samples(p) != self._labels_of_samples(q)
+        todo = np.flatnonzero(ok)
+        ok[todo] = self._far_along_boundary(p[todo], q[todo])
         cc = self._mesh.cc.view
         # Clearance is 1-Lipschitz along an edge: its ends bound it; check exactly only where they don't.
         length = np.hypot(*(cc[t] - cc[n_safe]).T)
@@ -160,6 +228,7 @@ class VoronoiGraph:
         keep[nb_t, nb_k] = ok[back]
         seg[nb_t, nb_k] = seg[t[back], k[back]]
         self._csr = None
+        self._bridge = None
 
     # --- incremental update -------------------------------------------------------------------------------
     def update(self, world: World, changed: Iterable[str]) -> UpdateStats:
@@ -186,6 +255,10 @@ class VoronoiGraph:
                 self._slot[cid] = len(self._slot_ids)
                 self._slot_ids.append(cid)
                 self._slot_label.append(np.zeros(1, dtype=np.int64))
+                self._slot_circle.append(np.zeros((1, 3)))
+        for cid in changed:
+            if cid in new_index:
+                self._slot_circle.view[self._slot[cid]] = world.circles[new_index[cid]]
         slots = np.fromiter((self._slot[c] for c in world.ids), dtype=np.int64, count=world.n_circles)
         existed = np.ones(world.n_circles, dtype=bool)
         existed[[new_index[c] for c in changed if c in new_index and c not in old_index]] = False
@@ -378,8 +451,10 @@ class VoronoiGraph:
         w = np.where(keep, w, 1.0)
         return idx.ravel(), w.ravel()
 
-    def _augmented(self, anchors: list[tuple[np.ndarray, np.ndarray]]) -> csr_matrix:
-        """The graph plus one extra vertex per anchor (start, goal) joined to its visible vertices."""
+    def _augmented(self, anchors: list[tuple[np.ndarray, np.ndarray]],
+                   bridges: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> csr_matrix:
+        """The graph plus one extra vertex per anchor (start, goal) joined to its visible vertices, and the
+        ``bridges`` (both ways) when given."""
         idx, w = self._base_csr()
         n = len(self._keep.view)
         counts = [len(a) for a, _ in anchors]
@@ -387,16 +462,32 @@ class VoronoiGraph:
         indices = np.concatenate([idx] + [a for a, _ in anchors])
         data = np.concatenate([w] + [d for _, d in anchors])
         m = n + len(anchors)
-        return csr_matrix((data, indices, indptr), shape=(m, m))
+        if bridges is None or len(bridges[0]) == 0:
+            return csr_matrix((data, indices, indptr), shape=(m, m))
+        # With bridges: the kept edges, the anchors and the bridges both ways, parallel edges cut to the shortest.
+        t, k = np.nonzero(self._keep.view)
+        u, v, length = bridges
+        rows = np.concatenate([t, *(np.full(len(a), n + j) for j, (a, _) in enumerate(anchors)), u, v])
+        cols = np.concatenate([self._mesh.nbr.view[t, k], *(a for a, _ in anchors), v, u])
+        data = np.concatenate([w.reshape(n, 3)[t, k], *(d for _, d in anchors), length, length])
+        order = np.lexsort((data, cols, rows))
+        rows, cols, data = rows[order], cols[order], data[order]
+        first = np.r_[True, (rows[1:] != rows[:-1]) | (cols[1:] != cols[:-1])]
+        rows, cols, data = rows[first], cols[first], data[first]
+        indptr = np.searchsorted(rows, np.arange(m + 1)).astype(np.int32)
+        return csr_matrix((data, cols.astype(np.int32), indptr), shape=(m, m))
 
-    def visible_vertices(self, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Graph vertices joined to ``point`` by a collision-free segment (nearest first), with distances."""
-        used = self.used_vertices()
+    def visible_vertices(self, point: np.ndarray, pool: np.ndarray | None = None,
+                         first: int = 16) -> tuple[np.ndarray, np.ndarray]:
+        """Vertices of ``pool`` (default: the graph's) joined to ``point`` by a collision-free segment, nearest
+        first, with distances: the visible ones among the ``first`` nearest, further ones (4x as many each
+        time) only while none is visible."""
+        used = self.used_vertices() if pool is None else pool
         if len(used) == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
         dist = np.hypot(*(self.vertices[used] - point).T)
         order = np.argsort(dist)
-        k = 16
+        k = first
         tried = 0
         while tried < len(order):
             batch = order[tried:k]
@@ -409,19 +500,73 @@ class VoronoiGraph:
                 break
         return np.zeros(0, dtype=np.int64), np.zeros(0)
 
+    def join(self, point: np.ndarray, pool: np.ndarray | None = None,
+             first: int = 16) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """How ``point`` joins the graph: vertices, path lengths to them, and the points between (the lead).
+
+        Straight segments first; when no vertex is in sight (a pocket whose nearest vertices are hidden),
+        the point retracts onto the medial axis (``retract``), and the retraction point's visible vertices
+        are joined through it.
+        """
+        idx, d = self.visible_vertices(point, pool, first)
+        if len(idx):
+            return idx, d, np.zeros((0, 2))
+        lead = retract(self.world, point)
+        if lead is None:
+            return idx, d, np.zeros((0, 2))
+        idx, d = self.visible_vertices(lead, pool, first)
+        return idx, d + float(np.hypot(*(lead - point))), lead[None]
+
     def shortest_paths(self, start: np.ndarray, goal: np.ndarray) -> RouteSearch | None:
-        """Dijkstra from the start and from the goal over the graph (None when either cannot join it)."""
-        s_idx, s_d = self.visible_vertices(start)
-        g_idx, g_d = self.visible_vertices(goal)
+        """Dijkstra from the start and from the goal over the graph (None when either cannot join it).
+
+        When the graph does not join them, the search is repeated on the graph bridged through its tight
+        spots (``_bridges``), so that "no route" is only answered where the free space is really cut.
+        """
+        found = self._search(start, goal, bridged=False)
+        if found is None or not np.isfinite(found.length):
+            again = self._search(start, goal, bridged=True)
+            if again is not None and np.isfinite(again.length):
+                return again
+        return found
+
+    def _search(self, start: np.ndarray, goal: np.ndarray, bridged: bool) -> RouteSearch | None:
+        # The bridged search joins more vertices: the nearest visible ones may lie on a dead-end piece.
+        pool, first = (self._free_vertices(), _ANCHORS) if bridged else (None, 16)
+        s_idx, s_d, s_lead = self.join(start, pool, first)
+        g_idx, g_d, g_lead = self.join(goal, pool, first)
         if len(s_idx) == 0 or len(g_idx) == 0:
             return None
-        graph = self._augmented([(s_idx, s_d), (g_idx, g_d)])
+        graph = self._augmented([(s_idx, s_d), (g_idx, g_d)], self._bridges() if bridged else None)
         n = len(self._keep.view)
         dist, pred = dijkstra(graph, directed=True, indices=[n, n + 1], return_predecessors=True)
         total = dist[0][g_idx] + g_d
         best = int(np.argmin(total))
         return RouteSearch(self, start, goal, dist[0], pred[0], dist[1], pred[1], n, int(g_idx[best]),
-                           float(total[best]))
+                           float(total[best]), s_lead, g_lead)
+
+    def _free_vertices(self) -> np.ndarray:
+        """Live vertices that leave the robot room, in an edge or not."""
+        return np.flatnonzero(self._mesh.alive.view & (self._vclear.view >= self.world.robot_radius))
+
+    def _bridges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Extra edges between free vertices less than ``_BRIDGE`` sample spacings apart whose segment passes
+        the exact check: where a passage is barely wider than the robot, the Voronoi edges of the samples
+        swerve closer than the robot radius to a wall and the graph falls apart, though the vertices
+        around them leave room. Built only when a search fails; cached until the next change."""
+        if self._bridge is None:
+            free = self._free_vertices()
+            cc, vclear, rr = self.vertices, self._vclear.view, self.world.robot_radius
+            pairs = cKDTree(cc[free]).query_pairs(_BRIDGE * self.spacing, output_type="ndarray") if len(free) \
+                else np.zeros((0, 2), dtype=np.int64)
+            u, v = free[pairs[:, 0]], free[pairs[:, 1]]
+            length = np.hypot(*(cc[u] - cc[v]).T)
+            ok = 0.5 * (vclear[u] + vclear[v] - length) >= rr  # 1-Lipschitz: surely free
+            unsure = np.flatnonzero(~ok)
+            if len(unsure):
+                ok[unsure] = self.world.segment_clearance(cc[u[unsure]], cc[v[unsure]]) >= rr
+            self._bridge = (u[ok], v[ok], length[ok])
+        return self._bridge
 
     def route(self, start: np.ndarray, goal: np.ndarray) -> Route | None:
         """Shortest collision-free route start -> graph -> goal, or None when there is none."""
@@ -448,6 +593,8 @@ class RouteSearch:
     n: int
     goal_entry: int  # the graph vertex the shortest route leaves the graph from
     length: float  # of the shortest route
+    start_lead: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # start -> these -> graph
+    goal_lead: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # graph -> these -> goal
 
     def _walk(self, pred: np.ndarray, node: int, root: int) -> list[int]:
         """Vertices from ``node`` up the tree to (and without) ``root``."""
@@ -472,9 +619,10 @@ class RouteSearch:
         """The polyline start, vertices ``nodes``, goal."""
         idx = np.array(nodes, dtype=np.int64)
         g = self.graph
-        pts = np.concatenate([self.start[None], g.vertices[idx], self.goal[None]])
-        ends = g.world.clearance(np.stack([self.start, self.goal]))
-        return Route(pts, np.concatenate([ends[:1], g.clearance[idx], ends[1:]]))
+        head = np.concatenate([self.start[None], self.start_lead])
+        tail = np.concatenate([self.goal_lead[::-1], self.goal[None]])
+        pts = np.concatenate([head, g.vertices[idx], tail])
+        return Route(pts, np.concatenate([g.world.clearance(head), g.clearance[idx], g.world.clearance(tail)]))
 
     def route_through(self, edge: tuple[int, int] | None) -> Route:
         """The route over ``edge`` (see ``nodes_through``)."""
@@ -500,7 +648,7 @@ def _overlapping(world: World, disks: list[np.ndarray]) -> set[str]:
     """Ids of the circles of ``world`` that intersect any of ``disks``."""
     out: set[str] = set()
     for x, y, r in disks:
-        near = world.tree.query_ball_point((x, y), r + world.r_max) if world.n_circles else []
+        _, near = world.near_circles(np.array([[x, y]]), r)  # by radius bucket (``World.buckets``)
         out.update(world.ids[j] for j in near if np.hypot(*(world.circles[j, :2] - (x, y))) < r + world.circles[j, 2])
     return out
 
@@ -520,4 +668,55 @@ def _without_loops(nodes: list[int]) -> list[int]:
             out.append(v)
     return out
 
+
+def retract(world: World, point: np.ndarray) -> np.ndarray | None:
+    """The point's retraction onto the medial axis of the free space: along the ray away from its nearest
+    obstacle (circle or workspace edge) clearance grows as fast as the distance travelled, until another
+    obstacle is as near; that first point is in closed form per circle (``|w + t u| - r = d0 + t``) and per
+    edge. The segment from ``point`` to it keeps at least the point's own clearance; it is checked exactly
+    anyway. None when the point has no free direction or the segment fails the check.
+    """
+    point = np.asarray(point, float)
+    xmin, ymin, xmax, ymax = world.bounds
+    walls = np.array([point[0] - xmin, xmax - point[0], point[1] - ymin, ymax - point[1]])
+    normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])  # into the workspace
+    c = world.circles
+    circle_d = np.hypot(*(c[:, :2] - point).T) - c[:, 2] if len(c) else np.zeros(0)
+    j = int(np.argmin(circle_d)) if len(c) else -1
+    if j >= 0 and circle_d[j] <= walls.min():
+        d0 = float(circle_d[j])
+        away = point - c[j, :2]
+        norm = float(np.hypot(*away))
+        if norm == 0.0:
+            return None
+        u = away / norm
+        others = np.arange(len(c)) != j
+        wall_skip = -1
+    else:
+        wall_skip = int(np.argmin(walls))
+        d0 = float(walls[wall_skip])
+        u = normals[wall_skip]
+        others = np.ones(len(c), dtype=bool)
+    t = np.inf
+    if others.any():
+        w = point - c[others, :2]
+        reach = d0 + c[others, 2]
+        den = 2.0 * (reach - w @ u)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tc = ((w**2).sum(1) - reach**2) / den
+        good = (den > 0) & (tc > 0)
+        if good.any():
+            t = float(tc[good].min())
+    for k in range(4):
+        if k == wall_skip:
+            continue
+        rate = 1.0 - float(normals[k] @ u)  # the gap to edge k closes at this rate
+        if rate > 0 and walls[k] > d0:
+            t = min(t, float((walls[k] - d0) / rate))
+    if not np.isfinite(t) or t <= 0:
+        return None
+    lead = point + t * u
+    if world.segment_clearance(point[None], lead[None])[0] < world.robot_radius or not world.inside_bounds(lead)[0]:
+        return None
+    return lead
 

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from planner_core import kernels
 from planner_core.geometry import polyline_length
 from planner_core.planner import PlanOutcome, plan
 from planner_core.reference import max_clearance, shortest_path
@@ -60,6 +61,7 @@ class Run:
     spline: bool = False
     classes: int | None = None
     status: str = ""
+    warm1_ms: float | None = None  # ours, smart: a warm plan with K = 1
 
 
 @dataclass
@@ -82,6 +84,8 @@ class CompareRow:
     optimum_length: float | None
     max_clearance: float | None
     example_path: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 2)))
+    warm1_ms: float | None = None  # smart: median warm plan with K = 1
+    plans_per_s: float | None = None  # smart: 1000 / warm1_ms, one planner on one core
 
     def as_json(self) -> dict:
         """Plain JSON values (no numpy, no non-finite numbers); the drawn path is left out."""
@@ -155,6 +159,7 @@ def run_ours(scenario: Scenario, params: PlannerParams) -> Run:
     cold = plan(world, start, goal, params)
     cold_ms = (time.perf_counter() - t0) * 1e3
     warm_ms, status = cold_ms, cold.status.value  # the original method builds nothing a query could reuse
+    warm1_ms = None
     if params.method == "smart":
         graph = cold.graph if cold.graph is not None else build_graph(world)
         t0 = time.perf_counter()
@@ -162,10 +167,14 @@ def run_ours(scenario: Scenario, params: PlannerParams) -> Run:
         warm_ms = (time.perf_counter() - t0) * 1e3
         if warm.status is not cold.status:
             status = f"{cold.status.value}(warm {warm.status.value})"
+        one = params.model_copy(update={"homotopies": 1})
+        t0 = time.perf_counter()
+        plan(world, start, goal, one, graph=graph)
+        warm1_ms = (time.perf_counter() - t0) * 1e3
     # Homotopy classes the planner optimised (``candidates`` once the planner keeps several), 0 without a path.
     classes = (len(getattr(cold, "candidates", None) or ()) or 1) if len(cold.path) else 0
     return Run(_our_outcome(world, cold, start, goal), cold.path, cold_ms, warm_ms, _is_spline(cold), classes,
-               status)
+               status, warm1_ms)
 
 
 def run_peer(scenario: Scenario, planner: str, seed: int, budget_s: float) -> Run:
@@ -191,6 +200,7 @@ def summarise(scene: str, planner: str, ref: SceneReference, runs: Sequence[Run]
     clear = [check_path(world, r.path).min_clearance for r in paths]
     curv = [max_curvature(r.path, world.robot_radius) for r in paths]
     classes = [r.classes for r in runs if r.classes is not None]
+    warm1 = median([r.warm1_ms for r in runs if r.warm1_ms is not None])
     return CompareRow(
         scene=scene, planner=planner, expect=ref.expect, runs=len(runs), success=len(good) / len(runs),
         statuses="/".join(dict.fromkeys(r.status for r in runs)),
@@ -201,6 +211,7 @@ def summarise(scene: str, planner: str, ref: SceneReference, runs: Sequence[Run]
         classes=int(statistics.median(classes)) if classes else None,
         optimum_length=ref.optimum_length, max_clearance=ref.max_clearance,
         example_path=paths[0].path if paths else np.zeros((0, 2)),
+        warm1_ms=warm1, plans_per_s=1e3 / warm1 if warm1 else None,
     )
 
 
@@ -215,8 +226,10 @@ class SceneResult:
 
 
 def compare_scene(name: str, scenario: Scenario, methods: Sequence[str], peers: str, repeat: int,
-                  weights: str | None = None, tick: Callable[[], None] = lambda: None) -> SceneResult:
-    """Every planner ``repeat`` times on one scene; OMPL seeds are 1..repeat, the same for every scene."""
+                  weights: str | None = None, tick: Callable[[], None] = lambda: None,
+                  peer_planners: Sequence[str] | None = None, peer_budget_s: float | None = None) -> SceneResult:
+    """Every planner ``repeat`` times on one scene; OMPL seeds are 1..repeat, the same for every scene
+    (``peer_planners``: a subset of OMPL's, ``peer_budget_s``: their budget instead of the scene's)."""
     ref = scene_reference(scenario)
     world = World.from_scenario(scenario)
     rows = []
@@ -230,10 +243,11 @@ def compare_scene(name: str, scenario: Scenario, methods: Sequence[str], peers: 
     if peers == "ompl":
         from service.bench_peers import PLANNERS
 
-        for planner in PLANNERS:
+        for planner in PLANNERS if peer_planners is None else peer_planners:
             runs = []
+            budget = scenario.params.time_budget_s if peer_budget_s is None else peer_budget_s
             for seed in range(1, repeat + 1):
-                runs.append(run_peer(scenario, planner, seed, scenario.params.time_budget_s))
+                runs.append(run_peer(scenario, planner, seed, budget))
                 tick()
             rows.append(summarise(name, planner, ref, runs, world, ours=False))
     return SceneResult(name, scenario, ref, rows)
@@ -241,7 +255,9 @@ def compare_scene(name: str, scenario: Scenario, methods: Sequence[str], peers: 
 
 def run_comparison(files: Sequence[Path], methods: Sequence[str], peers: str, repeat: int,
                    weights: str | None = None) -> list[SceneResult]:
-    """Every file is read (and validated) first, so a bad file fails before the first timing."""
+    """Every file is read (and validated) first, so a bad file fails before the first timing. The compiled
+    kernels are loaded first too, as the daemon does at start: the times are a running planner's."""
+    kernels.warm_up()
     if peers == "ompl":
         from service.bench_peers import load_ompl
 
@@ -256,8 +272,109 @@ def run_comparison(files: Sequence[Path], methods: Sequence[str], peers: str, re
     return results
 
 
+# --- the generated family ----------------------------------------------------------------------------------
+GENERATED_PEERS = ("ompl-rrtconnect",)
+GENERATED_PEER_BUDGET_S = 2.0
+"""OMPL's budget per generated world: RRTConnect spends all of it where there is no path (many of them)."""
+
+
+def generated_scenes(count: int, seed: int = 0) -> list[tuple[str, Scenario]]:
+    """The ``count`` worlds of ``service.generated_worlds.suite`` (buildings, corridors, spirals at three scales)."""
+    from service.generated_worlds import suite
+
+    return [(d["name"], Scenario.model_validate(d)) for d in suite(count, seed)]
+
+
+def run_generated(count: int, methods: Sequence[str], peers: str, repeat: int, seed: int = 0,
+                  weights: str | None = None) -> list[SceneResult]:
+    """Our methods (and OMPL RRTConnect) on the generated worlds; the right outcome is the exact reference's."""
+    if peers == "ompl":
+        from service.bench_peers import load_ompl
+
+        load_ompl()
+    scenes = generated_scenes(count, seed)
+    per_scene = repeat * (len(methods) + (len(GENERATED_PEERS) if peers == "ompl" else 0))
+    results = []
+    with tqdm(total=len(scenes) * per_scene, desc="bench", unit="run", leave=False, disable=None) as progress:
+        for name, scenario in scenes:
+            progress.set_postfix_str(name)
+            results.append(compare_scene(name, scenario, methods, peers, repeat, weights, lambda: progress.update(),
+                                         GENERATED_PEERS, GENERATED_PEER_BUDGET_S))
+    return results
+
+
+@dataclass(frozen=True)
+class FamilyRow:
+    """One world family x planner over the generated worlds."""
+
+    family: str
+    planner: str
+    worlds: int
+    with_path: int  # worlds where the reference finds a path
+    success: float  # fraction of worlds with the right outcome
+    smooth: float | None  # fraction of the right path answers that are curvature continuous (ours)
+    median_ms: float
+    max_ms: float
+    length_ratio: float | None  # median over the right path answers
+    min_clearance: float | None  # median over the right path answers, above the robot radius, in robot radii
+
+
+def family_of(name: str) -> str:
+    """``building_3_x0.01`` -> ``building``; ``l_corridor_7_x1`` -> ``l_corridor``."""
+    return name.rsplit("_", 2)[0]
+
+
+def summarise_families(results: Sequence[SceneResult]) -> list[FamilyRow]:
+    """Per family and planner: success against the reference, smooth fraction, times, lengths, clearances;
+    and an ``all`` row per planner."""
+    groups: dict[tuple[str, str], list[tuple[SceneResult, CompareRow]]] = {}
+    for res in results:
+        for row in res.rows:
+            for fam in (family_of(res.name), "all"):
+                groups.setdefault((fam, row.planner), []).append((res, row))
+    out = []
+    for (fam, planner), items in groups.items():
+        rows = [r for _, r in items]
+        good_paths = [r for r in rows if r.expect == "path" and r.success > 0]
+        ratios = [r.length_ratio for r in good_paths if r.length_ratio is not None]
+        clear = [r.min_clearance / res.scenario.robot_radius for res, r in items
+                 if r.expect == "path" and r.success > 0 and r.min_clearance is not None]
+        smooth = [bool(r.curvature_continuous) for r in good_paths]
+        ours = planner.startswith("splinenav")
+        out.append(FamilyRow(
+            family=fam, planner=planner, worlds=len(rows), with_path=sum(r.expect == "path" for r in rows),
+            success=float(np.mean([r.success for r in rows])),
+            smooth=(float(np.mean(smooth)) if smooth else None) if ours else None,
+            median_ms=float(statistics.median(r.cold_ms for r in rows)), max_ms=float(max(r.cold_ms for r in rows)),
+            length_ratio=float(statistics.median(ratios)) if ratios else None,
+            min_clearance=float(statistics.median(clear)) if clear else None))
+    order = {f: i for i, f in enumerate(dict.fromkeys([family_of(r.name) for r in results] + ["all"]))}
+    return sorted(out, key=lambda r: (order[r.family], r.planner))
+
+
+def format_families(rows: Sequence[FamilyRow], repeat: int, count: int, seed: int) -> str:
+    """The family table: one line per family x planner."""
+    heads = ("family", "planner", "worlds", "with path", "success", "smooth", "median ms", "max ms", "len/opt",
+             "clear/rr")
+    cells = [[r.family, r.planner, str(r.worlds), str(r.with_path), f"{r.success:.3f}",
+              "-" if r.smooth is None else f"{r.smooth:.3f}", f"{r.median_ms:.1f}", f"{r.max_ms:.1f}",
+              "-" if r.length_ratio is None else f"{r.length_ratio:.3f}", fmt_number(r.min_clearance)] for r in rows]
+    widths = [max(len(h), *(len(c[i]) for c in cells)) for i, h in enumerate(heads)]
+    out = [f"generated worlds: {count} (seed {seed}; buildings, serpentines, L corridors, spirals, buildings in "
+           f"forests; scales 0.01, 1, 1000), {repeat} run(s) each"]
+    for row in [list(heads), *cells]:
+        out.append("  " + "  ".join(v.ljust(w) for v, w in zip(row, widths, strict=True)).rstrip())
+    out.append("success: right outcome against the exact reference (tangent graph of planner_core.reference: an "
+               "exactly valid path where it finds one, 'no path' where it finds none);")
+    out.append(f"smooth: curvature-continuous share of our right path answers (else the via-point polyline); "
+               f"OMPL RRTConnect + simplifyMax with a {GENERATED_PEER_BUDGET_S:g} s budget per world; ms: cold "
+               "query (graph build included); clear/rr: median exact clearance above the robot radius, in robot radii.")
+    return "\n".join(out) + "\n"
+
+
 # --- the table -----------------------------------------------------------------------------------------------
 _COLUMNS = (("planner", "planner"), ("success", "success"), ("cold_ms", "cold ms"), ("warm_ms", "warm ms"),
+            ("warm1_ms", "warm K=1 ms"), ("plans_per_s", "plans/s K=1"),
             ("length_ratio", "len/opt"), ("min_clearance", "min clear"), ("max_curvature", "max curv"),
             ("curvature_continuous", "C2"), ("classes", "classes"), ("statuses", "status"))
 
@@ -266,8 +383,10 @@ def _cell(row: CompareRow, key: str) -> str:
     value = getattr(row, key)
     if value is None:
         return "-"
-    if key in ("cold_ms", "warm_ms"):
+    if key in ("cold_ms", "warm_ms", "warm1_ms"):
         return f"{value:.1f}"
+    if key == "plans_per_s":
+        return f"{value:.0f}"
     if key == "success":
         return f"{value:.2f}"
     if key == "length_ratio":
@@ -297,6 +416,8 @@ def format_comparison(results: Sequence[SceneResult], repeat: int) -> str:
                "'no path' status); len/opt: length / exact shortest path;")
     out.append("min clear: exact clearance above the robot radius; max curv: largest turning within one robot "
                "radius of arc, divided by it (1/units); C2: curvature continuous.")
+    out.append("warm K=1 ms: a warm plan (graph built) optimising one class; plans/s K=1: 1000 / that, one planner "
+               "on one core. Times are a running planner's (compiled kernels loaded before timing).")
     return "\n".join(out) + "\n"
 
 

@@ -23,6 +23,7 @@ from typing import Any
 import zenoh
 from pydantic import BaseModel
 
+from planner_core import kernels
 from planner_core.world import World
 from schemas import (
     AppliedInput,
@@ -80,6 +81,8 @@ class DaemonConfig:
     restore: bool = True  # with a recording directory: start from the history in its newest recording
     defer_replans: bool = True  # obstacle updates only check and quick-switch; optimisation runs in the background
     checkpoint_after_s: float = 2.0  # worker seconds on state inputs between two MapCheckpoints (0: never)
+    rotate_bytes: int | None = None  # start a new recording segment after this many bytes (None: never)
+    rotate_s: float | None = None  # ... or after this many seconds
 
 
 class MapService:
@@ -153,7 +156,7 @@ class MapService:
     def _enqueue(self, job: Job, worker: Worker | None = None) -> None:
         rx = self.daemon.next_rx()
         job.extra["rx"] = rx
-        self.daemon.record(job.extra["key"], job.payload, sequence=rx)
+        self.daemon.record(self.keys.input(job.kind), job.payload, sequence=rx)
         if not (worker or self.worker).submit(job):
             self._record_applied(job, "rejected")
             lane = "world updates" if job.urgent else "plan queries" if worker is self.queries else "inputs"
@@ -196,7 +199,7 @@ class MapService:
             self.daemon.record(self.keys.checkpoint, self.engine.checkpoint(restored=True))
         for applied, message in history.inputs:
             rx = self.daemon.next_rx()
-            self.daemon.record(applied.topic, message, sequence=rx)
+            self.daemon.record(self.keys.input(applied.kind), message, sequence=rx)
             self._handle(Job(applied.kind, message, extra={"key": applied.topic, "robot": applied.robot_id,
                                                            "rx": rx}), schedule=False)
         self.engine.paths_in_force()  # every path checked in the world it restored (here: no worker runs yet)
@@ -299,7 +302,7 @@ class MapService:
         """A plan query took a robot-radius slot: a state input (``RadiusClaim``), recorded and flushed before the
         plan is answered, so a restart and a replay take the same slots."""
         rx = self.daemon.next_rx()
-        self.daemon.record(self.keys.radius, RadiusClaim(robot_radius=radius), sequence=rx)
+        self.daemon.record(self.keys.input("radius"), RadiusClaim(robot_radius=radius), sequence=rx)
         self._record_applied(Job("radius", None, extra={"rx": rx, "key": self.keys.radius, "robot": None}), "applied")
         self.daemon.flush()
 
@@ -320,7 +323,7 @@ class MapService:
             return
         self._last_replan[rid] = time.monotonic()
         job.payload, job.extra["rx"] = message, self.daemon.next_rx()
-        self.daemon.record(job.extra["key"], message, sequence=job.extra["rx"])
+        self.daemon.record(self.keys.input("replan"), message, sequence=job.extra["rx"])
         self._record_applied(job, "applied")
         self.daemon.flush()
         self._emit(job, emitted)
@@ -410,7 +413,7 @@ class Daemon:
         if cfg.record is not None:
             path = cfg.record if cfg.record.suffix == ".mcap" else recording_path(cfg.record)
             restore_from = cfg.record if cfg.restore and cfg.record.suffix != ".mcap" else None
-            self.recorder = Recorder(path)
+            self.recorder = Recorder(path, rotate_bytes=cfg.rotate_bytes, rotate_s=cfg.rotate_s)
         if cfg.rerun != "off":
             from service.views import open_views
 
@@ -474,11 +477,22 @@ class Daemon:
         self.close()
 
 
+def _file_state(history: History) -> str:
+    """How the restored run's files ended: damaged (corruption, what was lost) is not a crash's cut."""
+    segments = f", {len(history.files)} segments" if len(history.files) > 1 else ""
+    if history.read_from:
+        segments += f" (read from segment {history.read_from})"
+    if history.damage:
+        return f"{segments}; {history.damage}"
+    return f"{segments}, truncated file" if history.truncated else segments
+
+
 def serve(config: DaemonConfig, announce: Callable[[str], None] = print) -> int:
     """Run until SIGINT or SIGTERM; the main thread only waits (signals are not delivered inside zenoh calls)."""
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
+        kernels.warm_up()  # load the compiled planner kernels before "ready": the first plan does not wait for them
         with Daemon(config) as daemon:
             maps = ", ".join(f"{name} ({s.engine.world.n_circles} circles, {s.engine.keeper_name} world)"
                              for name, s in daemon.maps.items())
@@ -486,7 +500,7 @@ def serve(config: DaemonConfig, announce: Callable[[str], None] = print) -> int:
                 status = daemon.maps[name].engine.status()
                 since = f"a checkpoint at revision {history.checkpoint.revision} and " if history.checkpoint else ""
                 announce(f"splinenav serve: map {name} restored from {history.file} "
-                         f"({since}{len(history.inputs)} inputs{', truncated file' if history.truncated else ''}): "
+                         f"({since}{len(history.inputs)} inputs{_file_state(history)}): "
                          f"revision {status.revision}, {status.circles} circles, {len(status.robots)} robot(s)")
             where = ", ".join(config.listen or []) or "config file endpoints"
             announce(f"splinenav serve: ready; maps {maps}; listening on {where}; "

@@ -1,0 +1,87 @@
+"""Compiled kernels for the planner's inner loops, switched on per process.
+
+The numba kernels (``kernels_jit``: F and its gradient in one pass, loop winding, grid line of sight, route
+walks) replace some sixty numpy calls on small arrays per cost evaluation. They cost a process about 0.35 s
+once (importing numba and loading the cached machine code; the first run on a machine also compiles, some
+10 s), which a long-lived process earns back within a few plans but a one-shot ``splinenav plan`` would not.
+So they are off until a process asks: the daemon calls ``warm_up`` at start, the benchmarks before timing;
+``SPLINENAV_KERNELS=1`` turns them on at import, ``=0`` keeps them off even when asked. Off, the numpy
+references run: the same answers to rounding (a test compares both), more slowly.
+"""
+
+from __future__ import annotations
+
+import os
+from types import ModuleType
+
+import numpy as np
+
+T_, R_, L_, A_, TOTAL_, BARRIER_, LENGTH_, MINCLEAR_ = range(8)
+"""Indices into the cost kernel's ``out`` vector (the fields of cost.Terms, in order)."""
+
+_jit: ModuleType | None = None
+
+
+def active() -> ModuleType | None:
+    """The compiled kernels' module when this process has turned them on, else None (use numpy)."""
+    return _jit
+
+
+def enable() -> bool:
+    """Turn the compiled kernels on (imports numba); False where numba is missing or ``SPLINENAV_KERNELS=0``."""
+    global _jit
+    if _jit is None and os.environ.get("SPLINENAV_KERNELS", "") != "0":
+        try:
+            from planner_core import kernels_jit
+        except ImportError:  # numba is a dependency; without it the numpy references serve
+            return False
+        _jit = kernels_jit
+    return _jit is not None
+
+
+def disable() -> None:
+    """Back to the numpy references (tests compare both paths)."""
+    global _jit
+    _jit = None
+
+
+def arg(a: np.ndarray, dtype: type = np.float64) -> np.ndarray:
+    """``a`` as the kernels take it: C-contiguous, writable, of ``dtype``. numba compiles (and caches) one
+    specialisation per layout and read-only flag, so every call passes the same kind of array."""
+    a = np.asarray(a)
+    if a.dtype == dtype and a.flags.c_contiguous and a.flags.writeable:
+        return a
+    return np.array(a, dtype=dtype, order="C")
+
+
+def warm_up() -> bool:
+    """Turn the kernels on and load (the first time on a machine: compile and cache) each one with the
+    argument types the planner passes, so no plan of this process waits for them. False when unavailable."""
+    if not enable():
+        return False
+    k = _jit
+    f8, i8 = np.float64, np.int64
+    b = np.full((3, 3), 1.0 / 3.0, dtype=f8)
+    y = np.arange(6, dtype=f8).reshape(3, 2)
+    wt = np.full(3, 0.5, dtype=f8)
+    table = np.zeros((1, 1), dtype=i8)
+    circ = np.array([5.0, 1.0], dtype=f8)
+    bounds = np.array([-10.0, -10.0, 10.0, 10.0], dtype=f8)
+    origin = bounds[:2].copy()
+    out = np.empty(8, dtype=f8)
+    grad = np.empty((3, 2), dtype=f8)
+    for gradient in (False, True):
+        k.cost_kernel(b, b, b, wt, y, origin, 20.0, 1, 1, table, circ, circ, np.array([1.0, 1e-300]), circ, 2.0,
+                      bounds, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05, gradient, out, grad)
+    seg = y[:2].copy()
+    clear = np.empty(2, dtype=f8)
+    k.grid_segment_clearance(seg, seg, origin, 20.0, 1, 1, table, circ, circ, circ, clear, np.empty(2, dtype=np.bool_))
+    k.brute_segment_clearance(seg, seg, circ, circ, circ, clear)
+    k.loop_winding_kernel(y.copy(), seg, np.empty(2, dtype=i8))
+    pred = np.array([1, 1, -1], dtype=i8)
+    k.route_nodes(pred, pred, 1, 0, 0, np.full(3, -1, dtype=i8), np.empty(3, dtype=i8))
+    return True
+
+
+if os.environ.get("SPLINENAV_KERNELS", "") == "1":
+    enable()
