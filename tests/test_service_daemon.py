@@ -244,6 +244,10 @@ def test_every_robots_path_in_force_is_valid_after_every_revision(tmp_path: Path
 
             for rid, (s, g) in robots.items():
                 c.set_goal(rid, s, g, params=FAST)
+            deadline = time.monotonic() + 60
+            while set(received) != set(robots):  # every goal answered (the goals may still be on their way)
+                assert time.monotonic() < deadline, "a goal was not answered"
+                time.sleep(0.02)
             settle(0)
             check_every_robot(0)
             rng = np.random.default_rng(5)
