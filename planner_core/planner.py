@@ -169,6 +169,9 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
     return _finish(out, t0)
 
 
+TIE_REL = 1e-6
+"""Candidates whose F differ by less than this fraction are a tie (far below what a user can see)."""
+
 LAZY_CLASS_MARGIN = 0.25
 """Lazy classes (a heuristic, see ``_optimise_classes``): a class is refined beyond its first iteration only
 while that iteration's F is within this fraction of the best class's final F."""
@@ -301,7 +304,10 @@ def _choose(candidates: list[Candidate], method: str, k: int) -> PlanOutcome:
     if not best_by_class:
         return PlanOutcome(PlanStatus.NO_VALID_PATH, candidates[0].message, method, candidates=candidates,
                            iterations=iterations, evaluations=evaluations, initial_path=candidates[0].initial_path)
-    chosen = min(best_by_class.values(), key=lambda i: candidates[i].cost.total)
+    # Lowest F; classes within TIE_REL of it (symmetric scenes: mirror-image paths) go to the first route, so
+    # rounding (scale, kernel or numpy) does not flip the choice between them.
+    lowest = min(candidates[i].cost.total for i in best_by_class.values())
+    chosen = min(i for i in best_by_class.values() if candidates[i].cost.total <= lowest + TIE_REL * abs(lowest))
     c = candidates[chosen]
     classes = len(best_by_class)
     # The candidate's message counts its own iterations; the plan's counts are over all classes: say which.

@@ -24,3 +24,16 @@ def load():
     from schemas import load_scenario
 
     return lambda name: load_scenario(scenario_path(name))
+
+
+@pytest.fixture(autouse=True)
+def _kernels_as_found():
+    """The compiled kernels are switched on per process, and benchmarks run in-process turn them on: each test
+    leaves them as it found them, so no result depends on which tests ran before (tests/test_kernels.py turns
+    them on for itself)."""
+    from planner_core import kernels
+
+    was_on = kernels.active() is not None
+    yield
+    if not was_on:
+        kernels.disable()
