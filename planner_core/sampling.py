@@ -33,6 +33,11 @@ def sample_spacing(world: World) -> float:
     return h
 
 
+def samples_per_circle(radius: np.ndarray, spacing: float) -> np.ndarray:
+    """How many samples a circle of ``radius`` gets: its ordinals count them around it."""
+    return np.clip(np.ceil(2 * np.pi * np.asarray(radius, float) / spacing), _MIN_PER_CIRCLE, _MAX_PER_CIRCLE)
+
+
 def circle_samples(circles: np.ndarray, ids: Iterable[str], spacing: float) -> tuple[np.ndarray, np.ndarray]:
     """Points on each circle about ``spacing`` apart, and the row of the circle each point belongs to.
 
@@ -40,7 +45,7 @@ def circle_samples(circles: np.ndarray, ids: Iterable[str], spacing: float) -> t
     the same samples (an updated graph equals a rebuilt one), tangent circles do not share samples, and the
     samples of one circle are not co-circular (which makes the triangulation ambiguous and Qhull slow).
     """
-    counts = np.clip(np.ceil(2 * np.pi * circles[:, 2] / spacing), _MIN_PER_CIRCLE, _MAX_PER_CIRCLE).astype(int)
+    counts = samples_per_circle(circles[:, 2], spacing).astype(int)
     which = np.repeat(np.arange(len(circles)), counts)
     first = np.cumsum(counts) - counts
     k = np.arange(len(which)) - first[which]
@@ -81,10 +86,7 @@ def on_outer_boundary(world: World, pts: np.ndarray, owner_rows: np.ndarray) -> 
     one compound obstacle, so a sample inside any other circle is on an inner boundary)."""
     if len(pts) == 0 or world.n_circles < 2:
         return np.ones(len(pts), dtype=bool)
-    near = world.tree.query_ball_point(pts, world.r_max, return_sorted=False)
-    counts = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
-    s_idx = np.repeat(np.arange(len(pts)), counts)
-    c_idx = np.fromiter((c for lst in near for c in lst), dtype=np.int64, count=int(counts.sum()))
+    s_idx, c_idx = world.near_circles(pts, 0.0)  # by radius bucket: one huge circle does not widen the search
     d = np.hypot(*(pts[s_idx] - world.circles[c_idx, :2]).T)
     covered = (c_idx != owner_rows[s_idx]) & (d < world.circles[c_idx, 2] * (1 - 1e-9))
     buried = np.zeros(len(pts), dtype=bool)

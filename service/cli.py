@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from dataclasses import asdict
 from importlib import resources
 from pathlib import Path
 from typing import get_args
@@ -77,8 +78,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
         return run_service_bench(queries=args.queries, clients=args.clients, qps_seconds=args.seconds,
                                  json_out=Path(args.json) if args.json else None)
+    if args.generated is not None:
+        return _bench_generated(args)
     if not args.paths:
-        raise InputError("give scenario files or directories, or --service")
+        raise InputError("give scenario files or directories, or --service, or --generated N")
     if args.dynamic:
         from service.bench_dynamic import format_dynamic, run_dynamic
 
@@ -111,6 +114,30 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _bench_generated(args: argparse.Namespace) -> int:
+    """``bench --generated N``: the generated indoor worlds against the exact reference, OMPL beside."""
+    from service.bench_compare import format_families, run_generated, summarise_families
+    from service.bench_peers import PeerUnavailable
+    from service.scenes import InputError
+
+    if args.generated < 1 or args.repeat < 1:
+        raise InputError(f"--generated and --repeat must be >= 1, got {args.generated} and {args.repeat}")
+    methods = _csv(args.methods) if args.methods != "original,smart" else ["smart"]
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown or not methods:
+        raise InputError(f"--methods: expected a comma list of {', '.join(METHODS)}, got {args.methods}")
+    try:
+        results = run_generated(args.generated, methods, args.peers or "none", args.repeat, args.seed, args.weights)
+    except PeerUnavailable as exc:
+        raise InputError(str(exc)) from exc
+    rows = summarise_families(results)
+    print(format_families(rows, args.repeat, args.generated, args.seed), end="")
+    if args.json:
+        data = {"families": [asdict(r) for r in rows], "worlds": [row.as_json() for res in results for row in res.rows]}
+        Path(args.json).write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    return EXIT_OK
+
+
 def _bench_compare(args: argparse.Namespace, methods: list[str], files: list[Path]) -> int:
     """``bench --peers``: our methods and the peers against the exact references (service.bench_compare)."""
     from service.bench_compare import format_comparison, plot_results, run_comparison
@@ -128,6 +155,17 @@ def _bench_compare(args: argparse.Namespace, methods: list[str], files: list[Pat
     if args.plot:
         for figure in plot_results(results, Path(args.plot)):
             print(f"figure {figure}")
+    return EXIT_OK
+
+
+def cmd_scenes(args: argparse.Namespace) -> int:
+    """Write the example scenes (service.generated_worlds.example_scenes) and the door-closing batch."""
+    from service.generated_worlds import write_examples
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for path in write_examples(out):
+        print(path)
     return EXIT_OK
 
 
@@ -178,13 +216,18 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise InputError(str(exc)) from exc
     if not args.checkpoint_after >= 0:
         raise InputError(f"--checkpoint-after must be >= 0 (0: never), got {args.checkpoint_after:g}")
+    for name in ("record_rotate_mb", "record_rotate_s"):
+        if not getattr(args, name) >= 0:
+            raise InputError(f"--{name.replace('_', '-')} must be >= 0 (0: never), got {getattr(args, name):g}")
     record = None if args.record in ("off", "none") else Path(args.record)
     config = DaemonConfig(maps=specs, listen=args.listen if args.listen is not None else
                           ([] if args.zenoh_config else [DEFAULT_ENDPOINT]),
                           connect=args.connect or [], zenoh_config=Path(args.zenoh_config) if args.zenoh_config
                           else None, mode=args.mode, scouting=True if args.scouting else None, record=record,
                           rerun=args.rerun, limits=limits, restore=not args.fresh,
-                          checkpoint_after_s=args.checkpoint_after)
+                          checkpoint_after_s=args.checkpoint_after,
+                          rotate_bytes=int(args.record_rotate_mb * 1e6) if args.record_rotate_mb else None,
+                          rotate_s=args.record_rotate_s or None)
     return serve(config, announce=lambda line: print(line, flush=True))
 
 
@@ -290,12 +333,16 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    from service.recorder import NotARecording
     from service.replay import replay_file
     from service.scenes import InputError
 
     if not Path(args.file).is_file():
         raise InputError(f"{args.file}: no such file")
-    report = replay_file(Path(args.file), rrd=Path(args.rrd) if args.rrd else None, check=not args.no_check)
+    try:
+        report = replay_file(Path(args.file), rrd=Path(args.rrd) if args.rrd else None, check=not args.no_check)
+    except NotARecording as exc:
+        raise InputError(str(exc)) from exc
     print(report.summary())
     return EXIT_OK if report.equal else EXIT_NOT_OK
 
@@ -357,6 +404,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="compare with other planners (ompl: needs the 'bench' extra; none: ours only) against "
                         "the exact shortest path and the widest route")
     b.add_argument("--plot", metavar="DIR", help="with --peers: one figure of every planner's path per scene")
+    b.add_argument("--generated", type=int, metavar="N",
+                   help="the generated indoor worlds (buildings, corridors, spirals; service.generated_worlds): N "
+                        "of them against the exact reference, smart method only unless --methods; with --peers ompl "
+                        "RRTConnect beside")
+    b.add_argument("--seed", type=int, default=0, help="--generated: seed of the first world (0)")
     b.add_argument("--dynamic", action="store_true",
                    help="living world: incremental updates vs rebuilds, class switches, K = 1, 3, 5")
     b.add_argument("--service", action="store_true",
@@ -382,6 +434,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--load: skip the overload run (32 robots, queue 16, poses and updates at 20 Hz, 10 s)")
     b.set_defaults(func=cmd_bench)
 
+    sc = sub.add_parser("scenes", help="write the example scenes (buildings, corridors, a spiral, rooms with doors)")
+    sc.add_argument("--out", default="scenes", metavar="DIR", help="output directory (default: scenes)")
+    sc.set_defaults(func=cmd_scenes)
+
     d = sub.add_parser("demo", help="the daemon, a simulated robot and obstacles that block its way")
     d.add_argument("--out-dir", default="recordings", help="where the recording, .rrd and figures go")
     d.add_argument("--port", type=int, default=0, help="loopback port of the daemon (default: a free one)")
@@ -400,6 +456,11 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--scouting", action="store_true", help="enable multicast scouting and gossip")
     sv.add_argument("--record", default="recordings", metavar="DIR|FILE.mcap|off",
                     help="MCAP recording: a directory (one file per run), a file, or off (default: recordings)")
+    sv.add_argument("--record-rotate-mb", type=float, default=64.0, metavar="MB",
+                    help="start a new segment of the recording (<run>.0001.mcap, ...) after MB megabytes (64; "
+                         "0: never); a restart reads a run's segments in order")
+    sv.add_argument("--record-rotate-s", type=float, default=0.0, metavar="S",
+                    help="... or after S seconds (0: never)")
     sv.add_argument("--rerun", default="off", metavar="MODE", help="spawn | save:FILE.rrd | connect:ADDR | off")
     sv.add_argument("--max-payload-bytes", type=int, default=1_000_000, help="payload size limit (1000000)")
     sv.add_argument("--max-ops", type=int, default=1000, help="ops per obstacle update (1000)")

@@ -80,7 +80,7 @@ def test_unreachable_goal_is_a_success_only_as_no_path(tmp_path: Path, capsys: p
     by_planner = {r["planner"]: r for r in rows}
     assert by_planner["splinenav-smart"]["success"] == 1.0
     assert by_planner["ompl-rrtconnect"]["success"] == 1.0  # it gave up: the right answer, found by timeout
-    assert by_planner["ompl-rrtconnect"]["cold_ms"] >= 0.3e3 * 0.9
+    # (how long it searched before giving up is a timing: service/bench_timing.py, not an assert here)
     assert all(r["optimum_length"] is None and r["length_ratio"] is None for r in rows)
 
 
@@ -146,3 +146,19 @@ def test_curvature_does_not_depend_on_sampling(points: int) -> None:
                  np.column_stack((np.zeros(points), np.linspace(0, 5, points)))[1:]]
     assert max_curvature(legs, rr) == pytest.approx(np.pi / 2 / rr, rel=1e-9)
     assert max_curvature(np.array([[0.0, 0.0], [1.0, 1.0], [3.0, 3.0]]), rr) == 0.0
+
+
+def test_bench_generated_family_table_and_json(tmp_path, capsys):
+    """``bench --generated N --peers none``: one row per family and an ``all`` row, every world judged against
+    the exact reference; the JSON has the family rows and the per-world rows."""
+    out = tmp_path / "gen.json"
+    assert main(["bench", "--generated", "5", "--repeat", "1", "--peers", "none", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "generated worlds: 5" in text and "splinenav-smart" in text
+    data = json.loads(out.read_text())
+    fams = {r["family"] for r in data["families"]}
+    assert fams == {"building", "serpentine", "l_corridor", "spiral", "mixed", "all"}
+    (total,) = [r for r in data["families"] if r["family"] == "all"]
+    assert total["worlds"] == 5 and 0.0 <= total["success"] <= 1.0
+    assert len(data["worlds"]) == 5 and all(r["expect"] in ("path", "no_path") for r in data["worlds"])
+    assert main(["bench", "--generated", "0"]) != 0
