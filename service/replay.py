@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from planner_core import kernels
 from planner_core.world import World
 from schemas import (
     AppliedInput,
@@ -242,6 +243,7 @@ def _model(rec: Recorded) -> Any:
 def replay_file(path: Path, *, rrd: Path | None = None, check: bool = True) -> ReplayReport:
     """Replay ``path`` (a run's first segment brings the later ones); with ``rrd`` also write a rerun recording
     of the replay. NotARecording when it is not MCAP or not a splinenav recording (no map's initial world)."""
+    kernels.warm_up()  # the daemon plans with the compiled kernels: a replay takes the same arithmetic
     recording = read_recording(path)
     if not any(m.schema == "MapSnapshot" for m in recording.messages):
         what = "a splinenav recording without any map's initial world" if is_splinenav(recording) else \
