@@ -331,6 +331,6 @@ class AppliedInput(WireMessage):
     map: str
     rx: int = Field(description="receive counter (the MCAP sequence) of the input message")
     topic: str
-    kind: Literal["obstacles", "goal", "pose", "plan", "replan"]
+    kind: Literal["obstacles", "goal", "pose", "plan", "replan", "drop"]
     robot_id: RobotId | None = None
     outcome: Literal["applied", "rejected", "superseded"] = "applied"

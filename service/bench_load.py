@@ -48,6 +48,7 @@ import collections
 import contextlib
 import json
 import re
+import sys
 import tempfile
 import threading
 import time
@@ -63,6 +64,7 @@ from schemas import AddCircle, ErrorCode, ErrorMessage, MoveCircle, ObstacleUpda
 from service.bench_service import forest, free_points
 from service.client import Client, ClientError
 from service.keys import MapKeys
+from service.progress import bar
 from service.recorder import read_recording
 from service.serve_process import ServeProcess
 
@@ -665,9 +667,11 @@ def format_load(results: list[dict[str, Any]]) -> str:
 
 def run_load_bench(*, robots: list[int], seconds: float = 20.0, update_hz: float = 5.0, pose_hz: float = 5.0,
                    speed: float = 8.0, deadline_ms: float = 1000.0, overload: bool = True,
-                   checkpoint_after: float | None = None, json_out: Path | None = None) -> int:
+                   checkpoint_after: float | None = None, json_out: Path | None = None,
+                   print_json: bool = False) -> int:
     """Every fleet size (each followed by a timed restart on its recording), then the overload run; prints the
-    table and writes the JSON."""
+    table (on stderr with ``print_json``, which prints the JSON on stdout) and writes the JSON."""
+    out = sys.stderr if print_json else sys.stdout
     configs = [LoadConfig(robots=n, seconds=seconds, update_hz=update_hz, pose_hz=pose_hz, speed=speed,
                           deadline_ms=deadline_ms, checkpoint_after=checkpoint_after, restart=True) for n in robots]
     if overload:
@@ -675,13 +679,22 @@ def run_load_bench(*, robots: list[int], seconds: float = 20.0, update_hz: float
                                   deadline_ms=deadline_ms, queue_size=16, label="overload q16"))
     t0 = time.perf_counter()
     results = []
-    for cfg in configs:
-        print(f"load run: {cfg.name}, {cfg.seconds:g} s, updates {cfg.update_hz:g} Hz, poses {cfg.pose_hz:g} Hz"
-              f"{'' if cfg.queue_size is None else f', queue {cfg.queue_size}'} ...", flush=True)
-        results.append(run_load(cfg))
+    with bar(len(configs), desc="load runs", unit="run") as shown:
+        for cfg in configs:
+            line = (f"load run: {cfg.name}, {cfg.seconds:g} s, updates {cfg.update_hz:g} Hz, poses {cfg.pose_hz:g} Hz"
+                    f"{'' if cfg.queue_size is None else f', queue {cfg.queue_size}'} ...")
+            if shown.disable:
+                print(line, flush=True, file=out)
+            else:
+                shown.write(line, file=out)
+            results.append(run_load(cfg))
+            shown.update(1)
     total = time.perf_counter() - t0
-    print(format_load(results), end="")
-    print(f"total {total:.0f} s", flush=True)
+    print(format_load(results), end="", file=out)
+    print(f"total {total:.0f} s", flush=True, file=out)
+    document = {"total_s": total, "runs": results}
     if json_out is not None:
-        json_out.write_text(json.dumps({"total_s": total, "runs": results}, indent=2) + "\n", encoding="utf-8")
+        json_out.write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
+    if print_json:
+        print(json.dumps(document, indent=2))
     return 0

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import statistics
+import sys
 import tempfile
 import threading
 import time
@@ -24,6 +25,7 @@ from planner_core.world import World
 from schemas import PlannerParams, PlanRequest, PlanStatus, Scenario
 from service.client import Client
 from service.demo import bundled
+from service.progress import bar, progress_bar
 from service.serve_process import ServeProcess
 
 CHEAP = PlannerParams(homotopies=1, max_knots=1, max_nm_iterations=10)
@@ -58,7 +60,7 @@ def overhead(endpoint: str, points: np.ndarray, queries: int) -> dict:
     rtt, plan_ms, statuses = [], [], []
     with Client("bench", [endpoint]) as client:
         client.plan(points[0], points[1], params=CHEAP)  # warm-up: session, worker, caches
-        for k in range(queries):
+        for k in progress_bar(range(queries), desc="overhead", unit="query"):
             request = PlanRequest(start=tuple(points[(2 * k) % len(points)]),
                                   goal=tuple(points[(2 * k + 1) % len(points)]), params=CHEAP)
             t0 = time.perf_counter()
@@ -98,6 +100,10 @@ def throughput(endpoint: str, points: np.ndarray, clients: int, seconds: float) 
     start.wait()
     t0 = time.perf_counter()
     stop_at[0] = t0 + seconds
+    with bar(round(seconds), desc="throughput", unit="s") as shown:
+        while any(t.is_alive() for t in threads):
+            time.sleep(0.25)
+            shown.update(min(round(time.perf_counter() - t0), round(seconds)) - shown.n)
     for t in threads:
         t.join()
     elapsed = time.perf_counter() - t0
@@ -108,7 +114,9 @@ def throughput(endpoint: str, points: np.ndarray, clients: int, seconds: float) 
 
 
 def run_service_bench(*, queries: int = 1000, clients: int = 8, qps_seconds: float = 20.0,
-                      json_out: Path | None = None) -> int:
+                      json_out: Path | None = None, print_json: bool = False) -> int:
+    """Both runs; the summary lines on stdout (stderr with ``print_json``, which prints the JSON instead)."""
+    out = sys.stderr if print_json else sys.stdout
     results: dict = {}
     with tempfile.TemporaryDirectory(prefix="splinenav-bench-") as tmp:
         demo = bundled("demo_world")
@@ -119,7 +127,7 @@ def run_service_bench(*, queries: int = 1000, clients: int = 8, qps_seconds: flo
         o = results["overhead"]
         print(f"overhead on {demo.name}, {o['queries']} queries: median {o['overhead_ms_median']:.3f} ms, "
               f"p99 {o['overhead_ms_p99']:.3f} ms (round trip median {o['round_trip_ms_median']:.2f} ms, "
-              f"planning median {o['plan_ms_median']:.2f} ms, {o['ok']} OK)", flush=True)
+              f"planning median {o['plan_ms_median']:.2f} ms, {o['ok']} OK)", flush=True, file=out)
         woods = forest()
         with ServeProcess(woods, Path(tmp) / "throughput", "bench") as daemon:
             results["throughput"] = {"world": woods.name, **throughput(daemon.endpoint, free_points(woods, 400, 2),
@@ -127,7 +135,9 @@ def run_service_bench(*, queries: int = 1000, clients: int = 8, qps_seconds: flo
         t = results["throughput"]
         print(f"throughput on {woods.name}, {t['clients']} clients, default params: {t['queries_per_s']:.2f} "
               f"plan queries/s ({t['queries']} in {t['seconds']:.1f} s, {t['ok']} OK, client latency median "
-              f"{t['latency_ms_median'] or 0:.0f} ms)", flush=True)
+              f"{t['latency_ms_median'] or 0:.0f} ms)", flush=True, file=out)
     if json_out is not None:
         json_out.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    if print_json:
+        print(json.dumps(results, indent=2))
     return 0

@@ -20,6 +20,23 @@ EXIT_OK, EXIT_NOT_OK, EXIT_INPUT = 0, 1, 2
 """0: the plan is OK; 1: another planning status; 2: unreadable or invalid input."""
 
 
+def _emit(args: argparse.Namespace, data: object, human: str) -> None:
+    """The one output habit of every command: ``--out FILE`` writes the JSON, ``--json`` prints it, and without
+    ``--json`` a person's summary is printed (on stdout; a command whose stdout is JSON prints nothing else)."""
+    text = data if isinstance(data, str) else json.dumps(data, indent=2)
+    if getattr(args, "out", None):
+        Path(args.out).write_text(text + "\n", encoding="utf-8")
+    if getattr(args, "json", False):
+        print(text)
+    elif human:
+        print(human, end="" if human.endswith("\n") else "\n")
+
+
+def _human(args: argparse.Namespace) -> object:
+    """Where tables and progress lines go: stderr when stdout carries the JSON (``--json``)."""
+    return sys.stderr if getattr(args, "json", False) else sys.stdout
+
+
 def _csv(text: str) -> list[str]:
     return [part.strip() for part in text.split(",") if part.strip()]
 
@@ -38,15 +55,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
     result = outcome.to_result()
     result.replans = replans
     name = scenario.name or Path(args.scene).stem
-    text = result.model_dump_json(indent=2)
-    if args.out:
-        Path(args.out).write_text(text + "\n", encoding="utf-8")
     if args.plot:
         from service.plot import plot_outcome
 
         plot_outcome(world, outcome, args.plot, title=name,
                      start=scenario.start, goal=scenario.goal)
-    print(text if args.json else summary(result, name))
+    _emit(args, result.model_dump_json(indent=2), summary(result, name))
     return EXIT_OK if result.status == PlanStatus.OK else EXIT_NOT_OK
 
 
@@ -71,21 +85,20 @@ def cmd_bench(args: argparse.Namespace) -> int:
             raise InputError(f"--checkpoint-after must be >= 0, got {args.checkpoint_after:g}")
         return run_load_bench(robots=robots, seconds=args.seconds, update_hz=args.update_hz, pose_hz=args.pose_hz,
                               speed=args.speed, deadline_ms=args.deadline_ms, overload=not args.no_overload,
-                              checkpoint_after=args.checkpoint_after, json_out=Path(args.json) if args.json else None)
+                              checkpoint_after=args.checkpoint_after, json_out=Path(args.out) if args.out else None,
+                              print_json=args.json)
     if args.service:
         from service.bench_service import run_service_bench
 
         return run_service_bench(queries=args.queries, clients=args.clients, qps_seconds=args.seconds,
-                                 json_out=Path(args.json) if args.json else None)
+                                 json_out=Path(args.out) if args.out else None, print_json=args.json)
     if not args.paths:
         raise InputError("give scenario files or directories, or --service")
     if args.dynamic:
         from service.bench_dynamic import format_dynamic, run_dynamic
 
         rows = run_dynamic(scene_files(args.paths), max(args.repeat, 1))
-        print(format_dynamic(rows, max(args.repeat, 1)), end="")
-        if args.json:
-            Path(args.json).write_text(json.dumps([r.as_json() for r in rows], indent=2) + "\n", encoding="utf-8")
+        _emit(args, [r.as_json() for r in rows], format_dynamic(rows, max(args.repeat, 1)))
         return EXIT_OK
 
     if args.repeat < 1:
@@ -105,9 +118,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.plot:
         raise InputError("--plot draws the planners' paths side by side: use it with --peers ompl (or none)")
     rows = run_bench(scene_files(args.paths), methods, optimizers, args.repeat, weights=args.weights)
-    print(format_table(rows, args.repeat), end="")
-    if args.json:
-        Path(args.json).write_text(json.dumps([r.as_json() for r in rows], indent=2) + "\n", encoding="utf-8")
+    _emit(args, [r.as_json() for r in rows], format_table(rows, args.repeat))
     return EXIT_OK
 
 
@@ -121,13 +132,10 @@ def _bench_compare(args: argparse.Namespace, methods: list[str], files: list[Pat
         results = run_comparison(files, methods, args.peers, args.repeat, weights=args.weights)
     except PeerUnavailable as exc:
         raise InputError(str(exc)) from exc
-    print(format_comparison(results, args.repeat), end="")
-    if args.json:
-        rows = [row.as_json() for res in results for row in res.rows]
-        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
+    _emit(args, [row.as_json() for res in results for row in res.rows], format_comparison(results, args.repeat))
     if args.plot:
         for figure in plot_results(results, Path(args.plot)):
-            print(f"figure {figure}")
+            print(f"figure {figure}", file=_human(args))
     return EXIT_OK
 
 
@@ -178,13 +186,17 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise InputError(str(exc)) from exc
     if not args.checkpoint_after >= 0:
         raise InputError(f"--checkpoint-after must be >= 0 (0: never), got {args.checkpoint_after:g}")
+    if not (args.liveliness_grace >= 0 and args.liveliness_grace < float("inf")):
+        raise InputError(f"--liveliness-grace must be a finite number of seconds >= 0, got {args.liveliness_grace:g}")
     record = None if args.record in ("off", "none") else Path(args.record)
     config = DaemonConfig(maps=specs, listen=args.listen if args.listen is not None else
                           ([] if args.zenoh_config else [DEFAULT_ENDPOINT]),
                           connect=args.connect or [], zenoh_config=Path(args.zenoh_config) if args.zenoh_config
                           else None, mode=args.mode, scouting=True if args.scouting else None, record=record,
                           rerun=args.rerun, limits=limits, restore=not args.fresh,
-                          checkpoint_after_s=args.checkpoint_after)
+                          checkpoint_after_s=args.checkpoint_after, foxglove=not args.no_foxglove,
+                          liveliness_grace_s=args.liveliness_grace, ros2=args.ros2 or args.ros2_prefix is not None,
+                          ros2_prefix=args.ros2_prefix or "", argv=["splinenav", *sys.argv[1:]])
     return serve(config, announce=lambda line: print(line, flush=True))
 
 
@@ -225,7 +237,11 @@ def cmd_query(args: argparse.Namespace) -> int:
             reply = client.plan_request(request)
     except ClientError as exc:
         raise InputError(str(exc)) from exc
-    print(reply.model_dump_json(indent=2))
+    length = f", length {reply.length:.6g}" if reply.length is not None else ""
+    cost = f", cost {reply.cost.total:.6g}" if reply.cost is not None else ""
+    _emit(args, reply.model_dump_json(indent=2),
+          f"{reply.status}: {reply.message}\n  {len(reply.path)} path points{length}{cost}, "
+          f"{len(reply.candidates)} class(es), revision {reply.revision}, {reply.time_ms:.1f} ms on map {reply.map}")
     return EXIT_OK if reply.status == PlanStatus.OK else EXIT_NOT_OK
 
 
@@ -260,9 +276,11 @@ def cmd_send_obstacles(args: argparse.Namespace) -> int:
     except ClientError as exc:
         raise InputError(str(exc)) from exc
     if refused is not None:
-        print(refused.model_dump_json(indent=2))
+        _emit(args, refused.model_dump_json(indent=2), f"refused: {refused.code}: {refused.message}" +
+              "".join(f"\n  {d}" for d in refused.details))
         return EXIT_NOT_OK
-    print(f"sent {len(update.ops)} op(s), seq {update.seq}, to splinenav/{args.map}/obstacles")
+    _emit(args, {"sent": len(update.ops), "seq": update.seq, "key": f"splinenav/{args.map}/obstacles"},
+          f"sent {len(update.ops)} op(s), seq {update.seq}, to splinenav/{args.map}/obstacles")
     return EXIT_OK
 
 
@@ -282,10 +300,21 @@ def cmd_status(args: argparse.Namespace) -> int:
 
     try:
         with _client(args) as client:
+            live = client.live(timeout=min(args.timeout, 2.0))
             status = client.status()
     except ClientError as exc:
         raise InputError(str(exc)) from exc
-    print(status.model_dump_json(indent=2))
+    data = {**status.model_dump(mode="json"), "live": live}
+    t = status.timings
+    lines = [f"map {status.map}: revision {status.revision}, {status.circles} circles, {len(status.robots)} robot(s) "
+             f"with a goal, up {status.uptime_s:.0f} s ({status.engine} world)",
+             f"  live daemons: {', '.join(live['daemons']) or 'none'}",
+             f"  live robots (liveliness tokens): {', '.join(live['robots']) or 'none'}",
+             *(f"  robot {r.robot_id}: {r.status}, {r.path_points} path points, revision {r.revision}"
+               for r in status.robots),
+             f"  plans {t.plans}, updates {t.updates}, path updates {t.path_updates}, errors {t.errors}, "
+             f"busy {t.busy}, queue {t.queue_depth}"]
+    _emit(args, json.dumps(data, indent=2), "\n".join(lines))
     return EXIT_OK
 
 
@@ -295,8 +324,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
     if not Path(args.file).is_file():
         raise InputError(f"{args.file}: no such file")
-    report = replay_file(Path(args.file), rrd=Path(args.rrd) if args.rrd else None, check=not args.no_check)
-    print(report.summary())
+    if args.foxglove and Path(args.foxglove).resolve() == Path(args.file).resolve():
+        raise InputError("--foxglove: write the converted copy to another file than the recording")
+    report = replay_file(Path(args.file), rrd=Path(args.rrd) if args.rrd else None, check=not args.no_check,
+                         foxglove=Path(args.foxglove) if args.foxglove else None, progress=True)
+    _emit(args, report.as_json(), report.summary())
     return EXIT_OK if report.equal else EXIT_NOT_OK
 
 
@@ -341,7 +373,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--optimizers", default="gradient,nelder-mead",
                    help="comma list of nelder-mead, window, gradient (default: gradient,nelder-mead)")
     b.add_argument("--repeat", type=int, default=3, help="cold plans per scene and method (default: 3)")
-    b.add_argument("--json", metavar="OUT.json", help="write the rows as JSON")
+    b.add_argument("--json", action="store_true", help="print the rows (results) as JSON instead of the table")
+    b.add_argument("--out", metavar="FILE", help="write the rows (results) as JSON to FILE")
     b.add_argument("--weights", metavar="G1,G2,G3,G4", help="cost weights of T, R, L, A for our planners")
     b.add_argument("--peers", choices=PEERS,
                    help="compare with other planners (ompl: needs the 'bench' extra; none: ours only) against "
@@ -410,7 +443,21 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--max-robot-radii", type=int, default=4,
                     help="distinct robot radii per map, each a graph kept up to date (4)")
     sv.add_argument("--max-time-budget", type=float, default=30.0, help="cap on a request's time_budget_s (30)")
+    sv.add_argument("--liveliness-grace", type=float, default=5.0, metavar="S",
+                    help="drop a robot S seconds after its liveliness token (Client.declare_robot) disappeared, "
+                         "unless it came back (5); robots without a token are never dropped")
+    sv.add_argument("--no-foxglove", action="store_true",
+                    help="leave Foxglove's view channels (SceneUpdate, PosesInFrame, cost) out of the recording")
+    sv.add_argument("--ros2", action="store_true",
+                    help="serve ROS 2 robots through zenoh-bridge-ros2dds: PoseStamped on <map>/<robot>/goal_pose and "
+                         "<map>/<robot>/pose, nav_msgs/Path on <map>/<robot>/plan (CDR); see docs/ecosystem.md")
+    sv.add_argument("--ros2-prefix", metavar="PREFIX",
+                    help="with --ros2: keys PREFIX/<map>/<robot>/... (implies --ros2)")
     sv.set_defaults(func=cmd_serve)
+
+    def output_options(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--json", action="store_true", help="print the result as JSON (default: a summary)")
+        p.add_argument("--out", metavar="FILE", help="write the result JSON to FILE")
 
     def client_options(p: argparse.ArgumentParser) -> None:
         p.add_argument("--map", default="demo", help="map name (default: demo)")
@@ -419,8 +466,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--zenoh-config", metavar="FILE", help="a zenoh JSON5 config file")
         p.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for the daemon (30)")
         p.add_argument("--mode", choices=("client", "peer"), default="client", help="zenoh mode (client)")
+        output_options(p)
 
-    q = sub.add_parser("query", help="ask the daemon for a plan; prints the reply JSON")
+    q = sub.add_parser("query", help="ask the daemon for a plan; --json prints the reply JSON")
     client_options(q)
     q.add_argument("--start", required=True, metavar="X,Y")
     q.add_argument("--goal", required=True, metavar="X,Y")
@@ -437,7 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
     so.add_argument("--wait", type=float, default=1.0, help="seconds to wait for a refusal (1)")
     so.set_defaults(func=cmd_send_obstacles)
 
-    st = sub.add_parser("status", help="print the daemon's status of a map")
+    st = sub.add_parser("status", help="the daemon's status of a map, and the daemons and robots alive on it")
     client_options(st)
     st.set_defaults(func=cmd_status)
 
@@ -445,6 +493,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("file", metavar="FILE.mcap")
     rp.add_argument("--rrd", metavar="OUT.rrd", help="also write a rerun recording")
     rp.add_argument("--no-check", action="store_true", help="only convert (with --rrd); do not compare")
+    rp.add_argument("--foxglove", metavar="OUT.mcap",
+                    help="write a copy of the recording with Foxglove's view channels added (for older files)")
+    output_options(rp)
     rp.set_defaults(func=cmd_replay)
 
     s = sub.add_parser("schemas", help="write the JSON Schema of every message model")

@@ -30,9 +30,11 @@ from schemas import (
 )
 from service.codec import encode
 from service.keys import MapKeys
+from service.presence import live_set, robot_token_key
 from service.zconfig import DEFAULT_ENDPOINT, make_config
 
 M = TypeVar("M", bound=BaseModel)
+JSON = zenoh.Encoding.APPLICATION_JSON
 
 
 class ClientError(Exception):
@@ -62,7 +64,9 @@ class Follower(Generic[M]):
         self._sub = session.declare_subscriber(key, self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        message = self.model.model_validate_json(sample.payload.to_bytes())
+        self._deliver(self.model.model_validate_json(sample.payload.to_bytes()))
+
+    def _deliver(self, message: M) -> None:
         if self.callback is not None:
             self.callback(message)
         else:
@@ -115,6 +119,7 @@ class Client:
         self.session = session
         self._publishers: dict[str, Any] = {}
         self._followers: list[Follower] = []
+        self._tokens: dict[str, Any] = {}
         self._seq = itertools.count(int(time.time() * 1000))
 
     # --- lifecycle ----------------------------------------------------------------------------------------
@@ -123,7 +128,9 @@ class Client:
             follower.close()
         for pub in self._publishers.values():
             pub.undeclare()
-        self._followers, self._publishers = [], {}
+        for token in self._tokens.values():
+            token.undeclare()
+        self._followers, self._publishers, self._tokens = [], {}, {}
         if self._own:
             self.session.close()
 
@@ -140,7 +147,7 @@ class Client:
         if pub is None:
             # BLOCK, not zenoh's default DROP: a burst of inputs waits for the link instead of vanishing
             pub = self._publishers[key] = self.session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK)
+                key, encoding=JSON, congestion_control=zenoh.CongestionControl.BLOCK)
         if wait:
             deadline = time.monotonic() + self.timeout
             while not pub.matching_status:
@@ -177,7 +184,8 @@ class Client:
         daemon would refuse it alike); zenoh's own error replies (a timeout) only when nothing better came.
         """
         replies = self.session.get(key, payload=payload, timeout=timeout or self.timeout,
-                                   consolidation=zenoh.ConsolidationMode.NONE)
+                                   consolidation=zenoh.ConsolidationMode.NONE,
+                                   encoding=JSON if payload is not None else None)
         other: bytes | None = None
         for reply in replies:
             if reply.ok is not None:
@@ -207,11 +215,53 @@ class Client:
     def status(self, timeout: float | None = None) -> StatusReply:
         return StatusReply.model_validate_json(self.query_raw(self.keys.status, None, timeout))
 
+    # --- liveliness ---------------------------------------------------------------------------------------
+    def declare_robot(self, robot_id: str) -> None:
+        """Hold a liveliness token for ``robot_id`` while this client is open: when the session closes or dies,
+        the daemon drops the robot after its grace period (``serve --liveliness-grace``)."""
+        if robot_id not in self._tokens:
+            self._tokens[robot_id] = self.session.liveliness().declare_token(robot_token_key(self.keys.map, robot_id))
+
+    def release_robot(self, robot_id: str) -> None:
+        """Give the robot's token up now (the daemon drops it after the grace period)."""
+        token = self._tokens.pop(robot_id, None)
+        if token is not None:
+            token.undeclare()
+
+    def live(self, timeout: float = 2.0) -> dict[str, Any]:
+        """Daemons serving the map and robots holding a token, as the zenoh network knows them now."""
+        return live_set(self.session, self.keys.map, timeout)
+
+    def current_paths(self, robot_id: str = "*", timeout: float | None = None) -> list[PathUpdate]:
+        """The current path of the robot (or of every robot), asked of the daemon: a late follower need not wait
+        for the next change. With two daemons on the map (failover), each robot's newest."""
+        replies = self.session.get(self.keys.path(robot_id), timeout=timeout or self.timeout,
+                                   consolidation=zenoh.ConsolidationMode.NONE)
+        newest: dict[str, PathUpdate] = {}
+        for reply in replies:
+            if reply.ok is not None:
+                update = PathUpdate.model_validate_json(reply.ok.payload.to_bytes())
+                known = newest.get(update.robot_id)
+                if known is None or (update.revision, update.seq) > (known.revision, known.seq):
+                    newest[update.robot_id] = update
+        return [newest[k] for k in sorted(newest)]
+
+    def current_path(self, robot_id: str, timeout: float | None = None) -> PathUpdate | None:
+        """The robot's current path (None: the robot has no goal on the map)."""
+        found = self.current_paths(robot_id, timeout)
+        return found[0] if found else None
+
     # --- following ----------------------------------------------------------------------------------------
     def follow_paths(self, robot_id: str = "*", callback: Callable[[PathUpdate], None] | None = None,
-                     sync: bool = True) -> Follower[PathUpdate]:
-        """Path updates of one robot (or all); ``sync`` makes sure the daemon knows the subscription."""
-        return self._follow(self.keys.path(robot_id), PathUpdate, callback, sync)
+                     sync: bool = True, current: bool = False) -> Follower[PathUpdate]:
+        """Path updates of one robot (or all); ``sync`` makes sure the daemon knows the subscription; ``current``
+        first delivers the paths the robots have now (asked after subscribing: nothing falls in between; a
+        change that crosses the question may come twice, ``seq`` tells)."""
+        follower = self._follow(self.keys.path(robot_id), PathUpdate, callback, sync)
+        if current:
+            for update in self.current_paths(robot_id):
+                follower._deliver(update)
+        return follower
 
     def follow_errors(self, callback: Callable[[ErrorMessage], None] | None = None,
                       sync: bool = True) -> Follower[ErrorMessage]:

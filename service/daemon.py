@@ -34,18 +34,21 @@ from schemas import (
     PathUpdate,
     PlanRequest,
     PoseUpdate,
+    RobotGone,
     Scenario,
     ServiceLimits,
 )
 from service.codec import WireError, decode, encode
 from service.engine import Emitted, MapEngine, Preempted
 from service.keys import MapKeys
+from service.presence import DEFAULT_GRACE_S, MapPresence
 from service.recorder import Recorder, recording_path
 from service.restore import History, find_history
 from service.worker import Job, Worker
 from service.zconfig import DEFAULT_ENDPOINT, make_config
 
 log = logging.getLogger("splinenav.daemon")
+JSON = zenoh.Encoding.APPLICATION_JSON
 
 INPUT_MODELS: dict[str, type[BaseModel]] = {"obstacles": ObstacleUpdate, "goal": Goal, "pose": PoseUpdate,
                                             "plan": PlanRequest}
@@ -73,6 +76,11 @@ class DaemonConfig:
     restore: bool = True  # with a recording directory: start from the history in its newest recording
     defer_replans: bool = True  # obstacle updates only check and quick-switch; optimisation runs in the background
     checkpoint_after_s: float = 2.0  # worker seconds on state inputs between two MapCheckpoints (0: never)
+    foxglove: bool = True  # Foxglove view channels in the recording (service.foxglove)
+    liveliness_grace_s: float = DEFAULT_GRACE_S  # a robot whose token is gone this long is dropped (RobotGone)
+    ros2: bool = False  # ROS 2 robots through zenoh-bridge-ros2dds (service.ros2)
+    ros2_prefix: str = ""
+    argv: list[str] | None = None  # the command line, for the recording's metadata (default: sys.argv)
 
 
 class MapService:
@@ -88,6 +96,8 @@ class MapService:
         self._last_replan: dict[str, float] = {}  # worker thread only
         self._work_since_checkpoint = 0.0  # worker thread only
         self._declared: list[Any] = []
+        self.presence: MapPresence | None = None
+        self.ros2: Any = None
 
     # --- zenoh side (callbacks: never plan here) ---------------------------------------------------------
     def declare(self, session: zenoh.Session) -> None:
@@ -98,9 +108,21 @@ class MapService:
             session.declare_subscriber(k.poses, lambda s: self._on_sample("pose", s)),
             session.declare_queryable(k.plan, self._on_plan_query),
             session.declare_queryable(k.status, self._on_status_query),
+            session.declare_queryable(k.paths, self._on_path_query),
         ]
+        cfg = self.daemon.config
+        self.presence = MapPresence(session, k.map, cfg.liveliness_grace_s, self._on_robot_gone)
+        if cfg.ros2:
+            from service.ros2 import MapRos2
+
+            self.ros2 = MapRos2(session, k.map, self.accept, lambda exc, key: self._refuse(exc, key),
+                                known=lambda robot: self.engine.last_path(robot) is not None,
+                                prefix=cfg.ros2_prefix, max_payload_bytes=self.limits.max_payload_bytes)
 
     def undeclare(self) -> None:
+        for extra in (self.presence, self.ros2):
+            if extra is not None:
+                extra.close()
         for entity in self._declared:
             with contextlib.suppress(Exception):  # a closing session may have dropped it already
                 entity.undeclare()
@@ -116,11 +138,38 @@ class MapService:
             message = decode(INPUT_MODELS[kind], sample.payload.to_bytes(), self.limits)
         except WireError as exc:
             return self._refuse(exc, key)
-        self._enqueue(Job(kind, message, coalesce=(kind, robot) if kind == "pose" else
-                          (kind, robot) if kind == "goal" else None,
+        self.accept(kind, robot, message, key)
+        return None
+
+    def accept(self, kind: str, robot: str | None, message: BaseModel, key: str | None = None) -> None:
+        """A decoded input into the worker (JSON from zenoh, or a ROS 2 message as the same model): recorded
+        on the robot's JSON key, so that a replay does not care where it came from."""
+        if key is None:
+            key = self.keys.goal(robot) if kind == "goal" else self.keys.pose(robot) if kind == "pose" \
+                else self.keys.obstacles  # type: ignore[arg-type]
+        self._enqueue(Job(kind, message, coalesce=(kind, robot) if kind in ("pose", "goal") else None,
                           clears=(("pose", robot),) if kind == "goal" else (),
                           extra={"key": key, "robot": robot}, urgent=kind == "obstacles", preempts=kind == "goal"))
-        return None
+
+    def _on_robot_gone(self, robot: str) -> None:
+        """Liveliness: the robot's token has been gone for the grace period; dropping it is an input."""
+        message = RobotGone(robot_id=robot, grace_s=self.daemon.config.liveliness_grace_s)
+        self._enqueue(Job("drop", message, clears=(("pose", robot), ("goal", robot)),
+                          extra={"key": self.keys.gone(robot), "robot": robot}))
+
+    def _on_path_query(self, query: zenoh.Query) -> None:
+        """A late follower asks for a robot's current path (``robots/<id>/path``, or ``robots/*/path`` for all)."""
+        try:
+            robot = self.keys.robot_of(str(query.key_expr))
+        except ValueError:
+            robot = None
+        for status in self.engine.status().robots:
+            if robot is not None and status.robot_id != robot:
+                continue
+            last = self.engine.last_path(status.robot_id)
+            if last is not None:
+                query.reply(self.keys.path(status.robot_id), encode(last), encoding=JSON)
+        query.drop()
 
     def _on_plan_query(self, query: zenoh.Query) -> None:
         key = str(query.key_expr)
@@ -134,7 +183,7 @@ class MapService:
 
     def _on_status_query(self, query: zenoh.Query) -> None:
         status = self.engine.status(self.worker.depth, self.worker.stats())
-        query.reply(self.keys.status, encode(status))
+        query.reply(self.keys.status, encode(status), encoding=JSON)
         query.drop()
         self.daemon.record(self.keys.status, status)
 
@@ -156,7 +205,7 @@ class MapService:
         self.engine.count_error()
         log.info("refused on %s: %s %s %s", key, message.code, message.message, "; ".join(message.details))
         if query is not None:
-            query.reply_err(encode(message))
+            query.reply_err(encode(message), encoding=JSON)
             query.drop()
         else:
             self.daemon.put(self.keys.errors, message)
@@ -271,6 +320,8 @@ class MapService:
             views.goal(k.map, job.extra["robot"], job.payload)
         if job.kind == "pose" and views is not None:
             views.pose(k.map, job.extra["robot"], job.payload.pose)
+        if job.kind == "drop" and views is not None:
+            views.dropped(k.map, job.extra["robot"])
         if emitted.world_changed and views is not None:
             views.world(k.map, self.engine.world, self.engine.graph)
         for update, outcome in emitted.paths:
@@ -278,7 +329,7 @@ class MapService:
         if emitted.reply is not None:
             reply, outcome = emitted.reply
             query = job.extra["query"]
-            query.reply(k.plan, encode(reply))
+            query.reply(k.plan, encode(reply), encoding=JSON)
             query.drop()
             self.daemon.record(k.plan_reply, reply)
             if views is not None:
@@ -289,6 +340,8 @@ class MapService:
         key = self.keys.path(update.robot_id)
         self.daemon.put(key, update)
         self.daemon.record(key, update)
+        if self.ros2 is not None:
+            self.ros2.path(update)
         if self.daemon.views is not None:
             self.daemon.views.path(update, outcome)
 
@@ -328,7 +381,7 @@ class Daemon:
 
     def put(self, key: str, message: BaseModel) -> None:
         if self.session is not None and not self._closed:
-            self.session.put(key, encode(message))
+            self.session.put(key, encode(message), encoding=JSON)
 
     def start(self) -> Daemon:
         cfg = self.config
@@ -342,10 +395,7 @@ class Daemon:
             path = cfg.record if cfg.record.suffix == ".mcap" else recording_path(cfg.record)
             restore_from = cfg.record if cfg.restore and cfg.record.suffix != ".mcap" else None
             self.recorder = Recorder(path)
-        if cfg.rerun != "off":
-            from service.views import open_views
-
-            self.views = open_views(cfg.rerun)
+        self._open_views()
         try:
             for spec in cfg.maps:
                 service = MapService(self, spec)
@@ -375,6 +425,25 @@ class Daemon:
             raise
         return self
 
+    def _open_views(self) -> None:
+        """rerun (``--rerun``) and Foxglove's channels in the recording; the run's metadata record."""
+        from service.views import combine, open_views
+
+        cfg, fox = self.config, None
+        if self.recorder is not None:
+            from service.foxglove import FoxgloveViews, map_summary, recording_metadata
+
+            self.recorder.add_metadata("splinenav", recording_metadata(
+                {m.name: map_summary(World.from_scenario(m.scenario)) for m in cfg.maps}, cfg.limits, argv=cfg.argv,
+                extra={"defer_replans": cfg.defer_replans, "checkpoint_after_s": cfg.checkpoint_after_s,
+                       "liveliness_grace_s": cfg.liveliness_grace_s, "ros2": cfg.ros2, "foxglove": cfg.foxglove}))
+            if cfg.foxglove:
+                recorder = self.recorder
+                fox = FoxgloveViews(lambda topic, name, schema, data, t: recorder.write_json(
+                    topic, name, schema, data, log_time_ns=t))
+        self.views = combine(open_views(cfg.rerun, maps=[m.name for m in cfg.maps]) if cfg.rerun != "off" else None,
+                             fox)
+
     def wait_idle(self, timeout: float = 60.0) -> bool:
         """Every map's queue empty and its worker idle (for the demo and tests)."""
         deadline = time.monotonic() + timeout
@@ -391,10 +460,10 @@ class Daemon:
         self._closed = True
         if self.session is not None:
             self.session.close()
+        if self.views is not None:
+            self.views.close()  # first: the Foxglove views write their last graph into the recording
         if self.recorder is not None:
             self.recorder.close()
-        if self.views is not None:
-            self.views.close()
 
     def __enter__(self) -> Daemon:
         return self.start()

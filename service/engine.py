@@ -376,7 +376,23 @@ class MapEngine:
             return self.plan(message)
         if kind == "replan":
             return self.replan(message)
+        if kind == "drop":
+            return self.drop_robot(message.robot_id, missing_ok=True)
         raise ValueError(f"unknown input kind {kind!r}")
+
+    def drop_robot(self, robot_id: str, missing_ok: bool = False) -> Emitted:
+        """Forget a robot and its goal (its liveliness token went away): it no longer counts against
+        ``max_robots`` and is no longer repaired. A robot without a goal is refused (UNKNOWN_ROBOT) unless
+        ``missing_ok`` (a token of a robot that only followed paths, or one dropped twice)."""
+        if robot_id not in self._robots:
+            if missing_ok:
+                return Emitted()
+            raise WireError(ErrorCode.UNKNOWN_ROBOT, f"robot {robot_id!r} has no goal on map {self.name!r}")
+        del self._robots[robot_id]
+        if robot_id in self.keeper.robots:
+            self.keeper.clear_goal(robot_id)
+        self._refresh()
+        return Emitted()
 
     def last_path(self, robot_id: str) -> PathUpdate | None:
         """The robot's last published path update (None for a robot without a goal)."""

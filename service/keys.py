@@ -50,6 +50,10 @@ class MapKeys:
         """Recording only: where a robot's deferred replans are logged as inputs."""
         return f"{self.prefix}/robots/{robot}/replan"
 
+    def gone(self, robot: str) -> str:
+        """Recording only: where a robot dropped by liveliness (``RobotGone``) is logged as an input."""
+        return f"{self.prefix}/robots/{robot}/gone"
+
     def robot_of(self, key: str) -> str:
         """The robot id in ``.../robots/<id>/<leaf>`` (ValueError when the key is not a robot key)."""
         parts = key.split("/")

@@ -71,6 +71,30 @@ class Recorder:
             self._dirty = True
             self.count += 1
 
+    def write_json(self, topic: str, schema_name: str, schema_data: bytes, data: bytes, *,
+                   log_time_ns: int | None = None, sequence: int = 0) -> None:
+        """Record JSON ``data`` under a schema that is not a pydantic model (Foxglove's views, copied records)."""
+        now = time.time_ns() if log_time_ns is None else log_time_ns
+        with self._lock:
+            if self._closed:
+                return
+            if schema_name not in self._schemas:
+                self._schemas[schema_name] = self._writer.register_schema(schema_name, "jsonschema", schema_data)
+            key = (topic, schema_name)
+            if key not in self._channels:
+                self._channels[key] = self._writer.register_channel(topic, "json", self._schemas[schema_name])
+            self._writer.add_message(self._channels[key], log_time=now, data=data, publish_time=now,
+                                     sequence=sequence)
+            self._dirty = True
+            self.count += 1
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """An MCAP metadata record (``mcap info`` and Foxglove show it): what run this file is."""
+        with self._lock:
+            if not self._closed:
+                self._writer.add_metadata(name, data)
+                self._dirty = True
+
     def flush(self) -> None:
         with self._lock:
             if self._dirty and not self._closed:

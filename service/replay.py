@@ -29,16 +29,18 @@ from schemas import (
     PlanReply,
     PlanRequest,
     PoseUpdate,
+    RobotGone,
 )
 from service.codec import WireError
 from service.engine import MapEngine
+from service.progress import progress_bar
 from service.recorder import Recorded, read_recording
 
 RTOL = 1e-6
 """Path points may differ by this fraction of the scene's diagonal (float noise, not behaviour)."""
 
 INPUTS = {"obstacles": ObstacleUpdate, "goal": Goal, "pose": PoseUpdate, "plan": PlanRequest,
-          "replan": DeferredReplan}
+          "replan": DeferredReplan, "drop": RobotGone}
 
 
 @dataclass
@@ -75,6 +77,12 @@ class ReplayReport:
     @property
     def equal(self) -> bool:
         return not self.differences
+
+    def as_json(self) -> dict[str, Any]:
+        return {"file": str(self.file), "truncated": self.truncated, "read_error": self.read_error,
+                "maps": self.maps, "inputs": self.inputs, "outputs": self.outputs, "checked": self.checked,
+                "equal": self.equal, "differences": [{"where": d.where, "what": d.what} for d in self.differences],
+                "notes": self.notes}
 
     def summary(self) -> str:
         head = (f"{self.file}: {self.inputs} input(s) replayed on map(s) {', '.join(self.maps) or '-'}, "
@@ -162,6 +170,8 @@ class _MapReplay:
                 views.goal(name, applied.robot_id, message, log_time_s)
             if applied.kind == "pose":
                 views.pose(name, applied.robot_id, message.pose, log_time_s=log_time_s)
+            if applied.kind == "drop":
+                views.dropped(name, applied.robot_id, log_time_s)
             if emitted.world_changed:
                 views.world(name, self.engine.world, self.engine.graph, log_time_s)
         for update, outcome in emitted.paths:
@@ -233,20 +243,39 @@ def _model(rec: Recorded) -> Any:
     return models[rec.schema].model_validate(rec.data)
 
 
-def replay_file(path: Path, *, rrd: Path | None = None, check: bool = True) -> ReplayReport:
-    """Replay ``path``; with ``rrd`` also write a rerun recording of the replay."""
+def _open_views(path: Path, recording: Any, rrd: Path | None, foxglove: Path | None) -> tuple[Any, Any]:
+    """The replay's view sinks: rerun (series sent as columns at the end) and a copy of ``path`` with Foxglove's
+    channels added; returns (views, the copy's recorder)."""
+    from service.views import combine, open_views
+
+    names = list(dict.fromkeys(r.data.get("map", "") for r in recording.messages if r.schema == "MapSnapshot"))
+    rerun = open_views(f"save:{rrd}", app_id="splinenav-replay", maps=names, columns=True) if rrd else None
+    fox, copy = None, None
+    if foxglove is not None:
+        from service.foxglove import FoxgloveViews, copy_recording
+        from service.recorder import Recorder
+
+        copy = Recorder(foxglove)
+        copied = copy_recording(path, copy)
+        copy.add_metadata("splinenav.replay", {"source": str(path), "messages_copied": str(copied)})
+        fox = FoxgloveViews(lambda topic, name, schema, data, t: copy.write_json(topic, name, schema, data,
+                                                                                 log_time_ns=t))
+    return combine(rerun, fox), copy
+
+
+def replay_file(path: Path, *, rrd: Path | None = None, check: bool = True, foxglove: Path | None = None,
+                progress: bool = False) -> ReplayReport:
+    """Replay ``path``; with ``rrd`` also write a rerun recording of the replay; with ``foxglove`` write a copy
+    of the file with Foxglove's view channels added (for recordings made before they existed). ``progress``:
+    a bar on stderr (only when it is a terminal)."""
     recording = read_recording(path)
     report = ReplayReport(path, recording.truncated, recording.error, checked=check)
-    views = None
-    if rrd is not None:
-        from service.views import open_views
-
-        views = open_views(f"save:{rrd}", app_id="splinenav-replay")
+    views, copy = _open_views(path, recording, rrd, foxglove)
     inputs: dict[int, Recorded] = {}
     maps: dict[str, _MapReplay] = {}
     groups: list[tuple[_Group, _MapReplay]] = []
     try:
-        for rec in recording.messages:
+        for rec in progress_bar(recording.messages, enabled=progress, desc="replay", unit="msg"):
             t = rec.log_time_ns * 1e-9
             if rec.schema in {m.__name__ for m in INPUTS.values()} and rec.sequence:
                 inputs[rec.sequence] = rec
@@ -286,6 +315,8 @@ def replay_file(path: Path, *, rrd: Path | None = None, check: bool = True) -> R
     finally:
         if views is not None:
             views.close()
+        if copy is not None:
+            copy.close()
     last_of = {id(r): g for g, r in groups}
     for group, replay in groups:
         report.outputs += _close(group, replay.scale, last_of[id(replay)] is group, recording.truncated,

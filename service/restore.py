@@ -21,11 +21,20 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel
 
-from schemas import AppliedInput, DeferredReplan, Goal, MapCheckpoint, MapSnapshot, ObstacleUpdate, PoseUpdate
+from schemas import (
+    AppliedInput,
+    DeferredReplan,
+    Goal,
+    MapCheckpoint,
+    MapSnapshot,
+    ObstacleUpdate,
+    PoseUpdate,
+    RobotGone,
+)
 from service.recorder import read_recording
 
 STATE_INPUTS: dict[str, type[BaseModel]] = {"obstacles": ObstacleUpdate, "goal": Goal, "pose": PoseUpdate,
-                                            "replan": DeferredReplan}
+                                            "replan": DeferredReplan, "drop": RobotGone}
 """Inputs that change a map's state; plan queries do not (and cannot be answered again), so they are skipped."""
 
 

@@ -3,10 +3,20 @@
 Everything is logged on two timelines: ``iteration`` (a per-map sequence that advances with every
 optimisation iteration) and ``log_time`` (wall clock, or the recorded time in a replay). Modes:
 ``spawn`` (start a viewer), ``save:FILE.rrd`` (headless), ``connect:ADDR`` (a running viewer), ``off``.
+
+Every stream carries a default blueprint (``blueprint``): per map a 2D view of obstacles, graph, candidates and
+robots, a 2D view of the optimiser's spline and a time series view of the cost terms, on the ``iteration``
+timeline. What never changes (a map's bounds, the series' names and colours) is logged once, static. A replay
+(``columns=True``) sends the cost series at the end as columns (``send_columns``) instead of row by row.
+
+rerun-sdk >= 0.23: ``rr.Scalars``, ``rr.SeriesLines``, ``set_time(sequence=/timestamp=)`` and ``rr.TimeColumn``
+appeared there; choosing the time panel's timeline from the blueprint (``TimePanel(timeline=)``) is newer and
+used when the installed SDK has it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from typing import Any
@@ -16,6 +26,8 @@ import numpy as np
 from schemas import Goal, IterationMessage, PathUpdate, PlanReply
 
 COST_TERMS = ("T", "R", "L", "A", "total")
+COST_COLORS = {"T": [31, 119, 180], "R": [255, 127, 14], "L": [44, 160, 44], "A": [214, 39, 40],
+               "total": [20, 20, 20]}
 VIEW_MODES = "spawn | save:FILE.rrd | connect:ADDR | off"
 
 
@@ -29,21 +41,63 @@ def parse_mode(mode: str) -> tuple[str, str]:
     raise ValueError(f"--rerun {mode!r}: expected {VIEW_MODES}")
 
 
-def open_views(mode: str, app_id: str = "splinenav", recording_id: str | None = None) -> Views | None:
-    """A ``Views`` on a new rerun recording stream for ``mode``, or None for ``off``."""
+def blueprint(maps: list[str]) -> Any:
+    """The default layout: per map (a tab each) its scene, the optimiser's spline and the cost terms."""
+    import rerun.blueprint as rrb
+
+    tabs = [rrb.Horizontal(
+        rrb.Spatial2DView(origin=name, name=f"{name}: world and robots",
+                          contents=["$origin/**", "- $origin/optimizer/**", "- $origin/cost/**"]),
+        rrb.Vertical(
+            rrb.Spatial2DView(origin=name, name=f"{name}: optimiser",
+                              contents=["$origin/obstacles", "$origin/bounds", "$origin/optimizer/**"]),
+            rrb.TimeSeriesView(origin=f"{name}/cost", name=f"{name}: cost terms"),
+        ), column_shares=[3, 2], name=name) for name in maps]
+    parts: list[Any] = [rrb.Tabs(*tabs) if len(tabs) > 1 else tabs[0]] if tabs else []
+    with contextlib.suppress(TypeError):  # an SDK before the blueprint chose the timeline: the first one is shown
+        parts.append(rrb.TimePanel(timeline="iteration"))
+    return rrb.Blueprint(*parts, collapse_panels=False)
+
+
+def open_views(mode: str, app_id: str = "splinenav", recording_id: str | None = None, *,
+               maps: list[str] | None = None, columns: bool = False) -> Views | None:
+    """A ``Views`` on a new rerun recording stream for ``mode`` (with the default blueprint of ``maps``), or
+    None for ``off``."""
     kind, arg = parse_mode(mode)
     if kind == "off":
         return None
     import rerun as rr
 
     rec = rr.RecordingStream(app_id, recording_id=recording_id)
+    layout = blueprint(list(maps or []))
     if kind == "save":
-        rec.save(arg)
+        rec.save(arg, default_blueprint=layout)
     elif kind == "spawn":
-        rec.spawn()
+        rec.spawn(default_blueprint=layout)
     else:
-        rec.connect_grpc(arg or None)
-    return Views(rec)
+        rec.connect_grpc(arg or None, default_blueprint=layout)
+    return Views(rec, columns=columns)
+
+
+class FanOut:
+    """Several view sinks (rerun, Foxglove) behind the one interface the daemon and the replay call."""
+
+    def __init__(self, *sinks: Any) -> None:
+        self.sinks = [s for s in sinks if s is not None]
+
+    def __getattr__(self, name: str) -> Any:
+        def call(*args: Any, **kw: Any) -> None:
+            for sink in self.sinks:
+                method = getattr(sink, name, None)
+                if method is not None:
+                    method(*args, **kw)
+        return call
+
+
+def combine(*sinks: Any) -> Any:
+    """None, the one sink, or a FanOut of them."""
+    present = [s for s in sinks if s is not None]
+    return None if not present else present[0] if len(present) == 1 else FanOut(*present)
 
 
 def _xy(points: Any) -> np.ndarray:
@@ -60,13 +114,27 @@ def _label(signature: Any) -> str:
 class Views:
     """Logs map state to one rerun recording stream (thread-safe: several map workers log here)."""
 
-    def __init__(self, rec: Any) -> None:
+    def __init__(self, rec: Any, *, columns: bool = False) -> None:
         import rerun as rr
 
         self.rr, self.rec = rr, rec
         self._lock = threading.Lock()
         self._seq: dict[str, int] = {}
         self._radius: dict[str, float] = {}
+        self._columns = columns
+        self._series: dict[str, tuple[list[int], list[float], dict[str, list[float]]]] = {}
+
+    def _static_styles(self, map_name: str, world: Any) -> None:
+        """Once per map: the bounds (fixed for a map's life) and the cost series' names and colours."""
+        rr = self.rr
+        b = np.asarray(world.bounds, float)
+        self.rec.log(f"{map_name}/bounds", rr.LineStrips2D(
+            [[[b[0], b[1]], [b[2], b[1]], [b[2], b[3]], [b[0], b[3]], [b[0], b[1]]]], colors=[[120, 120, 120]]),
+            static=True)
+        for name in COST_TERMS:
+            self.rec.log(f"{map_name}/cost/{name}", rr.SeriesLines(colors=[COST_COLORS[name]], names=[name],
+                                                                   widths=[2.0 if name == "total" else 1.0]),
+                         static=True)
 
     def _stamp(self, map_name: str, log_time_s: float | None) -> None:
         self.rec.set_time("iteration", sequence=self._seq.get(map_name, 0))
@@ -76,12 +144,11 @@ class Views:
     def world(self, map_name: str, world: Any, graph: Any, log_time_s: float | None = None) -> None:
         """Obstacles as circles and the Voronoi graph's edges."""
         rr = self.rr
-        self._radius[map_name] = float(world.robot_radius)
         with self._lock:
+            if map_name not in self._radius:
+                self._static_styles(map_name, world)
+            self._radius[map_name] = float(world.robot_radius)
             self._stamp(map_name, log_time_s)
-            b = np.asarray(world.bounds, float)
-            self.rec.log(f"{map_name}/bounds", rr.LineStrips2D(
-                [[[b[0], b[1]], [b[2], b[1]], [b[2], b[3]], [b[0], b[3]], [b[0], b[1]]]], colors=[[120, 120, 120]]))
             c = np.asarray(world.circles, float).reshape(-1, 3)
             self.rec.log(f"{map_name}/obstacles", rr.Points2D(c[:, :2], radii=c[:, 2], colors=[[90, 90, 100]],
                                                               labels=list(world.ids) if len(c) <= 400 else None,
@@ -103,8 +170,32 @@ class Views:
                                                            labels=[f"{msg.context} #{msg.candidate}"]))
             self.rec.log(f"{base}/via_points", rr.Points2D(_xy(msg.via_points), colors=[[250, 90, 40]],
                                                            radii=0.5 * self._radius.get(msg.map, 0.1)))
+            if self._columns:  # sent at close(), one column per term
+                seqs, times, values = self._series.setdefault(msg.map, ([], [], {n: [] for n in COST_TERMS}))
+                seqs.append(int(msg.seq))
+                times.append(time.time() if log_time_s is None else log_time_s)
+                for name in COST_TERMS:
+                    values[name].append(float(getattr(msg.cost, name)))
+                return
             for name in COST_TERMS:
                 self.rec.log(f"{msg.map}/cost/{name}", rr.Scalars(float(getattr(msg.cost, name))))
+
+    def _send_series(self) -> None:
+        rr = self.rr
+        for map_name, (seqs, times, values) in self._series.items():
+            if not seqs:
+                continue
+            index = [rr.TimeColumn("iteration", sequence=seqs), rr.TimeColumn("log_time", timestamp=times)]
+            for name in COST_TERMS:
+                self.rec.send_columns(f"{map_name}/cost/{name}", indexes=index,
+                                      columns=rr.Scalars.columns(scalars=values[name]))
+        self._series.clear()
+
+    def dropped(self, map_name: str, robot_id: str, log_time_s: float | None = None) -> None:
+        """A robot dropped (liveliness): its entities are cleared from now on."""
+        with self._lock:
+            self._stamp(map_name, log_time_s)
+            self.rec.log(f"{map_name}/robots/{robot_id}", self.rr.Clear(recursive=True))
 
     # --- robots and replies -------------------------------------------------------------------------------
     def goal(self, map_name: str, robot_id: str, goal: Goal, log_time_s: float | None = None) -> None:
@@ -156,5 +247,6 @@ class Views:
 
     def close(self) -> None:
         with self._lock:
+            self._send_series()
             self.rec.flush()
             self.rec.disconnect()

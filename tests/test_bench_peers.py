@@ -48,7 +48,7 @@ def write(tmp_path: Path, scene: dict) -> Path:
 
 def bench_rows(tmp_path: Path, capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[list[dict], str]:
     out = tmp_path / "rows.json"
-    assert main(["bench", *argv, "--json", str(out)]) == 0
+    assert main(["bench", *argv, "--out", str(out)]) == 0
     return json.loads(out.read_text()), capsys.readouterr().out
 
 

@@ -177,7 +177,7 @@ def test_schemas_out(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
 
 def test_bench_json(small: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "bench.json"
-    assert main(["bench", str(small), "--repeat", "1", "--json", str(out)]) == 0
+    assert main(["bench", str(small), "--repeat", "1", "--out", str(out)]) == 0
     table = capsys.readouterr().out
     assert "small" in table and "voronoi graph build" in table and "median_ms" in table
     rows = json.loads(out.read_text())

@@ -135,7 +135,7 @@ def test_cli_with_the_example_client_configs(daemon: Served, tmp_path: Path,
                                              capsys: pytest.CaptureFixture[str]) -> None:
     """The README's commands: status as robot, send-obstacles as sensor."""
     common = ["--map", daemon.map, "--connect", daemon.endpoint]
-    assert main(["status", *common, "--zenoh-config", str(ACL / "client-robot.json5")]) == 0
+    assert main(["status", *common, "--json", "--zenoh-config", str(ACL / "client-robot.json5")]) == 0
     revision = json.loads(capsys.readouterr().out)["revision"]
     ops = tmp_path / "ops.json"
     ops.write_text(json.dumps([{"op": "add", "id": "cli-rock", "circle": [17.0, 1.5, 0.3]}]))

@@ -128,7 +128,7 @@ def test_invalid_messages_get_clear_errors_and_the_daemon_keeps_serving(client: 
 
 def test_cli_query_status_and_send_obstacles(daemon: DaemonProcess, tmp_path: Path,
                                              capsys: pytest.CaptureFixture[str]) -> None:
-    common = ["--map", daemon.map, "--connect", daemon.endpoint]
+    common = ["--map", daemon.map, "--connect", daemon.endpoint, "--json"]
     assert main(["query", *common, "--start", "1,5", "--goal", "19,5.5"]) == 0
     reply = json.loads(capsys.readouterr().out)
     assert reply["status"] == "OK" and near(reply["path"][-1], GOAL)
@@ -140,7 +140,7 @@ def test_cli_query_status_and_send_obstacles(daemon: DaemonProcess, tmp_path: Pa
     ops = tmp_path / "ops.json"
     ops.write_text(json.dumps([{"op": "add", "id": "cli-rock", "circle": [3.0, 8.5, 0.4]}]))
     assert main(["send-obstacles", *common, str(ops)]) == 0
-    assert "sent 1 op(s)" in capsys.readouterr().out
+    assert json.loads(capsys.readouterr().out)["sent"] == 1
     ops.write_text(json.dumps({"seq": 5, "ops": [{"op": "remove", "id": "never-added"}]}))
     assert main(["send-obstacles", *common, str(ops)]) == 1
     assert json.loads(capsys.readouterr().out)["code"] == "UNKNOWN_ID"
