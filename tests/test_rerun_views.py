@@ -97,6 +97,9 @@ def test_replay_sends_the_cost_series_as_the_recorded_columns(tmp_path: Path) ->
         batch = chunk.to_record_batch()
         rows += zip(batch.column("iteration").to_pylist(),
                     [v[0] for v in batch.column("Scalars:scalars").to_pylist()], strict=True)
-    assert sorted(rows) == pytest.approx(sorted(recorded))
+    rows.sort()
+    recorded.sort()
+    assert [seq for seq, _ in rows] == [seq for seq, _ in recorded]  # one row per recorded iteration
+    assert [v for _, v in rows] == pytest.approx([v for _, v in recorded], rel=1e-9)
     views, timeline = blueprint_of(rrd)
     assert views["t: cost terms"] == "t/cost" and timeline == ["iteration"]
