@@ -93,7 +93,10 @@ class Follower(Generic[M]):
                 return out
 
     def close(self) -> None:
-        self._sub.undeclare()
+        """Stop following (safe to call twice: the client closes its followers again)."""
+        sub, self._sub = self._sub, None
+        if sub is not None:
+            sub.undeclare()
 
 
 class Client:

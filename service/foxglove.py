@@ -129,7 +129,8 @@ def poses_in_frame(frame: str, path: Any, t_s: float) -> dict[str, Any]:
     """A path as poses, each heading to the next point (the last keeps the previous heading)."""
     pts = np.asarray(path if path is not None else [], float).reshape(-1, 2)
     headings = np.arctan2(*np.diff(pts, axis=0)[:, ::-1].T) if len(pts) > 1 else np.zeros(0)
-    headings = np.append(headings, headings[-1] if len(headings) else 0.0)
+    if len(pts):
+        headings = np.append(headings, headings[-1] if len(headings) else 0.0)
     return {"timestamp": stamp(t_s), "frame_id": frame,
             "poses": [_pose(x, y, 0.0, float(h)) for (x, y), h in zip(pts.tolist(), headings.tolist(), strict=True)]}
 

@@ -86,7 +86,8 @@ def path_cdr(points: Any, frame_id: str = "map", stamp_s: float | None = None) -
     stamp_s = time.time() if stamp_s is None else stamp_s
     pts = np.asarray(points if points is not None else [], float).reshape(-1, 2)
     yaws = np.arctan2(*np.diff(pts, axis=0)[:, ::-1].T).tolist() if len(pts) > 1 else []
-    yaws.append(yaws[-1] if yaws else 0.0)
+    if len(pts):
+        yaws.append(yaws[-1] if yaws else 0.0)
     poses = [t[POSE_STAMPED](header=_header(frame_id, stamp_s), pose=_pose(x, y, yaw))
              for (x, y), yaw in zip(pts.tolist(), yaws, strict=True)]
     return bytes(ts.serialize_cdr(t[PATH](header=_header(frame_id, stamp_s), poses=poses), PATH))

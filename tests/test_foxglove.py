@@ -113,7 +113,7 @@ def test_the_scene_is_the_world_the_inputs_make(recorded: Path) -> None:
     """Applying the SceneUpdates in order (upserts by id, deletions) gives the final obstacles, each drawn at its
     radius and inflated by the map's robot radius, all in the map's one frame."""
     entities: dict[str, dict] = {}
-    for topic, schema, _, _, data in raw_messages(recorded):
+    for topic, _schema, _, _, data in raw_messages(recorded):
         if topic == "splinenav/t/foxglove/world":
             for d in data["deletions"]:
                 entities.pop(d["id"], None)
@@ -241,3 +241,13 @@ def test_world_updates_are_diffs_and_sizes_follow_the_scene(scale: float) -> Non
     checks = validators()
     for name, data in written:
         assert not list(checks[name].iter_errors(data))
+
+
+@pytest.mark.parametrize("points", [[], [[1.0, 2.0]], [[0.0, 0.0], [1.0, 1.0]]])
+def test_short_paths_are_valid_poses(points: list) -> None:
+    """A dropped robot's empty path and a one-point path are still messages Foxglove takes."""
+    from service.foxglove import poses_in_frame
+
+    message = poses_in_frame("m", points, 3.5)
+    assert len(message["poses"]) == len(points)
+    assert not list(validators()["foxglove.PosesInFrame"].iter_errors(message))
