@@ -5,7 +5,8 @@ namespace option (``-n /ns``) prefixing every name, and carries the CDR bytes of
 robot whose bridge runs with ``-n /[<prefix>/]<map>/<robot>`` therefore talks to ``serve --ros2`` on:
 
 - ``[<prefix>/]<map>/<robot>/goal_pose`` (geometry_msgs/msg/PoseStamped, RViz's "2D Goal Pose"): a goal,
-  planned from the robot's last pose;
+  planned from the robot's last pose (a goal that comes before any pose waits for the first one: the bridge
+  forwards each topic on its own, so their order is not kept);
 - ``[<prefix>/]<map>/<robot>/pose`` (geometry_msgs/msg/PoseStamped): where the robot is now;
 - ``[<prefix>/]<map>/<robot>/plan`` (nav_msgs/msg/Path, published by the daemon): the path, each pose heading
   along it, in the frame of the robot's goal.
@@ -38,6 +39,8 @@ log = logging.getLogger("splinenav.ros2")
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 PATH = "nav_msgs/msg/Path"
 LEAVES = {"goal": "goal_pose", "pose": "pose", "path": "plan"}
+MAX_WAITING = 1024
+"""Goals kept for robots that have sent no pose yet (the oldest goes beyond)."""
 _typestore: Any = None
 
 
@@ -134,6 +137,7 @@ class MapRos2:
         self._lock = threading.Lock()
         self._poses: dict[str, tuple[float, float]] = {}  # the last ROS pose of each robot
         self._frames: dict[str, str] = {}  # the frame of each robot's last goal
+        self._waiting: dict[str, Goal] = {}  # goals that came before the robot's first pose
         self._declared = [
             session.declare_subscriber(f"{self.base}/*/{LEAVES['goal']}", lambda s: self._on_sample("goal", s)),
             session.declare_subscriber(f"{self.base}/*/{LEAVES['pose']}", lambda s: self._on_sample("pose", s)),
@@ -159,19 +163,28 @@ class MapRos2:
                 x, y, frame, stamp = decode_pose_stamped(payload)
             except ValueError as exc:
                 raise WireError(ErrorCode.INVALID_MESSAGE, str(exc)) from exc
+            inputs: list[tuple[str, Any]] = []
             with self._lock:
                 if kind == "pose":
+                    pose = PoseUpdate(robot_id=robot, pose=(x, y), stamp=stamp)  # checks the numbers
                     self._poses[robot] = (x, y)
-                    if not self._known(robot):
-                        return  # a ROS robot streams its pose before it has a goal: kept for its first goal
-                    message: Any = PoseUpdate(robot_id=robot, pose=(x, y), stamp=stamp)
+                    waiting = self._waiting.pop(robot, None)
+                    if waiting is not None:  # the goal that came first: planned from this pose
+                        inputs.append(("goal", waiting.model_copy(update={"start": (x, y)})))
+                    elif self._known(robot):
+                        inputs.append(("pose", pose))
+                    # else: a ROS robot streams its pose before it has a goal; kept for its first goal
                 else:
-                    start = self._poses.get(robot)
-                    if start is None:
-                        raise WireError(ErrorCode.UNKNOWN_ROBOT, f"robot {robot!r} sent a goal before any pose on "
-                                        f"{self.key(robot, 'pose')}: the daemon plans from the robot's pose")
+                    goal = Goal(robot_id=robot, start=self._poses.get(robot, (x, y)), goal=(x, y))
                     self._frames[robot] = frame or "map"
-                    message = Goal(robot_id=robot, start=start, goal=(x, y))
+                    if robot in self._poses:
+                        inputs.append(("goal", goal))
+                    else:  # the bridge forwards each topic on its own: the pose may be a moment behind
+                        log.info("map %s: goal of ROS 2 robot %s waits for its first pose on %s", self.map, robot,
+                                 self.key(robot, "pose"))
+                        self._waiting[robot] = goal
+                        while len(self._waiting) > MAX_WAITING:
+                            self._waiting.pop(next(iter(self._waiting)))
         except ValueError as exc:  # a bad robot segment, or a pydantic ValidationError (non-finite numbers)
             details = describe_validation(exc).splitlines() if isinstance(exc, ValidationError) else []
             self._refuse(WireError(ErrorCode.INVALID_MESSAGE, str(exc).splitlines()[0], details), key)
@@ -179,7 +192,8 @@ class MapRos2:
         except WireError as exc:
             self._refuse(exc, key)
             return
-        self._accept(kind, robot, message)
+        for input_kind, message in inputs:
+            self._accept(input_kind, robot, message)
 
     def path(self, update: PathUpdate) -> None:
         """Publish a robot's path as nav_msgs/Path (an empty one when it has no valid path)."""
