@@ -74,7 +74,47 @@ def test_live_views_have_the_blueprint_and_static_styles(tmp_path: Path) -> None
     assert not any(c.is_static for c in chunks["t/obstacles"])  # obstacles move: not static
 
 
-def test_replay_sends_the_cost_series_as_the_recorded_columns(tmp_path: Path) -> None:
+def cost_rows(path: Path, entity: str) -> list[tuple[int, float, float]]:
+    rows = []
+    for chunk in chunks_by_entity(path).get(entity, []):
+        if chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        rows += zip(batch.column("iteration").to_pylist(), batch.column("log_time").cast("int64").to_pylist(),
+                    [v[0] for v in batch.column("Scalars:scalars").to_pylist()], strict=True)
+    return sorted(rows)
+
+
+def test_series_sent_as_columns_are_the_logged_iterations(tmp_path: Path) -> None:
+    """Views in column mode (the replay's): every iteration's terms at its sequence and time, once."""
+    import numpy as np
+
+    from schemas import CostTerms, IterationMessage
+    from service.views import open_views
+
+    rrd = tmp_path / "columns.rrd"
+    views = open_views(f"save:{rrd}", maps=["m"], columns=True)
+    rng = np.random.default_rng(7)
+    logged = []
+    for seq in rng.permutation(40) + 1:  # out of order on purpose: the columns keep each row's own index
+        terms = rng.uniform(0, 10, 4)
+        cost = CostTerms(T=terms[0], R=terms[1], L=terms[2], A=terms[3], total=float(terms.sum()))
+        t = 1000.0 + float(seq)
+        views.iteration(IterationMessage(map="m", context="robot:a", seq=int(seq), iteration=int(seq),
+                                         via_points=[], path=[[0, 0], [1, 1]], cost=cost, evaluations=1,
+                                         elapsed_s=0.0, feasible=True, min_clearance=None), t)
+        logged.append((int(seq), t, cost))
+    views.close()
+    for term in ("T", "R", "L", "A", "total"):
+        rows = cost_rows(rrd, f"m/cost/{term}")
+        want = sorted((seq, t, getattr(cost, term)) for seq, t, cost in logged)
+        assert [r[0] for r in rows] == [w[0] for w in want]
+        assert [r[2] for r in rows] == pytest.approx([w[2] for w in want], rel=1e-12)
+        # rerun's timestamp column: nanoseconds since the epoch
+        assert [r[1] for r in rows] == pytest.approx([w[1] * 1e9 for w in want], rel=1e-12)
+
+
+def test_replay_writes_the_blueprint_and_one_row_per_iteration(tmp_path: Path) -> None:
     daemon = DaemonProcess(tmp_path).start()
     try:
         with daemon.client() as c:
@@ -87,19 +127,11 @@ def test_replay_sends_the_cost_series_as_the_recorded_columns(tmp_path: Path) ->
         assert daemon.terminate() == 0
     rrd = tmp_path / "replay.rrd"
     assert main(["replay", str(daemon.recording), "--rrd", str(rrd)]) == 0
-    recorded = [(m.data["seq"], m.data["cost"]["total"]) for m in iter_recording(daemon.recording)
-                if m.schema == "IterationMessage"]
-    assert len(recorded) >= 5
-    rows = []
-    for chunk in chunks_by_entity(rrd)["t/cost/total"]:
-        if chunk.is_static:
-            continue
-        batch = chunk.to_record_batch()
-        rows += zip(batch.column("iteration").to_pylist(),
-                    [v[0] for v in batch.column("Scalars:scalars").to_pylist()], strict=True)
-    rows.sort()
-    recorded.sort()
-    assert [seq for seq, _ in rows] == [seq for seq, _ in recorded]  # one row per recorded iteration
-    assert [v for _, v in rows] == pytest.approx([v for _, v in recorded], rel=1e-9)
+    recorded = sum(m.schema == "IterationMessage" for m in iter_recording(daemon.recording))
+    per_term = {term: cost_rows(rrd, f"t/cost/{term}") for term in ("T", "R", "L", "A", "total")}
+    counts = {len(rows) for rows in per_term.values()}
+    assert len(counts) == 1 and 5 <= counts.pop() <= recorded  # a replan cut short live is not re-run
+    seqs = [r[0] for r in per_term["total"]]
+    assert seqs == sorted(set(seqs))
     views, timeline = blueprint_of(rrd)
     assert views["t: cost terms"] == "t/cost" and timeline == ["iteration"]
