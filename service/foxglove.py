@@ -151,6 +151,7 @@ class _MapState:
     def __init__(self, radius: float) -> None:
         self.radius = radius
         self.ids: tuple[str, ...] = ()
+        self.index: dict[str, int] = {}  # id -> row of ``circles``
         self.circles = np.zeros((0, 3))
         self.graph: Any = None
         self.graph_dirty = False
@@ -190,11 +191,14 @@ class FoxgloveViews:
             if ids == state.ids:  # moves keep the order: compare rows at once
                 changed = np.flatnonzero(np.any(circles != state.circles, axis=1)).tolist()
                 removed: list[str] = []
-            else:
-                before = dict(zip(state.ids, map(tuple, state.circles.tolist()), strict=True))
-                changed = [k for k, (cid, row) in enumerate(zip(ids, circles.tolist(), strict=True))
-                           if before.get(cid) != tuple(row)]
-                removed = sorted(set(state.ids) - set(ids))
+            else:  # adds or removals: match rows by id, then compare at once
+                where = np.fromiter((state.index.get(cid, -1) for cid in ids), int, len(ids))
+                known = where >= 0
+                differs = np.ones(len(ids), bool)
+                differs[known] = np.any(circles[known] != state.circles[where[known]], axis=1)
+                changed = np.flatnonzero(differs).tolist()
+                removed = sorted(set(state.ids) - set(ids)) if len(state.ids) > int(known.sum()) else []
+                state.index = {cid: k for k, cid in enumerate(ids)}
             frame, r, h = map_name, state.radius, 0.05 * state.radius
             entities = [entity(frame, f"obstacle/{ids[k]}", t, cylinders=[
                 disk(x, y, rad, (0.35, 0.35, 0.4), 1.0, h, z=h),

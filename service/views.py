@@ -17,6 +17,7 @@ used when the installed SDK has it.
 from __future__ import annotations
 
 import contextlib
+import logging
 import threading
 import time
 from typing import Any
@@ -25,6 +26,7 @@ import numpy as np
 
 from schemas import Goal, IterationMessage, PathUpdate, PlanReply
 
+log = logging.getLogger("splinenav.views")
 COST_TERMS = ("T", "R", "L", "A", "total")
 COST_COLORS = {"T": [31, 119, 180], "R": [255, 127, 14], "L": [44, 160, 44], "A": [214, 39, 40],
                "total": [20, 20, 20]}
@@ -80,24 +82,32 @@ def open_views(mode: str, app_id: str = "splinenav", recording_id: str | None = 
 
 
 class FanOut:
-    """Several view sinks (rerun, Foxglove) behind the one interface the daemon and the replay call."""
+    """Several view sinks (rerun, Foxglove) behind the one interface the daemon and the replay call. A sink that
+    raises is logged and skipped: a view is never a reason for a map's worker (or a restore) to fail."""
 
     def __init__(self, *sinks: Any) -> None:
         self.sinks = [s for s in sinks if s is not None]
 
     def __getattr__(self, name: str) -> Any:
+        if name.startswith("_"):
+            raise AttributeError(name)
+
         def call(*args: Any, **kw: Any) -> None:
             for sink in self.sinks:
                 method = getattr(sink, name, None)
-                if method is not None:
+                if method is None:
+                    continue
+                try:
                     method(*args, **kw)
+                except Exception:  # noqa: BLE001 - see the class docstring
+                    log.exception("view %s.%s failed", type(sink).__name__, name)
         return call
 
 
-def combine(*sinks: Any) -> Any:
-    """None, the one sink, or a FanOut of them."""
+def combine(*sinks: Any) -> FanOut | None:
+    """A FanOut of the sinks given (None when there is none)."""
     present = [s for s in sinks if s is not None]
-    return None if not present else present[0] if len(present) == 1 else FanOut(*present)
+    return FanOut(*present) if present else None
 
 
 def _xy(points: Any) -> np.ndarray:
