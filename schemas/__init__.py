@@ -3,7 +3,7 @@
 from schemas.common import Bounds, Circle, Finite, PlanStatus, Point
 from schemas.params import CostWeights, PlannerParams
 from schemas.plan import CandidateResult, CostTerms, HomotopySignature, PlanResult, ReplanResult
-from schemas.presence import LiveSet, RobotGone
+from schemas.presence import LiveSet, RobotAlive, RobotGone
 from schemas.scenario import AddCircle, MoveCircle, ObstacleEvent, RemoveCircle, Scenario, load_scenario
 from schemas.wire import (
     WIRE_SCHEMA_VERSION,
@@ -31,6 +31,7 @@ from schemas.wire import (
 
 __all__ = [
     "LiveSet",
+    "RobotAlive",
     "RobotGone",
     "WIRE_SCHEMA_VERSION",
     "AddCircle",

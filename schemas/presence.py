@@ -1,4 +1,4 @@
-"""Liveliness messages: a robot whose zenoh liveliness token went away, and who is alive on a map.
+"""Liveliness messages: a robot whose zenoh liveliness token went away, token changes, who is alive on a map.
 
 ``RobotGone`` is an *input* (recorded with its receive number and applied by the worker like a goal), so a
 replay and a restart drop the robot at the same place among the other inputs, whatever the timing was.
@@ -19,6 +19,14 @@ class RobotGone(WireMessage):
     robot_id: RobotId
     grace_s: float = Field(ge=0, description="the grace period the daemon waited (its --liveliness-grace)")
     reason: Literal["liveliness"] = "liveliness"
+
+
+class RobotAlive(WireMessage):
+    """Recording only: a robot's liveliness token appeared (``alive``) or went away. A restarted daemon reads
+    these to know which restored robots it must see a token of again, or drop after the grace period."""
+
+    robot_id: RobotId
+    alive: bool
 
 
 class LiveSet(BaseModel):

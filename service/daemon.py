@@ -34,6 +34,7 @@ from schemas import (
     PathUpdate,
     PlanRequest,
     PoseUpdate,
+    RobotAlive,
     RobotGone,
     Scenario,
     ServiceLimits,
@@ -97,6 +98,7 @@ class MapService:
         self._work_since_checkpoint = 0.0  # worker thread only
         self._declared: list[Any] = []
         self.presence: MapPresence | None = None
+        self.expected_tokens: set[str] = set()  # after a restart: restored robots that held a liveliness token
         self.ros2: Any = None
 
     # --- zenoh side (callbacks: never plan here) ---------------------------------------------------------
@@ -111,7 +113,8 @@ class MapService:
             session.declare_queryable(k.paths, self._on_path_query),
         ]
         cfg = self.daemon.config
-        self.presence = MapPresence(session, k.map, cfg.liveliness_grace_s, self._on_robot_gone)
+        self.presence = MapPresence(session, k.map, cfg.liveliness_grace_s, self._on_robot_gone,
+                                    on_change=self._on_token, expect=self.expected_tokens)
         if cfg.ros2:
             from service.ros2 import MapRos2
 
@@ -150,6 +153,20 @@ class MapService:
         self._enqueue(Job(kind, message, coalesce=(kind, robot) if kind in ("pose", "goal") else None,
                           clears=(("pose", robot),) if kind == "goal" else (),
                           extra={"key": key, "robot": robot}, urgent=kind == "obstacles", preempts=kind == "goal"))
+
+    def _on_token(self, robot: str, alive: bool) -> None:
+        self.daemon.record(self.keys.alive(robot), RobotAlive(robot_id=robot, alive=alive))
+
+    def expect_tokens(self, history: History) -> None:
+        """After a restore: the restored robots that held a token in the run before must show it again within
+        the grace period, or be dropped (their client may have died while no daemon ran). Recorded again, so
+        that a later restart from this run knows them too."""
+        from service.presence import tracked_robots
+
+        with_goal = {r.robot_id for r in self.engine.status().robots}
+        self.expected_tokens = tracked_robots(history.file, self.keys.map) & with_goal
+        for robot in sorted(self.expected_tokens):
+            self.daemon.record(self.keys.alive(robot), RobotAlive(robot_id=robot, alive=False))
 
     def _on_robot_gone(self, robot: str) -> None:
         """Liveliness: the robot's token has been gone for the grace period; dropping it is an input."""
@@ -409,6 +426,7 @@ class Daemon:
                             "from_checkpoint": history is not None and history.checkpoint is not None}))
                 if history is not None:
                     service.restore(history)
+                    service.expect_tokens(history)
                     self.restored[spec.name] = history
                 if self.views is not None:
                     self.views.world(spec.name, service.engine.world, service.engine.graph)

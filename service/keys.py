@@ -51,8 +51,13 @@ class MapKeys:
         return f"{self.prefix}/robots/{robot}/replan"
 
     def gone(self, robot: str) -> str:
-        """Recording only: where a robot dropped by liveliness (``RobotGone``) is logged as an input."""
-        return f"{self.prefix}/robots/{robot}/gone"
+        """Recording only: where robots dropped by liveliness (``RobotGone``) are logged as inputs; one topic for
+        every robot (a flood of robot ids opens no channels)."""
+        return f"{self.prefix}/dropped"
+
+    def alive(self, robot: str) -> str:
+        """Recording only: robots' liveliness tokens coming and going (``RobotAlive``), one topic per map."""
+        return f"{self.prefix}/liveliness"
 
     def robot_of(self, key: str) -> str:
         """The robot id in ``.../robots/<id>/<leaf>`` (ValueError when the key is not a robot key)."""

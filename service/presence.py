@@ -14,7 +14,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+from pathlib import Path
 from typing import Any
 
 import zenoh
@@ -48,13 +49,15 @@ class MapPresence:
     ``on_gone(robot_id)`` is called (from a timer thread) once a robot's token has been away for ``grace_s``.
     """
 
-    def __init__(self, session: zenoh.Session, map_name: str, grace_s: float,
-                 on_gone: Callable[[str], None]) -> None:
-        self.map, self.grace_s, self._on_gone = map_name, grace_s, on_gone
+    def __init__(self, session: zenoh.Session, map_name: str, grace_s: float, on_gone: Callable[[str], None], *,
+                 on_change: Callable[[str, bool], None] | None = None, expect: Iterable[str] = ()) -> None:
+        self.map, self.grace_s, self._on_gone, self._on_change = map_name, grace_s, on_gone, on_change
         self._lock = threading.Lock()
         self._alive: set[str] = set()
         self._timers: dict[str, threading.Timer] = {}
         self._closed = False
+        for robot in expect:  # restored robots that held a token: dropped unless it shows up within the grace
+            self._start_timer(robot)
         zid = str(session.info.zid())
         self.token = session.liveliness().declare_token(daemon_token_key(map_name, zid))
         self._sub = session.liveliness().declare_subscriber(robot_token_key(map_name, "*"), self._on_sample,
@@ -71,14 +74,20 @@ class MapPresence:
             timer = self._timers.pop(robot, None)
             if timer is not None:
                 timer.cancel()
-            if sample.kind == zenoh.SampleKind.PUT:
+            alive = sample.kind == zenoh.SampleKind.PUT
+            if alive:
                 self._alive.add(robot)
-                return
-            self._alive.discard(robot)
-            timer = threading.Timer(self.grace_s, self._expire, args=(robot,))
-            timer.daemon = True
-            self._timers[robot] = timer
-            timer.start()
+            else:
+                self._alive.discard(robot)
+                self._start_timer(robot)
+        if self._on_change is not None:
+            self._on_change(robot, alive)
+
+    def _start_timer(self, robot: str) -> None:
+        timer = threading.Timer(self.grace_s, self._expire, args=(robot,))
+        timer.daemon = True
+        self._timers[robot] = timer
+        timer.start()
 
     def _expire(self, robot: str) -> None:
         with self._lock:
@@ -102,6 +111,24 @@ class MapPresence:
         for entity in (self._sub, self.token):
             with contextlib.suppress(Exception):  # a closing session may have dropped it already
                 entity.undeclare()
+
+
+def tracked_robots(path: Path, map_name: str) -> set[str]:
+    """Robots of ``map_name`` that held a liveliness token in the recording ``path`` and were not dropped (read up
+    to where a crashed file ends): after a restart from it, their tokens are expected again."""
+    from service.recorder import iter_recording
+
+    topics, tracked = {f"{ROOT}/{map_name}/liveliness", f"{ROOT}/{map_name}/dropped"}, set()
+    try:
+        for rec in iter_recording(path, {"RobotAlive", "RobotGone"}):
+            if rec.topic in topics:
+                if rec.schema == "RobotAlive":
+                    tracked.add(rec.data["robot_id"])
+                else:
+                    tracked.discard(rec.data["robot_id"])
+    except Exception:  # noqa: BLE001 - a torn end: what came before counts
+        pass
+    return tracked
 
 
 def live_set(session: zenoh.Session, map_name: str, timeout: float = 2.0) -> dict[str, Any]:

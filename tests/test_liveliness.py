@@ -79,7 +79,7 @@ def test_a_robot_whose_token_goes_is_dropped_and_replay_agrees(tmp_path: Path) -
         assert daemon.terminate() == 0
     recording = read_recording(daemon.recording)
     gone = [m for m in recording.messages if m.schema == "RobotGone"]
-    assert len(gone) == 1 and gone[0].topic == "splinenav/t/robots/r1/gone"
+    assert len(gone) == 1 and gone[0].topic == "splinenav/t/dropped"
     assert gone[0].data["grace_s"] == 0.3 and gone[0].sequence > 0
     applied = [m for m in recording.messages if m.schema == "AppliedInput" and m.data["kind"] == "drop"]
     assert [a.data["rx"] for a in applied] == [gone[0].sequence]
@@ -127,6 +127,43 @@ def test_a_restart_after_the_drop_does_not_bring_the_robot_back(tmp_path: Path) 
             assert robots(watcher) == {"stays"}
     finally:
         second.terminate()
+
+
+def test_a_robot_that_died_while_no_daemon_ran_is_dropped_after_the_restart(tmp_path: Path) -> None:
+    """The token's disappearance happened while no daemon watched: the restarted daemon knows from the recording
+    that the robot held one, expects it again, and drops the robot when it does not come within the grace;
+    a robot that never held a token is kept, one whose token is still there is kept."""
+    directory = tmp_path / "rec"
+    extra = ("--record", str(directory), "--liveliness-grace", "3")  # time for the survivor to reconnect
+    first = DaemonProcess(tmp_path, record=False, extra=extra).start()
+    survivor = None
+    try:
+        with first.client() as watcher:
+            goal(watcher, "no-token")
+            ghost = first.client()
+            ghost.declare_robot("ghost")
+            goal(ghost, "ghost", start=(1.0, 1.0))
+            survivor = first.client()
+            survivor.declare_robot("survivor")
+            goal(survivor, "survivor", start=(1.0, 9.0))
+            time.sleep(0.8)  # the recorder flushes at least every 0.5 s
+        first.kill()
+        ghost.close()  # its robot dies during the outage: no daemon sees the token go
+        second = DaemonProcess(tmp_path, record=False, extra=extra)
+        at = second.argv.index("--listen") + 1
+        second.argv[at], second.endpoint = first.endpoint, first.endpoint  # where the survivor reconnects to
+        second.start()
+        try:
+            with Client("t", [second.endpoint], timeout=20) as watcher:
+                assert wait_until(lambda: robots(watcher) == {"no-token", "survivor"}), robots(watcher)
+        finally:
+            assert second.terminate() == 0
+    finally:
+        first.kill()
+        if survivor is not None:
+            survivor.close()
+    newest = sorted(directory.glob("*.mcap"))[-1]
+    assert replay_file(newest).equal  # the drop is an input of the second run, replayed as such
 
 
 def test_payloads_say_json_and_a_late_follower_gets_the_current_path(tmp_path: Path) -> None:
