@@ -175,6 +175,9 @@ class FoxgloveViews:
         self._write(topic, name, self._schemas[schema], json.dumps(message, separators=(",", ":")).encode(),
                     int(t_s * 1e9))
 
+    def _emit_raw(self, topic: str, schema: str, data: bytes, t_s: float) -> None:
+        self._write(topic, f"foxglove.{schema}", self._schemas[schema], data, int(t_s * 1e9))
+
     def _t(self, log_time_s: float | None) -> float:
         self._last_t = time.time() if log_time_s is None else log_time_s
         return self._last_t
@@ -199,21 +202,18 @@ class FoxgloveViews:
                 changed = np.flatnonzero(differs).tolist()
                 removed = sorted(set(state.ids) - set(ids)) if len(state.ids) > int(known.sum()) else []
                 state.index = {cid: k for k, cid in enumerate(ids)}
-            frame, r, h = map_name, state.radius, 0.05 * state.radius
-            entities = [entity(frame, f"obstacle/{ids[k]}", t, cylinders=[
-                disk(x, y, rad, (0.35, 0.35, 0.4), 1.0, h, z=h),
-                disk(x, y, rad + r, (0.9, 0.55, 0.2), 0.25, h)])
-                for k in changed for x, y, rad in [circles[k].tolist()]]
+            entities = _obstacle_entities(map_name, t, [ids[k] for k in changed], circles[changed], state.radius)
             if first:
                 b = np.asarray(world.bounds, float)
                 corners = [[b[0], b[1]], [b[2], b[1]], [b[2], b[3]], [b[0], b[3]]]
-                entities.append(entity(frame, "bounds", t, lines=[line(corners, (0.5, 0.5, 0.5), 0.1 * r, kind=1)]))
+                entities.append(json.dumps(entity(map_name, "bounds", t, lines=[
+                    line(corners, (0.5, 0.5, 0.5), 0.1 * state.radius, kind=1)]), separators=(",", ":")))
             state.ids, state.circles = ids, circles.copy()
             state.graph, state.graph_dirty = graph, graph is not None
             if entities or removed:
-                self._emit(topics(map_name)["world"], "SceneUpdate",
-                           {"deletions": [deletion(f"obstacle/{cid}", t) for cid in removed], "entities": entities},
-                           t)
+                deletions = json.dumps([deletion(f"obstacle/{cid}", t) for cid in removed], separators=(",", ":"))
+                self._emit_raw(topics(map_name)["world"], "SceneUpdate",
+                               f'{{"deletions":{deletions},"entities":[{",".join(entities)}]}}'.encode(), t)
             self._graph_if_due(map_name, state, t, force=first)
 
     def _graph_if_due(self, map_name: str, state: _MapState, t: float, force: bool = False) -> None:
@@ -305,6 +305,29 @@ class FoxgloveViews:
         with self._lock:
             for name, state in self._maps.items():
                 self._graph_if_due(name, state, self._last_t or time.time(), force=True)
+
+
+_SOLID, _HALO = json.dumps(_rgba((0.35, 0.35, 0.4), 1.0)), json.dumps(_rgba((0.9, 0.55, 0.2), 0.25))
+_FLAT = '"orientation":{"x":0.0,"y":0.0,"z":0.0,"w":1.0}'
+
+
+def _obstacle_entities(frame: str, t: float, ids: list[str], rows: np.ndarray, robot_radius: float) -> list[str]:
+    """The SceneEntity JSON of each obstacle (its disk, and its disk inflated by the robot radius), written as
+    text: a map's first world has up to 20000 of them, five times faster than through dicts."""
+    head = (f'{{"timestamp":{json.dumps(stamp(t))},"frame_id":{json.dumps(frame)},"id":')
+    tail = ',"lifetime":{"sec":0,"nsec":0},"frame_locked":false,"metadata":[],"arrows":[],"cubes":[],"spheres":[],'
+    rest = '"lines":[],"triangles":[],"texts":[],"models":[]}'
+    h = repr(0.05 * robot_radius)
+
+    def cyl(x: float, y: float, z: str, d: float, color: str) -> str:
+        return (f'{{"pose":{{"position":{{"x":{x!r},"y":{y!r},"z":{z}}},{_FLAT}}},'
+                f'"size":{{"x":{d!r},"y":{d!r},"z":{h}}},"bottom_scale":1.0,"top_scale":1.0,"color":{color}}}')
+
+    out = []
+    for cid, (x, y, rad) in zip(ids, rows.tolist(), strict=True):
+        out.append(f'{head}{json.dumps("obstacle/" + cid)}{tail}"cylinders":['
+                   f'{cyl(x, y, h, 2 * rad, _SOLID)},{cyl(x, y, "0.0", 2 * (rad + robot_radius), _HALO)}],{rest}')
+    return out
 
 
 def _candidates(outcome: Any) -> list[tuple[Any, Any]]:
