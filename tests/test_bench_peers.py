@@ -48,7 +48,7 @@ def write(tmp_path: Path, scene: dict) -> Path:
 
 def bench_rows(tmp_path: Path, capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[list[dict], str]:
     out = tmp_path / "rows.json"
-    assert main(["bench", *argv, "--json", str(out)]) == 0
+    assert main(["bench", *argv, "--out", str(out)]) == 0
     return json.loads(out.read_text()), capsys.readouterr().out
 
 
@@ -152,7 +152,7 @@ def test_bench_generated_family_table_and_json(tmp_path, capsys):
     """``bench --generated N --peers none``: one row per family and an ``all`` row, every world judged against
     the exact reference; the JSON has the family rows and the per-world rows."""
     out = tmp_path / "gen.json"
-    assert main(["bench", "--generated", "5", "--repeat", "1", "--peers", "none", "--json", str(out)]) == 0
+    assert main(["bench", "--generated", "5", "--repeat", "1", "--peers", "none", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "generated worlds: 5" in text and "splinenav-smart" in text
     data = json.loads(out.read_text())
