@@ -350,7 +350,7 @@ class AppliedInput(WireMessage):
     map: str
     rx: int = Field(description="receive counter (the MCAP sequence) of the input message")
     topic: str
-    kind: Literal["obstacles", "goal", "pose", "plan", "replan", "cancel", "radius"]
+    kind: Literal["obstacles", "goal", "pose", "plan", "replan", "cancel", "radius", "drop"]
     robot_id: RobotId | None = None
     revision: int | None = Field(None, description="a plan query: the world revision it was answered on (plan "
                                  "queries run beside the world lane, on a keeper that follows its batches)")

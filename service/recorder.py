@@ -116,13 +116,13 @@ class Recorder:
             self._close_segment()
             self._open_segment()
 
-    def _channel(self, topic: str, model: type[BaseModel]) -> int:
-        key = (topic, model.__name__)
+    def _channel(self, topic: str, schema_name: str, schema_data: Callable[[], bytes]) -> int:
+        """The channel of ``topic`` in this segment, registered (with its schema) on first use."""
+        key = (topic, schema_name)
         if key not in self._channels:
-            if model.__name__ not in self._schemas:
-                data = json.dumps(model.model_json_schema()).encode()
-                self._schemas[model.__name__] = self._writer.register_schema(model.__name__, "jsonschema", data)
-            self._channels[key] = self._writer.register_channel(topic, "json", self._schemas[model.__name__])
+            if schema_name not in self._schemas:
+                self._schemas[schema_name] = self._writer.register_schema(schema_name, "jsonschema", schema_data())
+            self._channels[key] = self._writer.register_channel(topic, "json", self._schemas[schema_name])
         return self._channels[key]
 
     def write(self, topic: str, message: BaseModel, *, sequence: int = 0, log_time_ns: int | None = None) -> None:
@@ -132,7 +132,8 @@ class Recorder:
         with self._lock:
             if self._closed:
                 return
-            channel = self._channel(topic, type(message))
+            model = type(message)
+            channel = self._channel(topic, model.__name__, lambda: json.dumps(model.model_json_schema()).encode())
             self._writer.add_message(channel, log_time=now, data=data, publish_time=now, sequence=sequence)
             self._dirty = True
             self.count += 1
@@ -145,6 +146,19 @@ class Recorder:
                 return
             self._metadata.append((name, dict(data)))
             self._writer.add_metadata(name, data)
+
+    def write_json(self, topic: str, schema_name: str, schema_data: bytes, data: bytes, *,
+                   log_time_ns: int | None = None, sequence: int = 0) -> None:
+        """Record JSON ``data`` under a schema that is not a pydantic model (Foxglove's views, copied records)."""
+        now = time.time_ns() if log_time_ns is None else log_time_ns
+        with self._lock:
+            if self._closed:
+                return
+            channel = self._channel(topic, schema_name, lambda: schema_data)
+            self._writer.add_message(channel, log_time=now, data=data, publish_time=now, sequence=sequence)
+            self._dirty = True
+            self.count += 1
+            self._maybe_rotate()
 
     def flush(self) -> None:
         with self._lock:

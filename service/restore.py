@@ -32,6 +32,7 @@ from schemas import (
     ObstacleUpdate,
     PoseUpdate,
     RadiusClaim,
+    RobotGone,
 )
 from service.keys import MapKeys
 from service.recorder import NotARecording, Recorded, read_recording, run_of, runs, segment_topics
@@ -40,7 +41,7 @@ log = logging.getLogger("splinenav.restore")
 
 STATE_INPUTS: dict[str, type[BaseModel]] = {"obstacles": ObstacleUpdate, "goal": Goal, "pose": PoseUpdate,
                                             "replan": DeferredReplan, "cancel": CancelGoal,
-                                            "radius": RadiusClaim}
+                                            "radius": RadiusClaim, "drop": RobotGone}
 """Inputs that change a map's state; plan queries are not answered again (the robot radius one was first to use is
 re-run as its RadiusClaim)."""
 
