@@ -10,6 +10,7 @@ import queue
 import struct
 from pathlib import Path
 
+import numpy as np
 import pytest
 import zenoh
 
@@ -204,7 +205,11 @@ def test_ros2_inputs_are_recorded_as_json_inputs_and_replay(tmp_path: Path) -> N
         second = first
         while second[0][:2] != half_way:  # a refinement of the first path may come before
             _, second = bridge.plan()
-        assert second[-1][:2] == (19.0, 5.5) and len(second) <= len(first)
+        def length(poses: list) -> float:  # the first path may be a polyline and later ones splines (issue 12a)
+            p = np.asarray([q[:2] for q in poses], float)
+            return float(np.hypot(*np.diff(p, axis=0).T).sum())
+
+        assert second[-1][:2] == (19.0, 5.5) and length(second) < length(first)
     finally:
         bridge.close()
         assert daemon.terminate() == 0

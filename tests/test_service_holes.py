@@ -387,10 +387,10 @@ class FakeQuery:
         self.errors: list[bytes] = []
         self.done = threading.Event()
 
-    def reply(self, key: str, payload: bytes) -> None:
+    def reply(self, key: str, payload: bytes, **kw: Any) -> None:
         self.replies.append(payload)
 
-    def reply_err(self, payload: bytes) -> None:
+    def reply_err(self, payload: bytes, **kw: Any) -> None:
         self.errors.append(payload)
 
     def drop(self) -> None:
