@@ -22,6 +22,7 @@ the query thread and the per-request limits accepts the issue's query, which is 
 from __future__ import annotations
 
 import json
+import sys
 import tempfile
 import threading
 import time
@@ -173,21 +174,26 @@ def _f(v: float | None) -> str:
 
 
 def run_hostile_bench(*, seconds: float = 10.0, update_hz: float = 5.0, circles: int = 1000,
-                      repo: Path | None = None, json_out: Path | None = None) -> int:
-    """The quiet and the hostile phase; prints one line each and writes the JSON."""
+                      repo: Path | None = None, json_out: Path | None = None, print_json: bool = False) -> int:
+    """The quiet and the hostile phase; prints one line each (on stderr with ``print_json``, which prints the
+    JSON on stdout) and writes the JSON."""
+    out = sys.stderr if print_json else sys.stdout
     results = []
     with tempfile.TemporaryDirectory(prefix="splinenav-hostile-") as tmp:
         for name, hostile in (("quiet", False), ("hostile", True)):
             print(f"hostile bench: {name}, {circles} circles, updates {update_hz:g} Hz for {seconds:g} s"
-                  f"{f', daemon of {repo}' if repo else ''} ...", flush=True)
+                  f"{f', daemon of {repo}' if repo else ''} ...", file=out, flush=True)
             results.append(_Phase(name, hostile, circles, seconds, update_hz, Path(tmp), repo).run())
     for r in results:
         a, q, c = r["apply_ms"], r["hostile_queries"], r["cheap_query_ms"]
         print(f"{r['phase']:8s} update apply p50 {_f(a['p50'])} ms, p99 {_f(a['p99'])} ms, max {_f(a['max'])} ms "
               f"({r['applied_seen']}/{r['batches']} batches seen); issue's query: {r['issue_query'] or '-'}; "
               f"hostile queries answered {q['answered']} ({', '.join(q['outcomes']) or '-'}), hostile goals "
-              f"{r['hostile_goals']}; cheap query p50 {_f(c['p50'])} ms, max {_f(c['max'])} ms ({c['count']})")
+              f"{r['hostile_goals']}; cheap query p50 {_f(c['p50'])} ms, max {_f(c['max'])} ms ({c['count']})",
+              file=out)
+    data = json.dumps({"repo": str(repo) if repo else None, "runs": results}, indent=2)
     if json_out is not None:
-        json_out.write_text(json.dumps({"repo": str(repo) if repo else None, "runs": results}, indent=2) + "\n",
-                            encoding="utf-8")
+        json_out.write_text(data + "\n", encoding="utf-8")
+    if print_json:
+        print(data)
     return 0

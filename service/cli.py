@@ -136,7 +136,7 @@ def _bench_hostile(args: argparse.Namespace) -> int:
             raise InputError(f"{flag} must be > 0, got {value:g}")
     return run_hostile_bench(seconds=args.seconds, update_hz=args.update_hz, circles=args.circles,
                              repo=Path(args.repo) if args.repo else None,
-                             json_out=Path(args.json) if args.json else None)
+                             json_out=Path(args.out) if args.out else None, print_json=args.json)
 
 
 def bench_hostile_options(b: argparse.ArgumentParser) -> None:
