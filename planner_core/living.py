@@ -28,14 +28,14 @@ from typing import Literal
 
 import numpy as np
 
-from planner_core.geometry import nearest_on_path
-from planner_core.homotopy import HomotopyClass, References, distinct_routes, homotopy_class, same_class
-from planner_core.optimize import Interrupt, Observer
+from planner_core.optimisation.optimizer import Interrupt, Observer
 from planner_core.planner import Candidate, PlanOutcome, first_path, plan, refine
-from planner_core.safety import check_path, clear_of
-from planner_core.via_points import line_of_sight_via_points
-from planner_core.voronoi import VoronoiGraph
-from planner_core.world import World
+from planner_core.roadmap.homotopy import HomotopyClass, References, distinct_routes, homotopy_class, same_class
+from planner_core.roadmap.via_points import line_of_sight_via_points
+from planner_core.roadmap.voronoi import VoronoiGraph
+from planner_core.world.geometry import nearest_on_path
+from planner_core.world.obstacles import World
+from planner_core.world.safety import check_path, clear_of
 from schemas import AddCircle, MoveCircle, PlannerParams, PlanStatus, RemoveCircle
 from schemas.scenario import check_ids
 

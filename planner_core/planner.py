@@ -15,15 +15,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from planner_core.cost import CostFunction
-from planner_core.geometry import polyline_length
-from planner_core.homotopy import HomotopyClass, References, distinct_routes, homotopy_class
-from planner_core.optimize import Interrupt, Interrupted, IterationRecord, Observer, optimize_spline
-from planner_core.safety import check_path
-from planner_core.spline import SplineBasis, chord_knots, samples_per_piece
-from planner_core.via_points import line_of_sight_via_points
-from planner_core.voronoi import VoronoiGraph, build_graph
-from planner_core.world import World
+from planner_core.optimisation.cost import CostFunction
+from planner_core.optimisation.optimizer import Interrupt, Interrupted, IterationRecord, Observer, optimize_spline
+from planner_core.optimisation.spline import SplineBasis, chord_knots, samples_per_piece
+from planner_core.roadmap.homotopy import HomotopyClass, References, distinct_routes, homotopy_class
+from planner_core.roadmap.via_points import line_of_sight_via_points
+from planner_core.roadmap.voronoi import VoronoiGraph, build_graph
+from planner_core.world.geometry import polyline_length
+from planner_core.world.obstacles import World
+from planner_core.world.safety import check_path
 from schemas import CandidateResult, CostTerms, PlannerParams, PlanResult, PlanStatus
 
 __all__ = ["Candidate", "IterationRecord", "PlanOutcome", "first_path", "optimise_candidate", "plan", "refine"]
@@ -111,7 +111,7 @@ def _endpoint_status(world: World, point: np.ndarray, which: str) -> tuple[PlanS
     return None
 
 
-def _cost_terms(terms) -> CostTerms:  # noqa: ANN001 - planner_core.cost.Terms
+def _cost_terms(terms) -> CostTerms:  # noqa: ANN001 - planner_core.optimisation.cost.Terms
     return CostTerms(T=terms.T, R=terms.R, L=terms.L, A=terms.A, total=terms.total)
 
 

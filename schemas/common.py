@@ -5,7 +5,7 @@ from __future__ import annotations
 from enum import StrEnum
 from typing import Annotated
 
-from pydantic import AfterValidator, Field
+from pydantic import AfterValidator, Field, ValidationError
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 """A float that is neither NaN nor infinite (checked in pydantic-core: fast for long point lists)."""
@@ -47,3 +47,14 @@ class PlanStatus(StrEnum):
     NO_VALID_PATH = "NO_VALID_PATH"
     TIMEOUT = "TIMEOUT"
     INVALID_REQUEST = "INVALID_REQUEST"
+
+
+def describe_validation(exc: ValidationError) -> str:
+    """A refusal as people read it: one line per error, named by the field's path, without pydantic's URLs
+    and input dumps."""
+    lines = []
+    for err in exc.errors():
+        where = ".".join(str(part) for part in err["loc"]) or exc.title
+        msg = err["msg"].removeprefix("Value error, ")
+        lines.append(f"  {where}: {msg}")
+    return "\n".join(lines)

@@ -9,7 +9,7 @@ from schemas.params import Method
 
 
 class CostTerms(BaseModel):
-    """The four terms of F and their weighted sum (all dimensionless, see planner_core.cost)."""
+    """The four terms of F and their weighted sum (all dimensionless, see planner_core.optimisation.cost)."""
 
     model_config = ConfigDict(frozen=True)
 

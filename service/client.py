@@ -29,10 +29,10 @@ from schemas import (
     PoseUpdate,
     StatusReply,
 )
-from service.codec import encode
-from service.keys import MapKeys
-from service.presence import live_set, robot_token_key
-from service.zconfig import DEFAULT_ENDPOINT, make_config
+from service.wire.codec import encode
+from service.wire.keys import MapKeys
+from service.wire.presence import live_set, robot_token_key
+from service.wire.zconfig import DEFAULT_ENDPOINT, make_config
 
 M = TypeVar("M", bound=BaseModel)
 JSON = zenoh.Encoding.APPLICATION_JSON

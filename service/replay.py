@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from planner_core import kernels
-from planner_core.world import World
+from planner_core.world.obstacles import World
 from schemas import (
     AppliedInput,
     CancelGoal,
@@ -34,10 +34,10 @@ from schemas import (
     RadiusClaim,
     RobotGone,
 )
-from service.codec import WireError
-from service.engine import MapEngine
-from service.progress import progress_bar
-from service.recorder import NotARecording, Recorded, is_splinenav, read_recording
+from service.recording.recorder import NotARecording, Recorded, is_splinenav, read_recording
+from service.server.engine import MapEngine
+from service.views.progress import progress_bar
+from service.wire.codec import WireError
 
 RTOL = 1e-6
 """Path points may differ by this fraction of the scene's diagonal (float noise, not behaviour)."""
@@ -260,14 +260,14 @@ def _model(rec: Recorded) -> Any:
 def _open_views(path: Path, recording: Any, rrd: Path | None, foxglove: Path | None) -> tuple[Any, Any]:
     """The replay's view sinks: rerun (series sent as columns at the end) and a copy of ``path`` with Foxglove's
     channels added; returns (views, the copy's recorder)."""
-    from service.views import combine, open_views
+    from service.views.rerun_log import combine, open_views
 
     names = list(dict.fromkeys(r.data.get("map", "") for r in recording.messages if r.schema == "MapSnapshot"))
     rerun = open_views(f"save:{rrd}", app_id="splinenav-replay", maps=names, columns=True) if rrd else None
     fox, copy = None, None
     if foxglove is not None:
-        from service.foxglove import FoxgloveViews, copy_recording
-        from service.recorder import Recorder
+        from service.recording.recorder import Recorder
+        from service.views.foxglove import FoxgloveViews, copy_recording
 
         copy = Recorder(foxglove)
         copied = copy_recording(path, copy)

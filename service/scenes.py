@@ -11,22 +11,13 @@ from pydantic import ValidationError
 
 from planner_core.living import LivingWorld
 from planner_core.planner import PlanOutcome, plan
-from planner_core.world import World
+from planner_core.world.obstacles import World
 from schemas import CostWeights, PlannerParams, ReplanResult, Scenario, load_scenario
+from schemas.common import describe_validation
 
 
 class InputError(ValueError):
     """Input the user must fix (a file, a flag); its message is meant for stderr as it is."""
-
-
-def describe_validation(exc: ValidationError) -> str:
-    """One line per error, named by the field's path, without pydantic's URLs and input dumps."""
-    lines = []
-    for err in exc.errors():
-        where = ".".join(str(part) for part in err["loc"]) or exc.title
-        msg = err["msg"].removeprefix("Value error, ")
-        lines.append(f"  {where}: {msg}")
-    return "\n".join(lines)
 
 
 def read_scenario(path: str | Path) -> Scenario:
@@ -123,3 +114,23 @@ def scene_files(items: Iterable[str | Path]) -> list[Path]:
         else:
             raise InputError(f"{path}: no such file or directory")
     return files
+
+
+def bundled(name: str) -> Scenario:
+    """A world that ships with the package (``service/data/<name>.json``: demo_world, demo_gaps)."""
+    from importlib import resources
+
+    with resources.as_file(resources.files("service") / "data" / f"{name}.json") as path:
+        return load_scenario(path)
+
+
+def comma_list(text: str) -> list[str]:
+    """``a, b,c`` -> ``["a", "b", "c"]`` (empty parts dropped), for the commands' comma-list flags."""
+    return [part.strip() for part in text.split(",") if part.strip()]
+
+
+def require_positive(**flags: float) -> None:
+    """InputError naming the first flag (``update_hz`` -> ``--update-hz``) whose value is not > 0."""
+    for name, value in flags.items():
+        if not value > 0:
+            raise InputError(f"--{name.replace('_', '-')} must be > 0, got {value:g}")

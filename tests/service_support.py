@@ -12,7 +12,7 @@ import threading
 import time
 from pathlib import Path
 
-from service.demo import free_port
+from service.wire.zconfig import free_port
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -29,7 +29,7 @@ SCALE = (20.0**2 + 10.0**2) ** 0.5
 
 
 class DaemonProcess:
-    """``python -m service.cli serve`` in a subprocess; ``start()`` returns once it printed its ready line."""
+    """``python -m service.cli.main serve`` in a subprocess; ``start()`` returns once it printed its ready line."""
 
     def __init__(self, tmp: Path, *, map_name: str = "t", scene: dict | None = None, record: bool = True,
                  extra: tuple[str, ...] = ()) -> None:

@@ -1,4 +1,4 @@
-"""``splinenav bench --load`` end to end, small: a real daemon subprocess, two robots, three seconds of movers.
+"""``splinenav bench load`` end to end, small: a real daemon subprocess, two robots, three seconds of movers.
 
 What must hold at any load is checked here: every robot is served, every published path is valid on the world
 of the revision it names, and every goal and obstacle batch is accounted for (applied, or refused explicitly).
@@ -6,7 +6,7 @@ of the revision it names, and every goal and obstacle batch is accounted for (ap
 
 from __future__ import annotations
 
-from service.bench_load import LoadConfig, format_load, run_load
+from service.bench.load import LoadConfig, format_load, run_load
 
 
 def test_two_robots_among_movers_are_served_safely() -> None:
@@ -15,7 +15,7 @@ def test_two_robots_among_movers_are_served_safely() -> None:
     assert result["robots_with_path"] == 2
     safety = result["safety"]
     assert safety["invalid"] == 0, safety["examples"]
-    in_force = safety["in_force"]  # every robot's path in force after every revision, by service.oracle
+    in_force = safety["in_force"]  # every robot's path in force after every revision, by service.bench.oracle
     assert in_force["invalid"] == 0, in_force["examples"]
     assert in_force["revisions"] > 10 and in_force["checked"] >= in_force["revisions"], in_force
     assert safety["checked"] > 0 and safety["unchecked"] == 0

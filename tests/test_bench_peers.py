@@ -1,4 +1,4 @@
-"""``splinenav bench --peers``: OMPL rows, the references in every row, success judged by the exact check.
+"""``splinenav bench peers --peers``: OMPL rows, the references in every row, success judged by the exact check.
 
 OMPL is an optional extra: the tests that run it skip with the install hint when it is missing; the rest
 (the validity checker's guarantee, the curvature measure, ``--peers none``) run everywhere.
@@ -15,10 +15,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner_core.world import World
-from service.bench_peers import RESOLUTION, CircleChecker, PeerUnavailable
-from service.cli import main
-from service.path_metrics import max_curvature
+from planner_core.world.obstacles import World
+from service.bench.path_metrics import max_curvature
+from service.bench.peers import RESOLUTION, CircleChecker, PeerUnavailable
+from service.cli.main import main
 from tests.scenes import small_scene
 
 ROW_KEYS = {"scene", "planner", "success", "cold_ms", "warm_ms", "length_ratio", "min_clearance", "max_curvature",
@@ -33,7 +33,7 @@ WALLED_IN = {**SCENE, "name": "walled_in", "expect": "no_path", "goal": [15.0, 5
 
 def ompl_or_skip() -> None:
     try:
-        from service.bench_peers import load_ompl
+        from service.bench.peers import load_ompl
 
         load_ompl()
     except PeerUnavailable as exc:
@@ -48,7 +48,7 @@ def write(tmp_path: Path, scene: dict) -> Path:
 
 def bench_rows(tmp_path: Path, capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[list[dict], str]:
     out = tmp_path / "rows.json"
-    assert main(["bench", *argv, "--out", str(out)]) == 0
+    assert main(["bench", "peers", *argv, "--out", str(out)]) == 0
     return json.loads(out.read_text()), capsys.readouterr().out
 
 
@@ -80,13 +80,13 @@ def test_unreachable_goal_is_a_success_only_as_no_path(tmp_path: Path, capsys: p
     by_planner = {r["planner"]: r for r in rows}
     assert by_planner["splinenav-smart"]["success"] == 1.0
     assert by_planner["ompl-rrtconnect"]["success"] == 1.0  # it gave up: the right answer, found by timeout
-    # (how long it searched before giving up is a timing: service/bench_timing.py, not an assert here)
+    # (how long it searched before giving up is a timing: service/bench/timing.py, not an assert here)
     assert all(r["optimum_length"] is None and r["length_ratio"] is None for r in rows)
 
 
 def test_same_seed_same_ompl_path() -> None:
     ompl_or_skip()
-    from service.bench_peers import run_ompl
+    from service.bench.peers import run_ompl
 
     world = World(np.asarray(SCENE["circles"]), np.asarray(SCENE["bounds"]), SCENE["robot_radius"])
     runs = [run_ompl(world, np.array(SCENE["start"]), np.array(SCENE["goal"]), "ompl-rrtconnect", seed, 2.0)
@@ -97,13 +97,13 @@ def test_same_seed_same_ompl_path() -> None:
 
 def test_missing_ompl_is_an_input_error(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                         monkeypatch: pytest.MonkeyPatch) -> None:
-    import service.bench_peers as peers
+    import service.bench.peers as peers
 
     def unavailable():  # noqa: ANN202
         raise PeerUnavailable("OMPL is not importable (test); install the extra: pip install -e '.[bench]'")
 
     monkeypatch.setattr(peers, "load_ompl", unavailable)
-    assert main(["bench", str(write(tmp_path, SCENE)), "--peers", "ompl", "--repeat", "1"]) == 2
+    assert main(["bench", "peers", str(write(tmp_path, SCENE)), "--peers", "ompl", "--repeat", "1"]) == 2
     assert ".[bench]" in capsys.readouterr().err
 
 
@@ -112,7 +112,9 @@ def test_peers_none_and_weights(tmp_path: Path, capsys: pytest.CaptureFixture[st
                          "--methods", "smart", "--weights", "1,0.1,5,0")
     assert [r["planner"] for r in rows] == ["splinenav-smart"]
     assert rows[0]["success"] == 1.0 and rows[0]["length_ratio"] < 1.05  # length-heavy weights
-    assert main(["bench", str(write(tmp_path, SCENE)), "--plot", str(tmp_path)]) == 2  # --plot needs --peers
+    with pytest.raises(SystemExit) as refused:  # the figures of every planner's path belong to `bench peers`
+        main(["bench", "methods", str(write(tmp_path, SCENE)), "--plot", str(tmp_path)])
+    assert refused.value.code == 2
 
 
 @settings(max_examples=300, deadline=None)
@@ -152,7 +154,7 @@ def test_bench_generated_family_table_and_json(tmp_path, capsys):
     """``bench --generated N --peers none``: one row per family and an ``all`` row, every world judged against
     the exact reference; the JSON has the family rows and the per-world rows."""
     out = tmp_path / "gen.json"
-    assert main(["bench", "--generated", "5", "--repeat", "1", "--peers", "none", "--out", str(out)]) == 0
+    assert main(["bench", "peers", "--generated", "5", "--repeat", "1", "--peers", "none", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "generated worlds: 5" in text and "splinenav-smart" in text
     data = json.loads(out.read_text())
@@ -161,4 +163,4 @@ def test_bench_generated_family_table_and_json(tmp_path, capsys):
     (total,) = [r for r in data["families"] if r["family"] == "all"]
     assert total["worlds"] == 5 and 0.0 <= total["success"] <= 1.0
     assert len(data["worlds"]) == 5 and all(r["expect"] in ("path", "no_path") for r in data["worlds"])
-    assert main(["bench", "--generated", "0"]) != 0
+    assert main(["bench", "peers", "--generated", "0"]) != 0

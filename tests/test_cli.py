@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from schemas import CostWeights
-from service.cli import main
+from service.cli.main import main
 from tests.scenes import small_scene
 
 REPO = Path(__file__).parents[1]
@@ -177,7 +177,7 @@ def test_schemas_out(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
 
 def test_bench_json(small: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "bench.json"
-    assert main(["bench", str(small), "--repeat", "1", "--out", str(out)]) == 0
+    assert main(["bench", "methods", str(small), "--repeat", "1", "--out", str(out)]) == 0
     table = capsys.readouterr().out
     assert "small" in table and "voronoi graph build" in table and "median_ms" in table
     rows = json.loads(out.read_text())
@@ -192,7 +192,7 @@ def test_bench_json(small: Path, tmp_path: Path, capsys: pytest.CaptureFixture[s
 
 
 def test_bench_directory_and_bad_method(small: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["bench", str(small.parent), "--methods", "smart,magic"]) == 2
+    assert main(["bench", "methods", str(small.parent), "--methods", "smart,magic"]) == 2
     assert "--methods" in capsys.readouterr().err
 
 

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from schemas import PlannerParams
-from service.cli import build_parser, main
-from service.progress import progress_bar
+from service.cli.main import build_parser, main
+from service.views.progress import progress_bar
 from tests.scenes import small_scene
 from tests.service_support import TWO_WAYS, DaemonProcess
 
@@ -31,8 +31,10 @@ def test_every_command_with_a_result_takes_json_and_out() -> None:
     that has a result (schemas writes a directory of files; serve and demo run)."""
     parser = build_parser()
     commands = parser._subparsers._group_actions[0].choices  # noqa: SLF001 - argparse keeps them there
-    for name in ("plan", "bench", "query", "status", "send-obstacles", "replay"):
-        options = {a.dest: a for a in commands[name]._actions}
+    benchmarks = commands["bench"]._subparsers._group_actions[0].choices  # noqa: SLF001
+    with_results = [commands[name] for name in ("plan", "query", "status", "send-obstacles", "replay")]
+    for name, command in [(c.prog, c) for c in with_results] + [(b.prog, b) for b in benchmarks.values()]:
+        options = {a.dest: a for a in command._actions}
         assert options["json"].nargs == 0 and options["json"].const is True, name
         assert "out" in options and options["out"].nargs is None, name
 
@@ -40,12 +42,13 @@ def test_every_command_with_a_result_takes_json_and_out() -> None:
 def test_bench_json_prints_only_json_and_out_writes_it(small: Path, tmp_path: Path,
                                                         capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "rows.json"
-    assert main(["bench", str(small), "--repeat", "1", "--methods", "smart", "--optimizers", "gradient",
+    assert main(["bench", "methods", str(small), "--repeat", "1", "--methods", "smart", "--optimizers", "gradient",
                  "--json", "--out", str(out)]) == 0
     printed = capsys.readouterr()
     rows = json.loads(printed.out)  # stdout is exactly the JSON
     assert rows == json.loads(out.read_text()) and rows[0]["scene"] == "small"
-    assert main(["bench", str(small), "--repeat", "1", "--methods", "smart", "--optimizers", "gradient"]) == 0
+    assert main(["bench", "methods", str(small), "--repeat", "1", "--methods", "smart",
+                 "--optimizers", "gradient"]) == 0
     with pytest.raises(json.JSONDecodeError):
         json.loads(capsys.readouterr().out)  # without --json: the table
 

@@ -3,7 +3,7 @@ finds a path wherever an independent grid search proves one, and says NO_VALID_P
 
 The oracle is ``tests/grid_reference.py`` (brute-force clearance on a fine grid, both directions proved by the
 1-Lipschitz argument); every path is checked by ``tests/exact.py``, not by the planner's own check. Worlds
-come from ``service.generated_worlds`` at the scales 0.01, 1 and 1000. ``SPLINENAV_LONG=1`` runs ten times
+come from ``service.bench.worlds`` at the scales 0.01, 1 and 1000. ``SPLINENAV_LONG=1`` runs ten times
 as many worlds.
 """
 
@@ -14,12 +14,12 @@ import os
 import numpy as np
 import pytest
 
-from planner_core.homotopy import distinct_routes
 from planner_core.planner import plan
-from planner_core.voronoi import build_graph, retract
-from planner_core.world import World
+from planner_core.roadmap.homotopy import distinct_routes
+from planner_core.roadmap.voronoi import build_graph, retract
+from planner_core.world.obstacles import World
 from schemas import PlannerParams, PlanStatus
-from service.generated_worlds import building, generate, suite, wall_line, wall_with_doors
+from service.bench.worlds import building, generate, suite, wall_line, wall_with_doors
 from tests.exact import assert_valid_path, min_segment_circle_clearance
 from tests.grid_reference import grid_answer
 
@@ -205,7 +205,7 @@ def test_the_shipped_example_scenes_are_the_generators_and_plan_as_expected(tmp_
 
     from planner_core.living import LivingWorld
     from schemas import AddCircle, ObstacleUpdate, load_scenario
-    from service.cli import main
+    from service.cli.main import main
     from service.scenes import solve_with_events
 
     assert main(["scenes", "--out", str(tmp_path)]) == 0

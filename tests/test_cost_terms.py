@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from planner_core.cost import BETA, STEEPNESS, CostFunction
-from planner_core.spline import SplineBasis, chord_knots
-from planner_core.world import World
+from planner_core.optimisation.cost import BETA, STEEPNESS, CostFunction
+from planner_core.optimisation.spline import SplineBasis, chord_knots
+from planner_core.world.obstacles import World
 
 CIRCLES = np.array([[3.0, 0.9, 0.6], [5.5, -1.2, 1.0], [8.0, 1.6, 0.5], [6.0, 4.5, 0.8], [2.0, -3.0, 0.7]])
 BOUNDS = np.array([-2.0, -6.0, 12.0, 6.0])

@@ -15,9 +15,9 @@ import pytest
 from mcap.reader import make_reader
 
 from schemas import AddCircle, MoveCircle, PlannerParams, PlanStatus, RemoveCircle, ServiceLimits
-from service.cli import main
-from service.foxglove import COST_SAMPLE_SCHEMA, FoxgloveViews
-from service.recorder import read_recording
+from service.cli.main import main
+from service.recording.recorder import read_recording
+from service.views.foxglove import COST_SAMPLE_SCHEMA, FoxgloveViews
 from tests.service_support import TWO_WAYS, DaemonProcess
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "foxglove"
@@ -246,7 +246,7 @@ def test_world_updates_are_diffs_and_sizes_follow_the_scene(scale: float) -> Non
 @pytest.mark.parametrize("points", [[], [[1.0, 2.0]], [[0.0, 0.0], [1.0, 1.0]]])
 def test_short_paths_are_valid_poses(points: list) -> None:
     """A dropped robot's empty path and a one-point path are still messages Foxglove takes."""
-    from service.foxglove import poses_in_frame
+    from service.views.foxglove import poses_in_frame
 
     message = poses_in_frame("m", points, 3.5)
     assert len(message["poses"]) == len(points)

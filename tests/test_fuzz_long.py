@@ -18,8 +18,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from schemas import ErrorCode
-from service.engine import MapEngine
-from service.recorder import read_recording
+from service.recording.recorder import read_recording
+from service.server.engine import MapEngine
 from tests import test_service_fuzz as fuzz
 from tests.adversarial import any_bad, dump, valid_body
 from tests.service_support import TWO_WAYS, DaemonProcess

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner_core.homotopy import References, distinct_routes, homotopy_class, winding_numbers
 from planner_core.planner import plan
-from planner_core.voronoi import build_graph
-from planner_core.world import World
+from planner_core.roadmap.homotopy import References, distinct_routes, homotopy_class, winding_numbers
+from planner_core.roadmap.voronoi import build_graph
+from planner_core.world.obstacles import World
 from schemas import CostWeights, PlannerParams, PlanStatus
 from tests.exact import assert_valid_path
 

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from planner_core import kernels
-from planner_core.cost import CostFunction
-from planner_core.geometry import point_segment_distance
-from planner_core.homotopy import _loop_winding, _loop_winding_numpy
-from planner_core.spline import SplineBasis, chord_knots, samples_per_piece
-from planner_core.via_points import sight_clearance
-from planner_core.world import World
+from planner_core.optimisation.cost import CostFunction
+from planner_core.optimisation.spline import SplineBasis, chord_knots, samples_per_piece
+from planner_core.roadmap.homotopy import _loop_winding, _loop_winding_numpy
+from planner_core.roadmap.via_points import sight_clearance
+from planner_core.world.geometry import point_segment_distance
+from planner_core.world.obstacles import World
 
 SCALES = (0.01, 1.0, 1e5)
 
@@ -149,8 +149,8 @@ def test_sight_clearance_decides_as_brute_force(scale):
 
 
 def test_route_nodes_kernel_equals_nodes_through():
-    from planner_core.homotopy import _ranked_edges, _RouteNodes
-    from planner_core.voronoi import build_graph
+    from planner_core.roadmap.homotopy import _ranked_edges, _RouteNodes
+    from planner_core.roadmap.voronoi import build_graph
 
     for seed in (0, 1, 3):
         world = _forest(1.0, seed, n=80)
@@ -170,7 +170,7 @@ def test_lean_lbfgsb_takes_scipys_iterates():
     """optimize.lbfgsb is scipy's L-BFGS-B loop without its wrappers: same point, same value, same calls."""
     from scipy.optimize import minimize, rosen, rosen_der
 
-    from planner_core.optimize import lbfgsb
+    from planner_core.optimisation.optimizer import lbfgsb
 
     for x0 in (np.zeros(6), np.array([-1.2, 1.0, 0.5, -0.3]), np.full(10, 2.0)):
         calls = {"lean": 0, "scipy": 0}
@@ -189,9 +189,9 @@ def test_lean_lbfgsb_takes_scipys_iterates():
 @pytest.mark.parametrize("scale", SCALES)
 def test_iteration_check_equals_check_path(scale):
     """The optimiser's per-iteration check (grid pass) decides and measures as safety.check_path does."""
-    from planner_core.optimize import _check_iteration
-    from planner_core.safety import check_path
-    from planner_core.spline import dense_polyline
+    from planner_core.optimisation.optimizer import _check_iteration
+    from planner_core.optimisation.spline import dense_polyline
+    from planner_core.world.safety import check_path
 
     verdicts = set()
     for seed in range(12):

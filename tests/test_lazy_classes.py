@@ -8,8 +8,8 @@ import pytest
 
 from planner_core import planner
 from planner_core.planner import plan
-from planner_core.voronoi import build_graph
-from planner_core.world import World
+from planner_core.roadmap.voronoi import build_graph
+from planner_core.world.obstacles import World
 
 SCENES = ("paper_fig1_compound", "paper_fig5_concave", "corridor_safety", "dynamic_block", "trap_u", "forest_200")
 

@@ -15,10 +15,10 @@ import zenoh
 
 from schemas import ErrorCode, PlannerParams, PlanStatus, StatusReply
 from service.client import Client
-from service.keys import MapKeys
-from service.recorder import read_recording
+from service.recording.recorder import read_recording
 from service.replay import replay_file
-from service.zconfig import make_config
+from service.wire.keys import MapKeys
+from service.wire.zconfig import make_config
 from tests.service_support import TWO_WAYS, DaemonProcess
 
 FAST = PlannerParams(homotopies=2, max_knots=2, max_nm_iterations=60)
@@ -196,7 +196,7 @@ def test_payloads_say_json_and_a_late_follower_gets_the_current_path(tmp_path: P
 
 @pytest.mark.parametrize("grace", ["-1", "nan", "inf"])
 def test_a_bad_grace_period_is_refused(grace: str, capsys: pytest.CaptureFixture[str]) -> None:
-    from service.cli import main
+    from service.cli.main import main
 
     assert main(["serve", "--record", "off", "--liveliness-grace", grace]) == 2
     assert "--liveliness-grace" in capsys.readouterr().err

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner_core.homotopy import same_class
 from planner_core.living import LivingWorld
-from planner_core.safety import check_path
-from planner_core.voronoi import VoronoiGraph, build_graph
-from planner_core.world import World
+from planner_core.roadmap.homotopy import same_class
+from planner_core.roadmap.voronoi import VoronoiGraph, build_graph
+from planner_core.world.obstacles import World
+from planner_core.world.safety import check_path
 from schemas import AddCircle, MoveCircle, PlannerParams, PlanStatus, RemoveCircle
 from tests.exact import assert_valid_path
 
@@ -389,7 +389,7 @@ def _wall_ops(rng: np.random.Generator, circles: dict, bounds, step: int) -> lis
 def test_incremental_graph_equals_a_rebuilt_one_in_buildings(family, seed):
     """The same edge equality in worlds of walls of touching circles, where edges between samples of one
     compound obstacle are kept by their distance along its boundary, and changes move intersection points."""
-    from service.generated_worlds import generate
+    from service.bench.worlds import generate
 
     sc = generate(family, seed)
     lw = LivingWorld(World(np.array(sc["circles"]), sc["bounds"], sc["robot_radius"]))
@@ -418,7 +418,7 @@ def test_a_room_with_two_doors_switches_class_when_the_used_door_closes():
     """Start inside a room, goal outside: the two doors are two classes (K = 2 finds both). A circle that
     closes the door in use makes the robot switch to the other door; closing that one too leaves no path,
     and opening the first again brings the plan back."""
-    from service.generated_worlds import room_two_doors
+    from service.bench.worlds import room_two_doors
 
     sc = room_two_doors(0)
     world = World(np.array(sc["circles"]), sc["bounds"], sc["robot_radius"])

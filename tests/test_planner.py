@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from planner_core.planner import plan
-from planner_core.world import World
+from planner_core.world.obstacles import World
 from schemas import PlannerParams, PlanStatus
 from tests.exact import assert_valid_path
 
@@ -120,7 +120,7 @@ def test_observer_sees_every_iteration(load):
 def test_time_budget_gives_timeout_with_the_best_path_so_far(load):
     sc = load("forest_1000")
     out = _plan(sc, time_budget_s=1e-3)  # far below one optimiser iteration on 1000 circles
-    assert out.status is PlanStatus.TIMEOUT  # how far past its budget it ran: service/bench_timing.py
+    assert out.status is PlanStatus.TIMEOUT  # how far past its budget it ran: service/bench/timing.py
     if len(out.path):
         assert_valid_path(out.path, sc.circles, sc.bounds, sc.robot_radius, sc.start, sc.goal)
 

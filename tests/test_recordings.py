@@ -18,11 +18,11 @@ from mcap.records import Chunk, Message
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import Writer
 
-import service.recorder as recorder_module
+import service.recording.recorder as recorder_module
 from schemas import AddCircle, PoseUpdate
-from service.bench_recorder import measure
-from service.cli import main
-from service.recorder import NotARecording, Recorder, read_recording, run_segments
+from service.bench.recorder import measure
+from service.cli.main import main
+from service.recording.recorder import NotARecording, Recorder, read_recording, run_segments
 from service.replay import replay_file
 from tests.test_service_restart import idle, on_dir_with, wait_status, world_and_goals
 

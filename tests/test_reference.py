@@ -16,11 +16,11 @@ import shapely
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from planner_core.geometry import polyline_length
+from planner_core.optima import max_clearance, shortest_path
 from planner_core.planner import plan
-from planner_core.reference import max_clearance, shortest_path
-from planner_core.safety import check_path
-from planner_core.world import World
+from planner_core.world.geometry import polyline_length
+from planner_core.world.obstacles import World
+from planner_core.world.safety import check_path
 from tests.exact import assert_valid_path
 
 REL = 1e-9  # relative to the quantity compared: rounding only
@@ -75,7 +75,7 @@ def test_one_circle_is_two_tangents_and_an_arc(start, goal, circle) -> None:
 def test_an_arc_outside_the_bounds_is_blocked() -> None:
     """An arc between two tangent points inside the bounds is blocked where the circle crosses a wall between
     them (white box: with one circle no shortest path needs this, but compound scenes do)."""
-    from planner_core.reference import _arc_blockers, _arcs, _Disks
+    from planner_core.optima import _arc_blockers, _arcs, _Disks
 
     world = world_of([(10.0, 2.85, 2.0)])  # inflated radius 2.5: its bottom dips below the shrunk wall y = 0.5
     disks = _Disks.of(world)

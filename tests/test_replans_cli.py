@@ -6,9 +6,9 @@ import json
 
 import numpy as np
 
-from planner_core.world import World
+from planner_core.world.obstacles import World
 from schemas import load_scenario
-from service.cli import main
+from service.cli.main import main
 from tests.conftest import scenario_path
 from tests.exact import assert_valid_path
 

@@ -12,8 +12,8 @@ import pytest
 from rerun.chunk import RrdReader
 
 from schemas import PlannerParams
-from service.cli import main
-from service.recorder import read_recording
+from service.cli.main import main
+from service.recording.recorder import read_recording
 from tests.service_support import TWO_WAYS, DaemonProcess
 
 FAST = PlannerParams(homotopies=2, max_knots=2, max_nm_iterations=60)
@@ -90,7 +90,7 @@ def test_series_sent_as_columns_are_the_logged_iterations(tmp_path: Path) -> Non
     import numpy as np
 
     from schemas import CostTerms, IterationMessage
-    from service.views import open_views
+    from service.views.rerun_log import open_views
 
     rrd = tmp_path / "columns.rrd"
     views = open_views(f"save:{rrd}", maps=["m"], columns=True)

@@ -15,10 +15,10 @@ import pytest
 import zenoh
 
 from schemas import ErrorMessage, PlanStatus
-from service.recorder import read_recording
+from service.recording.recorder import read_recording
 from service.replay import replay_file
-from service.ros2 import bridge_namespace, decode_path, decode_pose_stamped, path_cdr, pose_stamped_cdr
-from service.zconfig import make_config
+from service.server.ros2 import bridge_namespace, decode_path, decode_pose_stamped, path_cdr, pose_stamped_cdr
+from service.wire.zconfig import make_config
 from tests.exact import assert_valid_path
 from tests.service_support import TWO_WAYS, DaemonProcess
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from schemas import AddCircle, PlannerParams, PlanStatus, StatusReply
-from service.cli import main
+from service.cli.main import main
 from service.client import Client, ClientError
 from tests.service_support import REPO, TWO_WAYS, DaemonProcess
 

@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner_core.safety import check_path
-from planner_core.world import World
+from planner_core.world.obstacles import World
+from planner_core.world.safety import check_path
 from schemas import AddCircle, ErrorCode, PlannerParams, PlanStatus
-from service.cli import main
+from service.cli.main import main
 from service.client import Client, ClientError
-from service.demo import free_port
+from service.wire.zconfig import free_port
 from tests.service_support import SCALE, TWO_WAYS, DaemonProcess
 
 FAST = PlannerParams(max_knots=3, max_nm_iterations=80)

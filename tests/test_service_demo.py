@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from service.recorder import read_recording
+from service.recording.recorder import read_recording
 from tests.service_support import REPO
 
 ENTITIES = ["demo/obstacles", "demo/voronoi", "demo/robots/r1/path", "demo/robots/r1/via_points",

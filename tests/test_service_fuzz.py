@@ -1,6 +1,6 @@
 """Bad input, fuzzed: malformed, oversized and adversarial messages through the daemon's decode + engine path.
 
-In-process (``service.codec.decode`` then ``MapEngine.run``, exactly what the worker does), so thousands of
+In-process (``service.wire.codec.decode`` then ``MapEngine.run``, exactly what the worker does), so thousands of
 messages take seconds. Every message gets a refusal with one of the codes its case allows, or a correct
 reply; nothing else escapes; and the world afterwards equals the world that the valid updates alone make.
 """
@@ -14,10 +14,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from planner_core.world import World
+from planner_core.world.obstacles import World
 from schemas import DeferredReplan, ErrorCode, Goal, ObstacleUpdate, PlanRequest, PlanStatus, PoseUpdate, ServiceLimits
-from service.codec import WireError, decode
-from service.engine import MIN_RADIUS, Emitted, MapEngine
+from service.server.engine import MIN_RADIUS, Emitted, MapEngine
+from service.wire.codec import WireError, decode
 from tests.adversarial import FREE_B, Case, any_bad, dump, valid_body
 from tests.service_support import TWO_WAYS
 
@@ -117,7 +117,7 @@ def test_start_equal_to_goal_is_a_correct_reply_and_does_not_poison_later_update
 
 def test_an_update_that_fails_inside_the_keeper_restores_the_world(monkeypatch: pytest.MonkeyPatch) -> None:
     """A failure in the graph update (after the circle table changed) must not leave the map refusing the rest."""
-    from planner_core.voronoi import VoronoiGraph
+    from planner_core.roadmap.voronoi import VoronoiGraph
 
     engine = new_engine()
     assert isinstance(feed(engine, "goal", dump(valid_body("goal")), robot="a"), Emitted)

@@ -15,7 +15,7 @@ import pytest
 
 from schemas import ErrorCode, PlannerParams, PlanStatus
 from service.client import ClientError
-from service.recorder import read_recording
+from service.recording.recorder import read_recording
 from tests.adversarial import FREE_A, FREE_B, dump, valid_body
 from tests.service_support import TWO_WAYS, DaemonProcess
 
@@ -23,7 +23,7 @@ E = ErrorCode
 FAST = PlannerParams(max_knots=2, max_nm_iterations=40)
 
 
-def bad_publications(keys, n: int) -> list[tuple[str, bytes, ErrorCode]]:  # noqa: ANN001 - service.keys.MapKeys
+def bad_publications(keys, n: int) -> list[tuple[str, bytes, ErrorCode]]:  # noqa: ANN001 - service.wire.keys.MapKeys
     """Round ``n`` of refused publications on the obstacles, goal and pose keys, with the code each must get.
 
     Robot ids differ per round: the worker coalesces a robot's pending goals and poses (a newer one supersedes

@@ -1,7 +1,7 @@
 """Issue 12's holes in the live service, each reproduced in-process (engine, worker, codec; no network).
 
 Every path a robot is handed is checked here with ``tests.exact`` (brute force, no code shared with
-``planner_core.safety``) against the world the test itself built from what it sent.
+``planner_core.world.safety``) against the world the test itself built from what it sent.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from planner_core.world import World
+from planner_core.world.obstacles import World
 from schemas import (
     AddCircle,
     DeferredReplan,
@@ -27,8 +27,8 @@ from schemas import (
     PoseUpdate,
     ServiceLimits,
 )
-from service.codec import WireError, decode
-from service.engine import Emitted, MapEngine
+from service.server.engine import Emitted, MapEngine
+from service.wire.codec import WireError, decode
 from tests.exact import assert_valid_path
 from tests.service_support import TWO_WAYS
 
@@ -171,7 +171,7 @@ def test_a_restored_path_is_rechecked_exactly_against_the_restored_world() -> No
 
 
 def test_a_keeper_failure_publishes_every_replanned_path(monkeypatch: pytest.MonkeyPatch) -> None:
-    from planner_core.voronoi import VoronoiGraph
+    from planner_core.roadmap.voronoi import VoronoiGraph
 
     engine = defer_engine()
     side = ClientSide(engine)
@@ -219,8 +219,8 @@ def test_a_still_valid_path_updates_the_robots_status_to_the_revision_it_was_che
 def test_a_replan_that_raises_is_retried_not_dropped(monkeypatch: pytest.MonkeyPatch) -> None:
     from planner_core.living import LivingWorld
     from schemas import Scenario
-    from service.daemon import Daemon, DaemonConfig, MapService, MapSpec
-    from service.worker import Job
+    from service.server.daemon import Daemon, DaemonConfig, MapService, MapSpec
+    from service.server.worker import Job
 
     scenario = Scenario.model_validate(TWO_WAYS)
     spec = MapSpec("m", scenario)
@@ -282,11 +282,11 @@ def test_a_cancelled_goal_frees_its_slot_and_its_robot_is_forgotten() -> None:
 
 def test_a_cancel_is_recorded_replayed_and_restored(tmp_path: Any) -> None:
     from schemas import CancelGoal, Scenario
-    from service.daemon import Daemon, DaemonConfig, MapService, MapSpec
-    from service.recorder import Recorder
+    from service.recording.recorder import Recorder
+    from service.recording.restore import history_of
     from service.replay import replay_file
-    from service.restore import history_of
-    from service.worker import Job
+    from service.server.daemon import Daemon, DaemonConfig, MapService, MapSpec
+    from service.server.worker import Job
 
     spec = MapSpec("m", Scenario.model_validate(TWO_WAYS))
     daemon = Daemon(DaemonConfig(maps=[spec], record=None))
@@ -341,7 +341,7 @@ def test_a_goal_does_no_optimisation_in_the_lane_world_updates_share() -> None:
 
 
 def test_a_replan_stops_before_its_next_cost_evaluation_when_a_world_update_waits() -> None:
-    from service.engine import Preempted
+    from service.server.engine import Preempted
 
     engine, iterations = counting_engine()
     side = ClientSide(engine)
@@ -400,8 +400,8 @@ class FakeQuery:
 def service_on(tmp_path: Any, limits: ServiceLimits = LIMITS) -> tuple[Any, Any]:
     """A MapService on a Daemon that never opens a session (nothing is published), recording to a file."""
     from schemas import Scenario
-    from service.daemon import Daemon, DaemonConfig, MapService, MapSpec
-    from service.recorder import Recorder
+    from service.recording.recorder import Recorder
+    from service.server.daemon import Daemon, DaemonConfig, MapService, MapSpec
 
     spec = MapSpec("m", Scenario.model_validate(TWO_WAYS))
     daemon = Daemon(DaemonConfig(maps=[spec], record=None, limits=limits))
@@ -412,7 +412,7 @@ def service_on(tmp_path: Any, limits: ServiceLimits = LIMITS) -> tuple[Any, Any]
 
 
 def submit(svc: Any, kind: str, message: Any, robot: str | None = None, query: FakeQuery | None = None) -> None:
-    from service.worker import Job
+    from service.server.worker import Job
 
     keys = svc.keys
     key = {"goal": keys.goal, "pose": keys.pose, "cancel": keys.cancel}[kind](robot) if robot else \
@@ -468,8 +468,8 @@ def test_a_plan_query_in_flight_does_not_hold_up_world_updates(tmp_path: Any, mo
 
 
 def test_a_robot_radius_first_used_by_a_plan_query_is_recorded_and_taken_again_on_restart(tmp_path: Any) -> None:
+    from service.recording.restore import history_of
     from service.replay import replay_file
-    from service.restore import history_of
 
     limits = ServiceLimits(max_robot_radii=2)
     daemon, svc = service_on(tmp_path, limits)
@@ -516,7 +516,7 @@ def test_a_plans_keeper_that_fails_starts_again_on_the_newest_world(monkeypatch:
 
 def test_after_a_keeper_failure_the_replanned_robots_get_their_optimisation_scheduled(
         tmp_path: Any, monkeypatch: pytest.MonkeyPatch) -> None:
-    from planner_core.voronoi import VoronoiGraph
+    from planner_core.roadmap.voronoi import VoronoiGraph
 
     daemon, svc = service_on(tmp_path, ServiceLimits(reconsider_period_s=0.0))
     try:

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from schemas import AddCircle, MoveCircle, PlannerParams, PlanStatus, RemoveCircle
-from service.cli import main
-from service.recorder import read_recording
+from service.cli.main import main
+from service.recording.recorder import read_recording
 from service.replay import replay_file
 from tests.service_support import TWO_WAYS, DaemonProcess
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner_core.safety import check_path
-from planner_core.world import World
+from planner_core.world.obstacles import World
+from planner_core.world.safety import check_path
 from schemas import (
     AddCircle,
     AppliedInput,
@@ -22,11 +22,11 @@ from schemas import (
     StatusReply,
 )
 from service.client import Client
-from service.engine import MapEngine
-from service.keys import MapKeys
-from service.recorder import Recorder
+from service.recording.recorder import Recorder
+from service.recording.restore import find_history
 from service.replay import replay_file
-from service.restore import find_history
+from service.server.engine import MapEngine
+from service.wire.keys import MapKeys
 from tests.service_support import SCALE, TWO_WAYS, DaemonProcess
 
 FAST = PlannerParams(homotopies=2, max_knots=2, max_nm_iterations=60)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import schemas
-from planner_core.world import World
+from planner_core.world.obstacles import World
 from schemas import (
     DeferredReplan,
     ErrorCode,
@@ -27,11 +27,11 @@ from schemas import (
     ServiceLimits,
     StatusReply,
 )
-from service.cli import main
-from service.codec import WireError, decode, encode
-from service.engine import MapEngine
-from service.recorder import Recorder, read_recording
-from service.worker import Job, Worker
+from service.cli.main import main
+from service.recording.recorder import Recorder, read_recording
+from service.server.engine import MapEngine
+from service.server.worker import Job, Worker
+from service.wire.codec import WireError, decode, encode
 from tests.service_support import SCALE, TWO_WAYS
 
 LIMITS = ServiceLimits()

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from planner_core.cost import CostFunction
-from planner_core.spline import SplineBasis, chord_knots, dense_polyline, reseed_equal_arc
-from planner_core.world import World
+from planner_core.optimisation.cost import CostFunction
+from planner_core.optimisation.spline import SplineBasis, chord_knots, dense_polyline, reseed_equal_arc
+from planner_core.world.obstacles import World
 
 
 def test_basis_reproduces_scipy_cubic_spline():

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner_core.via_points import line_of_sight_via_points
-from planner_core.voronoi import build_graph
-from planner_core.world import World
+from planner_core.roadmap.via_points import line_of_sight_via_points
+from planner_core.roadmap.voronoi import build_graph
+from planner_core.world.obstacles import World
 from tests.exact import assert_valid_path, min_segment_circle_clearance
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner_core.world import World
+from planner_core.world.obstacles import World
 from tests.exact import min_segment_circle_clearance
 
 BOUNDS = (0.0, 0.0, 20.0, 20.0)
@@ -67,7 +67,7 @@ def test_empty_world_has_infinite_clearance():
 
 def test_path_position_against_brute_force() -> None:
     """The path follower's place on a polyline: nearest point and arc length against dense sampling."""
-    from planner_core.geometry import nearest_on_path, point_at_arc
+    from planner_core.world.geometry import nearest_on_path, point_at_arc
 
     rng = np.random.default_rng(7)
     for scale in (0.01, 1.0, 1e4):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner_core.world import World
+from planner_core.world.obstacles import World
 from tests.exact import min_segment_circle_clearance
 
 

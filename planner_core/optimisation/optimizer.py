@@ -1,0 +1,307 @@
+"""The iterative spline optimisation of the paper: Nelder-Mead over the via points, one knot more each time.
+
+Iteration k minimises F over the via points of the current spline, then cuts the optimised curve into
+equal arc-length pieces to seed iteration k+1 with one more via point. It stops when the path quality
+(R + L) stops improving, when the curve becomes infeasible (the last good spline is kept), at ``max_knots``
+iterations, or at the deadline. ``optimizer="window"`` is a faster variant beside the paper's: it sweeps a
+window of a few via points along the path, each a small Nelder-Mead problem.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize
+
+from planner_core import kernels
+from planner_core.optimisation.cost import CostFunction, Terms
+from planner_core.optimisation.spline import (
+    SplineBasis,
+    chord_knots,
+    dense_polyline,
+    reseed_equal_arc,
+    samples_per_piece,
+)
+from planner_core.world.obstacles import World
+from planner_core.world.safety import PathCheck, check_path
+from planner_core.world.spatial import grid_clearance
+
+QUALITY_REL_TOL = 1e-2  # "stops improving": less than 1 % better than the best so far
+SAMPLE_SPACING = 1.0  # cost samples about one robot radius apart along the curve
+WINDOW = 3  # via points per window of the window optimiser
+
+
+@dataclass(frozen=True)
+class IterationRecord:
+    """What an observer sees after every optimisation iteration."""
+
+    iteration: int
+    via_points: np.ndarray
+    path: np.ndarray  # the iteration's spline as a dense polyline
+    terms: Terms
+    evaluations: int  # cumulative cost evaluations
+    elapsed_s: float
+    feasible: bool  # the exact check on the iteration's polyline
+    min_clearance: float  # exact, minus the robot radius
+    candidate: int = 0  # which homotopy candidate of the plan
+
+
+Observer = Callable[[IterationRecord], None]
+
+
+@dataclass
+class SplineResult:
+    """The best feasible spline found (if any) and how the search went."""
+
+    via_points: np.ndarray | None = None
+    knots: np.ndarray | None = None
+    path: np.ndarray | None = None
+    terms: Terms | None = None
+    min_clearance: float = -np.inf
+    iterations: int = 0
+    evaluations: int = 0
+    timed_out: bool = False
+    history: list[IterationRecord] = field(default_factory=list)
+
+
+class _Deadline(Exception):
+    """Raised inside the objective when the time budget is spent."""
+
+
+class Interrupted(Exception):  # noqa: N818 - a signal, not an error
+    """Raised out of the optimisation when its ``interrupt`` callback says so (checked before every cost
+    evaluation): more urgent work waits. Nothing is returned; the caller may run the same work again later."""
+
+
+Interrupt = Callable[[], bool]
+
+
+class _Objective:
+    """F plus the barrier as a function of the normalised via-point offsets; remembers its best point."""
+
+    def __init__(self, cost: CostFunction, basis: SplineBasis, base: np.ndarray, free: np.ndarray,
+                 sigma: float, deadline: float, interrupt: Interrupt | None = None) -> None:
+        self.cost, self.basis, self.base, self.free = cost, basis, base, free
+        self.sigma, self.deadline, self.interrupt = sigma, deadline, interrupt
+        self.calls = 0
+        self.best_f = np.inf
+        self.best_x: np.ndarray | None = None
+        self._objective = cost.bound_objective(basis)
+
+    def knot_values(self, x: np.ndarray) -> np.ndarray:
+        y = self.base.copy()
+        y[self.free] += self.sigma * x.reshape(-1, 2)
+        return y
+
+    def _stop(self) -> None:
+        if self.interrupt is not None and self.interrupt():
+            raise Interrupted
+        if time.perf_counter() > self.deadline:
+            raise _Deadline
+
+    def __call__(self, x: np.ndarray) -> float:
+        self._stop()
+        self.calls += 1
+        f, _ = self._objective(self.knot_values(x), False)
+        if f < self.best_f:
+            self.best_f, self.best_x = f, x.copy()
+        return f
+
+    def with_gradient(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        self._stop()
+        self.calls += 1
+        f, grad = self._objective(self.knot_values(x), True)
+        if f < self.best_f:
+            self.best_f, self.best_x = f, x.copy()
+        return f, self.sigma * grad[self.free].ravel()
+
+
+def lbfgsb(fun_and_grad: Callable[[np.ndarray], tuple[float, np.ndarray]], x0: np.ndarray, *, maxiter: int,
+           ftol: float, gtol: float, maxcor: int = 10, maxls: int = 20) -> tuple[np.ndarray, float]:
+    """Unbounded L-BFGS-B: ``scipy.optimize.minimize(method="L-BFGS-B", jac=True)``'s own loop around its
+    ``setulb`` routine, the same iterates and result, without the per-evaluation wrapper layers that cost
+    more than a compiled evaluation. Falls back to ``minimize`` where scipy's internals differ."""
+    if _setulb is None:
+        res = minimize(fun_and_grad, x0, jac=True, method="L-BFGS-B",
+                       options={"maxiter": maxiter, "ftol": ftol, "gtol": gtol, "maxcor": maxcor, "maxls": maxls})
+        return res.x, float(res.fun)
+    n, m = len(x0), maxcor
+    x = np.array(x0, dtype=np.float64)
+    f = np.array(0.0, dtype=np.float64)
+    g = np.zeros(n, dtype=np.float64)
+    nbd = np.zeros(n, np.int32)
+    lo = np.zeros(n, np.float64)
+    hi = np.zeros(n, np.float64)
+    wa = np.zeros(2 * m * n + 5 * n + 11 * m * m + 8 * m, np.float64)
+    iwa = np.zeros(3 * n, dtype=np.int32)
+    task = np.zeros(2, dtype=np.int32)
+    ln_task = np.zeros(2, dtype=np.int32)
+    lsave = np.zeros(4, dtype=np.int32)
+    isave = np.zeros(44, dtype=np.int32)
+    dsave = np.zeros(29, dtype=np.float64)
+    factr = ftol / np.finfo(float).eps
+    last: tuple[np.ndarray, float, np.ndarray] | None = None
+    iterations = 0
+    while True:
+        _setulb(m, x, lo, hi, nbd, f, g, factr, gtol, wa, iwa, task, lsave, isave, dsave, maxls, ln_task)
+        if task[0] == 3:  # f and g wanted at x (scipy's wrapper re-uses them when x did not move)
+            if last is not None and np.array_equal(last[0], x):
+                fx, gx = last[1], last[2]
+            else:
+                fx, gx = fun_and_grad(x)
+                last = (x.copy(), fx, gx)
+            f[()] = fx
+            g[:] = gx
+        elif task[0] == 1:  # a new iterate
+            iterations += 1
+            if iterations >= maxiter:
+                task[0], task[1] = 5, 504
+        else:
+            break
+    return x, float(f)
+
+
+def _find_setulb():  # noqa: ANN202 - the private routine or None
+    try:
+        from scipy.optimize import _lbfgsb
+
+        return _lbfgsb.setulb
+    except (ImportError, AttributeError):  # pragma: no cover - another scipy layout
+        return None
+
+
+_setulb = _find_setulb()
+
+
+def _nelder_mead(obj: _Objective, dims: int, max_iter: int, xatol: float) -> np.ndarray:
+    """scipy's Nelder-Mead from the current via points with a simplex of one ``sigma`` per coordinate."""
+    simplex = np.vstack([np.zeros(dims), np.eye(dims)])
+    res = minimize(obj, np.zeros(dims), method="Nelder-Mead",
+                   options={"maxiter": max_iter, "xatol": xatol, "fatol": 1e-6, "initial_simplex": simplex})
+    return res.x if res.fun <= obj.best_f else obj.best_x
+
+
+def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "nelder-mead", max_knots: int = 18,
+                    max_nm_iterations: int = 250, deadline: float = np.inf, observer: Observer | None = None,
+                    t0: float | None = None, proceed: Callable[[IterationRecord], bool] | None = None,
+                    interrupt: Interrupt | None = None) -> SplineResult:
+    """Run the iterative optimisation from the via points ``via0`` (n, 2); see the module docstring.
+
+    ``proceed``, when given, sees the first iteration's record and may end the run there (the planner's lazy
+    classes: a class whose first iteration is far behind the best class found is not refined further).
+    ``interrupt`` is asked before every cost evaluation; True stops the run with ``Interrupted``.
+    """
+    world = cost.world
+    rr = world.robot_radius
+    t0 = time.perf_counter() if t0 is None else t0
+    out = SplineResult()
+    via = np.asarray(via0, dtype=float).reshape(-1, 2)
+    best_quality = np.inf
+    for k in range(max_knots):
+        if interrupt is not None and interrupt():  # also between iterations (the exact check, the re-seeding)
+            raise Interrupted
+        points = np.concatenate([cost.start[None], via, cost.goal[None]])
+        knots = chord_knots(points)
+        basis = SplineBasis.create(knots, samples_per_piece(points, SAMPLE_SPACING * rr))
+        spacing_mean = float(np.hypot(*np.diff(points, axis=0).T).mean())
+        sigma = max(rr, 0.25 * spacing_mean)
+        timed_out = False
+        try:
+            points, evals = _optimise_once(cost, basis, points, optimizer, sigma, max_nm_iterations, deadline,
+                                           interrupt)
+        except _Deadline as stop:
+            timed_out = True
+            points, evals = stop.args if stop.args else (points, 0)
+        out.evaluations += evals
+        path = dense_polyline(points, knots, rr)
+        check = _check_iteration(world, path, cost.start, cost.goal)
+        terms = cost.terms(basis, points)
+        out.iterations = k + 1
+        record = IterationRecord(k + 1, points[1:-1].copy(), path, terms, out.evaluations, time.perf_counter() - t0,
+                                 check.valid, check.min_clearance)
+        out.history.append(record)
+        if observer is not None:
+            observer(record)
+        if check.valid:
+            quality = terms.R + terms.L
+            improved = quality < best_quality * (1 - QUALITY_REL_TOL)
+            if quality < best_quality:
+                best_quality = quality
+                out.via_points, out.knots, out.path, out.terms = points[1:-1].copy(), knots, path, terms
+                out.min_clearance = check.min_clearance
+            if not improved and k > 0:
+                break
+        elif out.path is not None:
+            break  # became infeasible: keep the last good spline
+        if timed_out:
+            out.timed_out = True
+            break
+        if k == 0 and proceed is not None and not proceed(record):
+            break
+        via = reseed_equal_arc(path, len(via) + 1)
+    return out
+
+
+def _check_iteration(world: World, path: np.ndarray, start: np.ndarray, goal: np.ndarray) -> PathCheck:
+    """``check_path`` of an iteration's polyline, with the segment clearances from the compiled grid pass.
+
+    Exact: the pass is exact below the grid's margin, and when some segment is below it the minimum is
+    among those; otherwise (or with the kernels off, or a segment leaving the grid) ``check_path`` itself
+    decides. The planner still re-checks the path it returns with ``check_path``.
+    """
+    rr = world.robot_radius
+    if kernels.active() is None or world.n_circles == 0 or len(path) < 2 or not np.all(np.isfinite(path)):
+        return check_path(world, path, start, goal)
+    scale = max(world.extent, rr)
+    if np.hypot(*(start - path[0])) > 1e-9 * scale or np.hypot(*(goal - path[-1])) > 1e-9 * scale:
+        return check_path(world, path, start, goal)
+    clear, inside, margin = grid_clearance(world, path[:-1], path[1:])
+    near = clear < margin
+    if not inside.all() or not near.any():
+        return check_path(world, path, start, goal)
+    clearance = float(clear[near].min()) - rr
+    if not world.inside_bounds(path).all():
+        return PathCheck(False, clearance, "the robot leaves the workspace bounds")
+    if clearance < 0:
+        return PathCheck(False, clearance, "the path comes closer to an obstacle than the robot radius")
+    return PathCheck(True, clearance)
+
+
+def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, optimizer: str, sigma: float,
+                   max_iter: int, deadline: float, interrupt: Interrupt | None = None) -> tuple[np.ndarray, int]:
+    """One optimisation iteration; returns the optimised knot values and the evaluations spent."""
+    n = len(points) - 2
+    xatol = 0.1 * cost.world.robot_radius / sigma
+    if optimizer == "gradient":
+        obj = _Objective(cost, basis, points, np.arange(1, n + 1), sigma, deadline, interrupt)
+        try:
+            x_end, f_end = lbfgsb(obj.with_gradient, np.zeros(2 * n), maxiter=min(max_iter, 60), ftol=1e-6, gtol=1e-6)
+        except _Deadline:
+            raise _Deadline(obj.knot_values(obj.best_x) if obj.best_x is not None else points, obj.calls) from None
+        x = x_end if f_end <= obj.best_f else obj.best_x
+        return obj.knot_values(x), obj.calls
+    if optimizer == "nelder-mead":
+        groups = [np.arange(1, n + 1)]
+    elif optimizer == "window":
+        starts = range(0, max(n - WINDOW, 0) + 1, max(WINDOW - 1, 1))
+        groups = [np.arange(s + 1, min(s + WINDOW, n) + 1) for s in starts]
+        if groups and groups[-1][-1] != n:
+            groups.append(np.arange(max(n - WINDOW, 0) + 1, n + 1))
+    else:
+        raise ValueError(f"unknown optimizer {optimizer!r}")
+    evals = 0
+    current = points.copy()
+    for free in groups:
+        obj = _Objective(cost, basis, current, free, sigma, deadline, interrupt)
+        try:
+            x = _nelder_mead(obj, 2 * len(free), max_iter if optimizer == "nelder-mead" else 40 * len(free), xatol)
+        except _Deadline:
+            if obj.best_x is not None:
+                current = obj.knot_values(obj.best_x)
+            raise _Deadline(current, evals + obj.calls) from None
+        current = obj.knot_values(x)
+        evals += obj.calls
+    return current, evals

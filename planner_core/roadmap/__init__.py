@@ -1,0 +1,1 @@
+"""The first spline's route: boundary samples, Voronoi graph, homotopy classes, via points."""

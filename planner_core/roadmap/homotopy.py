@@ -1,0 +1,239 @@
+"""Homotopy classes: which side of each compound obstacle a path passes, and K routes of distinct classes.
+
+A path's class is told by its winding angle around one reference point inside each compound obstacle (the
+centre of its largest circle). Two paths with the same ends differ in winding angle by whole turns, so the
+class is the vector of integers ``m_k = round((w_k - d_k) / 2 pi)``, with ``d_k`` the angle the straight
+start-goal segment sweeps. Only non-zero entries are kept, named by the reference circle's id, which keeps
+the signature short with hundreds of obstacles and stable when unrelated circles change. A valid path never
+comes near a reference point (it stays a robot radius off the circle), so the sums are well conditioned;
+unlike the complex H-signature nothing underflows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner_core import kernels
+from planner_core.roadmap.voronoi import Route, RouteSearch, VoronoiGraph
+from planner_core.world.obstacles import World
+
+HomotopyClass = tuple[tuple[str, int], ...]
+"""Sorted (reference circle id, winding number) pairs with a non-zero winding number."""
+
+STRAIGHT: HomotopyClass = ()
+
+
+@dataclass(frozen=True)
+class References:
+    """One reference point per compound obstacle, named by the id of the circle it is the centre of."""
+
+    points: np.ndarray
+    ids: tuple[str, ...]
+
+    @classmethod
+    def of(cls, world: World) -> References:
+        if world.n_circles == 0:
+            return cls(np.zeros((0, 2)), ())
+        order = np.lexsort((np.arange(world.n_circles), -world.circles[:, 2], world.labels))
+        first = order[np.r_[True, np.diff(world.labels[order]) != 0]]
+        return cls(world.circles[first, :2].copy(), tuple(world.ids[i] for i in first))
+
+
+def winding_numbers(path: np.ndarray, refs: References) -> np.ndarray:
+    """Whole turns of ``path`` around each reference point, relative to the straight start-goal segment.
+
+    That is the winding number of the closed loop path-then-segment-back, counted exactly by signed
+    crossings of a ray from each point (integers, no angle sums to round).
+    """
+    path = np.asarray(path, dtype=float)
+    if len(refs.ids) == 0 or len(path) < 2:
+        return np.zeros(len(refs.ids), dtype=np.int64)
+    return _loop_winding(np.concatenate([path, path[:1]]), refs.points)
+
+
+def same_class(a: np.ndarray, b: np.ndarray, points: np.ndarray) -> bool:
+    """Whether two paths with the same ends pass every point in ``points`` on the same side: the loop
+    ``a`` then ``b`` backwards winds around none of them.
+
+    Given every circle centre, this needs no choice of reference points, so it also compares a path that a
+    new obstacle now blocks (and that may run through it) with the path that replaces it.
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if len(points) == 0:
+        return True
+    loop = np.concatenate([a, b[::-1], a[:1]])
+    return not _loop_winding(loop, np.asarray(points, dtype=float)).any()
+
+
+def _loop_winding(loop: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Winding number of the closed polyline ``loop`` (last point == first) around each of ``points``."""
+    jit = kernels.active()
+    if jit is not None:
+        out = np.empty(len(points), dtype=np.int64)
+        jit.loop_winding_kernel(kernels.arg(loop), kernels.arg(points), out)
+        return out
+    return _loop_winding_numpy(loop, points)
+
+
+def _loop_winding_numpy(loop: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """The numpy reference of ``_loop_winding`` (the compiled kernel is tested against it)."""
+    m = np.zeros(len(points), dtype=np.int64)
+    lo, hi = loop.min(axis=0), loop.max(axis=0)
+    inside = np.flatnonzero(((points >= lo) & (points <= hi)).all(axis=1))
+    if len(inside) == 0:
+        return m
+    p = points[inside]
+    a, b = loop[:-1], loop[1:]
+    ay, by = a[:, 1, None], b[:, 1, None]
+    py = p[None, :, 1]
+    cross = (b[:, 0, None] - a[:, 0, None]) * (py - ay) - (p[None, :, 0] - a[:, 0, None]) * (by - ay)
+    up = (ay <= py) & (by > py) & (cross > 0)
+    down = (ay > py) & (by <= py) & (cross < 0)
+    m[inside] = up.sum(axis=0) - down.sum(axis=0)
+    return m
+
+
+def homotopy_class(path: np.ndarray, refs: References) -> HomotopyClass:
+    """The class signature of ``path``: its non-zero winding numbers by reference circle id."""
+    m = winding_numbers(path, refs)
+    nz = np.flatnonzero(m)
+    return tuple(sorted((refs.ids[i], int(m[i])) for i in nz))
+
+
+@dataclass(frozen=True)
+class ClassRoute:
+    """A route on the Voronoi graph and its homotopy class."""
+
+    route: Route
+    homotopy: HomotopyClass
+
+
+def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k: int, *,
+                    max_stretch: float = 3.0, max_tries: int = 400) -> list[ClassRoute]:
+    """Up to ``k`` short routes of pairwise different homotopy classes, shortest first.
+
+    Shortest-path trees from the start and from the goal give, for every graph edge (u, v), the shortest
+    route through it: start ~ u, (u, v), v ~ goal. These are ranked by length, made simple, and kept when
+    their class is new: two Dijkstra runs and a sort, instead of enumerating the many near-identical routes
+    of one class that k-shortest-paths would list first. Routes longer than ``max_stretch`` times the
+    shortest are not considered.
+    """
+    start, goal = np.asarray(start, float), np.asarray(goal, float)
+    refs = References.of(graph.world)
+    out: list[ClassRoute] = []
+    seen: set[HomotopyClass] = set()
+    rr = graph.world.robot_radius
+    if graph.world.segment_clearance(start[None], goal[None])[0] >= rr:
+        straight = Route(np.stack([start, goal]), graph.world.clearance(np.stack([start, goal])))
+        out.append(ClassRoute(straight, STRAIGHT))
+        seen.add(STRAIGHT)
+    search = graph.shortest_paths(start, goal)
+    if search is None or not np.isfinite(search.length):
+        return out[:k]
+    best_nodes = search.nodes_through(None)
+    best = search.route_of(best_nodes)
+    best_class = homotopy_class(best.points, refs)
+    if best_class not in seen and len(out) < k:
+        out.append(ClassRoute(best, best_class))
+        seen.add(best_class)
+    # Candidates are told apart by the loop they make with the shortest route: it is small for the many
+    # near-copies, so their winding numbers are cheap; the full signature is computed for new classes only.
+    seen_loops: set[HomotopyClass] = {()}
+    through = _RouteNodes(search)
+    for edge in _ranked_edges(graph, search, max_stretch)[:max_tries]:
+        if len(out) >= k:
+            break
+        nodes = through(edge)
+        loop = _loop_class(search, nodes, best_nodes, refs)
+        if loop in seen_loops:
+            continue
+        seen_loops.add(loop)
+        route = search.route_of(nodes)
+        cls = homotopy_class(route.points, refs)
+        if cls not in seen:
+            seen.add(cls)
+            out.append(ClassRoute(route, cls))
+    return out[:k]
+
+
+class _RouteNodes:
+    """``search.nodes_through(edge)`` for many edges: the compiled walk (``kernels_jit.route_nodes``) on arrays
+    laid out once, instead of two Python tree walks and a loop removal per edge."""
+
+    def __init__(self, search: RouteSearch) -> None:
+        self.search = search
+        self.jit = kernels.active()
+        if self.jit is not None:
+            self.pred_s = kernels.arg(search.pred_s, np.int64)
+            self.pred_g = kernels.arg(search.pred_g, np.int64)
+            self.pos = np.full(len(self.pred_s), -1, dtype=np.int64)
+            self.buf = np.empty(len(self.pred_s), dtype=np.int64)
+
+    def __call__(self, edge: tuple[int, int]) -> list[int]:
+        if self.jit is None:
+            return self.search.nodes_through(edge)
+        size = self.jit.route_nodes(self.pred_s, self.pred_g, int(self.search.n), int(edge[0]), int(edge[1]),
+                                   self.pos, self.buf)
+        if size < 0:
+            return self.search.nodes_through(edge)  # raises the search's own error for an unreached vertex
+        return self.buf[:size].tolist()
+
+
+def _loop_class(search: RouteSearch, nodes: list[int], best: list[int], refs: References) -> HomotopyClass:
+    """Winding numbers of the closed loop ``nodes`` then ``best`` backwards, past their common ends."""
+    if nodes == best:
+        return ()
+    start, goal = -1, -2
+    a_full, b_full = [start, *nodes, goal], [start, *best, goal]
+    shortest = min(len(a_full), len(b_full))
+    i = 0
+    while i < shortest - 1 and a_full[i] == b_full[i]:
+        i += 1
+    j = 0
+    while j < shortest - i - 1 and a_full[-1 - j] == b_full[-1 - j]:
+        j += 1
+    a = a_full[i - 1: len(a_full) - j + 1]
+    b = b_full[i - 1: len(b_full) - j + 1]
+    verts = search.graph.vertices
+
+    def coords(seq: list[int]) -> np.ndarray:
+        idx = np.array(seq, dtype=np.int64)
+        pts = verts[np.maximum(idx, 0)]
+        pts[idx == start] = search.start
+        pts[idx == goal] = search.goal
+        return pts
+
+    ids, turns = _closed_winding(np.concatenate([coords(a), coords(b[::-1])]), refs)
+    return tuple(sorted(zip(ids, turns, strict=True)))
+
+
+def _closed_winding(loop: np.ndarray, refs: References) -> tuple[list[str], list[int]]:
+    """Non-zero winding numbers of the closed polyline ``loop`` (last point joined to the first)."""
+    if len(refs.ids) == 0 or len(loop) < 3:
+        return [], []
+    turns = _loop_winding(np.concatenate([loop, loop[:1]]), refs.points)
+    nz = np.flatnonzero(turns)
+    return [refs.ids[i] for i in nz], [int(turns[i]) for i in nz]
+
+
+def _ranked_edges(graph: VoronoiGraph, search: RouteSearch, max_stretch: float) -> list[tuple[int, int]]:
+    """Graph edges (u, v) by the length of the shortest route through them, one per distinct length."""
+    e = graph.edges
+    if len(e) == 0:
+        return []
+    w = np.hypot(*(graph.vertices[e[:, 0]] - graph.vertices[e[:, 1]]).T)
+    fwd = search.dist_s[e[:, 0]] + w + search.dist_g[e[:, 1]]
+    bwd = search.dist_s[e[:, 1]] + w + search.dist_g[e[:, 0]]
+    flip = bwd < fwd
+    cost = np.where(flip, bwd, fwd)
+    u = np.where(flip, e[:, 1], e[:, 0])
+    v = np.where(flip, e[:, 0], e[:, 1])
+    ok = np.isfinite(cost) & (cost <= max_stretch * search.length) & (cost > search.length * (1 + 1e-9))
+    idx = np.flatnonzero(ok)
+    idx = idx[np.argsort(cost[idx], kind="stable")]
+    if len(idx):  # edges whose best routes have the same length are almost always one route: keep the first
+        distinct = np.r_[True, np.diff(cost[idx]) > 1e-9 * search.length]
+        idx = idx[distinct]
+    return list(zip(u[idx].tolist(), v[idx].tolist(), strict=True))

@@ -1,0 +1,722 @@
+"""The Voronoi graph of the compound obstacles' outer boundaries (paper section 4), updated locally.
+
+Boundaries are sampled and the samples triangulated (Qhull, as ``scipy.spatial.Delaunay``; its dual is the
+classical Voronoi diagram and comes twice as fast as ``scipy.spatial.Voronoi``). A Voronoi vertex is a
+triangle's circumcentre and a Voronoi edge joins two triangles that share a side. An edge is kept where it
+separates samples of different obstacles, or of one obstacle far apart along its boundary (the walls of a
+room or a corridor: the paper's label pruning dropped those and left rooms unreachable), and where it leaves
+the robot room (exact checks); any route on the graph is then collision free and locally as far from
+obstacles as possible.
+
+The graph is kept on that triangulation (``planner_core.roadmap.triangulation``) so that a changed circle
+re-triangulates only the cavity of the triangles it can affect; everything else keeps its triangles,
+clearances and edge flags.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
+
+from planner_core.roadmap.sampling import (
+    WALL,
+    circle_samples,
+    inside_workspace,
+    on_outer_boundary,
+    sample_spacing,
+    samples_per_circle,
+    wall_samples,
+)
+from planner_core.roadmap.triangulation import Buffer, Triangulation
+from planner_core.world.obstacles import World
+
+KAPPA = 2.0
+"""An edge between two samples of one obstacle is kept when they are more than this many times their distance
+apart along its boundary: two walls meeting at 60 degrees or less form a corridor, a flat boundary does not."""
+
+
+_ANCHORS = 64  # nearest free vertices a start or goal tries to see in the bridged search
+_BRIDGE = 3.0  # bridges join free vertices up to this many sample spacings apart (a wall of circles is two thick)
+
+
+@dataclass
+class Route:
+    """A route on the graph from start to goal: its polyline and the clearance at every vertex."""
+
+    points: np.ndarray
+    clearance: np.ndarray
+
+    @property
+    def length(self) -> float:
+        return float(np.hypot(*np.diff(self.points, axis=0).T).sum())
+
+
+@dataclass
+class UpdateStats:
+    """What one incremental update did."""
+
+    removed_samples: int = 0
+    added_samples: int = 0
+    cavity_triangles: int = 0
+    rebuilt: bool = False
+    update_ms: float = 0.0
+
+
+class VoronoiGraph:
+    """The pruned Voronoi graph of a world, as the dual of a sample triangulation that can be updated."""
+
+    def __init__(self, world: World, spacing: float | None = None) -> None:
+        t0 = time.perf_counter()
+        self.spacing = sample_spacing(world) if spacing is None else float(spacing)
+        self._build(world)
+        self.build_ms = (time.perf_counter() - t0) * 1e3
+
+    # --- construction -------------------------------------------------------------------------------------
+    def _build(self, world: World) -> None:
+        self.world = world
+        self._slot: dict[str, int] = {cid: i for i, cid in enumerate(world.ids)}  # circle id -> slot
+        self._slot_ids: list[str] = list(world.ids)
+        self._slot_label = Buffer(world.labels.copy())
+        self._slot_circle = Buffer(world.circles.copy())
+        rows = np.flatnonzero(~world.redundant)
+        pts, owner, ordinal = self._circle_samples(world, rows)
+        wall = wall_samples(world, self.spacing)
+        self._mesh = Triangulation(np.concatenate([pts, wall]), np.concatenate([owner, np.full(len(wall), WALL)]),
+                                   np.concatenate([ordinal, np.zeros(len(wall), dtype=np.int64)]))
+        self._samples_of: dict[str, np.ndarray] = {}  # circle id -> indices of its live samples
+        order = np.argsort(owner, kind="stable")
+        cuts = np.flatnonzero(np.diff(owner[order])) + 1
+        for group in np.split(order, cuts) if len(order) else []:
+            self._samples_of[self._slot_ids[owner[group[0]]]] = group
+        cc = self._mesh.cc.view
+        self._vclear = Buffer(self._vertex_clearance(world, cc))
+        self._keep = Buffer(np.zeros((len(cc), 3), dtype=bool))
+        self._seg_clear = Buffer(np.full((len(cc), 3), np.nan))
+        self._side = Buffer(np.zeros(len(cc)))
+        self._update_sides(np.arange(len(cc)))
+        self._csr: tuple[np.ndarray, np.ndarray] | None = None
+        self._bridge: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._refresh_slots(np.arange(len(cc)))
+
+    def _circle_samples(self, world: World, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The outer-boundary samples of the circles ``rows`` of ``world``: points, slots and ordinals."""
+        rows = np.asarray(rows, dtype=np.int64)
+        if len(rows) == 0:
+            return np.zeros((0, 2)), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        pts, which = circle_samples(world.circles[rows], [world.ids[i] for i in rows], self.spacing)
+        first = np.searchsorted(which, np.arange(len(rows)))
+        ordinal = np.arange(len(which)) - first[which]
+        keep = on_outer_boundary(world, pts, rows[which]) & inside_workspace(world, pts)
+        slots = np.array([self._slot[world.ids[i]] for i in rows], dtype=np.int64)
+        return pts[keep], slots[which[keep]], ordinal[keep]
+
+    @staticmethod
+    def _vertex_clearance(world: World, cc: np.ndarray) -> np.ndarray:
+        """Exact clearance of Voronoi vertices to circles and walls (-inf where not finite)."""
+        ok = np.isfinite(cc).all(axis=1)
+        out = np.full(len(cc), -np.inf)
+        if ok.any():
+            p = cc[ok]
+            xmin, ymin, xmax, ymax = world.bounds
+            wall = np.minimum.reduce([p[:, 0] - xmin, xmax - p[:, 0], p[:, 1] - ymin, ymax - p[:, 1]])
+            out[ok] = np.minimum(world.clearance(p), wall)
+        return out
+
+    # --- edge flags ---------------------------------------------------------------------------------------
+    def _far_along_boundary(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Whether the Voronoi edge between samples ``p`` and ``q`` can be part of the medial axis: they are on
+        different obstacles, or on one obstacle but farther apart along its boundary than ``KAPPA`` times
+        their distance (two walls of a room or a corridor facing each other). Neighbouring samples of one
+        smooth boundary are not: their edge is a sampling artefact.
+
+        The distance along the boundary is estimated from the two samples and their circles alone: the arc on
+        one circle (from the sample ordinals), the path through an intersection point of two circles, or the
+        path through the corner of the workspace's edges; samples of circles that do not intersect count as
+        far apart (kept; the clearance checks decide). So the flag of an edge depends on its two samples'
+        circles only, and an incremental update, which replaces every sample of a changed circle, gives
+        the same flags as a rebuild. Keeping too much is safe (every kept edge is checked exactly), dropping
+        an edge of a corridor is what made rooms unreachable.
+        """
+        pts, owner, ordinal = self._mesh.pts.view, self._mesh.owner.view, self._mesh.ordinal.view
+        op, oq = owner[p], owner[q]
+        a, b = pts[p], pts[q]
+        chord = np.hypot(*(a - b).T)
+        along = np.full(len(p), np.inf)
+        # One circle: the arc between the samples (their ordinals count the samples around it).
+        same = np.flatnonzero((op == oq) & (op >= 0))
+        if len(same):
+            r = self._slot_circle.view[op[same], 2]
+            n = samples_per_circle(r, self.spacing)
+            k = np.abs(ordinal[p[same]] - ordinal[q[same]]) % n
+            along[same] = r * 2 * np.pi * np.minimum(k, n - k) / n
+        # Two circles: through the nearer of their intersection points (none: far apart).
+        two = np.flatnonzero((op != oq) & (op >= 0) & (oq >= 0))
+        if len(two):
+            c1, c2 = self._slot_circle.view[op[two]], self._slot_circle.view[oq[two]]
+            d_vec = c2[:, :2] - c1[:, :2]
+            d = np.hypot(*d_vec.T)
+            meet = np.flatnonzero((d <= c1[:, 2] + c2[:, 2]) & (d > np.abs(c1[:, 2] - c2[:, 2])))
+            if len(meet):
+                r1, r2, dm = c1[meet, 2], c2[meet, 2], d[meet]
+                x = (dm**2 + r1**2 - r2**2) / (2 * dm)
+                h = np.sqrt(np.maximum(r1**2 - x**2, 0.0))
+                u = d_vec[meet] / dm[:, None]
+                base = c1[meet, :2] + x[:, None] * u
+                normal = np.column_stack((-u[:, 1], u[:, 0])) * h[:, None]
+                pa, pb = a[two[meet]], b[two[meet]]
+                via = [np.hypot(*(pa - X).T) + np.hypot(*(X - pb).T) for X in (base + normal, base - normal)]
+                along[two[meet]] = np.minimum(*via)
+        # Two workspace-edge samples: the same side, or through the corner of two adjacent sides.
+        walls = np.flatnonzero((op == WALL) & (oq == WALL))
+        if len(walls):
+            xmin, ymin, xmax, ymax = self.world.bounds
+            def side(z: np.ndarray) -> np.ndarray:
+                return np.argmin(np.abs(np.column_stack((z[:, 0] - xmin, z[:, 1] - ymin, xmax - z[:, 0],
+                                                         ymax - z[:, 1]))), axis=1)
+            sa, sb = side(a[walls]), side(b[walls])
+            corner_x = np.where((sa == 0) | (sb == 0), xmin, xmax)
+            corner_y = np.where((sa == 1) | (sb == 1), ymin, ymax)
+            corner = np.column_stack((corner_x, corner_y))
+            through = np.hypot(*(a[walls] - corner).T) + np.hypot(*(corner - b[walls]).T)
+            opposite = (sa - sb) % 4 == 2
+            along[walls] = np.where(sa == sb, chord[walls], np.where(opposite, np.inf, through))
+        return along > KAPPA * chord
+
+    def _refresh_slots(self, tris: np.ndarray, recheck_segments: bool = False) -> None:
+        """Recompute the kept flag of the three edges of ``tris`` (and of the same edges seen from the other side)."""
+        tris = np.unique(tris)
+        if len(tris) == 0:
+            return
+        rr = self.world.robot_radius
+        tri, nbr = self._mesh.tri.view, self._mesh.nbr.view
+        t = np.repeat(tris, 3)
+        k = np.tile(np.arange(3), len(tris))
+        n = nbr[t, k]
+        p, q = tri[t, (k + 1) % 3], tri[t, (k + 2) % 3]
+        alive, vclear = self._mesh.alive.view, self._vclear.view
+        ok = (n >= 0) & alive[t]
+        n_safe = np.maximum(n, 0)
+        # A vertex's clearance includes the walls (and is -inf if not finite): >= rr also means in the bounds.
+        ok &= alive[n_safe] & (vclear[t] >= rr) & (vclear[n_safe] >= rr)
+        todo = np.flatnonzero(ok)
+        ok[todo] = self._far_along_boundary(p[todo], q[todo])
+        cc = self._mesh.cc.view
+        # Clearance is 1-Lipschitz along an edge: its ends bound it; check exactly only where they don't.
+        length = np.hypot(*(cc[t] - cc[n_safe]).T)
+        lower = 0.5 * (vclear[t] + vclear[n_safe] - length)
+        seg = self._seg_clear.view
+        unsure = np.flatnonzero(ok & (lower < rr))
+        if len(unsure):
+            cached = seg[t[unsure], k[unsure]]
+            todo = unsure[np.isnan(cached) | recheck_segments]
+            if len(todo):
+                exact = self.world.segment_clearance(cc[t[todo]], cc[n[todo]])
+                seg[t[todo], k[todo]] = exact
+            ok[unsure] &= seg[t[unsure], k[unsure]] >= rr
+        keep = self._keep.view
+        keep[t, k] = ok
+        # The same edge seen from the neighbour.
+        back = np.flatnonzero(n >= 0)
+        nb_t = n[back]
+        nb_k = np.argmax(nbr[nb_t] == t[back, None], axis=1)
+        keep[nb_t, nb_k] = ok[back]
+        seg[nb_t, nb_k] = seg[t[back], k[back]]
+        self._csr = None
+        self._bridge = None
+
+    # --- incremental update -------------------------------------------------------------------------------
+    def update(self, world: World, changed: Iterable[str]) -> UpdateStats:
+        """Bring the graph to ``world``, in which the circles with ids ``changed`` were added, moved or removed.
+
+        Only the triangles whose circumcircle a new sample enters, or that touch a removed sample, are
+        re-triangulated; clearances and edge flags are refreshed where the changed circles can reach.
+        """
+        t0 = time.perf_counter()
+        stats = UpdateStats()
+        changed = list(dict.fromkeys(changed))
+        old = self.world
+        if world.robot_radius != old.robot_radius or not np.array_equal(world.bounds, old.bounds):
+            raise ValueError("an update keeps the bounds and the robot radius")
+        old_index, new_index = old.index, world.index
+        old_disks = [old.circles[old_index[c]] for c in changed if c in old_index]
+        new_rows = [new_index[c] for c in changed if c in new_index]
+        # Circles whose buried samples may change: those overlapping a changed circle, before or after.
+        touched_ids = _overlapping(old, old_disks) | _overlapping(world, [world.circles[i] for i in new_rows])
+        touched_ids -= set(changed)
+        self.world = world
+        for cid in changed:
+            if cid in new_index and cid not in self._slot:
+                self._slot[cid] = len(self._slot_ids)
+                self._slot_ids.append(cid)
+                self._slot_label.append(np.zeros(1, dtype=np.int64))
+                self._slot_circle.append(np.zeros((1, 3)))
+        for cid in changed:
+            if cid in new_index:
+                self._slot_circle.view[self._slot[cid]] = world.circles[new_index[cid]]
+        slots = np.fromiter((self._slot[c] for c in world.ids), dtype=np.int64, count=world.n_circles)
+        existed = np.ones(world.n_circles, dtype=bool)
+        existed[[new_index[c] for c in changed if c in new_index and c not in old_index]] = False
+        common = slots[existed]
+        label_before = self._slot_label.view[common].copy()
+        self._slot_label.view[slots] = world.labels
+        # Changed circles lose all their samples; their neighbours only those whose burial changed.
+        removed = [self._samples_of.pop(c) for c in changed if c in self._samples_of]
+        rows = [new_index[c] for c in changed if c in new_index and not world.redundant[new_index[c]]]
+        extra = [self._circle_samples(world, np.array(rows, dtype=np.int64))]
+        for cid in touched_ids:
+            row = new_index.get(cid)
+            if row is None:
+                continue
+            want = self._circle_samples(world, np.array([row] if not world.redundant[row] else [], dtype=np.int64))
+            have = self._samples_of.get(cid, np.zeros(0, dtype=np.int64))
+            have_ord = self._mesh.ordinal.view[have]
+            still = np.isin(have_ord, want[2])
+            removed.append(have[~still])
+            self._samples_of[cid] = have[still]
+            fresh = ~np.isin(want[2], have_ord)
+            extra.append((want[0][fresh], want[1][fresh], want[2][fresh]))
+        removed_idx = np.concatenate(removed) if removed else np.zeros(0, dtype=np.int64)
+        new_pts = np.concatenate([e[0] for e in extra])
+        new_owner = np.concatenate([e[1] for e in extra])
+        new_ord = np.concatenate([e[2] for e in extra])
+        stats.removed_samples, stats.added_samples = len(removed_idx), len(new_pts)
+        new_tris = np.zeros(0, dtype=np.int64)
+        if len(removed_idx) or len(new_pts):
+            new_tris = self._replace_samples(removed_idx, new_pts, new_owner, new_ord, world, stats)
+            if new_tris is None:  # the local triangulation did not tile the cavity: rebuild (counted, rare)
+                self._build(world)
+                stats.rebuilt = True
+                stats.update_ms = (time.perf_counter() - t0) * 1e3
+                return stats
+        regrouped = common[_canonical(label_before, common) != _canonical(self._slot_label.view[common], common)]
+        self._refresh_near(world, old_disks, new_rows, np.concatenate([new_tris, self._triangles_of(regrouped)]))
+        stats.update_ms = (time.perf_counter() - t0) * 1e3
+        return stats
+
+    def _triangles_of(self, slots: np.ndarray) -> np.ndarray:
+        """Live triangles with a sample of one of the circles in ``slots``."""
+        if len(slots) == 0:
+            return np.zeros(0, dtype=np.int64)
+        mark = np.zeros(self._mesh.pts.n, dtype=bool)
+        for slot in slots.tolist():
+            mark[self._samples_of.get(self._slot_ids[slot], [])] = True
+        return np.flatnonzero(self._mesh.alive.view & mark[self._mesh.tri.view].any(axis=1))
+
+    def _refresh_near(self, world: World, old_disks: list[np.ndarray], new_rows: list[int],
+                      touched_tris: np.ndarray) -> None:
+        """Refresh vertex clearances and edge flags near the changed circles and of ``touched_tris``."""
+        cc, vclear, side = self._mesh.cc.view, self._vclear.view, self._side.view
+        rr = world.robot_radius
+        # How far a circle can matter: to a vertex it is (or becomes) nearest to, or to an edge it may cut.
+        far = max(self._bound(vclear, "_vclear_bound"), rr + self._bound(side, "_side_bound"))
+        touched = [touched_tris]
+        for x, y, r in old_disks:  # removed or moved away: clearance may grow where this circle was nearest
+            tris = self._window(x, y, r + far)
+            d = np.hypot(cc[tris, 0] - x, cc[tris, 1] - y) - r
+            was_nearest = tris[d <= vclear[tris] + 1e-9 * (np.abs(vclear[tris]) + rr)]
+            vclear[was_nearest] = self._vertex_clearance(world, cc[was_nearest])
+            near = tris[d < rr + side[tris]]
+            self._seg_clear.view[near] = np.nan
+            touched += [was_nearest, near]
+        for i in new_rows:  # added or moved here: clearance shrinks near it, edges near it need a new check
+            x, y, r = world.circles[i]
+            tris = self._window(x, y, r + far)
+            d = np.hypot(cc[tris, 0] - x, cc[tris, 1] - y) - r
+            closer = d < vclear[tris]
+            vclear[tris[closer]] = d[closer]
+            near = tris[d < rr + side[tris]]
+            self._seg_clear.view[near] = np.nan
+            touched += [tris[closer], near]
+        self._refresh_slots(np.concatenate(touched))
+
+    def _bound(self, values: np.ndarray, name: str) -> float:
+        """A running upper bound of the finite ``values`` (kept as attribute ``name``; refreshed on growth)."""
+        seen = getattr(self, name + "_n", 0)
+        bound = getattr(self, name, -np.inf)
+        if seen < len(values):
+            fresh = values[seen:]
+            fresh = fresh[np.isfinite(fresh)]
+            if len(fresh):
+                bound = max(bound, float(fresh.max()))
+            setattr(self, name, bound)
+            setattr(self, name + "_n", len(values))
+        return bound
+
+    def _window(self, x: float, y: float, radius: float) -> np.ndarray:
+        """Live triangles whose circumcentre lies in the square of half-side ``radius`` around (x, y).
+
+        Triangles are indexed by the x of their circumcentre (sorted once, re-sorted when a fifth of them
+        are newer than the index); newer ones are scanned directly.
+        """
+        cc, alive = self._mesh.cc.view, self._mesh.alive.view
+        n = len(cc)
+        if getattr(self, "_xindex_n", 0) * 1.2 < n or not hasattr(self, "_xorder"):
+            key = np.where(np.isfinite(cc[:, 0]), cc[:, 0], np.inf)
+            self._xorder = np.argsort(key, kind="stable")
+            self._xsorted = key[self._xorder]
+            self._xindex_n = n
+        lo = np.searchsorted(self._xsorted, x - radius, side="left")
+        hi = np.searchsorted(self._xsorted, x + radius, side="right")
+        cand = np.concatenate([self._xorder[lo:hi], np.arange(self._xindex_n, n)])
+        with np.errstate(invalid="ignore"):
+            ok = alive[cand] & (np.abs(cc[cand, 1] - y) <= radius) & (np.abs(cc[cand, 0] - x) <= radius)
+        return cand[ok]
+
+    def _replace_samples(self, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray,
+                         new_ord: np.ndarray, world: World, stats: UpdateStats) -> np.ndarray | None:
+        """Re-triangulate the cavity and extend the per-triangle data; returns the new triangles and their
+        outside neighbours, or None when the triangulation could not be updated locally."""
+        done = self._mesh.replace(removed, new_pts, new_owner, new_ord)
+        if done is None:
+            return None
+        stats.cavity_triangles = len(done.cavity)
+        for slot in np.unique(new_owner):
+            cid = self._slot_ids[int(slot)]
+            mine = done.new_points[new_owner == slot]
+            have = self._samples_of.get(cid)
+            self._samples_of[cid] = mine if have is None else np.concatenate([have, mine])
+        self._keep.view[done.cavity] = False
+        n = len(done.new_triangles)
+        self._vclear.append(self._vertex_clearance(world, self._mesh.cc.view[done.new_triangles]))
+        self._keep.append(np.zeros((n, 3), dtype=bool))
+        self._seg_clear.append(np.full((n, 3), np.nan))
+        self._side.append(np.zeros(n))
+        touched = np.concatenate([done.new_triangles, done.outer])
+        self._update_sides(touched)
+        return touched
+
+    def _longest_side(self) -> np.ndarray:
+        """Longest Voronoi edge at every vertex: how far a changed circle can reach an edge from it."""
+        return self._side.view
+
+    def _update_sides(self, tris: np.ndarray) -> None:
+        """Longest side of each triangle's Voronoi edges that could ever be kept: both ends in the workspace
+        (an edge to a vertex outside it never leaves the robot room, whatever changes)."""
+        nbr, cc = self._mesh.nbr.view, self._mesh.cc.view
+        mine = np.nan_to_num(cc[tris], nan=np.inf)
+        other = np.nan_to_num(cc[np.maximum(nbr[tris], 0)], nan=np.inf)
+        inside_mine = self.world.inside_bounds(mine)
+        inside_other = self.world.inside_bounds(other.reshape(-1, 2)).reshape(len(tris), 3)
+        with np.errstate(invalid="ignore"):
+            length = np.hypot(other[..., 0] - mine[:, None, 0], other[..., 1] - mine[:, None, 1])
+        usable = (nbr[tris] >= 0) & inside_mine[:, None] & inside_other
+        self._side.view[tris] = np.where(usable, length, 0.0).max(axis=1)
+
+    # --- the graph for searching and drawing ----------------------------------------------------------------
+    @property
+    def vertices(self) -> np.ndarray:
+        return self._mesh.cc.view
+
+    @property
+    def clearance(self) -> np.ndarray:
+        return self._vclear.view
+
+    @property
+    def edges(self) -> np.ndarray:
+        """(E, 2) kept edges as vertex (triangle) index pairs, each once."""
+        keep, nbr = self._keep.view, self._mesh.nbr.view
+        t, k = np.nonzero(keep)
+        n = nbr[t, k]
+        once = t < n
+        return np.column_stack((t[once], n[once]))
+
+    def segments(self) -> np.ndarray:
+        """(E, 2, 2) edge end points, for drawing."""
+        e = self.edges
+        return np.stack([self.vertices[e[:, 0]], self.vertices[e[:, 1]]], axis=1)
+
+    def used_vertices(self) -> np.ndarray:
+        return np.flatnonzero(self._keep.view.any(axis=1))
+
+    def _base_csr(self) -> tuple[np.ndarray, np.ndarray]:
+        """Adjacency in CSR form with a fixed stride of three (a triangle has three sides); unused sides are
+        self-loops, which no shortest path takes. Cached until the next change."""
+        if self._csr is None:
+            self._csr = self._make_csr()
+        return self._csr
+
+    def _make_csr(self) -> tuple[np.ndarray, np.ndarray]:
+        keep, nbr, cc = self._keep.view, self._mesh.nbr.view, self._mesh.cc.view
+        n = len(keep)
+        own = np.repeat(np.arange(n), 3).reshape(n, 3)
+        idx = np.where(keep, nbr, own)
+        other = cc[np.maximum(nbr, 0)]
+        w = np.hypot(other[..., 0] - cc[:, None, 0], other[..., 1] - cc[:, None, 1])
+        w = np.where(keep, w, 1.0)
+        return idx.ravel(), w.ravel()
+
+    def _augmented(self, anchors: list[tuple[np.ndarray, np.ndarray]],
+                   bridges: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> csr_matrix:
+        """The graph plus one extra vertex per anchor (start, goal) joined to its visible vertices, and the
+        ``bridges`` (both ways) when given."""
+        idx, w = self._base_csr()
+        n = len(self._keep.view)
+        counts = [len(a) for a, _ in anchors]
+        indptr = np.concatenate([np.arange(0, 3 * n + 1, 3), 3 * n + np.cumsum(counts)])
+        indices = np.concatenate([idx] + [a for a, _ in anchors])
+        data = np.concatenate([w] + [d for _, d in anchors])
+        m = n + len(anchors)
+        if bridges is None or len(bridges[0]) == 0:
+            return csr_matrix((data, indices, indptr), shape=(m, m))
+        # With bridges: the kept edges, the anchors and the bridges both ways, parallel edges cut to the shortest.
+        t, k = np.nonzero(self._keep.view)
+        u, v, length = bridges
+        rows = np.concatenate([t, *(np.full(len(a), n + j) for j, (a, _) in enumerate(anchors)), u, v])
+        cols = np.concatenate([self._mesh.nbr.view[t, k], *(a for a, _ in anchors), v, u])
+        data = np.concatenate([w.reshape(n, 3)[t, k], *(d for _, d in anchors), length, length])
+        order = np.lexsort((data, cols, rows))
+        rows, cols, data = rows[order], cols[order], data[order]
+        first = np.r_[True, (rows[1:] != rows[:-1]) | (cols[1:] != cols[:-1])]
+        rows, cols, data = rows[first], cols[first], data[first]
+        indptr = np.searchsorted(rows, np.arange(m + 1)).astype(np.int32)
+        return csr_matrix((data, cols.astype(np.int32), indptr), shape=(m, m))
+
+    def visible_vertices(self, point: np.ndarray, pool: np.ndarray | None = None,
+                         first: int = 16) -> tuple[np.ndarray, np.ndarray]:
+        """Vertices of ``pool`` (default: the graph's) joined to ``point`` by a collision-free segment, nearest
+        first, with distances: the visible ones among the ``first`` nearest, further ones (4x as many each
+        time) only while none is visible."""
+        used = self.used_vertices() if pool is None else pool
+        if len(used) == 0:
+            return np.zeros(0, dtype=np.int64), np.zeros(0)
+        dist = np.hypot(*(self.vertices[used] - point).T)
+        order = np.argsort(dist)
+        k = first
+        tried = 0
+        while tried < len(order):
+            batch = order[tried:k]
+            clear = self.world.segment_clearance(np.repeat(point[None], len(batch), 0), self.vertices[used[batch]])
+            ok = clear >= self.world.robot_radius
+            if ok.any():
+                return used[batch[ok]], dist[batch[ok]]
+            tried, k = k, min(k * 4, len(order))
+            if tried >= 1024:
+                break
+        return np.zeros(0, dtype=np.int64), np.zeros(0)
+
+    def join(self, point: np.ndarray, pool: np.ndarray | None = None,
+             first: int = 16) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """How ``point`` joins the graph: vertices, path lengths to them, and the points between (the lead).
+
+        Straight segments first; when no vertex is in sight (a pocket whose nearest vertices are hidden),
+        the point retracts onto the medial axis (``retract``), and the retraction point's visible vertices
+        are joined through it.
+        """
+        idx, d = self.visible_vertices(point, pool, first)
+        if len(idx):
+            return idx, d, np.zeros((0, 2))
+        lead = retract(self.world, point)
+        if lead is None:
+            return idx, d, np.zeros((0, 2))
+        idx, d = self.visible_vertices(lead, pool, first)
+        return idx, d + float(np.hypot(*(lead - point))), lead[None]
+
+    def shortest_paths(self, start: np.ndarray, goal: np.ndarray) -> RouteSearch | None:
+        """Dijkstra from the start and from the goal over the graph (None when either cannot join it).
+
+        When the graph does not join them, the search is repeated on the graph bridged through its tight
+        spots (``_bridges``), so that "no route" is only answered where the free space is really cut.
+        """
+        found = self._search(start, goal, bridged=False)
+        if found is None or not np.isfinite(found.length):
+            again = self._search(start, goal, bridged=True)
+            if again is not None and np.isfinite(again.length):
+                return again
+        return found
+
+    def _search(self, start: np.ndarray, goal: np.ndarray, bridged: bool) -> RouteSearch | None:
+        # The bridged search joins more vertices: the nearest visible ones may lie on a dead-end piece.
+        pool, first = (self._free_vertices(), _ANCHORS) if bridged else (None, 16)
+        s_idx, s_d, s_lead = self.join(start, pool, first)
+        g_idx, g_d, g_lead = self.join(goal, pool, first)
+        if len(s_idx) == 0 or len(g_idx) == 0:
+            return None
+        graph = self._augmented([(s_idx, s_d), (g_idx, g_d)], self._bridges() if bridged else None)
+        n = len(self._keep.view)
+        dist, pred = dijkstra(graph, directed=True, indices=[n, n + 1], return_predecessors=True)
+        total = dist[0][g_idx] + g_d
+        best = int(np.argmin(total))
+        return RouteSearch(self, start, goal, dist[0], pred[0], dist[1], pred[1], n, int(g_idx[best]),
+                           float(total[best]), s_lead, g_lead)
+
+    def _free_vertices(self) -> np.ndarray:
+        """Live vertices that leave the robot room, in an edge or not."""
+        return np.flatnonzero(self._mesh.alive.view & (self._vclear.view >= self.world.robot_radius))
+
+    def _bridges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Extra edges between free vertices less than ``_BRIDGE`` sample spacings apart whose segment passes
+        the exact check: where a passage is barely wider than the robot, the Voronoi edges of the samples
+        swerve closer than the robot radius to a wall and the graph falls apart, though the vertices
+        around them leave room. Built only when a search fails; cached until the next change."""
+        if self._bridge is None:
+            free = self._free_vertices()
+            cc, vclear, rr = self.vertices, self._vclear.view, self.world.robot_radius
+            pairs = cKDTree(cc[free]).query_pairs(_BRIDGE * self.spacing, output_type="ndarray") if len(free) \
+                else np.zeros((0, 2), dtype=np.int64)
+            u, v = free[pairs[:, 0]], free[pairs[:, 1]]
+            length = np.hypot(*(cc[u] - cc[v]).T)
+            ok = 0.5 * (vclear[u] + vclear[v] - length) >= rr  # 1-Lipschitz: surely free
+            unsure = np.flatnonzero(~ok)
+            if len(unsure):
+                ok[unsure] = self.world.segment_clearance(cc[u[unsure]], cc[v[unsure]]) >= rr
+            self._bridge = (u[ok], v[ok], length[ok])
+        return self._bridge
+
+    def route(self, start: np.ndarray, goal: np.ndarray) -> Route | None:
+        """Shortest collision-free route start -> graph -> goal, or None when there is none."""
+        start, goal = np.asarray(start, float), np.asarray(goal, float)
+        if self.world.segment_clearance(start[None], goal[None])[0] >= self.world.robot_radius:
+            return Route(np.stack([start, goal]), self.world.clearance(np.stack([start, goal])))
+        search = self.shortest_paths(start, goal)
+        if search is None or not np.isfinite(search.length):
+            return None
+        return search.route_through(None)
+
+
+@dataclass
+class RouteSearch:
+    """Shortest-path trees from start and goal; any edge (u, v) gives the route start~u, v~goal."""
+
+    graph: VoronoiGraph
+    start: np.ndarray
+    goal: np.ndarray
+    dist_s: np.ndarray  # from the start, over vertex indices (the start itself is index n)
+    pred_s: np.ndarray
+    dist_g: np.ndarray  # from the goal (index n + 1)
+    pred_g: np.ndarray
+    n: int
+    goal_entry: int  # the graph vertex the shortest route leaves the graph from
+    length: float  # of the shortest route
+    start_lead: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # start -> these -> graph
+    goal_lead: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # graph -> these -> goal
+
+    def _walk(self, pred: np.ndarray, node: int, root: int) -> list[int]:
+        """Vertices from ``node`` up the tree to (and without) ``root``."""
+        chain = [node]
+        while True:
+            nxt = int(pred[chain[-1]])
+            if nxt == root:
+                return chain
+            if nxt < 0:
+                raise ValueError("vertex not reached by the search")
+            chain.append(nxt)
+
+    def nodes_through(self, edge: tuple[int, int] | None) -> list[int]:
+        """Graph vertices of the route start ~ u, (u, v), v ~ goal over the trees, any doubling back cut out;
+        ``None``: the shortest route."""
+        if edge is None:
+            return self._walk(self.pred_s, self.goal_entry, self.n)[::-1]
+        u, v = edge
+        return _without_loops(self._walk(self.pred_s, u, self.n)[::-1] + self._walk(self.pred_g, v, self.n + 1))
+
+    def route_of(self, nodes: list[int]) -> Route:
+        """The polyline start, vertices ``nodes``, goal."""
+        idx = np.array(nodes, dtype=np.int64)
+        g = self.graph
+        head = np.concatenate([self.start[None], self.start_lead])
+        tail = np.concatenate([self.goal_lead[::-1], self.goal[None]])
+        pts = np.concatenate([head, g.vertices[idx], tail])
+        return Route(pts, np.concatenate([g.world.clearance(head), g.clearance[idx], g.world.clearance(tail)]))
+
+    def route_through(self, edge: tuple[int, int] | None) -> Route:
+        """The route over ``edge`` (see ``nodes_through``)."""
+        return self.route_of(self.nodes_through(edge))
+
+
+def _canonical(labels: np.ndarray, slots: np.ndarray) -> np.ndarray:
+    """Each item's group named by its smallest slot, so two labelings of the same grouping compare equal."""
+    if len(labels) == 0:
+        return labels
+    _, inverse = np.unique(labels, return_inverse=True)
+    first = np.full(inverse.max() + 1, np.iinfo(np.int64).max)
+    np.minimum.at(first, inverse, slots)
+    return first[inverse]
+
+
+def build_graph(world: World, spacing: float | None = None) -> VoronoiGraph:
+    """The Voronoi graph of ``world`` built from scratch."""
+    return VoronoiGraph(world, spacing)
+
+
+def _overlapping(world: World, disks: list[np.ndarray]) -> set[str]:
+    """Ids of the circles of ``world`` that intersect any of ``disks``."""
+    out: set[str] = set()
+    for x, y, r in disks:
+        _, near = world.near_circles(np.array([[x, y]]), r)  # by radius bucket (``World.buckets``)
+        out.update(world.ids[j] for j in near if np.hypot(*(world.circles[j, :2] - (x, y))) < r + world.circles[j, 2])
+    return out
+
+
+def _without_loops(nodes: list[int]) -> list[int]:
+    """The node sequence with every revisit cut out (a route that doubles back becomes simple)."""
+    out: list[int] = []
+    seen: dict[int, int] = {}
+    for v in nodes:
+        if v in seen:
+            cut = seen[v]
+            for x in out[cut + 1:]:
+                del seen[x]
+            del out[cut + 1:]
+        else:
+            seen[v] = len(out)
+            out.append(v)
+    return out
+
+
+def retract(world: World, point: np.ndarray) -> np.ndarray | None:
+    """The point's retraction onto the medial axis of the free space: along the ray away from its nearest
+    obstacle (circle or workspace edge) clearance grows as fast as the distance travelled, until another
+    obstacle is as near; that first point is in closed form per circle (``|w + t u| - r = d0 + t``) and per
+    edge. The segment from ``point`` to it keeps at least the point's own clearance; it is checked exactly
+    anyway. None when the point has no free direction or the segment fails the check.
+    """
+    point = np.asarray(point, float)
+    xmin, ymin, xmax, ymax = world.bounds
+    walls = np.array([point[0] - xmin, xmax - point[0], point[1] - ymin, ymax - point[1]])
+    normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])  # into the workspace
+    c = world.circles
+    circle_d = np.hypot(*(c[:, :2] - point).T) - c[:, 2] if len(c) else np.zeros(0)
+    j = int(np.argmin(circle_d)) if len(c) else -1
+    if j >= 0 and circle_d[j] <= walls.min():
+        d0 = float(circle_d[j])
+        away = point - c[j, :2]
+        norm = float(np.hypot(*away))
+        if norm == 0.0:
+            return None
+        u = away / norm
+        others = np.arange(len(c)) != j
+        wall_skip = -1
+    else:
+        wall_skip = int(np.argmin(walls))
+        d0 = float(walls[wall_skip])
+        u = normals[wall_skip]
+        others = np.ones(len(c), dtype=bool)
+    t = np.inf
+    if others.any():
+        w = point - c[others, :2]
+        reach = d0 + c[others, 2]
+        den = 2.0 * (reach - w @ u)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tc = ((w**2).sum(1) - reach**2) / den
+        good = (den > 0) & (tc > 0)
+        if good.any():
+            t = float(tc[good].min())
+    for k in range(4):
+        if k == wall_skip:
+            continue
+        rate = 1.0 - float(normals[k] @ u)  # the gap to edge k closes at this rate
+        if rate > 0 and walls[k] > d0:
+            t = min(t, float((walls[k] - d0) / rate))
+    if not np.isfinite(t) or t <= 0:
+        return None
+    lead = point + t * u
+    if world.segment_clearance(point[None], lead[None])[0] < world.robot_radius or not world.inside_bounds(lead)[0]:
+        return None
+    return lead
+

@@ -1,0 +1,1 @@
+"""World and exact validity: circles, compound obstacles, clearance, the exact check."""

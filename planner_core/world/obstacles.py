@@ -1,0 +1,268 @@
+"""The world: circles grouped into compound obstacles, clearance queries and the exact segment check.
+
+This is the validity checker of the planner (OMPL's state validity checker): every question "is the robot
+safe here" goes through ``World``. A ``World`` is an immutable snapshot; a changed world is a new ``World``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from planner_core.world.geometry import point_segment_distance, split_long_segments
+from planner_core.world.spatial import NeighborGrid
+
+_KNN = 8  # nearest centres looked at before the exact fallback of a clearance query
+_BUCKET_RATIO = 8.0  # radii within this factor share a radius bucket
+
+
+@dataclass(frozen=True, eq=False)
+class RadiusBucket:
+    """Circles of similar radius (``rows`` of ``World.circles``) and their own index: a search among them
+    reaches out by *their* largest radius, so one huge circle does not widen every search of the world."""
+
+    rows: np.ndarray
+    tree: cKDTree
+    r_max: float
+
+
+@dataclass(frozen=True, eq=False)
+class World:
+    """Circles ``(x, y, r)`` in a workspace rectangle, for a disk robot of ``robot_radius``."""
+
+    circles: np.ndarray
+    bounds: np.ndarray
+    robot_radius: float
+    ids: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        circles = np.asarray(self.circles, dtype=float).reshape(-1, 3)
+        bounds = np.asarray(self.bounds, dtype=float).reshape(4)
+        if not np.all(np.isfinite(circles)) or not np.all(np.isfinite(bounds)):
+            raise ValueError("circles and bounds must be finite")
+        if np.any(circles[:, 2] <= 0):
+            raise ValueError("every circle radius must be > 0")
+        if not (bounds[0] < bounds[2] and bounds[1] < bounds[3]):
+            raise ValueError("bounds must be [xmin, ymin, xmax, ymax] with xmin < xmax, ymin < ymax")
+        if not (np.isfinite(self.robot_radius) and self.robot_radius > 0):
+            raise ValueError("robot_radius must be a finite number > 0")
+        ids = tuple(self.ids) if self.ids else tuple(str(i) for i in range(len(circles)))
+        if len(ids) != len(circles) or len(set(ids)) != len(ids):
+            raise ValueError("ids must be unique, one per circle")
+        circles.setflags(write=False)
+        bounds.setflags(write=False)
+        object.__setattr__(self, "circles", circles)
+        object.__setattr__(self, "bounds", bounds)
+        object.__setattr__(self, "robot_radius", float(self.robot_radius))
+        object.__setattr__(self, "ids", ids)
+
+    @classmethod
+    def from_scenario(cls, scenario) -> World:  # noqa: ANN001 - schemas.Scenario, kept loose to stay import-light
+        return cls(np.asarray(scenario.circles, dtype=float).reshape(-1, 3), np.asarray(scenario.bounds),
+                   scenario.robot_radius, tuple(scenario.circle_ids))
+
+    # --- sizes -------------------------------------------------------------------------------------------
+    @property
+    def n_circles(self) -> int:
+        return len(self.circles)
+
+    @cached_property
+    def index(self) -> dict[str, int]:
+        """Row of every circle id."""
+        return {cid: i for i, cid in enumerate(self.ids)}
+
+    @cached_property
+    def extent(self) -> float:
+        """Diagonal of the workspace: the scene's length scale."""
+        return float(np.hypot(self.bounds[2] - self.bounds[0], self.bounds[3] - self.bounds[1]))
+
+    @cached_property
+    def r_max(self) -> float:
+        return float(self.circles[:, 2].max()) if self.n_circles else 0.0
+
+    @cached_property
+    def tree(self) -> cKDTree:
+        """Spatial index of the circle centres."""
+        return cKDTree(self.circles[:, :2] if self.n_circles else np.zeros((0, 2)))
+
+    @cached_property
+    def buckets(self) -> tuple[RadiusBucket, ...]:
+        """The circles split by radius, smallest first (each bucket's radii within a factor ``_BUCKET_RATIO``);
+        usually one bucket (then its tree is ``tree``)."""
+        n = self.n_circles
+        if n == 0:
+            return ()
+        r = self.circles[:, 2]
+        order = np.argsort(r, kind="stable")
+        rs = r[order]
+        cuts, lo = [], 0
+        while lo < n:
+            hi = int(np.searchsorted(rs, rs[lo] * _BUCKET_RATIO, side="right"))
+            cuts.append((lo, hi))
+            lo = hi
+        if len(cuts) == 1:
+            return (RadiusBucket(np.arange(n), self.tree, self.r_max),)
+        return tuple(RadiusBucket(np.sort(order[a:b]), cKDTree(self.circles[np.sort(order[a:b]), :2]),
+                                  float(rs[b - 1])) for a, b in cuts)
+
+    def near_circles(self, points: np.ndarray, reach: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs (point index, circle row) of every circle whose boundary is within ``reach`` of a point
+        (``|p - c| - r <= reach``; a circle around the point counts), searched bucket by bucket."""
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        reach = np.broadcast_to(np.asarray(reach, dtype=float), (len(points),))
+        ps, cs = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+        for bucket in self.buckets:
+            near = bucket.tree.query_ball_point(points, reach + bucket.r_max, return_sorted=False)
+            counts = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
+            p = np.repeat(np.arange(len(points)), counts)
+            c = bucket.rows[np.fromiter((j for lst in near for j in lst), dtype=np.int64, count=int(counts.sum()))]
+            keep = np.hypot(*(points[p] - self.circles[c, :2]).T) - self.circles[c, 2] <= reach[p]
+            ps.append(p[keep])
+            cs.append(c[keep])
+        return np.concatenate(ps), np.concatenate(cs)
+
+    def neighbor_grid(self, margin: float) -> NeighborGrid:
+        """The cached candidate grid whose lists hold every circle within ``margin`` of a point (``spatial``)."""
+        cache = self.__dict__.setdefault("_grids", {})
+        if margin not in cache:
+            cache[margin] = NeighborGrid.build(self.circles, self.bounds, self.robot_radius, margin)
+        return cache[margin]
+
+    # --- compound obstacles -------------------------------------------------------------------------------
+    @cached_property
+    def _overlaps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pairs (i, j), i < j, of circles that intersect or touch, with their centre distance."""
+        empty = np.zeros(0, dtype=np.int64)
+        if self.n_circles < 2:
+            return empty, empty, np.zeros(0)
+        iis, jjs = [empty], [empty]
+        buckets = self.buckets
+        for k, low in enumerate(buckets):  # pairs within a bucket, and between it and each larger one
+            pairs = low.tree.query_pairs(2 * low.r_max, output_type="ndarray")
+            iis.append(low.rows[pairs[:, 0]])
+            jjs.append(low.rows[pairs[:, 1]])
+            for high in buckets[k + 1:]:
+                m = low.tree.sparse_distance_matrix(high.tree, low.r_max + high.r_max, output_type="ndarray")
+                iis.append(low.rows[m["i"]])
+                jjs.append(high.rows[m["j"]])
+        a, b = np.concatenate(iis), np.concatenate(jjs)
+        i, j = np.minimum(a, b), np.maximum(a, b)
+        d = np.hypot(*(self.circles[i, :2] - self.circles[j, :2]).T)
+        touch = d <= self.circles[i, 2] + self.circles[j, 2]
+        return i[touch], j[touch], d[touch]
+
+    @cached_property
+    def labels(self) -> np.ndarray:
+        """Compound obstacle index of every circle (intersecting circles share one)."""
+        n = self.n_circles
+        i, j, _ = self._overlaps
+        # Min-label propagation with pointer jumping: a few vectorised passes even for long chains.
+        label = np.arange(n)
+        while True:
+            low = np.minimum(label[i], label[j])
+            new = label.copy()
+            np.minimum.at(new, i, low)
+            np.minimum.at(new, j, low)
+            new = new[new]
+            if np.array_equal(new, label):
+                break
+            label = new
+        _, dense = np.unique(label, return_inverse=True)
+        return dense.astype(np.int64)
+
+    @property
+    def n_compound(self) -> int:
+        return int(self.labels.max()) + 1 if self.n_circles else 0
+
+    @cached_property
+    def redundant(self) -> np.ndarray:
+        """Circles inside another circle (or duplicates of an earlier one): they add no boundary."""
+        out = np.zeros(self.n_circles, dtype=bool)
+        i, j, d = self._overlaps
+        ri, rj = self.circles[i, 2], self.circles[j, 2]
+        out[i[(d + ri <= rj) & ~((d == 0) & (ri == rj))]] = True  # i inside j
+        out[j[(d + rj <= ri)]] = True  # j inside i (an exact duplicate drops the later one)
+        return out
+
+    def compound_obstacles(self) -> list[np.ndarray]:
+        """Circle indices of each compound obstacle."""
+        order = np.argsort(self.labels, kind="stable")
+        cuts = np.flatnonzero(np.diff(self.labels[order])) + 1
+        return np.split(order, cuts) if self.n_circles else []
+
+    def compound_polygons(self, resolution: int = 32):  # noqa: ANN201 - shapely geometry
+        """Shapely union per compound obstacle (its interiors are the enclosed holes); for figures and tests."""
+        from shapely import Point as _P  # shapely is pure geometry: fine in the core
+        from shapely import union_all
+
+        polys = []
+        for members in self.compound_obstacles():
+            polys.append(union_all([_P(x, y).buffer(r, quad_segs=resolution) for x, y, r in self.circles[members]]))
+        return polys
+
+    # --- clearance ----------------------------------------------------------------------------------------
+    def clearance(self, points: np.ndarray) -> np.ndarray:
+        """Exact ``min_c |p - c| - r_c`` for points (M, 2); ``inf`` without circles."""
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        best = np.full(len(points), np.inf)
+        for bucket in self.buckets:
+            best = self._bucket_clearance(bucket, points, best)
+        return best
+
+    def _bucket_clearance(self, bucket: RadiusBucket, points: np.ndarray, best: np.ndarray) -> np.ndarray:
+        """``min(best, clearance to the bucket's circles)``, exact."""
+        rows, n = bucket.rows, len(bucket.rows)
+        k = min(_KNN, n)
+        dist, idx = bucket.tree.query(points, k=k)
+        dist, idx = dist.reshape(len(points), k), rows[idx.reshape(len(points), k)]
+        clear = np.minimum((dist - self.circles[idx, 2]).min(axis=1), best)
+        # A circle of the bucket beyond its k nearest centres is at least dist[:, -1] - r_max away: exact unless
+        # that could be smaller than what is known.
+        unsure = np.flatnonzero(clear > dist[:, -1] - bucket.r_max) if k < n else np.zeros(0, int)
+        for m in unsure:  # rare: many large circles around one point
+            near = rows[bucket.tree.query_ball_point(points[m], clear[m] + bucket.r_max)]
+            if len(near):
+                clear[m] = min(clear[m], np.min(np.hypot(*(self.circles[near, :2] - points[m]).T)
+                                                - self.circles[near, 2]))
+        return clear
+
+    def segment_clearance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Exact minimum clearance along each segment ``a[i] - b[i]`` (segment-to-circle distance)."""
+        a = np.asarray(a, dtype=float).reshape(-1, 2)
+        b = np.asarray(b, dtype=float).reshape(-1, 2)
+        out = np.full(len(a), np.inf)
+        if self.n_circles == 0 or len(a) == 0:
+            return out
+        for bucket in self.buckets:  # pieces as long as the bucket's circles: its search stays local
+            pa, pb, owner = split_long_segments(a, b, max(bucket.r_max, self.robot_radius) * 2)
+            mid = 0.5 * (pa + pb)
+            half = 0.5 * np.hypot(*(pb - pa).T)
+            # The bucket's minimising circle lies within the bucket's clearance at mid of the piece: search that
+            # far only (the minimum over the buckets is taken at the end).
+            own = self._bucket_clearance(bucket, mid, np.full(len(mid), np.inf))
+            reach = half + bucket.r_max + np.maximum(own, 0.0) * (1 + 1e-9) + 1e-12 * self.extent
+            near = bucket.tree.query_ball_point(mid, reach, return_sorted=False)
+            counts = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
+            piece = np.repeat(np.arange(len(mid)), counts)
+            circle = bucket.rows[np.fromiter((c for lst in near for c in lst), dtype=np.int64,
+                                             count=int(counts.sum()))]
+            dist = point_segment_distance(self.circles[circle, :2], pa[piece], pb[piece]) - self.circles[circle, 2]
+            piece_clear = np.full(len(mid), np.inf)
+            np.minimum.at(piece_clear, piece, dist)
+            np.minimum.at(out, owner, piece_clear)
+        return out
+
+    def inside_bounds(self, points: np.ndarray) -> np.ndarray:
+        """Whether points keep the robot's disk inside the workspace rectangle."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        rr = self.robot_radius
+        b = self.bounds
+        return (p[:, 0] >= b[0] + rr) & (p[:, 0] <= b[2] - rr) & (p[:, 1] >= b[1] + rr) & (p[:, 1] <= b[3] - rr)
+
+    def with_circles(self, circles: np.ndarray, ids: Sequence[str]) -> World:
+        """A new world with other circles and the same bounds and robot."""
+        return World(np.asarray(circles, dtype=float).reshape(-1, 3), self.bounds, self.robot_radius, tuple(ids))

@@ -1,0 +1,98 @@
+"""A uniform grid of candidate circles: the cost function's nearest-obstacle lookup in pure numpy.
+
+``cKDTree.query`` costs about a microsecond per point and neighbour; the optimiser evaluates hundreds of
+samples thousands of times, so the world is hashed once into cells, each holding every circle that matters
+anywhere in the cell. A lookup is then one gather: (samples, K) candidate indices.
+
+A circle matters within ``r + max(r + 2 rr, margin)`` of its centre: out to where its potential has died
+away (twice its inflated radius) and, beyond its boundary, at least ``margin`` (the clearance the cost needs
+exactly). So a circle that is not a candidate of a point is more than ``margin`` away from it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from planner_core import kernels
+
+if TYPE_CHECKING:  # the world owns its grid: only a type here
+    from planner_core.world.obstacles import World
+
+_MAX_CELLS = 1 << 20
+
+
+@dataclass(frozen=True)
+class NeighborGrid:
+    """Candidates per cell; row ``N`` of ``circles`` is a dummy circle that is never near anything."""
+
+    origin: np.ndarray
+    cell: float
+    shape: tuple[int, int]
+    table: np.ndarray  # (cells, K) circle indices, padded with N
+    circles: np.ndarray  # (N + 1, 3)
+    margin: float  # every circle closer than this (boundary to point) is a candidate
+
+    @property
+    def cx(self) -> np.ndarray:
+        return self.circles[:, 0]
+
+    @property
+    def cy(self) -> np.ndarray:
+        return self.circles[:, 1]
+
+    @property
+    def r(self) -> np.ndarray:
+        return self.circles[:, 2]
+
+    @classmethod
+    def build(cls, circles: np.ndarray, bounds: np.ndarray, robot_radius: float, margin: float) -> NeighborGrid:
+        n = len(circles)
+        lo, hi = bounds[:2], bounds[2:]
+        reach = circles[:, 2] + np.maximum(circles[:, 2] + 2 * robot_radius, margin) if n else np.array([margin])
+        cell = max(0.5 * float(np.median(reach)), float(np.sqrt((hi - lo).prod() / _MAX_CELLS)))
+        shape = (int(np.ceil((hi[0] - lo[0]) / cell)) + 1, int(np.ceil((hi[1] - lo[1]) / cell)) + 1)
+        gx, gy = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
+        centres = lo + (np.column_stack((gx.ravel(), gy.ravel())) + 0.5) * cell
+        far = 4 * (np.abs(bounds).max() + float(reach.max()) + (np.abs(circles[:, :2]).max() if n else 0)) + 1.0
+        padded = np.vstack([circles, [[far, far, 1e-300]]]) if n else np.array([[far, far, 1e-300]])
+        padded = np.asfortranarray(padded)  # contiguous columns for the gathers
+        if n == 0:
+            return cls(lo, cell, shape, np.zeros((len(centres), 1), dtype=np.int64), padded, margin)
+        half = cell * np.sqrt(0.5)
+        near = cKDTree(centres).query_ball_point(circles[:, :2], reach + half, return_sorted=False)
+        counts = np.fromiter(map(len, near), dtype=np.int64, count=n)
+        circle = np.repeat(np.arange(n), counts)
+        cell_of = np.fromiter((c for lst in near for c in lst), dtype=np.int64, count=len(circle))
+        order = np.lexsort((circle, cell_of))
+        circle, cell_of = circle[order], cell_of[order]
+        per_cell = np.bincount(cell_of, minlength=len(centres))
+        width = max(1, int(per_cell.max()))
+        table = np.full((len(centres), width), n, dtype=np.int64)
+        cols = np.arange(len(circle)) - np.repeat(np.cumsum(per_cell) - per_cell, per_cell)
+        table[cell_of, cols] = circle
+        return cls(lo, cell, shape, table, padded, margin)
+
+    def candidates(self, points: np.ndarray) -> np.ndarray:
+        """(M, K) indices into ``circles``: every circle that matters at each point (padded with the dummy)."""
+        ij = np.floor((points - self.origin) / self.cell).astype(np.int64)
+        ij[:, 0] = np.clip(ij[:, 0], 0, self.shape[0] - 1)
+        ij[:, 1] = np.clip(ij[:, 1], 0, self.shape[1] - 1)
+        return self.table[ij[:, 0] * self.shape[1] + ij[:, 1]]
+
+
+def grid_clearance(world: World, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """The compiled grid pass over segments ``a[i] - b[i]`` (kernels on, circles present): clearances exact
+    below the returned margin (above it, at least the margin), and whether each segment stayed in the grid."""
+    jit = kernels.active()
+    grid = world.neighbor_grid(4 * world.robot_radius)  # the cost function's grid without alpha: shared
+    out = np.empty(len(a))
+    inside = np.empty(len(a), dtype=np.bool_)
+    f = kernels.arg
+    jit.grid_segment_clearance(f(a), f(b), f(grid.origin), float(grid.cell), int(grid.shape[0]),
+                               int(grid.shape[1]), f(grid.table, np.int64), f(grid.cx), f(grid.cy), f(grid.r), out,
+                               inside)
+    return out, inside, float(grid.margin)

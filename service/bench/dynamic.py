@@ -1,0 +1,153 @@
+"""``splinenav bench dynamic``: the living world's costs: incremental updates, class switches, K classes.
+
+For every scene, in one run:
+- ``update_ms``: one circle added, moved or removed (cycling, fixed seed), median of the obstacle-table,
+  world-snapshot and incremental Voronoi update, against ``rebuild_ms``, the median full graph build of the
+  same worlds;
+- ``switch_ms`` / ``refine_ms``: a circle dropped on the middle of the robot's current path, median time to
+  the first valid path of another class and to the refined path (the blocking circle is removed again
+  between runs);
+- one row per K in ``ks``: a warm plan's time and the number of distinct valid classes it found.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from planner_core import kernels
+from planner_core.living import LivingWorld
+from planner_core.roadmap.voronoi import VoronoiGraph
+from planner_core.world.obstacles import World
+from schemas import AddCircle, MoveCircle, PlannerParams, RemoveCircle
+from service.scenes import InputError, read_scenario, scene_files
+from service.views.report import emit
+
+
+@dataclass(frozen=True)
+class DynamicRow:
+    scene: str
+    k: int
+    classes_found: int
+    plan_ms: float  # warm plan with K classes
+    update_ms: float
+    rebuild_ms: float
+    speedup: float  # rebuild_ms / update_ms
+    switch_ms: float
+    refine_ms: float
+    switches: int  # blocked runs that switched class
+
+    def as_json(self) -> dict:
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in asdict(self).items()}
+
+
+def _median(values: Sequence[float]) -> float:
+    return statistics.median(values) if values else math.nan
+
+
+def measure_updates(living: LivingWorld, repeat: int, rng: np.random.Generator) -> tuple[float, float]:
+    """Median incremental update and median full rebuild over the same one-circle changes."""
+    world = living.world
+    lo, hi = world.bounds[:2], world.bounds[2:]
+    radii = world.circles[:, 2] if world.n_circles else np.array([world.robot_radius * 2])
+    updates, rebuilds = [], []
+    added: list[str] = []
+    for i in range(repeat):
+        kind = ("add", "move", "remove")[i % 3]
+        if kind == "add" or not added:
+            cid = f"bench-{i}"
+            op = AddCircle(op="add", id=cid, circle=(*rng.uniform(lo, hi), float(rng.choice(radii))))
+            added.append(cid)
+        elif kind == "move":
+            op = MoveCircle(op="move", id=added[-1], circle=(*rng.uniform(lo, hi), float(rng.choice(radii))))
+        else:
+            op = RemoveCircle(op="remove", id=added.pop())
+        updates.append(living.apply([op]).update_ms)
+        rebuilds.append(VoronoiGraph(living.world, living.graph.spacing).build_ms)
+    for cid in added:  # leave the world as it was
+        living.apply([RemoveCircle(op="remove", id=cid)])
+    return _median(updates), _median(rebuilds)
+
+
+def measure_switches(living: LivingWorld, start: np.ndarray, goal: np.ndarray, params: PlannerParams,
+                     repeat: int) -> tuple[float, float, int]:
+    """Drop a circle on the current path (at several places along it), time the repair, remove it again."""
+    rr = living.world.robot_radius
+    switch, refine, switched = [], [], 0
+    for i in range(repeat):
+        first = living.set_goal("bench", start, goal, rr, params)
+        if not len(first.path):
+            break
+        frac = 0.3 + 0.4 * (i / max(repeat - 1, 1))
+        arc = np.concatenate([[0], np.cumsum(np.hypot(*np.diff(first.path, axis=0).T))])
+        at = np.array([np.interp(frac * arc[-1], arc, first.path[:, 0]),
+                       np.interp(frac * arc[-1], arc, first.path[:, 1])])
+        clearance = float(living.world.clearance(at[None])[0])
+        radius = max(min(clearance - rr * 0.5, 6 * rr), rr)  # blocks the path, does not swallow obstacles
+        report = living.apply([AddCircle(op="add", id="bench-block", circle=(*at, radius))])
+        repair = report.repairs[0]
+        if repair.switch_ms is not None:
+            switch.append(repair.switch_ms)
+            refine.append(repair.refine_ms)
+            switched += int(repair.switched)
+        living.apply([RemoveCircle(op="remove", id="bench-block")])
+    living.robots.pop("bench", None)
+    return _median(switch), _median(refine), switched
+
+
+def run_dynamic(paths: Sequence[Path], repeat: int, ks: Sequence[int] = (1, 3, 5)) -> list[DynamicRow]:
+    kernels.warm_up()  # as the daemon does at start: the times are a running planner's
+    rows: list[DynamicRow] = []
+    rng = np.random.default_rng(0)
+    for path in tqdm(paths, desc="bench --dynamic", unit="scene", disable=None):
+        scenario = read_scenario(path)
+        living = LivingWorld(World.from_scenario(scenario))
+        start, goal = np.asarray(scenario.start, float), np.asarray(scenario.goal, float)
+        update_ms, rebuild_ms = measure_updates(living, max(3 * repeat, 9), rng)
+        switch_ms, refine_ms, switches = measure_switches(living, start, goal, scenario.params, repeat)
+        for k in ks:
+            params = scenario.params.model_copy(update={"homotopies": k})
+            times, classes = [], 0
+            for _ in range(repeat):
+                out = living.plan(start, goal, params)
+                times.append(out.time_ms)
+                classes = len({c.homotopy for c in out.candidates if c.valid})
+            rows.append(DynamicRow(scenario.name or path.stem, k, classes, _median(times), update_ms, rebuild_ms,
+                                   rebuild_ms / update_ms if update_ms else math.nan, switch_ms, refine_ms,
+                                   switches))
+    return rows
+
+
+def format_dynamic(rows: Sequence[DynamicRow], repeat: int) -> str:
+    head = (f"{'scene':22s} {'K':>2s} {'classes':>7s} {'plan ms':>9s} {'update ms':>9s} {'rebuild ms':>10s} "
+            f"{'speedup':>7s} {'switch ms':>9s} {'refine ms':>9s}")
+    lines = [f"medians over {repeat} run(s) per scene (updates: {max(3 * repeat, 9)})", head, "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r.scene:22s} {r.k:2d} {r.classes_found:7d} {r.plan_ms:9.1f} {r.update_ms:9.2f} "
+                     f"{r.rebuild_ms:10.1f} {r.speedup:6.1f}x {r.switch_ms:9.1f} {r.refine_ms:9.1f}")
+    return "\n".join(lines) + "\n"
+
+
+def add_parser(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """``splinenav bench dynamic``."""
+    p = sub.add_parser("dynamic", parents=[common], help="the living world: updates, class switches, K classes",
+                       description="Incremental one-circle updates against rebuilds, blocked paths switched to "
+                                   "another class and refined, warm plans with K = 1, 3, 5.")
+    p.add_argument("paths", nargs="+", metavar="DIR-OR-FILE", help="scenario files, or directories of them")
+    p.add_argument("--repeat", type=int, default=3, help="repetitions per measure (default: 3)")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.repeat < 1:
+        raise InputError(f"--repeat must be >= 1, got {args.repeat}")
+    rows = run_dynamic(scene_files(args.paths), args.repeat)
+    emit(args, [r.as_json() for r in rows], format_dynamic(rows, args.repeat))
+    return 0

@@ -1,0 +1,1 @@
+"""The `splinenav` command."""

@@ -1,0 +1,5 @@
+"""`python -m service.cli.main`."""
+
+from service.cli.main import main
+
+raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""The daemon: one engine per map, its worker lanes, the zenoh handlers."""

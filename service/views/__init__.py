@@ -1,0 +1,1 @@
+"""What people look at: rerun logging, Foxglove messages, figures, the text summary."""

@@ -1,0 +1,1 @@
+"""The contract on zenoh shared by server and client: key expressions, codec, session options."""
