@@ -210,7 +210,7 @@ class LivingWorld:
         self._interrupt = interrupt
         try:
             return self._run(robot, pending, observer)
-        except BaseException:  # e.g. stopped for more urgent work: the replan stays pending
+        except BaseException:  # stopped (optimize.Interrupted) or failed: the replan stays pending, then re-raise
             robot.pending = pending
             raise
         finally:

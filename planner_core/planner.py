@@ -49,10 +49,18 @@ class Candidate:
     message: str = ""
     timed_out: bool = False
 
-    def to_result(self) -> CandidateResult:
-        return CandidateResult(homotopy=list(self.homotopy), valid=self.valid, path=_points(self.path),
-                               cost=self.cost, length=self.length, min_clearance=self.min_clearance,
-                               iterations=self.iterations, evaluations=self.evaluations, message=self.message)
+    def result_fields(self, spline: bool = False) -> dict:
+        """This candidate as plain data for ``CandidateResult``: the one conversion, validated by the model that
+        takes it (a CLI result, a plan reply, a checkpoint); ``spline`` adds its via points and first polyline."""
+        out = {"homotopy": _signature(self.homotopy), "valid": self.valid, "path": _points(self.path),
+               "cost": self.cost, "length": self.length, "min_clearance": self.min_clearance,
+               "iterations": self.iterations, "evaluations": self.evaluations, "message": self.message}
+        if spline:
+            out.update(via_points=_points(self.via_points), initial_path=_points(self.initial_path))
+        return out
+
+    def to_result(self, spline: bool = False) -> CandidateResult:
+        return CandidateResult.model_validate(self.result_fields(spline))
 
 
 @dataclass
@@ -81,19 +89,28 @@ class PlanOutcome:
     def ok(self) -> bool:
         return self.status is PlanStatus.OK
 
+    def result_fields(self) -> dict:
+        """This outcome as plain data for ``PlanResult`` (and ``PlanReply``, which adds map, request, revision)."""
+        return {"status": self.status, "message": self.message, "method": self.method, "path": _points(self.path),
+                "via_points": _points(self.via_points), "initial_path": _points(self.initial_path),
+                "cost": self.cost, "length": self.length, "min_clearance": self.min_clearance,
+                "iterations": self.iterations, "evaluations": self.evaluations, "time_ms": self.time_ms,
+                "homotopy": _signature(self.homotopy), "candidates": [c.result_fields() for c in self.candidates],
+                "chosen": self.chosen}
+
     def to_result(self) -> PlanResult:
         """The wire/file model of this outcome."""
-        return PlanResult(
-            status=self.status, message=self.message, method=self.method,  # type: ignore[arg-type]
-            path=_points(self.path), via_points=_points(self.via_points), initial_path=_points(self.initial_path),
-            cost=self.cost, length=self.length, min_clearance=self.min_clearance, iterations=self.iterations,
-            evaluations=self.evaluations, time_ms=self.time_ms, homotopy=list(self.homotopy),
-            candidates=[c.to_result() for c in self.candidates], chosen=self.chosen,
-        )
+        return PlanResult.model_validate(self.result_fields())
 
 
-def _points(a: np.ndarray) -> list[tuple[float, float]]:
-    return [(float(x), float(y)) for x, y in np.asarray(a).reshape(-1, 2)]
+def _points(a: np.ndarray | None) -> list[list[float]]:
+    """Points as plain lists (``tolist`` is ten times faster than a tuple per row)."""
+    return [] if a is None else np.asarray(a, dtype=float).reshape(-1, 2).tolist()
+
+
+def _signature(h: HomotopyClass | None) -> list[tuple[str, int]]:
+    """A homotopy class as in the schemas: (reference circle id, winding number) pairs."""
+    return [(str(ref), int(m)) for ref, m in (h or ())]
 
 
 def _endpoint_status(world: World, point: np.ndarray, which: str) -> tuple[PlanStatus, str] | None:

@@ -37,6 +37,9 @@ class CandidateResult(BaseModel):
     iterations: int = 0
     evaluations: int = 0
     message: str = ""
+    via_points: list[Point] = Field(default_factory=list, description="the spline's interior knots (filled in "
+                                    "checkpoints: what a refinement or a quick switch starts from)")
+    initial_path: list[Point] = Field(default_factory=list, description="the first spline's polyline (checkpoints)")
 
 
 class ReplanResult(BaseModel):

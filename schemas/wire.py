@@ -15,7 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictInt
 
 from schemas.common import Bounds, Circle, Finite, PlanStatus, Point, PositiveFinite
 from schemas.params import PlannerParams
-from schemas.plan import CandidateResult, CostTerms, HomotopySignature
+from schemas.plan import CandidateResult, CostTerms, HomotopySignature, PlanResult
 from schemas.scenario import ObstacleEvent
 
 WIRE_SCHEMA_VERSION = 1
@@ -106,31 +106,13 @@ class PlanRequest(WireMessage):
 # --- outputs --------------------------------------------------------------------------------------------------
 
 
-ReplyCandidate = CandidateResult
-"""One optimised homotopy class of a plan: the CLI result's candidate, as it is."""
-
-
-class PlanReply(WireOutput):
-    """The answer to a plan request: every field of the CLI's ``PlanResult``, plus map, request and revision."""
+class PlanReply(WireOutput, PlanResult):
+    """The answer to a plan request: a ``PlanResult`` (the CLI's result, field for field) plus map, request and
+    revision; ``time_ms`` is the planning time in the daemon."""
 
     map: str
     request_id: str | None = Field(None, description="the request's, echoed")
     revision: int = Field(0, description="world revision the plan was made on")
-    status: PlanStatus
-    message: str
-    method: Literal["smart", "original"]
-    path: list[WirePoint] = Field(default_factory=list, description="polyline from start to goal, exactly checked")
-    via_points: list[WirePoint] = Field(default_factory=list)
-    initial_path: list[WirePoint] = Field(default_factory=list)
-    cost: CostTerms | None = None
-    length: float | None = None
-    min_clearance: float | None = None
-    iterations: int = 0
-    evaluations: int = 0
-    time_ms: float = Field(0.0, description="planning time in the daemon")
-    homotopy: HomotopySignature = Field(default_factory=list, description="class of the chosen path")
-    candidates: list[ReplyCandidate] = Field(default_factory=list, description="every optimised class")
-    chosen: int | None = Field(None, description="index of the chosen candidate")
 
 
 PathReason = Literal["goal", "pose", "update", "refine", "cancel"]
@@ -283,14 +265,8 @@ class MapSnapshot(MapWorld):
                           "a file with fewer applied inputs was cut during that restore")
     from_checkpoint: bool = Field(False, description="a restart that starts from a checkpoint: a file without "
                                   "that restored MapCheckpoint was cut during the restore")
-
-
-class CandidateState(CandidateResult):
-    """One optimised class a robot keeps for its next class switch (checkpoint only): a plan's candidate, plus
-    what a refinement or a quick switch starts from."""
-
-    via_points: list[WirePoint] = Field(default_factory=list)
-    initial_path: list[WirePoint] = Field(default_factory=list)
+    kernels: bool | None = Field(None, description="the planner's compiled kernels were on (they round "
+                                 "differently from numpy): replay plans the same way; None: not recorded (older)")
 
 
 class RobotState(BaseModel):
@@ -307,7 +283,8 @@ class RobotState(BaseModel):
     path: list[WirePoint]
     homotopy: HomotopySignature
     cost: float | None = Field(None, description="None: not optimised (a quick switch's polyline)")
-    candidates: list[CandidateState] = Field(default_factory=list)
+    candidates: list[CandidateResult] = Field(default_factory=list, description="with via points and first "
+                                              "polylines: the robot's next class switch starts from them")
     pending: Literal["refine", "goal", "reconsider", "retry"] | None = None
     pending_via: list[WirePoint] = Field(default_factory=list)
     pending_switched: bool = False

@@ -118,16 +118,9 @@ class _MapReplay:
     """A fresh engine for one map, fed the recorded inputs in the recorded order."""
 
     def __init__(self, snapshot: MapSnapshot, views: Any, log_time_s: float, notes: list[str]) -> None:
-        world = World(np.asarray(snapshot.circles, float).reshape(-1, 3), np.asarray(snapshot.bounds, float),
-                      snapshot.robot_radius, tuple(snapshot.ids))
-        keeper = snapshot.engine
-        try:
-            self.engine = MapEngine(snapshot.map, world, snapshot.limits, keeper=keeper,
-                                    on_iteration=self._on_iteration, defer_replans=snapshot.defer_replans)
-        except ValueError:
-            notes.append(f"map {snapshot.map}: recorded with the {keeper} world, which is not available here")
-            self.engine = MapEngine(snapshot.map, world, snapshot.limits, on_iteration=self._on_iteration,
-                                    defer_replans=snapshot.defer_replans)
+        world = World.from_snapshot(snapshot)
+        self.engine = MapEngine(snapshot.map, world, snapshot.limits, on_iteration=self._on_iteration,
+                                defer_replans=snapshot.defer_replans)
         self.scale = world.extent
         self.views = views
         self.now = log_time_s
@@ -282,9 +275,29 @@ def replay_file(path: Path, *, rrd: Path | None = None, check: bool = True, foxg
     """Replay ``path`` (a run's first segment brings the later ones); with ``rrd`` also write a rerun recording
     of the replay; with ``foxglove`` write a copy of the file with Foxglove's view channels added (for
     recordings made before they existed). ``progress``: a bar on stderr (only when it is a terminal).
-    NotARecording when it is not MCAP or not a splinenav recording (no map's initial world)."""
-    kernels.warm_up()  # the daemon plans with the compiled kernels: a replay takes the same arithmetic
+    NotARecording when it is not MCAP or not a splinenav recording (no map's initial world).
+
+    The planner's arithmetic follows the recording: its compiled kernels on or off as they were in the daemon
+    (``MapSnapshot.kernels``; on for a file that does not say, as a daemon plans by default), and back as they
+    were in this process afterwards."""
     recording = read_recording(path)
+    was_on = kernels.active() is not None
+    first = next((m for m in recording.messages if m.schema == "MapSnapshot"), None)
+    if first is not None and first.data.get("kernels") is False:
+        kernels.disable()
+    else:
+        kernels.warm_up()
+    try:
+        return _replay(path, recording, rrd=rrd, check=check, foxglove=foxglove, progress=progress)
+    finally:
+        if was_on:
+            kernels.enable()
+        else:
+            kernels.disable()
+
+
+def _replay(path: Path, recording: Any, *, rrd: Path | None, check: bool, foxglove: Path | None,
+            progress: bool) -> ReplayReport:
     if not any(m.schema == "MapSnapshot" for m in recording.messages):
         what = "a splinenav recording without any map's initial world" if is_splinenav(recording) else \
             f"an MCAP file, but not a splinenav recording (profile {recording.profile!r}, no map's initial world)"

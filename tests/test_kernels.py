@@ -212,3 +212,14 @@ def test_iteration_check_equals_check_path(scale):
     world = World(np.array([[30.0, 30.0, 1.0]]) * scale, np.array([0, 0, 40, 40]) * scale, 0.005 * scale, ("a",))
     assert _check_iteration(world, line, line[0], line[-1]) == check_path(world, line, line[0], line[-1])
     assert verdicts == {True, False}
+
+
+def test_a_map_snapshot_says_whether_the_kernels_planned() -> None:
+    """Kernels and numpy round differently: a recording says which one planned, so replay can do the same."""
+    from service.server.engine import MapEngine
+
+    world = World(np.array([[5.0, 5.0, 1.0]]), np.array([0.0, 0.0, 10.0, 10.0]), 0.3)
+    kernels.disable()
+    assert MapEngine("m", world).snapshot().kernels is False
+    if kernels.enable():
+        assert MapEngine("m", world).snapshot().kernels is True

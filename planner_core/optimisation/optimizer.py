@@ -73,7 +73,8 @@ class _Deadline(Exception):
 
 class Interrupted(Exception):  # noqa: N818 - a signal, not an error
     """Raised out of the optimisation when its ``interrupt`` callback says so (checked before every cost
-    evaluation): more urgent work waits. Nothing is returned; the caller may run the same work again later."""
+    evaluation), or by an observer (after an iteration, as scipy's callbacks raise StopIteration): more urgent
+    work waits. Nothing is returned; the caller may run the same work again later."""
 
 
 Interrupt = Callable[[], bool]

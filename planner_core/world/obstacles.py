@@ -65,6 +65,12 @@ class World:
         return cls(np.asarray(scenario.circles, dtype=float).reshape(-1, 3), np.asarray(scenario.bounds),
                    scenario.robot_radius, tuple(scenario.circle_ids))
 
+    @classmethod
+    def from_snapshot(cls, snapshot) -> World:  # noqa: ANN001 - schemas.MapWorld (snapshot or checkpoint)
+        """The world a recorded map snapshot or checkpoint describes: circles by id, bounds, robot radius."""
+        return cls(np.asarray(snapshot.circles, dtype=float).reshape(-1, 3), np.asarray(snapshot.bounds, dtype=float),
+                   snapshot.robot_radius, tuple(snapshot.ids))
+
     # --- sizes -------------------------------------------------------------------------------------------
     @property
     def n_circles(self) -> int:

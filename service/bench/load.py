@@ -63,6 +63,7 @@ from typing import Any
 
 import numpy as np
 
+from planner_core.world.geometry import nearest_on_path, point_at_arc
 from schemas import AddCircle, ErrorCode, ErrorMessage, MoveCircle, ObstacleUpdate, PathUpdate, PlanStatus
 from service.bench.oracle import ahead_of, path_problem
 from service.bench.serve_process import ServeProcess
@@ -166,7 +167,6 @@ class _Robot:
     goal: np.ndarray
     state: str = "waiting"  # waiting (goal sent) | driving | stopped (not OK) | idle (drain, at its goal)
     path: np.ndarray | None = None
-    cum: np.ndarray | None = None  # cumulative arc length of path
     s: float = 0.0
     goal_t: float = 0.0  # publish time of the outstanding goal message
     goal_t0: float = 0.0  # first publish of this goal (before BUSY retries)
@@ -178,24 +178,14 @@ class _Robot:
 
     def follow(self, path: list, here: np.ndarray) -> np.ndarray:
         """Take ``path`` from its point nearest to ``here``; returns that point (the robot's new position)."""
-        p = np.asarray(path, dtype=float)
-        seg = p[1:] - p[:-1]
-        length = np.hypot(seg[:, 0], seg[:, 1])
-        t = np.clip(np.einsum("ij,ij->i", here - p[:-1], seg) / np.maximum(length**2, 1e-300), 0.0, 1.0)
-        near = p[:-1] + t[:, None] * seg
-        k = int(np.argmin(np.hypot(*(near - here).T)))
-        self.path, self.cum = p, np.concatenate([[0.0], np.cumsum(length)])
-        self.s = float(self.cum[k] + t[k] * length[k])
-        self.state = "driving"
-        return near[k]
+        self.path = np.asarray(path, dtype=float)
+        place = nearest_on_path(self.path, here)
+        self.s, self.state = place.s, "driving"
+        return place.point
 
     def at(self, s: float) -> np.ndarray:
-        assert self.path is not None and self.cum is not None
-        s = min(max(s, 0.0), float(self.cum[-1]))
-        k = min(int(np.searchsorted(self.cum, s, side="right")) - 1, len(self.path) - 2)
-        span = self.cum[k + 1] - self.cum[k]
-        f = (s - self.cum[k]) / span if span > 0 else 1.0
-        return self.path[k] + f * (self.path[k + 1] - self.path[k])
+        assert self.path is not None
+        return point_at_arc(self.path, s)
 
 
 @dataclass

@@ -18,13 +18,13 @@ from typing import Any
 
 import numpy as np
 
+from planner_core import kernels
 from planner_core.living import LivingWorld, PendingReplan, RobotGoal
 from planner_core.optimisation.optimizer import Interrupted, IterationRecord
 from planner_core.planner import Candidate, PlanOutcome
 from planner_core.world.obstacles import World
 from schemas import (
     CancelGoal,
-    CandidateState,
     CostTerms,
     DeferredReplan,
     ErrorCode,
@@ -56,27 +56,8 @@ radius 1e-9 broke the graph's local update (found by tests/test_service_fuzz.py)
 _ZERO_COST = CostTerms(T=0.0, R=0.0, L=0.0, A=0.0, total=0.0)
 
 
-class _Keeper(LivingWorld):
-    """The living world, with a cost on the plan of a robot whose start and goal coincide.
-
-    ``planner_core`` answers such a plan OK with the two-point path and no cost; the living world then fails
-    on adopting it (``cost.total`` of None) and, having kept the robot, on every later repair, so one goal
-    with start == goal (or a robot that sends its goal as its pose) would refuse every obstacle update after
-    it. A zero-length path costs nothing.
-    """
-
-    def plan(self, *args: Any, **kw: Any) -> PlanOutcome:
-        outcome = super().plan(*args, **kw)
-        if outcome.cost is None and len(outcome.path):
-            outcome.cost = _ZERO_COST
-        return outcome
-
-
-def make_keeper(world: World, kind: str = "living") -> tuple[LivingWorld, str]:
-    """The world keeper: the living world of ``planner_core`` (the only kind; recordings name it)."""
-    if kind != "living":
-        raise ValueError(f"world keeper must be 'living', got {kind!r}")
-    return _Keeper(world), "living"
+KEEPER = "living"
+"""The world keeper's name in recordings (``MapWorld.engine``): the living world of ``planner_core``."""
 
 
 def _points(a: Any) -> list[list[float]]:
@@ -132,19 +113,19 @@ class MapEngine:
     """The world keeper of one map plus the robots' goals, speaking wire models."""
 
     def __init__(self, name: str, world: World, limits: ServiceLimits | None = None, *,
-                 on_iteration: Callable[[IterationMessage], None] | None = None, keeper: str = "living",
+                 on_iteration: Callable[[IterationMessage], None] | None = None,
                  defer_replans: bool = False) -> None:
         self.name = name
         self.defer_replans = defer_replans
         self.limits = limits or ServiceLimits()
         self.on_iteration = on_iteration
-        self.keeper, self.keeper_name = make_keeper(world, keeper)
+        self.keeper, self.keeper_name = LivingWorld(world), KEEPER
         self._radii: set[float] = {float(world.robot_radius)}  # the keeper builds a graph for each, kept forever
         self._robots: dict[str, _Robot] = {}
         self._path_seq = 0
         self._iter_seq = 0
         self._lock = threading.Lock()  # counters and radius slots: plan queries run on their own thread
-        self._plans, self._plans_at = make_keeper(world, keeper)[0], int(self.keeper.revision)
+        self._plans, self._plans_at = LivingWorld(world), int(self.keeper.revision)
         self._batches: deque[tuple[int, list]] = deque()  # applied batches the plans' keeper has not seen yet
         self._newest: tuple[int, World] | None = None  # the world of the newest logged batch
         self._plan_ms: deque[float] = deque(maxlen=512)
@@ -171,7 +152,7 @@ class MapEngine:
         return MapSnapshot(map=self.name, revision=self.revision, bounds=tuple(w.bounds.tolist()),
                            robot_radius=w.robot_radius, circles=[tuple(c) for c in w.circles.tolist()],
                            ids=list(w.ids), engine=self.keeper_name, limits=self.limits,
-                           defer_replans=self.defer_replans)
+                           defer_replans=self.defer_replans, kernels=kernels.active() is not None)
 
     # --- inputs -------------------------------------------------------------------------------------------
     def obstacles(self, update: ObstacleUpdate,
@@ -228,8 +209,8 @@ class MapEngine:
         if yield_to is not None:
             def observe_or_yield(rec: IterationRecord, observe: Callable[[IterationRecord], None] = observe) -> None:
                 observe(rec)
-                if yield_to():
-                    raise Preempted(message.robot_id)
+                if yield_to():  # the core's own signal, as scipy's callbacks raise StopIteration
+                    raise Interrupted
             observe = observe_or_yield
         try:
             repair = self.keeper.run_pending(message.robot_id, observer=observe, interrupt=yield_to)
@@ -267,11 +248,7 @@ class MapEngine:
                 goal=tuple(rg.goal.tolist()), robot_radius=rg.robot_radius, params=rg.params, status=rg.status,
                 path=_points(rg.path), homotopy=_signature(rg.homotopy),
                 cost=float(rg.cost) if np.isfinite(rg.cost) else None,
-                candidates=[CandidateState(homotopy=_signature(c.homotopy), valid=c.valid, path=_points(c.path),
-                                           via_points=_points(c.via_points), initial_path=_points(c.initial_path),
-                                           cost=_cost(c.cost), length=c.length, min_clearance=c.min_clearance,
-                                           iterations=c.iterations, evaluations=c.evaluations, message=c.message)
-                            for c in rg.candidates],
+                candidates=[c.to_result(spline=True) for c in rg.candidates],
                 pending=pending.kind if pending is not None else None,
                 pending_via=_points(pending.via) if pending is not None else [],
                 pending_switched=bool(pending.switched) if pending is not None else False, last=mine.last))
@@ -285,9 +262,7 @@ class MapEngine:
     def from_checkpoint(cls, cp: MapCheckpoint, limits: ServiceLimits | None = None, *,
                         on_iteration: Callable[[IterationMessage], None] | None = None) -> MapEngine:
         """An engine in the state ``cp`` describes (see ``checkpoint``)."""
-        world = World(np.asarray(cp.circles, float).reshape(-1, 3), np.asarray(cp.bounds, float), cp.robot_radius,
-                      tuple(cp.ids))
-        engine = cls(cp.map, world, limits, on_iteration=on_iteration, keeper=cp.engine,
+        engine = cls(cp.map, World.from_snapshot(cp), limits, on_iteration=on_iteration,
                      defer_replans=cp.defer_replans)
         engine.keeper.revision = engine._plans.revision = engine._plans_at = cp.revision
         engine._radii |= set(cp.robot_radii)
@@ -328,7 +303,7 @@ class MapEngine:
         would leave its circle table and graphs out of step, and every later update would fail too.
         """
         old = self.keeper
-        keeper, _ = make_keeper(world, self.keeper_name)
+        keeper = LivingWorld(world)
         keeper.revision = old.revision
         self.keeper = keeper
         published = []
@@ -469,7 +444,7 @@ class MapEngine:
                 with self._lock:
                     newest, world = self._newest  # type: ignore[misc]
                     self._batches = deque(b for b in self._batches if b[0] > newest)
-                self._plans, self._plans_at = make_keeper(world, self.keeper_name)[0], newest
+                self._plans, self._plans_at = LivingWorld(world), newest
                 self._plans.revision = newest
                 return newest
             self._plans.revision = rev
@@ -531,23 +506,9 @@ class MapEngine:
 
     # --- outputs ------------------------------------------------------------------------------------------
     def reply_of(self, outcome: PlanOutcome, request_id: str | None, revision: int | None = None) -> PlanReply:
-        """The wire reply of a plan: the fields of ``outcome.to_result()`` plus map, request id and revision.
-
-        Built from the outcome directly: ``to_result`` validates every coordinate in Python, which costs more
-        than the rest of a query's service overhead together.
-        """
-        candidates = [{"homotopy": _signature(c.homotopy), "valid": c.valid, "path": _points(c.path),
-                       "cost": c.cost, "length": c.length, "min_clearance": c.min_clearance,
-                       "iterations": c.iterations, "evaluations": c.evaluations, "message": c.message}
-                      for c in outcome.candidates]
-        return PlanReply.model_validate({
-            "map": self.name, "request_id": request_id, "revision": self.revision if revision is None else revision,
-            "status": outcome.status,
-            "message": outcome.message, "method": outcome.method, "path": _points(outcome.path),
-            "via_points": _points(outcome.via_points), "initial_path": _points(outcome.initial_path),
-            "cost": outcome.cost, "length": outcome.length, "min_clearance": outcome.min_clearance,
-            "iterations": outcome.iterations, "evaluations": outcome.evaluations, "time_ms": outcome.time_ms,
-            "homotopy": _signature(outcome.homotopy), "candidates": candidates, "chosen": outcome.chosen})
+        """The wire reply of a plan: the outcome's ``PlanResult`` fields plus map, request id and revision."""
+        return PlanReply.model_validate({**outcome.result_fields(), "map": self.name, "request_id": request_id,
+                                         "revision": self.revision if revision is None else revision})
 
     def _publish(self, repair: Any, reason: str | None = None,
                  refining: bool = False) -> tuple[PathUpdate, PlanOutcome | None]:
