@@ -11,7 +11,6 @@ checkout first on PYTHONPATH measures that one's planner_core the same way.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import numpy as np
@@ -20,7 +19,7 @@ from planner_core.living import LivingWorld
 from planner_core.planner import plan
 from planner_core.world.obstacles import World
 from schemas import MoveCircle
-from service.views.report import add_output_options, emit
+from service.bench import emit_rows, standalone
 
 FAR = (-100.0, -100.0, 100.0)
 
@@ -84,14 +83,11 @@ def add_parser(sub: argparse._SubParsersAction, common: argparse.ArgumentParser)
 
 def _run(args: argparse.Namespace) -> int:
     rows = [{"far_circle": far, **measure(far, args.repeat)} for far in (False, True)]
-    emit(args, rows, "\n".join(json.dumps(r) for r in rows))
-    return 0
+    return emit_rows(args, rows)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = _arguments(argparse.ArgumentParser(description=__doc__))
-    add_output_options(parser, "the rows")
-    return _run(parser.parse_args(argv))
+    return standalone(_arguments, _run, __doc__, argv)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,6 @@ from __future__ import annotations
 import argparse
 import gc
 import importlib.util
-import json
 import sys
 import tempfile
 import time
@@ -17,7 +16,7 @@ from pathlib import Path
 from types import ModuleType
 
 from schemas import AppliedInput, PathUpdate, PlanStatus, PoseUpdate
-from service.views.report import add_output_options, emit
+from service.bench import emit_rows, standalone
 
 
 def _load(path: Path | None) -> ModuleType:
@@ -88,14 +87,11 @@ def add_parser(sub: argparse._SubParsersAction, common: argparse.ArgumentParser)
 def _run(args: argparse.Namespace) -> int:
     rows = [{"recorder": str(args.legacy or "service/recording/recorder.py"),
              **measure(args.n, _load(args.legacy), distinct_keys=args.distinct_keys)}]
-    emit(args, rows, "\n".join(json.dumps(r) for r in rows))
-    return 0
+    return emit_rows(args, rows)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = _arguments(argparse.ArgumentParser(description=__doc__))
-    add_output_options(parser, "the rows")
-    return _run(parser.parse_args(argv))
+    return standalone(_arguments, _run, __doc__, argv)
 
 
 if __name__ == "__main__":

@@ -5,12 +5,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 
 from planner_core.planner import plan
 from schemas import PlannerParams
+from service.bench import emit_rows, standalone
 from service.bench.far_circle import forest
-from service.views.report import add_output_options, emit
 
 
 def budget_overrun(budgets: tuple[float, ...] = (0.1, 0.3, 1.0), repeat: int = 3) -> list[dict]:
@@ -38,14 +37,11 @@ def add_parser(sub: argparse._SubParsersAction, common: argparse.ArgumentParser)
 
 def _run(args: argparse.Namespace) -> int:
     rows = budget_overrun(repeat=args.repeat)
-    emit(args, rows, "\n".join(json.dumps(r) for r in rows))
-    return 0
+    return emit_rows(args, rows)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = _arguments(argparse.ArgumentParser(description=__doc__))
-    add_output_options(parser, "the rows")
-    return _run(parser.parse_args(argv))
+    return standalone(_arguments, _run, __doc__, argv)
 
 
 if __name__ == "__main__":
