@@ -229,7 +229,7 @@ def test_a_replan_that_raises_is_retried_not_dropped(monkeypatch: pytest.MonkeyP
     try:
         def submit(kind: str, message: Any, robot: str | None = None) -> None:
             key = svc.keys.goal(robot) if kind == "goal" else svc.keys.obstacles
-            svc._enqueue(Job(kind, message, extra={"key": key, "robot": robot}, urgent=kind == "obstacles"))
+            svc._enqueue(Job(kind, message, key=key, robot=robot, urgent=kind == "obstacles"))
 
         submit("goal", Goal(start=START, goal=GOAL, params=FAST), "a")
         assert svc.worker.wait_idle(30)
@@ -298,7 +298,7 @@ def test_a_cancel_is_recorded_replayed_and_restored(tmp_path: Any) -> None:
                                      ("goal", Goal(start=(1.0, 1.0), goal=(19.0, 9.0), params=FAST), "b"),
                                      ("cancel", CancelGoal(), "a")]:
             key = svc.keys.cancel(robot) if kind == "cancel" else svc.keys.goal(robot)
-            svc._enqueue(Job(kind, message, extra={"key": key, "robot": robot}))
+            svc._enqueue(Job(kind, message, key=key, robot=robot))
             assert svc.worker.wait_idle(30)
     finally:
         svc.worker.stop()
@@ -417,7 +417,7 @@ def submit(svc: Any, kind: str, message: Any, robot: str | None = None, query: F
     keys = svc.keys
     key = {"goal": keys.goal, "pose": keys.pose, "cancel": keys.cancel}[kind](robot) if robot else \
         keys.obstacles if kind == "obstacles" else keys.plan
-    job = Job(kind, message, extra={"key": key, "robot": robot, **({"query": query} if query else {})},
+    job = Job(kind, message, key=key, robot=robot, query=query,
               urgent=kind == "obstacles")
     svc._enqueue(job, svc.queries if kind == "plan" else None)
 

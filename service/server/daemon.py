@@ -166,7 +166,7 @@ class MapService:
         self._enqueue(Job(kind, message, coalesce=(kind, robot) if kind == "pose" else
                           ("goal", robot) if kind in ("goal", "cancel") else None,  # a cancel replaces a pending goal
                           clears=(("pose", robot),) if kind in ("goal", "cancel") else (),
-                          extra={"key": key, "robot": robot}, urgent=kind == "obstacles",
+                          key=key, robot=robot, urgent=kind == "obstacles",
                           preempts=kind in ("goal", "cancel")))
 
     def _on_token(self, robot: str, alive: bool) -> None:
@@ -187,7 +187,7 @@ class MapService:
         """Liveliness: the robot's token has been gone for the grace period; dropping it is an input."""
         message = RobotGone(robot_id=robot, grace_s=self.daemon.config.liveliness_grace_s)
         self._enqueue(Job("drop", message, clears=(("pose", robot), ("goal", robot)),
-                          extra={"key": self.keys.gone(robot), "robot": robot}))
+                          key=self.keys.gone(robot), robot=robot))
 
     def _on_path_query(self, query: zenoh.Query) -> None:
         """A late follower asks for a robot's current path (``robots/<id>/path``, or ``robots/*/path`` for all)."""
@@ -211,7 +211,7 @@ class MapService:
         except WireError as exc:
             self._refuse(exc, key, query=query)
             return
-        self._enqueue(Job("plan", request, extra={"key": key, "robot": None, "query": query}), self.queries)
+        self._enqueue(Job("plan", request, key=key, robot=None, query=query), self.queries)
 
     def _on_status_query(self, query: zenoh.Query) -> None:
         status = self.engine.status(self.worker.depth + self.queries.depth,
@@ -222,7 +222,7 @@ class MapService:
 
     def _enqueue(self, job: Job, worker: Worker | None = None) -> None:
         rx = self.daemon.next_rx()
-        job.extra["rx"] = rx
+        job.rx = rx
         self.daemon.record(self.keys.input(job.kind), job.payload, sequence=rx)
         if not (worker or self.worker).submit(job):
             self._record_applied(job, "rejected")
@@ -230,7 +230,7 @@ class MapService:
             self._refuse(WireError(ErrorCode.BUSY, f"map {self.keys.map!r} has {self.limits.queue_size} pending "
                                    f"{lane} (the limit); try again later", seq=getattr(job.payload, "seq", None),
                                    request_id=getattr(job.payload, "request_id", None)),
-                         job.extra["key"], rx=rx, query=job.extra.get("query"))
+                         job.key, rx=rx, query=job.query)
 
     def _refuse(self, exc: WireError, key: str, *, rx: int | None = None, query: zenoh.Query | None = None) -> None:
         """Tell the sender (error reply) or everyone (``errors`` topic); record it; the world stays as it is."""
@@ -247,15 +247,15 @@ class MapService:
     # --- worker side ---------------------------------------------------------------------------------------
     def _record_applied(self, job: Job, outcome: str, revision: int | None = None) -> None:
         self.daemon.record(self.keys.applied, AppliedInput(
-            map=self.keys.map, rx=job.extra["rx"], topic=job.extra["key"], kind=job.kind,  # type: ignore[arg-type]
-            robot_id=job.extra["robot"], outcome=outcome, revision=revision))  # type: ignore[arg-type]
+            map=self.keys.map, rx=job.rx, topic=job.key, kind=job.kind,  # type: ignore[arg-type]
+            robot_id=job.robot, outcome=outcome, revision=revision))  # type: ignore[arg-type]
 
     def _on_drop(self, job: Job, why: str) -> None:
         self._record_applied(job, "superseded")
-        query = job.extra.get("query")
+        query = job.query
         if query is not None:  # only at shutdown: queries are never coalesced
-            self._refuse(WireError(ErrorCode.BUSY, "the daemon is shutting down"), job.extra["key"],
-                         rx=job.extra["rx"], query=query)
+            self._refuse(WireError(ErrorCode.BUSY, "the daemon is shutting down"), job.key,
+                         rx=job.rx, query=query)
 
     def restore(self, history: History) -> None:
         """Start from the crashed run's newest checkpoint, if any (recorded again, ``restored``), then re-run
@@ -267,8 +267,7 @@ class MapService:
         for applied, message in history.inputs:
             rx = self.daemon.next_rx()
             self.daemon.record(self.keys.input(applied.kind), message, sequence=rx)
-            self._handle(Job(applied.kind, message, extra={"key": applied.topic, "robot": applied.robot_id,
-                                                           "rx": rx}), schedule=False)
+            self._handle(Job(applied.kind, message, key=applied.topic, robot=applied.robot_id, rx=rx), schedule=False)
         self.engine.paths_in_force()  # every path checked in the world it restored (here: no worker runs yet)
         self._schedule_replans(self.engine.pending())  # what the crashed run had not got round to
 
@@ -290,7 +289,7 @@ class MapService:
             ready = now if self.engine.pending_is_urgent(rid) else \
                 self._last_replan.get(rid, float("-inf")) + self.limits.reconsider_period_s
             self.worker.submit_replan(Job("replan", None, coalesce=("replan", rid), ready=ready,
-                                          extra={"key": self.keys.replan(rid), "robot": rid}))
+                                          key=self.keys.replan(rid), robot=rid))
 
     def _count_applied(self, seconds: float) -> None:
         """After ``checkpoint_after_s`` seconds of worker time on inputs that change the map, its whole state
@@ -310,9 +309,9 @@ class MapService:
         self._record_applied(job, "applied")
         if job.kind != "plan":
             self.daemon.flush()  # in the file before any client can see the effect (service.recording.restore)
-        query, key, rx = job.extra.get("query"), job.extra["key"], job.extra["rx"]
+        query, key, rx = job.query, job.key, job.rx
         try:
-            emitted = self.engine.run(job.kind, job.payload, job.extra["robot"],
+            emitted = self.engine.run(job.kind, job.payload, job.robot,
                                       early=lambda update, outcome: self._emit_path(update, outcome))
         except WireError as exc:
             for update, outcome in exc.paths:  # a rolled-back world keeper re-planned every robot
@@ -328,7 +327,7 @@ class MapService:
             return
         self._emit(job, emitted)
         if job.kind == "obstacles" and schedule and self.engine.backlog() > CATCH_UP_AFTER:
-            self.queries.submit_replan(Job("catch-up", None, coalesce="catch-up", extra={"key": "", "robot": None}))
+            self.queries.submit_replan(Job("catch-up", None, coalesce="catch-up", key="", robot=None))
         if schedule:
             self._schedule_replans(emitted.pending)
             if job.kind != "plan":
@@ -341,7 +340,7 @@ class MapService:
         if job.kind == "catch-up":
             self.engine.catch_up()
             return
-        engine, query, key, rx = self.engine, job.extra.get("query"), job.extra["key"], job.extra["rx"]
+        engine, query, key, rx = self.engine, job.query, job.key, job.rx
         revision = engine.plan_revision()
         self._record_applied(job, "applied", revision)
         try:
@@ -370,27 +369,28 @@ class MapService:
         plan is answered, so a restart and a replay take the same slots."""
         rx = self.daemon.next_rx()
         self.daemon.record(self.keys.input("radius"), RadiusClaim(robot_radius=radius), sequence=rx)
-        self._record_applied(Job("radius", None, extra={"rx": rx, "key": self.keys.radius, "robot": None}), "applied")
+        self._record_applied(Job("radius", None, rx=rx, key=self.keys.radius, robot=None), "applied")
         self.daemon.flush()
 
     def _run_replan(self, job: Job, t0: float) -> None:
         """A robot's pending replan, stopped (and asked again) as soon as a world update, a goal or a plan query
         waits; recorded as an input (``DeferredReplan``) once it has run, before its path is published, so the
         replay runs it at the same place among the inputs."""
-        rid = job.extra["robot"]
+        rid = job.robot
         message = DeferredReplan(robot_id=rid, revision=self.engine.revision)
         try:
             emitted = self.engine.replan(message, yield_to=self.worker.should_yield)
         except Preempted:
-            self.worker.submit_replan(Job("replan", None, coalesce=job.coalesce, extra=job.extra))
+            self.worker.submit_replan(Job("replan", None, coalesce=job.coalesce, key=job.key, robot=job.robot,
+                                          rx=job.rx))
             return
         except Exception:  # never let a bug stop the map's worker; the robot keeps its valid path
             log.error("replan of %s failed: %s", rid, traceback.format_exc())
             self._retry_replan(job)
             return
         self._last_replan[rid] = time.monotonic()
-        job.payload, job.extra["rx"] = message, self.daemon.next_rx()
-        self.daemon.record(self.keys.input("replan"), message, sequence=job.extra["rx"])
+        job.payload, job.rx = message, self.daemon.next_rx()
+        self.daemon.record(self.keys.input("replan"), message, sequence=job.rx)
         self._record_applied(job, "applied")
         self.daemon.flush()
         self._emit(job, emitted)
@@ -401,24 +401,24 @@ class MapService:
         """A replan that raised keeps its place: still pending in the keeper, asked again after the reconsider
         period (not dropped, so a robot waiting on a retry is not left pathless; not at once, so a replan that
         always fails does not spin the worker)."""
-        self.worker.submit_replan(Job("replan", None, coalesce=job.coalesce, extra=job.extra,
+        self.worker.submit_replan(Job("replan", None, coalesce=job.coalesce, key=job.key, robot=job.robot, rx=job.rx,
                                       ready=time.monotonic() + self.limits.reconsider_period_s))
 
     def _emit(self, job: Job, emitted: Emitted) -> None:
         views, k = self.daemon.views, self.keys
         if job.kind == "goal" and views is not None:
-            views.goal(k.map, job.extra["robot"], job.payload)
+            views.goal(k.map, job.robot, job.payload)
         if job.kind == "pose" and views is not None:
-            views.pose(k.map, job.extra["robot"], job.payload.pose)
+            views.pose(k.map, job.robot, job.payload.pose)
         if job.kind == "drop" and views is not None:
-            views.dropped(k.map, job.extra["robot"])
+            views.dropped(k.map, job.robot)
         if emitted.world_changed and views is not None:
             views.world(k.map, self.engine.world, self.engine.graph)
         for update, outcome in emitted.paths:
             self._emit_path(update, outcome)
         if emitted.reply is not None:
             reply, outcome = emitted.reply
-            query = job.extra["query"]
+            query = job.query
             query.reply(k.plan, encode(reply), encoding=JSON)
             query.drop()
             self.daemon.record(k.plan_reply, reply)

@@ -21,10 +21,25 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Hashable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from enum import StrEnum
 from typing import Any
 
 log = logging.getLogger("splinenav.worker")
+
+
+class InputKind(StrEnum):
+    """What a job carries: the recorded input kinds (``AppliedInput.kind``) and the worker's own."""
+
+    OBSTACLES = "obstacles"
+    GOAL = "goal"
+    POSE = "pose"
+    CANCEL = "cancel"
+    DROP = "drop"
+    PLAN = "plan"
+    REPLAN = "replan"
+    RADIUS = "radius"
+    CATCH_UP = "catch-up"  # the plans' keeper catching up with the applied batches (not an input)
 
 
 @dataclass
@@ -33,17 +48,24 @@ class Job:
 
     ``urgent`` jobs (world updates) go before every other input; a running replan yields to those and to
     ``preempts`` jobs (goals, plan queries); ``ready`` (monotonic seconds) is when a replan may run at the
-    earliest.
+    earliest. ``key`` is the key the input came in on, ``robot`` its robot, ``query`` the zenoh query a plan
+    answers, ``rx`` its receive number once recorded.
     """
 
-    kind: str
+    kind: InputKind
     payload: Any
     coalesce: Hashable | None = None
     clears: tuple[Hashable, ...] = ()
-    extra: dict[str, Any] = field(default_factory=dict)
+    key: str = ""
+    robot: str | None = None
+    query: Any = None
+    rx: int | None = None
     urgent: bool = False
     preempts: bool = False
     ready: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.kind = InputKind(self.kind)  # an unknown kind fails here, not deep in a handler
 
 
 class Worker:
