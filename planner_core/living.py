@@ -185,13 +185,12 @@ class LivingWorld:
         update_ms = (time.perf_counter() - t0) * 1e3
         self.revision += 1
         may_open = any(op.op != "add" for op in ops)
-        if defer:
-            moved = np.asarray([op.circle for op in ops if op.op != "remove"], dtype=float).reshape(-1, 3)
-            refs = {rr: References.of(layer.world) for rr, layer in self._layers.items()}  # once per batch
-            repairs = [self._check_after_update(robot, may_open, moved, refs[self._key(robot.robot_radius)])
-                       for robot in self.robots.values()]
-        else:
-            repairs = [self._after_update(robot, may_open, observer, on_switch) for robot in self.robots.values()]
+        moved = np.asarray([op.circle for op in ops if op.op != "remove"], dtype=float).reshape(-1, 3)
+        refs = {rr: References.of(layer.world) for rr, layer in self._layers.items()}  # once per batch
+        repairs = [self._check_after_update(robot, may_open, moved, refs[self._key(robot.robot_radius)])
+                   for robot in self.robots.values()]
+        if not defer:  # one policy: the same check, then each robot's pending replan at once
+            repairs = [self._finish_now(repair, observer, on_switch) for repair in repairs]
         pending = [rid for rid, robot in self.robots.items() if robot.pending is not None]
         return UpdateReport(self.revision, update_ms, repairs, rebuilt, pending)
 
@@ -215,6 +214,25 @@ class LivingWorld:
             raise
         finally:
             self._interrupt = None
+
+    def _finish_now(self, first: Repair, observer: Observer | None,
+                    on_switch: Callable[[Repair], None] | None) -> Repair:
+        """Without ``defer``: the pending replan an update left (refine a quick switch, reconsider, retry) runs at
+        once; a quick switch goes to ``on_switch`` first, so that a server can publish it before the refinement.
+        The repair is the final one, timed from the update (``switch_ms``: the quick switch, ``refine_ms``)."""
+        if self.robots[first.robot_id].pending is None:
+            return first
+        if first.refining and on_switch is not None:
+            on_switch(first)
+        final = self.run_pending(first.robot_id, observer)
+        if final is None:
+            return first
+        final.reason = "update"
+        final.time_ms += first.time_ms
+        if first.refining:
+            final.switch_ms, final.refine_ms = first.switch_ms, final.time_ms
+            final.switched |= first.switched
+        return final
 
     def _run(self, robot: RobotGoal, pending: PendingReplan, observer: Observer | None) -> Repair:
         t0 = time.perf_counter()
@@ -372,58 +390,6 @@ class LivingWorld:
                                             path, cls, switched, self.revision, _ms(t0), "update", refining=True))
         repair.switch_ms = repair.time_ms
         return repair
-
-    def _after_update(self, robot: RobotGoal, may_open: bool, observer: Observer | None,
-                      on_switch: Callable[[Repair], None] | None) -> Repair:
-        t0 = time.perf_counter()
-        world = self.layer(robot.robot_radius).world
-        refs = References.of(world)
-        valid = len(robot.path) > 0 and check_path(world, robot.path, robot.start, robot.goal).valid
-        if valid:
-            robot.homotopy = homotopy_class(robot.path, refs)
-            if may_open:
-                return self._reconsider(robot, t0, observer)
-            repair = self._record(robot, Repair(robot.robot_id, PlanStatus.OK, "path still valid", robot.path,
-                                                robot.homotopy, False, self.revision, _ms(t0), "update",
-                                                changed=False))
-            self._keep_a_spare(robot, world, refs)
-            return repair
-        if len(robot.path) == 0:  # there was no path: try again, a way may have opened
-            return self._replan(robot, "update", t0, observer)
-        # Blocked: a valid path of another class at once, then its refinement. "Another class" compares paths
-        # with every circle centre of the updated world, so a blocker that merged with an obstacle (and
-        # moved its reference point) does not hide the switch.
-        blocked = robot.path
-        centres = world.circles[:, :2]
-        quick = self._quick_switch(robot, world, refs, blocked)
-        switch_ms = _ms(t0)
-        if quick is None:
-            return self._replan(robot, "update", t0, observer)
-        path, cls, via = quick
-        if on_switch is not None:
-            on_switch(Repair(robot.robot_id, PlanStatus.OK, "switched class: first valid path", path, cls,
-                             not same_class(path, blocked, centres), self.revision, switch_ms, "update"))
-        # Then refine that class: optimise its spline (the other classes wait for the next full replan).
-        outcome = refine(world, robot.start, robot.goal, path, robot.params, via=via, observer=observer)
-        robot.candidates = [c for c in robot.candidates if c.valid and not same_class(c.path, blocked, centres)]
-        robot.candidates += outcome.candidates
-        repair = self._adopt(robot, outcome, "update", t0)
-        repair.switch_ms, repair.refine_ms = switch_ms, repair.time_ms
-        return repair
-
-    def _keep_a_spare(self, robot: RobotGoal, world: World, refs: References) -> None:
-        """Make sure a valid candidate of another class is at hand for the next block (off the switch path)."""
-        for cand in robot.candidates:
-            if cand.valid and cand.homotopy != robot.homotopy:
-                path = rejoin(cand.path, robot.start)
-                if path is not None and check_path(world, path, robot.start, robot.goal).valid:
-                    return
-        spare = self._route_polyline(robot, world, refs, robot.path)
-        if spare is not None:
-            path, cls, _ = spare
-            robot.candidates = [c for c in robot.candidates if c.valid and c.homotopy == robot.homotopy]
-            robot.candidates.append(Candidate(cls, True, path, path[1:-1], path, None, None, None,
-                                              message="spare: via-point polyline of a Voronoi route"))
 
     def _route_polyline(self, robot: RobotGoal, world: World, refs: References,
                         avoid: np.ndarray | None) -> tuple[np.ndarray, HomotopyClass, np.ndarray] | None:

@@ -135,7 +135,8 @@ def test_a_robot_that_died_while_no_daemon_ran_is_dropped_after_the_restart(tmp_
     that the robot held one, expects it again, and drops the robot when it does not come within the grace;
     a robot that never held a token is kept, one whose token is still there is kept."""
     directory = tmp_path / "rec"
-    extra = ("--record", str(directory), "--liveliness-grace", "3")  # time for the survivor to reconnect
+    # time for the survivor to reconnect, also on a loaded 2-core machine (the zenoh client retries its endpoint)
+    extra = ("--record", str(directory), "--liveliness-grace", "8")
     first = DaemonProcess(tmp_path, record=False, extra=extra).start()
     survivor = None
     try:
@@ -156,7 +157,7 @@ def test_a_robot_that_died_while_no_daemon_ran_is_dropped_after_the_restart(tmp_
         second.start()
         try:
             with Client("t", [second.endpoint], timeout=20) as watcher:
-                assert wait_until(lambda: robots(watcher) == {"no-token", "survivor"}), robots(watcher)
+                assert wait_until(lambda: robots(watcher) == {"no-token", "survivor"}, timeout=40), robots(watcher)
         finally:
             assert second.terminate() == 0
     finally:

@@ -384,13 +384,18 @@ class MapEngine:
                             f"cancel for robot {message.robot_id!r} sent on the key of robot {robot_id!r}")
         if robot_id not in self._robots:
             raise WireError(ErrorCode.UNKNOWN_ROBOT, f"robot {robot_id!r} has no goal on map {self.name!r}")
-        self.keeper.robots.pop(robot_id, None)
+        return self._forget(robot_id, "goal cancelled: no path is kept for this robot, its slot is free")
+
+    def _forget(self, robot_id: str, why: str) -> Emitted:
+        """The one way a robot leaves (a cancel, or its liveliness token gone): goal and slot freed, and a last
+        path update (no path, reason ``cancel``) so that whoever follows its path stops."""
+        del self._robots[robot_id]
+        if robot_id in self.keeper.robots:
+            self.keeper.clear_goal(robot_id)
         self._path_seq += 1
         self._counts["path_updates"] += 1
-        update = PathUpdate(map=self.name, robot_id=robot_id, status=PlanStatus.NO_VALID_PATH,
-                            message="goal cancelled: no path is kept for this robot, its slot is free",
+        update = PathUpdate(map=self.name, robot_id=robot_id, status=PlanStatus.NO_VALID_PATH, message=why,
                             revision=self.revision, reason="cancel", seq=self._path_seq)
-        del self._robots[robot_id]
         self._refresh()
         return Emitted(paths=[(update, None)])
 
@@ -490,11 +495,7 @@ class MapEngine:
             if missing_ok:
                 return Emitted()
             raise WireError(ErrorCode.UNKNOWN_ROBOT, f"robot {robot_id!r} has no goal on map {self.name!r}")
-        del self._robots[robot_id]
-        if robot_id in self.keeper.robots:
-            self.keeper.clear_goal(robot_id)
-        self._refresh()
-        return Emitted()
+        return self._forget(robot_id, "robot dropped: its liveliness token is gone; its goal and slot are freed")
 
     def last_path(self, robot_id: str) -> PathUpdate | None:
         """The robot's last published path update (None for a robot without a goal)."""
