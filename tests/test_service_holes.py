@@ -197,7 +197,7 @@ def test_a_keeper_failure_publishes_every_replanned_path(monkeypatch: pytest.Mon
 
 def test_a_timeout_goal_keeps_its_best_valid_path_and_leaves_a_replan() -> None:
     world = World(np.asarray(TWO_WAYS["circles"], float), np.asarray(BOUNDS, float), RR)
-    for engine in (MapEngine("m", world, LIMITS), defer_engine()):
+    for engine in (MapEngine("m", world, LIMITS, defer_replans=False), defer_engine()):
         side = ClientSide(engine)
         side.run("goal", Goal(start=START, goal=GOAL, params=PlannerParams(time_budget_s=1e-6)), "a")
         assert side.received["a"].status is PlanStatus.OK and len(side.received["a"].path) >= 2

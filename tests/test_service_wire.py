@@ -123,7 +123,7 @@ def test_time_budget_above_the_cap_is_a_limit() -> None:
 def engine() -> MapEngine:
     world = World(np.asarray(TWO_WAYS["circles"], float), np.asarray(TWO_WAYS["bounds"], float),
                   TWO_WAYS["robot_radius"])
-    return MapEngine("m", world, LIMITS)
+    return MapEngine("m", world, LIMITS, defer_replans=False)
 
 
 def test_unknown_and_duplicate_ids_leave_the_world_unchanged(engine: MapEngine) -> None:

@@ -13,7 +13,7 @@ from pydantic import BaseModel
 
 from schemas import Scenario
 from schemas.params import Method, Optimizer
-from service.wire.keys import DEFAULT_ENDPOINT
+from service.wire.zconfig import add_session_options, session_options
 
 EXIT_OK, EXIT_NOT_OK, EXIT_INPUT = 0, 1, 2
 """0: the plan is OK; 1: another planning status; 2: unreadable or invalid input."""
@@ -112,10 +112,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
     if not (args.liveliness_grace >= 0 and args.liveliness_grace < float("inf")):
         raise InputError(f"--liveliness-grace must be a finite number of seconds >= 0, got {args.liveliness_grace:g}")
     record = None if args.record in ("off", "none") else Path(args.record)
-    config = DaemonConfig(maps=specs, listen=args.listen if args.listen is not None else
-                          ([] if args.zenoh_config else [DEFAULT_ENDPOINT]),
-                          connect=args.connect or [], zenoh_config=Path(args.zenoh_config) if args.zenoh_config
-                          else None, mode=args.mode, scouting=True if args.scouting else None, record=record,
+    session = session_options(args, serve=True)
+    config = DaemonConfig(maps=specs, listen=session["listen"], connect=session["connect"],
+                          zenoh_config=session["config_file"], mode=session["mode"], scouting=session["scouting"],
+                          record=record,
                           rerun=args.rerun, limits=limits, restore=not args.fresh,
                           checkpoint_after_s=args.checkpoint_after,
                           rotate_bytes=int(args.record_rotate_mb * 1e6) if args.record_rotate_mb else None,
@@ -128,8 +128,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
 def _client(args: argparse.Namespace):  # noqa: ANN202 - service.client.Client
     from service.client import Client
 
-    return Client(args.map, args.connect or [DEFAULT_ENDPOINT], config_file=args.zenoh_config,
-                  timeout=args.timeout, mode=args.mode)
+    session = session_options(args, serve=False)
+    return Client(args.map, session["connect"], config_file=session["config_file"], timeout=args.timeout,
+                  mode=session["mode"])
 
 
 def _point(text: str, flag: str) -> tuple[float, float]:
@@ -332,12 +333,7 @@ def build_parser(bench: bool = True) -> argparse.ArgumentParser:
     sv.add_argument("--map", action="append", metavar="NAME[=SCENARIO]",
                     help="a map to serve (repeatable; default: demo on the bundled world)")
     sv.add_argument("--scenario", metavar="FILE", help="initial world of the first map (its circles and bounds)")
-    sv.add_argument("--listen", action="append", metavar="ENDPOINT",
-                    help=f"zenoh endpoint to listen on (repeatable; default {DEFAULT_ENDPOINT})")
-    sv.add_argument("--connect", action="append", metavar="ENDPOINT", help="zenoh endpoint to connect to (router)")
-    sv.add_argument("--zenoh-config", metavar="FILE", help="a zenoh JSON5 config file (flags go on top of it)")
-    sv.add_argument("--mode", choices=("peer", "router", "client"), default="peer", help="zenoh mode (peer)")
-    sv.add_argument("--scouting", action="store_true", help="enable multicast scouting and gossip")
+    add_session_options(sv, serve=True)
     sv.add_argument("--record", default="recordings", metavar="DIR|FILE.mcap|off",
                     help="MCAP recording: a directory (one file per run), a file, or off (default: recordings)")
     sv.add_argument("--record-rotate-mb", type=float, default=64.0, metavar="MB",
@@ -384,11 +380,8 @@ def build_parser(bench: bool = True) -> argparse.ArgumentParser:
 
     def client_options(p: argparse.ArgumentParser) -> None:
         p.add_argument("--map", default="demo", help="map name (default: demo)")
-        p.add_argument("--connect", action="append", metavar="ENDPOINT",
-                       help=f"the daemon's (or a router's) endpoint (default {DEFAULT_ENDPOINT})")
-        p.add_argument("--zenoh-config", metavar="FILE", help="a zenoh JSON5 config file")
+        add_session_options(p, serve=False)
         p.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for the daemon (30)")
-        p.add_argument("--mode", choices=("client", "peer"), default="client", help="zenoh mode (client)")
         output_options(p)
 
     q = sub.add_parser("query", help="ask the daemon for a plan; --json prints the reply JSON")

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from planner_core import kernels
-from planner_core.living import LivingWorld, PendingReplan, RobotGoal
+from planner_core.living import LivingWorld, PendingReplan, Repair, RobotGoal
 from planner_core.optimisation.optimizer import Interrupted, IterationRecord
 from planner_core.planner import Candidate, PlanOutcome
 from planner_core.world.obstacles import World
@@ -114,7 +114,7 @@ class MapEngine:
 
     def __init__(self, name: str, world: World, limits: ServiceLimits | None = None, *,
                  on_iteration: Callable[[IterationMessage], None] | None = None,
-                 defer_replans: bool = False) -> None:
+                 defer_replans: bool = True) -> None:
         self.name = name
         self.defer_replans = defer_replans
         self.limits = limits or ServiceLimits()
@@ -167,7 +167,7 @@ class MapEngine:
         self._check_ops(update)
         switched_early: set[str] = set()
 
-        def on_switch(repair: Any) -> None:
+        def on_switch(repair: Repair) -> None:
             switched_early.add(repair.robot_id)
             if early is not None:
                 early(*self._publish(repair, refining=True))
@@ -315,7 +315,7 @@ class MapEngine:
         self._refresh()
         return published
 
-    def _still_valid(self, repair: Any) -> None:
+    def _still_valid(self, repair: Repair) -> None:
         """An update left the robot's path as it was, checked on this revision: its status says so."""
         robot = self._robots.get(repair.robot_id)
         if robot is not None and robot.last is not None and repair.status is PlanStatus.OK:
@@ -511,7 +511,7 @@ class MapEngine:
         return PlanReply.model_validate({**outcome.result_fields(), "map": self.name, "request_id": request_id,
                                          "revision": self.revision if revision is None else revision})
 
-    def _publish(self, repair: Any, reason: str | None = None,
+    def _publish(self, repair: Repair, reason: str | None = None,
                  refining: bool = False) -> tuple[PathUpdate, PlanOutcome | None]:
         self._path_seq += 1
         self._counts["path_updates"] += 1
