@@ -13,16 +13,11 @@ from pydantic import BaseModel
 
 from schemas import Scenario
 from schemas.params import Method, Optimizer
+from service.views.report import emit
 from service.wire.zconfig import add_session_options, session_options
 
 EXIT_OK, EXIT_NOT_OK, EXIT_INPUT = 0, 1, 2
 """0: the plan is OK; 1: another planning status; 2: unreadable or invalid input."""
-
-
-def _emit(args: argparse.Namespace, data: object, human: str) -> None:
-    from service.views.report import emit
-
-    emit(args, data, human)
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
@@ -44,7 +39,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
         plot_outcome(world, outcome, args.plot, title=name,
                      start=scenario.start, goal=scenario.goal)
-    _emit(args, result.model_dump_json(indent=2), summary(result, name))
+    emit(args, result.model_dump_json(indent=2), summary(result, name))
     return EXIT_OK if result.status == PlanStatus.OK else EXIT_NOT_OK
 
 
@@ -166,7 +161,7 @@ def cmd_query(args: argparse.Namespace) -> int:
         raise InputError(str(exc)) from exc
     length = f", length {reply.length:.6g}" if reply.length is not None else ""
     cost = f", cost {reply.cost.total:.6g}" if reply.cost is not None else ""
-    _emit(args, reply.model_dump_json(indent=2),
+    emit(args, reply.model_dump_json(indent=2),
           f"{reply.status}: {reply.message}\n  {len(reply.path)} path points{length}{cost}, "
           f"{len(reply.candidates)} class(es), revision {reply.revision}, {reply.time_ms:.1f} ms on map {reply.map}")
     return EXIT_OK if reply.status == PlanStatus.OK else EXIT_NOT_OK
@@ -204,10 +199,10 @@ def cmd_send_obstacles(args: argparse.Namespace) -> int:
     except ClientError as exc:
         raise InputError(str(exc)) from exc
     if refused is not None:
-        _emit(args, refused.model_dump_json(indent=2), f"refused: {refused.code}: {refused.message}" +
+        emit(args, refused.model_dump_json(indent=2), f"refused: {refused.code}: {refused.message}" +
               "".join(f"\n  {d}" for d in refused.details))
         return EXIT_NOT_OK
-    _emit(args, {"sent": len(update.ops), "seq": update.seq, "key": f"splinenav/{args.map}/obstacles"},
+    emit(args, {"sent": len(update.ops), "seq": update.seq, "key": f"splinenav/{args.map}/obstacles"},
           f"sent {len(update.ops)} op(s), seq {update.seq}, to splinenav/{args.map}/obstacles")
     return EXIT_OK
 
@@ -242,7 +237,7 @@ def cmd_status(args: argparse.Namespace) -> int:
                for r in status.robots),
              f"  plans {t.plans}, updates {t.updates}, path updates {t.path_updates}, errors {t.errors}, "
              f"busy {t.busy}, queue {t.queue_depth}"]
-    _emit(args, json.dumps(data, indent=2), "\n".join(lines))
+    emit(args, json.dumps(data, indent=2), "\n".join(lines))
     return EXIT_OK
 
 
@@ -260,7 +255,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
                              foxglove=Path(args.foxglove) if args.foxglove else None, progress=True)
     except NotARecording as exc:
         raise InputError(str(exc)) from exc
-    _emit(args, report.as_json(), report.summary())
+    emit(args, report.as_json(), report.summary())
     return EXIT_OK if report.equal else EXIT_NOT_OK
 
 
