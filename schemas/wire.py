@@ -103,6 +103,20 @@ class PlanRequest(WireMessage):
     params: PlannerParams = Field(default_factory=PlannerParams)
 
 
+class InputKind(StrEnum):
+    """What an input is (``AppliedInput.kind``), and the daemon worker's one job of its own (catch-up)."""
+
+    OBSTACLES = "obstacles"
+    GOAL = "goal"
+    POSE = "pose"
+    CANCEL = "cancel"
+    DROP = "drop"
+    PLAN = "plan"
+    REPLAN = "replan"
+    RADIUS = "radius"
+    CATCH_UP = "catch-up"  # the plans' keeper catching up with the applied batches (not an input)
+
+
 # --- outputs --------------------------------------------------------------------------------------------------
 
 
@@ -274,8 +288,7 @@ class RobotState(BaseModel):
 
     robot_id: RobotId
     goal_message: Goal
-    pose: WirePoint
-    start: WirePoint
+    start: WirePoint = Field(description="where the robot is: its last pose (the goal's start before any)")
     goal: WirePoint
     robot_radius: float
     params: PlannerParams
@@ -327,7 +340,7 @@ class AppliedInput(WireMessage):
     map: str
     rx: int = Field(description="receive counter (the MCAP sequence) of the input message")
     topic: str
-    kind: Literal["obstacles", "goal", "pose", "plan", "replan", "cancel", "radius", "drop"]
+    kind: InputKind
     robot_id: RobotId | None = None
     revision: int | None = Field(None, description="a plan query: the world revision it was answered on (plan "
                                  "queries run beside the world lane, on a keeper that follows its batches)")

@@ -34,6 +34,7 @@ from schemas import (
     RadiusClaim,
     RobotGone,
 )
+from schemas.wire import InputKind
 from service.recording.recorder import NotARecording, Recorded, is_splinenav, read_recording
 from service.server.engine import MapEngine
 from service.views.progress import progress_bar
@@ -173,11 +174,11 @@ class _MapReplay:
         except WireError as exc:
             return [*out, *(u for u, _ in exc.paths), exc.to_message(applied.topic, applied.rx)]
         if views is not None:
-            if applied.kind == "goal":
+            if applied.kind == InputKind.GOAL:
                 views.goal(name, applied.robot_id, message, log_time_s)
-            if applied.kind == "pose":
+            if applied.kind == InputKind.POSE:
                 views.pose(name, applied.robot_id, message.pose, log_time_s=log_time_s)
-            if applied.kind == "drop":
+            if applied.kind == InputKind.DROP:
                 views.dropped(name, applied.robot_id, log_time_s)
             if emitted.world_changed:
                 views.world(name, self.engine.world, self.engine.graph, log_time_s)
@@ -334,7 +335,7 @@ def _replay(path: Path, recording: Any, *, rrd: Path | None, check: bool, foxglo
                     continue
                 group = _Group(applied, t)
                 group.replayed = replay.feed(applied, INPUTS[applied.kind].model_validate(source.data), t)
-                if applied.kind == "plan":
+                if applied.kind == InputKind.PLAN:
                     replay.side = group
                 elif applied.kind not in SIDE_INPUTS:  # a radius claim has no outputs of its own
                     replay.group = group
@@ -359,8 +360,8 @@ def _replay(path: Path, recording: Any, *, rrd: Path | None, check: bool, foxglo
         if copy is not None:
             copy.close()
     # the last input of each lane (a radius claim has no outputs: it is nobody's last)
-    last_of = {(id(r), g.applied.kind == "plan"): g for g, r in groups if g.applied.kind != "radius"}
+    last_of = {(id(r), g.applied.kind == InputKind.PLAN): g for g, r in groups if g.applied.kind != InputKind.RADIUS}
     for group, replay in groups:
-        last = last_of.get((id(replay), group.applied.kind == "plan")) is group
+        last = last_of.get((id(replay), group.applied.kind == InputKind.PLAN)) is group
         report.outputs += _close(group, replay.scale, last, recording.truncated, report.differences if check else [])
     return report

@@ -182,6 +182,9 @@ def test_payloads_say_json_and_a_late_follower_gets_the_current_path(tmp_path: P
             assert replies[0].ok.encoding == zenoh.Encoding.APPLICATION_JSON
             StatusReply.model_validate_json(replies[0].ok.payload.to_bytes())
             sub.undeclare()
+            # the goal's first path is refined in the background: wait until the robot's path is settled
+            assert wait_until(lambda: (lambda s: s.timings.replans_pending == 0 and not s.timings.worker_busy)(
+                c.status())), "the goal's replans never finished"
             with daemon.client() as late:
                 published = c.status().robots[0]
                 current = late.current_path("r1")

@@ -42,6 +42,7 @@ from schemas import (
     Scenario,
     ServiceLimits,
 )
+from schemas.wire import InputKind
 from service.recording.recorder import Recorder, recording_path
 from service.recording.restore import History, find_history
 from service.server.engine import Emitted, MapEngine, Preempted
@@ -54,9 +55,10 @@ from service.wire.zconfig import DEFAULT_ENDPOINT, make_config
 log = logging.getLogger("splinenav.daemon")
 JSON = zenoh.Encoding.APPLICATION_JSON
 
-INPUT_MODELS: dict[str, type[BaseModel]] = {"obstacles": ObstacleUpdate, "goal": Goal, "pose": PoseUpdate,
-                                            "plan": PlanRequest, "cancel": CancelGoal}
-ROBOT_INPUTS = ("goal", "pose", "cancel")
+INPUT_MODELS: dict[InputKind, type[BaseModel]] = {
+    InputKind.OBSTACLES: ObstacleUpdate, InputKind.GOAL: Goal, InputKind.POSE: PoseUpdate, InputKind.PLAN: PlanRequest,
+    InputKind.CANCEL: CancelGoal}
+ROBOT_INPUTS = (InputKind.GOAL, InputKind.POSE, InputKind.CANCEL)
 PAUSE_S = 0.0005
 """How often a paused plan query looks whether the world update it waits for is done."""
 CATCH_UP_AFTER = 32
@@ -117,10 +119,10 @@ class MapService:
     def declare(self, session: zenoh.Session) -> None:
         k = self.keys
         self._declared = [
-            session.declare_subscriber(k.obstacles, lambda s: self._on_sample("obstacles", s)),
-            session.declare_subscriber(k.goals, lambda s: self._on_sample("goal", s)),
-            session.declare_subscriber(k.poses, lambda s: self._on_sample("pose", s)),
-            session.declare_subscriber(k.cancels, lambda s: self._on_sample("cancel", s)),
+            session.declare_subscriber(k.obstacles, lambda s: self._on_sample(InputKind.OBSTACLES, s)),
+            session.declare_subscriber(k.goals, lambda s: self._on_sample(InputKind.GOAL, s)),
+            session.declare_subscriber(k.poses, lambda s: self._on_sample(InputKind.POSE, s)),
+            session.declare_subscriber(k.cancels, lambda s: self._on_sample(InputKind.CANCEL, s)),
             session.declare_queryable(k.plan, self._on_plan_query),
             session.declare_queryable(k.status, self._on_status_query),
             session.declare_queryable(k.paths, self._on_path_query),
@@ -144,7 +146,7 @@ class MapService:
                 entity.undeclare()
         self._declared = []
 
-    def _on_sample(self, kind: str, sample: zenoh.Sample) -> None:
+    def _on_sample(self, kind: InputKind, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
         try:
             robot = self.keys.robot_of(key) if kind in ROBOT_INPUTS else None
@@ -157,17 +159,19 @@ class MapService:
         self.accept(kind, robot, message, key)
         return None
 
-    def accept(self, kind: str, robot: str | None, message: BaseModel, key: str | None = None) -> None:
+    def accept(self, kind: InputKind, robot: str | None, message: BaseModel, key: str | None = None) -> None:
         """A decoded input into the worker (JSON from zenoh, or a ROS 2 message as the same model): recorded
         on the robot's JSON key, so that a replay does not care where it came from."""
+        kind = InputKind(kind)
         if key is None:
-            key = self.keys.goal(robot) if kind == "goal" else self.keys.pose(robot) if kind == "pose" \
-                else self.keys.cancel(robot) if kind == "cancel" else self.keys.obstacles  # type: ignore[arg-type]
-        self._enqueue(Job(kind, message, coalesce=(kind, robot) if kind == "pose" else
-                          ("goal", robot) if kind in ("goal", "cancel") else None,  # a cancel replaces a pending goal
-                          clears=(("pose", robot),) if kind in ("goal", "cancel") else (),
-                          key=key, robot=robot, urgent=kind == "obstacles",
-                          preempts=kind in ("goal", "cancel")))
+            key = {InputKind.GOAL: self.keys.goal, InputKind.POSE: self.keys.pose,
+                   InputKind.CANCEL: self.keys.cancel}[kind](robot) if kind != InputKind.OBSTACLES \
+                else self.keys.obstacles  # type: ignore[arg-type]
+        goal_like = kind in (InputKind.GOAL, InputKind.CANCEL)  # a cancel replaces a pending goal
+        self._enqueue(Job(kind, message, coalesce=(kind, robot) if kind == InputKind.POSE else
+                          (InputKind.GOAL, robot) if goal_like else None,
+                          clears=((InputKind.POSE, robot),) if goal_like else (),
+                          key=key, robot=robot, urgent=kind == InputKind.OBSTACLES, preempts=goal_like))
 
     def _on_token(self, robot: str, alive: bool) -> None:
         self.daemon.record(self.keys.alive(robot), RobotAlive(robot_id=robot, alive=alive))
@@ -186,7 +190,7 @@ class MapService:
     def _on_robot_gone(self, robot: str) -> None:
         """Liveliness: the robot's token has been gone for the grace period; dropping it is an input."""
         message = RobotGone(robot_id=robot, grace_s=self.daemon.config.liveliness_grace_s)
-        self._enqueue(Job("drop", message, clears=(("pose", robot), ("goal", robot)),
+        self._enqueue(Job(InputKind.DROP, message, clears=((InputKind.POSE, robot), (InputKind.GOAL, robot)),
                           key=self.keys.gone(robot), robot=robot))
 
     def _on_path_query(self, query: zenoh.Query) -> None:
@@ -211,7 +215,7 @@ class MapService:
         except WireError as exc:
             self._refuse(exc, key, query=query)
             return
-        self._enqueue(Job("plan", request, key=key, robot=None, query=query), self.queries)
+        self._enqueue(Job(InputKind.PLAN, request, key=key, robot=None, query=query), self.queries)
 
     def _on_status_query(self, query: zenoh.Query) -> None:
         status = self.engine.status(self.worker.depth + self.queries.depth,
@@ -288,7 +292,7 @@ class MapService:
         for rid in robots:
             ready = now if self.engine.pending_is_urgent(rid) else \
                 self._last_replan.get(rid, float("-inf")) + self.limits.reconsider_period_s
-            self.worker.submit_replan(Job("replan", None, coalesce=("replan", rid), ready=ready,
+            self.worker.submit_replan(Job(InputKind.REPLAN, None, coalesce=(InputKind.REPLAN, rid), ready=ready,
                                           key=self.keys.replan(rid), robot=rid))
 
     def _count_applied(self, seconds: float) -> None:
@@ -303,11 +307,11 @@ class MapService:
 
     def _handle(self, job: Job, schedule: bool = True) -> None:
         t0 = time.perf_counter()
-        if job.kind == "replan" and job.payload is None and schedule:
+        if job.kind == InputKind.REPLAN and job.payload is None and schedule:
             self._run_replan(job, t0)
             return
         self._record_applied(job, "applied")
-        if job.kind != "plan":
+        if job.kind != InputKind.PLAN:
             self.daemon.flush()  # in the file before any client can see the effect (service.recording.restore)
         query, key, rx = job.query, job.key, job.rx
         try:
@@ -326,18 +330,18 @@ class MapService:
                          query=query)
             return
         self._emit(job, emitted)
-        if job.kind == "obstacles" and schedule and self.engine.backlog() > CATCH_UP_AFTER:
-            self.queries.submit_replan(Job("catch-up", None, coalesce="catch-up", key="", robot=None))
+        if job.kind == InputKind.OBSTACLES and schedule and self.engine.backlog() > CATCH_UP_AFTER:
+            self.queries.submit_replan(Job(InputKind.CATCH_UP, None, coalesce="catch-up", key="", robot=None))
         if schedule:
             self._schedule_replans(emitted.pending)
-            if job.kind != "plan":
+            if job.kind != InputKind.PLAN:
                 self._count_applied(time.perf_counter() - t0)
 
     def _handle_query(self, job: Job) -> None:
         """A plan query, on the query thread: planned at the newest applied revision on the engine's plans keeper
         (a world update never waits for it), that revision recorded with its ``AppliedInput`` so that a replay
         plans on the same world. Between queries the same thread brings that keeper up to date (catch-up)."""
-        if job.kind == "catch-up":
+        if job.kind == InputKind.CATCH_UP:
             self.engine.catch_up()
             return
         engine, query, key, rx = self.engine, job.query, job.key, job.rx
@@ -369,7 +373,7 @@ class MapService:
         plan is answered, so a restart and a replay take the same slots."""
         rx = self.daemon.next_rx()
         self.daemon.record(self.keys.input("radius"), RadiusClaim(robot_radius=radius), sequence=rx)
-        self._record_applied(Job("radius", None, rx=rx, key=self.keys.radius, robot=None), "applied")
+        self._record_applied(Job(InputKind.RADIUS, None, rx=rx, key=self.keys.radius, robot=None), "applied")
         self.daemon.flush()
 
     def _run_replan(self, job: Job, t0: float) -> None:
@@ -381,7 +385,7 @@ class MapService:
         try:
             emitted = self.engine.replan(message, yield_to=self.worker.should_yield)
         except Preempted:
-            self.worker.submit_replan(Job("replan", None, coalesce=job.coalesce, key=job.key, robot=job.robot,
+            self.worker.submit_replan(Job(InputKind.REPLAN, None, coalesce=job.coalesce, key=job.key, robot=job.robot,
                                           rx=job.rx))
             return
         except Exception:  # never let a bug stop the map's worker; the robot keeps its valid path
@@ -401,16 +405,16 @@ class MapService:
         """A replan that raised keeps its place: still pending in the keeper, asked again after the reconsider
         period (not dropped, so a robot waiting on a retry is not left pathless; not at once, so a replan that
         always fails does not spin the worker)."""
-        self.worker.submit_replan(Job("replan", None, coalesce=job.coalesce, key=job.key, robot=job.robot, rx=job.rx,
-                                      ready=time.monotonic() + self.limits.reconsider_period_s))
+        self.worker.submit_replan(Job(InputKind.REPLAN, None, coalesce=job.coalesce, key=job.key, robot=job.robot,
+                                      rx=job.rx, ready=time.monotonic() + self.limits.reconsider_period_s))
 
     def _emit(self, job: Job, emitted: Emitted) -> None:
         views, k = self.daemon.views, self.keys
-        if job.kind == "goal" and views is not None:
+        if job.kind == InputKind.GOAL and views is not None:
             views.goal(k.map, job.robot, job.payload)
-        if job.kind == "pose" and views is not None:
+        if job.kind == InputKind.POSE and views is not None:
             views.pose(k.map, job.robot, job.payload.pose)
-        if job.kind == "drop" and views is not None:
+        if job.kind == InputKind.DROP and views is not None:
             views.dropped(k.map, job.robot)
         if emitted.world_changed and views is not None:
             views.world(k.map, self.engine.world, self.engine.graph)

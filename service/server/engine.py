@@ -44,6 +44,7 @@ from schemas import (
     StatusReply,
     Timings,
 )
+from schemas.wire import InputKind
 from service.wire.codec import WireError
 
 log = logging.getLogger("splinenav.engine")
@@ -94,9 +95,11 @@ class Preempted(Exception):  # noqa: N818 - a signal, not an error
 
 @dataclass
 class _Robot:
+    """A robot's wire record beside its state in the living world (``RobotGoal``: where it is, its goal, path,
+    classes, pending replan): the goal message it sent and the last path update it was sent."""
+
     goal: Goal
-    pose: tuple[float, float]
-    last: PathUpdate
+    last: PathUpdate | None
 
 
 @dataclass
@@ -244,7 +247,7 @@ class MapEngine:
                 continue
             pending = rg.pending
             robots.append(RobotState(
-                robot_id=rid, goal_message=mine.goal, pose=mine.pose, start=tuple(rg.start.tolist()),
+                robot_id=rid, goal_message=mine.goal, start=tuple(rg.start.tolist()),
                 goal=tuple(rg.goal.tolist()), robot_radius=rg.robot_radius, params=rg.params, status=rg.status,
                 path=_points(rg.path), homotopy=_signature(rg.homotopy),
                 cost=float(rg.cost) if np.isfinite(rg.cost) else None,
@@ -278,7 +281,7 @@ class MapEngine:
             if r.pending is not None:
                 rg.pending = PendingReplan(r.pending, _array(r.pending_via), r.pending_switched)
             engine.keeper.robots[r.robot_id] = rg
-            engine._robots[r.robot_id] = _Robot(r.goal_message, tuple(r.pose), r.last)  # type: ignore[arg-type]
+            engine._robots[r.robot_id] = _Robot(r.goal_message, r.last)
         engine.paths_in_force()  # a checkpoint's paths are not trusted: each is checked against its world
         return engine
 
@@ -351,7 +354,7 @@ class MapEngine:
                                       defer=self.defer_replans)
         self._plan_ms.append((time.perf_counter() - t0) * 1e3)
         self._counts["plans"] += 1
-        self._robots[robot_id] = _Robot(message, tuple(message.start), None)  # type: ignore[arg-type]
+        self._robots[robot_id] = _Robot(message, None)
         waiting = self.keeper.robots[robot_id].pending is not None  # defer mode: the other classes, later
         out = Emitted(paths=[self._publish(repair)], pending=[robot_id] if waiting else [])
         self._refresh()
@@ -370,7 +373,6 @@ class MapEngine:
                                              observer=self._observer(f"robot:{robot_id}"), defer=self.defer_replans)
         except KeyError as exc:
             raise WireError(ErrorCode.UNKNOWN_ROBOT, f"robot {robot_id!r} is unknown") from exc
-        self._robots[robot_id].pose = tuple(message.pose)
         out = Emitted()
         if repair is not None:
             out.paths.append(self._publish(repair))
@@ -463,27 +465,27 @@ class MapEngine:
         """A robot radius a plan query was the first to use (re-run from a recording)."""
         self._check_radius(radius)
 
-    def run(self, kind: str, message: Any, robot: str | None,
+    def run(self, kind: InputKind, message: Any, robot: str | None,
             early: Callable[[PathUpdate, PlanOutcome | None], None] | None = None,
             at_revision: int | None = None) -> Emitted:
         """Dispatch one decoded input by kind (the daemon's worker and the replay both come through here);
         ``at_revision``: the world revision a plan query was answered on."""
-        if kind == "obstacles":
+        if kind == InputKind.OBSTACLES:
             return self.obstacles(message, early)
-        if kind == "goal":
+        if kind == InputKind.GOAL:
             return self.goal(robot, message)  # type: ignore[arg-type]
-        if kind == "pose":
+        if kind == InputKind.POSE:
             return self.pose(robot, message)  # type: ignore[arg-type]
-        if kind == "cancel":
+        if kind == InputKind.CANCEL:
             return self.cancel(robot, message)  # type: ignore[arg-type]
-        if kind == "plan":
+        if kind == InputKind.PLAN:
             return self.plan(message, at_revision)
-        if kind == "radius":
+        if kind == InputKind.RADIUS:
             self.claim_radius(message.robot_radius)
             return Emitted()
-        if kind == "replan":
+        if kind == InputKind.REPLAN:
             return self.replan(message)
-        if kind == "drop":
+        if kind == InputKind.DROP:
             return self.drop_robot(message.robot_id, missing_ok=True)
         raise ValueError(f"unknown input kind {kind!r}")
 
@@ -619,10 +621,15 @@ class MapEngine:
                             f"limit of {self.limits.max_circles}", seq=update.seq)
 
     # --- status -------------------------------------------------------------------------------------------
+    def _where(self, robot_id: str, robot: _Robot) -> tuple[float, float]:
+        """Where the robot is: its last pose, which the living world holds (the goal's start before any)."""
+        state = self.keeper.robots.get(robot_id)
+        return tuple(state.start.tolist()) if state is not None else tuple(robot.goal.start)  # type: ignore[return-value]
+
     def _make_status(self) -> StatusReply:
         """World and robots as of now; timings are added when asked (``status``)."""
         w = self.world
-        robots = [RobotStatus(robot_id=rid, status=r.last.status, goal=r.goal.goal, pose=r.pose,
+        robots = [RobotStatus(robot_id=rid, status=r.last.status, goal=r.goal.goal, pose=self._where(rid, r),
                               homotopy=r.last.homotopy, revision=r.last.revision, path_points=len(r.last.path))
                   for rid, r in sorted(self._robots.items()) if r.last is not None]
         return StatusReply(map=self.name, revision=self.revision, circles=w.n_circles,

@@ -22,24 +22,11 @@ import time
 from collections import deque
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass
-from enum import StrEnum
 from typing import Any
 
+from schemas.wire import InputKind
+
 log = logging.getLogger("splinenav.worker")
-
-
-class InputKind(StrEnum):
-    """What a job carries: the recorded input kinds (``AppliedInput.kind``) and the worker's own."""
-
-    OBSTACLES = "obstacles"
-    GOAL = "goal"
-    POSE = "pose"
-    CANCEL = "cancel"
-    DROP = "drop"
-    PLAN = "plan"
-    REPLAN = "replan"
-    RADIUS = "radius"
-    CATCH_UP = "catch-up"  # the plans' keeper catching up with the applied batches (not an input)
 
 
 @dataclass
@@ -102,7 +89,7 @@ class Worker:
 
     def stats(self) -> dict[str, int | bool]:
         """Load counters for the status reply: refusals, coalesced inputs and replans, the deepest queue."""
-        running = self._running is not None and self._running.kind == "replan"
+        running = self._running is not None and self._running.kind == InputKind.REPLAN
         return {**self._stats, "replans_pending": len(self._replans) + running,
                 "worker_busy": self._running is not None}
 
