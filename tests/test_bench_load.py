@@ -41,4 +41,5 @@ def test_an_overloaded_daemon_refuses_busy_and_its_queue_stays_within_the_limit(
     batches = result["batches"]
     assert batches["applied"] + batches["refused"] == batches["sent"], batches
     assert result["safety"]["invalid"] == 0 and result["safety"]["in_force"]["invalid"] == 0, result["safety"]
-    assert result["daemon"]["superseded"] > 0  # poses coalesced per robot
+    # How many poses get coalesced depends on how fast the worker keeps up (a timing, not a property): the
+    # coalescing itself is tested deterministically in test_service_wire (superseded poses and goals).
