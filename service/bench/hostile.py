@@ -22,7 +22,6 @@ the query thread and the per-request limits accepts the issue's query, which is 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 import threading
@@ -37,6 +36,7 @@ from service.bench.serve_process import ServeProcess
 from service.bench.worlds import forest, free_points
 from service.client import Client, ClientError
 from service.scenes import require_positive
+from service.views.report import emit_json
 
 MAP = "hostile"
 POLL_S = 0.01
@@ -193,11 +193,7 @@ def run_hostile_bench(*, seconds: float = 10.0, update_hz: float = 5.0, circles:
               f"hostile queries answered {q['answered']} ({', '.join(q['outcomes']) or '-'}), hostile goals "
               f"{r['hostile_goals']}; cheap query p50 {_f(c['p50'])} ms, max {_f(c['max'])} ms ({c['count']})",
               file=out)
-    data = json.dumps({"repo": str(repo) if repo else None, "runs": results}, indent=2)
-    if json_out is not None:
-        json_out.write_text(data + "\n", encoding="utf-8")
-    if print_json:
-        print(data)
+    emit_json({"repo": str(repo) if repo else None, "runs": results}, json_out, print_json)
     return 0
 
 

@@ -51,7 +51,6 @@ from __future__ import annotations
 import argparse
 import collections
 import contextlib
-import json
 import re
 import sys
 import tempfile
@@ -72,6 +71,7 @@ from service.client import Client, ClientError
 from service.recording.recorder import read_recording
 from service.scenes import InputError, comma_list, require_positive
 from service.views.progress import bar
+from service.views.report import emit_json
 from service.wire.keys import MapKeys
 
 MAP = "load"
@@ -734,11 +734,7 @@ def run_load_bench(*, robots: list[int], seconds: float = 20.0, update_hz: float
     total = time.perf_counter() - t0
     print(format_load(results), end="", file=out)
     print(f"total {total:.0f} s", flush=True, file=out)
-    document = {"total_s": total, "runs": results}
-    if json_out is not None:
-        json_out.write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
-    if print_json:
-        print(json.dumps(document, indent=2))
+    emit_json({"total_s": total, "runs": results}, json_out, print_json)
     return 0
 
 

@@ -12,7 +12,6 @@ The daemon runs as a separate process (``splinenav serve``) on a free loopback p
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import tempfile
@@ -28,6 +27,7 @@ from service.bench.worlds import forest, free_points
 from service.client import Client
 from service.scenes import bundled, require_positive
 from service.views.progress import bar, progress_bar
+from service.views.report import emit_json
 
 CHEAP = PlannerParams(homotopies=1, max_knots=1, max_nm_iterations=10)
 
@@ -112,10 +112,7 @@ def run_service_bench(*, queries: int = 1000, clients: int = 8, qps_seconds: flo
         print(f"throughput on {woods.name}, {t['clients']} clients, default params: {t['queries_per_s']:.2f} "
               f"plan queries/s ({t['queries']} in {t['seconds']:.1f} s, {t['ok']} OK, client latency median "
               f"{t['latency_ms_median'] or 0:.0f} ms)", flush=True, file=out)
-    if json_out is not None:
-        json_out.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
-    if print_json:
-        print(json.dumps(results, indent=2))
+    emit_json(results, json_out, print_json)
     return 0
 
 

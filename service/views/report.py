@@ -51,13 +51,19 @@ def add_output_options(parser: argparse.ArgumentParser, what: str = "the result"
 def emit(args: argparse.Namespace, data: object, human: str) -> None:
     """``--out FILE`` writes the JSON, ``--json`` prints it, and without ``--json`` a person's summary is printed
     (on stdout; a command whose stdout is JSON prints nothing else)."""
-    text = data if isinstance(data, str) else json.dumps(data, indent=2)
-    if getattr(args, "out", None):
-        Path(args.out).write_text(text + "\n", encoding="utf-8")
-    if getattr(args, "json", False):
-        print(text)
-    elif human:
+    emit_json(data, Path(args.out) if getattr(args, "out", None) else None, getattr(args, "json", False))
+    if not getattr(args, "json", False) and human:
         print(human, end="" if human.endswith("\n") else "\n")
+
+
+def emit_json(data: object, out: Path | None, show: bool) -> None:
+    """The JSON half of ``emit``, for commands that print their human lines as they go: write it to ``out``
+    and print it when ``show``."""
+    text = data if isinstance(data, str) else json.dumps(data, indent=2)
+    if out is not None:
+        out.write_text(text + "\n", encoding="utf-8")
+    if show:
+        print(text)
 
 
 def human_stream(args: argparse.Namespace) -> object:
