@@ -264,13 +264,14 @@ class LivingWorld:
 
     def set_goal(self, robot_id: str, start, goal, robot_radius: float | None = None,  # noqa: ANN001
                  params: PlannerParams | None = None, observer: Observer | None = None,
-                 defer: bool = False) -> Repair:
+                 defer: bool = False, first: PlanOutcome | None = None) -> Repair:
         """Start (or replace) a robot's goal and plan it.
 
         With ``defer`` nothing is optimised now, whatever the request's parameters: the robot gets the via-point
         polyline of the shortest Voronoi route (``first_path``, exactly checked) and the optimisation is left
         pending (``goal``: refine that class, then compare all ``params.homotopies`` classes, switching only
-        when another is cheaper by the hysteresis margin), where it yields to world updates.
+        when another is cheaper by the hysteresis margin), where it yields to world updates. ``first`` is such a
+        first path computed elsewhere (on an earlier world): taken only if the exact check passes in this world.
         """
         robot = RobotGoal(robot_id, np.asarray(start, float).reshape(2), np.asarray(goal, float).reshape(2),
                           self.default_radius if robot_radius is None else float(robot_radius),
@@ -279,14 +280,16 @@ class LivingWorld:
         t0 = time.perf_counter()
         if not defer:
             return self._replan(robot, "goal", t0, observer)
-        return self._quick_plan(robot, "goal", t0)
+        return self._quick_plan(robot, "goal", t0, first)
 
-    def _quick_plan(self, robot: RobotGoal, reason: str, t0: float) -> Repair:
+    def _quick_plan(self, robot: RobotGoal, reason: str, t0: float, first: PlanOutcome | None = None) -> Repair:
         """``defer`` mode: a first valid path without the optimiser; its optimisation left pending (smart: refine
         its class, then reconsider; original: a full plan)."""
         robot.pending = None
         layer = self.layer(robot.robot_radius)
-        outcome = first_path(layer.world, robot.start, robot.goal, robot.params, graph=layer.graph)
+        outcome = _in_this_world(first, layer.world, robot)
+        if outcome is None:
+            outcome = first_path(layer.world, robot.start, robot.goal, robot.params, graph=layer.graph)
         before = robot.path
         robot.status = outcome.status
         if outcome.ok and len(outcome.path):
@@ -515,6 +518,25 @@ def rejoin_valid(world: World, path: np.ndarray, pose: np.ndarray) -> np.ndarray
     if rest is None or not check_path(world, rest[:2]).valid:
         return None
     return rest
+
+
+def _in_this_world(first: PlanOutcome | None, world: World, robot: RobotGoal) -> PlanOutcome | None:
+    """A first path computed on another (earlier) world, if the exact check proves it valid in ``world`` for the
+    robot's start and goal, with its class counted in ``world``; None: compute it here."""
+    if first is None or not first.ok or len(first.path) < 2:
+        return None
+    path = first.path
+    if not (np.array_equal(path[0], robot.start) and np.array_equal(path[-1], robot.goal)):
+        return None
+    check = check_path(world, path, robot.start, robot.goal)
+    if not check.valid:
+        return None
+    cls = homotopy_class(path, References.of(world))
+    cands = [Candidate(cls, True, c.path, c.via_points, c.initial_path, c.cost, c.length, check.min_clearance,
+                       message=c.message) for c in first.candidates[:1]]
+    return PlanOutcome(first.status, first.message, first.method, path=path, via_points=first.via_points,
+                       initial_path=first.initial_path, length=first.length, min_clearance=check.min_clearance,
+                       homotopy=cls, candidates=cands, chosen=0 if cands else None, time_ms=first.time_ms)
 
 
 def _ahead(via: np.ndarray, path: np.ndarray, pose: np.ndarray) -> np.ndarray:

@@ -207,13 +207,13 @@ def _trivial(world: World, start, goal, method: str,  # noqa: ANN001 - array-lik
 
 
 def first_path(world: World, start, goal, params: PlannerParams | None = None, *,  # noqa: ANN001 - array-likes
-               graph: VoronoiGraph | None = None) -> PlanOutcome:
+               graph: VoronoiGraph | None = None, interrupt: Interrupt | None = None) -> PlanOutcome:
     """A valid path at once, without the optimiser: the via-point polyline of the shortest Voronoi route
     (collision free by construction, exactly checked), or the status that says why there is none.
 
     A server hands it to a robot while the optimisation (``refine`` of its class) waits for a free moment, so a
     goal costs a route search, not a plan, in the lane that world updates share. Its cost is left None (not
-    optimised).
+    optimised). ``interrupt`` is asked between its steps (route search, via points, check), as ``plan`` asks it.
     """
     params = params or PlannerParams()
     t0 = time.perf_counter()
@@ -222,12 +222,15 @@ def first_path(world: World, start, goal, params: PlannerParams | None = None, *
         return early
     start, goal = early
     graph = graph if graph is not None else build_graph(world)
+    _check_interrupt(interrupt)
     routes = distinct_routes(graph, start, goal, 1)
     if not routes:
         return _finish(PlanOutcome(PlanStatus.NO_VALID_PATH, "start and goal are not connected through free space "
                                    "wide enough for the robot (Voronoi graph)", params.method, graph=graph), t0)
     route = routes[0].route
+    _check_interrupt(interrupt)
     via = line_of_sight_via_points(world, route.points, route.clearance)
+    _check_interrupt(interrupt)
     path = np.concatenate([start[None], via, goal[None]])
     check = check_path(world, path, start, goal)
     if not check.valid:

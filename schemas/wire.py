@@ -104,7 +104,7 @@ class PlanRequest(WireMessage):
 
 
 class InputKind(StrEnum):
-    """What an input is (``AppliedInput.kind``), and the daemon worker's one job of its own (catch-up)."""
+    """What an input is (``AppliedInput.kind``), and the daemon worker's one job of its own (a snapshot)."""
 
     OBSTACLES = "obstacles"
     GOAL = "goal"
@@ -114,7 +114,7 @@ class InputKind(StrEnum):
     PLAN = "plan"
     REPLAN = "replan"
     RADIUS = "radius"
-    CATCH_UP = "catch-up"  # the plans' keeper catching up with the applied batches (not an input)
+    SNAPSHOT = "snapshot"  # the world lane copies its graph for planning off the lane (not an input)
 
 
 # --- outputs --------------------------------------------------------------------------------------------------

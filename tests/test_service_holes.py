@@ -232,7 +232,7 @@ def test_a_replan_that_raises_is_retried_not_dropped(monkeypatch: pytest.MonkeyP
             svc._enqueue(Job(kind, message, key=key, robot=robot, urgent=kind == "obstacles"))
 
         submit("goal", Goal(start=START, goal=GOAL, params=FAST), "a")
-        assert svc.worker.wait_idle(30)
+        assert svc.wait_idle(30)
         real = LivingWorld._run
         calls = []
 
@@ -244,7 +244,7 @@ def test_a_replan_that_raises_is_retried_not_dropped(monkeypatch: pytest.MonkeyP
 
         monkeypatch.setattr(LivingWorld, "_run", failing)
         submit("obstacles", ObstacleUpdate(seq=1, ops=[MoveCircle(op="move", id="1", circle=(4.0, 2.5, 0.6))]))
-        assert svc.worker.wait_idle(30)
+        assert svc.wait_idle(30)
         assert len(calls) == 2 and svc.engine.pending() == []
     finally:
         svc.worker.stop()
@@ -299,8 +299,9 @@ def test_a_cancel_is_recorded_replayed_and_restored(tmp_path: Any) -> None:
                                      ("cancel", CancelGoal(), "a")]:
             key = svc.keys.cancel(robot) if kind == "cancel" else svc.keys.goal(robot)
             svc._enqueue(Job(kind, message, key=key, robot=robot))
-            assert svc.worker.wait_idle(30)
+            assert svc.wait_idle(30)
     finally:
+        svc.queries.stop()
         svc.worker.stop()
         daemon.recorder.close()
     report = replay_file(tmp_path / "run.mcap")
@@ -428,17 +429,18 @@ def test_a_plan_query_in_flight_does_not_hold_up_world_updates(tmp_path: Any, mo
     from schemas import PlanReply
     from service.replay import replay_file
 
+    import service.server.engine as engine_module
+
     daemon, svc = service_on(tmp_path)
     release, planning = threading.Event(), threading.Event()
-    keeper = svc.engine._plans
-    real = type(keeper).plan
+    real = engine_module.plan_on
 
-    def held(self: Any, *args: Any, **kw: Any) -> Any:
+    def held(*args: Any, **kw: Any) -> Any:
         planning.set()
-        assert release.wait(30)  # the query thread is busy with this plan until the test lets it go
-        return real(self, *args, **kw)
+        assert release.wait(30)  # the planning pool is busy with this plan until the test lets it go
+        return real(*args, **kw)
 
-    monkeypatch.setattr(keeper, "plan", held.__get__(keeper))
+    monkeypatch.setattr(engine_module, "plan_on", held)
     try:
         slow = FakeQuery()
         submit(svc, "plan", PlanRequest(request_id="slow", start=START, goal=GOAL, params=FAST), query=slow)
@@ -460,8 +462,8 @@ def test_a_plan_query_in_flight_does_not_hold_up_world_updates(tmp_path: Any, mo
         assert_valid_path(np.asarray(again.path), circles, BOUNDS, RR, START, GOAL)
     finally:
         release.set()
-        svc.worker.stop()
         svc.queries.stop()
+        svc.worker.stop()
         daemon.recorder.close()
     report = replay_file(tmp_path / "run.mcap")
     assert report.equal and report.inputs == 3, report.summary()
@@ -481,8 +483,8 @@ def test_a_robot_radius_first_used_by_a_plan_query_is_recorded_and_taken_again_o
         submit(svc, "plan", PlanRequest(start=START, goal=GOAL, robot_radius=0.25, params=FAST), query=q)
         assert q.done.wait(30) and q.errors  # the map's 0.3 and 0.2 take both slots
     finally:
-        svc.worker.stop()
         svc.queries.stop()
+        svc.worker.stop()
         daemon.recorder.close()
     assert replay_file(tmp_path / "run.mcap").equal
     history = history_of(tmp_path / "run.mcap", svc.engine.snapshot())
@@ -521,7 +523,7 @@ def test_after_a_keeper_failure_the_replanned_robots_get_their_optimisation_sche
     daemon, svc = service_on(tmp_path, ServiceLimits(reconsider_period_s=0.0))
     try:
         submit(svc, "goal", Goal(start=START, goal=GOAL, params=FAST), "a")
-        assert svc.worker.wait_idle(30) and svc.engine.pending() == []
+        assert svc.wait_idle(30) and svc.engine.pending() == []
         real = VoronoiGraph.update
 
         def broken(self: VoronoiGraph, *args: Any, **kw: Any) -> Any:
@@ -530,11 +532,11 @@ def test_after_a_keeper_failure_the_replanned_robots_get_their_optimisation_sche
 
         monkeypatch.setattr(VoronoiGraph, "update", broken)
         submit(svc, "obstacles", ObstacleUpdate(seq=1, ops=[AddCircle(op="add", id="z", circle=(5.0, 8.0, 0.5))]))
-        assert svc.worker.wait_idle(30)
+        assert svc.wait_idle(30)
         assert svc.engine.pending() == []  # the re-planned first path was refined, not left pending
         last = svc.engine.last_path("a")
         assert last.status is PlanStatus.OK and not last.refining and last.reason in ("refine", "update")
     finally:
-        svc.worker.stop()
         svc.queries.stop()
+        svc.worker.stop()
         daemon.recorder.close()

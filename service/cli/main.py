@@ -99,6 +99,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
                                reconsider_period_s=args.reconsider_period)
     except ValueError as exc:
         raise InputError(str(exc)) from exc
+    if not 1 <= args.plan_threads <= 16:
+        raise InputError(f"--plan-threads must be between 1 and 16, got {args.plan_threads}")
     if not args.checkpoint_after >= 0:
         raise InputError(f"--checkpoint-after must be >= 0 (0: never), got {args.checkpoint_after:g}")
     for name in ("record_rotate_mb", "record_rotate_s"):
@@ -116,7 +118,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
                           rotate_bytes=int(args.record_rotate_mb * 1e6) if args.record_rotate_mb else None,
                           rotate_s=args.record_rotate_s or None, foxglove=not args.no_foxglove,
                           liveliness_grace_s=args.liveliness_grace, ros2=args.ros2 or args.ros2_prefix is not None,
-                          ros2_prefix=args.ros2_prefix or "", argv=["splinenav", *sys.argv[1:]])
+                          ros2_prefix=args.ros2_prefix or "", plan_threads=args.plan_threads,
+                          argv=["splinenav", *sys.argv[1:]])
     return serve(config, announce=lambda line: print(line, flush=True))
 
 
@@ -348,6 +351,10 @@ def build_parser(bench: bool = True) -> argparse.ArgumentParser:
     sv.add_argument("--reconsider-period", type=float, default=2.0, metavar="S",
                     help="after obstacle moves, re-plan a robot's valid path for a cheaper class at most every S "
                          "seconds (2); blocked paths are switched and refined at once")
+    sv.add_argument("--plan-threads", type=int, default=1, metavar="N",
+                    help="plan queries and goals' first paths computing at once, beside the world lane (1); the "
+                         "turns go to the jobs that have had the least time, so a cheap query is answered while "
+                         "expensive ones run (more than 1 overlaps only where the kernels release the GIL)")
     sv.add_argument("--fresh", action="store_true",
                     help="with --record DIR: start from the scenario, not from the history in DIR's newest "
                          "recording (by default a restart continues where the last run stopped or crashed)")

@@ -16,6 +16,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -45,7 +46,8 @@ from schemas import (
 from schemas.wire import InputKind
 from service.recording.recorder import Recorder, recording_path
 from service.recording.restore import History, find_history
-from service.server.engine import Emitted, MapEngine, Preempted
+from service.server.engine import Emitted, MapEngine, PlanSnapshot, Preempted
+from service.server.scheduler import PlanPool, Stopping
 from service.server.worker import Job, Worker
 from service.wire.codec import WireError, decode, encode
 from service.wire.keys import MapKeys
@@ -59,10 +61,8 @@ INPUT_MODELS: dict[InputKind, type[BaseModel]] = {
     InputKind.OBSTACLES: ObstacleUpdate, InputKind.GOAL: Goal, InputKind.POSE: PoseUpdate, InputKind.PLAN: PlanRequest,
     InputKind.CANCEL: CancelGoal}
 ROBOT_INPUTS = (InputKind.GOAL, InputKind.POSE, InputKind.CANCEL)
-PAUSE_S = 0.0005
-"""How often a paused plan query looks whether the world update it waits for is done."""
-CATCH_UP_AFTER = 32
-"""Applied batches after which the query thread, when idle, brings the plans keeper up to date (bounds the log)."""
+SNAPSHOT_WAIT_S = 60.0
+"""How long a planning job waits for the world lane to copy its graph (it runs one job, then this: a safety net)."""
 
 
 @dataclass
@@ -93,6 +93,7 @@ class DaemonConfig:
     liveliness_grace_s: float = DEFAULT_GRACE_S  # a robot whose token is gone this long is dropped (RobotGone)
     ros2: bool = False  # ROS 2 robots through zenoh-bridge-ros2dds (service.server.ros2)
     ros2_prefix: str = ""
+    plan_threads: int = 1  # planning jobs (plan queries, goals' first paths) computing at once (server.scheduler)
     argv: list[str] | None = None  # the command line, for the recording's metadata (default: sys.argv)
 
 
@@ -106,8 +107,11 @@ class MapService:
         self.engine = MapEngine(spec.name, World.from_scenario(spec.scenario), self.limits,
                                 on_iteration=self._on_iteration, defer_replans=daemon.config.defer_replans)
         self.worker = Worker(spec.name, self._handle, self._on_drop, self.limits.queue_size)
-        # plan queries beside the world lane: a second thread, on the engine's plans keeper (MapEngine.plan)
-        self.queries = Worker(f"{spec.name}-plan", self._handle_query, self._on_drop, self.limits.queue_size)
+        # plan queries and goals' first paths beside the world lane, on snapshots it takes (MapEngine.take_snapshot)
+        self.queries = PlanPool(f"{spec.name}", self._handle_planning, self._on_drop, self.limits.queue_size,
+                                slots=daemon.config.plan_threads, estimate=_work_estimate,
+                                hold=self.worker.world_update_pending)
+        self._goal_rx: dict[str, int] = {}  # worker thread only: each robot's newest goal, cancel or drop
         self._last_replan: dict[str, float] = {}  # worker thread only
         self._work_since_checkpoint = 0.0  # worker thread only
         self._declared: list[Any] = []
@@ -172,6 +176,17 @@ class MapService:
                           (InputKind.GOAL, robot) if goal_like else None,
                           clears=((InputKind.POSE, robot),) if goal_like else (),
                           key=key, robot=robot, urgent=kind == InputKind.OBSTACLES, preempts=goal_like))
+
+    def wait_idle(self, timeout: float = 60.0) -> bool:
+        """The world lane and the planning pool both idle at once (a planning job hands a goal back to the lane)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for lane in (self.worker, self.queries, self.worker):
+                if not lane.wait_idle(max(0.0, deadline - time.monotonic())):
+                    return False
+            if not self.queries.depth and self.worker.wait_idle(0):
+                return True
+        return False
 
     def _on_token(self, robot: str, alive: bool) -> None:
         self.daemon.record(self.keys.alive(robot), RobotAlive(robot_id=robot, alive=alive))
@@ -255,6 +270,9 @@ class MapService:
             robot_id=job.robot, outcome=outcome, revision=revision))  # type: ignore[arg-type]
 
     def _on_drop(self, job: Job, why: str) -> None:
+        if job.kind == InputKind.SNAPSHOT:  # not an input: the planning job waiting for it gives up
+            job.payload[1].set_exception(WireError(ErrorCode.BUSY, "the daemon is shutting down"))
+            return
         self._record_applied(job, "superseded")
         query = job.query
         if query is not None:  # only at shutdown: queries are never coalesced
@@ -271,7 +289,8 @@ class MapService:
         for applied, message in history.inputs:
             rx = self.daemon.next_rx()
             self.daemon.record(self.keys.input(applied.kind), message, sequence=rx)
-            self._handle(Job(applied.kind, message, key=applied.topic, robot=applied.robot_id, rx=rx), schedule=False)
+            self._handle(Job(applied.kind, message, key=applied.topic, robot=applied.robot_id, rx=rx,
+                             revision=applied.revision), schedule=False)
         self.engine.paths_in_force()  # every path checked in the world it restored (here: no worker runs yet)
         self._schedule_replans(self.engine.pending())  # what the crashed run had not got round to
 
@@ -310,13 +329,29 @@ class MapService:
         if job.kind == InputKind.REPLAN and job.payload is None and schedule:
             self._run_replan(job, t0)
             return
-        self._record_applied(job, "applied")
+        if job.kind == InputKind.SNAPSHOT:
+            radius, future = job.payload
+            future.set_result(self.engine.take_snapshot(radius))
+            return
+        if job.kind == InputKind.GOAL and schedule:
+            if job.first is None and self.engine.defer_replans and self.engine.radius_kept(job.payload.robot_radius):
+                self._goal_rx[job.robot] = job.rx  # its first path is computed off the lane, then taken here
+                if not self.queries.submit(Job(InputKind.GOAL, job.payload, key=job.key, robot=job.robot, rx=job.rx)):
+                    self._busy(job, "planning jobs")
+                return
+            if self._goal_rx.get(job.robot, job.rx) != job.rx:  # a newer goal, a cancel or a drop came meanwhile
+                self._record_applied(job, "superseded")
+                return
+        if job.kind in (InputKind.CANCEL, InputKind.DROP):
+            self._goal_rx[job.robot] = job.rx
+        self._record_applied(job, "applied", job.revision if job.kind == InputKind.GOAL else None)
         if job.kind != InputKind.PLAN:
             self.daemon.flush()  # in the file before any client can see the effect (service.recording.restore)
         query, key, rx = job.query, job.key, job.rx
         try:
             emitted = self.engine.run(job.kind, job.payload, job.robot,
-                                      early=lambda update, outcome: self._emit_path(update, outcome))
+                                      early=lambda update, outcome: self._emit_path(update, outcome),
+                                      at_revision=job.revision, first=job.first or None)
         except WireError as exc:
             for update, outcome in exc.paths:  # a rolled-back world keeper re-planned every robot
                 self._emit_path(update, outcome)
@@ -330,43 +365,83 @@ class MapService:
                          query=query)
             return
         self._emit(job, emitted)
-        if job.kind == InputKind.OBSTACLES and schedule and self.engine.backlog() > CATCH_UP_AFTER:
-            self.queries.submit_replan(Job(InputKind.CATCH_UP, None, coalesce="catch-up", key="", robot=None))
         if schedule:
             self._schedule_replans(emitted.pending)
             if job.kind != InputKind.PLAN:
                 self._count_applied(time.perf_counter() - t0)
 
-    def _handle_query(self, job: Job) -> None:
-        """A plan query, on the query thread: planned at the newest applied revision on the engine's plans keeper
-        (a world update never waits for it), that revision recorded with its ``AppliedInput`` so that a replay
-        plans on the same world. Between queries the same thread brings that keeper up to date (catch-up)."""
-        if job.kind == InputKind.CATCH_UP:
-            self.engine.catch_up()
+    def _handle_planning(self, job: Job, checkpoint: Callable[[], None]) -> None:
+        """A job of the planning pool (``service.server.scheduler``): a plan query, or a goal's first path. Both plan
+        on a snapshot of the newest world the world lane took (``_snapshot``: a world update never waits for
+        them) and call ``checkpoint`` at their pause points (where they wait while a world update runs, and hand
+        their turn to a job that has had less time)."""
+        if job.kind == InputKind.GOAL:
+            self._first_path(job, checkpoint)
             return
         engine, query, key, rx = self.engine, job.query, job.key, job.rx
-        revision = engine.plan_revision()
-        self._record_applied(job, "applied", revision)
+        started = []
+
+        def start(revision: int) -> None:  # recorded before planning, with the revision planned on (replay)
+            started.append(revision)
+            self._record_applied(job, "applied", revision)
+
         try:
-            emitted = engine.plan(job.payload, revision, on_claim=self._record_claim, pause=self._pause_for_world)
+            emitted = engine.plan(job.payload, on_claim=self._record_claim, pause=checkpoint, snapshot=self._snapshot,
+                                  on_start=start)
+        except Stopping:
+            raise  # the pool answers it (BUSY: shutting down)
         except WireError as exc:
+            if not started:
+                self._record_applied(job, "applied", engine.revision)
             self._refuse(exc, key, rx=rx, query=query)
             return
-        except Exception as exc:  # never let a bug stop the query thread
+        except Exception as exc:  # never let a bug stop the planning pool
+            if not started:
+                self._record_applied(job, "applied", engine.revision)
             log.error("internal error on %s: %s", key, traceback.format_exc())
             self._refuse(WireError(ErrorCode.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}"), key, rx=rx,
                          query=query)
             return
         self._emit(job, emitted)
 
-    def _pause_for_world(self) -> None:
-        """Called by a plan query before each cost evaluation: while a world update runs or waits, the query
-        thread sleeps, so the update does not share the interpreter (the GIL) with an expensive plan."""
-        while self.worker.world_update_pending() and not self._stopping():
-            time.sleep(PAUSE_S)
+    def _first_path(self, job: Job, checkpoint: Callable[[], None]) -> None:
+        """A goal's first path on a snapshot, handed back to the world lane, which takes it only if the exact check
+        passes in the world of then (``MapEngine.goal``); if it cannot be computed here, the lane computes it."""
+        first, revision = None, None
+        try:
+            snap = self._snapshot(job.payload.robot_radius)
 
-    def _stopping(self) -> bool:
-        return self.daemon._closed
+            def interrupt() -> bool:
+                checkpoint()
+                return False
+
+            first, revision = self.engine.first_path_on(snap, job.payload, interrupt), snap.revision
+        except Stopping:
+            raise
+        except Exception as exc:  # the world lane plans it instead (and refuses what it must)
+            log.info("first path of %s not computed off the lane: %s", job.robot, exc)
+        adopt = Job(InputKind.GOAL, job.payload, coalesce=(InputKind.SNAPSHOT, job.robot), key=job.key,
+                    robot=job.robot, rx=job.rx, preempts=True, first=first if first is not None else False,
+                    revision=revision)  # first False: the lane computes it (not sent to the pool again)
+        if not self.worker.submit(adopt):
+            self._busy(job, "inputs")
+
+    def _snapshot(self, radius: float | None) -> PlanSnapshot:
+        """The newest world and a copy of its graph: the one taken for this revision, else the world lane takes it
+        (an urgent job: it runs after the running job and the world updates waiting)."""
+        snap = self.engine.snapshot_at_now(radius)
+        if snap is not None:
+            return snap
+        future: Future[PlanSnapshot] = Future()
+        if not self.worker.submit(Job(InputKind.SNAPSHOT, (radius, future), urgent=True)):
+            raise WireError(ErrorCode.BUSY, f"map {self.keys.map!r} has {self.limits.queue_size} pending world "
+                            "updates (the limit); try again later")
+        return future.result(SNAPSHOT_WAIT_S)
+
+    def _busy(self, job: Job, lane: str) -> None:
+        self._record_applied(job, "rejected")
+        self._refuse(WireError(ErrorCode.BUSY, f"map {self.keys.map!r} has {self.limits.queue_size} pending {lane} "
+                               "(the limit); try again later"), job.key, rx=job.rx, query=job.query)
 
     def _record_claim(self, radius: float) -> None:
         """A plan query took a robot-radius slot: a state input (``RadiusClaim``), recorded and flushed before the
@@ -505,6 +580,7 @@ class Daemon:
                     mapsvc.restore(history)
                     mapsvc.expect_tokens(history)
                     self.restored[spec.name] = history
+                mapsvc.engine.plan_on_snapshots()  # from now on the planning pool plans on the world lane's snapshots
                 if self.views is not None:
                     self.views.world(spec.name, mapsvc.engine.world, mapsvc.engine.graph)
             conf = make_config(mode=cfg.mode, listen=cfg.listen, connect=cfg.connect,
@@ -542,8 +618,7 @@ class Daemon:
     def wait_idle(self, timeout: float = 60.0) -> bool:
         """Every map's queue empty and its worker idle (for the demo and tests)."""
         deadline = time.monotonic() + timeout
-        return all(w.wait_idle(max(0.0, deadline - time.monotonic())) for m in self.maps.values()
-                   for w in (m.worker, m.queries))
+        return all(m.wait_idle(max(0.0, deadline - time.monotonic())) for m in self.maps.values())
 
     def close(self) -> None:
         """Stop taking input, stop the workers, close the session, then the recording and the views."""
@@ -552,8 +627,8 @@ class Daemon:
         for mapsvc in self.maps.values():
             mapsvc.undeclare()
         for mapsvc in self.maps.values():
+            mapsvc.queries.stop()  # first: a planning job may wait for the world lane, never the other way round
             mapsvc.worker.stop()
-            mapsvc.queries.stop()
         self._closed = True
         if self.session is not None:
             self.session.close()
@@ -606,3 +681,13 @@ def serve(config: DaemonConfig, announce: Callable[[str], None] = print) -> int:
             signal.signal(sig, handler)
     return 0
 
+
+def _work_estimate(job: Job) -> float:
+    """How much work a planning job's parameters allow (relative units: the pool admits cheap ones first when it
+    is full): a first path is a route search; a plan query optimises ``homotopies`` classes of up to
+    ``max_knots`` iterations, each of up to ``max_nm_iterations`` simplex steps with the paper's optimisers."""
+    if job.kind != InputKind.PLAN:
+        return 1.0
+    p = job.payload.params
+    steps = p.max_nm_iterations / 50.0 if p.optimizer != "gradient" else 4.0
+    return 1.0 + p.homotopies * p.max_knots * steps

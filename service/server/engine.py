@@ -7,6 +7,7 @@ recording can be checked against a fresh engine. The world keeper is the living 
 
 from __future__ import annotations
 
+import copy
 import logging
 import statistics
 import threading
@@ -21,7 +22,9 @@ import numpy as np
 from planner_core import kernels
 from planner_core.living import LivingWorld, PendingReplan, Repair, RobotGoal
 from planner_core.optimisation.optimizer import Interrupted, IterationRecord
-from planner_core.planner import Candidate, PlanOutcome
+from planner_core.planner import Candidate, PlanOutcome, first_path
+from planner_core.planner import plan as plan_on
+from planner_core.roadmap.voronoi import VoronoiGraph
 from planner_core.world.obstacles import World
 from schemas import (
     CancelGoal,
@@ -93,6 +96,17 @@ class Preempted(Exception):  # noqa: N818 - a signal, not an error
     """A pending replan stopped for more urgent work; it is still pending and nothing changed."""
 
 
+@dataclass(frozen=True)
+class PlanSnapshot:
+    """The world of one revision and a copy of its Voronoi graph for one robot radius, for planning off the world
+    lane: nothing changes it, so any number of threads plan on it while the world lane moves on."""
+
+    revision: int
+    robot_radius: float
+    world: World
+    graph: VoronoiGraph
+
+
 @dataclass
 class _Robot:
     """A robot's wire record beside its state in the living world (``RobotGoal``: where it is, its goal, path,
@@ -131,6 +145,8 @@ class MapEngine:
         self._plans, self._plans_at = LivingWorld(world), int(self.keeper.revision)
         self._batches: deque[tuple[int, list]] = deque()  # applied batches the plans' keeper has not seen yet
         self._newest: tuple[int, World] | None = None  # the world of the newest logged batch
+        self._follow = True  # log applied batches for the plans keeper (off in a daemon: it plans on snapshots)
+        self._snapshots: dict[float, PlanSnapshot] = {}
         self._plan_ms: deque[float] = deque(maxlen=512)
         self._update_ms: deque[float] = deque(maxlen=512)
         self._counts = {"plans": 0, "updates": 0, "path_updates": 0, "errors": 0, "replans": 0}
@@ -186,9 +202,10 @@ class MapEngine:
                               seq=update.seq)
             error.paths = replanned  # published: a robot never drives a path the engine does not track
             raise error from exc
-        with self._lock:
-            self._batches.append((self.revision, list(update.ops)))
-            self._newest = (self.revision, self.world)  # for a plans keeper that has to start again
+        if self._follow:
+            with self._lock:
+                self._batches.append((self.revision, list(update.ops)))
+                self._newest = (self.revision, self.world)  # for a plans keeper that has to start again
         self._counts["updates"] += 1
         self._update_ms.append(float(report.update_ms))
         out = Emitted(world_changed=True, pending=list(report.pending))
@@ -309,6 +326,7 @@ class MapEngine:
         keeper = LivingWorld(world)
         keeper.revision = old.revision
         self.keeper = keeper
+        self._snapshots = {}
         published = []
         for rid, robot in old.robots.items():
             repair = keeper.set_goal(rid, robot.start, robot.goal, robot.robot_radius, robot.params,
@@ -339,7 +357,12 @@ class MapEngine:
         self._refresh()
         return out
 
-    def goal(self, robot_id: str, message: Goal) -> Emitted:
+    def goal(self, robot_id: str, message: Goal, at_revision: int | None = None,
+             first: PlanOutcome | None = None) -> Emitted:
+        """A robot's new goal. In defer mode its first path is ``first`` when given (computed off the world lane on
+        the world of ``at_revision``: the daemon's planning pool), else, with ``at_revision`` (a replay), computed
+        on the plans keeper at that revision as the daemon did, else here; it is taken only when the exact check
+        proves it valid in the world of now (``LivingWorld.set_goal``), and computed again here otherwise."""
         if message.robot_id is not None and message.robot_id != robot_id:
             raise WireError(ErrorCode.ROBOT_ID_MISMATCH,
                             f"goal for robot {message.robot_id!r} sent on the key of robot {robot_id!r}")
@@ -349,9 +372,13 @@ class MapEngine:
         self._check_points(message, ("start", "goal"))
         radius = self._check_radius(message.robot_radius)
         t0 = time.perf_counter()
+        if first is None and at_revision is not None and self.defer_replans and self._follow:
+            self.catch_up(at_revision)
+            layer = self._plans.layer(radius)
+            first = first_path(layer.world, message.start, message.goal, message.params, graph=layer.graph)
         repair = self.keeper.set_goal(robot_id, np.asarray(message.start, float), np.asarray(message.goal, float),
                                       float(radius), message.params, observer=self._observer(f"robot:{robot_id}"),
-                                      defer=self.defer_replans)
+                                      defer=self.defer_replans, first=first)
         self._plan_ms.append((time.perf_counter() - t0) * 1e3)
         self._counts["plans"] += 1
         self._robots[robot_id] = _Robot(message, None)
@@ -402,30 +429,77 @@ class MapEngine:
         return Emitted(paths=[(update, None)])
 
     def plan(self, request: PlanRequest, at_revision: int | None = None,
-             on_claim: Callable[[float], None] | None = None, pause: Callable[[], None] | None = None) -> Emitted:
+             on_claim: Callable[[float], None] | None = None, pause: Callable[[], None] | None = None,
+             snapshot: Callable[[float], PlanSnapshot] | None = None,
+             on_start: Callable[[int], None] | None = None) -> Emitted:
         """A one-off plan on the world of revision ``at_revision`` (default: the newest applied), on a keeper of
         its own that follows the applied batches: so plan queries run apart from the lane of world updates
         (the daemon's query thread) and a replay, given the recorded revision, plans on the same world.
 
         ``on_claim`` hears of a robot radius this request is the first to use (a state change: the daemon
         records it, restart and replay re-run it); ``pause`` is called before every cost evaluation (the daemon
-        waits there while a world update runs, so the update has the interpreter to itself).
+        waits there while a world update runs, so the update has the interpreter to itself, and its scheduler
+        hands the turn to other queries there). ``snapshot(radius)`` gives the world to plan on instead of the
+        plans keeper (the daemon: a ``PlanSnapshot`` the world lane took); ``on_start`` hears the revision
+        planned on before planning starts (the daemon records it).
         """
         context = f"plan:{request.request_id or ''}"
         self._check_points(request, ("start", "goal"), request.request_id)
         radius = self._check_radius(request.robot_radius, request.request_id, on_claim)
-        revision = self.catch_up(at_revision)
+        if snapshot is not None:
+            snap = snapshot(radius)
+            world, graph, revision = snap.world, snap.graph, snap.revision
+        else:
+            revision = self.catch_up(at_revision)
+            layer = self._plans.layer(radius)
+            world, graph = layer.world, layer.graph
+        if on_start is not None:
+            on_start(revision)
+
         def paused() -> bool:
             pause()  # type: ignore[misc]
             return False
 
-        outcome = self._plans.plan(np.asarray(request.start, float), np.asarray(request.goal, float), request.params,
-                                   robot_radius=radius, observer=self._observer(context),
-                                   interrupt=paused if pause is not None else None)
+        outcome = plan_on(world, np.asarray(request.start, float), np.asarray(request.goal, float), request.params,
+                          observer=self._observer(context), graph=graph,
+                          interrupt=paused if pause is not None else None)
         with self._lock:
             self._plan_ms.append(float(outcome.time_ms))
             self._counts["plans"] += 1
         return Emitted(reply=(self.reply_of(outcome, request.request_id, revision), outcome))
+
+    # --- planning off the world lane (the daemon's pool) --------------------------------------------------------
+    def radius_kept(self, radius: float | None) -> bool:
+        """Whether a request of this robot radius takes no new radius slot (so it changes no state)."""
+        return radius is None or float(radius) in self._radii
+
+    def snapshot_at_now(self, radius: float | None = None) -> PlanSnapshot | None:
+        """The snapshot for ``radius`` if it is of the newest revision (a racy read, from any thread), else None."""
+        snap = self._snapshots.get(float(self.world.robot_radius if radius is None else radius))
+        return snap if snap is not None and snap.revision == self.revision else None
+
+    def take_snapshot(self, radius: float | None = None) -> PlanSnapshot:
+        """World lane only: the newest world and a copy of its graph for ``radius`` (a few milliseconds on a
+        thousand circles; kept until the next batch, so one copy serves every plan of a revision)."""
+        rr = float(self.world.robot_radius if radius is None else radius)
+        snap = self.snapshot_at_now(rr)
+        if snap is None:
+            layer = self.keeper.layer(rr)
+            snap = PlanSnapshot(self.revision, rr, layer.world, copy.deepcopy(layer.graph))
+            self._snapshots[rr] = snap
+        return snap
+
+    @staticmethod
+    def first_path_on(snap: PlanSnapshot, message: Goal, interrupt: Callable[[], bool] | None = None) -> PlanOutcome:
+        """A goal's first path on a snapshot (pure: any thread); ``goal(..., first=...)`` takes it in the world lane."""
+        return first_path(snap.world, np.asarray(message.start, float), np.asarray(message.goal, float),
+                          message.params, graph=snap.graph, interrupt=interrupt)
+
+    def plan_on_snapshots(self) -> None:
+        """Stop keeping the plans keeper (a daemon plans on snapshots; replay and restore use the keeper)."""
+        with self._lock:
+            self._follow = False
+            self._batches.clear()
 
     def plan_revision(self) -> int:
         """The newest revision a plan query can be answered on (its batch is logged for the plans' keeper)."""
@@ -467,13 +541,14 @@ class MapEngine:
 
     def run(self, kind: InputKind, message: Any, robot: str | None,
             early: Callable[[PathUpdate, PlanOutcome | None], None] | None = None,
-            at_revision: int | None = None) -> Emitted:
+            at_revision: int | None = None, first: PlanOutcome | None = None) -> Emitted:
         """Dispatch one decoded input by kind (the daemon's worker and the replay both come through here);
-        ``at_revision``: the world revision a plan query was answered on."""
+        ``at_revision``: the world revision a plan query was answered on, or a goal's first path computed on;
+        ``first``: that first path (the daemon's pool computed it)."""
         if kind == InputKind.OBSTACLES:
             return self.obstacles(message, early)
         if kind == InputKind.GOAL:
-            return self.goal(robot, message)  # type: ignore[arg-type]
+            return self.goal(robot, message, at_revision, first)  # type: ignore[arg-type]
         if kind == InputKind.POSE:
             return self.pose(robot, message)  # type: ignore[arg-type]
         if kind == InputKind.CANCEL:

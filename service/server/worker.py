@@ -3,9 +3,10 @@
 Three lanes, taken in this order:
 1. world updates (``urgent`` jobs: obstacle batches), first in first out: the world is what every path is
    checked against, so it never waits behind robots' requests;
-2. inputs (goals, poses, plan queries), first in first out. A newer pose of a robot replaces its pending
-   pose *in place* (it keeps the older one's turn: under load a robot's pose is not pushed back forever),
-   and a new goal replaces the robot's pending goal and drops its pending poses;
+2. robots' inputs: goals and cancels (``preempts``) first, then the others (poses, drops), each first in first
+   out. A newer pose of a robot replaces its pending pose *in place* (it keeps the older one's turn: under
+   load a robot's pose is not pushed back forever), and a new goal replaces the robot's pending goal and drops
+   its pending poses (so a goal going before a pose never reorders one robot's inputs);
 3. replans (``submit_replan``): one slot per robot, run only when no input waits, each not before its
    ``ready`` time. A replan asked for a robot that already has one waiting is coalesced into it (it runs on
    the newest world anyway; the earlier ready time wins), so this lane never holds more jobs than robots.
@@ -33,10 +34,11 @@ log = logging.getLogger("splinenav.worker")
 class Job:
     """One input for the worker: ``coalesce`` is its slot (None: never replaced); ``clears`` are slots it empties.
 
-    ``urgent`` jobs (world updates) go before every other input; a running replan yields to those and to
-    ``preempts`` jobs (goals, plan queries); ``ready`` (monotonic seconds) is when a replan may run at the
-    earliest. ``key`` is the key the input came in on, ``robot`` its robot, ``query`` the zenoh query a plan
-    answers, ``rx`` its receive number once recorded.
+    ``urgent`` jobs (world updates) go before every other input; ``preempts`` jobs (goals, cancels) go before
+    the other robots' inputs, and a running replan yields to both; ``ready`` (monotonic seconds) is when a
+    replan may run at the earliest. ``key`` is the key the input came in on, ``robot`` its robot, ``query`` the
+    zenoh query a plan answers, ``rx`` its receive number once recorded; ``first`` a goal's first path computed
+    off the world lane and ``revision`` the world revision it (or a recorded input) was computed on.
     """
 
     kind: InputKind
@@ -50,6 +52,8 @@ class Job:
     urgent: bool = False
     preempts: bool = False
     ready: float = 0.0
+    first: Any = None
+    revision: int | None = None
 
     def __post_init__(self) -> None:
         self.kind = InputKind(self.kind)  # an unknown kind fails here, not deep in a handler
@@ -140,7 +144,10 @@ class Worker:
         if self._urgent:
             return self._urgent.popleft()
         if self._jobs:
-            return self._jobs.popleft()
+            first = next((k for k, job in enumerate(self._jobs) if job.preempts), 0)
+            job = self._jobs[first]
+            del self._jobs[first]
+            return job
         if not self._replans:
             return None
         now = time.monotonic()
