@@ -165,7 +165,8 @@ class LivingWorld:
 
         ``on_switch`` is called with the quick class switch of a blocked robot before its refinement runs,
         so that a server can publish the first valid path at once. With ``defer`` the refinement (and every
-        other optimisation) is left pending for ``run_pending``; the quick switch is the robot's repair.
+        other optimisation) is left pending for ``run_pending``; the quick switch is the robot's repair, and goes
+        to ``on_switch`` as soon as it is found (before the other robots are checked).
         """
         self.validate(ops)
         t0 = time.perf_counter()
@@ -187,8 +188,12 @@ class LivingWorld:
         may_open = any(op.op != "add" for op in ops)
         moved = np.asarray([op.circle for op in ops if op.op != "remove"], dtype=float).reshape(-1, 3)
         refs = {rr: References.of(layer.world) for rr, layer in self._layers.items()}  # once per batch
-        repairs = [self._check_after_update(robot, may_open, moved, refs[self._key(robot.robot_radius)])
-                   for robot in self.robots.values()]
+        repairs = []
+        for robot in self.robots.values():
+            repair = self._check_after_update(robot, may_open, moved, refs[self._key(robot.robot_radius)])
+            if defer and repair.refining and on_switch is not None:
+                on_switch(repair)
+            repairs.append(repair)
         if not defer:  # one policy: the same check, then each robot's pending replan at once
             repairs = [self._finish_now(repair, observer, on_switch) for repair in repairs]
         pending = [rid for rid, robot in self.robots.items() if robot.pending is not None]
@@ -377,7 +382,9 @@ class LivingWorld:
         """A robot whose path is blocked: a valid path of another class at once (its refinement left pending),
         else no path and a retry after every later update."""
         blocked, centres = robot.path, world.circles[:, :2]
-        quick = self._quick_switch(robot, world, refs, blocked) or self._route_polyline(robot, world, refs, None)
+        # a covered goal leaves no path of any class: no candidate checks and no route search to find that out
+        goal_free = float(world.clearance(robot.goal[None])[0]) >= robot.robot_radius
+        quick = self._quick_switch(robot, world, refs, blocked, or_any=True) if goal_free else None
         if quick is None:  # no route at all: the robot stops now; a retry after every later update
             robot.status, robot.path, robot.cost, robot.homotopy = PlanStatus.NO_VALID_PATH, _EMPTY.copy(), np.inf, ()
             self._leave(robot, "retry")
@@ -394,21 +401,25 @@ class LivingWorld:
         repair.switch_ms = repair.time_ms
         return repair
 
-    def _route_polyline(self, robot: RobotGoal, world: World, refs: References,
-                        avoid: np.ndarray | None) -> tuple[np.ndarray, HomotopyClass, np.ndarray] | None:
+    def _route_polyline(self, robot: RobotGoal, world: World, refs: References, avoid: np.ndarray | None,
+                        or_any: bool = False) -> tuple[np.ndarray, HomotopyClass, np.ndarray] | None:
         """The via-point polyline (collision free by construction) of the shortest route that is not in the
-        class of the path ``avoid`` (None: of any class)."""
+        class of the path ``avoid`` (None: of any class); with ``or_any``, failing that, the shortest valid one of
+        any class (from the same route search: a blocked robot's way out costs one search, not two)."""
         graph = self.layer(robot.robot_radius).graph
+        fallback = None
         for found in distinct_routes(graph, robot.start, robot.goal, max(robot.params.homotopies, 2)):
             via = line_of_sight_via_points(world, found.route.points, found.route.clearance)
             path = np.concatenate([robot.start[None], via, robot.goal[None]])
-            if check_path(world, path, robot.start, robot.goal).valid and \
-                    (avoid is None or not same_class(path, avoid, world.circles[:, :2])):
+            if not check_path(world, path, robot.start, robot.goal).valid:
+                continue
+            if avoid is None or not same_class(path, avoid, world.circles[:, :2]):
                 return path, homotopy_class(path, refs), via
-        return None
+            fallback = fallback or (path, homotopy_class(path, refs), via)
+        return fallback if or_any else None
 
-    def _quick_switch(self, robot: RobotGoal, world: World, refs: References,
-                      blocked: np.ndarray) -> tuple[np.ndarray, HomotopyClass, np.ndarray] | None:
+    def _quick_switch(self, robot: RobotGoal, world: World, refs: References, blocked: np.ndarray,
+                      or_any: bool = False) -> tuple[np.ndarray, HomotopyClass, np.ndarray] | None:
         """A valid path of another class than ``blocked`` without optimising, and via points to refine it
         from: the cheapest candidate of the last plan still valid from the robot's position (its via points
         ahead of the robot), else the via-point polyline of a route on the updated graph."""
@@ -420,7 +431,7 @@ class LivingWorld:
                 continue
             if not same_class(path, blocked, world.circles[:, :2]):
                 return path, homotopy_class(path, refs), _ahead(cand.via_points, cand.path, robot.start)
-        return self._route_polyline(robot, world, refs, blocked)
+        return self._route_polyline(robot, world, refs, blocked, or_any)
 
     def _reconsider(self, robot: RobotGoal, t0: float, observer: Observer | None) -> Repair:
         """A still-valid path after a removal or move: switch only to a class cheaper by the margin."""

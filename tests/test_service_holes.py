@@ -426,10 +426,9 @@ def submit(svc: Any, kind: str, message: Any, robot: str | None = None, query: F
 def test_a_plan_query_in_flight_does_not_hold_up_world_updates(tmp_path: Any, monkeypatch: pytest.MonkeyPatch) -> None:
     import threading
 
+    import service.server.engine as engine_module
     from schemas import PlanReply
     from service.replay import replay_file
-
-    import service.server.engine as engine_module
 
     daemon, svc = service_on(tmp_path)
     release, planning = threading.Event(), threading.Event()

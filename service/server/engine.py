@@ -180,8 +180,10 @@ class MapEngine:
 
         A blocked robot's quick class switch (the living world's first valid path) goes to ``early`` at once,
         before its refinement is planned; the refined path follows in the result with reason ``refine``.
-        With ``defer_replans`` the quick switch is in the result (``refining``) and the optimisation is left
-        pending: ``pending`` names the robots for ``replan``. WireError leaves the world as it was.
+        With ``defer_replans`` the optimisation is left pending (``pending`` names the robots for ``replan``) and
+        the quick switch (``refining``) goes to ``early`` as soon as it is found, before the other robots are
+        checked (without ``early``: in the result). WireError leaves the world as it was (a path sent early
+        is then replaced: see ``_restore``).
         """
         self._check_ops(update)
         switched_early: set[str] = set()
@@ -194,7 +196,8 @@ class MapEngine:
         before = self.world  # a snapshot: the keeper replaces its worlds, it does not change them
         try:
             report = self.keeper.apply(update.ops, observer=self._observer(f"update:{update.seq}"),
-                                       on_switch=on_switch, defer=self.defer_replans)
+                                       on_switch=on_switch if early is not None or not self.defer_replans else None,
+                                       defer=self.defer_replans)
         except Exception as exc:  # the keeper may be half updated: start again from the world before
             replanned = self._restore(before)
             error = WireError(ErrorCode.INTERNAL_ERROR, f"the update could not be applied ({type(exc).__name__}: "
@@ -213,6 +216,8 @@ class MapEngine:
             if not getattr(repair, "changed", True):
                 self._still_valid(repair)
                 continue
+            if self.defer_replans and repair.robot_id in switched_early:
+                continue  # published already: this quick switch is the robot's repair
             reason = "refine" if repair.robot_id in switched_early else None
             out.paths.append(self._publish(repair, reason, refining=repair.refining))
         self._refresh()
