@@ -111,7 +111,8 @@ class MapService:
         self.queries = PlanPool(f"{spec.name}", self._handle_planning, self._on_drop, self.limits.queue_size,
                                 slots=daemon.config.plan_threads, estimate=_work_estimate,
                                 hold=self.worker.world_update_pending)
-        self._goal_rx: dict[str, int] = {}  # worker thread only: each robot's newest goal, cancel or drop
+        self._goal_rx: dict[str, int] = {}  # each robot's newest goal, cancel or drop, by receive number
+        self._planning: dict[str, int] = {}  # robots whose goal is in the planning pool (world lane only)
         self._last_replan: dict[str, float] = {}  # worker thread only
         self._work_since_checkpoint = 0.0  # worker thread only
         self._declared: list[Any] = []
@@ -171,6 +172,9 @@ class MapService:
             key = {InputKind.GOAL: self.keys.goal, InputKind.POSE: self.keys.pose,
                    InputKind.CANCEL: self.keys.cancel}[kind](robot) if kind != InputKind.OBSTACLES \
                 else self.keys.obstacles  # type: ignore[arg-type]
+        if kind == InputKind.GOAL and self._off_lane(message):  # its first path is computed beside the world lane
+            self._enqueue(Job(kind, message, key=key, robot=robot), self.queries)
+            return
         goal_like = kind in (InputKind.GOAL, InputKind.CANCEL)  # a cancel replaces a pending goal
         self._enqueue(Job(kind, message, coalesce=(kind, robot) if kind == InputKind.POSE else
                           (InputKind.GOAL, robot) if goal_like else None,
@@ -239,13 +243,22 @@ class MapService:
         query.drop()
         self.daemon.record(self.keys.status, status)
 
-    def _enqueue(self, job: Job, worker: Worker | None = None) -> None:
+    def _off_lane(self, message: Goal) -> bool:
+        """Whether a goal's first path is computed in the planning pool: in defer mode, for a robot radius the map
+        keeps already (a new radius takes a slot, a state change: the world lane does that one as before)."""
+        return self.engine.defer_replans and self.engine.radius_kept(message.robot_radius)
+
+    def _enqueue(self, job: Job, lane: Worker | PlanPool | None = None) -> None:
         rx = self.daemon.next_rx()
         job.rx = rx
         self.daemon.record(self.keys.input(job.kind), job.payload, sequence=rx)
-        if not (worker or self.worker).submit(job):
+        if job.kind in (InputKind.GOAL, InputKind.CANCEL, InputKind.DROP):
+            self._goal_rx[job.robot] = rx  # in the order received: a goal taken later checks it is still the newest
+            if job.kind == InputKind.GOAL and lane is self.queries:
+                self._planning[job.robot] = rx
+        if not (lane or self.worker).submit(job):
             self._record_applied(job, "rejected")
-            lane = "world updates" if job.urgent else "plan queries" if worker is self.queries else "inputs"
+            lane = "world updates" if job.urgent else "planning jobs" if lane is self.queries else "inputs"
             self._refuse(WireError(ErrorCode.BUSY, f"map {self.keys.map!r} has {self.limits.queue_size} pending "
                                    f"{lane} (the limit); try again later", seq=getattr(job.payload, "seq", None),
                                    request_id=getattr(job.payload, "request_id", None)),
@@ -333,17 +346,15 @@ class MapService:
             radius, future = job.payload
             future.set_result(self.engine.take_snapshot(radius))
             return
-        if job.kind == InputKind.GOAL and schedule:
-            if job.first is None and self.engine.defer_replans and self.engine.radius_kept(job.payload.robot_radius):
-                self._goal_rx[job.robot] = job.rx  # its first path is computed off the lane, then taken here
-                if not self.queries.submit(Job(InputKind.GOAL, job.payload, key=job.key, robot=job.robot, rx=job.rx)):
-                    self._busy(job, "planning jobs")
-                return
-            if self._goal_rx.get(job.robot, job.rx) != job.rx:  # a newer goal, a cancel or a drop came meanwhile
-                self._record_applied(job, "superseded")
-                return
-        if job.kind in (InputKind.CANCEL, InputKind.DROP):
-            self._goal_rx[job.robot] = job.rx
+        if job.kind == InputKind.GOAL and self._planning.get(job.robot) == job.rx:
+            del self._planning[job.robot]  # back from the planning pool
+        if job.kind == InputKind.GOAL and schedule and self._goal_rx.get(job.robot, job.rx) != job.rx:
+            self._record_applied(job, "superseded")  # a newer goal, a cancel or a drop came while it was planned
+            return
+        if job.kind == InputKind.CANCEL and schedule and self.engine.last_path(job.robot) is None \
+                and self._planning.get(job.robot, job.rx) < job.rx:
+            self._record_applied(job, "superseded")  # it cancels a first goal still being planned: nothing to forget
+            return
         self._record_applied(job, "applied", job.revision if job.kind == InputKind.GOAL else None)
         if job.kind != InputKind.PLAN:
             self.daemon.flush()  # in the file before any client can see the effect (service.recording.restore)
@@ -420,9 +431,9 @@ class MapService:
             raise
         except Exception as exc:  # the world lane plans it instead (and refuses what it must)
             log.info("first path of %s not computed off the lane: %s", job.robot, exc)
-        adopt = Job(InputKind.GOAL, job.payload, coalesce=(InputKind.SNAPSHOT, job.robot), key=job.key,
-                    robot=job.robot, rx=job.rx, preempts=True, first=first if first is not None else False,
-                    revision=revision)  # first False: the lane computes it (not sent to the pool again)
+        adopt = Job(InputKind.GOAL, job.payload, coalesce=("first path", job.robot),
+                    clears=((InputKind.POSE, job.robot),), key=job.key, robot=job.robot, rx=job.rx, preempts=True,
+                    first=first if first is not None else False, revision=revision)  # False: the lane computes it
         if not self.worker.submit(adopt):
             self._busy(job, "inputs")
 

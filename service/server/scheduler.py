@@ -71,7 +71,7 @@ class PlanPool:
         self._running: set[_Ticket] = set()
         self._order = itertools.count()
         self._stopping = False
-        self._stats = {"busy": 0, "preempted": 0, "jobs": 0}
+        self._stats = {"busy": 0, "preempted": 0, "jobs": 0, "pauses": 0}
 
     # --- the outside ----------------------------------------------------------------------------------------
     @property
@@ -160,6 +160,7 @@ class PlanPool:
     def _checkpoint(self, t: _Ticket) -> None:
         """A pause point: wait while the world lane has an update (``hold``), hand the slot over when a job of
         less attained service waits and this one has had its quantum."""
+        self._stats["pauses"] += 1
         while self._hold() and not self._stopping:
             time.sleep(0.0005)
         if self._stopping:
