@@ -192,8 +192,10 @@ class Timings(BaseModel):
     replans_coalesced: int = Field(0, description="replans asked for a robot that already had one pending")
     replans_pending: int = Field(0, description="robots with a replan waiting or running now")
     queue_depth_max: int = Field(0, description="the most inputs ever pending at once")
-    plan_queries_pending: int = Field(0, description="plan queries waiting for the query thread (beside the world "
-                                      "lane; counted in queue_depth too)")
+    plan_queries_pending: int = Field(0, description="planning jobs (plan queries, goals' first paths) held by the "
+                                      "planning pool beside the world lane (counted in queue_depth too)")
+    plan_turns_handed: int = Field(0, description="times a planning job handed its turn to one that had had less "
+                                   "time (a cheap query going ahead of an expensive one)")
     worker_busy: bool = Field(False, description="the worker is running an input or a replan now (idle: not busy, "
                               "queue_depth 0 and replans_pending 0)")
     plan_ms_median: float | None = None

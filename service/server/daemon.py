@@ -237,8 +237,10 @@ class MapService:
         self._enqueue(Job(InputKind.PLAN, request, key=key, robot=None, query=query), self.queries)
 
     def _on_status_query(self, query: zenoh.Query) -> None:
-        status = self.engine.status(self.worker.depth + self.queries.depth,
-                                    {**self.worker.stats(), "plan_queries_pending": self.queries.depth})
+        lane, pool = self.worker.stats(), self.queries.stats()
+        load = {**lane, "busy": lane["busy"] + pool["busy"], "plan_turns_handed": pool["preempted"],
+                "plan_queries_pending": self.queries.depth}
+        status = self.engine.status(self.worker.depth + self.queries.depth, load)
         query.reply(self.keys.status, encode(status), encoding=JSON)
         query.drop()
         self.daemon.record(self.keys.status, status)
