@@ -269,7 +269,7 @@ class LivingWorld:
 
     def set_goal(self, robot_id: str, start, goal, robot_radius: float | None = None,  # noqa: ANN001
                  params: PlannerParams | None = None, observer: Observer | None = None,
-                 defer: bool = False, first: PlanOutcome | None = None) -> Repair:
+                 defer: bool = False, first: PlanOutcome | None = None, interrupt: Interrupt | None = None) -> Repair:
         """Start (or replace) a robot's goal and plan it.
 
         With ``defer`` nothing is optimised now, whatever the request's parameters: the robot gets the via-point
@@ -277,24 +277,36 @@ class LivingWorld:
         pending (``goal``: refine that class, then compare all ``params.homotopies`` classes, switching only
         when another is cheaper by the hysteresis margin), where it yields to world updates. ``first`` is such a
         first path computed elsewhere (on an earlier world): taken only if the exact check passes in this world.
+        ``interrupt`` is asked between the steps of a first path computed here; ``optimize.Interrupted`` out of it
+        leaves the robot as it was (its earlier goal, or none).
         """
         robot = RobotGoal(robot_id, np.asarray(start, float).reshape(2), np.asarray(goal, float).reshape(2),
                           self.default_radius if robot_radius is None else float(robot_radius),
                           params or PlannerParams())
+        previous = self.robots.get(robot_id)
         self.robots[robot_id] = robot
         t0 = time.perf_counter()
         if not defer:
             return self._replan(robot, "goal", t0, observer)
-        return self._quick_plan(robot, "goal", t0, first)
+        try:
+            return self._quick_plan(robot, "goal", t0, first, interrupt)
+        except BaseException:  # stopped (optimize.Interrupted) or failed before any change to the robot was made
+            if previous is None:
+                del self.robots[robot_id]
+            else:
+                self.robots[robot_id] = previous
+            raise
 
-    def _quick_plan(self, robot: RobotGoal, reason: str, t0: float, first: PlanOutcome | None = None) -> Repair:
+    def _quick_plan(self, robot: RobotGoal, reason: str, t0: float, first: PlanOutcome | None = None,
+                    interrupt: Interrupt | None = None) -> Repair:
         """``defer`` mode: a first valid path without the optimiser; its optimisation left pending (smart: refine
-        its class, then reconsider; original: a full plan)."""
-        robot.pending = None
+        its class, then reconsider; original: a full plan). ``interrupt`` may stop it before it changes anything."""
         layer = self.layer(robot.robot_radius)
         outcome = _in_this_world(first, layer.world, robot)
         if outcome is None:
-            outcome = first_path(layer.world, robot.start, robot.goal, robot.params, graph=layer.graph)
+            outcome = first_path(layer.world, robot.start, robot.goal, robot.params, graph=layer.graph,
+                                 interrupt=interrupt)
+        robot.pending = None
         before = robot.path
         robot.status = outcome.status
         if outcome.ok and len(outcome.path):
@@ -316,11 +328,13 @@ class LivingWorld:
         del self.robots[robot_id]
 
     def update_pose(self, robot_id: str, pose, observer: Observer | None = None,  # noqa: ANN001
-                    defer: bool = False) -> Repair:
+                    defer: bool = False, interrupt: Interrupt | None = None) -> Repair:
         """The robot is at ``pose``: drop the part already driven, keep the rest if it is still valid (else a new
-        plan; with ``defer`` a first path at once and the optimisation pending, as for a goal)."""
+        plan; with ``defer`` a first path at once and the optimisation pending, as for a goal). ``interrupt`` as
+        for ``set_goal``: stopped, the robot is as it was (at its earlier pose)."""
         robot = self.robots[robot_id]
         t0 = time.perf_counter()
+        before = robot.start
         robot.start = np.asarray(pose, float).reshape(2)
         if len(robot.path):
             world = self.layer(robot.robot_radius).world
@@ -331,7 +345,11 @@ class LivingWorld:
                 return self._record(robot, Repair(robot_id, PlanStatus.OK, "moved along the path", rest,
                                                   robot.homotopy, False, self.revision, _ms(t0), "pose"))
         if defer:
-            return self._quick_plan(robot, "pose", t0)
+            try:
+                return self._quick_plan(robot, "pose", t0, interrupt=interrupt)
+            except BaseException:
+                robot.start = before
+                raise
         return self._replan(robot, "pose", t0, observer)
 
     # --- repairs ------------------------------------------------------------------------------------------

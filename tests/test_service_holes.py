@@ -360,6 +360,40 @@ def test_a_replan_stops_before_its_next_cost_evaluation_when_a_world_update_wait
     side.check_every_robot()  # nothing changed: the first path is still the one in force
 
 
+def test_a_first_path_in_the_world_lane_stops_for_a_world_update_and_changes_nothing() -> None:
+    """An off-path pose (or a goal whose first path came back blocked) computes a first path in the world lane;
+    it stops between its steps when a world update waits (the daemon runs it again after the update)."""
+    from service.server.engine import Preempted
+
+    engine, _ = counting_engine()
+    side = ClientSide(engine)
+    side.run("goal", Goal(start=START, goal=GOAL, params=FAST), "a")
+    robot = engine.keeper.robots["a"]
+    start, path, seq = robot.start.copy(), robot.path.copy(), engine.last_path("a").seq
+    side_of_path = np.sign(path[np.argmin(abs(path[:, 0] - 10.0)), 1] - 5.0)
+    across = (10.0, float(5.0 - 2.6 * side_of_path))  # beyond the big circle: the way back to the path is blocked
+    asked: list[int] = []
+
+    def update_waits() -> bool:
+        asked.append(1)
+        return True
+
+    with pytest.raises(Preempted):  # a first path from there, stopped
+        engine.pose("a", PoseUpdate(pose=across), interrupt=update_waits)
+    robot = engine.keeper.robots["a"]
+    assert asked and np.array_equal(robot.start, start) and np.array_equal(robot.path, path)
+    with pytest.raises(Preempted):  # a new goal of robot a, stopped: a keeps its goal and path
+        engine.goal("a", Goal(start=(1.0, 1.0), goal=(19.0, 9.0), params=FAST), interrupt=update_waits)
+    assert np.array_equal(engine.keeper.robots["a"].goal, GOAL) and engine.last_path("a").seq == seq
+    with pytest.raises(Preempted):  # a new robot's goal, stopped: no robot b
+        engine.goal("b", Goal(start=(1.0, 1.0), goal=(19.0, 9.0), params=FAST), interrupt=update_waits)
+    assert "b" not in engine.keeper.robots and engine.last_path("b") is None
+    side.check_every_robot()
+    side.run("pose", PoseUpdate(pose=across), "a")  # run again (no update waits): the first path is taken
+    assert side.received["a"].reason == "pose" and side.received["a"].seq > seq
+    side.check_every_robot()
+
+
 @pytest.mark.parametrize("field,value,limit", [("homotopies", 9, "max_homotopies"), ("max_knots", 33, "max_knots"),
                                                ("max_nm_iterations", 5001, "max_nm_iterations"),
                                                ("time_budget_s", 31.0, "max_time_budget_s")])

@@ -357,15 +357,23 @@ class MapService:
                 and self._planning.get(job.robot, job.rx) < job.rx:
             self._record_applied(job, "superseded")  # it cancels a first goal still being planned: nothing to forget
             return
-        self._record_applied(job, "applied", job.revision if job.kind == InputKind.GOAL else None)
-        if job.kind != InputKind.PLAN:
-            self.daemon.flush()  # in the file before any client can see the effect (service.recording.restore)
+        # a goal or a pose may compute a first path here: it stops for a world update (and runs again after it), so
+        # it is recorded once it has run, before its path is published (as replans are)
+        stoppable = schedule and job.kind in (InputKind.GOAL, InputKind.POSE)
+        if not stoppable:
+            self._applied(job)
         query, key, rx = job.query, job.key, job.rx
         try:
             emitted = self.engine.run(job.kind, job.payload, job.robot,
                                       early=lambda update, outcome: self._emit_path(update, outcome),
-                                      at_revision=job.revision, first=job.first or None)
+                                      at_revision=job.revision, first=job.first or None,
+                                      interrupt=self.worker.world_update_pending if stoppable else None)
+        except Preempted:
+            self.worker.requeue(job)
+            return
         except WireError as exc:
+            if stoppable:
+                self._applied(job)
             for update, outcome in exc.paths:  # a rolled-back world keeper re-planned every robot
                 self._emit_path(update, outcome)
             self._refuse(exc, key, rx=rx, query=query)
@@ -373,15 +381,25 @@ class MapService:
                 self._schedule_replans(self.engine.pending())  # their optimisation, as after any goal
             return
         except Exception as exc:  # never let a bug stop the map's worker
+            if stoppable:
+                self._applied(job)
             log.error("internal error on %s: %s", key, traceback.format_exc())
             self._refuse(WireError(ErrorCode.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}"), key, rx=rx,
                          query=query)
             return
+        if stoppable:
+            self._applied(job)
         self._emit(job, emitted)
         if schedule:
             self._schedule_replans(emitted.pending)
             if job.kind != InputKind.PLAN:
                 self._count_applied(time.perf_counter() - t0)
+
+    def _applied(self, job: Job) -> None:
+        """Record that the world lane applied ``job`` (a goal with the revision its first path was computed on),
+        flushed before any client can see its effect (``service.recording.restore``)."""
+        self._record_applied(job, "applied", job.revision if job.kind == InputKind.GOAL else None)
+        self.daemon.flush()
 
     def _handle_planning(self, job: Job, checkpoint: Callable[[], None]) -> None:
         """A job of the planning pool (``service.server.scheduler``): a plan query, or a goal's first path. Both plan
@@ -422,7 +440,7 @@ class MapService:
         passes in the world of then (``MapEngine.goal``); if it cannot be computed here, the lane computes it."""
         first, revision = None, None
         try:
-            snap = self._snapshot(job.payload.robot_radius)
+            snap = self._snapshot(job.payload.robot_radius, stale_ok=True)
 
             def interrupt() -> bool:
                 checkpoint()
@@ -439,17 +457,21 @@ class MapService:
         if not self.worker.submit(adopt):
             self._busy(job, "inputs")
 
-    def _snapshot(self, radius: float | None) -> PlanSnapshot:
+    def _snapshot(self, radius: float | None, stale_ok: bool = False) -> PlanSnapshot:
         """The newest world and a copy of its graph: the one taken for this revision, else the world lane takes it
-        (an urgent job: it runs after the running job and the world updates waiting)."""
+        (an urgent job: it runs after the running job and the world updates waiting). ``stale_ok`` (a goal's first
+        path, which the world lane checks exactly in the world of then anyway): an older snapshot does, and a
+        newer one is asked for without waiting for it."""
         snap = self.engine.snapshot_at_now(radius)
         if snap is not None:
             return snap
         future: Future[PlanSnapshot] = Future()
-        if not self.worker.submit(Job(InputKind.SNAPSHOT, (radius, future), urgent=True)):
+        older = self.engine.latest_snapshot(radius) if stale_ok else None
+        job = Job(InputKind.SNAPSHOT, (radius, future), urgent=True)
+        if not self.worker.submit(job) and older is None:
             raise WireError(ErrorCode.BUSY, f"map {self.keys.map!r} has {self.limits.queue_size} pending world "
                             "updates (the limit); try again later")
-        return future.result(SNAPSHOT_WAIT_S)
+        return older if older is not None else future.result(SNAPSHOT_WAIT_S)
 
     def _busy(self, job: Job, lane: str) -> None:
         self._record_applied(job, "rejected")

@@ -363,11 +363,12 @@ class MapEngine:
         return out
 
     def goal(self, robot_id: str, message: Goal, at_revision: int | None = None,
-             first: PlanOutcome | None = None) -> Emitted:
+             first: PlanOutcome | None = None, interrupt: Callable[[], bool] | None = None) -> Emitted:
         """A robot's new goal. In defer mode its first path is ``first`` when given (computed off the world lane on
         the world of ``at_revision``: the daemon's planning pool), else, with ``at_revision`` (a replay), computed
         on the plans keeper at that revision as the daemon did, else here; it is taken only when the exact check
-        proves it valid in the world of now (``LivingWorld.set_goal``), and computed again here otherwise."""
+        proves it valid in the world of now (``LivingWorld.set_goal``), and computed again here otherwise: that
+        computation stops with ``Preempted`` when ``interrupt`` says so between its steps (nothing changed)."""
         if message.robot_id is not None and message.robot_id != robot_id:
             raise WireError(ErrorCode.ROBOT_ID_MISMATCH,
                             f"goal for robot {message.robot_id!r} sent on the key of robot {robot_id!r}")
@@ -381,9 +382,12 @@ class MapEngine:
             self.catch_up(at_revision)
             layer = self._plans.layer(radius)
             first = first_path(layer.world, message.start, message.goal, message.params, graph=layer.graph)
-        repair = self.keeper.set_goal(robot_id, np.asarray(message.start, float), np.asarray(message.goal, float),
-                                      float(radius), message.params, observer=self._observer(f"robot:{robot_id}"),
-                                      defer=self.defer_replans, first=first)
+        try:
+            repair = self.keeper.set_goal(robot_id, np.asarray(message.start, float), np.asarray(message.goal, float),
+                                          float(radius), message.params, observer=self._observer(f"robot:{robot_id}"),
+                                          defer=self.defer_replans, first=first, interrupt=interrupt)
+        except Interrupted as exc:
+            raise Preempted(robot_id) from exc
         self._plan_ms.append((time.perf_counter() - t0) * 1e3)
         self._counts["plans"] += 1
         self._robots[robot_id] = _Robot(message, None)
@@ -392,7 +396,9 @@ class MapEngine:
         self._refresh()
         return out
 
-    def pose(self, robot_id: str, message: PoseUpdate) -> Emitted:
+    def pose(self, robot_id: str, message: PoseUpdate, interrupt: Callable[[], bool] | None = None) -> Emitted:
+        """The robot moved; a first path when its way back to its path is blocked (``Preempted`` when ``interrupt``
+        stops that, nothing changed)."""
         if message.robot_id is not None and message.robot_id != robot_id:
             raise WireError(ErrorCode.ROBOT_ID_MISMATCH,
                             f"pose of robot {message.robot_id!r} sent on the key of robot {robot_id!r}")
@@ -402,7 +408,10 @@ class MapEngine:
         self._check_points(message, ("pose",))
         try:
             repair = self.keeper.update_pose(robot_id, np.asarray(message.pose, float),
-                                             observer=self._observer(f"robot:{robot_id}"), defer=self.defer_replans)
+                                             observer=self._observer(f"robot:{robot_id}"), defer=self.defer_replans,
+                                             interrupt=interrupt)
+        except Interrupted as exc:
+            raise Preempted(robot_id) from exc
         except KeyError as exc:
             raise WireError(ErrorCode.UNKNOWN_ROBOT, f"robot {robot_id!r} is unknown") from exc
         out = Emitted()
@@ -483,6 +492,10 @@ class MapEngine:
         snap = self._snapshots.get(float(self.world.robot_radius if radius is None else radius))
         return snap if snap is not None and snap.revision == self.revision else None
 
+    def latest_snapshot(self, radius: float | None = None) -> PlanSnapshot | None:
+        """The newest snapshot taken for ``radius``, of whatever revision (a racy read, from any thread)."""
+        return self._snapshots.get(float(self.world.robot_radius if radius is None else radius))
+
     def take_snapshot(self, radius: float | None = None) -> PlanSnapshot:
         """World lane only: the newest world and a copy of its graph for ``radius`` (a few milliseconds on a
         thousand circles; kept until the next batch, so one copy serves every plan of a revision)."""
@@ -546,16 +559,19 @@ class MapEngine:
 
     def run(self, kind: InputKind, message: Any, robot: str | None,
             early: Callable[[PathUpdate, PlanOutcome | None], None] | None = None,
-            at_revision: int | None = None, first: PlanOutcome | None = None) -> Emitted:
+            at_revision: int | None = None, first: PlanOutcome | None = None,
+            interrupt: Callable[[], bool] | None = None) -> Emitted:
         """Dispatch one decoded input by kind (the daemon's worker and the replay both come through here);
         ``at_revision``: the world revision a plan query was answered on, or a goal's first path computed on;
-        ``first``: that first path (the daemon's pool computed it)."""
+        ``first``: that first path (the daemon's pool computed it); ``interrupt``: may stop a goal's or a pose's
+        first path computed here (``Preempted``: nothing changed; the daemon runs the input again after the
+        world update)."""
         if kind == InputKind.OBSTACLES:
             return self.obstacles(message, early)
         if kind == InputKind.GOAL:
-            return self.goal(robot, message, at_revision, first)  # type: ignore[arg-type]
+            return self.goal(robot, message, at_revision, first, interrupt)  # type: ignore[arg-type]
         if kind == InputKind.POSE:
-            return self.pose(robot, message)  # type: ignore[arg-type]
+            return self.pose(robot, message, interrupt)  # type: ignore[arg-type]
         if kind == InputKind.CANCEL:
             return self.cancel(robot, message)  # type: ignore[arg-type]
         if kind == InputKind.PLAN:

@@ -139,6 +139,17 @@ class Worker:
             self._on_drop(old, "superseded")
         return True
 
+    def requeue(self, job: Job) -> None:
+        """Put a job that stopped for a world update back at the head of its lane (it keeps its turn), unless a
+        newer input of its slot arrived meanwhile (then that one supersedes it: ``on_drop``)."""
+        with self._cv:
+            newer = job.coalesce is not None and any(old.coalesce == job.coalesce for old in self._jobs)
+            if not newer and not self._stopping:
+                self._jobs.appendleft(job)
+                self._cv.notify()
+                return
+        self._on_drop(job, "superseded" if newer else "shutdown")
+
     def _next(self) -> Job | None | float:
         """The job to run now, or how long to wait for the next replan (None: wait for a submit)."""
         if self._urgent:
