@@ -111,6 +111,8 @@ class MapService:
         self.queries = PlanPool(f"{spec.name}", self._handle_planning, self._on_drop, self.limits.queue_size,
                                 slots=daemon.config.plan_threads, estimate=_work_estimate,
                                 hold=self.worker.world_update_pending)
+        # a goal's first path (milliseconds) goes before background replans, which would share the interpreter
+        self.worker.replans_wait = lambda: self.queries.holds(InputKind.GOAL)
         self._goal_rx: dict[str, int] = {}  # each robot's newest goal, cancel or drop, by receive number
         self._planning: dict[str, int] = {}  # robots whose goal is in the planning pool (world lane only)
         self._last_replan: dict[str, float] = {}  # worker thread only

@@ -79,6 +79,10 @@ class PlanPool:
         """Jobs held: waiting for admission or admitted (computing or paused)."""
         return len(self._waiting) + len(self._admitted)
 
+    def holds(self, kind: str) -> bool:
+        """Whether a job of ``kind`` waits or runs (a racy read)."""
+        return any(t.job.kind == kind for t in (*tuple(self._waiting), *tuple(self._admitted)))
+
     def stats(self) -> dict[str, int]:
         return {**self._stats, "waiting": len(self._waiting), "admitted": len(self._admitted)}
 

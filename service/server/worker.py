@@ -28,6 +28,8 @@ from typing import Any
 from schemas.wire import InputKind
 
 log = logging.getLogger("splinenav.worker")
+REPLANS_WAIT_S = 0.002
+"""How often waiting replans look whether the work they wait for (``replans_wait``) is done."""
 
 
 @dataclass
@@ -63,8 +65,9 @@ class Worker:
     """Runs ``handle(job)`` for every job on one thread; ``on_drop(job, why)`` for the ones it skips."""
 
     def __init__(self, name: str, handle: Callable[[Job], None], on_drop: Callable[[Job, str], None],
-                 maxsize: int) -> None:
+                 maxsize: int, replans_wait: Callable[[], bool] = lambda: False) -> None:
         self._handle, self._on_drop, self._maxsize = handle, on_drop, maxsize
+        self.replans_wait = replans_wait  # True: background replans wait, a running one yields (urgent work elsewhere)
         self._urgent: deque[Job] = deque()
         self._jobs: deque[Job] = deque()
         self._replans: dict[Hashable, Job] = {}  # insertion order: first asked, first run
@@ -84,7 +87,7 @@ class Worker:
     def should_yield(self) -> bool:
         """Whether a world update or a job marked ``preempts`` waits: a running replan asks this after every
         optimiser iteration and yields (a racy read is fine; the deque holds at most ``maxsize`` jobs)."""
-        return bool(self._urgent) or any(job.preempts for job in tuple(self._jobs))
+        return bool(self._urgent) or any(job.preempts for job in tuple(self._jobs)) or self.replans_wait()
 
     def world_update_pending(self) -> bool:
         """Whether an ``urgent`` job (a world update) runs or waits (a racy read, for a pause elsewhere)."""
@@ -161,6 +164,8 @@ class Worker:
             return job
         if not self._replans:
             return None
+        if self.replans_wait():
+            return REPLANS_WAIT_S
         now = time.monotonic()
         for slot, job in self._replans.items():
             if job.ready <= now:
