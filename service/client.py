@@ -147,18 +147,36 @@ class Client:
     # --- publications -------------------------------------------------------------------------------------
     def put_raw(self, key: str, payload: bytes, *, wait: bool = True) -> None:
         """Publish bytes on ``key``, after the daemon's subscriber matched (ClientError NO_REPLY otherwise)."""
-        pub = self._publishers.get(key)
+        pattern = self._pattern(key)
+        pub = self._publishers.get(pattern)
         if pub is None:
             # BLOCK, not zenoh's default DROP: a burst of inputs waits for the link instead of vanishing
-            pub = self._publishers[key] = self.session.declare_publisher(
-                key, encoding=JSON, congestion_control=zenoh.CongestionControl.BLOCK)
+            pub = self._publishers[pattern] = self.session.declare_publisher(
+                pattern, encoding=JSON, congestion_control=zenoh.CongestionControl.BLOCK)
         if wait:
             deadline = time.monotonic() + self.timeout
             while not pub.matching_status:
                 if time.monotonic() > deadline:
                     raise ClientError("NO_REPLY", f"no daemon subscribes to {key} (is it running and reachable?)")
                 time.sleep(0.001)
-        pub.put(payload)
+        if pattern == key:
+            pub.put(payload)
+        else:
+            self.session.put(key, payload, encoding=JSON, congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def _pattern(self, key: str) -> str:
+        """The key a publisher is declared on: ``robots/*/<leaf>`` for every robot key.
+
+        A declared publisher costs the daemon's zenoh session a few kB of routing state per key expression
+        that stays until this session closes, even after an undeclare (measured: 3.7 kB per robot key); one
+        publisher per kind of robot key keeps that independent of how many robots a client speaks for.
+        """
+        try:
+            robot = self.keys.robot_of(key)
+        except ValueError:
+            return key
+        head, _, leaf = key.rpartition("/")
+        return f"{head.removesuffix(robot)}*/{leaf}"
 
     def send_obstacles(self, update: ObstacleUpdate | Sequence[Any], seq: int | None = None) -> ObstacleUpdate:
         """Send an update batch (or a list of ops, numbered with a fresh ``seq``)."""

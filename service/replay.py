@@ -68,6 +68,7 @@ class _Group:
     log_time_s: float
     recorded: list[Any] = field(default_factory=list)
     replayed: list[Any] = field(default_factory=list)
+    cut: bool = False  # the segments after it were deleted: some of its outputs may be missing
 
 
 @dataclass
@@ -127,6 +128,7 @@ class _MapReplay:
         self.now = log_time_s
         self.group: _Group | None = None  # the world lane's input whose outputs are being recorded
         self.side: _Group | None = None  # the query thread's (plan queries, radius claims): recorded in parallel
+        self.resync = False  # after deleted segments: waiting for a checkpoint to go on from
         if views is not None:
             views.world(snapshot.map, world, self.engine.graph, log_time_s)
 
@@ -137,9 +139,10 @@ class _MapReplay:
     def checkpoint(self, cp: MapCheckpoint) -> list[Difference]:
         """A restarted daemon's starting state (``restored``): continue from it, as the daemon did. A periodic
         one: the replayed state must equal it (world exactly; robots' goals, statuses, classes and paths)."""
-        if cp.restored:
+        if cp.restored or self.resync:
             self.engine = MapEngine.from_checkpoint(cp, self.engine.limits, on_iteration=self._on_iteration)
             self.group = self.side = None
+            self.resync = False
             return []
         mine = self.engine.checkpoint()
         where = f"{cp.map} checkpoint at revision {cp.revision}"
@@ -198,7 +201,7 @@ def _close(group: _Group, scale: float, last: bool, truncated: bool, diffs: list
     a = group.applied
     where = f"{a.topic} (rx {a.rx})"
     rec, rep = group.recorded, group.replayed
-    if len(rec) != len(rep) and not (last and truncated and len(rec) < len(rep)):
+    if len(rec) != len(rep) and not ((last and truncated or group.cut) and len(rec) < len(rep)):
         diffs.append(Difference(where, f"{len(rec)} recorded output(s) "
                                        f"({', '.join(type(m).__name__ for m in rec) or 'none'}), "
                                        f"{len(rep)} replayed ({', '.join(type(m).__name__ for m in rep) or 'none'})"))
@@ -310,8 +313,17 @@ def _replay(path: Path, recording: Any, *, rrd: Path | None, check: bool, foxglo
     maps: dict[str, _MapReplay] = {}
     groups: list[tuple[_Group, _MapReplay]] = []
     try:
-        for rec in progress_bar(recording.messages, enabled=progress, desc="replay", unit="msg"):
+        gaps = dict(recording.gaps)
+        for index, rec in enumerate(progress_bar(recording.messages, enabled=progress, desc="replay", unit="msg")):
             t = rec.log_time_ns * 1e-9
+            if index in gaps:  # older segments deleted (serve --record-keep): go on from each map's next checkpoint
+                report.notes.append(f"{gaps[index]}: each map is replayed from its next checkpoint")
+                for replay in maps.values():
+                    for group in (replay.group, replay.side):
+                        if group is not None:
+                            group.cut = True
+                    replay.resync = True
+                    replay.group = replay.side = None
             if rec.schema in {m.__name__ for m in INPUTS.values()} and rec.sequence:
                 inputs[rec.sequence] = rec
             elif rec.schema == "MapSnapshot":
@@ -327,7 +339,7 @@ def _replay(path: Path, recording: Any, *, rrd: Path | None, check: bool, foxglo
             elif rec.schema == "AppliedInput":
                 applied = _model(rec)
                 replay = maps.get(applied.map)
-                if applied.outcome != "applied" or replay is None:
+                if applied.outcome != "applied" or replay is None or replay.resync:
                     continue
                 source = inputs.get(applied.rx)
                 if source is None:

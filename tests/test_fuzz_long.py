@@ -97,6 +97,9 @@ def test_ten_thousand_bad_publications_at_a_daemon(tmp_path: Path) -> None:
             took = time.perf_counter() - t0
             rss1 = _rss_kb(daemon.proc.pid)
             assert counted == len(sent)
+            # after the first quarter's high-water mark: a client's robot keys cost the daemon nothing that stays
+            # (it was 1.2 kB per message while the client kept a declared publisher per key)
+            assert (rss1 - rss[0] * 1024) * 1024 / (len(sent) * 3 / 4) < 400, rss
             after = c.status()
             assert (after.revision, after.circles, after.robots) == (before.revision, before.circles, [])
             assert after.circles == len(TWO_WAYS["circles"])

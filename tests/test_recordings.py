@@ -59,6 +59,69 @@ def test_rotation_writes_complete_segments_read_back_as_one_stream(tmp_path: Pat
     assert [m.sequence for m in back.messages] == list(range(1, 401))
 
 
+def test_a_kept_run_deletes_only_segments_a_restart_no_longer_needs(tmp_path: Path) -> None:
+    """``keep_segments``: nothing goes before a finished segment holds every restorable topic; then the oldest
+    but the first go, and reading the run reports the gap."""
+    with pytest.raises(ValueError):
+        Recorder(tmp_path / "bad.mcap", keep_segments=2)
+    first = tmp_path / "run.mcap"
+    need = {"splinenav/m/checkpoint"}
+    rec = Recorder(first, chunk_size=512, rotate_bytes=3000, keep_segments=3, restorable=lambda: need)
+    for i in range(300):  # no checkpoint yet: every segment stays
+        rec.write("splinenav/m/inputs/pose", PoseUpdate(pose=(float(i), 1.0)), sequence=i + 1)
+    written = len(rec.paths)
+    assert written >= 5 and not rec.deleted and all(p.exists() for p in rec.paths)
+    for i in range(300, 600):  # a checkpoint in every segment from here on
+        topic = "splinenav/m/checkpoint" if i % 20 == 0 else "splinenav/m/inputs/pose"
+        rec.write(topic, PoseUpdate(pose=(float(i), 1.0)), sequence=i + 1)
+    rec.close()
+    on_disk = sorted(tmp_path.glob("run*.mcap"))
+    assert rec.deleted and not any(p.exists() for p in rec.deleted)
+    assert first.exists() and set(on_disk) == set(rec.paths) and 3 <= len(on_disk) <= 4, on_disk
+    back = read_recording(first)
+    assert back.files == run_segments(first) == rec.paths
+    assert len(back.gaps) == 1 and "were deleted" in back.gaps[0][1]
+    kept = [m.sequence for m in back.messages]
+    assert kept == sorted(kept) and kept[-1] == 600 and len(kept) < 600  # the newest inputs, in order
+
+
+def test_a_capped_daemon_run_restores_and_replays_from_its_newest_segments(tmp_path: Path) -> None:
+    """A daemon rotating every 20 kB and keeping 4 segments, SIGKILLed after a goal, 40 updates and a pose: old
+    segments were deleted, the restart still has every circle the client sent, and the replay goes on from the
+    first checkpoint after the gap without differences."""
+    directory = tmp_path / "rec"
+    updates = 40
+    daemon = on_dir_with(tmp_path, directory, "--record-rotate-mb", "0.02", "--record-keep", "4",
+                         "--checkpoint-after", "0.05")
+    try:
+        with daemon.client() as c:
+            n0 = c.status().circles
+            c.set_goal("a", (1.0, 5.0), (19.0, 5.5))
+            for k in range(updates):
+                c.send_obstacles([AddCircle(op="add", id=f"rock-{k}", circle=(0.6 + 0.45 * k, 0.6, 0.2))])
+            c.send_pose("a", (1.5, 5.0))
+            before = wait_status(c, lambda s: s.revision == updates and idle(s) and s.robots
+                                 and s.robots[0].pose is not None and tuple(s.robots[0].pose) == (1.5, 5.0))
+        time.sleep(0.7)  # the background flush
+    finally:
+        daemon.kill()
+    (first,) = [p for p in directory.glob("*.mcap") if "." not in p.name[:-5]]
+    segments = run_segments(first)
+    indexes = [int(p.name.split(".")[-2]) if p != first else 0 for p in segments]
+    assert len(segments) <= 5 and indexes[1] > 1, segments  # the open one may overlap the four kept
+    again = on_dir_with(tmp_path, directory, "--checkpoint-after", "0")
+    try:
+        with again.client() as c:
+            after = wait_status(c, lambda s: idle(s) and s.revision == before.revision)
+    finally:
+        again.terminate()
+    assert after.circles == n0 + updates  # what the client sent, not what the daemon says it had
+    assert world_and_goals(after) == world_and_goals(before)
+    report = replay_file(first)
+    assert report.equal, report.summary()
+    assert any("were deleted" in n for n in report.notes), report.notes
+
+
 def _chunks(path: Path) -> list[tuple[int, int, list[int]]]:
     """(offset, length, sequences) of every chunk, by mcap's own reader of the intact file."""
     out = []

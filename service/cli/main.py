@@ -104,6 +104,14 @@ def cmd_serve(args: argparse.Namespace) -> int:
     for name in ("record_rotate_mb", "record_rotate_s"):
         if not getattr(args, name) >= 0:
             raise InputError(f"--{name.replace('_', '-')} must be >= 0 (0: never), got {getattr(args, name):g}")
+    from service.recording.recorder import MIN_KEEP
+
+    if args.record_keep and args.record_keep < MIN_KEEP:
+        raise InputError(f"--record-keep must be 0 (keep every segment) or at least {MIN_KEEP}, got {args.record_keep}")
+    if args.record_keep and not args.checkpoint_after:
+        raise InputError("--record-keep needs checkpoints (--checkpoint-after > 0): a restart starts from one")
+    if args.record_keep and not (args.record_rotate_mb or args.record_rotate_s):
+        raise InputError("--record-keep needs rotation (--record-rotate-mb or --record-rotate-s)")
     if not (args.liveliness_grace >= 0 and args.liveliness_grace < float("inf")):
         raise InputError(f"--liveliness-grace must be a finite number of seconds >= 0, got {args.liveliness_grace:g}")
     record = None if args.record in ("off", "none") else Path(args.record)
@@ -114,7 +122,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
                           rerun=args.rerun, limits=limits, restore=not args.fresh,
                           checkpoint_after_s=args.checkpoint_after,
                           rotate_bytes=int(args.record_rotate_mb * 1e6) if args.record_rotate_mb else None,
-                          rotate_s=args.record_rotate_s or None, foxglove=not args.no_foxglove,
+                          rotate_s=args.record_rotate_s or None, keep_segments=args.record_keep or None,
+                          foxglove=not args.no_foxglove,
                           liveliness_grace_s=args.liveliness_grace, ros2=args.ros2 or args.ros2_prefix is not None,
                           ros2_prefix=args.ros2_prefix or "", argv=["splinenav", *sys.argv[1:]])
     return serve(config, announce=lambda line: print(line, flush=True))
@@ -336,6 +345,10 @@ def build_parser(bench: bool = True) -> argparse.ArgumentParser:
                          "0: never); a restart reads a run's segments in order")
     sv.add_argument("--record-rotate-s", type=float, default=0.0, metavar="S",
                     help="... or after S seconds (0: never)")
+    sv.add_argument("--record-keep", type=int, default=0, metavar="N",
+                    help="keep the run's first segment and its newest segments, N in all, deleting older ones at "
+                         "a rotation once a later segment holds every map's checkpoint (0: keep all; at least 3); "
+                         "a replay of such a run starts from its first checkpoint after the gap")
     sv.add_argument("--rerun", default="off", metavar="MODE", help="spawn | save:FILE.rrd | connect:ADDR | off")
     sv.add_argument("--max-payload-bytes", type=int, default=1_000_000, help="payload size limit (1000000)")
     sv.add_argument("--max-ops", type=int, default=1000, help="ops per obstacle update (1000)")

@@ -13,7 +13,10 @@ how many messages its index says it held) and goes on with the intact records af
 
 from __future__ import annotations
 
+import contextlib
+import glob
 import json
+import logging
 import mmap
 import re
 import struct
@@ -36,8 +39,11 @@ from pydantic import BaseModel
 from service.recording.mcap_writer import MAGIC, SegmentWriter
 
 PROFILE = "splinenav"
+log = logging.getLogger("splinenav.recorder")
+
 CHUNK_BYTES = 32 * 1024
 FLUSH_S = 0.5
+MIN_KEEP = 3  # segments: the first (initial worlds), the two a restart reads, the open one may overlap them
 _SEGMENT = re.compile(r"^(?P<run>.+?)(?:\.(?P<index>\d{4,}))?\.mcap$")
 
 
@@ -59,11 +65,11 @@ def run_of(path: Path) -> tuple[str, int]:
 
 
 def run_segments(first: Path) -> list[Path]:
-    """The files of the run that starts with ``first``, in order (a missing segment ends the run)."""
-    out = [first]
-    while (nxt := segment_path(first, len(out))).exists():
-        out.append(nxt)
-    return out
+    """The files of the run that starts with ``first``, in order. Segments pruned by ``keep_segments`` leave a
+    gap after the first one (``Recording.gaps`` says where)."""
+    run = run_of(first)[0]
+    later = [p for p in first.parent.glob(f"{glob.escape(run)}.*.mcap") if run_of(p)[0] == run and run_of(p)[1] > 0]
+    return [first, *sorted(later, key=lambda p: run_of(p)[1])]
 
 
 def runs(directory: Path) -> list[list[Path]]:
@@ -76,10 +82,24 @@ class Recorder:
     """Writes models to an MCAP file (rotated into segments by size or age); ``close()`` writes the footer."""
 
     def __init__(self, path: str | Path, *, chunk_size: int = CHUNK_BYTES, flush_s: float = FLUSH_S,
-                 rotate_bytes: int | None = None, rotate_s: float | None = None) -> None:
+                 rotate_bytes: int | None = None, rotate_s: float | None = None, keep_segments: int | None = None,
+                 restorable: Callable[[], set[str]] | None = None,
+                 on_rotate: Callable[[Path], None] | None = None) -> None:
+        """``keep_segments``: at a rotation, delete the oldest segments but the first (it holds the initial
+        worlds) beyond that many, and only those a restart no longer needs: older than the segment before the
+        newest finished one holding every topic of ``restorable()`` (the maps' checkpoints). ``on_rotate`` is
+        told each new segment (outside the recorder's lock: the daemon asks its maps for a checkpoint)."""
+        if keep_segments is not None and keep_segments < MIN_KEEP:
+            raise ValueError(f"keep_segments must be at least {MIN_KEEP} (the first, a restart's two, the open one)")
         self.path = Path(path)  # the run's first segment: its name is the run's
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.paths: list[Path] = []
+        self.paths: list[Path] = []  # the run's segments on disk, in order
+        self.deleted: list[Path] = []
+        self._keep = keep_segments
+        self._restorable = restorable
+        self._on_rotate = on_rotate
+        self._index = 0
+        self._topics: dict[Path, set[str]] = {}
         self._chunk_size = chunk_size
         self._rotate_bytes = rotate_bytes
         self._rotate_s = rotate_s
@@ -94,7 +114,8 @@ class Recorder:
         self._flusher.start()
 
     def _open_segment(self) -> None:
-        path = segment_path(self.path, len(self.paths))
+        path = segment_path(self.path, self._index)
+        self._index += 1
         self._file = open(path, "wb")  # noqa: SIM115 - closed in _close_segment()
         self._writer = SegmentWriter(self._file, chunk_size=self._chunk_size)
         self._writer.start(profile=PROFILE, library="splinenav")
@@ -104,17 +125,42 @@ class Recorder:
         self._channels: dict[tuple[str, str], int] = {}
         self._opened = time.monotonic()
         self.paths.append(path)
+        self._topics[path] = set()
 
     def _close_segment(self) -> None:
         self._writer.finish()
         self._file.close()
 
-    def _maybe_rotate(self) -> None:
+    def _maybe_rotate(self) -> Path | None:
+        """Rotate when due; the new segment's path (the caller tells ``on_rotate`` once the lock is released)."""
         full = self._rotate_bytes is not None and self._writer.size >= self._rotate_bytes
         old = self._rotate_s is not None and time.monotonic() - self._opened >= self._rotate_s
-        if full or old:
-            self._close_segment()
-            self._open_segment()
+        if not (full or old):
+            return None
+        self._close_segment()
+        self._open_segment()
+        self._prune()
+        return self.paths[-1]
+
+    def _prune(self) -> None:
+        if self._keep is None or len(self.paths) <= self._keep:
+            return
+        need = self._restorable() if self._restorable is not None else set()
+        finished = self.paths[:-1]
+        newest = next((k for k in range(len(finished) - 1, 0, -1) if need <= self._topics[finished[k]]), None)
+        if newest is None:
+            return  # no finished segment a restart can start from yet: keep everything
+        for path in self.paths[1:max(1, min(len(self.paths) - self._keep + 1, newest - 1))]:
+            with contextlib.suppress(FileNotFoundError):
+                path.unlink()
+            self.deleted.append(path)
+            del self._topics[path]
+            log.info("recording: deleted %s (keeping %d segments)", path.name, self._keep)
+        self.paths = [self.paths[0], *(p for p in self.paths[1:] if p in self._topics)]
+
+    def _rotated(self, path: Path | None) -> None:
+        if path is not None and self._on_rotate is not None:
+            self._on_rotate(path)
 
     def _channel(self, topic: str, schema_name: str, schema_data: Callable[[], bytes]) -> int:
         """The channel of ``topic`` in this segment, registered (with its schema) on first use."""
@@ -123,6 +169,7 @@ class Recorder:
             if schema_name not in self._schemas:
                 self._schemas[schema_name] = self._writer.register_schema(schema_name, "jsonschema", schema_data())
             self._channels[key] = self._writer.register_channel(topic, "json", self._schemas[schema_name])
+            self._topics[self.paths[-1]].add(topic)
         return self._channels[key]
 
     def write(self, topic: str, message: BaseModel, *, sequence: int = 0, log_time_ns: int | None = None) -> None:
@@ -137,7 +184,8 @@ class Recorder:
             self._writer.add_message(channel, log_time=now, data=data, publish_time=now, sequence=sequence)
             self._dirty = True
             self.count += 1
-            self._maybe_rotate()
+            rotated = self._maybe_rotate()
+        self._rotated(rotated)
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """An MCAP metadata record, in this segment and at the start of every later one."""
@@ -158,7 +206,8 @@ class Recorder:
             self._writer.add_message(channel, log_time=now, data=data, publish_time=now, sequence=sequence)
             self._dirty = True
             self.count += 1
-            self._maybe_rotate()
+            rotated = self._maybe_rotate()
+        self._rotated(rotated)
 
     def flush(self) -> None:
         with self._lock:
@@ -232,6 +281,7 @@ class Recording:
     damage: list[Damage] = field(default_factory=list)
     files: list[Path] = field(default_factory=list)
     profile: str = ""
+    gaps: list[tuple[int, str]] = field(default_factory=list)  # (index in messages, which segments are missing)
 
     @property
     def corrupt(self) -> bool:
@@ -463,7 +513,12 @@ def read_recording(path: str | Path | Sequence[Path], schemas: Collection[str] |
     else:
         files = [Path(p) for p in path]
     out = Recording([], False, files=files)
+    previous = None
     for file in files:
+        run, index = run_of(file)
+        if previous is not None and previous[0] == run and index > previous[1] + 1:
+            out.gaps.append((len(out.messages), f"segments {previous[1] + 1}-{index - 1} of {run} were deleted"))
+        previous = (run, index)
         complete, stopped = _scan_file(file, schemas, out, until)
         if stopped:
             break

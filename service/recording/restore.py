@@ -101,6 +101,11 @@ def history_of(path: Path | list[Path], initial: MapSnapshot) -> History | None:
         history = _read_history(files, initial, start)
         if history is not None:
             return history
+    indexes = [run_of(f)[1] for f in files]
+    if indexes != list(range(indexes[0], indexes[0] + len(indexes))):
+        log.warning("restore: %s: the run's tail holds no usable checkpoint of map %s and segments before it "
+                    "were deleted (serve --record-keep): it cannot be re-run", files[0], initial.map)
+        return None
     return _read_history(files, initial, 0)
 
 

@@ -89,6 +89,7 @@ class DaemonConfig:
     checkpoint_after_s: float = 2.0  # worker seconds on state inputs between two MapCheckpoints (0: never)
     rotate_bytes: int | None = None  # start a new recording segment after this many bytes (None: never)
     rotate_s: float | None = None  # ... or after this many seconds
+    keep_segments: int | None = None  # delete older segments (but the first) beyond this many (None: keep all)
     foxglove: bool = True  # Foxglove view channels in the recording (service.views.foxglove)
     liveliness_grace_s: float = DEFAULT_GRACE_S  # a robot whose token is gone this long is dropped (RobotGone)
     ros2: bool = False  # ROS 2 robots through zenoh-bridge-ros2dds (service.server.ros2)
@@ -110,6 +111,7 @@ class MapService:
         self.queries = Worker(f"{spec.name}-plan", self._handle_query, self._on_drop, self.limits.queue_size)
         self._last_replan: dict[str, float] = {}  # worker thread only
         self._work_since_checkpoint = 0.0  # worker thread only
+        self.checkpoint_due = False  # a new recording segment: checkpoint after the next state input
         self._declared: list[Any] = []
         self.presence: MapPresence | None = None
         self.expected_tokens: set[str] = set()  # after a restart: restored robots that held a liveliness token
@@ -300,8 +302,9 @@ class MapService:
         goes into the recording (flushed): a restart then re-runs about that much work, not the whole run."""
         limit = self.daemon.config.checkpoint_after_s
         self._work_since_checkpoint += seconds
-        if limit > 0 and self._work_since_checkpoint >= limit and self.daemon.recorder is not None:
-            self._work_since_checkpoint = 0.0
+        due = self._work_since_checkpoint >= limit or self.checkpoint_due
+        if limit > 0 and due and self.daemon.recorder is not None:
+            self._work_since_checkpoint, self.checkpoint_due = 0.0, False
             self.daemon.record(self.keys.checkpoint, self.engine.checkpoint())
             self.daemon.flush()
 
@@ -462,6 +465,16 @@ class Daemon:
     def recording(self) -> Path | None:
         return self.recorder.path if self.recorder is not None else None
 
+    def _checkpoint_topics(self) -> set[str]:
+        """What a segment must hold for a restart to start from it: every map's checkpoint."""
+        return {m.keys.checkpoint for m in self.maps.values()} or {"(no map yet)"}
+
+    def _on_rotate(self, segment: Path) -> None:
+        """A new segment: each map checkpoints after its next state input, so that a restart (and a replay of a
+        run whose older segments were deleted) can start in this segment."""
+        for m in list(self.maps.values()):
+            m.checkpoint_due = True
+
     def next_rx(self) -> int:
         return next(self._rx)
 
@@ -488,7 +501,9 @@ class Daemon:
         if cfg.record is not None:
             path = cfg.record if cfg.record.suffix == ".mcap" else recording_path(cfg.record)
             restore_from = cfg.record if cfg.restore and cfg.record.suffix != ".mcap" else None
-            self.recorder = Recorder(path, rotate_bytes=cfg.rotate_bytes, rotate_s=cfg.rotate_s)
+            self.recorder = Recorder(path, rotate_bytes=cfg.rotate_bytes, rotate_s=cfg.rotate_s,
+                                     keep_segments=cfg.keep_segments, restorable=self._checkpoint_topics,
+                                     on_rotate=self._on_rotate)
         self._open_views()
         try:
             for spec in cfg.maps:
