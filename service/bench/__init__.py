@@ -10,7 +10,8 @@ from collections.abc import Callable, Sequence
 
 from service.views.report import add_output_options, emit
 
-BENCHMARKS = ("methods", "compare", "dynamic", "throughput", "load", "hostile", "recorder", "far_circle", "timing")
+BENCHMARKS = ("methods", "compare", "dynamic", "throughput", "load", "hostile", "recorder", "far_circle", "timing",
+              "scaling")
 """The modules with a sub-command, in the order ``splinenav bench --help`` lists them."""
 
 
