@@ -362,6 +362,9 @@ class MapService:
                 and self._planning.get(job.robot, job.rx) < job.rx:
             self._record_applied(job, "superseded")  # it cancels a first goal still being planned: nothing to forget
             return
+        if job.kind == InputKind.GOAL and job.revision is not None and job.revision < self.engine.checkpoint_revision:
+            job.first, job.revision = None, None  # planned before the newest checkpoint: a restart from it could not
+            # plan on that world again (its plans keeper starts there), so the lane plans it, as a restart will
         # a goal or a pose may compute a first path here: it stops for a world update (and runs again after it), so
         # it is recorded once it has run, before its path is published (as replans are)
         stoppable = schedule and job.kind in (InputKind.GOAL, InputKind.POSE)

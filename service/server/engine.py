@@ -146,6 +146,7 @@ class MapEngine:
         self._batches: deque[tuple[int, list]] = deque()  # applied batches the plans' keeper has not seen yet
         self._newest: tuple[int, World] | None = None  # the world of the newest logged batch
         self._follow = True  # log applied batches for the plans keeper (off in a daemon: it plans on snapshots)
+        self.checkpoint_revision = -1  # the revision of the newest checkpoint made or restored
         self._snapshots: dict[float, PlanSnapshot] = {}
         self._plan_ms: deque[float] = deque(maxlen=512)
         self._update_ms: deque[float] = deque(maxlen=512)
@@ -262,6 +263,7 @@ class MapEngine:
         its Voronoi graphs are built anew for the same world (the incremental graph equals a rebuilt one).
         """
         w = self.world
+        self.checkpoint_revision = self.revision
         robots = []
         for rid, rg in self.keeper.robots.items():
             mine = self._robots.get(rid)
@@ -290,6 +292,7 @@ class MapEngine:
         engine = cls(cp.map, World.from_snapshot(cp), limits, on_iteration=on_iteration,
                      defer_replans=cp.defer_replans)
         engine.keeper.revision = engine._plans.revision = engine._plans_at = cp.revision
+        engine.checkpoint_revision = cp.revision
         engine._radii |= set(cp.robot_radii)
         engine._path_seq, engine._iter_seq = cp.path_seq, cp.iteration_seq
         for r in cp.robots:
