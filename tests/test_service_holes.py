@@ -573,3 +573,41 @@ def test_after_a_keeper_failure_the_replanned_robots_get_their_optimisation_sche
         svc.queries.stop()
         svc.worker.stop()
         daemon.recorder.close()
+
+
+def test_a_pose_sent_after_a_goal_still_being_planned_waits_for_that_goal(tmp_path: Any,
+                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    """A goal's first path is computed in the planning pool; the robot's pose sent after the goal must not reach
+    the world lane first (it would be refused: no goal yet), it is applied after the goal is taken."""
+    import threading
+
+    from service.replay import replay_file
+
+    daemon, svc = service_on(tmp_path)
+    computed, release = threading.Event(), threading.Event()
+    real = MapEngine.first_path_on
+
+    def held(snap: Any, message: Any, interrupt: Any = None) -> Any:
+        computed.set()
+        assert release.wait(30)
+        return real(snap, message, interrupt)
+
+    monkeypatch.setattr(MapEngine, "first_path_on", staticmethod(held))
+    try:
+        svc.accept("goal", "a", Goal(start=START, goal=GOAL, params=FAST))
+        assert computed.wait(30)
+        svc.accept("pose", "a", PoseUpdate(pose=(1.2, 5.0)))
+        assert svc.worker.wait_idle(30)  # the world lane is idle: the pose waits for the goal, it was not refused
+        assert svc.engine.status().robots == [] and svc.engine.status().timings.errors == 0
+        release.set()
+        assert svc.wait_idle(30)
+        status = svc.engine.status()
+        assert status.timings.errors == 0 and [r.robot_id for r in status.robots] == ["a"]
+        assert tuple(status.robots[0].pose) == (1.2, 5.0)
+    finally:
+        release.set()
+        svc.queries.stop()
+        svc.worker.stop()
+        daemon.recorder.close()
+    report = replay_file(tmp_path / "run.mcap")
+    assert report.equal, report.summary()

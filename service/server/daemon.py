@@ -115,7 +115,8 @@ class MapService:
         # a goal's first path (milliseconds) goes before background replans, which would share the interpreter
         self.worker.replans_wait = lambda: self.queries.holds(InputKind.GOAL)
         self._goal_rx: dict[str, int] = {}  # each robot's newest goal, cancel or drop, by receive number
-        self._planning: dict[str, int] = {}  # robots whose goal is in the planning pool (world lane only)
+        self._planning: dict[str, int] = {}  # robots whose goal is in the planning pool
+        self._held_poses: dict[str, Job] = {}  # a pose sent after such a goal waits for it (world lane only)
         self._last_replan: dict[str, float] = {}  # worker thread only
         self._work_since_checkpoint = 0.0  # worker thread only
         self.checkpoint_due = False  # a new recording segment: checkpoint after the next state input
@@ -353,8 +354,16 @@ class MapService:
             radius, future = job.payload
             future.set_result(self.engine.take_snapshot(radius))
             return
+        if job.kind == InputKind.POSE and schedule and self._planning.get(job.robot, job.rx) < job.rx:
+            self._hold_pose(job)  # it follows a goal still being planned: it goes after that goal
+            return
         if job.kind == InputKind.GOAL and self._planning.get(job.robot) == job.rx:
-            del self._planning[job.robot]  # back from the planning pool
+            del self._planning[job.robot]  # back from the planning pool: a pose sent after it may go now
+            try:
+                self._handle(job, schedule)
+            finally:
+                self._release_pose(job.robot)
+            return
         if job.kind == InputKind.GOAL and schedule and self._goal_rx.get(job.robot, job.rx) != job.rx:
             self._record_applied(job, "superseded")  # a newer goal, a cancel or a drop came while it was planned
             return
@@ -402,6 +411,19 @@ class MapService:
             self._schedule_replans(emitted.pending)
             if job.kind != InputKind.PLAN:
                 self._count_applied(time.perf_counter() - t0)
+
+    def _hold_pose(self, job: Job) -> None:
+        older = self._held_poses.get(job.robot)
+        if older is not None:
+            self._record_applied(older, "superseded")
+        self._held_poses[job.robot] = job
+        if job.robot not in self._planning:  # the goal came back (or was refused) meanwhile
+            self._release_pose(job.robot)
+
+    def _release_pose(self, robot: str | None) -> None:
+        held = self._held_poses.pop(robot, None)  # type: ignore[arg-type]
+        if held is not None:
+            self.worker.requeue(held)
 
     def _applied(self, job: Job) -> None:
         """Record that the world lane applied ``job`` (a goal with the revision its first path was computed on),
@@ -463,6 +485,8 @@ class MapService:
                     clears=((InputKind.POSE, job.robot),), key=job.key, robot=job.robot, rx=job.rx, preempts=True,
                     first=first if first is not None else False, revision=revision)  # False: the lane computes it
         if not self.worker.submit(adopt):
+            self._planning.pop(job.robot, None)  # type: ignore[arg-type]
+            self._release_pose(job.robot)
             self._busy(job, "inputs")
 
     def _snapshot(self, radius: float | None, stale_ok: bool = False) -> PlanSnapshot:
