@@ -177,8 +177,9 @@ class LivingWorld:
                 self._table.put(op.id, np.asarray(op.circle, dtype=float))
             changed.append(op.id)
         rebuilt = False
-        for rr, layer in self._layers.items():
-            world = self._snapshot(rr)
+        for layer in self._layers.values():
+            # Derived from the world before: its trees shared, its indexes patched where rows changed.
+            world = layer.world.edited(self._table.rows.copy(), tuple(self._table.ids))
             stats = layer.graph.update(world, changed)
             layer.world = world
             rebuilt |= stats.rebuilt
@@ -186,8 +187,14 @@ class LivingWorld:
         self.revision += 1
         may_open = any(op.op != "add" for op in ops)
         moved = np.asarray([op.circle for op in ops if op.op != "remove"], dtype=float).reshape(-1, 3)
-        refs = {rr: References.of(layer.world) for rr, layer in self._layers.items()}  # once per batch
-        repairs = [self._check_after_update(robot, may_open, moved, refs[self._key(robot.robot_radius)])
+        refs: dict[float, References] = {}  # once per batch and radius, for the robots that have one
+
+        def refs_of(rr: float) -> References:
+            if rr not in refs:
+                refs[rr] = References.of(self._layers[rr].world)
+            return refs[rr]
+
+        repairs = [self._check_after_update(robot, may_open, moved, refs_of(self._key(robot.robot_radius)))
                    for robot in self.robots.values()]
         if not defer:  # one policy: the same check, then each robot's pending replan at once
             repairs = [self._finish_now(repair, observer, on_switch) for repair in repairs]

@@ -82,7 +82,6 @@ class VoronoiGraph:
         self.world = world
         self._slot: dict[str, int] = {cid: i for i, cid in enumerate(world.ids)}  # circle id -> slot
         self._slot_ids: list[str] = list(world.ids)
-        self._slot_label = Buffer(world.labels.copy())
         self._slot_circle = Buffer(world.circles.copy())
         rows = np.flatnonzero(~world.redundant)
         pts, owner, ordinal = self._circle_samples(world, rows)
@@ -254,33 +253,29 @@ class VoronoiGraph:
             if cid in new_index and cid not in self._slot:
                 self._slot[cid] = len(self._slot_ids)
                 self._slot_ids.append(cid)
-                self._slot_label.append(np.zeros(1, dtype=np.int64))
                 self._slot_circle.append(np.zeros((1, 3)))
         for cid in changed:
             if cid in new_index:
                 self._slot_circle.view[self._slot[cid]] = world.circles[new_index[cid]]
-        slots = np.fromiter((self._slot[c] for c in world.ids), dtype=np.int64, count=world.n_circles)
-        existed = np.ones(world.n_circles, dtype=bool)
-        existed[[new_index[c] for c in changed if c in new_index and c not in old_index]] = False
-        common = slots[existed]
-        label_before = self._slot_label.view[common].copy()
-        self._slot_label.view[slots] = world.labels
-        # Changed circles lose all their samples; their neighbours only those whose burial changed.
+        # Changed circles lose all their samples; their neighbours only those whose burial changed. The samples
+        # of all of them come from one call (one search for the circles that bury them).
         removed = [self._samples_of.pop(c) for c in changed if c in self._samples_of]
         rows = [new_index[c] for c in changed if c in new_index and not world.redundant[new_index[c]]]
-        extra = [self._circle_samples(world, np.array(rows, dtype=np.int64))]
-        for cid in touched_ids:
-            row = new_index.get(cid)
-            if row is None:
-                continue
-            want = self._circle_samples(world, np.array([row] if not world.redundant[row] else [], dtype=np.int64))
+        near = [(cid, new_index[cid]) for cid in touched_ids if cid in new_index]
+        rows += [row for _, row in near if not world.redundant[row]]
+        pts, owner, ordinal = self._circle_samples(world, np.array(rows, dtype=np.int64))
+        fresh_mask = np.ones(len(owner), dtype=bool)  # a changed circle's samples are all new
+        for cid, _ in near:
+            slot = self._slot[cid]
+            sel = np.flatnonzero(owner == slot)
+            want_ord = ordinal[sel]
             have = self._samples_of.get(cid, np.zeros(0, dtype=np.int64))
             have_ord = self._mesh.ordinal.view[have]
-            still = np.isin(have_ord, want[2])
+            still = np.isin(have_ord, want_ord)
             removed.append(have[~still])
             self._samples_of[cid] = have[still]
-            fresh = ~np.isin(want[2], have_ord)
-            extra.append((want[0][fresh], want[1][fresh], want[2][fresh]))
+            fresh_mask[sel[np.isin(want_ord, have_ord)]] = False
+        extra = [(pts[fresh_mask], owner[fresh_mask], ordinal[fresh_mask])]
         removed_idx = np.concatenate(removed) if removed else np.zeros(0, dtype=np.int64)
         new_pts = np.concatenate([e[0] for e in extra])
         new_owner = np.concatenate([e[1] for e in extra])
@@ -294,19 +289,9 @@ class VoronoiGraph:
                 stats.rebuilt = True
                 stats.update_ms = (time.perf_counter() - t0) * 1e3
                 return stats
-        regrouped = common[_canonical(label_before, common) != _canonical(self._slot_label.view[common], common)]
-        self._refresh_near(world, old_disks, new_rows, np.concatenate([new_tris, self._triangles_of(regrouped)]))
+        self._refresh_near(world, old_disks, new_rows, new_tris)
         stats.update_ms = (time.perf_counter() - t0) * 1e3
         return stats
-
-    def _triangles_of(self, slots: np.ndarray) -> np.ndarray:
-        """Live triangles with a sample of one of the circles in ``slots``."""
-        if len(slots) == 0:
-            return np.zeros(0, dtype=np.int64)
-        mark = np.zeros(self._mesh.pts.n, dtype=bool)
-        for slot in slots.tolist():
-            mark[self._samples_of.get(self._slot_ids[slot], [])] = True
-        return np.flatnonzero(self._mesh.alive.view & mark[self._mesh.tri.view].any(axis=1))
 
     def _refresh_near(self, world: World, old_disks: list[np.ndarray], new_rows: list[int],
                       touched_tris: np.ndarray) -> None:
@@ -627,16 +612,6 @@ class RouteSearch:
     def route_through(self, edge: tuple[int, int] | None) -> Route:
         """The route over ``edge`` (see ``nodes_through``)."""
         return self.route_of(self.nodes_through(edge))
-
-
-def _canonical(labels: np.ndarray, slots: np.ndarray) -> np.ndarray:
-    """Each item's group named by its smallest slot, so two labelings of the same grouping compare equal."""
-    if len(labels) == 0:
-        return labels
-    _, inverse = np.unique(labels, return_inverse=True)
-    first = np.full(inverse.max() + 1, np.iinfo(np.int64).max)
-    np.minimum.at(first, inverse, slots)
-    return first[inverse]
 
 
 def build_graph(world: World, spacing: float | None = None) -> VoronoiGraph:

@@ -1,11 +1,15 @@
 """The world: circles grouped into compound obstacles, clearance queries and the exact segment check.
 
 This is the validity checker of the planner (OMPL's state validity checker): every question "is the robot
-safe here" goes through ``World``. A ``World`` is an immutable snapshot; a changed world is a new ``World``.
+safe here" goes through ``World``. A ``World`` is an immutable snapshot; a changed world is a new ``World``
+(``edited``: derived from the one before, it shares that one's spatial index and patches its id index,
+overlaps, compound labels and redundancy where rows differ, instead of rebuilding them).
 """
 
 from __future__ import annotations
 
+import operator
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -18,12 +22,16 @@ from planner_core.world.spatial import NeighborGrid
 
 _KNN = 8  # nearest centres looked at before the exact fallback of a clearance query
 _BUCKET_RATIO = 8.0  # radii within this factor share a radius bucket
+_LOOSE_MIN, _LOOSE_MAX = 16, 256  # circles an edited world searches by brute force before its index is rebuilt
 
 
 @dataclass(frozen=True, eq=False)
 class RadiusBucket:
     """Circles of similar radius (``rows`` of ``World.circles``) and their own index: a search among them
-    reaches out by *their* largest radius, so one huge circle does not widen every search of the world."""
+    reaches out by *their* largest radius, so one huge circle does not widen every search of the world.
+
+    In an edited world the tree is the one of the world it was derived from: ``rows[i]`` is the row of tree
+    point ``i`` now, or -1 where that circle changed or left (its new place is among ``World.loose``)."""
 
     rows: np.ndarray
     tree: cKDTree
@@ -115,6 +123,23 @@ class World:
         return tuple(RadiusBucket(np.sort(order[a:b]), cKDTree(self.circles[np.sort(order[a:b]), :2]),
                                   float(rs[b - 1])) for a, b in cuts)
 
+    @cached_property
+    def loose(self) -> np.ndarray:
+        """Rows in no bucket's tree (circles added or changed since the tree was built): searched by brute
+        force. Empty in a world built from scratch."""
+        return np.zeros(0, dtype=np.int64)
+
+    @cached_property
+    def _placed(self) -> np.ndarray:
+        """(bucket, position in its tree) of every row, (-1, -1) for the loose ones: how ``edited`` finds a
+        changed row's tree point without a search."""
+        out = np.full((self.n_circles, 2), -1, dtype=np.int64)
+        for k, bucket in enumerate(self.buckets):
+            live = bucket.rows >= 0
+            out[bucket.rows[live], 0] = k
+            out[bucket.rows[live], 1] = np.flatnonzero(live)
+        return out
+
     def near_circles(self, points: np.ndarray, reach: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pairs (point index, circle row) of every circle whose boundary is within ``reach`` of a point
         (``|p - c| - r <= reach``; a circle around the point counts), searched bucket by bucket."""
@@ -126,9 +151,18 @@ class World:
             counts = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
             p = np.repeat(np.arange(len(points)), counts)
             c = bucket.rows[np.fromiter((j for lst in near for j in lst), dtype=np.int64, count=int(counts.sum()))]
+            live = c >= 0
+            p, c = p[live], c[live]
             keep = np.hypot(*(points[p] - self.circles[c, :2]).T) - self.circles[c, 2] <= reach[p]
             ps.append(p[keep])
             cs.append(c[keep])
+        loose = self.loose
+        if len(loose) and len(points):
+            c = self.circles[loose]
+            gap = np.hypot(points[:, None, 0] - c[None, :, 0], points[:, None, 1] - c[None, :, 1]) - c[None, :, 2]
+            p, j = np.nonzero(gap <= reach[:, None])
+            ps.append(p)
+            cs.append(loose[j])
         return np.concatenate(ps), np.concatenate(cs)
 
     def neighbor_grid(self, margin: float) -> NeighborGrid:
@@ -217,6 +251,11 @@ class World:
         best = np.full(len(points), np.inf)
         for bucket in self.buckets:
             best = self._bucket_clearance(bucket, points, best)
+        loose = self.loose
+        if len(loose) and len(points):
+            c = self.circles[loose]
+            gap = np.hypot(points[:, None, 0] - c[None, :, 0], points[:, None, 1] - c[None, :, 1]) - c[None, :, 2]
+            best = np.minimum(best, gap.min(axis=1))
         return best
 
     def _bucket_clearance(self, bucket: RadiusBucket, points: np.ndarray, best: np.ndarray) -> np.ndarray:
@@ -225,12 +264,14 @@ class World:
         k = min(_KNN, n)
         dist, idx = bucket.tree.query(points, k=k)
         dist, idx = dist.reshape(len(points), k), rows[idx.reshape(len(points), k)]
-        clear = np.minimum((dist - self.circles[idx, 2]).min(axis=1), best)
+        gap = np.where(idx >= 0, dist - self.circles[idx, 2], np.inf)  # -1: a changed circle (``loose``)
+        clear = np.minimum(gap.min(axis=1), best)
         # A circle of the bucket beyond its k nearest centres is at least dist[:, -1] - r_max away: exact unless
         # that could be smaller than what is known.
         unsure = np.flatnonzero(clear > dist[:, -1] - bucket.r_max) if k < n else np.zeros(0, int)
         for m in unsure:  # rare: many large circles around one point
             near = rows[bucket.tree.query_ball_point(points[m], clear[m] + bucket.r_max)]
+            near = near[near >= 0]
             if len(near):
                 clear[m] = min(clear[m], np.min(np.hypot(*(self.circles[near, :2] - points[m]).T)
                                                 - self.circles[near, 2]))
@@ -250,16 +291,27 @@ class World:
             # The bucket's minimising circle lies within the bucket's clearance at mid of the piece: search that
             # far only (the minimum over the buckets is taken at the end).
             own = self._bucket_clearance(bucket, mid, np.full(len(mid), np.inf))
+            if not np.isfinite(own).any():  # every circle of this bucket changed: they are all ``loose``
+                continue
             reach = half + bucket.r_max + np.maximum(own, 0.0) * (1 + 1e-9) + 1e-12 * self.extent
-            near = bucket.tree.query_ball_point(mid, reach, return_sorted=False)
+            near = bucket.tree.query_ball_point(mid, np.minimum(reach, 4 * self.extent + bucket.r_max),
+                                                return_sorted=False)
             counts = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
             piece = np.repeat(np.arange(len(mid)), counts)
             circle = bucket.rows[np.fromiter((c for lst in near for c in lst), dtype=np.int64,
                                              count=int(counts.sum()))]
+            live = circle >= 0
+            piece, circle = piece[live], circle[live]
             dist = point_segment_distance(self.circles[circle, :2], pa[piece], pb[piece]) - self.circles[circle, 2]
             piece_clear = np.full(len(mid), np.inf)
             np.minimum.at(piece_clear, piece, dist)
             np.minimum.at(out, owner, piece_clear)
+        loose = self.loose
+        if len(loose):  # every segment against every loose circle
+            seg = np.repeat(np.arange(len(a)), len(loose))
+            c = self.circles[np.tile(loose, len(a))]
+            out = np.minimum(out, (point_segment_distance(c[:, :2], a[seg], b[seg]) - c[:, 2])
+                             .reshape(len(a), len(loose)).min(axis=1))
         return out
 
     def inside_bounds(self, points: np.ndarray) -> np.ndarray:
@@ -272,3 +324,182 @@ class World:
     def with_circles(self, circles: np.ndarray, ids: Sequence[str]) -> World:
         """A new world with other circles and the same bounds and robot."""
         return World(np.asarray(circles, dtype=float).reshape(-1, 3), self.bounds, self.robot_radius, tuple(ids))
+
+    # --- an edited world ----------------------------------------------------------------------------------
+    def edited(self, circles: np.ndarray, ids: Sequence[str]) -> World:
+        """The world with other circles (same bounds and robot), derived from this one: the rows that differ
+        are found in one vectorised pass, and whatever this world has computed of its id index, spatial index
+        (its trees are shared; changed circles are searched by brute force until there are too many),
+        overlaps, compound labels and redundancy is patched around them rather than rebuilt. The answers are
+        those of a world built from scratch (tests compare them)."""
+        new = World(circles, self.bounds, self.robot_radius, ids)
+        old_dirty, new_dirty = self.changed_rows(new)
+        new.__dict__["_parent"] = (weakref.ref(self), old_dirty, new_dirty)
+        mine, theirs = self.__dict__, new.__dict__
+        if "index" in mine:
+            index = dict(mine["index"])
+            for r in old_dirty.tolist():
+                if index.get(self.ids[r]) == r:
+                    del index[self.ids[r]]
+            for r in new_dirty.tolist():
+                index[new.ids[r]] = r
+            theirs["index"] = index
+        if "buckets" in mine:
+            self._edit_buckets(new, old_dirty, new_dirty)
+        if "_overlaps" in mine:
+            theirs["_overlaps"] = self._edit_overlaps(new, old_dirty, new_dirty)
+            if "labels" in mine:
+                theirs["labels"] = self._edit_labels(new, old_dirty, new_dirty)
+            if "redundant" in mine:
+                theirs["redundant"] = self._edit_redundant(new, old_dirty, new_dirty)
+        return new
+
+    def changed_rows(self, other: World) -> tuple[np.ndarray, np.ndarray]:
+        """Rows of this world and of ``other`` whose id or circle differ (a row beyond the other's length
+        counts): every other row is the same in both. Known without a pass when ``other`` was edited from this."""
+        parent = other.__dict__.get("_parent")
+        if parent is not None and parent[0]() is self:
+            return parent[1], parent[2]
+        m = min(self.n_circles, other.n_circles)
+        differ = (self.circles[:m] != other.circles[:m]).any(axis=1)
+        differ |= np.fromiter(map(operator.ne, self.ids, other.ids), dtype=bool, count=m)
+        diff = np.flatnonzero(differ)
+        return (np.concatenate([diff, np.arange(m, self.n_circles)]),
+                np.concatenate([diff, np.arange(m, other.n_circles)]))
+
+    def _edit_buckets(self, new: World, old_dirty: np.ndarray, new_dirty: np.ndarray) -> None:
+        """Share this world's trees with ``new``: tree points of changed rows go stale (-1), a row that only
+        moved (the same id and circle in another row) keeps its point, and the rest of ``new_dirty`` is loose."""
+        placed = self._placed
+        loose_before = self.loose
+        new_placed = np.full((new.n_circles, 2), -1, dtype=np.int64)
+        m = min(self.n_circles, new.n_circles)
+        new_placed[:m] = placed[:m]
+        rows = [b.rows.copy() for b in self.buckets]
+        stale = sum(int((b.rows < 0).sum()) for b in self.buckets)
+        for r in old_dirty.tolist():
+            k, pos = placed[r]
+            if k >= 0:
+                rows[k][pos] = -1
+                stale += 1
+        new_index = new.index if "index" in new.__dict__ else None
+        for r in old_dirty.tolist():  # relocated rows (a removal moved another circle into its row)
+            k, pos = placed[r]
+            if k < 0:
+                continue
+            nr = new_index.get(self.ids[r]) if new_index is not None else None
+            if nr is not None and np.array_equal(new.circles[nr], self.circles[r]):
+                rows[k][pos] = nr
+                stale -= 1
+        new_placed[new_dirty] = -1
+        for k, rk in enumerate(rows):
+            live = np.flatnonzero(rk >= 0)
+            back = rk[live]
+            moved = live[(back < len(new_placed)) & np.isin(back, new_dirty)]
+            new_placed[rk[moved], 0] = k
+            new_placed[rk[moved], 1] = moved
+        keep_loose = loose_before[loose_before < new.n_circles]
+        keep_loose = keep_loose[~np.isin(keep_loose, new_dirty)]
+        loose = np.union1d(keep_loose, new_dirty[new_placed[new_dirty, 0] < 0]).astype(np.int64)
+        limit = int(np.clip(2 * np.sqrt(new.n_circles), _LOOSE_MIN, _LOOSE_MAX))
+        if len(loose) > limit or stale > limit:  # too much brute force: ``new`` builds its own trees on demand
+            return
+        theirs = new.__dict__
+        theirs["buckets"] = tuple(RadiusBucket(rk, b.tree, b.r_max) for rk, b in zip(rows, self.buckets, strict=True))
+        theirs["loose"] = loose
+        theirs["_placed"] = new_placed
+
+    def _edit_overlaps(self, new: World, old_dirty: np.ndarray,
+                       new_dirty: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The overlap pairs of ``new``: this world's pairs between unchanged rows, and the pairs of the changed
+        rows searched anew."""
+        i, j, d = self._overlaps
+        gone = np.zeros(self.n_circles, dtype=bool)
+        gone[old_dirty] = True
+        keep = ~(gone[i] | gone[j])
+        i, j, d = i[keep], j[keep], d[keep]
+        if len(new_dirty) == 0 or new.n_circles < 2:
+            return i, j, d
+        c = new.circles
+        # A little wider than touching, then the test of ``_overlaps`` itself: the same pairs to the last bit.
+        p, q = new.near_circles(c[new_dirty, :2], c[new_dirty, 2] * (1 + 1e-9) + 1e-12 * new.extent)
+        a, b = new_dirty[p], q
+        fresh = a != b
+        dirty = np.zeros(new.n_circles, dtype=bool)
+        dirty[new_dirty] = True
+        fresh &= ~dirty[b] | (a < b)  # a pair of two changed circles is found twice: once
+        a, b = a[fresh], b[fresh]
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        dd = np.hypot(*(c[lo, :2] - c[hi, :2]).T)
+        touch = dd <= c[lo, 2] + c[hi, 2]
+        return np.concatenate([i, lo[touch]]), np.concatenate([j, hi[touch]]), np.concatenate([d, dd[touch]])
+
+    def _edit_labels(self, new: World, old_dirty: np.ndarray, new_dirty: np.ndarray) -> np.ndarray:
+        """Compound labels of ``new`` from this world's: a component that lost a circle is split into its
+        circles and joined again over its pairs, together with the pairs of the changed circles; components
+        are numbered by their smallest row, as ``labels`` numbers them."""
+        old = self.labels
+        n = new.n_circles
+        if n == 0:
+            return np.zeros(0, dtype=np.int64)
+        m = min(self.n_circles, n)
+        label = np.empty(n, dtype=np.int64)
+        label[:m] = old[:m]
+        broken = np.unique(old[old_dirty]) if len(old_dirty) else np.zeros(0, dtype=np.int64)
+        loose = np.zeros(n, dtype=bool)
+        loose[new_dirty] = True
+        if len(broken):
+            loose[:m] |= np.isin(old[:m], broken)
+        rows = np.flatnonzero(loose)
+        label[rows] = len(old) + 1 + rows  # a label of its own, beyond every old one
+        i, j, _ = new._overlaps
+        at = loose[i] | loose[j]
+        u, v = label[i[at]], label[j[at]]
+        if len(u):
+            values, inv = np.unique(np.concatenate([u, v]), return_inverse=True)
+            a, b = inv[: len(u)], inv[len(u):]
+            comp = np.arange(len(values))
+            while True:  # min-label propagation on the few labels involved
+                low = np.minimum(comp[a], comp[b])
+                nxt = comp.copy()
+                np.minimum.at(nxt, a, low)
+                np.minimum.at(nxt, b, low)
+                nxt = nxt[nxt]
+                if np.array_equal(nxt, comp):
+                    break
+                comp = nxt
+            remap = values[comp]
+            pos = np.searchsorted(values, label)
+            hit = (pos < len(values)) & (values[np.minimum(pos, len(values) - 1)] == label)
+            label[hit] = remap[pos[hit]]
+        # Number the components by their smallest row.
+        _, inverse = np.unique(label, return_inverse=True)
+        first = np.full(inverse.max() + 1, n, dtype=np.int64)
+        np.minimum.at(first, inverse, np.arange(n))
+        _, dense = np.unique(first[inverse], return_inverse=True)
+        return dense.astype(np.int64)
+
+    def _edit_redundant(self, new: World, old_dirty: np.ndarray, new_dirty: np.ndarray) -> np.ndarray:
+        """Redundancy of ``new`` from this world's: recomputed for the changed rows and every row that shared
+        a pair with one, before or after."""
+        n, m = new.n_circles, min(self.n_circles, new.n_circles)
+        out = np.zeros(n, dtype=bool)
+        out[:m] = self.redundant[:m]
+        oi, oj, _ = self._overlaps
+        gone = np.zeros(self.n_circles, dtype=bool)
+        gone[old_dirty] = True
+        was = np.concatenate([oj[gone[oi]], oi[gone[oj]]])
+        i, j, d = new._overlaps
+        redo = np.zeros(n, dtype=bool)
+        redo[new_dirty] = True
+        redo[was[was < n]] = True
+        redo |= np.bincount(np.concatenate([i[redo[j]], j[redo[i]]]), minlength=n)[:n] > 0
+        out[redo] = False
+        at = redo[i] | redo[j]
+        i, j, d = i[at], j[at], d[at]
+        ri, rj = new.circles[i, 2], new.circles[j, 2]
+        inside_i = i[(d + ri <= rj) & ~((d == 0) & (ri == rj))]
+        inside_j = j[d + rj <= ri]
+        out[inside_i[redo[inside_i]]] = True
+        out[inside_j[redo[inside_j]]] = True
+        return out

@@ -1,0 +1,119 @@
+"""An edited world (``World.edited``: shared trees, patched indexes) answers as a world built from scratch, and
+its spatial queries as brute force."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner_core.world.geometry import point_segment_distance
+from planner_core.world.obstacles import World
+
+
+class _Table:
+    """Circles by id as the living world keeps them: a removal moves the last row into the gap."""
+
+    def __init__(self, circles: np.ndarray) -> None:
+        self.ids = [f"c{i}" for i in range(len(circles))]
+        self.rows = circles.copy()
+        self.next = len(circles)
+
+    def step(self, rng: np.random.Generator, scale: float) -> None:
+        kind = rng.choice(["add", "move", "remove", "swap"]) if len(self.ids) > 2 else "add"
+        if kind == "add":
+            r = rng.uniform(0.2, 3.0) * scale
+            if rng.random() < 0.3 and len(self.ids):  # on top of another one: overlapping, inside, a duplicate
+                x, y, r0 = self.rows[rng.integers(len(self.ids))]
+                r = r0 if rng.random() < 0.3 else r
+                x, y = (x, y) if rng.random() < 0.5 else (x + rng.normal(0, r0), y + rng.normal(0, r0))
+            else:
+                x, y = rng.uniform(0, 100 * scale, 2)
+            self.ids.append(f"n{self.next}")
+            self.next += 1
+            self.rows = np.vstack([self.rows, [[x, y, r]]])
+        elif kind == "move":
+            i = rng.integers(len(self.ids))
+            self.rows[i, :2] += rng.normal(0, 2 * scale, 2)
+            if rng.random() < 0.3:
+                self.rows[i, 2] *= rng.uniform(0.5, 4.0)  # sometimes into another radius bucket
+        elif kind == "remove":
+            i, last = rng.integers(len(self.ids)), len(self.ids) - 1
+            self.ids[i], self.rows[i] = self.ids[last], self.rows[last]
+            self.ids.pop()
+            self.rows = self.rows[:last]
+        else:  # two rows trade places: the same circles, other rows
+            i, j = rng.choice(len(self.ids), 2, replace=False)
+            self.ids[i], self.ids[j] = self.ids[j], self.ids[i]
+            self.rows[[i, j]] = self.rows[[j, i]]
+
+
+def _brute_clearance(circles: np.ndarray, p: np.ndarray) -> np.ndarray:
+    if len(circles) == 0:
+        return np.full(len(p), np.inf)
+    return (np.hypot(p[:, None, 0] - circles[None, :, 0], p[:, None, 1] - circles[None, :, 1])
+            - circles[None, :, 2]).min(axis=1)
+
+
+def _brute_segments(circles: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    out = np.full(len(a), np.inf)
+    for x, y, r in circles:
+        out = np.minimum(out, point_segment_distance(np.tile([x, y], (len(a), 1)), a, b) - r)
+    return out
+
+
+def _pairs(world: World) -> set[tuple[int, int]]:
+    i, j, _ = world._overlaps
+    return set(zip(i.tolist(), j.tolist(), strict=True))
+
+
+def _use_everything(world: World) -> None:
+    """Ask for every derived index, so that the next edit has something to patch."""
+    _ = world.index, world.labels, world.redundant, world.buckets
+
+
+@pytest.mark.parametrize("scale", [0.01, 1.0, 1e5])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_edited_worlds_answer_as_rebuilt_ones_and_as_brute_force(scale, seed):
+    rng = np.random.default_rng(seed)
+    n = 60
+    circles = np.column_stack((rng.uniform(0, 100, (n, 2)), rng.uniform(0.5, 4.0, n))) * scale
+    circles[:5, 2] *= 20  # a few large circles: a second radius bucket
+    table = _Table(circles)
+    world = World(table.rows.copy(), (0, 0, 100 * scale, 100 * scale), 0.5 * scale, tuple(table.ids))
+    _use_everything(world)
+    shared_trees = 0
+    for step in range(120):
+        for _ in range(1 if step % 17 else 40):  # now and then a big batch: the trees are rebuilt
+            table.step(rng, scale)
+        edited = world.edited(table.rows.copy(), tuple(table.ids))
+        fresh = World(table.rows.copy(), world.bounds, world.robot_radius, tuple(table.ids))
+        shared_trees += "buckets" in edited.__dict__
+        assert edited.index == fresh.index
+        assert _pairs(edited) == _pairs(fresh)
+        np.testing.assert_array_equal(edited.labels, fresh.labels)
+        np.testing.assert_array_equal(edited.redundant, fresh.redundant)
+        # Spatial queries against brute force (their own tolerance: rounding of the scene's scale).
+        pts = rng.uniform(-5, 105, (40, 2)) * scale
+        tol = 1e-9 * scale * 100
+        np.testing.assert_allclose(edited.clearance(pts), _brute_clearance(edited.circles, pts), rtol=0, atol=tol)
+        a, b = pts[:20], pts[20:] * 0.2 + pts[:20] * 0.8
+        np.testing.assert_allclose(edited.segment_clearance(a, b), _brute_segments(edited.circles, a, b),
+                                   rtol=0, atol=tol)
+        reach = rng.uniform(0, 5, len(pts)) * scale
+        p, c = edited.near_circles(pts, reach)
+        gap = (np.hypot(pts[:, None, 0] - edited.circles[None, :, 0], pts[:, None, 1] - edited.circles[None, :, 1])
+               - edited.circles[None, :, 2])
+        want = set(zip(*np.nonzero(gap <= reach[:, None]), strict=True))
+        assert set(zip(p.tolist(), c.tolist(), strict=True)) == {(int(x), int(y)) for x, y in want}
+        world = edited
+        _use_everything(world)
+    assert shared_trees > 60  # the point of it: most edits share the trees of the world before
+
+
+def test_changed_rows_without_an_edit_are_found_by_comparison():
+    a = World(np.array([[1.0, 1.0, 1.0], [5.0, 5.0, 1.0], [9.0, 9.0, 1.0]]), (0, 0, 10, 10), 0.1, ("a", "b", "c"))
+    b = World(np.array([[1.0, 1.0, 1.0], [9.0, 9.0, 1.0]]), (0, 0, 10, 10), 0.1, ("a", "c"))
+    old, new = a.changed_rows(b)
+    assert old.tolist() == [1, 2] and new.tolist() == [1]
+    old, new = a.changed_rows(a.edited(a.circles, a.ids))
+    assert old.tolist() == [] and new.tolist() == []
