@@ -20,6 +20,7 @@ T_, R_, L_, A_, TOTAL_, BARRIER_, LENGTH_, MINCLEAR_ = range(8)
 """Indices into the cost kernel's ``out`` vector (the fields of cost.Terms, in order)."""
 
 _jit: ModuleType | None = None
+_mesh: ModuleType | None = None
 
 
 def active() -> ModuleType | None:
@@ -27,22 +28,27 @@ def active() -> ModuleType | None:
     return _jit
 
 
+def mesh() -> ModuleType | None:
+    """The compiled local re-triangulation (``kernels_mesh``) when the kernels are on, else None."""
+    return _mesh
+
+
 def enable() -> bool:
     """Turn the compiled kernels on (imports numba); False where numba is missing or ``SPLINENAV_KERNELS=0``."""
-    global _jit
+    global _jit, _mesh
     if _jit is None and os.environ.get("SPLINENAV_KERNELS", "") != "0":
         try:
-            from planner_core import kernels_jit
+            from planner_core import kernels_jit, kernels_mesh
         except ImportError:  # numba is a dependency; without it the numpy references serve
             return False
-        _jit = kernels_jit
+        _jit, _mesh = kernels_jit, kernels_mesh
     return _jit is not None
 
 
 def disable() -> None:
     """Back to the numpy references (tests compare both paths)."""
-    global _jit
-    _jit = None
+    global _jit, _mesh
+    _jit = _mesh = None
 
 
 def arg(a: np.ndarray, dtype: type = np.float64) -> np.ndarray:
@@ -80,7 +86,20 @@ def warm_up() -> bool:
     k.loop_winding_kernel(y.copy(), seg, np.empty(2, dtype=i8))
     pred = np.array([1, 1, -1], dtype=i8)
     k.route_nodes(pred, pred, 1, 0, 0, np.full(3, -1, dtype=i8), np.empty(3, dtype=i8))
+    _warm_mesh()
     return True
+
+
+def _warm_mesh() -> None:
+    """Load the local re-triangulation with the types ``Triangulation`` passes: two triangles of a square, the
+    sample of one corner moved inwards."""
+    pts = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    tri = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int64)
+    nbr = np.array([[-1, 1, -1], [-1, -1, 0]], dtype=np.int64)
+    cc = np.array([[0.5, 0.5], [0.5, 0.5]])
+    z = np.zeros(4, dtype=np.int64)
+    _mesh.mesh_replace(pts, tri, nbr, np.ones(2, dtype=np.bool_), cc, np.full(2, 0.5), np.array([0, 0, 0, 1]),
+                       np.array([2], dtype=np.int64), np.array([[0.9, 0.9]]), z, z.copy(), np.zeros(1, np.int64), 0)
 
 
 if os.environ.get("SPLINENAV_KERNELS", "") == "1":

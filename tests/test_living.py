@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from planner_core import kernels
 from planner_core.living import LivingWorld
 from planner_core.roadmap.homotopy import same_class
 from planner_core.roadmap.voronoi import VoronoiGraph, build_graph
@@ -19,6 +20,35 @@ FAST = PlannerParams(homotopies=3)
 def _edge_keys(graph: VoronoiGraph, scale: float) -> set[tuple[int, ...]]:
     seg = np.sort(graph.segments(), axis=1).reshape(-1, 4)
     return set(map(tuple, np.round(seg / (scale * 1e-9)).astype(np.int64)))
+
+
+@pytest.fixture(params=[False, True], ids=["numpy", "compiled"])
+def compiled(request):
+    """Run with the numpy references and with the compiled kernels (the local re-triangulation among them);
+    the process is left as it was found."""
+    was_on = kernels.active() is not None
+    if request.param:
+        assert kernels.warm_up()
+    else:
+        kernels.disable()
+    yield request.param
+    if was_on:
+        kernels.enable()
+    else:
+        kernels.disable()
+
+
+def _assert_world_as_rebuilt(world: World) -> None:
+    """The living world's snapshot (edited from the one before) against one built from scratch."""
+    fresh = World(world.circles.copy(), world.bounds, world.robot_radius, world.ids)
+    assert world.index == fresh.index
+    np.testing.assert_array_equal(world.labels, fresh.labels)
+    np.testing.assert_array_equal(world.redundant, fresh.redundant)
+    probe = np.random.default_rng(world.n_circles).uniform(world.bounds[:2], world.bounds[2:], (64, 2))
+    tol = 1e-12 * world.extent  # the same circles, distances summed in another order: rounding of the scene
+    np.testing.assert_allclose(world.clearance(probe), fresh.clearance(probe), rtol=0, atol=tol)
+    np.testing.assert_allclose(world.segment_clearance(probe[:32], probe[32:]),
+                               fresh.segment_clearance(probe[:32], probe[32:]), rtol=0, atol=tol)
 
 
 def _random_ops(rng: np.random.Generator, circles: dict, bounds, step: int) -> list:
@@ -36,7 +66,7 @@ def _random_ops(rng: np.random.Generator, circles: dict, bounds, step: int) -> l
 
 @pytest.mark.parametrize("name,steps", [("forest_200", 40), ("wall_gap", 25), ("paper_fig1_compound", 25),
                                         ("dynamic_block", 25)])
-def test_incremental_graph_equals_a_rebuilt_one(load, name, steps):
+def test_incremental_graph_equals_a_rebuilt_one(load, name, steps, compiled):
     sc = load(name)
     lw = LivingWorld(World.from_scenario(sc))
     rng = np.random.default_rng(7)
@@ -54,6 +84,7 @@ def test_incremental_graph_equals_a_rebuilt_one(load, name, steps):
                 circles[op.id] = op.circle
         fresh = build_graph(lw.world, spacing=lw.graph.spacing)
         assert _edge_keys(lw.graph, lw.world.extent) == _edge_keys(fresh, lw.world.extent)
+        _assert_world_as_rebuilt(lw.world)
         if step % 8 == 7:
             for s, g in zip(starts, goals, strict=True):
                 a, b = lw.graph.route(s, g), fresh.route(s, g)
@@ -386,7 +417,7 @@ def _wall_ops(rng: np.random.Generator, circles: dict, bounds, step: int) -> lis
 
 
 @pytest.mark.parametrize("family,seed", [("building", 3), ("serpentine", 4), ("spiral", 5), ("mixed", 6)])
-def test_incremental_graph_equals_a_rebuilt_one_in_buildings(family, seed):
+def test_incremental_graph_equals_a_rebuilt_one_in_buildings(family, seed, compiled):
     """The same edge equality in worlds of walls of touching circles, where edges between samples of one
     compound obstacle are kept by their distance along its boundary, and changes move intersection points."""
     from service.bench.worlds import generate
@@ -406,6 +437,7 @@ def test_incremental_graph_equals_a_rebuilt_one_in_buildings(family, seed):
                 circles[op.id] = op.circle
         fresh = build_graph(lw.world, spacing=lw.graph.spacing)
         assert _edge_keys(lw.graph, lw.world.extent) == _edge_keys(fresh, lw.world.extent), f"step {step}: {ops}"
+        _assert_world_as_rebuilt(lw.world)
         s, g = np.array(sc["start"]), np.array(sc["goal"])
         if lw.world.clearance(np.stack([s, g])).min() >= lw.world.robot_radius:
             a, b = lw.graph.route(s, g), fresh.route(s, g)

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import Delaunay, QhullError
 
+from planner_core import kernels
+
 QHULL_OPTIONS = "Qbb Qc Qz Q12"
 DEAD = -2  # owner of a removed sample
 
@@ -71,7 +73,58 @@ class Triangulation:
     def replace(self, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray,
                 new_ord: np.ndarray) -> Replacement | None:
         """Remove the samples ``removed`` and add ``new_pts``; None (and no change) when the local
-        triangulation does not tile the cavity exactly (the caller then rebuilds)."""
+        triangulation does not tile the cavity exactly (the caller then rebuilds).
+
+        With the compiled kernels on, ``kernels_mesh.mesh_replace`` finds the same cavity by walking from the
+        changed samples and triangulates it without Qhull, in time that depends on the cavity alone; where it
+        cannot decide, this reference (``_replace_numpy``) runs."""
+        removed = np.asarray(removed, dtype=np.int64)
+        new_pts = np.asarray(new_pts, dtype=float).reshape(-1, 2)
+        jit = kernels.mesh()
+        if jit is not None:
+            done = self._replace_jit(jit, removed, new_pts, new_owner, new_ord)
+            if done is not None:
+                return done
+        return self._replace_numpy(removed, new_pts, new_owner, new_ord)
+
+    def _replace_jit(self, jit, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray,  # noqa: ANN001
+                     new_ord: np.ndarray) -> Replacement | None:
+        """The compiled replacement (None: the kernel could not decide; nothing changed)."""
+        vtri = self._vertex_triangles()
+        n_tri = self.tri.n
+        if len(self._seen) < n_tri:
+            self._seen = np.zeros(2 * n_tri, dtype=np.int64)
+            self._incav = np.zeros(2 * n_tri, dtype=np.int64)
+        alive = self.alive.view
+        hint = self._hint if 0 <= self._hint < n_tri and alive[self._hint] else int(np.argmax(alive))
+        f, i8 = kernels.arg, np.int64
+        status, cavity, new_tris, new_nbr, links = jit.mesh_replace(
+            self.pts.view, self.tri.view, self.nbr.view, alive, self.cc.view, self.cr2.view, vtri,
+            f(np.sort(removed), i8), f(new_pts), self._seen, self._incav, self._stamp, hint)
+        if status != jit.OK:
+            return None
+        return self._commit(removed, new_pts, new_owner, new_ord, cavity, new_tris, new_nbr,
+                            [tuple(x) for x in links.tolist()])
+
+    def _vertex_triangles(self) -> np.ndarray:
+        """One live triangle of every sample (-1: none), kept up to date by ``_commit`` once it exists: where
+        the compiled replacement starts the walk around a removed sample."""
+        vt = getattr(self, "_vtri", None)
+        if vt is None:
+            data = np.full(self.pts.n, -1, dtype=np.int64)
+            live = np.flatnonzero(self.alive.view)
+            for k in range(3):
+                data[self.tri.view[live, k]] = live
+            vt = self._vtri = Buffer(data)
+            self._seen = np.zeros(0, dtype=np.int64)
+            self._incav = np.zeros(0, dtype=np.int64)
+            self._stamp = np.zeros(1, dtype=np.int64)
+            self._hint = -1
+        return vt.view
+
+    def _replace_numpy(self, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray,
+                       new_ord: np.ndarray) -> Replacement | None:
+        """The reference: the cavity by a pass over every triangle, the local triangulation by Qhull."""
         n_tri = self.tri.n
         tri, nbr, alive = self.tri.view, self.nbr.view, self.alive.view
         gone = np.zeros(self.pts.n, dtype=bool)
@@ -109,12 +162,19 @@ class Triangulation:
         if linked is None:
             return None
         new_nbr, outer_links = linked
-        # Commit: samples, triangles, and the links from outside into the new triangles.
+        return self._commit(removed, new_pts, new_owner, new_ord, cavity, new_tris, new_nbr, outer_links)
+
+    def _commit(self, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray, new_ord: np.ndarray,
+                cavity: np.ndarray, new_tris: np.ndarray, new_nbr: np.ndarray,
+                outer_links: list[tuple[int, int, int]]) -> Replacement:
+        """Samples, triangles, and the links from outside into the new triangles."""
+        n_tri = self.tri.n
         self.owner.view[removed] = DEAD
         idx_pts = self.pts.append(new_pts)
         self.owner.append(new_owner)
         self.ordinal.append(new_ord)
-        alive[cavity] = False
+        self.alive.view[cavity] = False
+        nbr = self.nbr.view
         for o, ok, j in outer_links:
             nbr[o, ok] = n_tri + j
         idx = self.tri.append(new_tris)
@@ -124,6 +184,14 @@ class Triangulation:
         self.cc.append(cc_new)
         self.cr2.append(cr2_new)
         self.cr.append(np.sqrt(cr2_new))
+        vt = getattr(self, "_vtri", None)
+        if vt is not None:
+            vt.append(np.full(len(new_pts), -1, dtype=np.int64))
+            vt.view[removed] = -1
+            for k in range(3):
+                vt.view[new_tris[:, k]] = idx
+            if len(idx):
+                self._hint = int(idx[0])
         outer = np.array([o for o, _, _ in outer_links], dtype=np.int64)
         return Replacement(idx_pts, idx, outer, cavity)
 

@@ -1,0 +1,343 @@
+"""The compiled local re-triangulation (numba), imported only through ``planner_core.kernels`` once a process
+turns the kernels on.
+
+``mesh_replace`` is the compiled twin of ``Triangulation._replace_numpy`` (the reference, which a test compares
+it with): the same cavity (the triangles touching a removed sample, and those whose circumcircle a new sample
+enters), the same local Delaunay triangulation of the cavity's samples kept where it lies inside the cavity,
+the same checks (the cavity tiled to rounding, every side matched) and the same stitching. What it does not
+do is look at the whole triangulation: the cavity is found by walking from the removed samples' triangles
+and from the triangle each new sample lies in (the triangles whose circumcircle holds a point form a
+connected region around it), and the local triangulation is an incremental Bowyer-Watson on those few points
+instead of a Qhull call. A kernel that cannot decide (a sample whose triangle it does not know, a walk that
+leaves the mesh, a local triangulation that does not tile the cavity) says so and the reference runs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+OK, NO_CAVITY, UNKNOWN_SAMPLE, LOST_WALK, NOT_TILED, UNMATCHED = 0, 1, -1, -2, -3, -4
+_EPS = 1e-9  # the reference's barycentric margin (``triangulation._points_in_triangles``)
+_SUPER = 1e3  # the super triangle's size, in units of the local points' extent
+
+
+@njit(cache=True, nogil=True)
+def _xy(pts, new_pts, n_pts, v):  # noqa: ANN001, ANN202
+    if v < n_pts:
+        return pts[v, 0], pts[v, 1]
+    return new_pts[v - n_pts, 0], new_pts[v - n_pts, 1]
+
+
+@njit(cache=True, nogil=True)
+def _has(tri, t, v):  # noqa: ANN001, ANN202
+    return tri[t, 0] == v or tri[t, 1] == v or tri[t, 2] == v
+
+
+@njit(cache=True, nogil=True)
+def _cavity(pts, tri, nbr, alive, cc, cr2, vtri, removed, new_pts, seen, incav, stamp, hint):  # noqa: ANN001, ANN202
+    """The cavity's triangles (sorted) and a status."""
+    cav = []
+    stamp[0] += 1
+    mine = stamp[0]
+    for v in removed:  # the star of each removed sample, around it from the triangle it knows
+        t0 = vtri[v]
+        if t0 < 0 or t0 >= len(alive) or not alive[t0] or not _has(tri, t0, v):
+            return np.zeros(0, dtype=np.int64), UNKNOWN_SAMPLE
+        stamp[0] += 1
+        walk = stamp[0]
+        stack = [t0]
+        seen[t0] = walk
+        while len(stack):
+            t = stack.pop()
+            if incav[t] != mine:
+                incav[t] = mine
+                cav.append(t)
+            for k in range(3):
+                n = nbr[t, k]
+                if n >= 0 and alive[n] and seen[n] != walk and _has(tri, n, v):
+                    seen[n] = walk
+                    stack.append(n)
+    start = hint
+    if len(cav):
+        start = cav[0]
+    max_steps = 4 * len(alive) + 16
+    for i in range(len(new_pts)):
+        px, py = new_pts[i, 0], new_pts[i, 1]
+        # The triangle the point lies in: a walk towards it (the first side to cross varies, so it cannot cycle).
+        t = start
+        steps = 0
+        while True:
+            steps += 1
+            if steps > max_steps:
+                return np.zeros(0, dtype=np.int64), LOST_WALK
+            crossed = False
+            for j in range(3):
+                k = (j + steps) % 3
+                a, b, c = tri[t, (k + 1) % 3], tri[t, (k + 2) % 3], tri[t, k]
+                ax, ay = pts[a, 0], pts[a, 1]
+                bx, by = pts[b, 0], pts[b, 1]
+                cx, cy = pts[c, 0], pts[c, 1]
+                side_p = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
+                side_c = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+                if side_p * side_c < 0:
+                    n = nbr[t, k]
+                    if n < 0:
+                        return np.zeros(0, dtype=np.int64), LOST_WALK
+                    t = n
+                    crossed = True
+                    break
+            if not crossed:
+                break
+        start = t
+        # Every live triangle whose circumcircle holds the point, from that one outwards.
+        stamp[0] += 1
+        walk = stamp[0]
+        seen[t] = walk
+        stack = [t]
+        while len(stack):
+            u = stack.pop()
+            dx, dy = cc[u, 0] - px, cc[u, 1] - py
+            if not (dx * dx + dy * dy < cr2[u]):
+                continue
+            if incav[u] != mine:
+                incav[u] = mine
+                cav.append(u)
+            for k in range(3):
+                n = nbr[u, k]
+                if n >= 0 and alive[n] and seen[n] != walk:
+                    seen[n] = walk
+                    stack.append(n)
+    out = np.empty(len(cav), dtype=np.int64)
+    for i in range(len(cav)):
+        out[i] = cav[i]
+    out.sort()
+    return out, OK
+
+
+@njit(cache=True, nogil=True)
+def _circum(ax, ay, bx, by, cx, cy):  # noqa: ANN001, ANN202
+    """Circumcentre and squared radius, as ``triangulation.circumcircles`` computes them."""
+    bx, by, cx, cy = bx - ax, by - ay, cx - ax, cy - ay
+    d = 2 * (bx * cy - by * cx)
+    bb, c2 = bx * bx + by * by, cx * cx + cy * cy
+    if d == 0.0:
+        return np.nan, np.nan, np.nan
+    ux, uy = (cy * bb - by * c2) / d, (bx * c2 - cx * bb) / d
+    return ax + ux, ay + uy, ux * ux + uy * uy
+
+
+@njit(cache=True, nogil=True)
+def local_delaunay(x, y):  # noqa: ANN001, ANN201
+    """Delaunay triangles (indices into ``x``, ``y``) of a few points: Bowyer-Watson from a super triangle, on
+    coordinates scaled to the points' extent."""
+    n = len(x)
+    x0, x1, y0, y1 = x.min(), x.max(), y.min(), y.max()
+    size = max(x1 - x0, y1 - y0)
+    if n < 3 or not size > 0:
+        return np.zeros((0, 3), dtype=np.int64)
+    mx, my = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    px = np.empty(n + 3)
+    py = np.empty(n + 3)
+    for i in range(n):
+        px[i], py[i] = (x[i] - mx) / size, (y[i] - my) / size
+    px[n], py[n] = -_SUPER, -_SUPER
+    px[n + 1], py[n + 1] = _SUPER, -_SUPER
+    py[n + 2], px[n + 2] = _SUPER, 0.0
+    cap = 8 * n + 16
+    tv = np.empty((cap, 3), dtype=np.int64)
+    tc = np.empty((cap, 3))
+    live = np.zeros(cap, dtype=np.bool_)
+    tv[0, 0], tv[0, 1], tv[0, 2] = n, n + 1, n + 2
+    tc[0, 0], tc[0, 1], tc[0, 2] = _circum(px[n], py[n], px[n + 1], py[n + 1], px[n + 2], py[n + 2])
+    live[0] = True
+    count = 1
+    bad = np.empty(cap, dtype=np.int64)
+    edges = np.empty((3 * cap, 2), dtype=np.int64)
+    for i in range(n):
+        qx, qy = px[i], py[i]
+        nb = 0
+        for t in range(count):
+            if live[t]:
+                dx, dy = tc[t, 0] - qx, tc[t, 1] - qy
+                if dx * dx + dy * dy < tc[t, 2]:
+                    bad[nb] = t
+                    nb += 1
+        ne = 0
+        for a in range(nb):  # the sides of the bad region's boundary: those of one bad triangle only
+            t = bad[a]
+            for k in range(3):
+                u, v = tv[t, (k + 1) % 3], tv[t, (k + 2) % 3]
+                shared = False
+                for b in range(nb):
+                    s = bad[b]
+                    if s != t and _has(tv, s, u) and _has(tv, s, v):
+                        shared = True
+                        break
+                if not shared:
+                    edges[ne, 0], edges[ne, 1] = u, v
+                    ne += 1
+        for a in range(nb):
+            live[bad[a]] = False
+        if count + ne > cap:  # grow (compacting the dead ones away)
+            keep = np.flatnonzero(live[:count])
+            cap2 = 2 * (len(keep) + ne) + 16
+            tv2 = np.empty((cap2, 3), dtype=np.int64)
+            tc2 = np.empty((cap2, 3))
+            live2 = np.zeros(cap2, dtype=np.bool_)
+            for j in range(len(keep)):
+                tv2[j] = tv[keep[j]]
+                tc2[j] = tc[keep[j]]
+                live2[j] = True
+            tv, tc, live, count = tv2, tc2, live2, len(keep)
+            bad = np.empty(cap2, dtype=np.int64)
+            edges2 = np.empty((3 * cap2, 2), dtype=np.int64)
+            edges2[:ne] = edges[:ne]
+            edges = edges2
+            cap = cap2
+        for e in range(ne):
+            u, v = edges[e, 0], edges[e, 1]
+            tv[count, 0], tv[count, 1], tv[count, 2] = u, v, i
+            tc[count, 0], tc[count, 1], tc[count, 2] = _circum(px[u], py[u], px[v], py[v], qx, qy)
+            live[count] = True
+            count += 1
+    m = 0
+    for t in range(count):
+        if live[t] and tv[t, 0] < n and tv[t, 1] < n and tv[t, 2] < n:
+            m += 1
+    out = np.empty((m, 3), dtype=np.int64)
+    m = 0
+    for t in range(count):
+        if live[t] and tv[t, 0] < n and tv[t, 1] < n and tv[t, 2] < n:
+            out[m] = tv[t]
+            m += 1
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _area(ax, ay, bx, by, cx, cy):  # noqa: ANN001, ANN202
+    return 0.5 * abs((bx - ax) * (cy - ay) - (by - ay) * (cx - ax))
+
+
+@njit(cache=True, nogil=True)
+def mesh_replace(pts, tri, nbr, alive, cc, cr2, vtri, removed, new_pts, seen, incav, stamp, hint):  # noqa: ANN001, ANN201
+    """Status, the cavity, the triangles that fill it (global sample indices; new samples numbered after the
+    ``len(pts)`` old ones), their neighbours (new triangles numbered from ``len(tri)``) and the links
+    (outer triangle, its side, new triangle) from outside into them. ``removed`` sorted."""
+    e3 = np.zeros((0, 3), dtype=np.int64)
+    cav, status = _cavity(pts, tri, nbr, alive, cc, cr2, vtri, removed, new_pts, seen, incav, stamp, hint)
+    if status != OK:
+        return status, cav, e3, e3, e3
+    if len(cav) == 0:
+        return NO_CAVITY, cav, e3, e3, e3
+    n_pts, base = len(pts), len(tri)
+    # The cavity's samples that stay, then the new ones (sorted, as the reference's ``np.unique``).
+    verts = np.unique(tri[cav].ravel())
+    keep = np.ones(len(verts), dtype=np.bool_)
+    for i in range(len(verts)):
+        j = np.searchsorted(removed, verts[i])
+        keep[i] = not (j < len(removed) and removed[j] == verts[i])
+    verts = np.concatenate((verts[keep], n_pts + np.arange(len(new_pts))))
+    lx = np.empty(len(verts))
+    ly = np.empty(len(verts))
+    for i in range(len(verts)):
+        lx[i], ly[i] = _xy(pts, new_pts, n_pts, verts[i])
+    local = local_delaunay(lx, ly)
+    # Kept where the centroid lies inside one of the cavity's triangles; they must tile it.
+    chosen = np.zeros(len(local), dtype=np.bool_)
+    area_new = 0.0
+    for j in range(len(local)):
+        ax, ay = lx[local[j, 0]], ly[local[j, 0]]
+        bx, by = lx[local[j, 1]], ly[local[j, 1]]
+        cx, cy = lx[local[j, 2]], ly[local[j, 2]]
+        gx, gy = (ax + bx + cx) / 3.0, (ay + by + cy) / 3.0
+        for t in cav:
+            t0x, t0y = pts[tri[t, 0], 0], pts[tri[t, 0], 1]
+            v0x, v0y = pts[tri[t, 1], 0] - t0x, pts[tri[t, 1], 1] - t0y
+            v1x, v1y = pts[tri[t, 2], 0] - t0x, pts[tri[t, 2], 1] - t0y
+            v2x, v2y = gx - t0x, gy - t0y
+            den = v0x * v1y - v0y * v1x
+            if den == 0.0:
+                continue
+            s = (v2x * v1y - v2y * v1x) / den
+            u = (v0x * v2y - v0y * v2x) / den
+            if s > _EPS and u > _EPS and s + u < 1 - _EPS:
+                chosen[j] = True
+                break
+        if chosen[j]:
+            area_new += _area(ax, ay, bx, by, cx, cy)
+    area_cav = 0.0
+    for t in cav:
+        area_cav += _area(pts[tri[t, 0], 0], pts[tri[t, 0], 1], pts[tri[t, 1], 0], pts[tri[t, 1], 1],
+                          pts[tri[t, 2], 0], pts[tri[t, 2], 1])
+    if not abs(area_new - area_cav) <= 1e-9 * abs(area_cav):
+        return NOT_TILED, cav, e3, e3, e3
+    sel = np.flatnonzero(chosen)
+    new_tris = np.empty((len(sel), 3), dtype=np.int64)
+    for j in range(len(sel)):
+        for k in range(3):
+            new_tris[j, k] = verts[local[sel[j], k]]
+    # Stitching: a side of a new triangle is shared with another new one, or is a side of the cavity's rim.
+    m = len(new_tris)
+    keys = np.empty(3 * m, dtype=np.int64)
+    for j in range(m):
+        for k in range(3):
+            a, b = new_tris[j, (k + 1) % 3], new_tris[j, (k + 2) % 3]
+            keys[3 * j + k] = min(a, b) * np.int64(1 << 31) + max(a, b)
+    order = np.argsort(keys)
+    new_nbr = np.full((m, 3), -1, dtype=np.int64)
+    singles = []
+    i = 0
+    while i < 3 * m:
+        run = 1
+        while i + run < 3 * m and keys[order[i + run]] == keys[order[i]]:
+            run += 1
+        if run > 2:
+            return UNMATCHED, cav, e3, e3, e3
+        if run == 2:
+            a, b = order[i], order[i + 1]
+            new_nbr[a // 3, a % 3] = base + b // 3
+            new_nbr[b // 3, b % 3] = base + a // 3
+        else:
+            singles.append(order[i])
+        i += run
+    rim_t = []
+    rim_k = []
+    for t in cav:
+        for k in range(3):
+            o = nbr[t, k]
+            if o < 0 or not _in_sorted(cav, o):
+                rim_t.append(t)
+                rim_k.append(k)
+    if len(rim_t) != len(singles):
+        return UNMATCHED, cav, e3, e3, e3
+    rim_keys = np.empty(len(rim_t), dtype=np.int64)
+    for r in range(len(rim_t)):
+        t, k = rim_t[r], rim_k[r]
+        a, b = tri[t, (k + 1) % 3], tri[t, (k + 2) % 3]
+        rim_keys[r] = min(a, b) * np.int64(1 << 31) + max(a, b)
+    rim_order = np.argsort(rim_keys)
+    sorted_rim = rim_keys[rim_order]
+    links = np.empty((len(singles), 3), dtype=np.int64)
+    n_links = 0
+    for s in singles:
+        r = np.searchsorted(sorted_rim, keys[s])
+        if r >= len(sorted_rim) or sorted_rim[r] != keys[s]:
+            return UNMATCHED, cav, e3, e3, e3
+        w = rim_order[r]
+        t, k = rim_t[w], rim_k[w]
+        o = nbr[t, k]
+        new_nbr[s // 3, s % 3] = o
+        if o >= 0:
+            back = 0
+            while nbr[o, back] != t:
+                back += 1
+            links[n_links, 0], links[n_links, 1], links[n_links, 2] = o, back, s // 3
+            n_links += 1
+    return OK, cav, new_tris, new_nbr, links[:n_links]
+
+
+@njit(cache=True, nogil=True)
+def _in_sorted(a, v):  # noqa: ANN001, ANN202
+    j = np.searchsorted(a, v)
+    return j < len(a) and a[j] == v
