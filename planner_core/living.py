@@ -128,6 +128,7 @@ class LivingWorld:
         self._bounds = world.bounds.copy()
         self.default_radius = world.robot_radius
         self._layers: dict[float, _Layer] = {world.robot_radius: _Layer(world, VoronoiGraph(world))}
+        _ = world.index  # what the first update's snapshot patches instead of building
         self.revision = 0
         self.robots: dict[str, RobotGoal] = {}
         self._interrupt: Interrupt | None = None  # set while run_pending runs: asked before every cost evaluation
@@ -177,9 +178,10 @@ class LivingWorld:
                 self._table.put(op.id, np.asarray(op.circle, dtype=float))
             changed.append(op.id)
         rebuilt = False
+        touched = self._table.take_touched()
         for layer in self._layers.values():
             # Derived from the world before: its trees shared, its indexes patched where rows changed.
-            world = layer.world.edited(self._table.rows.copy(), tuple(self._table.ids))
+            world = layer.world.edited(self._table.rows.copy(), tuple(self._table.ids), touched)
             stats = layer.graph.update(world, changed)
             layer.world = world
             rebuilt |= stats.rebuilt
@@ -486,19 +488,28 @@ class _CircleTable:
         self.ids = ids
         self.rows = np.asarray(rows, dtype=float).reshape(-1, 3)
         self.row_of = {cid: i for i, cid in enumerate(ids)}
+        self.touched: set[int] = set()  # rows written since the last ``take_touched``
+
+    def take_touched(self) -> list[int]:
+        """The rows written since the last call (what a world snapshot edited from the one before must look at)."""
+        out, self.touched = sorted(self.touched), set()
+        return out
 
     def put(self, cid: str, circle: np.ndarray) -> None:
         i = self.row_of.get(cid)
         if i is None:
             self.row_of[cid] = len(self.ids)
+            self.touched.add(len(self.ids))
             self.ids.append(cid)
             self.rows = np.vstack([self.rows, circle[None]])
         else:
+            self.touched.add(i)
             self.rows[i] = circle
 
     def remove(self, cid: str) -> None:
         i = self.row_of.pop(cid)
         last = len(self.ids) - 1
+        self.touched |= {i, last}
         if i != last:
             moved = self.ids[last]
             self.ids[i], self.rows[i] = moved, self.rows[last]

@@ -17,6 +17,7 @@ class _Table:
         self.ids = [f"c{i}" for i in range(len(circles))]
         self.rows = circles.copy()
         self.next = len(circles)
+        self.touched: set[int] = set()  # rows written since the last snapshot
 
     def step(self, rng: np.random.Generator, scale: float) -> None:
         kind = rng.choice(["add", "move", "remove", "swap"]) if len(self.ids) > 2 else "add"
@@ -28,21 +29,25 @@ class _Table:
                 x, y = (x, y) if rng.random() < 0.5 else (x + rng.normal(0, r0), y + rng.normal(0, r0))
             else:
                 x, y = rng.uniform(0, 100 * scale, 2)
+            self.touched.add(len(self.ids))
             self.ids.append(f"n{self.next}")
             self.next += 1
             self.rows = np.vstack([self.rows, [[x, y, r]]])
         elif kind == "move":
             i = rng.integers(len(self.ids))
+            self.touched.add(int(i))
             self.rows[i, :2] += rng.normal(0, 2 * scale, 2)
             if rng.random() < 0.3:
                 self.rows[i, 2] *= rng.uniform(0.5, 4.0)  # sometimes into another radius bucket
         elif kind == "remove":
             i, last = rng.integers(len(self.ids)), len(self.ids) - 1
+            self.touched |= {int(i), last}
             self.ids[i], self.rows[i] = self.ids[last], self.rows[last]
             self.ids.pop()
             self.rows = self.rows[:last]
         else:  # two rows trade places: the same circles, other rows
             i, j = rng.choice(len(self.ids), 2, replace=False)
+            self.touched |= {int(i), int(j)}
             self.ids[i], self.ids[j] = self.ids[j], self.ids[i]
             self.rows[[i, j]] = self.rows[[j, i]]
 
@@ -73,7 +78,10 @@ def _use_everything(world: World) -> None:
 
 @pytest.mark.parametrize("scale", [0.01, 1.0, 1e5])
 @pytest.mark.parametrize("seed", [0, 1])
-def test_edited_worlds_answer_as_rebuilt_ones_and_as_brute_force(scale, seed):
+@pytest.mark.parametrize("hint", [False, True], ids=["compared", "rows-given"])
+def test_edited_worlds_answer_as_rebuilt_ones_and_as_brute_force(scale, seed, hint):
+    """Edits as the living world makes them (adds, moves, swap-removes, rows trading places), with the changed
+    rows found by comparison or given by the table."""
     rng = np.random.default_rng(seed)
     n = 60
     circles = np.column_stack((rng.uniform(0, 100, (n, 2)), rng.uniform(0.5, 4.0, n))) * scale
@@ -85,7 +93,8 @@ def test_edited_worlds_answer_as_rebuilt_ones_and_as_brute_force(scale, seed):
     for step in range(120):
         for _ in range(1 if step % 17 else 40):  # now and then a big batch: the trees are rebuilt
             table.step(rng, scale)
-        edited = world.edited(table.rows.copy(), tuple(table.ids))
+        edited = world.edited(table.rows.copy(), tuple(table.ids), sorted(table.touched) if hint else None)
+        table.touched = set()
         fresh = World(table.rows.copy(), world.bounds, world.robot_radius, tuple(table.ids))
         shared_trees += "buckets" in edited.__dict__
         assert edited.index == fresh.index

@@ -246,7 +246,9 @@ class VoronoiGraph:
         old_disks = [old.circles[old_index[c]] for c in changed if c in old_index]
         new_rows = [new_index[c] for c in changed if c in new_index]
         # Circles whose buried samples may change: those overlapping a changed circle, before or after.
-        touched_ids = _overlapping(old, old_disks) | _overlapping(world, [world.circles[i] for i in new_rows])
+        old_rows = [old_index[c] for c in changed if c in old_index]
+        touched_ids = {old.ids[k] for k in old.overlapping(np.array(old_rows, dtype=np.int64)).tolist()}
+        touched_ids |= {world.ids[k] for k in world.overlapping(np.array(new_rows, dtype=np.int64)).tolist()}
         touched_ids -= set(changed)
         self.world = world
         for cid in changed:
@@ -281,34 +283,47 @@ class VoronoiGraph:
         new_owner = np.concatenate([e[1] for e in extra])
         new_ord = np.concatenate([e[2] for e in extra])
         stats.removed_samples, stats.added_samples = len(removed_idx), len(new_pts)
-        new_tris = np.zeros(0, dtype=np.int64)
+        fresh = new_tris = np.zeros(0, dtype=np.int64)
         if len(removed_idx) or len(new_pts):
-            new_tris = self._replace_samples(removed_idx, new_pts, new_owner, new_ord, world, stats)
-            if new_tris is None:  # the local triangulation did not tile the cavity: rebuild (counted, rare)
+            done = self._replace_samples(removed_idx, new_pts, new_owner, new_ord, world, stats)
+            if done is None:  # the local triangulation did not tile the cavity: rebuild (counted, rare)
                 self._build(world)
                 stats.rebuilt = True
                 stats.update_ms = (time.perf_counter() - t0) * 1e3
                 return stats
-        self._refresh_near(world, old_disks, new_rows, new_tris)
+            fresh, new_tris = done
+        self._refresh_near(world, old_disks, new_rows, new_tris, fresh)
         stats.update_ms = (time.perf_counter() - t0) * 1e3
         return stats
 
     def _refresh_near(self, world: World, old_disks: list[np.ndarray], new_rows: list[int],
-                      touched_tris: np.ndarray) -> None:
-        """Refresh vertex clearances and edge flags near the changed circles and of ``touched_tris``."""
+                      touched_tris: np.ndarray, fresh_tris: np.ndarray) -> None:
+        """Refresh vertex clearances and edge flags near the changed circles and of ``touched_tris``; the
+        clearance of ``fresh_tris`` (the triangles the replacement appended) is computed here."""
         cc, vclear, side = self._mesh.cc.view, self._vclear.view, self._side.view
         rr = world.robot_radius
+        # The new triangles (at the end) have no clearance yet: it is computed below, in one call with the
+        # vertices a removed circle was nearest to.
+        first_new = int(fresh_tris.min()) if len(fresh_tris) else len(vclear)
         # How far a circle can matter: to a vertex it is (or becomes) nearest to, or to an edge it may cut.
-        far = max(self._bound(vclear, "_vclear_bound"), rr + self._bound(side, "_side_bound"))
+        far = max(self._bound(vclear[:first_new], "_vclear_bound"), rr + self._bound(side, "_side_bound"))
         touched = [touched_tris]
+        exact = [fresh_tris]
         for x, y, r in old_disks:  # removed or moved away: clearance may grow where this circle was nearest
             tris = self._window(x, y, r + far)
+            tris = tris[tris < first_new]
             d = np.hypot(cc[tris, 0] - x, cc[tris, 1] - y) - r
             was_nearest = tris[d <= vclear[tris] + 1e-9 * (np.abs(vclear[tris]) + rr)]
-            vclear[was_nearest] = self._vertex_clearance(world, cc[was_nearest])
+            exact.append(was_nearest)
             near = tris[d < rr + side[tris]]
             self._seg_clear.view[near] = np.nan
             touched += [was_nearest, near]
+        redo = np.concatenate(exact)
+        if len(redo):
+            vclear[redo] = self._vertex_clearance(world, cc[redo])
+            grown = vclear[redo][np.isfinite(vclear[redo])]  # a clearance may grow past the running bound
+            if len(grown):
+                self._vclear_bound = max(self._bound(vclear, "_vclear_bound"), float(grown.max()))
         for i in new_rows:  # added or moved here: clearance shrinks near it, edges near it need a new check
             x, y, r = world.circles[i]
             tris = self._window(x, y, r + far)
@@ -337,7 +352,8 @@ class VoronoiGraph:
         """Live triangles whose circumcentre lies in the square of half-side ``radius`` around (x, y).
 
         Triangles are indexed by the x of their circumcentre (sorted once, re-sorted when a fifth of them
-        are newer than the index); newer ones are scanned directly.
+        are newer than the index); newer ones are kept in a second sorted index, into which each update inserts
+        its own.
         """
         cc, alive = self._mesh.cc.view, self._mesh.alive.view
         n = len(cc)
@@ -345,18 +361,32 @@ class VoronoiGraph:
             key = np.where(np.isfinite(cc[:, 0]), cc[:, 0], np.inf)
             self._xorder = np.argsort(key, kind="stable")
             self._xsorted = key[self._xorder]
-            self._xindex_n = n
-        lo = np.searchsorted(self._xsorted, x - radius, side="left")
-        hi = np.searchsorted(self._xsorted, x + radius, side="right")
-        cand = np.concatenate([self._xorder[lo:hi], np.arange(self._xindex_n, n)])
+            self._xindex_n = self._rindex_n = n
+            self._rorder, self._rsorted = np.zeros(0, dtype=np.int64), np.zeros(0)
+        if self._rindex_n < n:  # the newer triangles go into a second, small sorted index
+            fresh = np.arange(self._rindex_n, n)
+            key = np.where(np.isfinite(cc[fresh, 0]), cc[fresh, 0], np.inf)
+            order = np.argsort(key, kind="stable")
+            at = np.searchsorted(self._rsorted, key[order], side="right")
+            self._rorder = np.insert(self._rorder, at, fresh[order])
+            self._rsorted = np.insert(self._rsorted, at, key[order])
+            self._rindex_n = n
+        parts = []
+        for order, keys in ((self._xorder, self._xsorted), (self._rorder, self._rsorted)):
+            lo = np.searchsorted(keys, x - radius, side="left")
+            hi = np.searchsorted(keys, x + radius, side="right")
+            parts.append(order[lo:hi])
+        cand = np.concatenate(parts)
         with np.errstate(invalid="ignore"):
             ok = alive[cand] & (np.abs(cc[cand, 1] - y) <= radius) & (np.abs(cc[cand, 0] - x) <= radius)
         return cand[ok]
 
     def _replace_samples(self, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray,
-                         new_ord: np.ndarray, world: World, stats: UpdateStats) -> np.ndarray | None:
-        """Re-triangulate the cavity and extend the per-triangle data; returns the new triangles and their
-        outside neighbours, or None when the triangulation could not be updated locally."""
+                         new_ord: np.ndarray, world: World,
+                         stats: UpdateStats) -> tuple[np.ndarray, np.ndarray] | None:
+        """Re-triangulate the cavity and extend the per-triangle data (the new triangles' clearance is left to
+        ``_refresh_near``); returns the new triangles, and those with their outside neighbours, or None when
+        the triangulation could not be updated locally."""
         done = self._mesh.replace(removed, new_pts, new_owner, new_ord)
         if done is None:
             return None
@@ -368,13 +398,13 @@ class VoronoiGraph:
             self._samples_of[cid] = mine if have is None else np.concatenate([have, mine])
         self._keep.view[done.cavity] = False
         n = len(done.new_triangles)
-        self._vclear.append(self._vertex_clearance(world, self._mesh.cc.view[done.new_triangles]))
+        self._vclear.append(np.full(n, np.nan))  # computed by ``_refresh_near`` with the others that change
         self._keep.append(np.zeros((n, 3), dtype=bool))
         self._seg_clear.append(np.full((n, 3), np.nan))
         self._side.append(np.zeros(n))
         touched = np.concatenate([done.new_triangles, done.outer])
         self._update_sides(touched)
-        return touched
+        return done.new_triangles, touched
 
     def _longest_side(self) -> np.ndarray:
         """Longest Voronoi edge at every vertex: how far a changed circle can reach an edge from it."""
@@ -617,15 +647,6 @@ class RouteSearch:
 def build_graph(world: World, spacing: float | None = None) -> VoronoiGraph:
     """The Voronoi graph of ``world`` built from scratch."""
     return VoronoiGraph(world, spacing)
-
-
-def _overlapping(world: World, disks: list[np.ndarray]) -> set[str]:
-    """Ids of the circles of ``world`` that intersect any of ``disks``."""
-    out: set[str] = set()
-    for x, y, r in disks:
-        _, near = world.near_circles(np.array([[x, y]]), r)  # by radius bucket (``World.buckets``)
-        out.update(world.ids[j] for j in near if np.hypot(*(world.circles[j, :2] - (x, y))) < r + world.circles[j, 2])
-    return out
 
 
 def _without_loops(nodes: list[int]) -> list[int]:

@@ -195,6 +195,14 @@ class World:
         touch = d <= self.circles[i, 2] + self.circles[j, 2]
         return i[touch], j[touch], d[touch]
 
+    def overlapping(self, rows: np.ndarray) -> np.ndarray:
+        """Rows of the circles that intersect or touch one of the circles ``rows`` (those themselves excluded)."""
+        i, j, _ = self._overlaps
+        mark = np.zeros(self.n_circles, dtype=bool)
+        mark[np.asarray(rows, dtype=np.int64)] = True
+        other = np.unique(np.concatenate([j[mark[i]], i[mark[j]]]))
+        return other[~mark[other]]
+
     @cached_property
     def labels(self) -> np.ndarray:
         """Compound obstacle index of every circle (intersecting circles share one)."""
@@ -326,16 +334,30 @@ class World:
         return World(np.asarray(circles, dtype=float).reshape(-1, 3), self.bounds, self.robot_radius, tuple(ids))
 
     # --- an edited world ----------------------------------------------------------------------------------
-    def edited(self, circles: np.ndarray, ids: Sequence[str]) -> World:
-        """The world with other circles (same bounds and robot), derived from this one: the rows that differ
-        are found in one vectorised pass, and whatever this world has computed of its id index, spatial index
-        (its trees are shared; changed circles are searched by brute force until there are too many),
-        overlaps, compound labels and redundancy is patched around them rather than rebuilt. The answers are
-        those of a world built from scratch (tests compare them)."""
-        new = World(circles, self.bounds, self.robot_radius, ids)
-        old_dirty, new_dirty = self.changed_rows(new)
+    def edited(self, circles: np.ndarray, ids: Sequence[str], rows: Sequence[int] | None = None) -> World:
+        """The world with other circles (same bounds and robot), derived from this one: whatever this world has
+        computed of its id index, spatial index (its trees are shared; changed circles are searched by brute
+        force until there are too many), overlaps, compound labels and redundancy is patched around the rows
+        that differ rather than rebuilt. The answers are those of a world built from scratch (tests compare).
+
+        ``rows``: every row that may differ between the two (in either), from a caller that knows them (the
+        living world's circle table); only those rows are validated and compared. Without it the rows that
+        differ are found by one vectorised comparison and the whole new world is validated."""
+        circles = np.asarray(circles, dtype=float).reshape(-1, 3)
+        ids = tuple(ids)
+        mine = self.__dict__
+        if rows is None or "index" not in mine:
+            new = World(circles, self.bounds, self.robot_radius, ids)
+            old_dirty, new_dirty = self.changed_rows(new)
+        else:
+            n_old, n_new = self.n_circles, len(circles)
+            m = min(n_old, n_new)
+            hint = np.unique(np.asarray(rows, dtype=np.int64))
+            old_dirty = np.union1d(hint[hint < n_old], np.arange(m, n_old)).astype(np.int64)
+            new_dirty = np.union1d(hint[hint < n_new], np.arange(m, n_new)).astype(np.int64)
+            new = self._derived(circles, ids, new_dirty)
         new.__dict__["_parent"] = (weakref.ref(self), old_dirty, new_dirty)
-        mine, theirs = self.__dict__, new.__dict__
+        theirs = new.__dict__
         if "index" in mine:
             index = dict(mine["index"])
             for r in old_dirty.tolist():
@@ -343,6 +365,8 @@ class World:
                     del index[self.ids[r]]
             for r in new_dirty.tolist():
                 index[new.ids[r]] = r
+            if len(index) != new.n_circles:
+                raise ValueError("ids must be unique, one per circle")
             theirs["index"] = index
         if "buckets" in mine:
             self._edit_buckets(new, old_dirty, new_dirty)
@@ -352,6 +376,23 @@ class World:
                 theirs["labels"] = self._edit_labels(new, old_dirty, new_dirty)
             if "redundant" in mine:
                 theirs["redundant"] = self._edit_redundant(new, old_dirty, new_dirty)
+        return new
+
+    def _derived(self, circles: np.ndarray, ids: tuple[str, ...], dirty: np.ndarray) -> World:
+        """A world of ``circles`` and ``ids`` whose rows outside ``dirty`` are this world's (validated then):
+        only the dirty rows are checked."""
+        if len(ids) != len(circles):
+            raise ValueError("ids must be unique, one per circle")
+        c = circles[dirty]
+        if not np.all(np.isfinite(c)):
+            raise ValueError("circles and bounds must be finite")
+        if np.any(c[:, 2] <= 0):
+            raise ValueError("every circle radius must be > 0")
+        circles.setflags(write=False)
+        new = object.__new__(World)
+        for name, value in (("circles", circles), ("bounds", self.bounds), ("robot_radius", self.robot_radius),
+                            ("ids", ids)):
+            object.__setattr__(new, name, value)
         return new
 
     def changed_rows(self, other: World) -> tuple[np.ndarray, np.ndarray]:
@@ -371,43 +412,36 @@ class World:
         """Share this world's trees with ``new``: tree points of changed rows go stale (-1), a row that only
         moved (the same id and circle in another row) keeps its point, and the rest of ``new_dirty`` is loose."""
         placed = self._placed
-        loose_before = self.loose
-        new_placed = np.full((new.n_circles, 2), -1, dtype=np.int64)
+        buckets = self.buckets
+        stale = self.__dict__.get("_stale", 0)
         m = min(self.n_circles, new.n_circles)
+        new_placed = np.empty((new.n_circles, 2), dtype=np.int64)
         new_placed[:m] = placed[:m]
-        rows = [b.rows.copy() for b in self.buckets]
-        stale = sum(int((b.rows < 0).sum()) for b in self.buckets)
+        new_placed[new_dirty] = -1
+        rows = [b.rows.copy() for b in buckets]
+        new_index = new.__dict__.get("index")
         for r in old_dirty.tolist():
-            k, pos = placed[r]
-            if k >= 0:
-                rows[k][pos] = -1
-                stale += 1
-        new_index = new.index if "index" in new.__dict__ else None
-        for r in old_dirty.tolist():  # relocated rows (a removal moved another circle into its row)
-            k, pos = placed[r]
+            k, pos = placed[r].tolist()
             if k < 0:
                 continue
             nr = new_index.get(self.ids[r]) if new_index is not None else None
-            if nr is not None and np.array_equal(new.circles[nr], self.circles[r]):
+            if nr is not None and np.array_equal(new.circles[nr], self.circles[r]):  # only its row changed
                 rows[k][pos] = nr
-                stale -= 1
-        new_placed[new_dirty] = -1
-        for k, rk in enumerate(rows):
-            live = np.flatnonzero(rk >= 0)
-            back = rk[live]
-            moved = live[(back < len(new_placed)) & np.isin(back, new_dirty)]
-            new_placed[rk[moved], 0] = k
-            new_placed[rk[moved], 1] = moved
-        keep_loose = loose_before[loose_before < new.n_circles]
-        keep_loose = keep_loose[~np.isin(keep_loose, new_dirty)]
-        loose = np.union1d(keep_loose, new_dirty[new_placed[new_dirty, 0] < 0]).astype(np.int64)
+                new_placed[nr] = k, pos
+            else:
+                rows[k][pos] = -1
+                stale += 1
+        dirty = set(new_dirty.tolist())
+        loose = {r for r in self.loose.tolist() if r < new.n_circles and r not in dirty}
+        loose.update(r for r in dirty if new_placed[r, 0] < 0)
         limit = int(np.clip(2 * np.sqrt(new.n_circles), _LOOSE_MIN, _LOOSE_MAX))
         if len(loose) > limit or stale > limit:  # too much brute force: ``new`` builds its own trees on demand
             return
         theirs = new.__dict__
-        theirs["buckets"] = tuple(RadiusBucket(rk, b.tree, b.r_max) for rk, b in zip(rows, self.buckets, strict=True))
-        theirs["loose"] = loose
+        theirs["buckets"] = tuple(RadiusBucket(rk, b.tree, b.r_max) for rk, b in zip(rows, buckets, strict=True))
+        theirs["loose"] = np.array(sorted(loose), dtype=np.int64)
         theirs["_placed"] = new_placed
+        theirs["_stale"] = stale
 
     def _edit_overlaps(self, new: World, old_dirty: np.ndarray,
                        new_dirty: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
