@@ -98,8 +98,13 @@ def _warm_mesh() -> None:
     nbr = np.array([[-1, 1, -1], [-1, -1, 0]], dtype=np.int64)
     cc = np.array([[0.5, 0.5], [0.5, 0.5]])
     z = np.zeros(4, dtype=np.int64)
-    _mesh.mesh_replace(pts, tri, nbr, np.ones(2, dtype=np.bool_), cc, np.full(2, 0.5), np.array([0, 0, 0, 1]),
+    alive = np.ones(2, dtype=np.bool_)
+    _mesh.mesh_replace(pts, tri, nbr, alive, cc, np.full(2, 0.5), np.array([0, 0, 0, 1]),
                        np.array([2], dtype=np.int64), np.array([[0.9, 0.9]]), z, z.copy(), np.zeros(1, np.int64), 0)
+    tris, seg = np.arange(2, dtype=np.int64), np.full((2, 3), np.nan)
+    ok, unsure, _ = _mesh.edge_flags(tris, tri, nbr, alive, np.ones(2), cc, seg, pts, np.full(4, -1, dtype=np.int64),
+                                     z, np.zeros((1, 3)), 1.0, np.array([0.0, 0.0, 1.0, 1.0]), 0.1, 2.0, False)
+    _mesh.set_edge_flags(tris, nbr, ok, unsure, seg, np.zeros((2, 3), dtype=np.bool_), 0.1)
 
 
 if os.environ.get("SPLINENAV_KERNELS", "") == "1":

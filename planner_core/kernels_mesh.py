@@ -341,3 +341,124 @@ def mesh_replace(pts, tri, nbr, alive, cc, cr2, vtri, removed, new_pts, seen, in
 def _in_sorted(a, v):  # noqa: ANN001, ANN202
     j = np.searchsorted(a, v)
     return j < len(a) and a[j] == v
+
+
+# --- the Voronoi graph's edge flags ------------------------------------------------------------------------
+WALL = -1  # owner of a workspace-edge sample (``sampling.WALL``)
+
+
+@njit(cache=True, nogil=True)
+def _samples_around(r, spacing):  # noqa: ANN001, ANN202
+    """``sampling.samples_per_circle`` of one radius."""
+    return min(max(np.ceil(2 * np.pi * r / spacing), 8.0), 96.0)
+
+
+@njit(cache=True, nogil=True)
+def _wall_side(x, y, xmin, ymin, xmax, ymax):  # noqa: ANN001, ANN202
+    best, side = abs(x - xmin), 0
+    for k, v in ((1, abs(y - ymin)), (2, abs(xmax - x)), (3, abs(ymax - y))):
+        if v < best:
+            best, side = v, k
+    return side
+
+
+@njit(cache=True, nogil=True)
+def _far_along(p, q, pts, owner, ordinal, slot_circle, spacing, bounds, kappa):  # noqa: ANN001, ANN202
+    """``VoronoiGraph._far_along_boundary`` of one pair of samples."""
+    op, oq = owner[p], owner[q]
+    ax, ay, bx, by = pts[p, 0], pts[p, 1], pts[q, 0], pts[q, 1]
+    chord = np.hypot(ax - bx, ay - by)
+    along = np.inf
+    if op == oq and op >= 0:
+        r = slot_circle[op, 2]
+        n = _samples_around(r, spacing)
+        k = abs(ordinal[p] - ordinal[q]) % n
+        along = r * 2 * np.pi * min(k, n - k) / n
+    elif op >= 0 and oq >= 0:
+        x1, y1, r1 = slot_circle[op, 0], slot_circle[op, 1], slot_circle[op, 2]
+        x2, y2, r2 = slot_circle[oq, 0], slot_circle[oq, 1], slot_circle[oq, 2]
+        dx, dy = x2 - x1, y2 - y1
+        d = np.hypot(dx, dy)
+        if d <= r1 + r2 and d > abs(r1 - r2):
+            x = (d**2 + r1**2 - r2**2) / (2 * d)
+            h = np.sqrt(max(r1**2 - x**2, 0.0))
+            ux, uy = dx / d, dy / d
+            cx, cy = x1 + x * ux, y1 + x * uy
+            nx, ny = -uy * h, ux * h
+            via1 = np.hypot(ax - (cx + nx), ay - (cy + ny)) + np.hypot((cx + nx) - bx, (cy + ny) - by)
+            via2 = np.hypot(ax - (cx - nx), ay - (cy - ny)) + np.hypot((cx - nx) - bx, (cy - ny) - by)
+            along = min(via1, via2)
+    elif op == WALL and oq == WALL:
+        xmin, ymin, xmax, ymax = bounds[0], bounds[1], bounds[2], bounds[3]
+        sa = _wall_side(ax, ay, xmin, ymin, xmax, ymax)
+        sb = _wall_side(bx, by, xmin, ymin, xmax, ymax)
+        if sa == sb:
+            along = chord
+        elif (sa - sb) % 4 != 2:
+            kx = xmin if (sa == 0 or sb == 0) else xmax
+            ky = ymin if (sa == 1 or sb == 1) else ymax
+            along = np.hypot(ax - kx, ay - ky) + np.hypot(kx - bx, ky - by)
+    return along > kappa * chord
+
+
+@njit(cache=True, nogil=True)
+def edge_flags(tris, tri, nbr, alive, vclear, cc, seg, pts, owner, ordinal, slot_circle, spacing, bounds, rr,  # noqa: ANN001, ANN201
+               kappa, recheck):
+    """The first pass of ``VoronoiGraph._refresh_slots`` over the three edges of each of ``tris`` (unique):
+    whether each may be kept, whether its ends' clearance leaves it unsure, and the unsure ones whose exact
+    segment clearance is not known yet (indices into the 3 * len(tris) edges)."""
+    m = 3 * len(tris)
+    ok = np.zeros(m, dtype=np.bool_)
+    unsure = np.zeros(m, dtype=np.bool_)
+    need = []
+    for i in range(len(tris)):
+        t = tris[i]
+        for k in range(3):
+            e = 3 * i + k
+            n = nbr[t, k]
+            if n < 0 or not alive[t] or not alive[n] or not (vclear[t] >= rr) or not (vclear[n] >= rr):
+                continue
+            if not _far_along(tri[t, (k + 1) % 3], tri[t, (k + 2) % 3], pts, owner, ordinal, slot_circle,
+                              spacing, bounds, kappa):
+                continue
+            ok[e] = True
+            length = np.hypot(cc[t, 0] - cc[n, 0], cc[t, 1] - cc[n, 1])
+            if 0.5 * (vclear[t] + vclear[n] - length) < rr:
+                unsure[e] = True
+                if recheck or np.isnan(seg[t, k]):
+                    need.append(e)
+    out = np.empty(len(need), dtype=np.int64)
+    for j in range(len(need)):
+        out[j] = need[j]
+    return ok, unsure, out
+
+
+@njit(cache=True, nogil=True)
+def set_edge_flags(tris, nbr, ok, unsure, seg, keep, rr):  # noqa: ANN001, ANN201
+    """The second pass: an unsure edge is kept where its exact clearance leaves the robot room; the flag (and
+    the segment clearance) then goes to the other side of the edge, in the reference's order."""
+    m = 3 * len(tris)
+    flag = np.empty(m, dtype=np.bool_)
+    for i in range(len(tris)):
+        t = tris[i]
+        for k in range(3):
+            e = 3 * i + k
+            flag[e] = ok[e] and (not unsure[e] or seg[t, k] >= rr)
+            keep[t, k] = flag[e]
+    carried = np.empty(m)
+    for i in range(len(tris)):
+        for k in range(3):
+            carried[3 * i + k] = seg[tris[i], k]
+    for i in range(len(tris)):
+        t = tris[i]
+        for k in range(3):
+            n = nbr[t, k]
+            if n < 0:
+                continue
+            back = 0
+            for j in range(3):
+                if nbr[n, j] == t:
+                    back = j
+                    break
+            keep[n, back] = flag[3 * i + k]
+            seg[n, back] = carried[3 * i + k]

@@ -108,3 +108,33 @@ def test_compiled_replacement_equals_the_reference_and_a_fresh_delaunay(scale, m
         if step % 10 == 0:
             _assert_consistent(fast)
     assert len(fell_back) <= 3  # the kernel decides (nearly) every step itself
+
+
+@pytest.mark.parametrize("family", ["forest_200", "building", "serpentine"])
+def test_compiled_edge_flags_equal_the_reference(load, family):
+    """The compiled two-pass edge flags against ``VoronoiGraph._refresh_slots`` on every live triangle of a
+    graph (obstacles of one circle, of touching circles, and the workspace's walls), from the same state."""
+    import copy
+
+    from planner_core.roadmap.voronoi import VoronoiGraph
+    from planner_core.world.obstacles import World
+
+    if family.startswith("forest"):
+        world = World.from_scenario(load(family))
+    else:
+        from service.bench.worlds import generate
+
+        sc = generate(family, 3)
+        world = World(np.array(sc["circles"]), sc["bounds"], sc["robot_radius"])
+    graph = VoronoiGraph(world)
+    rng = np.random.default_rng(5)
+    seg = graph._seg_clear.view
+    seg[rng.random(seg.shape) < 0.5] = np.nan  # half the exact checks to be redone
+    graph._keep.view[:] = rng.random(graph._keep.view.shape) < 0.5  # flags to be overwritten
+    other = copy.deepcopy(graph)
+    tris = np.flatnonzero(graph._mesh.alive.view)
+    graph._refresh_slots(tris)
+    other._refresh_slots_jit(kernels.mesh(), tris)
+    np.testing.assert_array_equal(other._keep.view, graph._keep.view)
+    np.testing.assert_array_equal(other._seg_clear.view, graph._seg_clear.view)
+    assert graph._keep.view.any()

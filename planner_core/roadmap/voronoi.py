@@ -24,6 +24,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
+from planner_core import kernels
 from planner_core.roadmap.sampling import (
     WALL,
     circle_samples,
@@ -333,7 +334,31 @@ class VoronoiGraph:
             near = tris[d < rr + side[tris]]
             self._seg_clear.view[near] = np.nan
             touched += [tris[closer], near]
-        self._refresh_slots(np.concatenate(touched))
+        jit = kernels.mesh()
+        if jit is None:
+            self._refresh_slots(np.concatenate(touched))
+        else:
+            self._refresh_slots_jit(jit, np.concatenate(touched))
+
+    def _refresh_slots_jit(self, jit, tris: np.ndarray) -> None:  # noqa: ANN001
+        """``_refresh_slots`` with the compiled edge flags (``kernels_mesh.edge_flags``; the same flags, a test
+        compares them): two passes around the exact segment checks, which stay ``World.segment_clearance``."""
+        tris = np.unique(tris)
+        if len(tris) == 0:
+            return
+        rr = self.world.robot_radius
+        mesh, seg, f = self._mesh, self._seg_clear.view, kernels.arg
+        nbr, cc = mesh.nbr.view, mesh.cc.view
+        ok, unsure, need = jit.edge_flags(tris, mesh.tri.view, nbr, mesh.alive.view, self._vclear.view, cc, seg,
+                                          mesh.pts.view, mesh.owner.view, mesh.ordinal.view,
+                                          f(self._slot_circle.view), float(self.spacing), f(self.world.bounds),
+                                          rr, KAPPA, False)
+        if len(need):
+            t, k = tris[need // 3], need % 3
+            seg[t, k] = self.world.segment_clearance(cc[t], cc[nbr[t, k]])
+        jit.set_edge_flags(tris, nbr, ok, unsure, seg, self._keep.view, rr)
+        self._csr = None
+        self._bridge = None
 
     def _bound(self, values: np.ndarray, name: str) -> float:
         """A running upper bound of the finite ``values`` (kept as attribute ``name``; refreshed on growth)."""
