@@ -105,6 +105,7 @@ def _warm_mesh() -> None:
     ok, unsure, _ = _mesh.edge_flags(tris, tri, nbr, alive, np.ones(2), cc, seg, pts, np.full(4, -1, dtype=np.int64),
                                      z, np.zeros((1, 3)), 1.0, np.array([0.0, 0.0, 1.0, 1.0]), 0.1, 2.0, False)
     _mesh.set_edge_flags(tris, nbr, ok, unsure, seg, np.zeros((2, 3), dtype=np.bool_), 0.1)
+    _mesh.edge_sides(tris, nbr, cc, np.array([0.0, 0.0, 1.0, 1.0]), 0.1, np.zeros(2))
 
 
 if os.environ.get("SPLINENAV_KERNELS", "") == "1":

@@ -462,3 +462,23 @@ def set_edge_flags(tris, nbr, ok, unsure, seg, keep, rr):  # noqa: ANN001, ANN20
                     break
             keep[n, back] = flag[3 * i + k]
             seg[n, back] = carried[3 * i + k]
+
+
+@njit(cache=True, nogil=True)
+def edge_sides(tris, nbr, cc, bounds, rr, side):  # noqa: ANN001, ANN201
+    """``VoronoiGraph._update_sides``: the longest Voronoi edge of each of ``tris`` that could ever be kept
+    (both ends keep the robot inside the bounds; a circumcentre that is not finite never does)."""
+    lo_x, lo_y, hi_x, hi_y = bounds[0] + rr, bounds[1] + rr, bounds[2] - rr, bounds[3] - rr
+    for i in range(len(tris)):
+        t = tris[i]
+        x, y = cc[t, 0], cc[t, 1]
+        best = 0.0
+        if lo_x <= x <= hi_x and lo_y <= y <= hi_y:
+            for k in range(3):
+                n = nbr[t, k]
+                if n < 0:
+                    continue
+                ox, oy = cc[n, 0], cc[n, 1]
+                if lo_x <= ox <= hi_x and lo_y <= oy <= hi_y:
+                    best = max(best, np.hypot(ox - x, oy - y))
+        side[t] = best

@@ -112,8 +112,9 @@ def test_compiled_replacement_equals_the_reference_and_a_fresh_delaunay(scale, m
 
 @pytest.mark.parametrize("family", ["forest_200", "building", "serpentine"])
 def test_compiled_edge_flags_equal_the_reference(load, family):
-    """The compiled two-pass edge flags against ``VoronoiGraph._refresh_slots`` on every live triangle of a
-    graph (obstacles of one circle, of touching circles, and the workspace's walls), from the same state."""
+    """The compiled two-pass edge flags against ``VoronoiGraph._refresh_slots``, and the compiled longest sides
+    against ``_update_sides``, on every live triangle of a graph (obstacles of one circle, of touching circles,
+    and the workspace's walls), from the same state."""
     import copy
 
     from planner_core.roadmap.voronoi import VoronoiGraph
@@ -138,3 +139,10 @@ def test_compiled_edge_flags_equal_the_reference(load, family):
     np.testing.assert_array_equal(other._keep.view, graph._keep.view)
     np.testing.assert_array_equal(other._seg_clear.view, graph._seg_clear.view)
     assert graph._keep.view.any()
+    # The longest usable Voronoi edge per vertex (how far a changed circle can reach an edge from it).
+    want = graph._side.view.copy()
+    other._side.view[:] = -1.0
+    kernels.mesh().edge_sides(tris, other._mesh.nbr.view, other._mesh.cc.view, world.bounds.copy(),
+                              world.robot_radius, other._side.view)
+    np.testing.assert_array_equal(other._side.view[tris], want[tris])
+    assert (want[tris] > 0).any()

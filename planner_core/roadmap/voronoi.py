@@ -376,35 +376,54 @@ class VoronoiGraph:
     def _window(self, x: float, y: float, radius: float) -> np.ndarray:
         """Live triangles whose circumcentre lies in the square of half-side ``radius`` around (x, y).
 
-        Triangles are indexed by the x of their circumcentre (sorted once, re-sorted when a fifth of them
-        are newer than the index); newer ones are kept in a second sorted index, into which each update inserts
-        its own.
+        Triangles are indexed by the grid cell of their circumcentre (cells of half the first window's size,
+        numbered column by column, so a window is a few ranges of cell numbers): one sorted index built once
+        and again when a fifth of the triangles are newer, and a second, small one into which each update
+        inserts its own.
         """
         cc, alive = self._mesh.cc.view, self._mesh.alive.view
         n = len(cc)
         if getattr(self, "_xindex_n", 0) * 1.2 < n or not hasattr(self, "_xorder"):
-            key = np.where(np.isfinite(cc[:, 0]), cc[:, 0], np.inf)
+            if not hasattr(self, "_cell"):
+                lo, hi = self.world.bounds[:2], self.world.bounds[2:]
+                self._cell = max(0.5 * radius, float((hi - lo).max()) / 4096)
+                size = np.ceil((hi - lo) / self._cell).astype(int) + 1
+                self._grid = (lo, int(size[1]), int(size[0]))
+            key = self._cell_key(cc)
             self._xorder = np.argsort(key, kind="stable")
             self._xsorted = key[self._xorder]
             self._xindex_n = self._rindex_n = n
-            self._rorder, self._rsorted = np.zeros(0, dtype=np.int64), np.zeros(0)
-        if self._rindex_n < n:  # the newer triangles go into a second, small sorted index
+            self._rorder, self._rsorted = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        if self._rindex_n < n:  # the newer triangles go into the second, small sorted index
             fresh = np.arange(self._rindex_n, n)
-            key = np.where(np.isfinite(cc[fresh, 0]), cc[fresh, 0], np.inf)
+            key = self._cell_key(cc[fresh])
             order = np.argsort(key, kind="stable")
             at = np.searchsorted(self._rsorted, key[order], side="right")
             self._rorder = np.insert(self._rorder, at, fresh[order])
             self._rsorted = np.insert(self._rsorted, at, key[order])
             self._rindex_n = n
+        (x0, y0), ny, nx = self._grid
+        ix = np.clip(np.floor((np.array([x - radius, x + radius]) - x0) / self._cell), 0, nx - 1).astype(np.int64)
+        iy = np.clip(np.floor((np.array([y - radius, y + radius]) - y0) / self._cell), 0, ny - 1).astype(np.int64)
+        cols = np.arange(ix[0], ix[1] + 1) * ny
         parts = []
         for order, keys in ((self._xorder, self._xsorted), (self._rorder, self._rsorted)):
-            lo = np.searchsorted(keys, x - radius, side="left")
-            hi = np.searchsorted(keys, x + radius, side="right")
-            parts.append(order[lo:hi])
-        cand = np.concatenate(parts)
+            lo = np.searchsorted(keys, cols + iy[0], side="left")
+            hi = np.searchsorted(keys, cols + iy[1], side="right")
+            parts += [order[a:b] for a, b in zip(lo.tolist(), hi.tolist(), strict=True) if b > a]
+        cand = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
         with np.errstate(invalid="ignore"):
             ok = alive[cand] & (np.abs(cc[cand, 1] - y) <= radius) & (np.abs(cc[cand, 0] - x) <= radius)
         return cand[ok]
+
+    def _cell_key(self, p: np.ndarray) -> np.ndarray:
+        """Grid cell number (column-major) of points, outside ones in the border cells; not finite: past all."""
+        (x0, y0), ny, nx = self._grid
+        finite = np.isfinite(p).all(axis=1)
+        q = np.where(finite[:, None], p, 0.0)
+        ix = np.clip(np.floor((q[:, 0] - x0) / self._cell), 0, nx - 1).astype(np.int64)
+        iy = np.clip(np.floor((q[:, 1] - y0) / self._cell), 0, ny - 1).astype(np.int64)
+        return np.where(finite, ix * ny + iy, nx * ny)
 
     def _replace_samples(self, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray,
                          new_ord: np.ndarray, world: World,
@@ -428,7 +447,12 @@ class VoronoiGraph:
         self._seg_clear.append(np.full((n, 3), np.nan))
         self._side.append(np.zeros(n))
         touched = np.concatenate([done.new_triangles, done.outer])
-        self._update_sides(touched)
+        jit = kernels.mesh()
+        if jit is None:
+            self._update_sides(touched)
+        else:  # the same lengths, compiled (a test compares them)
+            jit.edge_sides(touched, self._mesh.nbr.view, self._mesh.cc.view, kernels.arg(self.world.bounds),
+                           float(self.world.robot_radius), self._side.view)
         return done.new_triangles, touched
 
     def _longest_side(self) -> np.ndarray:
