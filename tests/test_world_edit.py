@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from planner_core.world import obstacles
 from planner_core.world.geometry import point_segment_distance
 from planner_core.world.obstacles import World
 
@@ -71,6 +72,18 @@ def _pairs(world: World) -> set[tuple[int, int]]:
     return set(zip(i.tolist(), j.tolist(), strict=True))
 
 
+def _assert_same_grid(got, want, n: int) -> None:
+    """The same cells, the same candidates in the same order (the dummy, row ``n``, pads; widths may differ)."""
+    assert got.shape == want.shape and got.cell == want.cell
+    np.testing.assert_array_equal(got.circles, want.circles)
+    width = max(got.table.shape[1], want.table.shape[1])
+
+    def padded(t: np.ndarray) -> np.ndarray:
+        return np.concatenate([t, np.full((len(t), width - t.shape[1]), n)], axis=1)
+
+    np.testing.assert_array_equal(padded(got.table), padded(want.table))
+
+
 def _use_everything(world: World) -> None:
     """Ask for every derived index, so that the next edit has something to patch."""
     _ = world.index, world.labels, world.redundant, world.buckets
@@ -79,7 +92,7 @@ def _use_everything(world: World) -> None:
 @pytest.mark.parametrize("scale", [0.01, 1.0, 1e5])
 @pytest.mark.parametrize("seed", [0, 1])
 @pytest.mark.parametrize("hint", [False, True], ids=["compared", "rows-given"])
-def test_edited_worlds_answer_as_rebuilt_ones_and_as_brute_force(scale, seed, hint):
+def test_edited_worlds_answer_as_rebuilt_ones_and_as_brute_force(scale, seed, hint, monkeypatch):
     """Edits as the living world makes them (adds, moves, swap-removes, rows trading places), with the changed
     rows found by comparison or given by the table."""
     rng = np.random.default_rng(seed)
@@ -90,6 +103,15 @@ def test_edited_worlds_answer_as_rebuilt_ones_and_as_brute_force(scale, seed, hi
     world = World(table.rows.copy(), (0, 0, 100 * scale, 100 * scale), 0.5 * scale, tuple(table.ids))
     _use_everything(world)
     shared_trees = 0
+    patched: list[bool] = []
+    real_edit = obstacles.edit_grid
+
+    def counting(*args):  # noqa: ANN202
+        got = real_edit(*args)
+        patched.append(got is not None)
+        return got
+
+    monkeypatch.setattr(obstacles, "edit_grid", counting)
     for step in range(120):
         for _ in range(1 if step % 17 else 40):  # now and then a big batch: the trees are rebuilt
             table.step(rng, scale)
@@ -114,9 +136,13 @@ def test_edited_worlds_answer_as_rebuilt_ones_and_as_brute_force(scale, seed, hi
                - edited.circles[None, :, 2])
         want = set(zip(*np.nonzero(gap <= reach[:, None]), strict=True))
         assert set(zip(p.tolist(), c.tolist(), strict=True)) == {(int(x), int(y)) for x, y in want}
+        if step % 3 == 0:  # the candidate grids, patched from an ancestor's (not every world asks for one)
+            for margin in (4 * edited.robot_radius, 9 * edited.robot_radius):
+                _assert_same_grid(edited.neighbor_grid(margin), fresh.neighbor_grid(margin), edited.n_circles)
         world = edited
         _use_everything(world)
     assert shared_trees > 60  # the point of it: most edits share the trees of the world before
+    assert sum(patched) > 10  # moves keep the grid's cell size: those grids were patched, not built
 
 
 def test_changed_rows_without_an_edit_are_found_by_comparison():

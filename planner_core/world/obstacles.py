@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from planner_core.world.geometry import point_segment_distance, split_long_segments
-from planner_core.world.spatial import NeighborGrid
+from planner_core.world.spatial import NeighborGrid, edit_grid
 
 _KNN = 8  # nearest centres looked at before the exact fallback of a clearance query
 _BUCKET_RATIO = 8.0  # radii within this factor share a radius bucket
@@ -169,7 +169,14 @@ class World:
         """The cached candidate grid whose lists hold every circle within ``margin`` of a point (``spatial``)."""
         cache = self.__dict__.setdefault("_grids", {})
         if margin not in cache:
-            cache[margin] = NeighborGrid.build(self.circles, self.bounds, self.robot_radius, margin)
+            source = self.__dict__.get("_grid_source")  # an ancestor's grids and the rows changed since
+            grid = None
+            if source is not None and margin in source[0]:
+                grids, circles, dirty = source
+                grid = edit_grid(grids[margin], circles, self.circles, dirty, self.bounds, self.robot_radius)
+            if grid is None:
+                grid = NeighborGrid.build(self.circles, self.bounds, self.robot_radius, margin)
+            cache[margin] = grid
         return cache[margin]
 
     # --- compound obstacles -------------------------------------------------------------------------------
@@ -370,6 +377,7 @@ class World:
             theirs["index"] = index
         if "buckets" in mine:
             self._edit_buckets(new, old_dirty, new_dirty)
+        self._pass_grids(new, old_dirty, new_dirty)
         if "_overlaps" in mine:
             theirs["_overlaps"] = self._edit_overlaps(new, old_dirty, new_dirty)
             if "labels" in mine:
@@ -377,6 +385,22 @@ class World:
             if "redundant" in mine:
                 theirs["redundant"] = self._edit_redundant(new, old_dirty, new_dirty)
         return new
+
+    def _pass_grids(self, new: World, old_dirty: np.ndarray, new_dirty: np.ndarray) -> None:
+        """Let ``new`` patch this world's candidate grids when it needs one (``spatial.edit_grid``), instead of
+        building it: the grids themselves are made on demand, and a chain of edits that needs none costs
+        nothing but the union of the rows changed since the grids' world."""
+        dirty = np.union1d(old_dirty, new_dirty).astype(np.int64)
+        grids = self.__dict__.get("_grids")
+        if grids:
+            source = (dict(grids), self.circles, dirty)
+        else:
+            source = self.__dict__.get("_grid_source")
+            if source is None:
+                return
+            source = (source[0], source[1], np.union1d(source[2], dirty).astype(np.int64))
+        if len(source[2]) <= int(np.clip(2 * np.sqrt(new.n_circles), _LOOSE_MIN, _LOOSE_MAX)):
+            new.__dict__["_grid_source"] = source
 
     def _derived(self, circles: np.ndarray, ids: tuple[str, ...], dirty: np.ndarray) -> World:
         """A world of ``circles`` and ``ids`` whose rows outside ``dirty`` are this world's (validated then):

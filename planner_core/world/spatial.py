@@ -96,3 +96,67 @@ def grid_clearance(world: World, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarr
                                int(grid.shape[1]), f(grid.table, np.int64), f(grid.cx), f(grid.cy), f(grid.r), out,
                                inside)
     return out, inside, float(grid.margin)
+
+
+def edit_grid(grid: NeighborGrid, old: np.ndarray, new: np.ndarray, dirty: np.ndarray, bounds: np.ndarray,
+              robot_radius: float) -> NeighborGrid | None:
+    """The grid of circles ``new`` from ``grid`` of circles ``old``, where only the rows ``dirty`` may differ
+    (in either): those rows leave the cells they were in and join the cells they are in now, each touched
+    cell's list sorted again as ``build`` sorts it; the rest of the table is kept as it is (copied once).
+
+    The result is the grid ``build`` makes of ``new`` (the same cells, lists and order; the table may be wider,
+    padded with the dummy, which no kernel counts), so a plan does not depend on how its world was reached.
+    None where ``build`` would choose another cell size or dummy place (a changed median radius or extent:
+    adds and removes mostly; a move keeps them), or without circles: the caller builds."""
+    n_old, n_new = len(old), len(new)
+    if n_new == 0 or n_old == 0:
+        return None
+    margin, cell, (nx, ny), lo = grid.margin, grid.cell, grid.shape, grid.origin
+    reach_all = new[:, 2] + np.maximum(new[:, 2] + 2 * robot_radius, margin)
+    hi = bounds[2:]
+    if max(0.5 * float(np.median(reach_all)), float(np.sqrt((hi - lo).prod() / _MAX_CELLS))) != cell:
+        return None
+    far = 4 * (np.abs(bounds).max() + float(reach_all.max()) + np.abs(new[:, :2]).max()) + 1.0
+    if far != float(grid.circles[-1, 0]):
+        return None
+    gone = dirty[dirty < n_old]
+    come = dirty[dirty < n_new]
+    half = cell * np.sqrt(0.5)
+
+    def cells_of(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(circle, cell) pairs whose cell centre is within the circle's reach (and half a cell diagonal)."""
+        reach = c[:, 2] + np.maximum(c[:, 2] + 2 * robot_radius, margin) + half
+        first = np.clip(np.ceil((c[:, :2] - reach[:, None] - lo) / cell - 0.5), 0, [nx - 1, ny - 1]).astype(np.int64)
+        last = np.clip(np.floor((c[:, :2] + reach[:, None] - lo) / cell - 0.5), -1, [nx - 1, ny - 1]).astype(np.int64)
+        wide = np.maximum(last - first + 1, 0)
+        counts = wide[:, 0] * wide[:, 1]
+        who = np.repeat(np.arange(len(c)), counts)
+        k = np.arange(len(who)) - np.repeat(np.cumsum(counts) - counts, counts)
+        gx = first[who, 0] + k // np.maximum(wide[who, 1], 1)
+        gy = first[who, 1] + k % np.maximum(wide[who, 1], 1)
+        inside = np.hypot(lo[0] + (gx + 0.5) * cell - c[who, 0], lo[1] + (gy + 0.5) * cell - c[who, 1]) <= reach[who]
+        return who[inside], (gx * ny + gy)[inside]
+
+    _, out_cells = cells_of(old[gone])
+    who, in_cells = cells_of(new[come])
+    touched = np.unique(np.concatenate([out_cells, in_cells]))
+    table = grid.table.copy()
+    sub = table[touched]
+    sub[np.isin(sub, gone)] = n_old  # leave: the old dummy
+    if n_new != n_old:
+        table[table == n_old] = n_new  # the dummy's row moved
+        sub[sub == n_old] = n_new
+    # Join: each cell's new members in extra columns, then every touched list sorted (the dummy, N, last).
+    slot = np.searchsorted(touched, in_cells)
+    order = np.argsort(slot, kind="stable")
+    slot, rows = slot[order], come[who[order]]
+    per = np.bincount(slot, minlength=len(touched))
+    extra = np.full((len(touched), max(1, int(per.max()) if len(per) else 1)), n_new, dtype=np.int64)
+    extra[slot, np.arange(len(slot)) - np.repeat(np.cumsum(per) - per, per)] = rows
+    merged = np.sort(np.concatenate([sub, extra], axis=1), axis=1)
+    width = max(table.shape[1], int((merged < n_new).sum(axis=1).max()) if len(merged) else 1)
+    if width > table.shape[1]:
+        table = np.concatenate([table, np.full((len(table), width - table.shape[1]), n_new, dtype=np.int64)], axis=1)
+    table[touched] = merged[:, :width]
+    padded = np.asfortranarray(np.vstack([new, [[far, far, 1e-300]]]))
+    return NeighborGrid(lo, cell, grid.shape, table, padded, margin)
