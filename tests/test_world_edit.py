@@ -152,3 +152,21 @@ def test_changed_rows_without_an_edit_are_found_by_comparison():
     assert old.tolist() == [1, 2] and new.tolist() == [1]
     old, new = a.changed_rows(a.edited(a.circles, a.ids))
     assert old.tolist() == [] and new.tolist() == []
+
+
+def test_an_edit_down_to_no_circles_and_back():
+    """The living world may lose every circle and get new ones: each step answers as a world built anew."""
+    world = World(np.array([[10.0, 5.0, 1.5], [4.0, 2.0, 0.6], [15.0, 8.0, 0.6]]), (0, 0, 20, 10), 0.3, ("a", "b", "c"))
+    _use_everything(world)
+    pts = np.array([[1.0, 1.0], [10.0, 9.0], [5.0, 5.0]])
+    for circles, ids in ((np.zeros((0, 3)), ()), (np.array([[10.0, 5.0, 1.0]]), ("x",)),
+                         (np.array([[10.0, 5.0, 1.0], [10.5, 5.0, 1.0]]), ("x", "y"))):
+        edited = world.edited(circles, ids, list(range(max(world.n_circles, len(ids)))))
+        fresh = World(circles, world.bounds, world.robot_radius, ids)
+        np.testing.assert_array_equal(edited.clearance(pts), fresh.clearance(pts))
+        np.testing.assert_array_equal(edited.segment_clearance(pts, pts[::-1]), fresh.segment_clearance(pts, pts[::-1]))
+        np.testing.assert_array_equal(edited.labels, fresh.labels)
+        np.testing.assert_array_equal(edited.redundant, fresh.redundant)
+        assert edited.index == fresh.index
+        world = edited
+        _use_everything(world)

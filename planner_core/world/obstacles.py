@@ -435,6 +435,8 @@ class World:
     def _edit_buckets(self, new: World, old_dirty: np.ndarray, new_dirty: np.ndarray) -> None:
         """Share this world's trees with ``new``: tree points of changed rows go stale (-1), a row that only
         moved (the same id and circle in another row) keeps its point, and the rest of ``new_dirty`` is loose."""
+        if new.n_circles == 0:  # nothing to search: ``new`` has no trees
+            return
         placed = self._placed
         buckets = self.buckets
         stale = self.__dict__.get("_stale", 0)
