@@ -163,20 +163,27 @@ def local_delaunay(x, y):  # noqa: ANN001, ANN201
                 if dx * dx + dy * dy < tc[t, 2]:
                     bad[nb] = t
                     nb += 1
-        ne = 0
-        for a in range(nb):  # the sides of the bad region's boundary: those of one bad triangle only
+        # The sides of the bad region's boundary: those of one bad triangle only (sorted side keys; nearly
+        # co-circular samples, a new circle's, make the region large).
+        side_key = np.empty(3 * nb, dtype=np.int64)
+        for a in range(nb):
             t = bad[a]
             for k in range(3):
                 u, v = tv[t, (k + 1) % 3], tv[t, (k + 2) % 3]
-                shared = False
-                for b in range(nb):
-                    s = bad[b]
-                    if s != t and _has(tv, s, u) and _has(tv, s, v):
-                        shared = True
-                        break
-                if not shared:
-                    edges[ne, 0], edges[ne, 1] = u, v
-                    ne += 1
+                side_key[3 * a + k] = min(u, v) * np.int64(n + 3) + max(u, v)
+        order = np.argsort(side_key)
+        ne = 0
+        j = 0
+        while j < 3 * nb:
+            run = 1
+            while j + run < 3 * nb and side_key[order[j + run]] == side_key[order[j]]:
+                run += 1
+            if run == 1:
+                e = order[j]
+                t, k = bad[e // 3], e % 3
+                edges[ne, 0], edges[ne, 1] = tv[t, (k + 1) % 3], tv[t, (k + 2) % 3]
+                ne += 1
+            j += run
         for a in range(nb):
             live[bad[a]] = False
         if count + ne > cap:  # grow (compacting the dead ones away)

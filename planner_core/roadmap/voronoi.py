@@ -15,6 +15,7 @@ clearances and edge flags.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -403,13 +404,18 @@ class VoronoiGraph:
             self._rsorted = np.insert(self._rsorted, at, key[order])
             self._rindex_n = n
         (x0, y0), ny, nx = self._grid
-        ix = np.clip(np.floor((np.array([x - radius, x + radius]) - x0) / self._cell), 0, nx - 1).astype(np.int64)
-        iy = np.clip(np.floor((np.array([y - radius, y + radius]) - y0) / self._cell), 0, ny - 1).astype(np.int64)
-        cols = np.arange(ix[0], ix[1] + 1) * ny
+        cell = self._cell
+
+        def index(v: float, lo: float, n: int) -> int:
+            return min(max(math.floor((v - lo) / cell), 0), n - 1) if math.isfinite(v) else (0 if v < 0 else n - 1)
+
+        ix0, ix1 = index(x - radius, x0, nx), index(x + radius, x0, nx)
+        iy0, iy1 = index(y - radius, y0, ny), index(y + radius, y0, ny)
+        cols = np.arange(ix0, ix1 + 1) * ny
         parts = []
         for order, keys in ((self._xorder, self._xsorted), (self._rorder, self._rsorted)):
-            lo = np.searchsorted(keys, cols + iy[0], side="left")
-            hi = np.searchsorted(keys, cols + iy[1], side="right")
+            lo = np.searchsorted(keys, cols + iy0, side="left")
+            hi = np.searchsorted(keys, cols + iy1, side="right")
             parts += [order[a:b] for a, b in zip(lo.tolist(), hi.tolist(), strict=True) if b > a]
         cand = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
         with np.errstate(invalid="ignore"):
