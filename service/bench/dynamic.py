@@ -3,9 +3,9 @@
 For every scene, in one run:
 - ``update_ms``: one circle added, moved or removed (cycling, fixed seed; ``--updates`` of them), median of the
   obstacle-table, world-snapshot and incremental Voronoi update, against ``rebuild_ms``, the median full graph
-  build of every fourth of the same worlds; the summary line below the table gives the median, 90th
-  percentile and mean update, the ratio, and issue 11's target (<= 1 ms and >= 50x a rebuild, at 1000
-  circles);
+  build of every fourth of the same worlds (built after the updates); the summary line below the table gives
+  the median, 90th percentile and mean update, the ratio, and issue 11's target (<= 1 ms and >= 50x a
+  rebuild, at 1000 circles);
 - ``switch_ms`` / ``refine_ms``: a circle dropped on the middle of the robot's current path, median time to
   the first valid path of another class and to the refined path (the blocking circle is removed again
   between runs);
@@ -89,6 +89,7 @@ def measure_updates(living: LivingWorld, count: int, rng: np.random.Generator, r
     lo, hi = world.bounds[:2], world.bounds[2:]
     radii = world.circles[:, 2] if world.n_circles else np.array([world.robot_radius * 2])
     updates, rebuilds = [], []
+    snapshots: list[tuple[np.ndarray, tuple[str, ...]]] = []
     added: list[str] = []
     for i in range(count):
         kind = ("add", "move", "remove")[i % 3]
@@ -101,10 +102,14 @@ def measure_updates(living: LivingWorld, count: int, rng: np.random.Generator, r
         else:
             op = RemoveCircle(op="remove", id=added.pop())
         updates.append(living.apply([op]).update_ms)
-        if i % rebuild_every == 0 or count - i <= 3 - len(rebuilds):
-            w = living.world  # from scratch: a fresh snapshot, none of its indexes computed yet
-            fresh = World(w.circles.copy(), w.bounds, w.robot_radius, w.ids)
-            rebuilds.append(VoronoiGraph(fresh, living.graph.spacing).build_ms)
+        if i % rebuild_every == 0 or count - i <= 3 - len(snapshots):
+            w = living.world
+            snapshots.append((w.circles.copy(), w.ids))
+    # The rebuilds after the updates: a 100-200 ms build between two updates leaves the next one cold caches
+    # (about 20 % slower at 1000 circles), which is the rebuild's cost, not the update's.
+    for circles, ids in snapshots:  # from scratch: a fresh snapshot, none of its indexes computed yet
+        fresh = World(circles, world.bounds, world.robot_radius, ids)
+        rebuilds.append(VoronoiGraph(fresh, living.graph.spacing).build_ms)
     for cid in added:  # leave the world as it was
         living.apply([RemoveCircle(op="remove", id=cid)])
     return UpdateTimes(updates, rebuilds)
