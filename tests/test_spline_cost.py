@@ -22,6 +22,40 @@ def test_basis_reproduces_scipy_cubic_spline():
     assert basis.weights.sum() == pytest.approx(1.0)
 
 
+@pytest.mark.parametrize("scale", [0.01, 1.0, 1e5])
+def test_closed_form_basis_equals_scipy_cubic_spline_to_rounding(scale):
+    """The closed-form bases against scipy's CubicSpline (the oracle) for every knot count the optimiser uses:
+    value, first and second derivative, relative to the spline's own size, at scales 0.01 to 1e5."""
+    rng = np.random.default_rng(7)
+    for m in range(3, 41):
+        pts = rng.normal(size=(m, 2)).cumsum(axis=0) * scale
+        knots = chord_knots(pts)
+        basis = SplineBasis.create(knots, rng.integers(4, 12, size=m - 1))
+        ref = CubicSpline(knots, pts, bc_type="not-a-knot" if m >= 4 else "natural")
+        for k, b in enumerate((basis.b0, basis.b1, basis.b2)):
+            want = ref(basis.t, k)
+            assert np.abs(b @ pts - want).max() <= 1e-11 * np.abs(want).max(), (m, k)
+
+
+def test_dense_polyline_equals_the_scipy_construction():
+    """The dense polyline against the same construction on scipy's CubicSpline (fine sampling, arc-length
+    inversion, evaluation): equal to rounding relative to the curve's extent."""
+    rng = np.random.default_rng(3)
+    for m in (3, 4, 9, 25):
+        pts = rng.normal(size=(m, 2)).cumsum(axis=0) * 50.0
+        knots = chord_knots(pts)
+        spline = CubicSpline(knots, pts, bc_type="not-a-knot" if m >= 4 else "natural")
+        t_fine = np.linspace(0.0, 1.0, 64 * m)
+        fine = spline(t_fine)
+        arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(fine, axis=0).T))])
+        n = int(np.clip(np.ceil(arc[-1] / 2.0), m, 20000))
+        want = spline(np.interp(np.linspace(0.0, arc[-1], n + 1), arc, t_fine))
+        got = dense_polyline(pts, knots, 2.0)
+        assert got.shape == want.shape
+        assert np.abs(got - want).max() <= 1e-9 * np.ptp(pts, axis=0).max()
+        np.testing.assert_array_equal(got[[0, -1]], pts[[0, -1]])
+
+
 def test_reseed_cuts_equal_arc_lengths():
     curve = np.column_stack((np.linspace(0, 10, 1001), np.zeros(1001)))
     via = reseed_equal_arc(curve, 4)

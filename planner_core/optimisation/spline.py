@@ -3,6 +3,10 @@
 For fixed knots the spline is linear in the points it interpolates, so its samples and derivatives are
 fixed matrices times the via points: ``SplineBasis`` computes those matrices once per knot count, and every
 cost evaluation of the optimiser is then three small matrix products instead of a spline fit.
+
+The spline is written in closed form (``slope_matrix``: the knot slopes as a linear map of the knot values,
+then cubic Hermite pieces), the same curve as ``scipy.interpolate.CubicSpline`` with the same end conditions
+(a test compares them to rounding) without building a spline object per basis or per polyline.
 """
 
 from __future__ import annotations
@@ -10,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 
 def chord_knots(points: np.ndarray) -> np.ndarray:
@@ -22,6 +25,87 @@ def chord_knots(points: np.ndarray) -> np.ndarray:
     t = np.concatenate([[0.0], np.cumsum(d)]) / total
     t[-1] = 1.0
     return t
+
+
+def slope_matrix(knots: np.ndarray) -> np.ndarray:
+    """(m, m) matrix ``D`` with ``D @ y`` the first derivatives at the knots of the interpolating cubic spline
+    through values ``y`` (m, ...): not-a-knot ends for m >= 4, natural (zero second derivative) for m = 3,
+    the straight segment for m = 2: ``CubicSpline``'s tridiagonal system for the slopes, solved for all values.
+    """
+    x = np.asarray(knots, dtype=float)
+    m = len(x)
+    h = np.diff(x)
+    if m == 2:
+        return np.array([[-1.0, 1.0], [-1.0, 1.0]]) / h[0]
+    # slope of piece i as a row over the values: (y[i+1] - y[i]) / h[i]
+    sl = np.zeros((m - 1, m))
+    ar = np.arange(m - 1)
+    sl[ar, ar] = -1.0 / h
+    sl[ar, ar + 1] = 1.0 / h
+    a = np.zeros((m, m))
+    b = np.zeros((m, m))
+    i = np.arange(1, m - 1)
+    a[i, i - 1] = h[1:]
+    a[i, i] = 2.0 * (h[:-1] + h[1:])
+    a[i, i + 1] = h[:-1]
+    b[i] = 3.0 * (h[1:, None] * sl[:-1] + h[:-1, None] * sl[1:])
+    if m >= 4:  # not-a-knot: the third derivative is continuous at the second and the second-last knot
+        d = x[2] - x[0]
+        a[0, 0], a[0, 1] = h[1], d
+        b[0] = ((h[0] + 2 * d) * h[1] * sl[0] + h[0] ** 2 * sl[1]) / d
+        d = x[-1] - x[-3]
+        a[-1, -1], a[-1, -2] = h[-2], d
+        b[-1] = (h[-1] ** 2 * sl[-2] + (2 * d + h[-1]) * h[-2] * sl[-1]) / d
+    else:  # natural ends
+        a[0, 0], a[0, 1] = 2 * h[0], h[0]
+        b[0] = 3.0 * h[0] * sl[0]
+        a[-1, -1], a[-1, -2] = 2 * h[-1], h[-1]
+        b[-1] = 3.0 * h[-1] * sl[-1]
+    return np.linalg.solve(a, b)
+
+
+def hermite_rows(knots: np.ndarray, t: np.ndarray, deriv: int = 0,
+                 slopes: np.ndarray | None = None) -> np.ndarray:
+    """(len(t), m) rows mapping knot values to the spline's ``deriv``-th derivative at parameters ``t``."""
+    x = np.asarray(knots, dtype=float)
+    m = len(x)
+    d = slope_matrix(x) if slopes is None else slopes
+    piece = np.clip(np.searchsorted(x, t, side="right") - 1, 0, m - 2)
+    h = (x[1:] - x[:-1])[piece]
+    u = (t - x[piece]) / h
+    c00, c10, c01, c11 = _hermite(u, deriv)
+    scale = h ** -deriv
+    rows = (h * c10 * scale)[:, None] * d[piece] + (h * c11 * scale)[:, None] * d[piece + 1]
+    k = np.arange(len(t))
+    rows[k, piece] += c00 * scale
+    rows[k, piece + 1] += c01 * scale
+    return rows
+
+
+def _hermite(u: np.ndarray, deriv: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The cubic Hermite functions h00, h10, h01, h11 (or their derivatives) at u in [0, 1]."""
+    if deriv == 0:
+        u2 = u * u
+        u3 = u2 * u
+        return 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, 3 * u2 - 2 * u3, u3 - u2
+    if deriv == 1:
+        u2 = u * u
+        return 6 * u2 - 6 * u, 3 * u2 - 4 * u + 1, 6 * u - 6 * u2, 3 * u2 - 2 * u
+    if deriv == 2:
+        return 12 * u - 6, 6 * u - 4, 6 - 12 * u, 6 * u - 2
+    raise ValueError(f"derivative {deriv} of a cubic spline is not supported")
+
+
+def spline_points(points: np.ndarray, knots: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The spline through ``points`` (m, 2) at ``knots`` evaluated at parameters ``t``."""
+    x = np.asarray(knots, dtype=float)
+    slopes = slope_matrix(x) @ points
+    piece = np.clip(np.searchsorted(x, t, side="right") - 1, 0, len(x) - 2)
+    h = (x[1:] - x[:-1])[piece]
+    u = (t - x[piece]) / h
+    c00, c10, c01, c11 = _hermite(u, 0)
+    return (c00[:, None] * points[piece] + (h * c10)[:, None] * slopes[piece] + c01[:, None] * points[piece + 1]
+            + (h * c11)[:, None] * slopes[piece + 1])
 
 
 @dataclass(frozen=True)
@@ -49,14 +133,8 @@ class SplineBasis:
         dt = np.diff(t)
         w[:-1] += dt / 2
         w[1:] += dt / 2
-        bc = "not-a-knot" if m >= 4 else "natural"
-        spline = CubicSpline(knots, np.eye(m), bc_type=bc) if m > 2 else None
-        if spline is None:  # two points: the straight segment
-            b0 = np.column_stack((1 - t, t))
-            b1 = np.column_stack((-np.ones_like(t), np.ones_like(t)))
-            b2 = np.zeros_like(b0)
-        else:
-            b0, b1, b2 = spline(t), spline(t, 1), spline(t, 2)
+        slopes = slope_matrix(knots)
+        b0, b1, b2 = (hermite_rows(knots, t, k, slopes) for k in range(3))
         c = np.ascontiguousarray  # one memory layout: the compiled cost kernel is specialised on it
         return cls(knots, c(t), c(w), c(b0, dtype=float), c(b1, dtype=float), c(b2, dtype=float))
 
@@ -78,14 +156,12 @@ def dense_polyline(points: np.ndarray, knots: np.ndarray, spacing: float, max_po
         n = int(np.clip(np.ceil(length / spacing), 1, max_points))
         s = np.linspace(0.0, 1.0, n + 1)[:, None]
         return points[0] + s * (points[-1] - points[0])
-    bc = "not-a-knot" if len(points) >= 4 else "natural"
-    spline = CubicSpline(knots, points, bc_type=bc)
     t_fine = np.linspace(0.0, 1.0, 64 * len(points))
-    fine = spline(t_fine)
+    fine = spline_points(points, knots, t_fine)
     arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(fine, axis=0).T))])
     n = int(np.clip(np.ceil(arc[-1] / spacing), len(points), max_points))
     t = np.interp(np.linspace(0.0, arc[-1], n + 1), arc, t_fine)
-    out = spline(t)
+    out = spline_points(points, knots, t)
     out[0], out[-1] = points[0], points[-1]
     return out
 
