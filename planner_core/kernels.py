@@ -73,6 +73,16 @@ def warm_up() -> bool:
     for gradient in (False, True):
         k.cost_kernel(b, b, b, wt, y, origin, 20.0, 1, 1, table, circ, circ, np.array([1.0, 1e-300]), circ, 2.0,
                       bounds, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05, gradient, out, grad)
+    vec = np.zeros((6, 2), dtype=f8)
+    s_mem = np.zeros((2, 2), dtype=f8)
+    rho = np.zeros((2, 2), dtype=f8)
+    ist = np.zeros(9, dtype=i8)
+    ist[k.LBI_MAXITER], ist[k.LBI_MAXLS] = 2, 2
+    fst = np.zeros(12, dtype=f8)
+    k.spline_lbfgs(b, b, b, wt, y, 1.0, origin, 20.0, 1, 1, table, circ, circ, np.array([1.0, 1e-300]), circ, 2.0,
+                   bounds, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05, vec, s_mem, s_mem.copy(),
+                   rho, ist, fst, 3)
+    k.lbfgs_tell(vec, s_mem, s_mem.copy(), rho, ist, fst, 1.0)
     seg = y[:2].copy()
     clear = np.empty(2, dtype=f8)
     k.grid_segment_clearance(seg, seg, origin, 20.0, 1, 1, table, circ, circ, circ, clear, np.empty(2, dtype=np.bool_))

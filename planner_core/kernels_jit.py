@@ -30,7 +30,6 @@ def cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_
     kk = table.shape[1]
     dummy = len(cx) - 1
     xmin, ymin, xmax, ymax = bounds[0], bounds[1], bounds[2], bounds[3]
-    # Samples and derivatives: three small products (BLAS), kept for the gradient pass.
     q = np.dot(b0, y)
     dq = np.dot(b1, y)
     dd = np.dot(b2, y)
@@ -399,3 +398,280 @@ def brute_segment_clearance(a, b, cx, cy, cr, out):  # noqa: ANN001
                 best = d
         out[i] = best
 
+
+
+# ---- L-BFGS, compiled, in reverse communication ----------------------------------------------------------------
+# ``lbfgs_tell`` takes f and g at the point it asked for last and writes the next point to ask for: the spline
+# driver below calls it with the cost kernel in one compiled loop, a test calls it from Python on closed-form
+# functions. Its whole state lives in the arrays below, so a run can stop after any evaluation and go on later.
+LB_X, LB_G, LB_XT, LB_GT, LB_D, LB_GLO = range(6)  # rows of ``vec`` (6, n): iterate, gradient, trial, its
+# gradient, search direction, gradient at the line search's low end
+LBI_PHASE, LBI_ITER, LBI_NMEM, LBI_HEAD, LBI_LS, LBI_BRACKET, LBI_EVALS, LBI_MAXITER, LBI_MAXLS = range(9)  # ``ist``
+(LBF_F, LBF_F0, LBF_DG0, LBF_ALPHA, LBF_ALO, LBF_FLO, LBF_DGLO, LBF_AHI, LBF_FHI, LBF_DGHI, LBF_FTOL,
+ LBF_GTOL) = range(12)  # ``fst``
+LB_RUNNING, LB_FTOL, LB_GTOL, LB_MAXITER, LB_LINESEARCH = range(5)
+"""``lbfgs_tell``'s answers: ask again, stopped by the relative decrease of f, by the gradient, by the
+iteration cap, or because no step along the direction lowers f (after one restart from steepest descent)."""
+WOLFE_C1 = 1e-4  # sufficient decrease (Armijo)
+WOLFE_C2 = 0.9  # curvature (strong Wolfe), as L-BFGS-B's line search
+EXTRAPOLATE = 4.0  # step growth while the line search has not bracketed a minimiser
+
+
+@njit(cache=True, nogil=True)
+def lbfgs_tell(vec, s_mem, y_mem, rho, ist, fst, ft):  # noqa: ANN001
+    """L-BFGS (two-loop recursion, strong Wolfe line search by bracketing and safeguarded cubic interpolation):
+    take ``ft`` and ``vec[LB_GT]`` (f and its gradient at ``vec[LB_XT]``), write the next point to evaluate to
+    ``vec[LB_XT]`` and return ``LB_RUNNING``, or another ``LB_*`` when the run has ended (the result is
+    ``vec[LB_X]``, f ``fst[LBF_F]``). Stops as scipy's L-BFGS-B: relative decrease of f below ``fst[LBF_FTOL]``,
+    largest gradient component below ``fst[LBF_GTOL]``, or ``ist[LBI_MAXITER]`` iterations."""
+    ist[LBI_EVALS] += 1
+    x = vec[LB_X]
+    g = vec[LB_G]
+    xt = vec[LB_XT]
+    gt = vec[LB_GT]
+    d = vec[LB_D]
+    n = len(x)
+    if ist[LBI_PHASE] == 0:  # the start point
+        x[:] = xt
+        g[:] = gt
+        fst[LBF_F] = ft
+        ist[LBI_PHASE] = 1
+        if not np.isfinite(ft):
+            return LB_LINESEARCH
+        if _max_abs(g) <= fst[LBF_GTOL]:
+            return LB_GTOL
+        _new_direction(vec, s_mem, y_mem, rho, ist, fst)
+        return LB_RUNNING
+    ist[LBI_LS] += 1
+    alpha = fst[LBF_ALPHA]
+    f0 = fst[LBF_F0]
+    dg0 = fst[LBF_DG0]
+    dgt = 0.0
+    for i in range(n):
+        dgt += gt[i] * d[i]
+    armijo_fails = not (ft <= f0 + WOLFE_C1 * alpha * dg0) or not np.isfinite(dgt)
+    curvature_ok = abs(dgt) <= -WOLFE_C2 * dg0
+    if ist[LBI_BRACKET] == 0:
+        if armijo_fails or (ist[LBI_LS] > 1 and ft >= fst[LBF_FLO]):
+            _set_hi(fst, alpha, ft, dgt)
+            ist[LBI_BRACKET] = 1
+        elif curvature_ok:
+            return _accept(vec, s_mem, y_mem, rho, ist, fst, ft, gt)
+        elif dgt >= 0.0:
+            _set_hi(fst, fst[LBF_ALO], fst[LBF_FLO], fst[LBF_DGLO])
+            _set_lo(vec, fst, alpha, ft, dgt)
+            ist[LBI_BRACKET] = 1
+        else:
+            _set_lo(vec, fst, alpha, ft, dgt)
+    else:
+        if armijo_fails or ft >= fst[LBF_FLO]:
+            _set_hi(fst, alpha, ft, dgt)
+        elif curvature_ok:
+            return _accept(vec, s_mem, y_mem, rho, ist, fst, ft, gt)
+        else:
+            if dgt * (fst[LBF_AHI] - fst[LBF_ALO]) >= 0.0:
+                _set_hi(fst, fst[LBF_ALO], fst[LBF_FLO], fst[LBF_DGLO])
+            _set_lo(vec, fst, alpha, ft, dgt)
+    a_lo = fst[LBF_ALO]
+    a_hi = fst[LBF_AHI]
+    narrow = ist[LBI_BRACKET] == 1 and abs(a_hi - a_lo) <= 1e-12 * max(abs(a_hi), abs(a_lo))
+    if ist[LBI_LS] >= ist[LBI_MAXLS] or narrow:
+        if a_lo > 0.0:  # the best step seen lowers f enough: take it
+            for i in range(n):
+                xt[i] = x[i] + a_lo * d[i]
+            return _accept(vec, s_mem, y_mem, rho, ist, fst, fst[LBF_FLO], vec[LB_GLO])
+        if ist[LBI_NMEM] > 0:  # the quasi-Newton direction failed: once more from steepest descent
+            ist[LBI_NMEM] = 0
+            _new_direction(vec, s_mem, y_mem, rho, ist, fst)
+            return LB_RUNNING
+        return LB_LINESEARCH
+    if ist[LBI_BRACKET] == 1:
+        alpha = _cubic_step(a_lo, fst[LBF_FLO], fst[LBF_DGLO], a_hi, fst[LBF_FHI], fst[LBF_DGHI])
+    else:
+        alpha = EXTRAPOLATE * alpha
+    fst[LBF_ALPHA] = alpha
+    for i in range(n):
+        xt[i] = x[i] + alpha * d[i]
+    return LB_RUNNING
+
+
+@njit(cache=True, nogil=True)
+def _max_abs(v):  # noqa: ANN001, ANN202
+    out = 0.0
+    for i in range(len(v)):
+        out = max(out, abs(v[i]))
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _set_hi(fst, a, f, dg):  # noqa: ANN001, ANN202
+    fst[LBF_AHI] = a
+    fst[LBF_FHI] = f
+    fst[LBF_DGHI] = dg
+
+
+@njit(cache=True, nogil=True)
+def _set_lo(vec, fst, a, f, dg):  # noqa: ANN001, ANN202
+    fst[LBF_ALO] = a
+    fst[LBF_FLO] = f
+    fst[LBF_DGLO] = dg
+    vec[LB_GLO, :] = vec[LB_GT]
+
+
+@njit(cache=True, nogil=True)
+def _cubic_step(a_lo, f_lo, dg_lo, a_hi, f_hi, dg_hi):  # noqa: ANN001, ANN202
+    """The minimiser of the cubic through both ends of the bracket, kept at least a tenth of its width from
+    either end (bisection where the cubic has none or an end's values are not finite)."""
+    width = a_hi - a_lo
+    lo = a_lo + 0.1 * width
+    hi = a_hi - 0.1 * width
+    mid = a_lo + 0.5 * width
+    if not (np.isfinite(f_hi) and np.isfinite(dg_hi)):
+        return mid
+    d1 = dg_lo + dg_hi - 3.0 * (f_lo - f_hi) / (a_lo - a_hi)
+    disc = d1 * d1 - dg_lo * dg_hi
+    if disc < 0.0:
+        return mid
+    d2 = np.sqrt(disc) * (1.0 if a_hi > a_lo else -1.0)
+    den = dg_hi - dg_lo + 2.0 * d2
+    if den == 0.0:
+        return mid
+    a = a_hi - (a_hi - a_lo) * (dg_hi + d2 - d1) / den
+    if not np.isfinite(a):
+        return mid
+    return min(max(a, min(lo, hi)), max(lo, hi))
+
+
+@njit(cache=True, nogil=True)
+def _accept(vec, s_mem, y_mem, rho, ist, fst, f_new, g_new):  # noqa: ANN001, ANN202
+    """Move to the trial point ``vec[LB_XT]``, update the memory (pairs with s.y > 0 only), test the stops."""
+    x = vec[LB_X]
+    g = vec[LB_G]
+    xt = vec[LB_XT]
+    n = len(x)
+    mem = s_mem.shape[0]
+    head = ist[LBI_HEAD]
+    sy = 0.0
+    yy = 0.0
+    for i in range(n):
+        si = xt[i] - x[i]
+        yi = g_new[i] - g[i]
+        sy += si * yi
+        yy += yi * yi
+    if sy > 2.2e-16 * yy and sy > 0.0:  # (else the slot, possibly the oldest pair in use, is left alone)
+        for i in range(n):
+            s_mem[head, i] = xt[i] - x[i]
+            y_mem[head, i] = g_new[i] - g[i]
+        rho[0, head] = 1.0 / sy
+        ist[LBI_HEAD] = (head + 1) % mem
+        ist[LBI_NMEM] = min(ist[LBI_NMEM] + 1, mem)
+    f_old = fst[LBF_F]
+    g[:] = g_new  # (g_new may be vec[LB_GLO]: copied before x moves)
+    x[:] = xt
+    fst[LBF_F] = f_new
+    ist[LBI_ITER] += 1
+    if f_old - f_new <= fst[LBF_FTOL] * max(abs(f_old), abs(f_new), 1.0):
+        return LB_FTOL
+    if _max_abs(g) <= fst[LBF_GTOL]:
+        return LB_GTOL
+    if ist[LBI_ITER] >= ist[LBI_MAXITER]:
+        return LB_MAXITER
+    _new_direction(vec, s_mem, y_mem, rho, ist, fst)
+    return LB_RUNNING
+
+
+@njit(cache=True, nogil=True)
+def _new_direction(vec, s_mem, y_mem, rho, ist, fst):  # noqa: ANN001, ANN202
+    """d = -H g by the two-loop recursion (H0 = s.y / y.y of the newest pair), the first step of the line
+    search (1, or 1 / |d| without memory, as L-BFGS-B) and its first trial point."""
+    x = vec[LB_X]
+    g = vec[LB_G]
+    d = vec[LB_D]
+    xt = vec[LB_XT]
+    n = len(x)
+    mem = s_mem.shape[0]
+    k = ist[LBI_NMEM]
+    for i in range(n):
+        d[i] = -g[i]
+    newest = (ist[LBI_HEAD] - 1) % mem
+    for j in range(k):
+        p = (newest - j) % mem
+        a = 0.0
+        for i in range(n):
+            a += s_mem[p, i] * d[i]
+        a *= rho[0, p]
+        rho[1, p] = a
+        for i in range(n):
+            d[i] -= a * y_mem[p, i]
+    if k > 0:
+        yy = 0.0
+        for i in range(n):
+            yy += y_mem[newest, i] * y_mem[newest, i]
+        gamma = 1.0 / (rho[0, newest] * yy)
+        for i in range(n):
+            d[i] *= gamma
+    for j in range(k - 1, -1, -1):
+        p = (newest - j) % mem
+        b = 0.0
+        for i in range(n):
+            b += y_mem[p, i] * d[i]
+        b *= rho[0, p]
+        for i in range(n):
+            d[i] += (rho[1, p] - b) * s_mem[p, i]
+    dg = 0.0
+    for i in range(n):
+        dg += d[i] * g[i]
+    if not dg < 0.0:  # not a descent direction (rounding): forget the memory
+        ist[LBI_NMEM] = 0
+        k = 0
+        dg = 0.0
+        for i in range(n):
+            d[i] = -g[i]
+            dg -= g[i] * g[i]
+    if k > 0:
+        alpha = 1.0
+    else:
+        alpha = 1.0 / np.sqrt(-dg)
+    fst[LBF_ALPHA] = alpha
+    fst[LBF_F0] = fst[LBF_F]
+    fst[LBF_DG0] = dg
+    fst[LBF_ALO] = 0.0
+    fst[LBF_FLO] = fst[LBF_F]
+    fst[LBF_DGLO] = dg
+    fst[LBF_AHI] = np.nan
+    fst[LBF_FHI] = np.nan
+    fst[LBF_DGHI] = np.nan
+    vec[LB_GLO, :] = g
+    ist[LBI_LS] = 0
+    ist[LBI_BRACKET] = 0
+    for i in range(n):
+        xt[i] = x[i] + alpha * d[i]
+
+
+@njit(cache=True, nogil=True)
+def spline_lbfgs(b0, b1, b2, wt, base, sigma, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
+                 bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin,
+                 vec, s_mem, y_mem, rho, ist, fst, max_evals):
+    """Up to ``max_evals`` steps of ``lbfgs_tell`` on F + barrier of the spline through ``base`` (start, via
+    points, goal) with the via points moved by ``sigma`` times the variables: the optimiser's inner loop in one
+    compiled call. Returns ``lbfgs_tell``'s answer (``LB_RUNNING``: the budget is spent, call again)."""
+    m = base.shape[0]
+    y = base.copy()
+    grad = np.empty((m, 2))
+    out = np.empty(8)
+    xt = vec[LB_XT]
+    gt = vec[LB_GT]
+    status = LB_RUNNING
+    for _ in range(max_evals):
+        for r in range(1, m - 1):
+            y[r, 0] = base[r, 0] + sigma * xt[2 * (r - 1)]
+            y[r, 1] = base[r, 1] + sigma * xt[2 * (r - 1) + 1]
+        cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds, rr, l0,
+                    g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, True, out, grad)
+        for r in range(1, m - 1):
+            gt[2 * (r - 1)] = sigma * grad[r, 0]
+            gt[2 * (r - 1) + 1] = sigma * grad[r, 1]
+        status = lbfgs_tell(vec, s_mem, y_mem, rho, ist, fst, out[TOTAL_] + out[BARRIER_])
+        if status != LB_RUNNING:
+            break
+    return status

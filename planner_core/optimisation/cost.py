@@ -140,19 +140,25 @@ class CostFunction:
         terms, grad = self._evaluate_numpy(basis, knot_values, gradient)
         return terms.total + terms.barrier, grad
 
-    def bound_objective(self, basis: SplineBasis) -> Callable[[np.ndarray, bool], tuple[float, np.ndarray | None]]:
-        """``objective`` for one basis with every argument but the knot values laid out once: the optimiser
-        calls it hundreds of times per basis, and the argument handling would cost a fifth of a kernel call."""
-        if kernels.active() is None or not self.world.n_circles:
-            return lambda y, gradient: self.objective(basis, y, gradient)
-        jit = kernels.active()
+    def kernel_arguments(self, basis: SplineBasis) -> tuple[tuple, tuple]:
+        """The compiled cost kernel's arguments before and after the knot values (``kernels_jit.cost_kernel``),
+        laid out once per basis: the optimiser calls it hundreds of times per basis."""
         f = kernels.arg
         g1, g2, g3, g4 = (float(g) for g in self.weights)
         alpha = np.nan if self.alpha is None else float(self.alpha)
         head = (f(basis.b0), f(basis.b1), f(basis.b2), f(basis.weights))
         tail = (*self._kernel_args, float(self.world.robot_radius), float(self.l0), g1, g2, g3, g4, alpha,
                 self.safety == "paper", STEEPNESS, BETA, BARRIER_WEIGHT, BARRIER_MARGIN)
-        kernel = jit.cost_kernel
+        return head, tail
+
+    def bound_objective(self, basis: SplineBasis) -> Callable[[np.ndarray, bool], tuple[float, np.ndarray | None]]:
+        """``objective`` for one basis with every argument but the knot values laid out once (the argument
+        handling would cost a fifth of a kernel call)."""
+        if kernels.active() is None or not self.world.n_circles:
+            return lambda y, gradient: self.objective(basis, y, gradient)
+        head, tail = self.kernel_arguments(basis)
+        kernel = kernels.active().cost_kernel
+        f = kernels.arg
         total, barrier = kernels.TOTAL_, kernels.BARRIER_
 
         def run(y: np.ndarray, gradient: bool) -> tuple[float, np.ndarray | None]:

@@ -276,6 +276,8 @@ def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, o
     """One optimisation iteration; returns the optimised knot values and the evaluations spent."""
     n = len(points) - 2
     xatol = 0.1 * cost.world.robot_radius / sigma
+    if optimizer == "gradient" and kernels.active() is not None and cost.world.n_circles and n:
+        return _compiled_lbfgs(cost, basis, points, sigma, min(max_iter, 60), deadline, interrupt)
     if optimizer == "gradient":
         obj = _Objective(cost, basis, points, np.arange(1, n + 1), sigma, deadline, interrupt)
         try:
@@ -306,3 +308,44 @@ def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, o
         current = obj.knot_values(x)
         evals += obj.calls
     return current, evals
+
+
+CHUNK_SAMPLES = 4000
+"""Spline samples' worth of cost evaluations per call of the compiled optimiser (some 0.3-0.6 ms): between
+calls the deadline and ``interrupt`` are asked, so a daemon's world update waits for at most one chunk."""
+LBFGS_MEMORY = 10  # correction pairs, as L-BFGS-B's default
+LBFGS_MAXLS = 20  # evaluations per line search, as L-BFGS-B's default
+
+
+def _compiled_lbfgs(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: float, maxiter: int,
+                    deadline: float, interrupt: Interrupt | None) -> tuple[np.ndarray, int]:
+    """The gradient optimiser's iteration in compiled code (``kernels_jit.spline_lbfgs``: L-BFGS calling the cost
+    kernel), run in chunks of ``CHUNK_SAMPLES`` so the deadline and ``interrupt`` are asked between them. Same
+    stops as the scipy path (ftol, gtol 1e-6, ``maxiter``); not the same iterates (another line search)."""
+    jit = kernels.active()
+    head, tail = cost.kernel_arguments(basis)
+    base = kernels.arg(points)
+    n = 2 * (len(points) - 2)
+    vec = np.zeros((6, n))
+    s_mem = np.zeros((LBFGS_MEMORY, n))
+    y_mem = np.zeros((LBFGS_MEMORY, n))
+    rho = np.zeros((2, LBFGS_MEMORY))
+    ist = np.zeros(9, dtype=np.int64)
+    ist[jit.LBI_MAXITER], ist[jit.LBI_MAXLS] = maxiter, LBFGS_MAXLS
+    fst = np.zeros(12)
+    fst[jit.LBF_FTOL], fst[jit.LBF_GTOL] = 1e-6, 1e-6
+    chunk = max(1, CHUNK_SAMPLES // len(basis.t))
+
+    def knot_values() -> np.ndarray:
+        y = base.copy()
+        y[1:-1] += sigma * vec[jit.LB_X].reshape(-1, 2)
+        return y
+
+    while True:
+        if interrupt is not None and interrupt():
+            raise Interrupted
+        if time.perf_counter() > deadline:
+            raise _Deadline(knot_values(), int(ist[jit.LBI_EVALS]))
+        status = jit.spline_lbfgs(*head, base, sigma, *tail, vec, s_mem, y_mem, rho, ist, fst, chunk)
+        if status != jit.LB_RUNNING:
+            return knot_values(), int(ist[jit.LBI_EVALS])
