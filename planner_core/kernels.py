@@ -62,6 +62,8 @@ def warm_up() -> bool:
     k = _jit
     f8, i8 = np.float64, np.int64
     b = np.full((3, 3), 1.0 / 3.0, dtype=f8)
+    piece = np.array([0, 0, 1], dtype=i8)
+    coef = np.full((3, 12), 0.25, dtype=f8)
     y = np.arange(6, dtype=f8).reshape(3, 2)
     wt = np.full(3, 0.5, dtype=f8)
     table = np.zeros((1, 1), dtype=i8)
@@ -71,7 +73,7 @@ def warm_up() -> bool:
     out = np.empty(8, dtype=f8)
     grad = np.empty((3, 2), dtype=f8)
     for gradient in (False, True):
-        k.cost_kernel(b, b, b, wt, y, origin, 20.0, 1, 1, table, circ, circ, np.array([1.0, 1e-300]), circ, 2.0,
+        k.cost_kernel(piece, coef, b, wt, y, origin, 20.0, 1, 1, table, circ, circ, np.array([1.0, 1e-300]), circ, 2.0,
                       bounds, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05, gradient, out, grad)
     vec = np.zeros((6, 2), dtype=f8)
     s_mem = np.zeros((2, 2), dtype=f8)
@@ -79,7 +81,7 @@ def warm_up() -> bool:
     ist = np.zeros(9, dtype=i8)
     ist[k.LBI_MAXITER], ist[k.LBI_MAXLS] = 2, 2
     fst = np.zeros(12, dtype=f8)
-    k.spline_lbfgs(b, b, b, wt, y, 1.0, origin, 20.0, 1, 1, table, circ, circ, np.array([1.0, 1e-300]), circ, 2.0,
+    k.spline_lbfgs(piece, coef, b, wt, y, 1.0, origin, 20.0, 1, 1, table, circ, circ, np.array([1.0, 1e-300]), circ, 2.0,
                    bounds, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05, vec, s_mem, s_mem.copy(),
                    rho, ist, fst, 3)
     k.lbfgs_tell(vec, s_mem, s_mem.copy(), rho, ist, fst, 1.0)

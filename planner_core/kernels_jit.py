@@ -20,19 +20,39 @@ T_, R_, L_, A_, TOTAL_, BARRIER_, LENGTH_, MINCLEAR_ = range(8)
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds,  # noqa: ANN001
-                rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad):
+def cost_kernel(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
+                bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad):
     """F's terms into ``out`` (8,) and, with ``gradient``, d(F + barrier)/d(knot values) into ``grad`` (m, 2).
 
+    The spline comes in local form (``spline.SplineBasis``: ``piece``, ``coef``, ``slopes``): each sample is a
+    cubic Hermite piece of two knot values and two knot slopes, so a sample costs a dozen products whatever
+    the knot count (the dense rows ``b0 @ y`` of the numpy reference cost one per knot, and a BLAS call).
     ``alpha`` NaN means no safety term; ``paper`` the two-sided A. Same formulas as the numpy reference.
     """
-    s_count, m = b0.shape
+    s_count = len(piece)
+    m = y.shape[0]
     kk = table.shape[1]
     dummy = len(cx) - 1
     xmin, ymin, xmax, ymax = bounds[0], bounds[1], bounds[2], bounds[3]
-    q = np.dot(b0, y)
-    dq = np.dot(b1, y)
-    dd = np.dot(b2, y)
+    sl = np.zeros((m, 2))  # the knot slopes: slopes @ y
+    for i in range(m):
+        for j in range(m):
+            c = slopes[i, j]
+            sl[i, 0] += c * y[j, 0]
+            sl[i, 1] += c * y[j, 1]
+    q = np.empty((s_count, 2))
+    dq = np.empty((s_count, 2))
+    dd = np.empty((s_count, 2))
+    for s in range(s_count):
+        p = piece[s]
+        for k in range(2):
+            ya = y[p, k]
+            sa = sl[p, k]
+            yb = y[p + 1, k]
+            sb = sl[p + 1, k]
+            q[s, k] = coef[s, 0] * ya + coef[s, 1] * sa + coef[s, 2] * yb + coef[s, 3] * sb
+            dq[s, k] = coef[s, 4] * ya + coef[s, 5] * sa + coef[s, 6] * yb + coef[s, 7] * sb
+            dd[s, k] = coef[s, 8] * ya + coef[s, 9] * sa + coef[s, 10] * yb + coef[s, 11] * sb
     speed = np.empty(s_count)
     phi = np.empty(s_count)
     gpx = np.zeros(s_count)
@@ -163,9 +183,8 @@ def cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_
     out[MINCLEAR_] = min(min_clear, min_wall) - rr
     if not gradient:
         return
-    gq = np.empty((s_count, 2))
-    gd = np.empty((s_count, 2))
-    ga = np.empty((s_count, 2))
+    gy = np.zeros((m, 2))  # d/d(knot values) through the values, and through the slopes
+    gs = np.zeros((m, 2))
     do_a = use_a and g4 != 0.0
     do_b = barrier > 0.0
     for s in range(s_count):
@@ -205,14 +224,28 @@ def cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_
             gqx += cb * cgx
             gqy += cb * cgy
             f += (bweight / l0) * (w * short * short)
-        gq[s, 0] = gqx
-        gq[s, 1] = gqy
-        gd[s, 0] = f * ux
-        gd[s, 1] = f * uy
+        gdx = f * ux
+        gdy = f * uy
         cr2 = (g2 / (r_root * l0)) * w if s2 > 0 else 0.0
-        ga[s, 0] = cr2 * dd[s, 0]
-        ga[s, 1] = cr2 * dd[s, 1]
-    grad[:, :] = np.dot(b0.T, gq) + np.dot(b1.T, gd) + np.dot(b2.T, ga)
+        gax = cr2 * dd[s, 0]
+        gay = cr2 * dd[s, 1]
+        p = piece[s]
+        gy[p, 0] += coef[s, 0] * gqx + coef[s, 4] * gdx + coef[s, 8] * gax
+        gy[p, 1] += coef[s, 0] * gqy + coef[s, 4] * gdy + coef[s, 8] * gay
+        gs[p, 0] += coef[s, 1] * gqx + coef[s, 5] * gdx + coef[s, 9] * gax
+        gs[p, 1] += coef[s, 1] * gqy + coef[s, 5] * gdy + coef[s, 9] * gay
+        gy[p + 1, 0] += coef[s, 2] * gqx + coef[s, 6] * gdx + coef[s, 10] * gax
+        gy[p + 1, 1] += coef[s, 2] * gqy + coef[s, 6] * gdy + coef[s, 10] * gay
+        gs[p + 1, 0] += coef[s, 3] * gqx + coef[s, 7] * gdx + coef[s, 11] * gax
+        gs[p + 1, 1] += coef[s, 3] * gqy + coef[s, 7] * gdy + coef[s, 11] * gay
+    for j in range(m):  # grad = gy + slopes.T @ gs
+        grad[j, 0] = gy[j, 0]
+        grad[j, 1] = gy[j, 1]
+    for i in range(m):
+        for j in range(m):
+            c = slopes[i, j]
+            grad[j, 0] += c * gs[i, 0]
+            grad[j, 1] += c * gs[i, 1]
 
 
 @njit(cache=True, nogil=True)
@@ -649,7 +682,7 @@ def _new_direction(vec, s_mem, y_mem, rho, ist, fst):  # noqa: ANN001, ANN202
 
 
 @njit(cache=True, nogil=True)
-def spline_lbfgs(b0, b1, b2, wt, base, sigma, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
+def spline_lbfgs(piece, coef, slopes, wt, base, sigma, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
                  bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin,
                  vec, s_mem, y_mem, rho, ist, fst, max_evals):
     """Up to ``max_evals`` steps of ``lbfgs_tell`` on F + barrier of the spline through ``base`` (start, via
@@ -666,7 +699,7 @@ def spline_lbfgs(b0, b1, b2, wt, base, sigma, origin, cell, nx, ny, table, cx, c
         for r in range(1, m - 1):
             y[r, 0] = base[r, 0] + sigma * xt[2 * (r - 1)]
             y[r, 1] = base[r, 1] + sigma * xt[2 * (r - 1) + 1]
-        cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds, rr, l0,
+        cost_kernel(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds, rr, l0,
                     g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, True, out, grad)
         for r in range(1, m - 1):
             gt[2 * (r - 1)] = sigma * grad[r, 0]

@@ -13,7 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from planner_core.optimisation.cost import CostFunction
 from planner_core.optimisation.optimizer import Interrupt, Interrupted, IterationRecord, Observer, optimize_spline
@@ -168,7 +168,7 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
         seeds = [(np.stack([start, goal]), None)]
     history: list[IterationRecord] = []
     # The optimiser's linear algebra is tiny: BLAS threads cost more than they bring (measured 4x on L-BFGS-B).
-    with threadpool_limits(limits=1, user_api="blas"):
+    with _one_blas_thread():
         candidates = _optimise_classes(cost, seeds, params, refs, deadline, observer, history, t0, interrupt)
     out = _choose(candidates, method, params.homotopies)
     out.graph, out.history = graph, history
@@ -177,6 +177,17 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
         out.message = f"time budget of {params.time_budget_s:g} s spent; " + (
             "this is the best valid path found so far" if len(out.path) else "no valid path found yet")
     return _finish(out, t0)
+
+
+_BLAS: list[ThreadpoolController] = []
+
+
+def _one_blas_thread():  # noqa: ANN202 - threadpoolctl's context manager
+    """BLAS limited to one thread, with the libraries found once per process (``threadpool_limits`` looks them
+    up on every call, a third of a millisecond: a tenth of a warm plan)."""
+    if not _BLAS:
+        _BLAS.append(ThreadpoolController())
+    return _BLAS[0].limit(limits=1, user_api="blas")
 
 
 def _check_interrupt(interrupt: Interrupt | None) -> None:
@@ -305,7 +316,7 @@ def refine(world: World, start: np.ndarray, goal: np.ndarray, path: np.ndarray, 
     if via is None:
         via = line_of_sight_via_points(world, path, world.clearance(path))
     history: list[IterationRecord] = []
-    with threadpool_limits(limits=1, user_api="blas"):
+    with _one_blas_thread():
         cand = optimise_candidate(cost, path, via, params, References.of(world), t0 + params.time_budget_s,
                                   0, observer, history, t0, fallback=path, interrupt=interrupt)
     out = _choose([cand], params.method, 1)

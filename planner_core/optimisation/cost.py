@@ -146,7 +146,7 @@ class CostFunction:
         f = kernels.arg
         g1, g2, g3, g4 = (float(g) for g in self.weights)
         alpha = np.nan if self.alpha is None else float(self.alpha)
-        head = (f(basis.b0), f(basis.b1), f(basis.b2), f(basis.weights))
+        head = (f(basis.piece, np.int64), f(basis.coef), f(basis.slopes), f(basis.weights))
         tail = (*self._kernel_args, float(self.world.robot_radius), float(self.l0), g1, g2, g3, g4, alpha,
                 self.safety == "paper", STEEPNESS, BETA, BARRIER_WEIGHT, BARRIER_MARGIN)
         return head, tail
@@ -184,17 +184,12 @@ class CostFunction:
 
     def _run_kernel(self, basis: SplineBasis, knot_values: np.ndarray,
                     gradient: bool) -> tuple[np.ndarray, np.ndarray | None]:
-        g1, g2, g3, g4 = (float(g) for g in self.weights)
         y = kernels.arg(knot_values)
         out = np.empty(8)
         grad = np.empty_like(y)
-        alpha = np.nan if self.alpha is None else float(self.alpha)
-        f = kernels.arg
         jit = kernels.active() or _need_kernels()
-        jit.cost_kernel(f(basis.b0), f(basis.b1), f(basis.b2), f(basis.weights), y, *self._kernel_args,
-                            float(self.world.robot_radius), float(self.l0), g1, g2, g3, g4, alpha,
-                            self.safety == "paper", STEEPNESS, BETA, BARRIER_WEIGHT, BARRIER_MARGIN, gradient,
-                            out, grad)
+        head, tail = self.kernel_arguments(basis)
+        jit.cost_kernel(*head, y, *tail, gradient, out, grad)
         return out, (grad if gradient else None)
 
     def _evaluate_numpy(self, basis: SplineBasis, knot_values: np.ndarray,

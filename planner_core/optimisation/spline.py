@@ -12,6 +12,7 @@ then cubic Hermite pieces), the same curve as ``scipy.interpolate.CubicSpline`` 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -64,22 +65,22 @@ def slope_matrix(knots: np.ndarray) -> np.ndarray:
     return np.linalg.solve(a, b)
 
 
-def hermite_rows(knots: np.ndarray, t: np.ndarray, deriv: int = 0,
-                 slopes: np.ndarray | None = None) -> np.ndarray:
-    """(len(t), m) rows mapping knot values to the spline's ``deriv``-th derivative at parameters ``t``."""
+def hermite_local(knots: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The spline at parameters ``t`` in local form: each parameter's piece ``p`` and 12 coefficients, for the
+    value, first and second derivative in turn, of (y[p], slope[p], y[p+1], slope[p+1]) (derivatives in t)."""
     x = np.asarray(knots, dtype=float)
-    m = len(x)
-    d = slope_matrix(x) if slopes is None else slopes
-    piece = np.clip(np.searchsorted(x, t, side="right") - 1, 0, m - 2)
+    piece = np.clip(np.searchsorted(x, t, side="right") - 1, 0, len(x) - 2)
     h = (x[1:] - x[:-1])[piece]
     u = (t - x[piece]) / h
-    c00, c10, c01, c11 = _hermite(u, deriv)
-    scale = h ** -deriv
-    rows = (h * c10 * scale)[:, None] * d[piece] + (h * c11 * scale)[:, None] * d[piece + 1]
-    k = np.arange(len(t))
-    rows[k, piece] += c00 * scale
-    rows[k, piece + 1] += c01 * scale
-    return rows
+    coef = np.empty((len(t), 12))
+    for k in range(3):
+        c00, c10, c01, c11 = _hermite(u, k)
+        scale = h ** -k
+        coef[:, 4 * k] = c00 * scale
+        coef[:, 4 * k + 1] = h * c10 * scale
+        coef[:, 4 * k + 2] = c01 * scale
+        coef[:, 4 * k + 3] = h * c11 * scale
+    return piece.astype(np.int64), coef
 
 
 def _hermite(u: np.ndarray, deriv: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -98,14 +99,10 @@ def _hermite(u: np.ndarray, deriv: int) -> tuple[np.ndarray, np.ndarray, np.ndar
 
 def spline_points(points: np.ndarray, knots: np.ndarray, t: np.ndarray) -> np.ndarray:
     """The spline through ``points`` (m, 2) at ``knots`` evaluated at parameters ``t``."""
-    x = np.asarray(knots, dtype=float)
-    slopes = slope_matrix(x) @ points
-    piece = np.clip(np.searchsorted(x, t, side="right") - 1, 0, len(x) - 2)
-    h = (x[1:] - x[:-1])[piece]
-    u = (t - x[piece]) / h
-    c00, c10, c01, c11 = _hermite(u, 0)
-    return (c00[:, None] * points[piece] + (h * c10)[:, None] * slopes[piece] + c01[:, None] * points[piece + 1]
-            + (h * c11)[:, None] * slopes[piece + 1])
+    slopes = slope_matrix(knots) @ points
+    piece, coef = hermite_local(knots, t)
+    return (coef[:, 0:1] * points[piece] + coef[:, 1:2] * slopes[piece] + coef[:, 2:3] * points[piece + 1]
+            + coef[:, 3:4] * slopes[piece + 1])
 
 
 @dataclass(frozen=True)
@@ -115,9 +112,33 @@ class SplineBasis:
     knots: np.ndarray  # (n+2,)
     t: np.ndarray  # (S,) sample parameters
     weights: np.ndarray  # (S,) trapezoid weights in t
-    b0: np.ndarray  # (S, n+2) value
-    b1: np.ndarray  # first derivative
-    b2: np.ndarray  # second derivative
+    piece: np.ndarray  # (S,) each sample's piece (``hermite_local``),
+    coef: np.ndarray  # (S, 12) its Hermite coefficients,
+    slopes: np.ndarray  # (n+2, n+2) and the knot slopes' map (``slope_matrix``): what the compiled kernel takes
+
+    @cached_property
+    def b0(self) -> np.ndarray:
+        """(S, n+2) rows mapping knot values to the samples (the numpy reference's dense form)."""
+        return self._rows(0)
+
+    @cached_property
+    def b1(self) -> np.ndarray:
+        """The same for the first derivative in t."""
+        return self._rows(1)
+
+    @cached_property
+    def b2(self) -> np.ndarray:
+        """The same for the second derivative in t."""
+        return self._rows(2)
+
+    def _rows(self, d: int) -> np.ndarray:
+        c = self.coef[:, 4 * d:4 * d + 4]
+        p = self.piece
+        b = c[:, 1:2] * self.slopes[p] + c[:, 3:4] * self.slopes[p + 1]
+        k = np.arange(len(p))
+        b[k, p] += c[:, 0]
+        b[k, p + 1] += c[:, 2]
+        return np.ascontiguousarray(b)
 
     @classmethod
     def create(cls, knots: np.ndarray, samples_per_piece: np.ndarray | int = 12) -> SplineBasis:
@@ -133,10 +154,9 @@ class SplineBasis:
         dt = np.diff(t)
         w[:-1] += dt / 2
         w[1:] += dt / 2
-        slopes = slope_matrix(knots)
-        b0, b1, b2 = (hermite_rows(knots, t, k, slopes) for k in range(3))
+        piece, coef = hermite_local(knots, t)
         c = np.ascontiguousarray  # one memory layout: the compiled cost kernel is specialised on it
-        return cls(knots, c(t), c(w), c(b0, dtype=float), c(b1, dtype=float), c(b2, dtype=float))
+        return cls(knots, c(t), c(w), c(piece, dtype=np.int64), c(coef), c(slope_matrix(knots), dtype=float))
 
 
 def samples_per_piece(points: np.ndarray, spacing: float, total_cap: int = 4000) -> np.ndarray:
