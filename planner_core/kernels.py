@@ -81,9 +81,10 @@ def warm_up() -> bool:
     ist = np.zeros(9, dtype=i8)
     ist[k.LBI_MAXITER], ist[k.LBI_MAXLS] = 2, 2
     fst = np.zeros(12, dtype=f8)
-    k.spline_lbfgs(piece, coef, b, wt, y, 1.0, origin, 20.0, 1, 1, table, circ, circ, np.array([1.0, 1e-300]), circ, 2.0,
-                   bounds, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05, vec, s_mem, s_mem.copy(),
-                   rho, ist, fst, 3)
+    inv = np.array([1.0, 1e-300])
+    k.spline_lbfgs(piece, coef, b, wt, y, 1.0, origin, 20.0, 1, 1, table, circ, circ, inv, circ, 2.0, bounds, 0.5,
+                   1.0, 1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05, vec, s_mem, s_mem.copy(), rho, ist, fst,
+                   3)
     k.lbfgs_tell(vec, s_mem, s_mem.copy(), rho, ist, fst, 1.0)
     seg = y[:2].copy()
     clear = np.empty(2, dtype=f8)

@@ -661,10 +661,7 @@ def _new_direction(vec, s_mem, y_mem, rho, ist, fst):  # noqa: ANN001, ANN202
         for i in range(n):
             d[i] = -g[i]
             dg -= g[i] * g[i]
-    if k > 0:
-        alpha = 1.0
-    else:
-        alpha = 1.0 / np.sqrt(-dg)
+    alpha = 1.0 if k > 0 else 1.0 / np.sqrt(-dg)
     fst[LBF_ALPHA] = alpha
     fst[LBF_F0] = fst[LBF_F]
     fst[LBF_DG0] = dg
