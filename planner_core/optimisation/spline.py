@@ -65,17 +65,17 @@ def slope_matrix(knots: np.ndarray) -> np.ndarray:
     return np.linalg.solve(a, b)
 
 
-def hermite_local(knots: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The spline at parameters ``t`` in local form: each parameter's piece ``p`` and 12 coefficients, for the
-    value, first and second derivative in turn, of (y[p], slope[p], y[p+1], slope[p+1]) (derivatives in t)."""
+def hermite_local(knots: np.ndarray, t: np.ndarray, orders: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """The spline at parameters ``t`` in local form: each parameter's piece ``p`` and 4 coefficients per
+    derivative order (value, first, second: the first ``orders``) of (y[p], slope[p], y[p+1], slope[p+1])."""
     x = np.asarray(knots, dtype=float)
     piece = np.clip(np.searchsorted(x, t, side="right") - 1, 0, len(x) - 2)
     h = (x[1:] - x[:-1])[piece]
     u = (t - x[piece]) / h
-    coef = np.empty((len(t), 12))
-    for k in range(3):
+    coef = np.empty((len(t), 4 * orders))
+    for k in range(orders):
         c00, c10, c01, c11 = _hermite(u, k)
-        scale = h ** -k
+        scale = h ** -k if k else 1.0
         coef[:, 4 * k] = c00 * scale
         coef[:, 4 * k + 1] = h * c10 * scale
         coef[:, 4 * k + 2] = c01 * scale
@@ -97,10 +97,12 @@ def _hermite(u: np.ndarray, deriv: int) -> tuple[np.ndarray, np.ndarray, np.ndar
     raise ValueError(f"derivative {deriv} of a cubic spline is not supported")
 
 
-def spline_points(points: np.ndarray, knots: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """The spline through ``points`` (m, 2) at ``knots`` evaluated at parameters ``t``."""
-    slopes = slope_matrix(knots) @ points
-    piece, coef = hermite_local(knots, t)
+def spline_points(points: np.ndarray, knots: np.ndarray, t: np.ndarray,
+                  slopes: np.ndarray | None = None) -> np.ndarray:
+    """The spline through ``points`` (m, 2) at ``knots`` evaluated at parameters ``t`` (``slopes``: the knot
+    slopes ``slope_matrix(knots) @ points`` when known)."""
+    slopes = slope_matrix(knots) @ points if slopes is None else slopes
+    piece, coef = hermite_local(knots, t, orders=1)
     return (coef[:, 0:1] * points[piece] + coef[:, 1:2] * slopes[piece] + coef[:, 2:3] * points[piece + 1]
             + coef[:, 3:4] * slopes[piece + 1])
 
@@ -176,12 +178,14 @@ def dense_polyline(points: np.ndarray, knots: np.ndarray, spacing: float, max_po
         n = int(np.clip(np.ceil(length / spacing), 1, max_points))
         s = np.linspace(0.0, 1.0, n + 1)[:, None]
         return points[0] + s * (points[-1] - points[0])
+    slopes = slope_matrix(knots) @ points
     t_fine = np.linspace(0.0, 1.0, 64 * len(points))
-    fine = spline_points(points, knots, t_fine)
-    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(fine, axis=0).T))])
+    step = np.diff(spline_points(points, knots, t_fine, slopes), axis=0)
+    arc = np.zeros(len(t_fine))
+    np.cumsum(np.sqrt(step[:, 0] * step[:, 0] + step[:, 1] * step[:, 1]), out=arc[1:])
     n = int(np.clip(np.ceil(arc[-1] / spacing), len(points), max_points))
     t = np.interp(np.linspace(0.0, arc[-1], n + 1), arc, t_fine)
-    out = spline_points(points, knots, t)
+    out = spline_points(points, knots, t, slopes)
     out[0], out[-1] = points[0], points[-1]
     return out
 
