@@ -705,3 +705,47 @@ def spline_lbfgs(piece, coef, slopes, wt, base, sigma, origin, cell, nx, ny, tab
         if status != LB_RUNNING:
             break
     return status
+
+
+@njit(cache=True, nogil=True)
+def dense_spline(points, slopes, knots, n_fine, spacing, max_points):  # noqa: ANN001
+    """``spline.dense_polyline`` compiled: the spline through ``points`` (knot slopes ``slopes``) sampled at
+    ``n_fine`` equal parameter steps for its arc length, then at about every ``spacing`` of arc length."""
+    m = len(knots)
+    t_fine = np.linspace(0.0, 1.0, n_fine)
+    fine = _hermite_values(points, slopes, knots, t_fine)
+    arc = np.zeros(n_fine)
+    for i in range(1, n_fine):
+        dx = fine[i, 0] - fine[i - 1, 0]
+        dy = fine[i, 1] - fine[i - 1, 1]
+        arc[i] = arc[i - 1] + np.sqrt(dx * dx + dy * dy)
+    n = int(min(max(np.ceil(arc[-1] / spacing), m), max_points))
+    t = np.interp(np.linspace(0.0, arc[-1], n + 1), arc, t_fine)
+    out = _hermite_values(points, slopes, knots, t)
+    out[0, 0] = points[0, 0]
+    out[0, 1] = points[0, 1]
+    out[n, 0] = points[m - 1, 0]
+    out[n, 1] = points[m - 1, 1]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _hermite_values(points, slopes, knots, t):  # noqa: ANN001, ANN202
+    """The cubic Hermite pieces through ``points`` with ``slopes`` at ascending parameters ``t``."""
+    m = len(knots)
+    out = np.empty((len(t), 2))
+    p = 0
+    for i in range(len(t)):
+        while p < m - 2 and t[i] >= knots[p + 1]:
+            p += 1
+        h = knots[p + 1] - knots[p]
+        u = (t[i] - knots[p]) / h
+        u2 = u * u
+        u3 = u2 * u
+        c00 = 2 * u3 - 3 * u2 + 1
+        c10 = h * (u3 - 2 * u2 + u)
+        c01 = 3 * u2 - 2 * u3
+        c11 = h * (u3 - u2)
+        for k in range(2):
+            out[i, k] = c00 * points[p, k] + c10 * slopes[p, k] + c01 * points[p + 1, k] + c11 * slopes[p + 1, k]
+    return out

@@ -7,7 +7,7 @@ import pytest
 
 from planner_core import kernels
 from planner_core.optimisation.cost import CostFunction
-from planner_core.optimisation.spline import SplineBasis, chord_knots, samples_per_piece
+from planner_core.optimisation.spline import SplineBasis, chord_knots, dense_polyline, samples_per_piece
 from planner_core.roadmap.homotopy import _loop_winding, _loop_winding_numpy
 from planner_core.roadmap.via_points import sight_clearance
 from planner_core.world.geometry import point_segment_distance
@@ -190,7 +190,6 @@ def test_lean_lbfgsb_takes_scipys_iterates():
 def test_iteration_check_equals_check_path(scale):
     """The optimiser's per-iteration check (grid pass) decides and measures as safety.check_path does."""
     from planner_core.optimisation.optimizer import _check_iteration
-    from planner_core.optimisation.spline import dense_polyline
     from planner_core.world.safety import check_path
 
     verdicts = set()
@@ -223,3 +222,22 @@ def test_a_map_snapshot_says_whether_the_kernels_planned() -> None:
     assert MapEngine("m", world).snapshot().kernels is False
     if kernels.enable():
         assert MapEngine("m", world).snapshot().kernels is True
+
+
+@pytest.mark.parametrize("scale", SCALES)
+def test_dense_polyline_kernel_equals_numpy(scale):
+    """``kernels_jit.dense_spline`` against ``spline.dense_polyline``'s numpy construction: same point count,
+    same points to rounding relative to the curve's extent, ends exact."""
+    rng = np.random.default_rng(11)
+    for m in (3, 4, 7, 20):
+        pts = rng.normal(size=(m, 2)).cumsum(axis=0) * 10 * scale
+        knots = chord_knots(pts)
+        got = dense_polyline(pts, knots, 0.3 * scale)
+        kernels.disable()
+        try:
+            want = dense_polyline(pts, knots, 0.3 * scale)
+        finally:
+            kernels.enable()
+        assert got.shape == want.shape
+        assert np.abs(got - want).max() <= 1e-9 * np.ptp(pts, axis=0).max()
+        np.testing.assert_array_equal(got[[0, -1]], pts[[0, -1]])

@@ -16,6 +16,8 @@ from functools import cached_property
 
 import numpy as np
 
+from planner_core import kernels
+
 
 def chord_knots(points: np.ndarray) -> np.ndarray:
     """Spline parameters in [0, 1] proportional to the cumulative chord length (uniform for equal spacing)."""
@@ -179,6 +181,10 @@ def dense_polyline(points: np.ndarray, knots: np.ndarray, spacing: float, max_po
         s = np.linspace(0.0, 1.0, n + 1)[:, None]
         return points[0] + s * (points[-1] - points[0])
     slopes = slope_matrix(knots) @ points
+    jit = kernels.active()
+    if jit is not None:
+        return jit.dense_spline(kernels.arg(points), slopes, kernels.arg(knots), 64 * len(points), float(spacing),
+                                int(max_points))
     t_fine = np.linspace(0.0, 1.0, 64 * len(points))
     step = np.diff(spline_points(points, knots, t_fine, slopes), axis=0)
     arc = np.zeros(len(t_fine))
