@@ -86,6 +86,7 @@ def warm_up() -> bool:
                    1.0, 1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05, vec, s_mem, s_mem.copy(), rho, ist, fst,
                    3)
     k.lbfgs_tell(vec, s_mem, s_mem.copy(), rho, ist, fst, 1.0)
+    k.spline_basis(np.array([0.0, 0.4, 0.7, 1.0]), np.array([2, 3, 2], dtype=i8))
     k.dense_spline(y, y.copy(), np.array([0.0, 0.5, 1.0]), 8, 0.5, 100)
     seg = y[:2].copy()
     clear = np.empty(2, dtype=f8)

@@ -749,3 +749,90 @@ def _hermite_values(points, slopes, knots, t):  # noqa: ANN001, ANN202
         for k in range(2):
             out[i, k] = c00 * points[p, k] + c10 * slopes[p, k] + c01 * points[p + 1, k] + c11 * slopes[p + 1, k]
     return out
+
+
+@njit(cache=True, nogil=True)
+def spline_basis(knots, per):  # noqa: ANN001
+    """``spline.SplineBasis.create`` compiled: sample parameters ``per[i]`` to a piece (and the last knot),
+    their trapezoid weights, pieces and Hermite coefficients, and the knot slopes' map ``slope_matrix``."""
+    m = len(knots)
+    count = 1
+    for i in range(m - 1):
+        count += per[i]
+    t = np.empty(count)
+    piece = np.empty(count, dtype=np.int64)
+    k = 0
+    for i in range(m - 1):
+        h = knots[i + 1] - knots[i]
+        for j in range(per[i]):
+            t[k] = knots[i] + (j / per[i]) * h
+            piece[k] = i
+            k += 1
+    t[k] = knots[m - 1]
+    piece[k] = m - 2
+    w = np.zeros(count)
+    for i in range(count - 1):
+        half = (t[i + 1] - t[i]) / 2
+        w[i] += half
+        w[i + 1] += half
+    coef = np.empty((count, 12))
+    for s in range(count):
+        p = piece[s]
+        h = knots[p + 1] - knots[p]
+        u = (t[s] - knots[p]) / h
+        u2 = u * u
+        u3 = u2 * u
+        coef[s, 0] = 2 * u3 - 3 * u2 + 1
+        coef[s, 1] = h * (u3 - 2 * u2 + u)
+        coef[s, 2] = 3 * u2 - 2 * u3
+        coef[s, 3] = h * (u3 - u2)
+        coef[s, 4] = (6 * u2 - 6 * u) / h
+        coef[s, 5] = 3 * u2 - 4 * u + 1
+        coef[s, 6] = (6 * u - 6 * u2) / h
+        coef[s, 7] = 3 * u2 - 2 * u
+        coef[s, 8] = (12 * u - 6) / (h * h)
+        coef[s, 9] = (6 * u - 4) / h
+        coef[s, 10] = (6 - 12 * u) / (h * h)
+        coef[s, 11] = (6 * u - 2) / h
+    return t, w, piece, coef, slope_map(knots)
+
+
+@njit(cache=True, nogil=True)
+def slope_map(knots):  # noqa: ANN001
+    """``spline.slope_matrix`` compiled (the same equations; m >= 3)."""
+    x = knots
+    m = len(x)
+    h = np.empty(m - 1)
+    for i in range(m - 1):
+        h[i] = x[i + 1] - x[i]
+    sl = np.zeros((m - 1, m))
+    for i in range(m - 1):
+        sl[i, i] = -1.0 / h[i]
+        sl[i, i + 1] = 1.0 / h[i]
+    a = np.zeros((m, m))
+    b = np.zeros((m, m))
+    for i in range(1, m - 1):
+        a[i, i - 1] = h[i]
+        a[i, i] = 2.0 * (h[i - 1] + h[i])
+        a[i, i + 1] = h[i - 1]
+        for j in range(m):
+            b[i, j] = 3.0 * (h[i] * sl[i - 1, j] + h[i - 1] * sl[i, j])
+    if m >= 4:
+        d = x[2] - x[0]
+        a[0, 0] = h[1]
+        a[0, 1] = d
+        e = x[m - 1] - x[m - 3]
+        a[m - 1, m - 1] = h[m - 3]
+        a[m - 1, m - 2] = e
+        for j in range(m):
+            b[0, j] = ((h[0] + 2 * d) * h[1] * sl[0, j] + h[0] * h[0] * sl[1, j]) / d
+            b[m - 1, j] = (h[m - 2] * h[m - 2] * sl[m - 3, j] + (2 * e + h[m - 2]) * h[m - 3] * sl[m - 2, j]) / e
+    else:
+        a[0, 0] = 2 * h[0]
+        a[0, 1] = h[0]
+        a[m - 1, m - 1] = 2 * h[m - 2]
+        a[m - 1, m - 2] = h[m - 2]
+        for j in range(m):
+            b[0, j] = 3.0 * h[0] * sl[0, j]
+            b[m - 1, j] = 3.0 * h[m - 2] * sl[m - 2, j]
+    return np.linalg.solve(a, b)

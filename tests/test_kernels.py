@@ -241,3 +241,25 @@ def test_dense_polyline_kernel_equals_numpy(scale):
         assert got.shape == want.shape
         assert np.abs(got - want).max() <= 1e-9 * np.ptp(pts, axis=0).max()
         np.testing.assert_array_equal(got[[0, -1]], pts[[0, -1]])
+
+
+@pytest.mark.parametrize("scale", SCALES)
+def test_spline_basis_kernel_equals_numpy(scale):
+    """``kernels_jit.spline_basis`` against ``SplineBasis.create``'s numpy construction (itself tested against
+    scipy's CubicSpline): the same samples, weights and pieces, coefficients and slopes to rounding."""
+    rng = np.random.default_rng(12)
+    for m in (3, 4, 5, 12, 30):
+        pts = rng.normal(size=(m, 2)).cumsum(axis=0) * scale
+        knots = chord_knots(pts)
+        per = rng.integers(4, 15, size=m - 1)
+        got = SplineBasis.create(knots, per)
+        kernels.disable()
+        try:
+            want = SplineBasis.create(knots, per)
+        finally:
+            kernels.enable()
+        np.testing.assert_array_equal(got.piece, want.piece)
+        for name in ("t", "weights", "coef", "slopes", "b0", "b1", "b2"):
+            a, b = getattr(got, name), getattr(want, name)
+            assert a.shape == b.shape, name
+            assert np.abs(a - b).max() <= 1e-10 * np.abs(b).max(), (m, name)
