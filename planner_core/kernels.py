@@ -75,12 +75,12 @@ def warm_up() -> bool:
     for gradient in (False, True):
         k.cost_kernel(piece, coef, b, wt, y, origin, 20.0, 1, 1, table, circ, circ, np.array([1.0, 1e-300]), circ, 2.0,
                       bounds, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05, gradient, out, grad)
-    vec = np.zeros((6, 2), dtype=f8)
+    vec = np.zeros((5, 2), dtype=f8)
     s_mem = np.zeros((2, 2), dtype=f8)
     rho = np.zeros((2, 2), dtype=f8)
-    ist = np.zeros(9, dtype=i8)
+    ist = np.zeros(10, dtype=i8)
     ist[k.LBI_MAXITER], ist[k.LBI_MAXLS] = 2, 2
-    fst = np.zeros(12, dtype=f8)
+    fst = np.zeros(17, dtype=f8)
     inv = np.array([1.0, 1e-300])
     k.spline_lbfgs(piece, coef, b, wt, y, 1.0, origin, 20.0, 1, 1, table, circ, circ, inv, circ, 2.0, bounds, 0.5,
                    1.0, 1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05, vec, s_mem, s_mem.copy(), rho, ist, fst,

@@ -437,26 +437,29 @@ def brute_segment_clearance(a, b, cx, cy, cr, out):  # noqa: ANN001
 # ``lbfgs_tell`` takes f and g at the point it asked for last and writes the next point to ask for: the spline
 # driver below calls it with the cost kernel in one compiled loop, a test calls it from Python on closed-form
 # functions. Its whole state lives in the arrays below, so a run can stop after any evaluation and go on later.
-LB_X, LB_G, LB_XT, LB_GT, LB_D, LB_GLO = range(6)  # rows of ``vec`` (6, n): iterate, gradient, trial, its
-# gradient, search direction, gradient at the line search's low end
-LBI_PHASE, LBI_ITER, LBI_NMEM, LBI_HEAD, LBI_LS, LBI_BRACKET, LBI_EVALS, LBI_MAXITER, LBI_MAXLS = range(9)  # ``ist``
-(LBF_F, LBF_F0, LBF_DG0, LBF_ALPHA, LBF_ALO, LBF_FLO, LBF_DGLO, LBF_AHI, LBF_FHI, LBF_DGHI, LBF_FTOL,
- LBF_GTOL) = range(12)  # ``fst``
+# Without bounds, L-BFGS-B is L-BFGS: the same direction (two-loop recursion, H0 = s.y / y.y of the newest
+# pair), the same line search (More and Thuente's dcsrch with L-BFGS-B's constants, ported from scipy's
+# ``_dcsrch.py``), the same first step, memory rule, restarts and stops; so the iterates are scipy's to rounding.
+LB_X, LB_G, LB_XT, LB_GT, LB_D = range(5)  # rows of ``vec`` (5, n): iterate, gradient, trial point, its gradient,
+# search direction
+LBI_PHASE, LBI_ITER, LBI_NMEM, LBI_HEAD, LBI_LS, LBI_BRACKT, LBI_EVALS, LBI_MAXITER, LBI_MAXLS, LBI_STAGE = range(10)
+(LBF_F, LBF_FINIT, LBF_GINIT, LBF_STP, LBF_GTEST, LBF_WIDTH, LBF_WIDTH1, LBF_STX, LBF_FX, LBF_GX, LBF_STY, LBF_FY,
+ LBF_GY, LBF_STMIN, LBF_STMAX, LBF_FTOL, LBF_GTOL) = range(17)  # ``fst``
 LB_RUNNING, LB_FTOL, LB_GTOL, LB_MAXITER, LB_LINESEARCH = range(5)
 """``lbfgs_tell``'s answers: ask again, stopped by the relative decrease of f, by the gradient, by the
-iteration cap, or because no step along the direction lowers f (after one restart from steepest descent)."""
-WOLFE_C1 = 1e-4  # sufficient decrease (Armijo)
-WOLFE_C2 = 0.9  # curvature (strong Wolfe), as L-BFGS-B's line search
-EXTRAPOLATE = 4.0  # step growth while the line search has not bracketed a minimiser
+iteration cap, or because the line search failed from steepest descent (L-BFGS-B's abnormal termination)."""
+WOLFE_C1 = 1e-3  # sufficient decrease, as L-BFGS-B's line search (its "ftol")
+WOLFE_C2 = 0.9  # curvature (strong Wolfe), as L-BFGS-B
+LS_XTOL = 0.1  # relative width of the bracket below which the line search stops, as L-BFGS-B
+STPMAX = 1e10  # L-BFGS-B's largest step without bounds
 
 
 @njit(cache=True, nogil=True)
 def lbfgs_tell(vec, s_mem, y_mem, rho, ist, fst, ft):  # noqa: ANN001
-    """L-BFGS (two-loop recursion, strong Wolfe line search by bracketing and safeguarded cubic interpolation):
-    take ``ft`` and ``vec[LB_GT]`` (f and its gradient at ``vec[LB_XT]``), write the next point to evaluate to
-    ``vec[LB_XT]`` and return ``LB_RUNNING``, or another ``LB_*`` when the run has ended (the result is
-    ``vec[LB_X]``, f ``fst[LBF_F]``). Stops as scipy's L-BFGS-B: relative decrease of f below ``fst[LBF_FTOL]``,
-    largest gradient component below ``fst[LBF_GTOL]``, or ``ist[LBI_MAXITER]`` iterations."""
+    """Take ``ft`` and ``vec[LB_GT]`` (f and its gradient at ``vec[LB_XT]``), write the next point to evaluate
+    to ``vec[LB_XT]`` and return ``LB_RUNNING``, or another ``LB_*`` when the run has ended (the result is
+    ``vec[LB_X]``, f ``fst[LBF_F]``). Stops as scipy's L-BFGS-B: ``ist[LBI_MAXITER]`` iterations, largest
+    gradient component below ``fst[LBF_GTOL]``, relative decrease of f below ``fst[LBF_FTOL]``."""
     ist[LBI_EVALS] += 1
     x = vec[LB_X]
     g = vec[LB_G]
@@ -473,59 +476,37 @@ def lbfgs_tell(vec, s_mem, y_mem, rho, ist, fst, ft):  # noqa: ANN001
             return LB_LINESEARCH
         if _max_abs(g) <= fst[LBF_GTOL]:
             return LB_GTOL
-        _new_direction(vec, s_mem, y_mem, rho, ist, fst)
-        return LB_RUNNING
+        return _new_direction(vec, s_mem, y_mem, rho, ist, fst)
     ist[LBI_LS] += 1
-    alpha = fst[LBF_ALPHA]
-    f0 = fst[LBF_F0]
-    dg0 = fst[LBF_DG0]
     dgt = 0.0
     for i in range(n):
         dgt += gt[i] * d[i]
-    armijo_fails = not (ft <= f0 + WOLFE_C1 * alpha * dg0) or not np.isfinite(dgt)
-    curvature_ok = abs(dgt) <= -WOLFE_C2 * dg0
-    if ist[LBI_BRACKET] == 0:
-        if armijo_fails or (ist[LBI_LS] > 1 and ft >= fst[LBF_FLO]):
-            _set_hi(fst, alpha, ft, dgt)
-            ist[LBI_BRACKET] = 1
-        elif curvature_ok:
-            return _accept(vec, s_mem, y_mem, rho, ist, fst, ft, gt)
-        elif dgt >= 0.0:
-            _set_hi(fst, fst[LBF_ALO], fst[LBF_FLO], fst[LBF_DGLO])
-            _set_lo(vec, fst, alpha, ft, dgt)
-            ist[LBI_BRACKET] = 1
-        else:
-            _set_lo(vec, fst, alpha, ft, dgt)
-    else:
-        if armijo_fails or ft >= fst[LBF_FLO]:
-            _set_hi(fst, alpha, ft, dgt)
-        elif curvature_ok:
-            return _accept(vec, s_mem, y_mem, rho, ist, fst, ft, gt)
-        else:
-            if dgt * (fst[LBF_AHI] - fst[LBF_ALO]) >= 0.0:
-                _set_hi(fst, fst[LBF_ALO], fst[LBF_FLO], fst[LBF_DGLO])
-            _set_lo(vec, fst, alpha, ft, dgt)
-    a_lo = fst[LBF_ALO]
-    a_hi = fst[LBF_AHI]
-    narrow = ist[LBI_BRACKET] == 1 and abs(a_hi - a_lo) <= 1e-12 * max(abs(a_hi), abs(a_lo))
-    if ist[LBI_LS] >= ist[LBI_MAXLS] or narrow:
-        if a_lo > 0.0:  # the best step seen lowers f enough: take it
-            for i in range(n):
-                xt[i] = x[i] + a_lo * d[i]
-            return _accept(vec, s_mem, y_mem, rho, ist, fst, fst[LBF_FLO], vec[LB_GLO])
-        if ist[LBI_NMEM] > 0:  # the quasi-Newton direction failed: once more from steepest descent
-            ist[LBI_NMEM] = 0
-            _new_direction(vec, s_mem, y_mem, rho, ist, fst)
-            return LB_RUNNING
-        return LB_LINESEARCH
-    if ist[LBI_BRACKET] == 1:
-        alpha = _cubic_step(a_lo, fst[LBF_FLO], fst[LBF_DGLO], a_hi, fst[LBF_FHI], fst[LBF_DGHI])
-    else:
-        alpha = EXTRAPOLATE * alpha
-    fst[LBF_ALPHA] = alpha
-    for i in range(n):
-        xt[i] = x[i] + alpha * d[i]
+    if np.isfinite(ft) and np.isfinite(dgt):
+        stp, done = _dcsrch(fst, ist, fst[LBF_STP], ft, dgt)
+    else:  # not in L-BFGS-B (its objective is finite): step back towards the best point so far
+        stp, done = fst[LBF_STX] + 0.1 * (fst[LBF_STP] - fst[LBF_STX]), False
+        fst[LBF_STMAX] = fst[LBF_STP]
+    if done:
+        return _accept(vec, s_mem, y_mem, rho, ist, fst, ft, dgt)
+    if ist[LBI_LS] >= ist[LBI_MAXLS]:  # L-BFGS-B: back to the iterate; restart from steepest descent once
+        if ist[LBI_NMEM] == 0:
+            return LB_LINESEARCH
+        ist[LBI_NMEM] = 0
+        ist[LBI_HEAD] = 0
+        return _new_direction(vec, s_mem, y_mem, rho, ist, fst)
+    fst[LBF_STP] = stp
+    _trial(x, d, stp, xt)
     return LB_RUNNING
+
+
+@njit(cache=True, nogil=True)
+def _trial(x, d, stp, xt):  # noqa: ANN001, ANN202
+    if stp == 1.0:
+        for i in range(len(x)):
+            xt[i] = x[i] + d[i]
+    else:
+        for i in range(len(x)):
+            xt[i] = stp * d[i] + x[i]
 
 
 @njit(cache=True, nogil=True)
@@ -537,145 +518,262 @@ def _max_abs(v):  # noqa: ANN001, ANN202
 
 
 @njit(cache=True, nogil=True)
-def _set_hi(fst, a, f, dg):  # noqa: ANN001, ANN202
-    fst[LBF_AHI] = a
-    fst[LBF_FHI] = f
-    fst[LBF_DGHI] = dg
-
-
-@njit(cache=True, nogil=True)
-def _set_lo(vec, fst, a, f, dg):  # noqa: ANN001, ANN202
-    fst[LBF_ALO] = a
-    fst[LBF_FLO] = f
-    fst[LBF_DGLO] = dg
-    vec[LB_GLO, :] = vec[LB_GT]
-
-
-@njit(cache=True, nogil=True)
-def _cubic_step(a_lo, f_lo, dg_lo, a_hi, f_hi, dg_hi):  # noqa: ANN001, ANN202
-    """The minimiser of the cubic through both ends of the bracket, kept at least a tenth of its width from
-    either end (bisection where the cubic has none or an end's values are not finite)."""
-    width = a_hi - a_lo
-    lo = a_lo + 0.1 * width
-    hi = a_hi - 0.1 * width
-    mid = a_lo + 0.5 * width
-    if not (np.isfinite(f_hi) and np.isfinite(dg_hi)):
-        return mid
-    d1 = dg_lo + dg_hi - 3.0 * (f_lo - f_hi) / (a_lo - a_hi)
-    disc = d1 * d1 - dg_lo * dg_hi
-    if disc < 0.0:
-        return mid
-    d2 = np.sqrt(disc) * (1.0 if a_hi > a_lo else -1.0)
-    den = dg_hi - dg_lo + 2.0 * d2
-    if den == 0.0:
-        return mid
-    a = a_hi - (a_hi - a_lo) * (dg_hi + d2 - d1) / den
-    if not np.isfinite(a):
-        return mid
-    return min(max(a, min(lo, hi)), max(lo, hi))
-
-
-@njit(cache=True, nogil=True)
-def _accept(vec, s_mem, y_mem, rho, ist, fst, f_new, g_new):  # noqa: ANN001, ANN202
-    """Move to the trial point ``vec[LB_XT]``, update the memory (pairs with s.y > 0 only), test the stops."""
+def _accept(vec, s_mem, y_mem, rho, ist, fst, f_new, gd):  # noqa: ANN001, ANN202
+    """Move to the trial point, test the stops (L-BFGS-B's order), update the memory (skipped where
+    s.y <= eps * (-g_old.s), as L-BFGS-B), and ask for the next direction's first trial."""
     x = vec[LB_X]
     g = vec[LB_G]
     xt = vec[LB_XT]
+    gt = vec[LB_GT]
     n = len(x)
-    mem = s_mem.shape[0]
-    head = ist[LBI_HEAD]
-    sy = 0.0
-    yy = 0.0
-    for i in range(n):
-        si = xt[i] - x[i]
-        yi = g_new[i] - g[i]
-        sy += si * yi
-        yy += yi * yi
-    if sy > 2.2e-16 * yy and sy > 0.0:  # (else the slot, possibly the oldest pair in use, is left alone)
-        for i in range(n):
-            s_mem[head, i] = xt[i] - x[i]
-            y_mem[head, i] = g_new[i] - g[i]
-        rho[0, head] = 1.0 / sy
-        ist[LBI_HEAD] = (head + 1) % mem
-        ist[LBI_NMEM] = min(ist[LBI_NMEM] + 1, mem)
+    stp = fst[LBF_STP]
+    gdold = fst[LBF_GINIT]
     f_old = fst[LBF_F]
-    g[:] = g_new  # (g_new may be vec[LB_GLO]: copied before x moves)
-    x[:] = xt
     fst[LBF_F] = f_new
     ist[LBI_ITER] += 1
-    if f_old - f_new <= fst[LBF_FTOL] * max(abs(f_old), abs(f_new), 1.0):
-        return LB_FTOL
-    if _max_abs(g) <= fst[LBF_GTOL]:
-        return LB_GTOL
+    mem = s_mem.shape[0]
+    head = ist[LBI_HEAD]
+    if stp == 1.0:
+        dr = gd - gdold
+        ddum = -gdold
+    else:
+        dr = (gd - gdold) * stp
+        ddum = -gdold * stp
+    rr = 0.0
+    for i in range(n):
+        yi = gt[i] - g[i]
+        rr += yi * yi
+    keep = dr > 2.220446049250313e-16 * ddum and dr > 0.0 and rr > 0.0
+    if keep:
+        for i in range(n):
+            y_mem[head, i] = gt[i] - g[i]
+            s_mem[head, i] = xt[i] - x[i]
+    x[:] = xt
+    g[:] = gt
     if ist[LBI_ITER] >= ist[LBI_MAXITER]:
         return LB_MAXITER
-    _new_direction(vec, s_mem, y_mem, rho, ist, fst)
-    return LB_RUNNING
+    if _max_abs(g) <= fst[LBF_GTOL]:
+        return LB_GTOL
+    if f_old - f_new <= fst[LBF_FTOL] * max(abs(f_old), abs(f_new), 1.0):
+        return LB_FTOL
+    if keep:
+        rho[0, head] = 1.0 / dr
+        rho[1, head] = dr / rr  # H0's scale while this pair is the newest
+        ist[LBI_HEAD] = (head + 1) % mem
+        ist[LBI_NMEM] = min(ist[LBI_NMEM] + 1, mem)
+    return _new_direction(vec, s_mem, y_mem, rho, ist, fst)
 
 
 @njit(cache=True, nogil=True)
 def _new_direction(vec, s_mem, y_mem, rho, ist, fst):  # noqa: ANN001, ANN202
-    """d = -H g by the two-loop recursion (H0 = s.y / y.y of the newest pair), the first step of the line
-    search (1, or 1 / |d| without memory, as L-BFGS-B) and its first trial point."""
+    """d = -H g by the two-loop recursion, the line search's first step (1, or min(1 / |d|, STPMAX) on the
+    first iteration, as L-BFGS-B) and its first trial point; restarts (or ends) where d is not downhill."""
     x = vec[LB_X]
     g = vec[LB_G]
     d = vec[LB_D]
-    xt = vec[LB_XT]
     n = len(x)
     mem = s_mem.shape[0]
-    k = ist[LBI_NMEM]
-    for i in range(n):
-        d[i] = -g[i]
-    newest = (ist[LBI_HEAD] - 1) % mem
-    for j in range(k):
-        p = (newest - j) % mem
-        a = 0.0
-        for i in range(n):
-            a += s_mem[p, i] * d[i]
-        a *= rho[0, p]
-        rho[1, p] = a
-        for i in range(n):
-            d[i] -= a * y_mem[p, i]
-    if k > 0:
-        yy = 0.0
-        for i in range(n):
-            yy += y_mem[newest, i] * y_mem[newest, i]
-        gamma = 1.0 / (rho[0, newest] * yy)
-        for i in range(n):
-            d[i] *= gamma
-    for j in range(k - 1, -1, -1):
-        p = (newest - j) % mem
-        b = 0.0
-        for i in range(n):
-            b += y_mem[p, i] * d[i]
-        b *= rho[0, p]
-        for i in range(n):
-            d[i] += (rho[1, p] - b) * s_mem[p, i]
-    dg = 0.0
-    for i in range(n):
-        dg += d[i] * g[i]
-    if not dg < 0.0:  # not a descent direction (rounding): forget the memory
-        ist[LBI_NMEM] = 0
-        k = 0
-        dg = 0.0
+    alpha = np.empty(mem)
+    while True:
+        k = ist[LBI_NMEM]
         for i in range(n):
             d[i] = -g[i]
-            dg -= g[i] * g[i]
-    alpha = 1.0 if k > 0 else 1.0 / np.sqrt(-dg)
-    fst[LBF_ALPHA] = alpha
-    fst[LBF_F0] = fst[LBF_F]
-    fst[LBF_DG0] = dg
-    fst[LBF_ALO] = 0.0
-    fst[LBF_FLO] = fst[LBF_F]
-    fst[LBF_DGLO] = dg
-    fst[LBF_AHI] = np.nan
-    fst[LBF_FHI] = np.nan
-    fst[LBF_DGHI] = np.nan
-    vec[LB_GLO, :] = g
+        newest = (ist[LBI_HEAD] - 1) % mem
+        for j in range(k):
+            p = (newest - j) % mem
+            a = 0.0
+            for i in range(n):
+                a += s_mem[p, i] * d[i]
+            a *= rho[0, p]
+            alpha[p] = a
+            for i in range(n):
+                d[i] -= a * y_mem[p, i]
+        if k > 0:
+            gamma = rho[1, newest]
+            for i in range(n):
+                d[i] *= gamma
+        for j in range(k - 1, -1, -1):
+            p = (newest - j) % mem
+            b = 0.0
+            for i in range(n):
+                b += y_mem[p, i] * d[i]
+            b *= rho[0, p]
+            for i in range(n):
+                d[i] += (alpha[p] - b) * s_mem[p, i]
+        dg = 0.0
+        dnorm = 0.0
+        for i in range(n):
+            dg += d[i] * g[i]
+            dnorm += d[i] * d[i]
+        if dg < 0.0:
+            break
+        if k == 0:  # L-BFGS-B: the line search is impossible from steepest descent
+            return LB_LINESEARCH
+        ist[LBI_NMEM] = 0  # refresh the memory and restart
+        ist[LBI_HEAD] = 0
+    stp = min(1.0 / np.sqrt(dnorm), STPMAX) if ist[LBI_ITER] == 0 else 1.0
+    _dcsrch_start(fst, ist, stp, fst[LBF_F], dg)
     ist[LBI_LS] = 0
-    ist[LBI_BRACKET] = 0
-    for i in range(n):
-        xt[i] = x[i] + alpha * d[i]
+    _trial(x, d, stp, vec[LB_XT])
+    return LB_RUNNING
+
+
+@njit(cache=True, nogil=True)
+def _dcsrch_start(fst, ist, stp, f, g):  # noqa: ANN001, ANN202
+    """dcsrch's START: the line search's state for f(0) = ``f``, f'(0) = ``g`` < 0, first step ``stp``."""
+    fst[LBF_STP] = stp
+    ist[LBI_BRACKT] = 0
+    ist[LBI_STAGE] = 1
+    fst[LBF_FINIT] = f
+    fst[LBF_GINIT] = g
+    fst[LBF_GTEST] = WOLFE_C1 * g
+    fst[LBF_WIDTH] = STPMAX
+    fst[LBF_WIDTH1] = STPMAX / 0.5
+    fst[LBF_STX] = 0.0
+    fst[LBF_FX] = f
+    fst[LBF_GX] = g
+    fst[LBF_STY] = 0.0
+    fst[LBF_FY] = f
+    fst[LBF_GY] = g
+    fst[LBF_STMIN] = 0.0
+    fst[LBF_STMAX] = stp + 4.0 * stp
+
+
+@njit(cache=True, nogil=True)
+def _dcsrch(fst, ist, stp, f, g):  # noqa: ANN001, ANN202
+    """One step of More-Thuente's dcsrch (scipy's ``_dcsrch.DCSRCH._iterate``) after f, f' at ``stp``:
+    (next step, False) or (stp, True) when the search is over (converged, or a warning: take the step)."""
+    p5 = 0.5
+    p66 = 0.66
+    ftest = fst[LBF_FINIT] + stp * fst[LBF_GTEST]
+    gtest = fst[LBF_GTEST]
+    brackt = ist[LBI_BRACKT] == 1
+    stmin = fst[LBF_STMIN]
+    stmax = fst[LBF_STMAX]
+    if ist[LBI_STAGE] == 1 and f <= ftest and g >= 0:
+        ist[LBI_STAGE] = 2
+    if brackt and (stp <= stmin or stp >= stmax):
+        return stp, True  # rounding errors prevent progress
+    if brackt and stmax - stmin <= LS_XTOL * stmax:
+        return stp, True  # xtol test satisfied
+    if stp == STPMAX and f <= ftest and g <= gtest:
+        return stp, True
+    if stp == 0.0 and (f > ftest or g >= gtest):
+        return stp, True
+    if f <= ftest and abs(g) <= WOLFE_C2 * -fst[LBF_GINIT]:
+        return stp, True  # converged
+    stx, fx, gx = fst[LBF_STX], fst[LBF_FX], fst[LBF_GX]
+    sty, fy, gy = fst[LBF_STY], fst[LBF_FY], fst[LBF_GY]
+    if ist[LBI_STAGE] == 1 and f <= fx and f > ftest:
+        stx, fxm, gxm, sty, fym, gym, stp, brackt = _dcstep(
+            stx, fx - stx * gtest, gx - gtest, sty, fy - sty * gtest, gy - gtest, stp, f - stp * gtest,
+            g - gtest, brackt, stmin, stmax)
+        fx = fxm + stx * gtest
+        fy = fym + sty * gtest
+        gx = gxm + gtest
+        gy = gym + gtest
+    else:
+        stx, fx, gx, sty, fy, gy, stp, brackt = _dcstep(stx, fx, gx, sty, fy, gy, stp, f, g, brackt, stmin, stmax)
+    if brackt:
+        if abs(sty - stx) >= p66 * fst[LBF_WIDTH1]:
+            stp = stx + p5 * (sty - stx)
+        fst[LBF_WIDTH1] = fst[LBF_WIDTH]
+        fst[LBF_WIDTH] = abs(sty - stx)
+        stmin = min(stx, sty)
+        stmax = max(stx, sty)
+    else:
+        stmin = stp + 1.1 * (stp - stx)
+        stmax = stp + 4.0 * (stp - stx)
+    stp = min(max(stp, 0.0), STPMAX)
+    if brackt and (stp <= stmin or stp >= stmax) or (brackt and stmax - stmin <= LS_XTOL * stmax):
+        stp = stx
+    fst[LBF_STX], fst[LBF_FX], fst[LBF_GX] = stx, fx, gx
+    fst[LBF_STY], fst[LBF_FY], fst[LBF_GY] = sty, fy, gy
+    fst[LBF_STMIN], fst[LBF_STMAX] = stmin, stmax
+    ist[LBI_BRACKT] = 1 if brackt else 0
+    return stp, False
+
+
+@njit(cache=True, nogil=True)
+def _dcstep(stx, fx, dx, sty, fy, dy, stp, fp, dp, brackt, stpmin, stpmax):  # noqa: ANN001, ANN202
+    """More-Thuente's dcstep (scipy's ``_dcsrch.dcstep``): the safeguarded step and the updated interval."""
+    sgnd = np.sign(dp) * np.sign(dx)
+    if fp > fx:
+        theta = 3.0 * (fx - fp) / (stp - stx) + dx + dp
+        s = max(abs(theta), abs(dx), abs(dp))
+        gamma = s * np.sqrt((theta / s) ** 2 - (dx / s) * (dp / s))
+        if stp < stx:
+            gamma = -gamma
+        p = (gamma - dx) + theta
+        q = ((gamma - dx) + gamma) + dp
+        r = p / q
+        stpc = stx + r * (stp - stx)
+        stpq = stx + ((dx / ((fx - fp) / (stp - stx) + dx)) / 2.0) * (stp - stx)
+        stpf = stpc if abs(stpc - stx) <= abs(stpq - stx) else stpc + (stpq - stpc) / 2.0
+        brackt = True
+    elif sgnd < 0.0:
+        theta = 3 * (fx - fp) / (stp - stx) + dx + dp
+        s = max(abs(theta), abs(dx), abs(dp))
+        gamma = s * np.sqrt((theta / s) ** 2 - (dx / s) * (dp / s))
+        if stp > stx:
+            gamma = -gamma
+        p = (gamma - dp) + theta
+        q = ((gamma - dp) + gamma) + dx
+        r = p / q
+        stpc = stp + r * (stx - stp)
+        stpq = stp + (dp / (dp - dx)) * (stx - stp)
+        stpf = stpc if abs(stpc - stp) > abs(stpq - stp) else stpq
+        brackt = True
+    elif abs(dp) < abs(dx):
+        theta = 3 * (fx - fp) / (stp - stx) + dx + dp
+        s = max(abs(theta), abs(dx), abs(dp))
+        gamma = s * np.sqrt(max(0.0, (theta / s) ** 2 - (dx / s) * (dp / s)))
+        if stp > stx:
+            gamma = -gamma
+        p = (gamma - dp) + theta
+        q = (gamma + (dx - dp)) + gamma
+        r = p / q
+        if r < 0 and gamma != 0:
+            stpc = stp + r * (stx - stp)
+        elif stp > stx:
+            stpc = stpmax
+        else:
+            stpc = stpmin
+        stpq = stp + (dp / (dp - dx)) * (stx - stp)
+        if brackt:
+            stpf = stpc if abs(stpc - stp) < abs(stpq - stp) else stpq
+            bound = stp + 0.66 * (sty - stp)
+            stpf = min(bound, stpf) if stp > stx else max(bound, stpf)
+        else:
+            stpf = stpc if abs(stpc - stp) > abs(stpq - stp) else stpq
+            stpf = min(max(stpf, stpmin), stpmax)
+    elif brackt:
+        theta = 3.0 * (fp - fy) / (sty - stp) + dy + dp
+        s = max(abs(theta), abs(dy), abs(dp))
+        gamma = s * np.sqrt((theta / s) ** 2 - (dy / s) * (dp / s))
+        if stp > sty:
+            gamma = -gamma
+        p = (gamma - dp) + theta
+        q = ((gamma - dp) + gamma) + dy
+        r = p / q
+        stpf = stp + r * (sty - stp)
+    elif stp > stx:
+        stpf = stpmax
+    else:
+        stpf = stpmin
+    if fp > fx:
+        sty = stp
+        fy = fp
+        dy = dp
+    else:
+        if sgnd < 0:
+            sty = stx
+            fy = fx
+            dy = dx
+        stx = stp
+        fx = fp
+        dx = dp
+    return stx, fx, dx, sty, fy, dy, stpf, brackt
 
 
 @njit(cache=True, nogil=True)

@@ -33,12 +33,12 @@ def _minimise(fun, x0: np.ndarray, *, maxiter: int = 2000, ftol: float = 1e-15, 
     """Drive ``lbfgs_tell`` from Python: its answer, and every accepted step (x, f, g) for the Wolfe checks."""
     jit = kernels.active()
     n = len(x0)
-    vec = np.zeros((6, n))
+    vec = np.zeros((5, n))
     vec[jit.LB_XT] = x0
     s_mem, y_mem, rho = np.zeros((10, n)), np.zeros((10, n)), np.zeros((2, 10))
-    ist = np.zeros(9, dtype=np.int64)
+    ist = np.zeros(10, dtype=np.int64)
     ist[jit.LBI_MAXITER], ist[jit.LBI_MAXLS] = maxiter, 20
-    fst = np.zeros(12)
+    fst = np.zeros(17)
     fst[jit.LBF_FTOL], fst[jit.LBF_GTOL] = ftol, gtol
     steps = []
     while True:
@@ -75,22 +75,37 @@ def _scipy(fun, x0: np.ndarray) -> np.ndarray:  # noqa: ANN001
                     options={"maxiter": 2000, "ftol": 1e-15, "gtol": 1e-10, "maxls": 20}).x
 
 
+def _rosenbrock(x: np.ndarray) -> tuple[float, np.ndarray]:
+    f = float(np.sum(100.0 * (x[1:] - x[:-1] ** 2) ** 2 + (1 - x[:-1]) ** 2))
+    g = np.zeros_like(x)
+    g[:-1] = -400.0 * x[:-1] * (x[1:] - x[:-1] ** 2) - 2.0 * (1 - x[:-1])
+    g[1:] += 200.0 * (x[1:] - x[:-1] ** 2)
+    return f, g
+
+
 @pytest.mark.parametrize("n", [2, 5, 10])
 def test_rosenbrock_reaches_the_closed_form_minimum_as_scipy_does(n):
-    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
-        f = float(np.sum(100.0 * (x[1:] - x[:-1] ** 2) ** 2 + (1 - x[:-1]) ** 2))
-        g = np.zeros_like(x)
-        g[:-1] = -400.0 * x[:-1] * (x[1:] - x[:-1] ** 2) - 2.0 * (1 - x[:-1])
-        g[1:] += 200.0 * (x[1:] - x[:-1] ** 2)
-        return f, g
-
     x0 = np.tile([-1.2, 1.0], n)[:n]
-    x, f, status, evals, steps = _minimise(fun, x0)
-    assert status != kernels.active().LB_LINESEARCH
+    x, f, status, evals, steps = _minimise(_rosenbrock, x0)
+    assert status != kernels.active().LB_MAXITER
     np.testing.assert_allclose(x, np.ones(n), rtol=1e-5)
-    np.testing.assert_allclose(_scipy(fun, x0), np.ones(n), rtol=1e-5)  # the oracle agrees on the problem
+    np.testing.assert_allclose(_scipy(_rosenbrock, x0), np.ones(n), rtol=1e-5)  # the oracle agrees on the problem
     assert f <= 1e-10
     _assert_wolfe(steps)
+
+
+@pytest.mark.parametrize("n", [2, 5, 10])
+def test_iterates_are_scipy_l_bfgs_b_to_rounding(n):
+    """Without bounds L-BFGS-B is L-BFGS with More-Thuente's line search: after k iterations both are at the same
+    point (to a rounding error that grows along a curved valley) with the same number of evaluations."""
+    x0 = np.tile([-1.2, 1.0], n)[:n]
+    for k in (1, 2, 3, 5, 10, 20):
+        x, f, _, evals, _ = _minimise(_rosenbrock, x0, maxiter=k)
+        ref = minimize(_rosenbrock, x0, jac=True, method="L-BFGS-B",
+                       options={"maxiter": k, "ftol": 1e-15, "gtol": 1e-10, "maxls": 20})
+        assert evals == ref.nfev, k
+        np.testing.assert_allclose(x, ref.x, rtol=1e-8, atol=1e-8)
+        assert f == pytest.approx(ref.fun, rel=1e-8)
 
 
 @pytest.mark.parametrize("scale", [1e-2, 1.0, 1e5])
@@ -107,7 +122,7 @@ def test_quadratics_reach_the_solution_of_the_linear_system(scale, condition):
         return float(0.5 * x @ a @ x - b @ x), a @ x - b
 
     x, _, status, _, steps = _minimise(fun, np.zeros(n), gtol=1e-13 * np.abs(b).max())
-    assert status != kernels.active().LB_LINESEARCH
+    assert status != kernels.active().LB_MAXITER  # (at rounding level no step lowers f: LB_LINESEARCH is fair)
     np.testing.assert_allclose(x, want, rtol=1e-6, atol=1e-6 * np.abs(want).max())
     np.testing.assert_allclose(_scipy(fun, np.zeros(n)), want, rtol=1e-4, atol=1e-4 * np.abs(want).max())
     _assert_wolfe(steps)

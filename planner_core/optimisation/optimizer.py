@@ -321,18 +321,18 @@ def _compiled_lbfgs(cost: CostFunction, basis: SplineBasis, points: np.ndarray, 
                     deadline: float, interrupt: Interrupt | None) -> tuple[np.ndarray, int]:
     """The gradient optimiser's iteration in compiled code (``kernels_jit.spline_lbfgs``: L-BFGS calling the cost
     kernel), run in chunks of ``CHUNK_SAMPLES`` so the deadline and ``interrupt`` are asked between them. Same
-    stops as the scipy path (ftol, gtol 1e-6, ``maxiter``); not the same iterates (another line search)."""
+    stops, line search and iterates as the scipy path (L-BFGS-B without bounds) to rounding."""
     jit = kernels.active()
     head, tail = cost.kernel_arguments(basis)
     base = kernels.arg(points)
     n = 2 * (len(points) - 2)
-    vec = np.zeros((6, n))
+    vec = np.zeros((5, n))
     s_mem = np.zeros((LBFGS_MEMORY, n))
     y_mem = np.zeros((LBFGS_MEMORY, n))
     rho = np.zeros((2, LBFGS_MEMORY))
-    ist = np.zeros(9, dtype=np.int64)
+    ist = np.zeros(10, dtype=np.int64)
     ist[jit.LBI_MAXITER], ist[jit.LBI_MAXLS] = maxiter, LBFGS_MAXLS
-    fst = np.zeros(12)
+    fst = np.zeros(17)
     fst[jit.LBF_FTOL], fst[jit.LBF_GTOL] = 1e-6, 1e-6
     chunk = max(1, CHUNK_SAMPLES // len(basis.t))
 
