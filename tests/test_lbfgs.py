@@ -194,10 +194,10 @@ def test_interrupt_is_asked_at_least_once_per_chunk_of_samples():
     assert len(calls) == 2
 
 
-QUALITY_MARGIN = 2e-3
-"""How much higher the compiled optimiser's F may end than the reference's: both stop at L-BFGS-B's 60-iteration
-cap on the forests, where their different line searches end at slightly different points (measured: at most
-+4.4e-4 on the given scenes, +1.5e-3 on the 3000-circle forest; below the reference as often as above)."""
+QUALITY_MARGIN = 1e-4
+"""How much higher the compiled optimiser's F may end than the reference's. Its iterates are L-BFGS-B's to
+rounding, but the compiled cost sums in another order than numpy and 60 iterations on a forest can amplify that
+(measured: within 3e-14 on the given scenes but forest_200, which ends 2e-6 lower)."""
 
 SCENES = ("paper_fig1_compound", "paper_fig5_concave", "corridor_safety", "dynamic_block", "trap_u", "wall_gap",
           "forest_200", "forest_1000")
