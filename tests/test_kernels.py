@@ -263,3 +263,14 @@ def test_spline_basis_kernel_equals_numpy(scale):
             a, b = getattr(got, name), getattr(want, name)
             assert a.shape == b.shape, name
             assert np.abs(a - b).max() <= 1e-10 * np.abs(b).max(), (m, name)
+
+
+def test_every_compiled_kernel_releases_the_gil():
+    """Planning threads of one daemon run on several cores only if the compiled code releases the GIL: every
+    kernel is compiled ``nogil`` (and none calls back into Python)."""
+    from numba.core.registry import CPUDispatcher
+
+    jit = kernels.active()
+    compiled = {name: f for name, f in vars(jit).items() if isinstance(f, CPUDispatcher)}
+    assert {"cost_kernel", "spline_lbfgs", "lbfgs_tell", "spline_basis", "dense_spline"} <= set(compiled)
+    assert [name for name, f in compiled.items() if not f.targetoptions.get("nogil")] == []
