@@ -810,7 +810,7 @@ def dense_spline(points, slopes, knots, n_fine, spacing, max_points):  # noqa: A
     """``spline.dense_polyline`` compiled: the spline through ``points`` (knot slopes ``slopes``) sampled at
     ``n_fine`` equal parameter steps for its arc length, then at about every ``spacing`` of arc length."""
     m = len(knots)
-    t_fine = np.linspace(0.0, 1.0, n_fine)
+    t_fine = _linspace(0.0, 1.0, n_fine)
     fine = _hermite_values(points, slopes, knots, t_fine)
     arc = np.zeros(n_fine)
     for i in range(1, n_fine):
@@ -818,12 +818,35 @@ def dense_spline(points, slopes, knots, n_fine, spacing, max_points):  # noqa: A
         dy = fine[i, 1] - fine[i - 1, 1]
         arc[i] = arc[i - 1] + np.sqrt(dx * dx + dy * dy)
     n = int(min(max(np.ceil(arc[-1] / spacing), m), max_points))
-    t = np.interp(np.linspace(0.0, arc[-1], n + 1), arc, t_fine)
+    at = _linspace(0.0, arc[-1], n + 1)
+    t = np.empty(n + 1)
+    j = 0
+    for i in range(n + 1):  # np.interp(at, arc, t_fine) for ascending ``at``, by one walk
+        x = at[i]
+        while j < n_fine - 2 and arc[j + 1] <= x:
+            j += 1
+        if x >= arc[n_fine - 1]:
+            t[i] = t_fine[n_fine - 1]
+        else:
+            t[i] = (t_fine[j + 1] - t_fine[j]) / (arc[j + 1] - arc[j]) * (x - arc[j]) + t_fine[j]
     out = _hermite_values(points, slopes, knots, t)
     out[0, 0] = points[0, 0]
     out[0, 1] = points[0, 1]
     out[n, 0] = points[m - 1, 0]
     out[n, 1] = points[m - 1, 1]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _linspace(a, b, num):  # noqa: ANN001, ANN202
+    """np.linspace(a, b, num) (numpy's formula: a + i * step, the last exactly b)."""
+    out = np.empty(num)
+    div = num - 1
+    step = (b - a) / div if div > 0 else 0.0
+    for i in range(num):
+        out[i] = a + i * step
+    if num > 1:
+        out[num - 1] = b
     return out
 
 
@@ -851,8 +874,8 @@ def _hermite_values(points, slopes, knots, t):  # noqa: ANN001, ANN202
 
 @njit(cache=True, nogil=True)
 def spline_basis(knots, per):  # noqa: ANN001
-    """``spline.SplineBasis.create`` compiled: sample parameters ``per[i]`` to a piece (and the last knot),
-    their trapezoid weights, pieces and Hermite coefficients, and the knot slopes' map ``slope_matrix``."""
+    """``spline.SplineBasis.create``'s samples compiled: parameters ``per[i]`` to a piece (and the last knot),
+    their trapezoid weights, pieces and Hermite coefficients (the slopes' map stays numpy's, one small solve)."""
     m = len(knots)
     count = 1
     for i in range(m - 1):
@@ -892,45 +915,4 @@ def spline_basis(knots, per):  # noqa: ANN001
         coef[s, 9] = (6 * u - 4) / h
         coef[s, 10] = (6 - 12 * u) / (h * h)
         coef[s, 11] = (6 * u - 2) / h
-    return t, w, piece, coef, slope_map(knots)
-
-
-@njit(cache=True, nogil=True)
-def slope_map(knots):  # noqa: ANN001
-    """``spline.slope_matrix`` compiled (the same equations; m >= 3)."""
-    x = knots
-    m = len(x)
-    h = np.empty(m - 1)
-    for i in range(m - 1):
-        h[i] = x[i + 1] - x[i]
-    sl = np.zeros((m - 1, m))
-    for i in range(m - 1):
-        sl[i, i] = -1.0 / h[i]
-        sl[i, i + 1] = 1.0 / h[i]
-    a = np.zeros((m, m))
-    b = np.zeros((m, m))
-    for i in range(1, m - 1):
-        a[i, i - 1] = h[i]
-        a[i, i] = 2.0 * (h[i - 1] + h[i])
-        a[i, i + 1] = h[i - 1]
-        for j in range(m):
-            b[i, j] = 3.0 * (h[i] * sl[i - 1, j] + h[i - 1] * sl[i, j])
-    if m >= 4:
-        d = x[2] - x[0]
-        a[0, 0] = h[1]
-        a[0, 1] = d
-        e = x[m - 1] - x[m - 3]
-        a[m - 1, m - 1] = h[m - 3]
-        a[m - 1, m - 2] = e
-        for j in range(m):
-            b[0, j] = ((h[0] + 2 * d) * h[1] * sl[0, j] + h[0] * h[0] * sl[1, j]) / d
-            b[m - 1, j] = (h[m - 2] * h[m - 2] * sl[m - 3, j] + (2 * e + h[m - 2]) * h[m - 3] * sl[m - 2, j]) / e
-    else:
-        a[0, 0] = 2 * h[0]
-        a[0, 1] = h[0]
-        a[m - 1, m - 1] = 2 * h[m - 2]
-        a[m - 1, m - 2] = h[m - 2]
-        for j in range(m):
-            b[0, j] = 3.0 * h[0] * sl[0, j]
-            b[m - 1, j] = 3.0 * h[m - 2] * sl[m - 2, j]
-    return np.linalg.solve(a, b)
+    return t, w, piece, coef

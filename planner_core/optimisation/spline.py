@@ -152,7 +152,7 @@ class SplineBasis:
         per = np.broadcast_to(np.asarray(samples_per_piece, dtype=np.int64), (m - 1,))
         jit = kernels.active()
         if jit is not None and m >= 3:
-            return cls(knots, *jit.spline_basis(kernels.arg(knots), kernels.arg(per, np.int64)))
+            return cls(knots, *jit.spline_basis(kernels.arg(knots), kernels.arg(per, np.int64)), slope_matrix(knots))
         piece = np.repeat(np.arange(m - 1), per)
         first = np.cumsum(per) - per
         frac = (np.arange(len(piece)) - first[piece]) / per[piece]
