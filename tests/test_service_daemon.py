@@ -79,10 +79,12 @@ def test_goal_publishes_a_path_and_a_blocking_update_replans_it(client: Client) 
     revision, circles = client.status().revision, client.status().circles  # the module's daemon: any order
     client.send_obstacles([AddCircle(op="add", id="gate-rb", circle=tuple(blocker))])
     blocked_world = world_of([*TWO_WAYS["circles"], blocker, CLI_ROCK])  # valid here: valid whatever ran before
-    repaired = paths.wait_for(lambda u: u.reason in ("update", "refine"), timeout=20)
+    # (the goal's own deferred refinement, at the old revision, may come first: a fast planner finishes it
+    # before the update arrives; the repair is the first path of the new revision)
+    repaired = paths.wait_for(lambda u: u.reason in ("update", "refine") and u.revision > revision, timeout=20)
     updates = [repaired]
     if repaired.refining:  # the quick class switch came first; the refined path follows
-        updates.append(paths.wait_for(lambda u: u.reason == "refine", timeout=20))
+        updates.append(paths.wait_for(lambda u: u.reason == "refine" and u.revision > revision, timeout=20))
     for u in updates:
         assert u.status is PlanStatus.OK and u.revision == revision + 1
         assert side_of_centre(u.path) == -side
