@@ -141,7 +141,8 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
     Voronoi graph) and chooses the valid one of lowest cost F; the original method has one candidate, the
     straight line. ``graph`` is a Voronoi graph already built for ``world`` (a warm world); without it one is
     built. ``observer`` is called with an ``IterationRecord`` after every optimisation iteration;
-    ``interrupt`` before every cost evaluation (True: ``optimize.Interrupted`` is raised, nothing returned).
+    ``interrupt`` before every cost evaluation or compiled chunk of them (True: ``optimize.Interrupted`` is
+    raised, nothing returned).
     """
     params = params or PlannerParams()
     t0 = time.perf_counter()

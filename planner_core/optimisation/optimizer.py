@@ -4,7 +4,9 @@ Iteration k minimises F over the via points of the current spline, then cuts the
 equal arc-length pieces to seed iteration k+1 with one more via point. It stops when the path quality
 (R + L) stops improving, when the curve becomes infeasible (the last good spline is kept), at ``max_knots``
 iterations, or at the deadline. ``optimizer="window"`` is a faster variant beside the paper's: it sweeps a
-window of a few via points along the path, each a small Nelder-Mead problem.
+window of a few via points along the path, each a small Nelder-Mead problem. ``optimizer="gradient"`` is
+L-BFGS-B on the analytic gradient: scipy's with the kernels off, the same algorithm compiled around the cost
+kernel with them on (``_compiled_lbfgs``).
 """
 
 from __future__ import annotations
@@ -73,8 +75,9 @@ class _Deadline(Exception):
 
 class Interrupted(Exception):  # noqa: N818 - a signal, not an error
     """Raised out of the optimisation when its ``interrupt`` callback says so (checked before every cost
-    evaluation), or by an observer (after an iteration, as scipy's callbacks raise StopIteration): more urgent
-    work waits. Nothing is returned; the caller may run the same work again later."""
+    evaluation, or with the compiled optimiser before every chunk of ``CHUNK_SAMPLES``), or by an observer
+    (after an iteration, as scipy's callbacks raise StopIteration): more urgent work waits. Nothing is returned;
+    the caller may run the same work again later."""
 
 
 Interrupt = Callable[[], bool]
@@ -193,7 +196,9 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
 
     ``proceed``, when given, sees the first iteration's record and may end the run there (the planner's lazy
     classes: a class whose first iteration is far behind the best class found is not refined further).
-    ``interrupt`` is asked before every cost evaluation; True stops the run with ``Interrupted``.
+    ``interrupt`` is asked before every cost evaluation (the compiled gradient optimiser: before every chunk of
+    at most ``CHUNK_SAMPLES`` samples' evaluations, a fraction of a millisecond); True stops the run with
+    ``Interrupted``.
     """
     world = cost.world
     rr = world.robot_radius
