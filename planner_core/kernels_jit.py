@@ -20,20 +20,39 @@ T_, R_, L_, A_, TOTAL_, BARRIER_, LENGTH_, MINCLEAR_ = range(8)
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds,  # noqa: ANN001
-                rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad):
+def cost_kernel(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
+                bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad):
     """F's terms into ``out`` (8,) and, with ``gradient``, d(F + barrier)/d(knot values) into ``grad`` (m, 2).
 
+    The spline comes in local form (``spline.SplineBasis``: ``piece``, ``coef``, ``slopes``): each sample is a
+    cubic Hermite piece of two knot values and two knot slopes, so a sample costs a dozen products whatever
+    the knot count (the dense rows ``b0 @ y`` of the numpy reference cost one per knot, and a BLAS call).
     ``alpha`` NaN means no safety term; ``paper`` the two-sided A. Same formulas as the numpy reference.
     """
-    s_count, m = b0.shape
+    s_count = len(piece)
+    m = y.shape[0]
     kk = table.shape[1]
     dummy = len(cx) - 1
     xmin, ymin, xmax, ymax = bounds[0], bounds[1], bounds[2], bounds[3]
-    # Samples and derivatives: three small products (BLAS), kept for the gradient pass.
-    q = np.dot(b0, y)
-    dq = np.dot(b1, y)
-    dd = np.dot(b2, y)
+    sl = np.zeros((m, 2))  # the knot slopes: slopes @ y
+    for i in range(m):
+        for j in range(m):
+            c = slopes[i, j]
+            sl[i, 0] += c * y[j, 0]
+            sl[i, 1] += c * y[j, 1]
+    q = np.empty((s_count, 2))
+    dq = np.empty((s_count, 2))
+    dd = np.empty((s_count, 2))
+    for s in range(s_count):
+        p = piece[s]
+        for k in range(2):
+            ya = y[p, k]
+            sa = sl[p, k]
+            yb = y[p + 1, k]
+            sb = sl[p + 1, k]
+            q[s, k] = coef[s, 0] * ya + coef[s, 1] * sa + coef[s, 2] * yb + coef[s, 3] * sb
+            dq[s, k] = coef[s, 4] * ya + coef[s, 5] * sa + coef[s, 6] * yb + coef[s, 7] * sb
+            dd[s, k] = coef[s, 8] * ya + coef[s, 9] * sa + coef[s, 10] * yb + coef[s, 11] * sb
     speed = np.empty(s_count)
     phi = np.empty(s_count)
     gpx = np.zeros(s_count)
@@ -164,9 +183,8 @@ def cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_
     out[MINCLEAR_] = min(min_clear, min_wall) - rr
     if not gradient:
         return
-    gq = np.empty((s_count, 2))
-    gd = np.empty((s_count, 2))
-    ga = np.empty((s_count, 2))
+    gy = np.zeros((m, 2))  # d/d(knot values) through the values, and through the slopes
+    gs = np.zeros((m, 2))
     do_a = use_a and g4 != 0.0
     do_b = barrier > 0.0
     for s in range(s_count):
@@ -206,14 +224,28 @@ def cost_kernel(b0, b1, b2, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_
             gqx += cb * cgx
             gqy += cb * cgy
             f += (bweight / l0) * (w * short * short)
-        gq[s, 0] = gqx
-        gq[s, 1] = gqy
-        gd[s, 0] = f * ux
-        gd[s, 1] = f * uy
+        gdx = f * ux
+        gdy = f * uy
         cr2 = (g2 / (r_root * l0)) * w if s2 > 0 else 0.0
-        ga[s, 0] = cr2 * dd[s, 0]
-        ga[s, 1] = cr2 * dd[s, 1]
-    grad[:, :] = np.dot(b0.T, gq) + np.dot(b1.T, gd) + np.dot(b2.T, ga)
+        gax = cr2 * dd[s, 0]
+        gay = cr2 * dd[s, 1]
+        p = piece[s]
+        gy[p, 0] += coef[s, 0] * gqx + coef[s, 4] * gdx + coef[s, 8] * gax
+        gy[p, 1] += coef[s, 0] * gqy + coef[s, 4] * gdy + coef[s, 8] * gay
+        gs[p, 0] += coef[s, 1] * gqx + coef[s, 5] * gdx + coef[s, 9] * gax
+        gs[p, 1] += coef[s, 1] * gqy + coef[s, 5] * gdy + coef[s, 9] * gay
+        gy[p + 1, 0] += coef[s, 2] * gqx + coef[s, 6] * gdx + coef[s, 10] * gax
+        gy[p + 1, 1] += coef[s, 2] * gqy + coef[s, 6] * gdy + coef[s, 10] * gay
+        gs[p + 1, 0] += coef[s, 3] * gqx + coef[s, 7] * gdx + coef[s, 11] * gax
+        gs[p + 1, 1] += coef[s, 3] * gqy + coef[s, 7] * gdy + coef[s, 11] * gay
+    for j in range(m):  # grad = gy + slopes.T @ gs
+        grad[j, 0] = gy[j, 0]
+        grad[j, 1] = gy[j, 1]
+    for i in range(m):
+        for j in range(m):
+            c = slopes[i, j]
+            grad[j, 0] += c * gs[i, 0]
+            grad[j, 1] += c * gs[i, 1]
 
 
 @njit(cache=True, nogil=True)
@@ -399,3 +431,488 @@ def brute_segment_clearance(a, b, cx, cy, cr, out):  # noqa: ANN001
                 best = d
         out[i] = best
 
+
+
+# ---- L-BFGS, compiled, in reverse communication ----------------------------------------------------------------
+# ``lbfgs_tell`` takes f and g at the point it asked for last and writes the next point to ask for: the spline
+# driver below calls it with the cost kernel in one compiled loop, a test calls it from Python on closed-form
+# functions. Its whole state lives in the arrays below, so a run can stop after any evaluation and go on later.
+# Without bounds, L-BFGS-B is L-BFGS: the same direction (two-loop recursion, H0 = s.y / y.y of the newest
+# pair), the same line search (More and Thuente's dcsrch with L-BFGS-B's constants, ported from scipy's
+# ``_dcsrch.py``), the same first step, memory rule, restarts and stops; so the iterates are scipy's to rounding.
+LB_X, LB_G, LB_XT, LB_GT, LB_D = range(5)  # rows of ``vec`` (5, n): iterate, gradient, trial point, its gradient,
+# search direction
+LBI_PHASE, LBI_ITER, LBI_NMEM, LBI_HEAD, LBI_LS, LBI_BRACKT, LBI_EVALS, LBI_MAXITER, LBI_MAXLS, LBI_STAGE = range(10)
+(LBF_F, LBF_FINIT, LBF_GINIT, LBF_STP, LBF_GTEST, LBF_WIDTH, LBF_WIDTH1, LBF_STX, LBF_FX, LBF_GX, LBF_STY, LBF_FY,
+ LBF_GY, LBF_STMIN, LBF_STMAX, LBF_FTOL, LBF_GTOL) = range(17)  # ``fst``
+LB_RUNNING, LB_FTOL, LB_GTOL, LB_MAXITER, LB_LINESEARCH = range(5)
+"""``lbfgs_tell``'s answers: ask again, stopped by the relative decrease of f, by the gradient, by the
+iteration cap, or because the line search failed from steepest descent (L-BFGS-B's abnormal termination)."""
+WOLFE_C1 = 1e-3  # sufficient decrease, as L-BFGS-B's line search (its "ftol")
+WOLFE_C2 = 0.9  # curvature (strong Wolfe), as L-BFGS-B
+LS_XTOL = 0.1  # relative width of the bracket below which the line search stops, as L-BFGS-B
+STPMAX = 1e10  # L-BFGS-B's largest step without bounds
+
+
+@njit(cache=True, nogil=True)
+def lbfgs_tell(vec, s_mem, y_mem, rho, ist, fst, ft):  # noqa: ANN001
+    """Take ``ft`` and ``vec[LB_GT]`` (f and its gradient at ``vec[LB_XT]``), write the next point to evaluate
+    to ``vec[LB_XT]`` and return ``LB_RUNNING``, or another ``LB_*`` when the run has ended (the result is
+    ``vec[LB_X]``, f ``fst[LBF_F]``). Stops as scipy's L-BFGS-B: ``ist[LBI_MAXITER]`` iterations, largest
+    gradient component below ``fst[LBF_GTOL]``, relative decrease of f below ``fst[LBF_FTOL]``."""
+    ist[LBI_EVALS] += 1
+    x = vec[LB_X]
+    g = vec[LB_G]
+    xt = vec[LB_XT]
+    gt = vec[LB_GT]
+    d = vec[LB_D]
+    n = len(x)
+    if ist[LBI_PHASE] == 0:  # the start point
+        x[:] = xt
+        g[:] = gt
+        fst[LBF_F] = ft
+        ist[LBI_PHASE] = 1
+        if not np.isfinite(ft):
+            return LB_LINESEARCH
+        if _max_abs(g) <= fst[LBF_GTOL]:
+            return LB_GTOL
+        return _new_direction(vec, s_mem, y_mem, rho, ist, fst)
+    ist[LBI_LS] += 1
+    dgt = 0.0
+    for i in range(n):
+        dgt += gt[i] * d[i]
+    if np.isfinite(ft) and np.isfinite(dgt):
+        stp, done = _dcsrch(fst, ist, fst[LBF_STP], ft, dgt)
+    else:  # not in L-BFGS-B (its objective is finite): step back towards the best point so far
+        stp, done = fst[LBF_STX] + 0.1 * (fst[LBF_STP] - fst[LBF_STX]), False
+        fst[LBF_STMAX] = fst[LBF_STP]
+    if done:
+        return _accept(vec, s_mem, y_mem, rho, ist, fst, ft, dgt)
+    if ist[LBI_LS] >= ist[LBI_MAXLS]:  # L-BFGS-B: back to the iterate; restart from steepest descent once
+        if ist[LBI_NMEM] == 0:
+            return LB_LINESEARCH
+        ist[LBI_NMEM] = 0
+        ist[LBI_HEAD] = 0
+        return _new_direction(vec, s_mem, y_mem, rho, ist, fst)
+    fst[LBF_STP] = stp
+    _trial(x, d, stp, xt)
+    return LB_RUNNING
+
+
+@njit(cache=True, nogil=True)
+def _trial(x, d, stp, xt):  # noqa: ANN001, ANN202
+    if stp == 1.0:
+        for i in range(len(x)):
+            xt[i] = x[i] + d[i]
+    else:
+        for i in range(len(x)):
+            xt[i] = stp * d[i] + x[i]
+
+
+@njit(cache=True, nogil=True)
+def _max_abs(v):  # noqa: ANN001, ANN202
+    out = 0.0
+    for i in range(len(v)):
+        out = max(out, abs(v[i]))
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _accept(vec, s_mem, y_mem, rho, ist, fst, f_new, gd):  # noqa: ANN001, ANN202
+    """Move to the trial point, test the stops (L-BFGS-B's order), update the memory (skipped where
+    s.y <= eps * (-g_old.s), as L-BFGS-B), and ask for the next direction's first trial."""
+    x = vec[LB_X]
+    g = vec[LB_G]
+    xt = vec[LB_XT]
+    gt = vec[LB_GT]
+    n = len(x)
+    stp = fst[LBF_STP]
+    gdold = fst[LBF_GINIT]
+    f_old = fst[LBF_F]
+    fst[LBF_F] = f_new
+    ist[LBI_ITER] += 1
+    mem = s_mem.shape[0]
+    head = ist[LBI_HEAD]
+    if stp == 1.0:
+        dr = gd - gdold
+        ddum = -gdold
+    else:
+        dr = (gd - gdold) * stp
+        ddum = -gdold * stp
+    rr = 0.0
+    for i in range(n):
+        yi = gt[i] - g[i]
+        rr += yi * yi
+    keep = dr > 2.220446049250313e-16 * ddum and dr > 0.0 and rr > 0.0
+    if keep:
+        for i in range(n):
+            y_mem[head, i] = gt[i] - g[i]
+            s_mem[head, i] = xt[i] - x[i]
+    x[:] = xt
+    g[:] = gt
+    if ist[LBI_ITER] >= ist[LBI_MAXITER]:
+        return LB_MAXITER
+    if _max_abs(g) <= fst[LBF_GTOL]:
+        return LB_GTOL
+    if f_old - f_new <= fst[LBF_FTOL] * max(abs(f_old), abs(f_new), 1.0):
+        return LB_FTOL
+    if keep:
+        rho[0, head] = 1.0 / dr
+        rho[1, head] = dr / rr  # H0's scale while this pair is the newest
+        ist[LBI_HEAD] = (head + 1) % mem
+        ist[LBI_NMEM] = min(ist[LBI_NMEM] + 1, mem)
+    return _new_direction(vec, s_mem, y_mem, rho, ist, fst)
+
+
+@njit(cache=True, nogil=True)
+def _new_direction(vec, s_mem, y_mem, rho, ist, fst):  # noqa: ANN001, ANN202
+    """d = -H g by the two-loop recursion, the line search's first step (1, or min(1 / |d|, STPMAX) on the
+    first iteration, as L-BFGS-B) and its first trial point; restarts (or ends) where d is not downhill."""
+    x = vec[LB_X]
+    g = vec[LB_G]
+    d = vec[LB_D]
+    n = len(x)
+    mem = s_mem.shape[0]
+    alpha = np.empty(mem)
+    while True:
+        k = ist[LBI_NMEM]
+        for i in range(n):
+            d[i] = -g[i]
+        newest = (ist[LBI_HEAD] - 1) % mem
+        for j in range(k):
+            p = (newest - j) % mem
+            a = 0.0
+            for i in range(n):
+                a += s_mem[p, i] * d[i]
+            a *= rho[0, p]
+            alpha[p] = a
+            for i in range(n):
+                d[i] -= a * y_mem[p, i]
+        if k > 0:
+            gamma = rho[1, newest]
+            for i in range(n):
+                d[i] *= gamma
+        for j in range(k - 1, -1, -1):
+            p = (newest - j) % mem
+            b = 0.0
+            for i in range(n):
+                b += y_mem[p, i] * d[i]
+            b *= rho[0, p]
+            for i in range(n):
+                d[i] += (alpha[p] - b) * s_mem[p, i]
+        dg = 0.0
+        dnorm = 0.0
+        for i in range(n):
+            dg += d[i] * g[i]
+            dnorm += d[i] * d[i]
+        if dg < 0.0:
+            break
+        if k == 0:  # L-BFGS-B: the line search is impossible from steepest descent
+            return LB_LINESEARCH
+        ist[LBI_NMEM] = 0  # refresh the memory and restart
+        ist[LBI_HEAD] = 0
+    stp = min(1.0 / np.sqrt(dnorm), STPMAX) if ist[LBI_ITER] == 0 else 1.0
+    _dcsrch_start(fst, ist, stp, fst[LBF_F], dg)
+    ist[LBI_LS] = 0
+    _trial(x, d, stp, vec[LB_XT])
+    return LB_RUNNING
+
+
+@njit(cache=True, nogil=True)
+def _dcsrch_start(fst, ist, stp, f, g):  # noqa: ANN001, ANN202
+    """dcsrch's START: the line search's state for f(0) = ``f``, f'(0) = ``g`` < 0, first step ``stp``."""
+    fst[LBF_STP] = stp
+    ist[LBI_BRACKT] = 0
+    ist[LBI_STAGE] = 1
+    fst[LBF_FINIT] = f
+    fst[LBF_GINIT] = g
+    fst[LBF_GTEST] = WOLFE_C1 * g
+    fst[LBF_WIDTH] = STPMAX
+    fst[LBF_WIDTH1] = STPMAX / 0.5
+    fst[LBF_STX] = 0.0
+    fst[LBF_FX] = f
+    fst[LBF_GX] = g
+    fst[LBF_STY] = 0.0
+    fst[LBF_FY] = f
+    fst[LBF_GY] = g
+    fst[LBF_STMIN] = 0.0
+    fst[LBF_STMAX] = stp + 4.0 * stp
+
+
+@njit(cache=True, nogil=True)
+def _dcsrch(fst, ist, stp, f, g):  # noqa: ANN001, ANN202
+    """One step of More-Thuente's dcsrch (scipy's ``_dcsrch.DCSRCH._iterate``) after f, f' at ``stp``:
+    (next step, False) or (stp, True) when the search is over (converged, or a warning: take the step)."""
+    p5 = 0.5
+    p66 = 0.66
+    ftest = fst[LBF_FINIT] + stp * fst[LBF_GTEST]
+    gtest = fst[LBF_GTEST]
+    brackt = ist[LBI_BRACKT] == 1
+    stmin = fst[LBF_STMIN]
+    stmax = fst[LBF_STMAX]
+    if ist[LBI_STAGE] == 1 and f <= ftest and g >= 0:
+        ist[LBI_STAGE] = 2
+    if brackt and (stp <= stmin or stp >= stmax):
+        return stp, True  # rounding errors prevent progress
+    if brackt and stmax - stmin <= LS_XTOL * stmax:
+        return stp, True  # xtol test satisfied
+    if stp == STPMAX and f <= ftest and g <= gtest:
+        return stp, True
+    if stp == 0.0 and (f > ftest or g >= gtest):
+        return stp, True
+    if f <= ftest and abs(g) <= WOLFE_C2 * -fst[LBF_GINIT]:
+        return stp, True  # converged
+    stx, fx, gx = fst[LBF_STX], fst[LBF_FX], fst[LBF_GX]
+    sty, fy, gy = fst[LBF_STY], fst[LBF_FY], fst[LBF_GY]
+    if ist[LBI_STAGE] == 1 and f <= fx and f > ftest:
+        stx, fxm, gxm, sty, fym, gym, stp, brackt = _dcstep(
+            stx, fx - stx * gtest, gx - gtest, sty, fy - sty * gtest, gy - gtest, stp, f - stp * gtest,
+            g - gtest, brackt, stmin, stmax)
+        fx = fxm + stx * gtest
+        fy = fym + sty * gtest
+        gx = gxm + gtest
+        gy = gym + gtest
+    else:
+        stx, fx, gx, sty, fy, gy, stp, brackt = _dcstep(stx, fx, gx, sty, fy, gy, stp, f, g, brackt, stmin, stmax)
+    if brackt:
+        if abs(sty - stx) >= p66 * fst[LBF_WIDTH1]:
+            stp = stx + p5 * (sty - stx)
+        fst[LBF_WIDTH1] = fst[LBF_WIDTH]
+        fst[LBF_WIDTH] = abs(sty - stx)
+        stmin = min(stx, sty)
+        stmax = max(stx, sty)
+    else:
+        stmin = stp + 1.1 * (stp - stx)
+        stmax = stp + 4.0 * (stp - stx)
+    stp = min(max(stp, 0.0), STPMAX)
+    if brackt and (stp <= stmin or stp >= stmax) or (brackt and stmax - stmin <= LS_XTOL * stmax):
+        stp = stx
+    fst[LBF_STX], fst[LBF_FX], fst[LBF_GX] = stx, fx, gx
+    fst[LBF_STY], fst[LBF_FY], fst[LBF_GY] = sty, fy, gy
+    fst[LBF_STMIN], fst[LBF_STMAX] = stmin, stmax
+    ist[LBI_BRACKT] = 1 if brackt else 0
+    return stp, False
+
+
+@njit(cache=True, nogil=True)
+def _dcstep(stx, fx, dx, sty, fy, dy, stp, fp, dp, brackt, stpmin, stpmax):  # noqa: ANN001, ANN202
+    """More-Thuente's dcstep (scipy's ``_dcsrch.dcstep``): the safeguarded step and the updated interval."""
+    sgnd = np.sign(dp) * np.sign(dx)
+    if fp > fx:
+        theta = 3.0 * (fx - fp) / (stp - stx) + dx + dp
+        s = max(abs(theta), abs(dx), abs(dp))
+        gamma = s * np.sqrt((theta / s) ** 2 - (dx / s) * (dp / s))
+        if stp < stx:
+            gamma = -gamma
+        p = (gamma - dx) + theta
+        q = ((gamma - dx) + gamma) + dp
+        r = p / q
+        stpc = stx + r * (stp - stx)
+        stpq = stx + ((dx / ((fx - fp) / (stp - stx) + dx)) / 2.0) * (stp - stx)
+        stpf = stpc if abs(stpc - stx) <= abs(stpq - stx) else stpc + (stpq - stpc) / 2.0
+        brackt = True
+    elif sgnd < 0.0:
+        theta = 3 * (fx - fp) / (stp - stx) + dx + dp
+        s = max(abs(theta), abs(dx), abs(dp))
+        gamma = s * np.sqrt((theta / s) ** 2 - (dx / s) * (dp / s))
+        if stp > stx:
+            gamma = -gamma
+        p = (gamma - dp) + theta
+        q = ((gamma - dp) + gamma) + dx
+        r = p / q
+        stpc = stp + r * (stx - stp)
+        stpq = stp + (dp / (dp - dx)) * (stx - stp)
+        stpf = stpc if abs(stpc - stp) > abs(stpq - stp) else stpq
+        brackt = True
+    elif abs(dp) < abs(dx):
+        theta = 3 * (fx - fp) / (stp - stx) + dx + dp
+        s = max(abs(theta), abs(dx), abs(dp))
+        gamma = s * np.sqrt(max(0.0, (theta / s) ** 2 - (dx / s) * (dp / s)))
+        if stp > stx:
+            gamma = -gamma
+        p = (gamma - dp) + theta
+        q = (gamma + (dx - dp)) + gamma
+        r = p / q
+        if r < 0 and gamma != 0:
+            stpc = stp + r * (stx - stp)
+        elif stp > stx:
+            stpc = stpmax
+        else:
+            stpc = stpmin
+        stpq = stp + (dp / (dp - dx)) * (stx - stp)
+        if brackt:
+            stpf = stpc if abs(stpc - stp) < abs(stpq - stp) else stpq
+            bound = stp + 0.66 * (sty - stp)
+            stpf = min(bound, stpf) if stp > stx else max(bound, stpf)
+        else:
+            stpf = stpc if abs(stpc - stp) > abs(stpq - stp) else stpq
+            stpf = min(max(stpf, stpmin), stpmax)
+    elif brackt:
+        theta = 3.0 * (fp - fy) / (sty - stp) + dy + dp
+        s = max(abs(theta), abs(dy), abs(dp))
+        gamma = s * np.sqrt((theta / s) ** 2 - (dy / s) * (dp / s))
+        if stp > sty:
+            gamma = -gamma
+        p = (gamma - dp) + theta
+        q = ((gamma - dp) + gamma) + dy
+        r = p / q
+        stpf = stp + r * (sty - stp)
+    elif stp > stx:
+        stpf = stpmax
+    else:
+        stpf = stpmin
+    if fp > fx:
+        sty = stp
+        fy = fp
+        dy = dp
+    else:
+        if sgnd < 0:
+            sty = stx
+            fy = fx
+            dy = dx
+        stx = stp
+        fx = fp
+        dx = dp
+    return stx, fx, dx, sty, fy, dy, stpf, brackt
+
+
+@njit(cache=True, nogil=True)
+def spline_lbfgs(piece, coef, slopes, wt, base, sigma, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
+                 bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin,
+                 vec, s_mem, y_mem, rho, ist, fst, max_evals):
+    """Up to ``max_evals`` steps of ``lbfgs_tell`` on F + barrier of the spline through ``base`` (start, via
+    points, goal) with the via points moved by ``sigma`` times the variables: the optimiser's inner loop in one
+    compiled call. Returns ``lbfgs_tell``'s answer (``LB_RUNNING``: the budget is spent, call again)."""
+    m = base.shape[0]
+    y = base.copy()
+    grad = np.empty((m, 2))
+    out = np.empty(8)
+    xt = vec[LB_XT]
+    gt = vec[LB_GT]
+    status = LB_RUNNING
+    for _ in range(max_evals):
+        for r in range(1, m - 1):
+            y[r, 0] = base[r, 0] + sigma * xt[2 * (r - 1)]
+            y[r, 1] = base[r, 1] + sigma * xt[2 * (r - 1) + 1]
+        cost_kernel(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds, rr, l0,
+                    g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, True, out, grad)
+        for r in range(1, m - 1):
+            gt[2 * (r - 1)] = sigma * grad[r, 0]
+            gt[2 * (r - 1) + 1] = sigma * grad[r, 1]
+        status = lbfgs_tell(vec, s_mem, y_mem, rho, ist, fst, out[TOTAL_] + out[BARRIER_])
+        if status != LB_RUNNING:
+            break
+    return status
+
+
+@njit(cache=True, nogil=True)
+def dense_spline(points, slopes, knots, n_fine, spacing, max_points):  # noqa: ANN001
+    """``spline.dense_polyline`` compiled: the spline through ``points`` (knot slopes ``slopes``) sampled at
+    ``n_fine`` equal parameter steps for its arc length, then at about every ``spacing`` of arc length."""
+    m = len(knots)
+    t_fine = _linspace(0.0, 1.0, n_fine)
+    fine = _hermite_values(points, slopes, knots, t_fine)
+    arc = np.zeros(n_fine)
+    for i in range(1, n_fine):
+        dx = fine[i, 0] - fine[i - 1, 0]
+        dy = fine[i, 1] - fine[i - 1, 1]
+        arc[i] = arc[i - 1] + np.sqrt(dx * dx + dy * dy)
+    n = int(min(max(np.ceil(arc[-1] / spacing), m), max_points))
+    at = _linspace(0.0, arc[-1], n + 1)
+    t = np.empty(n + 1)
+    j = 0
+    for i in range(n + 1):  # np.interp(at, arc, t_fine) for ascending ``at``, by one walk
+        x = at[i]
+        while j < n_fine - 2 and arc[j + 1] <= x:
+            j += 1
+        if x >= arc[n_fine - 1]:
+            t[i] = t_fine[n_fine - 1]
+        else:
+            t[i] = (t_fine[j + 1] - t_fine[j]) / (arc[j + 1] - arc[j]) * (x - arc[j]) + t_fine[j]
+    out = _hermite_values(points, slopes, knots, t)
+    out[0, 0] = points[0, 0]
+    out[0, 1] = points[0, 1]
+    out[n, 0] = points[m - 1, 0]
+    out[n, 1] = points[m - 1, 1]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _linspace(a, b, num):  # noqa: ANN001, ANN202
+    """np.linspace(a, b, num) (numpy's formula: a + i * step, the last exactly b)."""
+    out = np.empty(num)
+    div = num - 1
+    step = (b - a) / div if div > 0 else 0.0
+    for i in range(num):
+        out[i] = a + i * step
+    if num > 1:
+        out[num - 1] = b
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _hermite_values(points, slopes, knots, t):  # noqa: ANN001, ANN202
+    """The cubic Hermite pieces through ``points`` with ``slopes`` at ascending parameters ``t``."""
+    m = len(knots)
+    out = np.empty((len(t), 2))
+    p = 0
+    for i in range(len(t)):
+        while p < m - 2 and t[i] >= knots[p + 1]:
+            p += 1
+        h = knots[p + 1] - knots[p]
+        u = (t[i] - knots[p]) / h
+        u2 = u * u
+        u3 = u2 * u
+        c00 = 2 * u3 - 3 * u2 + 1
+        c10 = h * (u3 - 2 * u2 + u)
+        c01 = 3 * u2 - 2 * u3
+        c11 = h * (u3 - u2)
+        for k in range(2):
+            out[i, k] = c00 * points[p, k] + c10 * slopes[p, k] + c01 * points[p + 1, k] + c11 * slopes[p + 1, k]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def spline_basis(knots, per):  # noqa: ANN001
+    """``spline.SplineBasis.create``'s samples compiled: parameters ``per[i]`` to a piece (and the last knot),
+    their trapezoid weights, pieces and Hermite coefficients (the slopes' map stays numpy's, one small solve)."""
+    m = len(knots)
+    count = 1
+    for i in range(m - 1):
+        count += per[i]
+    t = np.empty(count)
+    piece = np.empty(count, dtype=np.int64)
+    k = 0
+    for i in range(m - 1):
+        h = knots[i + 1] - knots[i]
+        for j in range(per[i]):
+            t[k] = knots[i] + (j / per[i]) * h
+            piece[k] = i
+            k += 1
+    t[k] = knots[m - 1]
+    piece[k] = m - 2
+    w = np.zeros(count)
+    for i in range(count - 1):
+        half = (t[i + 1] - t[i]) / 2
+        w[i] += half
+        w[i + 1] += half
+    coef = np.empty((count, 12))
+    for s in range(count):
+        p = piece[s]
+        h = knots[p + 1] - knots[p]
+        u = (t[s] - knots[p]) / h
+        u2 = u * u
+        u3 = u2 * u
+        coef[s, 0] = 2 * u3 - 3 * u2 + 1
+        coef[s, 1] = h * (u3 - 2 * u2 + u)
+        coef[s, 2] = 3 * u2 - 2 * u3
+        coef[s, 3] = h * (u3 - u2)
+        coef[s, 4] = (6 * u2 - 6 * u) / h
+        coef[s, 5] = 3 * u2 - 4 * u + 1
+        coef[s, 6] = (6 * u - 6 * u2) / h
+        coef[s, 7] = 3 * u2 - 2 * u
+        coef[s, 8] = (12 * u - 6) / (h * h)
+        coef[s, 9] = (6 * u - 4) / h
+        coef[s, 10] = (6 - 12 * u) / (h * h)
+        coef[s, 11] = (6 * u - 2) / h
+    return t, w, piece, coef

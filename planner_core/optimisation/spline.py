@@ -3,14 +3,20 @@
 For fixed knots the spline is linear in the points it interpolates, so its samples and derivatives are
 fixed matrices times the via points: ``SplineBasis`` computes those matrices once per knot count, and every
 cost evaluation of the optimiser is then three small matrix products instead of a spline fit.
+
+The spline is written in closed form (``slope_matrix``: the knot slopes as a linear map of the knot values,
+then cubic Hermite pieces), the same curve as ``scipy.interpolate.CubicSpline`` with the same end conditions
+(a test compares them to rounding) without building a spline object per basis or per polyline.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+
+from planner_core import kernels
 
 
 def chord_knots(points: np.ndarray) -> np.ndarray:
@@ -24,6 +30,85 @@ def chord_knots(points: np.ndarray) -> np.ndarray:
     return t
 
 
+def slope_matrix(knots: np.ndarray) -> np.ndarray:
+    """(m, m) matrix ``D`` with ``D @ y`` the first derivatives at the knots of the interpolating cubic spline
+    through values ``y`` (m, ...): not-a-knot ends for m >= 4, natural (zero second derivative) for m = 3,
+    the straight segment for m = 2: ``CubicSpline``'s tridiagonal system for the slopes, solved for all values.
+    """
+    x = np.asarray(knots, dtype=float)
+    m = len(x)
+    h = np.diff(x)
+    if m == 2:
+        return np.array([[-1.0, 1.0], [-1.0, 1.0]]) / h[0]
+    # slope of piece i as a row over the values: (y[i+1] - y[i]) / h[i]
+    sl = np.zeros((m - 1, m))
+    ar = np.arange(m - 1)
+    sl[ar, ar] = -1.0 / h
+    sl[ar, ar + 1] = 1.0 / h
+    a = np.zeros((m, m))
+    b = np.zeros((m, m))
+    i = np.arange(1, m - 1)
+    a[i, i - 1] = h[1:]
+    a[i, i] = 2.0 * (h[:-1] + h[1:])
+    a[i, i + 1] = h[:-1]
+    b[i] = 3.0 * (h[1:, None] * sl[:-1] + h[:-1, None] * sl[1:])
+    if m >= 4:  # not-a-knot: the third derivative is continuous at the second and the second-last knot
+        d = x[2] - x[0]
+        a[0, 0], a[0, 1] = h[1], d
+        b[0] = ((h[0] + 2 * d) * h[1] * sl[0] + h[0] ** 2 * sl[1]) / d
+        d = x[-1] - x[-3]
+        a[-1, -1], a[-1, -2] = h[-2], d
+        b[-1] = (h[-1] ** 2 * sl[-2] + (2 * d + h[-1]) * h[-2] * sl[-1]) / d
+    else:  # natural ends
+        a[0, 0], a[0, 1] = 2 * h[0], h[0]
+        b[0] = 3.0 * h[0] * sl[0]
+        a[-1, -1], a[-1, -2] = 2 * h[-1], h[-1]
+        b[-1] = 3.0 * h[-1] * sl[-1]
+    return np.linalg.solve(a, b)
+
+
+def hermite_local(knots: np.ndarray, t: np.ndarray, orders: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """The spline at parameters ``t`` in local form: each parameter's piece ``p`` and 4 coefficients per
+    derivative order (value, first, second: the first ``orders``) of (y[p], slope[p], y[p+1], slope[p+1])."""
+    x = np.asarray(knots, dtype=float)
+    piece = np.clip(np.searchsorted(x, t, side="right") - 1, 0, len(x) - 2)
+    h = (x[1:] - x[:-1])[piece]
+    u = (t - x[piece]) / h
+    coef = np.empty((len(t), 4 * orders))
+    for k in range(orders):
+        c00, c10, c01, c11 = _hermite(u, k)
+        scale = h ** -k if k else 1.0
+        coef[:, 4 * k] = c00 * scale
+        coef[:, 4 * k + 1] = h * c10 * scale
+        coef[:, 4 * k + 2] = c01 * scale
+        coef[:, 4 * k + 3] = h * c11 * scale
+    return piece.astype(np.int64), coef
+
+
+def _hermite(u: np.ndarray, deriv: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The cubic Hermite functions h00, h10, h01, h11 (or their derivatives) at u in [0, 1]."""
+    if deriv == 0:
+        u2 = u * u
+        u3 = u2 * u
+        return 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, 3 * u2 - 2 * u3, u3 - u2
+    if deriv == 1:
+        u2 = u * u
+        return 6 * u2 - 6 * u, 3 * u2 - 4 * u + 1, 6 * u - 6 * u2, 3 * u2 - 2 * u
+    if deriv == 2:
+        return 12 * u - 6, 6 * u - 4, 6 - 12 * u, 6 * u - 2
+    raise ValueError(f"derivative {deriv} of a cubic spline is not supported")
+
+
+def spline_points(points: np.ndarray, knots: np.ndarray, t: np.ndarray,
+                  slopes: np.ndarray | None = None) -> np.ndarray:
+    """The spline through ``points`` (m, 2) at ``knots`` evaluated at parameters ``t`` (``slopes``: the knot
+    slopes ``slope_matrix(knots) @ points`` when known)."""
+    slopes = slope_matrix(knots) @ points if slopes is None else slopes
+    piece, coef = hermite_local(knots, t, orders=1)
+    return (coef[:, 0:1] * points[piece] + coef[:, 1:2] * slopes[piece] + coef[:, 2:3] * points[piece + 1]
+            + coef[:, 3:4] * slopes[piece + 1])
+
+
 @dataclass(frozen=True)
 class SplineBasis:
     """Sample positions of a spline with knots ``knots`` and the matrices that map knot values to samples."""
@@ -31,9 +116,33 @@ class SplineBasis:
     knots: np.ndarray  # (n+2,)
     t: np.ndarray  # (S,) sample parameters
     weights: np.ndarray  # (S,) trapezoid weights in t
-    b0: np.ndarray  # (S, n+2) value
-    b1: np.ndarray  # first derivative
-    b2: np.ndarray  # second derivative
+    piece: np.ndarray  # (S,) each sample's piece (``hermite_local``),
+    coef: np.ndarray  # (S, 12) its Hermite coefficients,
+    slopes: np.ndarray  # (n+2, n+2) and the knot slopes' map (``slope_matrix``): what the compiled kernel takes
+
+    @cached_property
+    def b0(self) -> np.ndarray:
+        """(S, n+2) rows mapping knot values to the samples (the numpy reference's dense form)."""
+        return self._rows(0)
+
+    @cached_property
+    def b1(self) -> np.ndarray:
+        """The same for the first derivative in t."""
+        return self._rows(1)
+
+    @cached_property
+    def b2(self) -> np.ndarray:
+        """The same for the second derivative in t."""
+        return self._rows(2)
+
+    def _rows(self, d: int) -> np.ndarray:
+        c = self.coef[:, 4 * d:4 * d + 4]
+        p = self.piece
+        b = c[:, 1:2] * self.slopes[p] + c[:, 3:4] * self.slopes[p + 1]
+        k = np.arange(len(p))
+        b[k, p] += c[:, 0]
+        b[k, p + 1] += c[:, 2]
+        return np.ascontiguousarray(b)
 
     @classmethod
     def create(cls, knots: np.ndarray, samples_per_piece: np.ndarray | int = 12) -> SplineBasis:
@@ -41,6 +150,9 @@ class SplineBasis:
         knots = np.asarray(knots, dtype=float)
         m = len(knots)
         per = np.broadcast_to(np.asarray(samples_per_piece, dtype=np.int64), (m - 1,))
+        jit = kernels.active()
+        if jit is not None and m >= 3:
+            return cls(knots, *jit.spline_basis(kernels.arg(knots), kernels.arg(per, np.int64)), slope_matrix(knots))
         piece = np.repeat(np.arange(m - 1), per)
         first = np.cumsum(per) - per
         frac = (np.arange(len(piece)) - first[piece]) / per[piece]
@@ -49,16 +161,9 @@ class SplineBasis:
         dt = np.diff(t)
         w[:-1] += dt / 2
         w[1:] += dt / 2
-        bc = "not-a-knot" if m >= 4 else "natural"
-        spline = CubicSpline(knots, np.eye(m), bc_type=bc) if m > 2 else None
-        if spline is None:  # two points: the straight segment
-            b0 = np.column_stack((1 - t, t))
-            b1 = np.column_stack((-np.ones_like(t), np.ones_like(t)))
-            b2 = np.zeros_like(b0)
-        else:
-            b0, b1, b2 = spline(t), spline(t, 1), spline(t, 2)
+        piece, coef = hermite_local(knots, t)
         c = np.ascontiguousarray  # one memory layout: the compiled cost kernel is specialised on it
-        return cls(knots, c(t), c(w), c(b0, dtype=float), c(b1, dtype=float), c(b2, dtype=float))
+        return cls(knots, c(t), c(w), c(piece, dtype=np.int64), c(coef), c(slope_matrix(knots), dtype=float))
 
 
 def samples_per_piece(points: np.ndarray, spacing: float, total_cap: int = 4000) -> np.ndarray:
@@ -78,14 +183,18 @@ def dense_polyline(points: np.ndarray, knots: np.ndarray, spacing: float, max_po
         n = int(np.clip(np.ceil(length / spacing), 1, max_points))
         s = np.linspace(0.0, 1.0, n + 1)[:, None]
         return points[0] + s * (points[-1] - points[0])
-    bc = "not-a-knot" if len(points) >= 4 else "natural"
-    spline = CubicSpline(knots, points, bc_type=bc)
+    slopes = slope_matrix(knots) @ points
+    jit = kernels.active()
+    if jit is not None:
+        return jit.dense_spline(kernels.arg(points), slopes, kernels.arg(knots), 64 * len(points), float(spacing),
+                                int(max_points))
     t_fine = np.linspace(0.0, 1.0, 64 * len(points))
-    fine = spline(t_fine)
-    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(fine, axis=0).T))])
+    step = np.diff(spline_points(points, knots, t_fine, slopes), axis=0)
+    arc = np.zeros(len(t_fine))
+    np.cumsum(np.sqrt(step[:, 0] * step[:, 0] + step[:, 1] * step[:, 1]), out=arc[1:])
     n = int(np.clip(np.ceil(arc[-1] / spacing), len(points), max_points))
     t = np.interp(np.linspace(0.0, arc[-1], n + 1), arc, t_fine)
-    out = spline(t)
+    out = spline_points(points, knots, t, slopes)
     out[0], out[-1] = points[0], points[-1]
     return out
 
