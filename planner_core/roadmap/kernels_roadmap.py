@@ -1,0 +1,361 @@
+"""Compiled kernels of the graph build and search (numba), used only once a process turned the kernels on.
+
+Each has a reference that stays in the code and a test that compares the two (``tests/test_roadmap_kernels.py``):
+``delaunay`` of Qhull (``scipy.spatial.Delaunay``: the same triangles for points in general position, which the
+samples' jitter gives), ``vertex_clearance`` of ``World.clearance``, ``outer_boundary`` of
+``sampling.on_outer_boundary``. They live beside the roadmap (not in ``kernels_jit``) and load lazily: a
+process that never turns the kernels on never imports numba for them. ``cache=True`` keeps the machine code.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_EPS = 2.0**-52
+
+
+@njit(cache=True, nogil=True)
+def _orient(ax, ay, bx, by, cx, cy):  # noqa: ANN001, ANN202
+    """Negative when a, b, c turn counter-clockwise (delaunator's sign)."""
+    return (ay - cy) * (bx - cx) - (ax - cx) * (by - cy)
+
+
+@njit(cache=True, nogil=True)
+def _in_circle(ax, ay, bx, by, cx, cy, px, py):  # noqa: ANN001, ANN202
+    dx = ax - px
+    dy = ay - py
+    ex = bx - px
+    ey = by - py
+    fx = cx - px
+    fy = cy - py
+    ap = dx * dx + dy * dy
+    bp = ex * ex + ey * ey
+    cp = fx * fx + fy * fy
+    return dx * (ey * cp - bp * fy) - dy * (ex * cp - bp * fx) + ap * (ex * fy - ey * fx) < 0.0
+
+
+@njit(cache=True, nogil=True)
+def _circumradius2(ax, ay, bx, by, cx, cy):  # noqa: ANN001, ANN202
+    dx = bx - ax
+    dy = by - ay
+    ex = cx - ax
+    ey = cy - ay
+    bl = dx * dx + dy * dy
+    cl = ex * ex + ey * ey
+    den = dx * ey - dy * ex
+    if den == 0.0:
+        return np.inf
+    d = 0.5 / den
+    x = (ey * bl - dy * cl) * d
+    y = (dx * cl - ex * bl) * d
+    return x * x + y * y
+
+
+@njit(cache=True, nogil=True)
+def _pseudo_angle(dx, dy):  # noqa: ANN001, ANN202
+    s = abs(dx) + abs(dy)
+    if s == 0.0:
+        return 0.0
+    p = dx / s
+    return (3.0 - p) / 4.0 if dy > 0 else (1.0 + p) / 4.0
+
+
+@njit(cache=True, nogil=True)
+def _hash_key(x, y, cx, cy, size):  # noqa: ANN001, ANN202
+    return int(math.floor(_pseudo_angle(x - cx, y - cy) * size)) % size
+
+
+@njit(cache=True, nogil=True)
+def _link(half, a, b):  # noqa: ANN001, ANN202
+    half[a] = b
+    if b != -1:
+        half[b] = a
+
+
+@njit(cache=True, nogil=True)
+def _legalize(a, xs, ys, tris, half, hull_tri, hull_prev, hull_start, stack):  # noqa: ANN001, ANN202
+    """Flip the edges around the new point until every one is locally Delaunay (delaunator's ``_legalize``)."""
+    i = 0
+    ar = 0
+    while True:
+        b = half[a]
+        a0 = a - a % 3
+        ar = a0 + (a + 2) % 3
+        if b == -1:
+            if i == 0:
+                break
+            i -= 1
+            a = stack[i]
+            continue
+        b0 = b - b % 3
+        al = a0 + (a + 1) % 3
+        bl = b0 + (b + 2) % 3
+        p0 = tris[ar]
+        pr = tris[a]
+        pl = tris[al]
+        p1 = tris[bl]
+        if _in_circle(xs[p0], ys[p0], xs[pr], ys[pr], xs[pl], ys[pl], xs[p1], ys[p1]):
+            tris[a] = p1
+            tris[b] = p0
+            hbl = half[bl]
+            if hbl == -1:  # the flipped edge was on the hull: move the hull's triangle reference
+                e = hull_start
+                while True:
+                    if hull_tri[e] == bl:
+                        hull_tri[e] = a
+                        break
+                    e = hull_prev[e]
+                    if e == hull_start:
+                        break
+            _link(half, a, hbl)
+            _link(half, b, half[ar])
+            _link(half, ar, bl)
+            br = b0 + (b + 1) % 3
+            if i < len(stack):
+                stack[i] = br
+                i += 1
+        else:
+            if i == 0:
+                break
+            i -= 1
+            a = stack[i]
+    return ar
+
+
+@njit(cache=True, nogil=True)
+def _delaunay_halfedges(xs, ys):  # noqa: ANN001, ANN202
+    """Triangles (flat, three vertex indices each) and their half-edge twins; (empty, empty) when degenerate."""
+    n = len(xs)
+    max_tri = max(2 * n - 5, 0)
+    tris = np.empty(max_tri * 3, dtype=np.int64)
+    half = np.empty(max_tri * 3, dtype=np.int64)
+    empty = np.empty(0, dtype=np.int64)
+    if n < 3:
+        return empty, empty
+    min_x, min_y, max_x, max_y = np.inf, np.inf, -np.inf, -np.inf
+    for i in range(n):
+        min_x = min(min_x, xs[i])
+        min_y = min(min_y, ys[i])
+        max_x = max(max_x, xs[i])
+        max_y = max(max_y, ys[i])
+    cx = 0.5 * (min_x + max_x)
+    cy = 0.5 * (min_y + max_y)
+    # Seed: the point nearest the centre, its nearest point, and the third of smallest circumcircle.
+    i0 = 0
+    best = np.inf
+    for i in range(n):
+        d = (xs[i] - cx) ** 2 + (ys[i] - cy) ** 2
+        if d < best:
+            i0 = i
+            best = d
+    i1 = -1
+    best = np.inf
+    for i in range(n):
+        if i == i0:
+            continue
+        d = (xs[i] - xs[i0]) ** 2 + (ys[i] - ys[i0]) ** 2
+        if d < best and d > 0:
+            i1 = i
+            best = d
+    if i1 < 0:
+        return empty, empty
+    i2 = -1
+    best = np.inf
+    for i in range(n):
+        if i == i0 or i == i1:
+            continue
+        r = _circumradius2(xs[i0], ys[i0], xs[i1], ys[i1], xs[i], ys[i])
+        if r < best:
+            i2 = i
+            best = r
+    if i2 < 0 or not np.isfinite(best):
+        return empty, empty  # all collinear
+    if _orient(xs[i0], ys[i0], xs[i1], ys[i1], xs[i2], ys[i2]) < 0:
+        i1, i2 = i2, i1
+    # The seed's circumcentre; points are added in order of their distance to it.
+    ax, ay = xs[i0], ys[i0]
+    dx, dy = xs[i1] - ax, ys[i1] - ay
+    ex, ey = xs[i2] - ax, ys[i2] - ay
+    bl, cl = dx * dx + dy * dy, ex * ex + ey * ey
+    dd = 0.5 / (dx * ey - dy * ex)
+    ccx = ax + (ey * bl - dy * cl) * dd
+    ccy = ay + (dx * cl - ex * bl) * dd
+    dist = np.empty(n)
+    for i in range(n):
+        dist[i] = (xs[i] - ccx) ** 2 + (ys[i] - ccy) ** 2
+    ids = np.argsort(dist, kind="mergesort")
+    size = max(int(math.ceil(math.sqrt(n))), 1)
+    hull_prev = np.zeros(n, dtype=np.int64)
+    hull_next = np.zeros(n, dtype=np.int64)
+    hull_tri = np.zeros(n, dtype=np.int64)
+    hull_hash = np.full(size, -1, dtype=np.int64)
+    stack = np.empty(max(3 * max_tri, 16), dtype=np.int64)
+    hull_start = i0
+    hull_next[i0] = i1
+    hull_prev[i2] = i1
+    hull_next[i1] = i2
+    hull_prev[i0] = i2
+    hull_next[i2] = i0
+    hull_prev[i1] = i0
+    hull_tri[i0] = 0
+    hull_tri[i1] = 1
+    hull_tri[i2] = 2
+    hull_hash[_hash_key(xs[i0], ys[i0], ccx, ccy, size)] = i0
+    hull_hash[_hash_key(xs[i1], ys[i1], ccx, ccy, size)] = i1
+    hull_hash[_hash_key(xs[i2], ys[i2], ccx, ccy, size)] = i2
+    tlen = 0
+    tris[0], tris[1], tris[2] = i0, i1, i2
+    half[0] = half[1] = half[2] = -1
+    tlen = 3
+    xp, yp = 0.0, 0.0
+    for k in range(n):
+        i = ids[k]
+        x, y = xs[i], ys[i]
+        if k > 0 and abs(x - xp) <= _EPS and abs(y - yp) <= _EPS:
+            continue  # a near-duplicate point
+        xp, yp = x, y
+        if i == i0 or i == i1 or i == i2:
+            continue
+        # A hull edge visible from the point, found through the angular hash.
+        start = 0
+        key = _hash_key(x, y, ccx, ccy, size)
+        for j in range(size):
+            start = hull_hash[(key + j) % size]
+            if start != -1 and start != hull_next[start]:
+                break
+        start = hull_prev[start]
+        e = start
+        while True:
+            q = hull_next[e]
+            if _orient(x, y, xs[e], ys[e], xs[q], ys[q]) < 0:
+                break
+            e = q
+            if e == start:
+                e = -1
+                break
+        if e == -1:
+            continue  # on the hull within rounding: skipped like a duplicate
+        # The first triangle from the point, then the hull walked forward and backward.
+        t = tlen
+        tris[t], tris[t + 1], tris[t + 2] = e, i, hull_next[e]
+        half[t] = -1
+        half[t + 1] = -1
+        _link(half, t + 2, hull_tri[e])
+        tlen += 3
+        hull_tri[i] = _legalize(t + 2, xs, ys, tris, half, hull_tri, hull_prev, hull_start, stack)
+        hull_tri[e] = t
+        nn = hull_next[e]
+        while True:
+            q = hull_next[nn]
+            if not _orient(x, y, xs[nn], ys[nn], xs[q], ys[q]) < 0:
+                break
+            t = tlen
+            tris[t], tris[t + 1], tris[t + 2] = nn, i, q
+            _link(half, t, hull_tri[i])
+            half[t + 1] = -1
+            _link(half, t + 2, hull_tri[nn])
+            tlen += 3
+            hull_tri[i] = _legalize(t + 2, xs, ys, tris, half, hull_tri, hull_prev, hull_start, stack)
+            hull_next[nn] = nn  # removed from the hull
+            nn = q
+        if e == start:
+            while True:
+                q = hull_prev[e]
+                if not _orient(x, y, xs[q], ys[q], xs[e], ys[e]) < 0:
+                    break
+                t = tlen
+                tris[t], tris[t + 1], tris[t + 2] = q, i, e
+                half[t] = -1
+                _link(half, t + 1, hull_tri[e])
+                _link(half, t + 2, hull_tri[q])
+                tlen += 3
+                _legalize(t + 2, xs, ys, tris, half, hull_tri, hull_prev, hull_start, stack)
+                hull_tri[q] = t
+                hull_next[e] = e
+                e = q
+        hull_start = e
+        hull_prev[i] = e
+        hull_next[e] = i
+        hull_prev[nn] = i
+        hull_next[i] = nn
+        hull_hash[_hash_key(x, y, ccx, ccy, size)] = i
+        hull_hash[_hash_key(xs[e], ys[e], ccx, ccy, size)] = e
+    return tris[:tlen], half[:tlen]
+
+
+@njit(cache=True, nogil=True)
+def _drop_flat_hull(pts, simplices, nbr, rel):  # noqa: ANN001, ANN202
+    """Remove hull triangles flatter than ``rel`` times the points' extent (three nearly collinear hull points,
+    e.g. jittered wall samples), repeatedly, as Qhull's precision handling does; returns the kept rows."""
+    m = len(simplices)
+    ext = max(pts[:, 0].max() - pts[:, 0].min(), pts[:, 1].max() - pts[:, 1].min())
+    tol = rel * ext
+    alive = np.ones(m, dtype=np.bool_)
+    queue = np.empty(4 * m + 1, dtype=np.int64)
+    top = 0
+    for t in range(m):
+        if nbr[t, 0] < 0 or nbr[t, 1] < 0 or nbr[t, 2] < 0:
+            queue[top] = t
+            top += 1
+    while top > 0:
+        top -= 1
+        t = queue[top]
+        if not alive[t] or (nbr[t, 0] >= 0 and nbr[t, 1] >= 0 and nbr[t, 2] >= 0):
+            continue
+        a, b, c = simplices[t, 0], simplices[t, 1], simplices[t, 2]
+        area2 = abs((pts[b, 0] - pts[a, 0]) * (pts[c, 1] - pts[a, 1]) - (pts[b, 1] - pts[a, 1]) * (pts[c, 0] - pts[a, 0]))
+        longest = 0.0
+        for u, v in ((a, b), (b, c), (c, a)):
+            longest = max(longest, math.hypot(pts[u, 0] - pts[v, 0], pts[u, 1] - pts[v, 1]))
+        if longest == 0.0 or area2 / longest >= tol:
+            continue
+        alive[t] = False
+        for k in range(3):
+            o = nbr[t, k]
+            if o >= 0:
+                for j in range(3):
+                    if nbr[o, j] == t:
+                        nbr[o, j] = -1
+                if top < len(queue):
+                    queue[top] = o
+                    top += 1
+    return alive
+
+
+@njit(cache=True, nogil=True)
+def delaunay(pts, flat):  # noqa: ANN001, ANN201
+    """Delaunay triangles (T, 3) of ``pts`` (N, 2) and their neighbours (T, 3) as Qhull lays them out:
+    ``nbr[t, k]`` is the triangle across the side opposite vertex ``k`` (-1 on the hull). Sweep-hull
+    insertion with edge flips (delaunator's algorithm), O(N log N); hull triangles flatter than ``flat`` times
+    the extent are dropped. (0, 3) arrays when all points are collinear (Qhull raises there)."""
+    tris, half = _delaunay_halfedges(np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]))
+    m = len(tris) // 3
+    simplices = tris.reshape(m, 3).copy()
+    nbr = np.full((m, 3), -1, dtype=np.int64)
+    for t in range(m):
+        for j in range(3):
+            h = half[3 * t + j]
+            if h >= 0:
+                nbr[t, (j + 2) % 3] = h // 3  # half-edge j runs from vertex j to j + 1: opposite vertex j + 2
+    if m == 0:
+        return simplices, nbr
+    alive = _drop_flat_hull(pts, simplices, nbr, flat)
+    new = np.full(m, -1, dtype=np.int64)
+    count = 0
+    for t in range(m):
+        if alive[t]:
+            new[t] = count
+            count += 1
+    out_s = np.empty((count, 3), dtype=np.int64)
+    out_n = np.empty((count, 3), dtype=np.int64)
+    for t in range(m):
+        if alive[t]:
+            r = new[t]
+            for k in range(3):
+                out_s[r, k] = simplices[t, k]
+                o = nbr[t, k]
+                out_n[r, k] = new[o] if o >= 0 else -1
+    return out_s, out_n
