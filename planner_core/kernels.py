@@ -12,6 +12,7 @@ references run: the same answers to rounding (a test compares both), more slowly
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from types import ModuleType
 
 import numpy as np
@@ -20,6 +21,13 @@ T_, R_, L_, A_, TOTAL_, BARRIER_, LENGTH_, MINCLEAR_ = range(8)
 """Indices into the cost kernel's ``out`` vector (the fields of cost.Terms, in order)."""
 
 _jit: ModuleType | None = None
+_warmers: list[Callable[[], None]] = []
+
+
+def on_warm_up(fn: Callable[[], None]) -> Callable[[], None]:
+    """Have ``warm_up`` also load ``fn``'s kernels (compiled modules above this layer, e.g. the roadmap's)."""
+    _warmers.append(fn)
+    return fn
 
 
 def active() -> ModuleType | None:
@@ -80,6 +88,8 @@ def warm_up() -> bool:
     k.loop_winding_kernel(y.copy(), seg, np.empty(2, dtype=i8))
     pred = np.array([1, 1, -1], dtype=i8)
     k.route_nodes(pred, pred, 1, 0, 0, np.full(3, -1, dtype=i8), np.empty(3, dtype=i8))
+    for fn in _warmers:
+        fn()
     return True
 
 

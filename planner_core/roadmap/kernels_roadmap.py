@@ -359,3 +359,123 @@ def delaunay(pts, flat):  # noqa: ANN001, ANN201
                 o = nbr[t, k]
                 out_n[r, k] = new[o] if o >= 0 else -1
     return out_s, out_n
+
+
+@njit(cache=True, nogil=True)
+def grid_point_clearance(p, origin, cell, nx, ny, table, cx, cy, cr, margin, out, sure):  # noqa: ANN001
+    """``min_c |p - c| - r_c`` over the grid candidates of each point's cell: exact where it is below the
+    grid's ``margin`` (every circle nearer than that is a candidate); ``sure[i]`` false elsewhere and for
+    points outside the grid, which the caller measures another way."""
+    dummy = len(cx) - 1
+    kk = table.shape[1]
+    for i in range(len(p)):
+        u = (p[i, 0] - origin[0]) / cell
+        v = (p[i, 1] - origin[1]) / cell
+        if not (u >= 0.0 and u < nx and v >= 0.0 and v < ny):
+            out[i] = np.inf
+            sure[i] = False
+            continue
+        row = int(u) * ny + int(v)
+        best = np.inf
+        for c in range(kk):
+            idx = table[row, c]
+            if idx == dummy:
+                break
+            dx = p[i, 0] - cx[idx]
+            dy = p[i, 1] - cy[idx]
+            d = np.sqrt(dx * dx + dy * dy) - cr[idx]
+            if d < best:
+                best = d
+        out[i] = best
+        sure[i] = best < margin
+
+
+@njit(cache=True, nogil=True)
+def grid_buried(p, owner, origin, cell, nx, ny, table, cx, cy, cr, out, sure):  # noqa: ANN001
+    """Whether each point lies strictly inside a circle other than its ``owner`` (a row of the world), by the
+    grid's candidates (a circle around a point is one of its candidates); ``sure`` false outside the grid."""
+    dummy = len(cx) - 1
+    kk = table.shape[1]
+    for i in range(len(p)):
+        u = (p[i, 0] - origin[0]) / cell
+        v = (p[i, 1] - origin[1]) / cell
+        out[i] = False
+        if not (u >= 0.0 and u < nx and v >= 0.0 and v < ny):
+            sure[i] = False
+            continue
+        sure[i] = True
+        row = int(u) * ny + int(v)
+        for c in range(kk):
+            idx = table[row, c]
+            if idx == dummy:
+                break
+            if idx == owner[i]:
+                continue
+            dx = p[i, 0] - cx[idx]
+            dy = p[i, 1] - cy[idx]
+            if math.hypot(dx, dy) < cr[idx] * (1 - 1e-9):
+                out[i] = True
+                break
+
+
+@njit(cache=True, nogil=True)
+def bucket_centres(cx, cy, x0, y0, cell, nx, ny):  # noqa: ANN001, ANN201
+    """Circles by the cell of their centre (a counting sort): ``start`` (nx * ny + 1) and ``items``."""
+    n = len(cx)
+    which = np.empty(n, dtype=np.int64)
+    start = np.zeros(nx * ny + 1, dtype=np.int64)
+    for c in range(n):
+        i = min(max(int((cx[c] - x0) / cell), 0), nx - 1)
+        j = min(max(int((cy[c] - y0) / cell), 0), ny - 1)
+        which[c] = i * ny + j
+        start[which[c] + 1] += 1
+    for k in range(nx * ny):
+        start[k + 1] += start[k]
+    fill = start[:-1].copy()
+    items = np.empty(n, dtype=np.int64)
+    for c in range(n):
+        items[fill[which[c]]] = c
+        fill[which[c]] += 1
+    return start, items
+
+
+@njit(cache=True, nogil=True)
+def ring_clearance(p, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items, max_rings, out, sure):  # noqa: ANN001
+    """Exact ``min_c |p - c| - r_c`` by rings of centre cells around each point, stopping once no circle
+    beyond the ring can be nearer (its centre is farther than the ring's edge, its radius at most ``r_max``);
+    ``sure`` false where ``max_rings`` did not suffice (one huge circle, a far point)."""
+    for k in range(len(p)):
+        px = p[k, 0]
+        py = p[k, 1]
+        ci = min(max(int(math.floor((px - x0) / cell)), 0), nx - 1)
+        cj = min(max(int(math.floor((py - y0) / cell)), 0), ny - 1)
+        best = np.inf
+        done = False
+        for ring in range(max_rings + 1):
+            i_lo, i_hi, j_lo, j_hi = ci - ring, ci + ring, cj - ring, cj + ring
+            for i in range(max(i_lo, 0), min(i_hi, nx - 1) + 1):
+                edge_i = i == i_lo or i == i_hi
+                for j in range(max(j_lo, 0), min(j_hi, ny - 1) + 1):
+                    if not edge_i and j != j_lo and j != j_hi:
+                        continue
+                    cell_id = i * ny + j
+                    for s in range(start[cell_id], start[cell_id + 1]):
+                        c = items[s]
+                        d = math.hypot(px - cx[c], py - cy[c]) - cr[c]
+                        if d < best:
+                            best = d
+            # Every centre not yet seen lies outside the block of cells [i_lo, i_hi] x [j_lo, j_hi].
+            gap = np.inf
+            if i_lo > 0:
+                gap = min(gap, px - (x0 + i_lo * cell))
+            if i_hi < nx - 1:
+                gap = min(gap, x0 + (i_hi + 1) * cell - px)
+            if j_lo > 0:
+                gap = min(gap, py - (y0 + j_lo * cell))
+            if j_hi < ny - 1:
+                gap = min(gap, y0 + (j_hi + 1) * cell - py)
+            if gap == np.inf or gap - r_max >= best:
+                done = True
+                break
+        out[k] = best
+        sure[k] = done

@@ -12,6 +12,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from planner_core.roadmap import compiled
 from planner_core.world.obstacles import World
 
 WALL = -1  # owner of the workspace-edge samples
@@ -86,9 +87,21 @@ def on_outer_boundary(world: World, pts: np.ndarray, owner_rows: np.ndarray) -> 
     one compound obstacle, so a sample inside any other circle is on an inner boundary)."""
     if len(pts) == 0 or world.n_circles < 2:
         return np.ones(len(pts), dtype=bool)
+    fast = compiled.buried(world, pts, owner_rows)
+    if fast is None:
+        return ~_buried(world, pts, owner_rows)
+    out, sure = fast
+    unsure = np.flatnonzero(~sure)
+    if len(unsure):
+        out[unsure] = _buried(world, pts[unsure], owner_rows[unsure])
+    return ~out
+
+
+def _buried(world: World, pts: np.ndarray, owner_rows: np.ndarray) -> np.ndarray:
+    """The numpy reference of the test above (``compiled.buried`` is compared with it)."""
     s_idx, c_idx = world.near_circles(pts, 0.0)  # by radius bucket: one huge circle does not widen the search
     d = np.hypot(*(pts[s_idx] - world.circles[c_idx, :2]).T)
     covered = (c_idx != owner_rows[s_idx]) & (d < world.circles[c_idx, 2] * (1 - 1e-9))
     buried = np.zeros(len(pts), dtype=bool)
     buried[s_idx[covered]] = True
-    return ~buried
+    return buried

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import Delaunay, QhullError
 
+from planner_core.roadmap import compiled
+
 QHULL_OPTIONS = "Qbb Qc Qz Q12"
 DEAD = -2  # owner of a removed sample
 
@@ -59,10 +61,13 @@ class Triangulation:
         self.pts = Buffer(np.asarray(pts, dtype=float))
         self.owner = Buffer(np.asarray(owner, dtype=np.int64))
         self.ordinal = Buffer(np.asarray(ordinal, dtype=np.int64))
-        d = Delaunay(self.pts.view, qhull_options=QHULL_OPTIONS)
-        self.tri = Buffer(d.simplices.astype(np.int64))
-        self.nbr = Buffer(d.neighbors.astype(np.int64))
-        self.alive = Buffer(np.ones(len(d.simplices), dtype=bool))
+        fast = compiled.delaunay(self.pts.view)  # the compiled sweep (same triangles) where kernels are on
+        if fast is None:
+            d = Delaunay(self.pts.view, qhull_options=QHULL_OPTIONS)
+            fast = d.simplices.astype(np.int64), d.neighbors.astype(np.int64)
+        self.tri = Buffer(fast[0])
+        self.nbr = Buffer(fast[1])
+        self.alive = Buffer(np.ones(len(fast[0]), dtype=bool))
         cc, cr2 = circumcircles(self.pts.view, self.tri.view)
         self.cc = Buffer(cc)
         self.cr2 = Buffer(cr2)

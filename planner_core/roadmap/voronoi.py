@@ -24,6 +24,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
+from planner_core.roadmap import compiled
 from planner_core.roadmap.sampling import (
     WALL,
     circle_samples,
@@ -125,7 +126,10 @@ class VoronoiGraph:
             p = cc[ok]
             xmin, ymin, xmax, ymax = world.bounds
             wall = np.minimum.reduce([p[:, 0] - xmin, xmax - p[:, 0], p[:, 1] - ymin, ymax - p[:, 1]])
-            out[ok] = np.minimum(world.clearance(p), wall)
+            # No point is deeper than r_max inside a circle: beyond that far out of the bounds the wall decides.
+            near = np.flatnonzero(wall > -world.r_max) if world.n_circles else np.zeros(0, dtype=np.int64)
+            wall[near] = np.minimum(compiled.point_clearance(world, p[near]), wall[near])
+            out[ok] = wall
         return out
 
     # --- edge flags ---------------------------------------------------------------------------------------
@@ -216,7 +220,7 @@ class VoronoiGraph:
             cached = seg[t[unsure], k[unsure]]
             todo = unsure[np.isnan(cached) | recheck_segments]
             if len(todo):
-                exact = self.world.segment_clearance(cc[t[todo]], cc[n[todo]])
+                exact = compiled.segment_clearance(self.world, cc[t[todo]], cc[n[todo]], rr)
                 seg[t[todo], k[todo]] = exact
             ok[unsure] &= seg[t[unsure], k[unsure]] >= rr
         keep = self._keep.view

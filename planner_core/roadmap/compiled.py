@@ -1,0 +1,133 @@
+"""The roadmap's exact geometric queries, through its compiled kernels once the process turned them on.
+
+``kernels_roadmap`` imports numba, so it is loaded only when ``planner_core.kernels`` is active (the daemon, the
+benchmarks); a one-shot CLI keeps the numpy references (``World.clearance``, ``World.segment_clearance``,
+Qhull), which give the same answers. Each function here is exact either way: where the candidate grid
+cannot decide (beyond its margin, outside the workspace) it falls back to the reference for those items.
+"""
+
+from __future__ import annotations
+
+import weakref
+from types import ModuleType
+
+import numpy as np
+
+from planner_core import kernels
+from planner_core.world.obstacles import World
+from planner_core.world.spatial import NeighborGrid
+
+FLAT_HULL = 1e-9
+"""Hull triangles flatter than this fraction of the samples' extent are dropped (Qhull drops them too)."""
+
+
+def active() -> ModuleType | None:
+    """``kernels_roadmap`` when the process has turned the kernels on, else None."""
+    if kernels.active() is None:
+        return None
+    from planner_core.roadmap import kernels_roadmap
+
+    return kernels_roadmap
+
+
+def _grid(world: World) -> NeighborGrid:
+    return world.neighbor_grid(4 * world.robot_radius)  # the cost function's grid without alpha: shared
+
+
+def point_clearance(world: World, pts: np.ndarray) -> np.ndarray:
+    """``world.clearance(pts)``: exact ``min_c |p - c| - r_c``."""
+    jit = active()
+    pts = np.asarray(pts, dtype=float).reshape(-1, 2)
+    if jit is None or world.n_circles == 0 or len(pts) == 0:
+        return world.clearance(pts)
+    g, f = _grid(world), kernels.arg
+    out, sure = np.empty(len(pts)), np.empty(len(pts), dtype=np.bool_)
+    jit.grid_point_clearance(f(pts), f(g.origin), float(g.cell), int(g.shape[0]), int(g.shape[1]),
+                             f(g.table, np.int64), f(g.cx), f(g.cy), f(g.r), float(g.margin), out, sure)
+    unsure = np.flatnonzero(~sure)
+    if len(unsure):  # beyond the grid's margin: rings of centre cells, exact; the tree for what they leave
+        x0, y0, cell, nx, ny, start, items = _centres(world)
+        c = world.circles
+        part, done = np.empty(len(unsure)), np.empty(len(unsure), dtype=np.bool_)
+        jit.ring_clearance(f(pts[unsure]), f(c[:, 0]), f(c[:, 1]), f(c[:, 2]), float(world.r_max), x0, y0, cell, nx, ny,
+                           start, items, _MAX_RINGS, part, done)
+        out[unsure] = part
+        left = unsure[~done]
+        if len(left):
+            out[left] = world.clearance(pts[left])
+    return out
+
+
+_MAX_RINGS = 24
+_centre_cells: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _centres(world: World) -> tuple:
+    """The world's circles bucketed by centre cell (about one per cell), cached per world snapshot."""
+    got = _centre_cells.get(world)
+    if got is None:
+        c = world.circles
+        lo, hi = c[:, :2].min(axis=0), c[:, :2].max(axis=0)
+        span = np.maximum(hi - lo, 1e-12 * max(world.extent, 1e-300))
+        cell = float(max(np.sqrt(span.prod() / len(c)), span.max() / 1024))
+        nx, ny = (int(v) for v in np.minimum(np.floor(span / cell) + 1, 1024))
+        start, items = active().bucket_centres(kernels.arg(c[:, 0]), kernels.arg(c[:, 1]), float(lo[0]), float(lo[1]),
+                                               cell, nx, ny)
+        got = (float(lo[0]), float(lo[1]), cell, nx, ny, start, items)
+        _centre_cells[world] = got
+    return got
+
+
+def segment_clearance(world: World, a: np.ndarray, b: np.ndarray, need: float) -> np.ndarray:
+    """Segment clearances, exact wherever they decide ``clearance < need`` (``need`` below the grid's margin:
+    above it a value is only known to be at least the margin); ``world.segment_clearance`` with kernels off."""
+    jit = active()
+    if jit is None or world.n_circles == 0 or len(a) == 0:
+        return world.segment_clearance(a, b)
+    from planner_core.world.spatial import grid_clearance
+
+    out, inside, margin = grid_clearance(world, a, b)
+    unsure = np.flatnonzero(~inside | ((out >= margin) & (need >= margin)))
+    if len(unsure):
+        out[unsure] = world.segment_clearance(a[unsure], b[unsure])
+    return out
+
+
+def buried(world: World, pts: np.ndarray, owner_rows: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Whether each sample is strictly inside a circle other than its own, and whether the grid could tell
+    (not outside it); None with kernels off (the caller's numpy reference answers)."""
+    jit = active()
+    if jit is None or world.n_circles < 2 or len(pts) == 0:
+        return None
+    g, f = _grid(world), kernels.arg
+    out, sure = np.empty(len(pts), dtype=np.bool_), np.empty(len(pts), dtype=np.bool_)
+    jit.grid_buried(f(pts), f(owner_rows, np.int64), f(g.origin), float(g.cell), int(g.shape[0]), int(g.shape[1]),
+                    f(g.table, np.int64), f(g.cx), f(g.cy), f(g.r), out, sure)
+    return out, sure
+
+
+def delaunay(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Triangles and neighbours of ``pts`` (Qhull's layout), or None with kernels off or degenerate input."""
+    jit = active()
+    if jit is None or len(pts) < 3:
+        return None
+    tri, nbr = jit.delaunay(kernels.arg(pts), FLAT_HULL)
+    return (tri, nbr) if len(tri) else None
+
+
+def warm_up() -> None:
+    """Load (the first time on a machine: compile) the roadmap kernels with the planner's argument types."""
+    jit = active()
+    if jit is None:
+        return
+    pts = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.1]])
+    jit.delaunay(pts, FLAT_HULL)
+    table = np.zeros((1, 1), dtype=np.int64)
+    c = np.array([5.0, 1.0])
+    origin = np.zeros(2)
+    jit.grid_point_clearance(pts, origin, 10.0, 1, 1, table, c, c, c, 1.0, np.empty(4), np.empty(4, dtype=np.bool_))
+    jit.grid_buried(pts, np.zeros(4, dtype=np.int64), origin, 10.0, 1, 1, table, c, c, c,
+                    np.empty(4, dtype=np.bool_), np.empty(4, dtype=np.bool_))
+
+
+kernels.on_warm_up(warm_up)

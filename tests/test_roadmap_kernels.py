@@ -1,0 +1,139 @@
+"""The graph build's compiled kernels against their references: Qhull's triangulation, the KD-tree clearance
+of ``World``, the numpy burial test, and the whole graph built with the kernels off (Qhull and numpy)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial import Delaunay
+
+from planner_core import kernels
+from planner_core.roadmap import compiled
+from planner_core.roadmap.sampling import _buried, on_outer_boundary
+from planner_core.roadmap.triangulation import QHULL_OPTIONS
+from planner_core.roadmap.voronoi import build_graph
+from planner_core.world.obstacles import World
+from schemas import load_scenario
+from service.bench.worlds import forest, suite
+
+SCENARIOS = sorted((Path(__file__).resolve().parents[2] / "shared" / "scenarios").glob("*.json"))
+
+
+@pytest.fixture(autouse=True)
+def _kernels_on():
+    was_on = kernels.active() is not None
+    assert kernels.warm_up(), "numba is a dependency: the compiled kernels must load"
+    yield
+    if not was_on:
+        kernels.disable()
+
+
+def _worlds() -> list[tuple[str, World]]:
+    out = [(p.stem, World.from_scenario(load_scenario(p))) for p in SCENARIOS]
+    for scene in suite(5, seed=11):
+        out.append((scene["name"], World(np.asarray(scene["circles"], float).reshape(-1, 3),
+                                         np.asarray(scene["bounds"], float), scene["robot_radius"])))
+    out.append(("forest_300", World.from_scenario(forest(300, 120.0, seed=5))))
+    return out
+
+
+WORLDS = _worlds()
+
+
+def _flat(pts: np.ndarray, simplices: np.ndarray) -> np.ndarray:
+    """Triangles flatter than ``compiled.FLAT_HULL`` times the extent (three nearly collinear points)."""
+    a, b, c = (pts[simplices[:, k]] for k in range(3))
+    area2 = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
+    longest = np.max([np.hypot(*(b - a).T), np.hypot(*(c - b).T), np.hypot(*(a - c).T)], axis=0)
+    return area2 < compiled.FLAT_HULL * np.ptp(pts, axis=0).max() * longest
+
+
+def _sides(pts: np.ndarray, simplices: np.ndarray, nbr: np.ndarray) -> set[tuple]:
+    """(triangle, the side opposite vertex k, the triangle across it or None) for every side of every triangle
+    that is not flat, by vertex sets; a flat neighbour counts as none."""
+    flat = _flat(pts, simplices)
+    out = set()
+    for t in np.flatnonzero(~flat):
+        row = simplices[t]
+        for k in range(3):
+            o = nbr[t, k]
+            other = tuple(sorted(simplices[o])) if o >= 0 and not flat[o] else None
+            out.add((tuple(sorted(row)), tuple(sorted(np.delete(row, k))), other))
+    return out
+
+
+def _assert_same_as_qhull(pts: np.ndarray) -> None:
+    """The same triangles with the same neighbours; the only freedom is where three hull points are collinear
+    to rounding: Qhull keeps some such slivers and drops others, the kernel drops all (their Voronoi vertex is
+    outside the workspace or at infinity, so no graph edge depends on them)."""
+    tri, nbr = compiled.delaunay(pts)
+    ref = Delaunay(pts, qhull_options=QHULL_OPTIONS)
+    assert not _flat(pts, tri).any()
+    assert _sides(pts, tri, nbr) == _sides(pts, ref.simplices, ref.neighbors)
+    mine = set(map(tuple, np.sort(tri, axis=1).tolist()))
+    extra = np.array([t for t in ref.simplices if tuple(sorted(t)) not in mine], dtype=np.int64).reshape(-1, 3)
+    assert _flat(pts, extra).all()
+
+
+@pytest.mark.parametrize(("name", "world"), WORLDS, ids=[n for n, _ in WORLDS])
+def test_delaunay_equals_qhull_on_the_samples(name: str, world: World) -> None:
+    """The samples of every given scene and of generated worlds (jittered, so in general position): the same
+    triangles and the same neighbours across every side as Qhull."""
+    kernels.disable()
+    pts = build_graph(world)._mesh.pts.view.copy()
+    kernels.enable()
+    _assert_same_as_qhull(pts)
+
+
+@pytest.mark.parametrize("scale", [0.01, 1.0, 1e5])
+def test_delaunay_equals_qhull_on_random_points(scale: float) -> None:
+    rng = np.random.default_rng(int(scale * 100) % 1000)
+    for n in (3, 4, 10, 57, 400, 3000):
+        _assert_same_as_qhull(rng.random((n, 2)) * scale + scale * 3)
+
+
+def test_delaunay_refuses_collinear_points() -> None:
+    """All points on one line: no triangle (the caller then lets Qhull raise its own error)."""
+    assert compiled.delaunay(np.column_stack((np.arange(5.0), 2 * np.arange(5.0)))) is None
+
+
+@pytest.mark.parametrize(("name", "world"), WORLDS[::3], ids=[n for n, _ in WORLDS[::3]])
+def test_point_clearance_equals_the_tree(name: str, world: World) -> None:
+    """At the Voronoi vertices and at random points in and around the workspace (inside circles too)."""
+    graph = build_graph(world)
+    cc = graph.vertices[np.isfinite(graph.vertices).all(axis=1)]
+    lo, hi = world.bounds[:2], world.bounds[2:]
+    rng = np.random.default_rng(3)
+    pts = np.concatenate([cc[np.hypot(*cc.T) < 10 * world.extent], lo - 0.2 * (hi - lo) + rng.random((2000, 2)) * 1.4
+                          * (hi - lo)])
+    got, want = compiled.point_clearance(world, pts), world.clearance(pts)
+    assert np.allclose(got, want, rtol=0, atol=1e-12 * world.extent + 1e-15 * np.abs(pts).max(axis=1))
+
+
+@pytest.mark.parametrize(("name", "world"), WORLDS[::2], ids=[n for n, _ in WORLDS[::2]])
+def test_buried_samples_equal_the_numpy_reference(name: str, world: World) -> None:
+    """Every circle's raw samples (before burial is applied), some outside the workspace."""
+    from planner_core.roadmap.sampling import circle_samples, sample_spacing
+
+    pts, which = circle_samples(world.circles, world.ids, sample_spacing(world))
+    assert np.array_equal(on_outer_boundary(world, pts, which), ~_buried(world, pts, which))
+
+
+def _edge_set(world: World) -> set[tuple]:
+    graph = build_graph(world)
+    seg = np.round(graph.segments() / world.extent, 9)
+    return {tuple(sorted(map(tuple, s.tolist()))) for s in seg}
+
+
+@pytest.mark.parametrize(("name", "world"), WORLDS, ids=[n for n, _ in WORLDS])
+def test_graph_built_with_kernels_equals_the_reference_build(name: str, world: World) -> None:
+    """The oracle of the whole build: the same kept edges (by their end points) as the graph built with the
+    kernels off (Qhull, the KD-tree clearances, ``World.segment_clearance``)."""
+    fast = _edge_set(world)
+    kernels.disable()
+    ref = _edge_set(world)
+    kernels.enable()
+    assert fast == ref
+    assert len(ref) > 0
