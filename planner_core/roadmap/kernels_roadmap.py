@@ -165,7 +165,7 @@ def _delaunay_halfedges(xs, ys):  # noqa: ANN001, ANN202
     i2 = -1
     best = np.inf
     for i in range(n):
-        if i == i0 or i == i1:
+        if i in (i0, i1):
             continue
         r = _circumradius2(xs[i0], ys[i0], xs[i1], ys[i1], xs[i], ys[i])
         if r < best:
@@ -217,7 +217,7 @@ def _delaunay_halfedges(xs, ys):  # noqa: ANN001, ANN202
         if k > 0 and abs(x - xp) <= _EPS and abs(y - yp) <= _EPS:
             continue  # a near-duplicate point
         xp, yp = x, y
-        if i == i0 or i == i1 or i == i2:
+        if i in (i0, i1, i2):
             continue
         # A hull edge visible from the point, found through the angular hash.
         start = 0
@@ -306,7 +306,8 @@ def _drop_flat_hull(pts, simplices, nbr, rel):  # noqa: ANN001, ANN202
         if not alive[t] or (nbr[t, 0] >= 0 and nbr[t, 1] >= 0 and nbr[t, 2] >= 0):
             continue
         a, b, c = simplices[t, 0], simplices[t, 1], simplices[t, 2]
-        area2 = abs((pts[b, 0] - pts[a, 0]) * (pts[c, 1] - pts[a, 1]) - (pts[b, 1] - pts[a, 1]) * (pts[c, 0] - pts[a, 0]))
+        ux, uy = pts[b, 0] - pts[a, 0], pts[b, 1] - pts[a, 1]
+        area2 = abs(ux * (pts[c, 1] - pts[a, 1]) - uy * (pts[c, 0] - pts[a, 0]))
         longest = 0.0
         for u, v in ((a, b), (b, c), (c, a)):
             longest = max(longest, math.hypot(pts[u, 0] - pts[v, 0], pts[u, 1] - pts[v, 1]))
@@ -454,7 +455,7 @@ def ring_clearance(p, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items, max
         for ring in range(max_rings + 1):
             i_lo, i_hi, j_lo, j_hi = ci - ring, ci + ring, cj - ring, cj + ring
             for i in range(max(i_lo, 0), min(i_hi, nx - 1) + 1):
-                edge_i = i == i_lo or i == i_hi
+                edge_i = i in (i_lo, i_hi)
                 for j in range(max(j_lo, 0), min(j_hi, ny - 1) + 1):
                     if not edge_i and j != j_lo and j != j_hi:
                         continue
