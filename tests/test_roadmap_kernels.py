@@ -137,3 +137,28 @@ def test_graph_built_with_kernels_equals_the_reference_build(name: str, world: W
     kernels.enable()
     assert fast == ref
     assert len(ref) > 0
+
+
+@pytest.mark.parametrize(("name", "world"), WORLDS[::2], ids=[n for n, _ in WORLDS[::2]])
+def test_candidate_grid_equals_the_ball_query(name: str, world: World) -> None:
+    """``NeighborGrid``'s lists (enumerated per circle box) hold exactly the circles a KD-tree ball query of the
+    cell centres finds (how the grid was built before), in the same order."""
+    from scipy.spatial import cKDTree
+
+    from planner_core.world.spatial import NeighborGrid
+
+    for margin in (4 * world.robot_radius, 10 * world.robot_radius):
+        grid = NeighborGrid.build(world.circles, world.bounds, world.robot_radius, margin)
+        c, n = world.circles, world.n_circles
+        if n == 0:
+            continue
+        gx, gy = np.meshgrid(np.arange(grid.shape[0]), np.arange(grid.shape[1]), indexing="ij")
+        centres = grid.origin + (np.column_stack((gx.ravel(), gy.ravel())) + 0.5) * grid.cell
+        reach = c[:, 2] + np.maximum(c[:, 2] + 2 * world.robot_radius, margin)
+        near = cKDTree(centres).query_ball_point(c[:, :2], reach + grid.cell * np.sqrt(0.5))
+        want = [[] for _ in range(len(centres))]
+        for i, cells in enumerate(near):
+            for j in cells:
+                want[j].append(i)
+        got = [[int(v) for v in row if v != n] for row in grid.table]
+        assert got == want

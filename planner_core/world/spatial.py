@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from planner_core import kernels
 
@@ -55,23 +54,19 @@ class NeighborGrid:
         reach = circles[:, 2] + np.maximum(circles[:, 2] + 2 * robot_radius, margin) if n else np.array([margin])
         cell = max(0.5 * float(np.median(reach)), float(np.sqrt((hi - lo).prod() / _MAX_CELLS)))
         shape = (int(np.ceil((hi[0] - lo[0]) / cell)) + 1, int(np.ceil((hi[1] - lo[1]) / cell)) + 1)
-        gx, gy = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
-        centres = lo + (np.column_stack((gx.ravel(), gy.ravel())) + 0.5) * cell
+        n_cells = shape[0] * shape[1]
         far = 4 * (np.abs(bounds).max() + float(reach.max()) + (np.abs(circles[:, :2]).max() if n else 0)) + 1.0
         padded = np.vstack([circles, [[far, far, 1e-300]]]) if n else np.array([[far, far, 1e-300]])
         padded = np.asfortranarray(padded)  # contiguous columns for the gathers
         if n == 0:
-            return cls(lo, cell, shape, np.zeros((len(centres), 1), dtype=np.int64), padded, margin)
+            return cls(lo, cell, shape, np.zeros((n_cells, 1), dtype=np.int64), padded, margin)
         half = cell * np.sqrt(0.5)
-        near = cKDTree(centres).query_ball_point(circles[:, :2], reach + half, return_sorted=False)
-        counts = np.fromiter(map(len, near), dtype=np.int64, count=n)
-        circle = np.repeat(np.arange(n), counts)
-        cell_of = np.fromiter((c for lst in near for c in lst), dtype=np.int64, count=len(circle))
+        circle, cell_of = _cells_near(circles[:, :2], reach + half, lo, cell, shape)
         order = np.lexsort((circle, cell_of))
         circle, cell_of = circle[order], cell_of[order]
-        per_cell = np.bincount(cell_of, minlength=len(centres))
+        per_cell = np.bincount(cell_of, minlength=n_cells)
         width = max(1, int(per_cell.max()))
-        table = np.full((len(centres), width), n, dtype=np.int64)
+        table = np.full((n_cells, width), n, dtype=np.int64)
         cols = np.arange(len(circle)) - np.repeat(np.cumsum(per_cell) - per_cell, per_cell)
         table[cell_of, cols] = circle
         return cls(lo, cell, shape, table, padded, margin)
@@ -82,6 +77,25 @@ class NeighborGrid:
         ij[:, 0] = np.clip(ij[:, 0], 0, self.shape[0] - 1)
         ij[:, 1] = np.clip(ij[:, 1], 0, self.shape[1] - 1)
         return self.table[ij[:, 0] * self.shape[1] + ij[:, 1]]
+
+
+def _cells_near(centres: np.ndarray, radius: np.ndarray, lo: np.ndarray, cell: float,
+                shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs (circle, cell) whose cell centre is within ``radius`` of the circle's centre: each circle's box of
+    cells enumerated at once (one ``repeat``), then cut to the disk; what a KD-tree ball query of the cell
+    centres gives, without a Python list per circle."""
+    first = np.clip(np.ceil((centres - radius[:, None] - lo) / cell - 0.5), 0, np.array(shape) - 1).astype(np.int64)
+    last = np.clip(np.floor((centres + radius[:, None] - lo) / cell - 0.5), -1, np.array(shape) - 1).astype(np.int64)
+    wide = np.maximum(last - first + 1, 0)
+    counts = wide[:, 0] * wide[:, 1]
+    circle = np.repeat(np.arange(len(centres)), counts)
+    k = np.arange(len(circle)) - np.repeat(np.cumsum(counts) - counts, counts)
+    gx = first[circle, 0] + k // np.maximum(wide[circle, 1], 1)
+    gy = first[circle, 1] + k % np.maximum(wide[circle, 1], 1)
+    dx = lo[0] + (gx + 0.5) * cell - centres[circle, 0]
+    dy = lo[1] + (gy + 0.5) * cell - centres[circle, 1]
+    inside = np.hypot(dx, dy) <= radius[circle]
+    return circle[inside], (gx * shape[1] + gy)[inside]
 
 
 def grid_clearance(world: World, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
