@@ -162,3 +162,26 @@ def test_candidate_grid_equals_the_ball_query(name: str, world: World) -> None:
                 want[j].append(i)
         got = [[int(v) for v in row if v != n] for row in grid.table]
         assert got == want
+
+
+@pytest.mark.parametrize(("name", "world"), WORLDS, ids=[n for n, _ in WORLDS])
+def test_line_of_sight_walk_equals_the_numpy_walk(name: str, world: World) -> None:
+    """The compiled greedy walk keeps the same via points as the batched numpy walk, on the graph routes of
+    random queries (long routes past many circles)."""
+    from planner_core.roadmap.homotopy import distinct_routes
+    from planner_core.roadmap.via_points import line_of_sight_via_points
+
+    graph = build_graph(world)
+    free = graph.vertices[graph.used_vertices()]
+    rng = np.random.default_rng(7)
+    checked = 0
+    for _ in range(4):
+        s, g = free[rng.integers(len(free), size=2)]
+        for r in distinct_routes(graph, s, g, 3):
+            fast = line_of_sight_via_points(world, r.route.points, r.route.clearance)
+            kernels.disable()
+            ref = line_of_sight_via_points(world, r.route.points, r.route.clearance)
+            kernels.enable()
+            assert np.array_equal(fast, ref)
+            checked += len(r.route.points) > 2
+    assert checked > 0

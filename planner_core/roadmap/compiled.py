@@ -115,6 +115,20 @@ def delaunay(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     return (tri, nbr) if len(tri) else None
 
 
+def sight_walk(world: World, route: np.ndarray, clearance: np.ndarray, sight_margin: float) -> np.ndarray | None:
+    """``via_points.line_of_sight_via_points``'s greedy walk in one compiled call (the same kept points); None
+    with kernels off or without circles (the numpy walk answers)."""
+    jit = active()
+    if jit is None or world.n_circles == 0 or len(route) < 3:
+        return None
+    g, f, c = _grid(world), kernels.arg, world.circles
+    kept = np.empty(len(route), dtype=np.int64)
+    count = jit.sight_walk(f(route), f(clearance), float(world.robot_radius), float(sight_margin), f(g.origin),
+                           float(g.cell), int(g.shape[0]), int(g.shape[1]), f(g.table, np.int64), f(g.cx), f(g.cy),
+                           f(g.r), float(g.margin), f(c[:, 0]), f(c[:, 1]), f(c[:, 2]), kept)
+    return route[kept[:count]].copy()
+
+
 def warm_up() -> None:
     """Load (the first time on a machine: compile) the roadmap kernels with the planner's argument types."""
     jit = active()
@@ -128,6 +142,12 @@ def warm_up() -> None:
     jit.grid_point_clearance(pts, origin, 10.0, 1, 1, table, c, c, c, 1.0, np.empty(4), np.empty(4, dtype=np.bool_))
     jit.grid_buried(pts, np.zeros(4, dtype=np.int64), origin, 10.0, 1, 1, table, c, c, c,
                     np.empty(4, dtype=np.bool_), np.empty(4, dtype=np.bool_))
+    route = np.array([[0.0, 0.0], [1.0, 0.5], [2.0, 0.0]])
+    jit.sight_walk(route, np.ones(3), 0.1, 0.5, origin, 10.0, 1, 1, table, c, c, c, 1.0, c, c, c,
+                   np.empty(3, dtype=np.int64))
+    start, items = jit.bucket_centres(c, c, 0.0, 0.0, 10.0, 1, 1)
+    jit.ring_clearance(pts, c, c, c, 1.0, 0.0, 0.0, 10.0, 1, 1, start, items, _MAX_RINGS, np.empty(4),
+                       np.empty(4, dtype=np.bool_))
 
 
 kernels.on_warm_up(warm_up)

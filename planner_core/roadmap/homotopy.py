@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner_core import kernels
+from planner_core.roadmap import compiled
 from planner_core.roadmap.voronoi import Route, RouteSearch, VoronoiGraph
 from planner_core.world.obstacles import World
 
@@ -125,8 +126,8 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
     out: list[ClassRoute] = []
     seen: set[HomotopyClass] = set()
     rr = graph.world.robot_radius
-    if graph.world.segment_clearance(start[None], goal[None])[0] >= rr:
-        straight = Route(np.stack([start, goal]), graph.world.clearance(np.stack([start, goal])))
+    if compiled.segment_clearance(graph.world, start[None], goal[None], rr)[0] >= rr:
+        straight = Route(np.stack([start, goal]), compiled.point_clearance(graph.world, np.stack([start, goal])))
         out.append(ClassRoute(straight, STRAIGHT))
         seen.add(STRAIGHT)
     search = graph.shortest_paths(start, goal)
@@ -220,10 +221,9 @@ def _closed_winding(loop: np.ndarray, refs: References) -> tuple[list[str], list
 
 def _ranked_edges(graph: VoronoiGraph, search: RouteSearch, max_stretch: float) -> list[tuple[int, int]]:
     """Graph edges (u, v) by the length of the shortest route through them, one per distinct length."""
-    e = graph.edges
+    e, w = graph.edge_lengths()
     if len(e) == 0:
         return []
-    w = np.hypot(*(graph.vertices[e[:, 0]] - graph.vertices[e[:, 1]]).T)
     fwd = search.dist_s[e[:, 0]] + w + search.dist_g[e[:, 1]]
     bwd = search.dist_s[e[:, 1]] + w + search.dist_g[e[:, 0]]
     flip = bwd < fwd

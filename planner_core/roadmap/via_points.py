@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from planner_core import kernels
+from planner_core.roadmap import compiled
 from planner_core.world.obstacles import World
 from planner_core.world.spatial import grid_clearance
 
@@ -21,6 +22,9 @@ def line_of_sight_via_points(world: World, route: np.ndarray, route_clearance: n
     """
     rr = world.robot_radius
     m = len(route)
+    walk = compiled.sight_walk(world, route, route_clearance, SIGHT_MARGIN)
+    if walk is not None:
+        return walk
     kept: list[int] = []
     i = 0
     while i < m - 1:

@@ -102,6 +102,7 @@ class VoronoiGraph:
         self._side = Buffer(np.zeros(len(cc)))
         self._update_sides(np.arange(len(cc)))
         self._csr: tuple[np.ndarray, np.ndarray] | None = None
+        self._edge_cache: tuple[np.ndarray, np.ndarray] | None = None
         self._bridge: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._refresh_slots(np.arange(len(cc)))
 
@@ -233,6 +234,7 @@ class VoronoiGraph:
         seg[nb_t, nb_k] = seg[t[back], k[back]]
         self._csr = None
         self._bridge = None
+        self._edge_cache = None
 
     # --- incremental update -------------------------------------------------------------------------------
     def update(self, world: World, changed: Iterable[str]) -> UpdateStats:
@@ -424,11 +426,20 @@ class VoronoiGraph:
     @property
     def edges(self) -> np.ndarray:
         """(E, 2) kept edges as vertex (triangle) index pairs, each once."""
-        keep, nbr = self._keep.view, self._mesh.nbr.view
-        t, k = np.nonzero(keep)
-        n = nbr[t, k]
-        once = t < n
-        return np.column_stack((t[once], n[once]))
+        return self.edge_lengths()[0]
+
+    def edge_lengths(self) -> tuple[np.ndarray, np.ndarray]:
+        """The kept edges (as ``edges``) and their lengths, cached until the next change (a warm query ranks
+        every edge)."""
+        if self._edge_cache is None:
+            keep, nbr = self._keep.view, self._mesh.nbr.view
+            t, k = np.nonzero(keep)
+            n = nbr[t, k]
+            once = t < n
+            e = np.column_stack((t[once], n[once]))
+            cc = self._mesh.cc.view
+            self._edge_cache = (e, np.hypot(*(cc[e[:, 0]] - cc[e[:, 1]]).T))
+        return self._edge_cache
 
     def segments(self) -> np.ndarray:
         """(E, 2, 2) edge end points, for drawing."""
@@ -495,8 +506,10 @@ class VoronoiGraph:
         tried = 0
         while tried < len(order):
             batch = order[tried:k]
-            clear = self.world.segment_clearance(np.repeat(point[None], len(batch), 0), self.vertices[used[batch]])
-            ok = clear >= self.world.robot_radius
+            rr = self.world.robot_radius
+            clear = compiled.segment_clearance(self.world, np.repeat(point[None], len(batch), 0),
+                                               self.vertices[used[batch]], rr)
+            ok = clear >= rr
             if ok.any():
                 return used[batch[ok]], dist[batch[ok]]
             tried, k = k, min(k * 4, len(order))
@@ -568,14 +581,15 @@ class VoronoiGraph:
             ok = 0.5 * (vclear[u] + vclear[v] - length) >= rr  # 1-Lipschitz: surely free
             unsure = np.flatnonzero(~ok)
             if len(unsure):
-                ok[unsure] = self.world.segment_clearance(cc[u[unsure]], cc[v[unsure]]) >= rr
+                ok[unsure] = compiled.segment_clearance(self.world, cc[u[unsure]], cc[v[unsure]], rr) >= rr
             self._bridge = (u[ok], v[ok], length[ok])
         return self._bridge
 
     def route(self, start: np.ndarray, goal: np.ndarray) -> Route | None:
         """Shortest collision-free route start -> graph -> goal, or None when there is none."""
         start, goal = np.asarray(start, float), np.asarray(goal, float)
-        if self.world.segment_clearance(start[None], goal[None])[0] >= self.world.robot_radius:
+        rr = self.world.robot_radius
+        if compiled.segment_clearance(self.world, start[None], goal[None], rr)[0] >= rr:
             return Route(np.stack([start, goal]), self.world.clearance(np.stack([start, goal])))
         search = self.shortest_paths(start, goal)
         if search is None or not np.isfinite(search.length):
@@ -626,7 +640,8 @@ class RouteSearch:
         head = np.concatenate([self.start[None], self.start_lead])
         tail = np.concatenate([self.goal_lead[::-1], self.goal[None]])
         pts = np.concatenate([head, g.vertices[idx], tail])
-        return Route(pts, np.concatenate([g.world.clearance(head), g.clearance[idx], g.world.clearance(tail)]))
+        ends = compiled.point_clearance(g.world, np.concatenate([head, tail]))
+        return Route(pts, np.concatenate([ends[:len(head)], g.clearance[idx], ends[len(head):]]))
 
     def route_through(self, edge: tuple[int, int] | None) -> Route:
         """The route over ``edge`` (see ``nodes_through``)."""

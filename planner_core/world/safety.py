@@ -6,8 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner_core import kernels
 from planner_core.world.geometry import point_segment_distance
 from planner_core.world.obstacles import World
+from planner_core.world.spatial import grid_clearance
 
 
 @dataclass(frozen=True)
@@ -31,12 +33,28 @@ def check_path(world: World, path: np.ndarray, start: np.ndarray | None = None,
     for name, want, got in (("start", start, path[0]), ("goal", goal, path[-1])):
         if want is not None and np.hypot(*(np.asarray(want) - got)) > 1e-9 * scale:
             return PathCheck(False, -np.inf, f"the path does not end at the {name}")
-    clearance = float(world.segment_clearance(path[:-1], path[1:]).min()) - world.robot_radius
+    clearance = min_segment_clearance(world, path[:-1], path[1:]) - world.robot_radius
     if not world.inside_bounds(path).all():
         return PathCheck(False, clearance, "the robot leaves the workspace bounds")
     if clearance < 0:
         return PathCheck(False, clearance, "the path comes closer to an obstacle than the robot radius")
     return PathCheck(True, clearance)
+
+
+def min_segment_clearance(world: World, a: np.ndarray, b: np.ndarray) -> float:
+    """Exact minimum clearance over the segments ``a[i] - b[i]``: the compiled grid pass where it decides it (its
+    smallest value is below the grid's margin, where it is exact and every other segment is at least as far),
+    ``world.segment_clearance`` for the segments that leave the grid and wherever the grid cannot tell."""
+    jit = kernels.active()
+    if jit is None or world.n_circles == 0 or len(a) == 0:
+        return float(world.segment_clearance(a, b).min()) if len(a) else np.inf
+    out, inside, margin = grid_clearance(world, a, b)
+    best = float(out[inside].min()) if inside.any() else np.inf
+    if best >= margin:
+        return float(world.segment_clearance(a, b).min())
+    if not inside.all():
+        best = min(best, float(world.segment_clearance(a[~inside], b[~inside]).min()))
+    return best
 
 
 def clear_of(path: np.ndarray, circles: np.ndarray, robot_radius: float) -> bool:
