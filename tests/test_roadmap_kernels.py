@@ -185,3 +185,22 @@ def test_line_of_sight_walk_equals_the_numpy_walk(name: str, world: World) -> No
             assert np.array_equal(fast, ref)
             checked += len(r.route.points) > 2
     assert checked > 0
+
+
+@pytest.mark.parametrize(("name", "world"), WORLDS, ids=[n for n, _ in WORLDS])
+def test_build_flags_equal_the_refresh_on_the_same_triangles(name: str, world: World) -> None:
+    """The compiled build passes against ``_update_sides`` and ``_refresh_slots`` (numpy, exact segment checks
+    by ``World.segment_clearance``) run again over every triangle of the same graph: the same longest sides and
+    the same kept edges from both sides."""
+    graph = build_graph(world)
+    keep, side = graph._keep.view.copy(), graph._side.view.copy()
+    seg_ok = graph._seg_clear.view >= world.robot_radius
+    kernels.disable()
+    every = np.arange(len(keep))
+    graph._update_sides(every)
+    graph._refresh_slots(every, recheck_segments=True)
+    kernels.enable()
+    assert np.array_equal(graph._side.view, side)
+    assert np.array_equal(graph._keep.view, keep)
+    assert np.array_equal(graph._seg_clear.view >= world.robot_radius, seg_ok)
+    assert keep.any()

@@ -520,3 +520,117 @@ def sight_walk(route, clear, rr, sight_margin, origin, cell, nx, ny, table, gx, 
         count += 1
         i = j_stop
     return count
+
+
+@njit(cache=True, nogil=True)
+def _far_along(p, q, pts, owner, ordinal, slot_circle, spacing, bounds, kappa, n_min, n_max, wall):  # noqa: ANN001, ANN202
+    """``VoronoiGraph._far_along_boundary`` for one pair of samples, the same formulas in the same order."""
+    op = owner[p]
+    oq = owner[q]
+    ax, ay, bx, by = pts[p, 0], pts[p, 1], pts[q, 0], pts[q, 1]
+    chord = math.hypot(ax - bx, ay - by)
+    along = np.inf
+    if op == oq and op >= 0:
+        r = slot_circle[op, 2]
+        n = min(max(math.ceil(2 * np.pi * r / spacing), n_min), n_max)
+        k = abs(ordinal[p] - ordinal[q]) % n
+        along = r * 2 * np.pi * min(k, n - k) / n
+    elif op != oq and op >= 0 and oq >= 0:
+        x1, y1, r1 = slot_circle[op, 0], slot_circle[op, 1], slot_circle[op, 2]
+        x2, y2, r2 = slot_circle[oq, 0], slot_circle[oq, 1], slot_circle[oq, 2]
+        dvx = x2 - x1
+        dvy = y2 - y1
+        d = math.hypot(dvx, dvy)
+        if d <= r1 + r2 and d > abs(r1 - r2):
+            x = (d**2 + r1**2 - r2**2) / (2 * d)
+            h = math.sqrt(max(r1**2 - x**2, 0.0))
+            ux = dvx / d
+            uy = dvy / d
+            basex = x1 + x * ux
+            basey = y1 + x * uy
+            nx_ = -uy * h
+            ny_ = ux * h
+            via1 = math.hypot(ax - (basex + nx_), ay - (basey + ny_)) + math.hypot(basex + nx_ - bx, basey + ny_ - by)
+            via2 = math.hypot(ax - (basex - nx_), ay - (basey - ny_)) + math.hypot(basex - nx_ - bx, basey - ny_ - by)
+            along = min(via1, via2)
+    elif op == wall and oq == wall:
+        xmin, ymin, xmax, ymax = bounds[0], bounds[1], bounds[2], bounds[3]
+        sa = _side(ax, ay, xmin, ymin, xmax, ymax)
+        sb = _side(bx, by, xmin, ymin, xmax, ymax)
+        corner_x = xmin if (sa == 0 or sb == 0) else xmax
+        corner_y = ymin if (sa == 1 or sb == 1) else ymax
+        through = math.hypot(ax - corner_x, ay - corner_y) + math.hypot(corner_x - bx, corner_y - by)
+        if sa == sb:
+            along = chord
+        elif ((sa - sb) % 4 + 4) % 4 == 2:
+            along = np.inf
+        else:
+            along = through
+    return along > kappa * chord
+
+
+@njit(cache=True, nogil=True)
+def _side(x, y, xmin, ymin, xmax, ymax):  # noqa: ANN001, ANN202
+    """Which workspace edge a wall sample is on (0 left, 1 bottom, 2 right, 3 top; the first of equals)."""
+    best = abs(x - xmin)
+    side = 0
+    for s, v in ((1, abs(y - ymin)), (2, abs(xmax - x)), (3, abs(ymax - y))):
+        if v < best:
+            best = v
+            side = s
+    return side
+
+
+@njit(cache=True, nogil=True)
+def build_flags(tri, nbr, alive, vclear, cc, pts, owner, ordinal, slot_circle, spacing, bounds, rr, kappa,  # noqa: ANN001
+                n_min, n_max, wall, keep, unsure):
+    """``VoronoiGraph._refresh_slots`` over every triangle before its exact segment checks, each edge once (from
+    its lower triangle): ``keep`` the edges that pass the vertex, boundary and label tests, ``unsure`` those of
+    them whose end clearances do not prove the segment free (1-Lipschitz bound)."""
+    for t in range(len(tri)):
+        for k in range(3):
+            keep[t, k] = False
+            unsure[t, k] = False
+            n = nbr[t, k]
+            if n < t or not alive[t] or not alive[n] or not vclear[t] >= rr or not vclear[n] >= rr:
+                continue
+            if not _far_along(tri[t, (k + 1) % 3], tri[t, (k + 2) % 3], pts, owner, ordinal, slot_circle, spacing,
+                              bounds, kappa, n_min, n_max, wall):
+                continue
+            keep[t, k] = True
+            length = math.hypot(cc[t, 0] - cc[n, 0], cc[t, 1] - cc[n, 1])
+            if 0.5 * (vclear[t] + vclear[n] - length) < rr:
+                unsure[t, k] = True
+
+
+@njit(cache=True, nogil=True)
+def mirror_flags(nbr, keep, seg):  # noqa: ANN001
+    """Copy each edge's flag and segment clearance from its lower triangle to the triangle across it."""
+    for t in range(len(nbr)):
+        for k in range(3):
+            n = nbr[t, k]
+            if n <= t:
+                continue
+            for j in range(3):
+                if nbr[n, j] == t:
+                    keep[n, j] = keep[t, k]
+                    seg[n, j] = seg[t, k]
+                    break
+
+
+@njit(cache=True, nogil=True)
+def longest_sides(nbr, cc, lo_x, lo_y, hi_x, hi_y, out):  # noqa: ANN001
+    """``VoronoiGraph._update_sides`` over every triangle: the longest Voronoi edge with both ends in the
+    bounds shrunk by the robot radius (``lo``, ``hi``), 0 where none."""
+    for t in range(len(nbr)):
+        best = 0.0
+        x, y = cc[t, 0], cc[t, 1]
+        if x >= lo_x and x <= hi_x and y >= lo_y and y <= hi_y:
+            for k in range(3):
+                n = nbr[t, k]
+                if n < 0:
+                    continue
+                u, v = cc[n, 0], cc[n, 1]
+                if u >= lo_x and u <= hi_x and v >= lo_y and v <= hi_y:
+                    best = max(best, math.hypot(u - x, v - y))
+        out[t] = best

@@ -16,8 +16,8 @@ from planner_core.roadmap import compiled
 from planner_core.world.obstacles import World
 
 WALL = -1  # owner of the workspace-edge samples
-_MIN_PER_CIRCLE = 8
-_MAX_PER_CIRCLE = 96
+MIN_PER_CIRCLE = 8
+MAX_PER_CIRCLE = 96
 _MAX_SAMPLES = 80_000
 JITTER = 1e-4  # relative radial jitter of the samples: breaks exact co-circularity and collinearity
 
@@ -28,7 +28,7 @@ def sample_spacing(world: World) -> float:
     h = 2.0 * world.robot_radius
     if len(radii):
         h = min(h, float(np.median(radii)))
-        total = np.clip(np.ceil(2 * np.pi * radii / h), _MIN_PER_CIRCLE, _MAX_PER_CIRCLE).sum()
+        total = np.clip(np.ceil(2 * np.pi * radii / h), MIN_PER_CIRCLE, MAX_PER_CIRCLE).sum()
         if total > _MAX_SAMPLES:
             h *= total / _MAX_SAMPLES
     return h
@@ -36,7 +36,7 @@ def sample_spacing(world: World) -> float:
 
 def samples_per_circle(radius: np.ndarray, spacing: float) -> np.ndarray:
     """How many samples a circle of ``radius`` gets: its ordinals count them around it."""
-    return np.clip(np.ceil(2 * np.pi * np.asarray(radius, float) / spacing), _MIN_PER_CIRCLE, _MAX_PER_CIRCLE)
+    return np.clip(np.ceil(2 * np.pi * np.asarray(radius, float) / spacing), MIN_PER_CIRCLE, MAX_PER_CIRCLE)
 
 
 def circle_samples(circles: np.ndarray, ids: Iterable[str], spacing: float) -> tuple[np.ndarray, np.ndarray]:

@@ -24,8 +24,11 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
+from planner_core import kernels
 from planner_core.roadmap import compiled
 from planner_core.roadmap.sampling import (
+    MAX_PER_CIRCLE,
+    MIN_PER_CIRCLE,
     WALL,
     circle_samples,
     inside_workspace,
@@ -100,11 +103,38 @@ class VoronoiGraph:
         self._keep = Buffer(np.zeros((len(cc), 3), dtype=bool))
         self._seg_clear = Buffer(np.full((len(cc), 3), np.nan))
         self._side = Buffer(np.zeros(len(cc)))
-        self._update_sides(np.arange(len(cc)))
         self._csr: tuple[np.ndarray, np.ndarray] | None = None
         self._edge_cache: tuple[np.ndarray, np.ndarray] | None = None
         self._bridge: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._refresh_slots(np.arange(len(cc)))
+        if not self._build_flags():
+            self._update_sides(np.arange(len(cc)))
+            self._refresh_slots(np.arange(len(cc)))
+
+    def _build_flags(self) -> bool:
+        """Every triangle's longest side and edge flags in compiled passes, each edge once (what
+        ``_update_sides`` and ``_refresh_slots`` compute for all triangles; the same flags, the segment checks
+        exact); False with kernels off."""
+        jit = compiled.active()
+        if jit is None:
+            return False
+        m, world, f = self._mesh, self.world, kernels.arg
+        rr = world.robot_radius
+        tri, nbr, cc = f(m.tri.view, np.int64), f(m.nbr.view, np.int64), f(m.cc.view)
+        lo, hi = world.bounds[:2] + rr, world.bounds[2:] - rr
+        jit.longest_sides(nbr, cc, float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]), self._side.view)
+        keep, seg = self._keep.view, self._seg_clear.view
+        unsure = np.empty_like(keep)
+        jit.build_flags(tri, nbr, f(m.alive.view, np.bool_), f(self._vclear.view), cc, f(m.pts.view),
+                        f(m.owner.view, np.int64), f(m.ordinal.view, np.int64), f(self._slot_circle.view),
+                        float(self.spacing), f(world.bounds), float(rr), float(KAPPA), MIN_PER_CIRCLE, MAX_PER_CIRCLE,
+                        WALL, keep, unsure)
+        t, k = np.nonzero(unsure)
+        if len(t):
+            exact = compiled.segment_clearance(world, cc[t], cc[nbr[t, k]], rr)
+            seg[t, k] = exact
+            keep[t, k] = exact >= rr
+        jit.mirror_flags(nbr, keep, seg)
+        return True
 
     def _circle_samples(self, world: World, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The outer-boundary samples of the circles ``rows`` of ``world``: points, slots and ordinals."""
