@@ -204,3 +204,31 @@ def test_build_flags_equal_the_refresh_on_the_same_triangles(name: str, world: W
     assert np.array_equal(graph._keep.view, keep)
     assert np.array_equal(graph._seg_clear.view >= world.robot_radius, seg_ok)
     assert keep.any()
+
+
+@pytest.mark.parametrize(("name", "world"), WORLDS, ids=[n for n, _ in WORLDS])
+def test_loop_classes_equal_the_python_reference(name: str, world: World) -> None:
+    """The compiled loop signature of every ranked edge's route against the shortest one equals
+    ``homotopy._loop_class`` (prefix and suffix matching on lists, then the winding numbers)."""
+    from planner_core.roadmap.homotopy import References, _loop_class, _LoopClass, _ranked_edges, _RouteNodes
+
+    graph = build_graph(world)
+    free = graph.vertices[graph.used_vertices()]
+    refs = References.of(world)
+    rng = np.random.default_rng(5)
+    nonzero = 0
+    corners = free[np.argmin(free.sum(axis=1))], free[np.argmax(free.sum(axis=1))]
+    for s, g in [corners, *(free[rng.integers(len(free), size=2)] for _ in range(3))]:
+        search = graph.shortest_paths(s, g)
+        if search is None or not np.isfinite(search.length):
+            continue
+        best = search.nodes_through(None)
+        fast, through = _LoopClass(search, best, refs), _RouteNodes(search)
+        for edge in _ranked_edges(graph, search, 3.0)[:400]:
+            nodes = through(edge)
+            want = _loop_class(search, nodes, best, refs)
+            assert fast(nodes) == want
+            nonzero += bool(want)
+        assert fast(best) == ()
+    if name.startswith("forest"):  # some ranked routes pass trees on the other side: the test compares loops
+        assert nonzero > 0

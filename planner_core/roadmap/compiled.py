@@ -145,6 +145,9 @@ def warm_up() -> None:
     route = np.array([[0.0, 0.0], [1.0, 0.5], [2.0, 0.0]])
     jit.sight_walk(route, np.ones(3), 0.1, 0.5, origin, 10.0, 1, 1, table, c, c, c, 1.0, c, c, c,
                    np.empty(3, dtype=np.int64))
+    buf = np.empty((12, 2))
+    jit.loop_turns(np.array([0, 1], dtype=np.int64), np.array([1], dtype=np.int64), pts, 0.0, 0.0, 1.0, 1.0, pts,
+                   buf, np.empty(4, dtype=np.int64))
     start, items = jit.bucket_centres(c, c, 0.0, 0.0, 10.0, 1, 1)
     jit.ring_clearance(pts, c, c, c, 1.0, 0.0, 0.0, 10.0, 1, 1, start, items, _MAX_RINGS, np.empty(4),
                        np.empty(4, dtype=np.bool_))

@@ -143,11 +143,12 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
     # near-copies, so their winding numbers are cheap; the full signature is computed for new classes only.
     seen_loops: set[HomotopyClass] = {()}
     through = _RouteNodes(search)
+    loop_class = _LoopClass(search, best_nodes, refs)
     for edge in _ranked_edges(graph, search, max_stretch)[:max_tries]:
         if len(out) >= k:
             break
         nodes = through(edge)
-        loop = _loop_class(search, nodes, best_nodes, refs)
+        loop = loop_class(nodes)
         if loop in seen_loops:
             continue
         seen_loops.add(loop)
@@ -180,6 +181,32 @@ class _RouteNodes:
         if size < 0:
             return self.search.nodes_through(edge)  # raises the search's own error for an unreached vertex
         return self.buf[:size].tolist()
+
+
+class _LoopClass:
+    """``_loop_class(search, nodes, best, refs)`` for many routes against one ``best``: one compiled call each
+    (``kernels_roadmap.loop_turns``) with the arrays laid out once; the Python reference with kernels off."""
+
+    def __init__(self, search: RouteSearch, best: list[int], refs: References) -> None:
+        self.search, self.best, self.refs = search, best, refs
+        self.jit = compiled.active()
+        if self.jit is not None:
+            f = kernels.arg
+            self.best_arr = f(np.asarray(best, dtype=np.int64), np.int64)
+            self.verts = f(search.graph.vertices)
+            self.refs_pts = f(refs.points)
+            self.out = np.empty(len(refs.ids), dtype=np.int64)
+            self.ends = (*(float(v) for v in search.start), *(float(v) for v in search.goal))
+
+    def __call__(self, nodes: list[int]) -> HomotopyClass:
+        if self.jit is None or len(self.refs.ids) == 0:
+            return _loop_class(self.search, nodes, self.best, self.refs)
+        arr = kernels.arg(np.asarray(nodes, dtype=np.int64), np.int64)
+        buf = np.empty((len(arr) + len(self.best_arr) + 5, 2))
+        if not self.jit.loop_turns(arr, self.best_arr, self.verts, *self.ends, self.refs_pts, buf, self.out):
+            return ()
+        nz = np.flatnonzero(self.out)
+        return tuple(sorted(zip((self.refs.ids[i] for i in nz), self.out[nz].tolist(), strict=True)))
 
 
 def _loop_class(search: RouteSearch, nodes: list[int], best: list[int], refs: References) -> HomotopyClass:

@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-from planner_core.kernels_jit import brute_segment_clearance, grid_segment_clearance
+from planner_core.kernels_jit import brute_segment_clearance, grid_segment_clearance, loop_winding_kernel
 
 _EPS = 2.0**-52
 
@@ -634,3 +634,63 @@ def longest_sides(nbr, cc, lo_x, lo_y, hi_x, hi_y, out):  # noqa: ANN001
                 if u >= lo_x and u <= hi_x and v >= lo_y and v <= hi_y:
                     best = max(best, math.hypot(u - x, v - y))
         out[t] = best
+
+
+@njit(cache=True, nogil=True)
+def _at(seq, idx):  # noqa: ANN001, ANN202
+    """Item ``idx`` of ``[-1, *seq, -2]`` (the start and the goal around a route's graph vertices)."""
+    if idx == 0:
+        return -1
+    if idx == len(seq) + 1:
+        return -2
+    return seq[idx - 1]
+
+
+@njit(cache=True, nogil=True)
+def _put(buf, count, node, verts, sx, sy, gx, gy):  # noqa: ANN001, ANN202
+    if node == -1:
+        buf[count, 0] = sx
+        buf[count, 1] = sy
+    elif node == -2:
+        buf[count, 0] = gx
+        buf[count, 1] = gy
+    else:
+        buf[count, 0] = verts[node, 0]
+        buf[count, 1] = verts[node, 1]
+
+
+@njit(cache=True, nogil=True)
+def loop_turns(nodes, best, verts, sx, sy, gx, gy, refs, buf, out):  # noqa: ANN001, ANN201
+    """``homotopy._loop_class`` compiled: the winding numbers around ``refs`` of the loop route ``nodes`` then
+    route ``best`` backwards, cut to where they differ (their common start and end dropped), into ``out``;
+    returns False (``out`` untouched) when the routes are equal or the loop has fewer than three points."""
+    la = len(nodes) + 2
+    lb = len(best) + 2
+    if la == lb:
+        same = True
+        for i in range(len(nodes)):
+            if nodes[i] != best[i]:
+                same = False
+                break
+        if same:
+            return False
+    shortest = min(la, lb)
+    i = 0
+    while i < shortest - 1 and _at(nodes, i) == _at(best, i):
+        i += 1
+    j = 0
+    while j < shortest - i - 1 and _at(nodes, la - 1 - j) == _at(best, lb - 1 - j):
+        j += 1
+    count = 0
+    for idx in range(i - 1, min(la - j + 1, la)):
+        _put(buf, count, _at(nodes, idx), verts, sx, sy, gx, gy)
+        count += 1
+    for idx in range(min(lb - j + 1, lb) - 1, i - 2, -1):
+        _put(buf, count, _at(best, idx), verts, sx, sy, gx, gy)
+        count += 1
+    if count < 3:
+        return False
+    buf[count, 0] = buf[0, 0]
+    buf[count, 1] = buf[0, 1]
+    loop_winding_kernel(buf[: count + 1], refs, out)
+    return True
