@@ -232,3 +232,21 @@ def test_loop_classes_equal_the_python_reference(name: str, world: World) -> Non
         assert fast(best) == ()
     if name.startswith("forest"):  # some ranked routes pass trees on the other side: the test compares loops
         assert nonzero > 0
+
+
+@pytest.mark.parametrize(("name", "world"), WORLDS, ids=[n for n, _ in WORLDS])
+def test_ranked_edges_with_a_limit_are_the_full_ranking_cut(name: str, world: World) -> None:
+    """The partial sort gives the first ``limit`` edges of the full stable ranking."""
+    from planner_core.roadmap.homotopy import _ranked_edges
+
+    graph = build_graph(world)
+    free = graph.vertices[graph.used_vertices()]
+    rng = np.random.default_rng(9)
+    for _ in range(3):
+        s, g = free[rng.integers(len(free), size=2)]
+        search = graph.shortest_paths(s, g)
+        if search is None or not np.isfinite(search.length):
+            continue
+        full = _ranked_edges(graph, search, 3.0)
+        for limit in (1, 7, 50, 400):
+            assert _ranked_edges(graph, search, 3.0, limit) == full[:limit]

@@ -11,6 +11,7 @@ unlike the complex H-signature nothing underflows.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,11 +36,22 @@ class References:
 
     @classmethod
     def of(cls, world: World) -> References:
+        """The world's reference points (cached per world snapshot: every query of a warm world asks)."""
+        got = _REFERENCES.get(world)
+        if got is None:
+            got = _REFERENCES[world] = cls._of(world)
+        return got
+
+    @classmethod
+    def _of(cls, world: World) -> References:
         if world.n_circles == 0:
             return cls(np.zeros((0, 2)), ())
         order = np.lexsort((np.arange(world.n_circles), -world.circles[:, 2], world.labels))
         first = order[np.r_[True, np.diff(world.labels[order]) != 0]]
         return cls(world.circles[first, :2].copy(), tuple(world.ids[i] for i in first))
+
+
+_REFERENCES: weakref.WeakKeyDictionary[World, References] = weakref.WeakKeyDictionary()
 
 
 def winding_numbers(path: np.ndarray, refs: References) -> np.ndarray:
@@ -144,7 +156,7 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
     seen_loops: set[HomotopyClass] = {()}
     through = _RouteNodes(search)
     loop_class = _LoopClass(search, best_nodes, refs)
-    for edge in _ranked_edges(graph, search, max_stretch)[:max_tries]:
+    for edge in _ranked_edges(graph, search, max_stretch, max_tries):
         if len(out) >= k:
             break
         nodes = through(edge)
@@ -246,8 +258,10 @@ def _closed_winding(loop: np.ndarray, refs: References) -> tuple[list[str], list
     return [refs.ids[i] for i in nz], [int(turns[i]) for i in nz]
 
 
-def _ranked_edges(graph: VoronoiGraph, search: RouteSearch, max_stretch: float) -> list[tuple[int, int]]:
-    """Graph edges (u, v) by the length of the shortest route through them, one per distinct length."""
+def _ranked_edges(graph: VoronoiGraph, search: RouteSearch, max_stretch: float,
+                  limit: int | None = None) -> list[tuple[int, int]]:
+    """Graph edges (u, v) by the length of the shortest route through them, one per distinct length; the
+    first ``limit`` of them (sorting only the shortest few times ``limit``: the same list as a full sort)."""
     e, w = graph.edge_lengths()
     if len(e) == 0:
         return []
@@ -259,8 +273,18 @@ def _ranked_edges(graph: VoronoiGraph, search: RouteSearch, max_stretch: float) 
     v = np.where(flip, e[:, 0], e[:, 1])
     ok = np.isfinite(cost) & (cost <= max_stretch * search.length) & (cost > search.length * (1 + 1e-9))
     idx = np.flatnonzero(ok)
-    idx = idx[np.argsort(cost[idx], kind="stable")]
-    if len(idx):  # edges whose best routes have the same length are almost always one route: keep the first
-        distinct = np.r_[True, np.diff(cost[idx]) > 1e-9 * search.length]
-        idx = idx[distinct]
+    if limit is not None and len(idx) > 4 * limit:
+        # The edges up to the (4 limit)-th cost, in stable order, are the full stable sort's first ones.
+        part = idx[cost[idx] <= np.partition(cost[idx], 4 * limit)[4 * limit]]
+        first = _distinct(part[np.argsort(cost[part], kind="stable")], cost, search.length)
+        if len(first) >= limit:
+            return list(zip(u[first[:limit]].tolist(), v[first[:limit]].tolist(), strict=True))
+    idx = _distinct(idx[np.argsort(cost[idx], kind="stable")], cost, search.length)[:limit]
     return list(zip(u[idx].tolist(), v[idx].tolist(), strict=True))
+
+
+def _distinct(idx: np.ndarray, cost: np.ndarray, length: float) -> np.ndarray:
+    """Edges whose best routes have the same length are almost always one route: keep the first of each."""
+    if len(idx) == 0:
+        return idx
+    return idx[np.r_[True, np.diff(cost[idx]) > 1e-9 * length]]

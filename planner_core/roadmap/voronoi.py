@@ -531,7 +531,7 @@ class VoronoiGraph:
         if len(used) == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
         dist = np.hypot(*(self.vertices[used] - point).T)
-        order = np.argsort(dist)
+        order = _nearest_first(dist, first)
         k = first
         tried = 0
         while tried < len(order):
@@ -542,6 +542,8 @@ class VoronoiGraph:
             ok = clear >= rr
             if ok.any():
                 return used[batch[ok]], dist[batch[ok]]
+            if tried == 0 and len(order) < len(dist):
+                order = np.argsort(dist)  # the first few were hidden: all in order (rare)
             tried, k = k, min(k * 4, len(order))
             if tried >= 1024:
                 break
@@ -676,6 +678,15 @@ class RouteSearch:
     def route_through(self, edge: tuple[int, int] | None) -> Route:
         """The route over ``edge`` (see ``nodes_through``)."""
         return self.route_of(self.nodes_through(edge))
+
+
+def _nearest_first(dist: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the ``k`` smallest ``dist`` (and any tied with the k-th), nearest first: what the start of
+    ``np.argsort(dist)`` gives, without sorting the whole graph for the first batch of a join."""
+    if len(dist) <= 4 * k:
+        return np.argsort(dist)
+    near = np.flatnonzero(dist <= np.partition(dist, k - 1)[k - 1])
+    return near[np.argsort(dist[near])]
 
 
 def _canonical(labels: np.ndarray, slots: np.ndarray) -> np.ndarray:
