@@ -95,9 +95,9 @@ class VoronoiGraph:
                                    np.concatenate([ordinal, np.zeros(len(wall), dtype=np.int64)]))
         self._samples_of: dict[str, np.ndarray] = {}  # circle id -> indices of its live samples
         order = np.argsort(owner, kind="stable")
-        cuts = np.flatnonzero(np.diff(owner[order])) + 1
-        for group in np.split(order, cuts) if len(order) else []:
-            self._samples_of[self._slot_ids[owner[group[0]]]] = group
+        cuts = np.r_[0, np.flatnonzero(np.diff(owner[order])) + 1, len(order)] if len(order) else np.zeros(1, int)
+        for a, b in zip(cuts[:-1].tolist(), cuts[1:].tolist(), strict=True):  # slices: no copy per circle
+            self._samples_of[self._slot_ids[owner[order[a]]]] = order[a:b]
         cc = self._mesh.cc.view
         self._vclear = Buffer(self._vertex_clearance(world, cc))
         self._keep = Buffer(np.zeros((len(cc), 3), dtype=bool))
