@@ -30,17 +30,24 @@ def active() -> ModuleType | None:
     return kernels_roadmap
 
 
-def _grid(world: World) -> NeighborGrid:
-    return world.neighbor_grid(4 * world.robot_radius)  # the cost function's grid without alpha: shared
+def _grid(world: World, count: int) -> NeighborGrid | None:
+    """The cost function's candidate grid without alpha (shared with it), or None where it is not built yet and
+    ``count`` queries would not repay building it (about 3 us per circle): an incremental update asks about a
+    few dozen points of a fresh world snapshot, the tree answers those."""
+    margin = 4 * world.robot_radius
+    if count < world.n_circles and margin not in world.__dict__.get("_grids", {}):  # World.neighbor_grid's cache
+        return None
+    return world.neighbor_grid(margin)
 
 
 def point_clearance(world: World, pts: np.ndarray) -> np.ndarray:
     """``world.clearance(pts)``: exact ``min_c |p - c| - r_c``."""
     jit = active()
     pts = np.asarray(pts, dtype=float).reshape(-1, 2)
-    if jit is None or world.n_circles == 0 or len(pts) == 0:
+    g = _grid(world, len(pts)) if jit is not None and world.n_circles and len(pts) else None
+    if g is None:
         return world.clearance(pts)
-    g, f = _grid(world), kernels.arg
+    f = kernels.arg
     out, sure = np.empty(len(pts)), np.empty(len(pts), dtype=np.bool_)
     jit.grid_point_clearance(f(pts), f(g.origin), float(g.cell), int(g.shape[0]), int(g.shape[1]),
                              f(g.table, np.int64), f(g.cx), f(g.cy), f(g.r), float(g.margin), out, sure)
@@ -82,7 +89,7 @@ def segment_clearance(world: World, a: np.ndarray, b: np.ndarray, need: float) -
     """Segment clearances, exact wherever they decide ``clearance < need`` (``need`` below the grid's margin:
     above it a value is only known to be at least the margin); ``world.segment_clearance`` with kernels off."""
     jit = active()
-    if jit is None or world.n_circles == 0 or len(a) == 0:
+    if jit is None or world.n_circles == 0 or len(a) == 0 or _grid(world, 4 * len(a)) is None:
         return world.segment_clearance(a, b)
     from planner_core.world.spatial import grid_clearance
 
@@ -97,9 +104,10 @@ def buried(world: World, pts: np.ndarray, owner_rows: np.ndarray) -> tuple[np.nd
     """Whether each sample is strictly inside a circle other than its own, and whether the grid could tell
     (not outside it); None with kernels off (the caller's numpy reference answers)."""
     jit = active()
-    if jit is None or world.n_circles < 2 or len(pts) == 0:
+    g = _grid(world, len(pts)) if jit is not None and world.n_circles >= 2 and len(pts) else None
+    if g is None:
         return None
-    g, f = _grid(world), kernels.arg
+    f = kernels.arg
     out, sure = np.empty(len(pts), dtype=np.bool_), np.empty(len(pts), dtype=np.bool_)
     jit.grid_buried(f(pts), f(owner_rows, np.int64), f(g.origin), float(g.cell), int(g.shape[0]), int(g.shape[1]),
                     f(g.table, np.int64), f(g.cx), f(g.cy), f(g.r), out, sure)
@@ -119,9 +127,11 @@ def sight_walk(world: World, route: np.ndarray, clearance: np.ndarray, sight_mar
     """``via_points.line_of_sight_via_points``'s greedy walk in one compiled call (the same kept points); None
     with kernels off or without circles (the numpy walk answers)."""
     jit = active()
-    if jit is None or world.n_circles == 0 or len(route) < 3:
+    # The numpy walk's sight_clearance builds the grid too: always worth it here.
+    g = _grid(world, world.n_circles) if jit is not None and world.n_circles and len(route) >= 3 else None
+    if g is None:
         return None
-    g, f, c = _grid(world), kernels.arg, world.circles
+    f, c = kernels.arg, world.circles
     kept = np.empty(len(route), dtype=np.int64)
     count = jit.sight_walk(f(route), f(clearance), float(world.robot_radius), float(sight_margin), f(g.origin),
                            float(g.cell), int(g.shape[0]), int(g.shape[1]), f(g.table, np.int64), f(g.cx), f(g.cy),
