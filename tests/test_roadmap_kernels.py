@@ -250,3 +250,25 @@ def test_ranked_edges_with_a_limit_are_the_full_ranking_cut(name: str, world: Wo
         full = _ranked_edges(graph, search, 3.0)
         for limit in (1, 7, 50, 400):
             assert _ranked_edges(graph, search, 3.0, limit) == full[:limit]
+
+
+@pytest.mark.parametrize(("name", "world"), WORLDS[::2], ids=[n for n, _ in WORLDS[::2]])
+def test_routes_equal_those_on_the_qhull_triangulation(name: str, world: World, monkeypatch) -> None:  # noqa: ANN001
+    """The same routes, to the last bit, whether the compiled sweep or Qhull triangulated the samples (the
+    Voronoi vertices do not depend on the order a triangulation lists a triangle's corners)."""
+    from planner_core.roadmap.homotopy import distinct_routes
+
+    def routes() -> list[tuple]:
+        graph = build_graph(world)
+        used = graph.used_vertices()
+        pts = graph.vertices[used]
+        s = pts[np.lexsort((pts[:, 1], pts[:, 0]))[0]]  # by coordinates: the two graphs number vertices apart
+        reach = graph.shortest_paths(s, s).dist_s[used]  # to the farthest vertex it reaches
+        g = graph.vertices[used[np.argmax(np.where(np.isfinite(reach), reach, -1.0))]]
+        return [(r.homotopy, r.route.points.tobytes(), r.route.clearance.tobytes())
+                for r in distinct_routes(graph, s, g, 3)]
+
+    fast = routes()
+    monkeypatch.setattr(compiled, "delaunay", lambda pts: None)
+    assert routes() == fast
+    assert fast

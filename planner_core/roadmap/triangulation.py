@@ -134,7 +134,10 @@ class Triangulation:
 
 
 def circumcircles(p: np.ndarray, tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Centres and squared radii of the triangles' circumcircles (the Voronoi vertices)."""
+    """Centres and squared radii of the triangles' circumcircles (the Voronoi vertices), computed from the
+    vertices in index order: a triangle's centre is the same to the last bit whichever way a triangulation
+    (Qhull, the compiled sweep, a local update) lists its corners."""
+    tri = np.sort(tri, axis=1)
     a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
     b, c = b - a, c - a
     d = 2 * (b[:, 0] * c[:, 1] - b[:, 1] * c[:, 0])
