@@ -272,3 +272,32 @@ def test_routes_equal_those_on_the_qhull_triangulation(name: str, world: World, 
     monkeypatch.setattr(compiled, "delaunay", lambda pts: None)
     assert routes() == fast
     assert fast
+
+
+@pytest.mark.parametrize(("name", "world"), WORLDS, ids=[n for n, _ in WORLDS])
+def test_bounded_search_gives_the_routes_of_the_full_search(name: str, world: World, monkeypatch) -> None:  # noqa: ANN001
+    """Dijkstra stopped at the stretch the routes may have: the same K routes (bitwise) and the same shortest
+    route as from trees over the whole graph, for queries across the world and short ones inside it."""
+    from planner_core.roadmap.homotopy import distinct_routes
+    from planner_core.roadmap.voronoi import VoronoiGraph
+
+    graph = build_graph(world)
+    pts = graph.vertices[graph.used_vertices()]
+    rng = np.random.default_rng(13)
+    far = (pts[np.argmin(pts.sum(axis=1))], pts[np.argmax(pts.sum(axis=1))])
+    near = [(p, pts[np.argsort(np.hypot(*(pts - p).T))[40]]) for p in pts[rng.integers(len(pts), size=3)]]
+    queries = [far, *near, *(pts[rng.integers(len(pts), size=2)] for _ in range(2))]
+
+    def answers() -> list:
+        out = []
+        for s, g in queries:
+            out.append([(r.homotopy, r.route.points.tobytes()) for r in distinct_routes(graph, s, g, 3)])
+            r = graph.route(s, g)
+            out.append(None if r is None else r.points.tobytes())
+        return out
+
+    bounded = answers()
+    full = VoronoiGraph.shortest_paths
+    monkeypatch.setattr(VoronoiGraph, "shortest_paths", lambda self, s, g, stretch=None: full(self, s, g))
+    assert answers() == bounded
+    assert any(bounded[::2])

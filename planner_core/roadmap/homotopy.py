@@ -142,7 +142,7 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
         straight = Route(np.stack([start, goal]), compiled.point_clearance(graph.world, np.stack([start, goal])))
         out.append(ClassRoute(straight, STRAIGHT))
         seen.add(STRAIGHT)
-    search = graph.shortest_paths(start, goal)
+    search = graph.shortest_paths(start, goal, stretch=max_stretch)
     if search is None or not np.isfinite(search.length):
         return out[:k]
     best_nodes = search.nodes_through(None)

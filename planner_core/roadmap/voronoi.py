@@ -566,20 +566,24 @@ class VoronoiGraph:
         idx, d = self.visible_vertices(lead, pool, first)
         return idx, d + float(np.hypot(*(lead - point))), lead[None]
 
-    def shortest_paths(self, start: np.ndarray, goal: np.ndarray) -> RouteSearch | None:
+    def shortest_paths(self, start: np.ndarray, goal: np.ndarray, stretch: float | None = None) -> RouteSearch | None:
         """Dijkstra from the start and from the goal over the graph (None when either cannot join it).
 
         When the graph does not join them, the search is repeated on the graph bridged through its tight
-        spots (``_bridges``), so that "no route" is only answered where the free space is really cut.
+        spots (``_bridges``), so that "no route" is only answered where the free space is really cut. With
+        ``stretch`` the trees are exact only out to ``stretch`` times the shortest route's length (farther
+        vertices count as unreached): all that routes up to that stretch need, and the search then grows with
+        the route instead of the world.
         """
-        found = self._search(start, goal, bridged=False)
+        found = self._search(start, goal, bridged=False, stretch=stretch)
         if found is None or not np.isfinite(found.length):
-            again = self._search(start, goal, bridged=True)
+            again = self._search(start, goal, bridged=True, stretch=stretch)
             if again is not None and np.isfinite(again.length):
                 return again
         return found
 
-    def _search(self, start: np.ndarray, goal: np.ndarray, bridged: bool) -> RouteSearch | None:
+    def _search(self, start: np.ndarray, goal: np.ndarray, bridged: bool,
+                stretch: float | None = None) -> RouteSearch | None:
         # The bridged search joins more vertices: the nearest visible ones may lie on a dead-end piece.
         pool, first = (self._free_vertices(), _ANCHORS) if bridged else (None, 16)
         s_idx, s_d, s_lead = self.join(start, pool, first)
@@ -588,7 +592,7 @@ class VoronoiGraph:
             return None
         graph = self._augmented([(s_idx, s_d), (g_idx, g_d)], self._bridges() if bridged else None)
         n = len(self._keep.view)
-        dist, pred = dijkstra(graph, directed=True, indices=[n, n + 1], return_predecessors=True)
+        dist, pred = _trees(graph, n, g_idx, g_d, stretch, float(np.hypot(*(goal - start))))
         total = dist[0][g_idx] + g_d
         best = int(np.argmin(total))
         return RouteSearch(self, start, goal, dist[0], pred[0], dist[1], pred[1], n, int(g_idx[best]),
@@ -623,7 +627,7 @@ class VoronoiGraph:
         rr = self.world.robot_radius
         if compiled.segment_clearance(self.world, start[None], goal[None], rr)[0] >= rr:
             return Route(np.stack([start, goal]), self.world.clearance(np.stack([start, goal])))
-        search = self.shortest_paths(start, goal)
+        search = self.shortest_paths(start, goal, stretch=1.0)
         if search is None or not np.isfinite(search.length):
             return None
         return search.route_through(None)
@@ -678,6 +682,32 @@ class RouteSearch:
     def route_through(self, edge: tuple[int, int] | None) -> Route:
         """The route over ``edge`` (see ``nodes_through``)."""
         return self.route_of(self.nodes_through(edge))
+
+
+_FIRST_GUESS = 1.5  # the first bounded search assumes the route at most this many times the straight distance
+
+
+def _trees(graph: csr_matrix, n: int, g_idx: np.ndarray, g_d: np.ndarray, stretch: float | None,
+           straight: float) -> tuple[np.ndarray, np.ndarray]:
+    """Dijkstra from the start (row ``n``) and the goal (``n + 1``), exact out to ``stretch`` times the shortest
+    route's length L (all of it without ``stretch``). L is not known before: the first search stops at
+    ``stretch * _FIRST_GUESS`` times the straight distance; if L turns out longer, once more out to
+    ``stretch * L``, or unbounded when the goal was not reached. Every vertex within the bound has its exact
+    distance and tree predecessor, so every route up to that stretch is the same as from unbounded trees."""
+    def run(limit: float) -> tuple[np.ndarray, np.ndarray, float]:
+        dist, pred = dijkstra(graph, directed=True, indices=[n, n + 1], return_predecessors=True, limit=limit)
+        return dist, pred, float(np.min(dist[0][g_idx] + g_d))
+
+    if stretch is not None and straight > 0:
+        limit = stretch * _FIRST_GUESS * straight
+        dist, pred, length = run(limit)
+        if np.isfinite(length) and stretch * length <= limit:
+            return dist, pred
+        if np.isfinite(length):
+            dist, pred, length = run(stretch * length * (1 + 1e-12))
+            return dist, pred
+    dist, pred, _ = run(np.inf)
+    return dist, pred
 
 
 def _nearest_first(dist: np.ndarray, k: int) -> np.ndarray:
