@@ -301,3 +301,38 @@ def test_bounded_search_gives_the_routes_of_the_full_search(name: str, world: Wo
     monkeypatch.setattr(VoronoiGraph, "shortest_paths", lambda self, s, g, stretch=None: full(self, s, g))
     assert answers() == bounded
     assert any(bounded[::2])
+
+
+def _visible_reference(graph, point: np.ndarray, first: int = 16) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+    """``VoronoiGraph.visible_vertices`` as it was: every used vertex sorted by distance, batches of 16, 64, ..."""
+    used = np.flatnonzero(graph._keep.view.any(axis=1))
+    dist = np.hypot(*(graph.vertices[used] - point).T)
+    order = np.argsort(dist)
+    k, tried = first, 0
+    while tried < len(order):
+        batch = order[tried:k]
+        clear = graph.world.segment_clearance(np.repeat(point[None], len(batch), 0), graph.vertices[used[batch]])
+        ok = clear >= graph.world.robot_radius
+        if ok.any():
+            return used[batch[ok]], dist[batch[ok]]
+        tried, k = k, min(k * 4, len(order))
+        if tried >= 1024:
+            break
+    return np.zeros(0, dtype=np.int64), np.zeros(0)
+
+
+@pytest.mark.parametrize(("name", "world"), WORLDS, ids=[n for n, _ in WORLDS])
+def test_visible_vertices_equal_the_full_sort(name: str, world: World) -> None:
+    """The joins' partial sort and grid checks find the same vertices at the same distances as sorting the
+    whole graph and checking with ``World.segment_clearance``, at random free points of the workspace."""
+    graph = build_graph(world)
+    lo, hi = world.bounds[:2], world.bounds[2:]
+    rng = np.random.default_rng(17)
+    pts = lo + rng.random((400, 2)) * (hi - lo)
+    pts = pts[world.clearance(pts) > world.robot_radius][:40]
+    found = 0
+    for p in pts:
+        got, want = graph.visible_vertices(p), _visible_reference(graph, p)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        found += len(want[0]) > 0
+    assert found > 0

@@ -477,7 +477,18 @@ class VoronoiGraph:
         return np.stack([self.vertices[e[:, 0]], self.vertices[e[:, 1]]], axis=1)
 
     def used_vertices(self) -> np.ndarray:
-        return np.flatnonzero(self._keep.view.any(axis=1))
+        """Vertices with a kept edge (cached, read-only, until the next change)."""
+        return self._used()[0]
+
+    def _used(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The used vertices and their x and y as contiguous arrays: a join measures its distance to each."""
+        if getattr(self, "_used_cache", None) is None or self._used_cache[3] is not self._edge_cache:
+            used = np.flatnonzero(self._keep.view.any(axis=1))
+            used.setflags(write=False)
+            xy = self._mesh.cc.view[used]
+            self._used_cache = (used, np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1]),
+                                self.edge_lengths())
+        return self._used_cache[:3]
 
     def _base_csr(self) -> tuple[np.ndarray, np.ndarray]:
         """Adjacency in CSR form with a fixed stride of three (a triangle has three sides); unused sides are
@@ -527,23 +538,26 @@ class VoronoiGraph:
         """Vertices of ``pool`` (default: the graph's) joined to ``point`` by a collision-free segment, nearest
         first, with distances: the visible ones among the ``first`` nearest, further ones (4x as many each
         time) only while none is visible."""
-        used = self.used_vertices() if pool is None else pool
+        if pool is None:
+            used, xs, ys = self._used()
+        else:
+            used, xs, ys = pool, self.vertices[pool, 0], self.vertices[pool, 1]
         if len(used) == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
-        dist = np.hypot(*(self.vertices[used] - point).T)
-        order = _nearest_first(dist, first)
+        d2 = (xs - point[0]) ** 2 + (ys - point[1]) ** 2  # squared: the order, without a root per vertex
+        order = _nearest_first(d2, first)
         k = first
         tried = 0
         while tried < len(order):
             batch = order[tried:k]
             rr = self.world.robot_radius
-            clear = compiled.segment_clearance(self.world, np.repeat(point[None], len(batch), 0),
-                                               self.vertices[used[batch]], rr)
+            ends = self.vertices[used[batch]]
+            clear = compiled.segment_clearance(self.world, np.repeat(point[None], len(batch), 0), ends, rr)
             ok = clear >= rr
             if ok.any():
-                return used[batch[ok]], dist[batch[ok]]
-            if tried == 0 and len(order) < len(dist):
-                order = np.argsort(dist)  # the first few were hidden: all in order (rare)
+                return used[batch[ok]], np.hypot(*(ends[ok] - point).T)
+            if tried == 0 and len(order) < len(d2):
+                order = np.argsort(d2)  # the first few were hidden: all in order (rare)
             tried, k = k, min(k * 4, len(order))
             if tried >= 1024:
                 break
