@@ -265,6 +265,10 @@ def _ranked_edges(graph: VoronoiGraph, search: RouteSearch, max_stretch: float,
     e, w = graph.edge_lengths()
     if len(e) == 0:
         return []
+    reached = np.isfinite(search.dist_s)
+    if reached.sum() * 4 < len(reached):  # a bounded search: only edges at a reached vertex can have a cost
+        near = np.flatnonzero(reached[e[:, 0]] | reached[e[:, 1]])  # (in their order: the same ranking)
+        e, w = e[near], w[near]
     fwd = search.dist_s[e[:, 0]] + w + search.dist_g[e[:, 1]]
     bwd = search.dist_s[e[:, 1]] + w + search.dist_g[e[:, 0]]
     flip = bwd < fwd

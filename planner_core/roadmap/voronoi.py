@@ -505,7 +505,7 @@ class VoronoiGraph:
         other = cc[np.maximum(nbr, 0)]
         w = np.hypot(other[..., 0] - cc[:, None, 0], other[..., 1] - cc[:, None, 1])
         w = np.where(keep, w, 1.0)
-        return idx.ravel(), w.ravel()
+        return idx.ravel().astype(np.int32), w.ravel()  # scipy's index type: no conversion per query
 
     def _augmented(self, anchors: list[tuple[np.ndarray, np.ndarray]],
                    bridges: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> csr_matrix:
@@ -514,8 +514,9 @@ class VoronoiGraph:
         idx, w = self._base_csr()
         n = len(self._keep.view)
         counts = [len(a) for a, _ in anchors]
-        indptr = np.concatenate([np.arange(0, 3 * n + 1, 3), 3 * n + np.cumsum(counts)])
-        indices = np.concatenate([idx] + [a for a, _ in anchors])
+        indptr = np.concatenate([np.arange(0, 3 * n + 1, 3, dtype=np.int32),
+                                 (3 * n + np.cumsum(counts)).astype(np.int32)])
+        indices = np.concatenate([idx] + [a.astype(np.int32) for a, _ in anchors])
         data = np.concatenate([w] + [d for _, d in anchors])
         m = n + len(anchors)
         if bridges is None or len(bridges[0]) == 0:
