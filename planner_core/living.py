@@ -128,6 +128,7 @@ class LivingWorld:
         self._bounds = world.bounds.copy()
         self.default_radius = world.robot_radius
         self._layers: dict[float, _Layer] = {world.robot_radius: _Layer(world, VoronoiGraph(world))}
+        _ = world.index  # what the first update's snapshot patches instead of building
         self.revision = 0
         self.robots: dict[str, RobotGoal] = {}
         self._interrupt: Interrupt | None = None  # set while run_pending runs: asked before every cost evaluation
@@ -177,8 +178,10 @@ class LivingWorld:
                 self._table.put(op.id, np.asarray(op.circle, dtype=float))
             changed.append(op.id)
         rebuilt = False
-        for rr, layer in self._layers.items():
-            world = self._snapshot(rr)
+        touched = self._table.take_touched()
+        for layer in self._layers.values():
+            # Derived from the world before: its trees shared, its indexes patched where rows changed.
+            world = layer.world.edited(self._table.rows.copy(), tuple(self._table.ids), touched)
             stats = layer.graph.update(world, changed)
             layer.world = world
             rebuilt |= stats.rebuilt
@@ -186,8 +189,14 @@ class LivingWorld:
         self.revision += 1
         may_open = any(op.op != "add" for op in ops)
         moved = np.asarray([op.circle for op in ops if op.op != "remove"], dtype=float).reshape(-1, 3)
-        refs = {rr: References.of(layer.world) for rr, layer in self._layers.items()}  # once per batch
-        repairs = [self._check_after_update(robot, may_open, moved, refs[self._key(robot.robot_radius)])
+        refs: dict[float, References] = {}  # once per batch and radius, for the robots that have one
+
+        def refs_of(rr: float) -> References:
+            if rr not in refs:
+                refs[rr] = References.of(self._layers[rr].world)
+            return refs[rr]
+
+        repairs = [self._check_after_update(robot, may_open, moved, refs_of(self._key(robot.robot_radius)))
                    for robot in self.robots.values()]
         if not defer:  # one policy: the same check, then each robot's pending replan at once
             repairs = [self._finish_now(repair, observer, on_switch) for repair in repairs]
@@ -479,19 +488,28 @@ class _CircleTable:
         self.ids = ids
         self.rows = np.asarray(rows, dtype=float).reshape(-1, 3)
         self.row_of = {cid: i for i, cid in enumerate(ids)}
+        self.touched: set[int] = set()  # rows written since the last ``take_touched``
+
+    def take_touched(self) -> list[int]:
+        """The rows written since the last call (what a world snapshot edited from the one before must look at)."""
+        out, self.touched = sorted(self.touched), set()
+        return out
 
     def put(self, cid: str, circle: np.ndarray) -> None:
         i = self.row_of.get(cid)
         if i is None:
             self.row_of[cid] = len(self.ids)
+            self.touched.add(len(self.ids))
             self.ids.append(cid)
             self.rows = np.vstack([self.rows, circle[None]])
         else:
+            self.touched.add(i)
             self.rows[i] = circle
 
     def remove(self, cid: str) -> None:
         i = self.row_of.pop(cid)
         last = len(self.ids) - 1
+        self.touched |= {i, last}
         if i != last:
             moved = self.ids[last]
             self.ids[i], self.rows[i] = moved, self.rows[last]

@@ -336,3 +336,40 @@ def test_visible_vertices_equal_the_full_sort(name: str, world: World) -> None:
         assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
         found += len(want[0]) > 0
     assert found > 0
+
+
+@pytest.mark.parametrize("kernels_on", [True, False])
+def test_cached_edges_follow_incremental_updates(kernels_on: bool) -> None:
+    """The graph's cached edges, lengths and used vertices (filled by a query before each update) are those of
+    its flags after every update, and a query after it gives the routes of a graph rebuilt from scratch."""
+    from planner_core.living import LivingWorld
+    from planner_core.roadmap.homotopy import distinct_routes
+    from schemas.scenario import AddCircle, MoveCircle, RemoveCircle
+
+    if not kernels_on:
+        kernels.disable()
+    world = World.from_scenario(forest(120, 60.0, seed=8))
+    living = LivingWorld(world)
+    s, g = np.array([2.0, 2.0]), np.array([58.0, 58.0])
+    rng = np.random.default_rng(21)
+    for step in range(12):
+        (layer,) = living._layers.values()
+        graph = layer.graph
+        distinct_routes(graph, s, g, 3)  # fills the caches
+        i = int(rng.integers(world.n_circles - 5))
+        cid = layer.world.ids[i]
+        x, y, r = layer.world.circles[i]
+        op = [MoveCircle(op="move", id=cid, circle=(x + rng.normal(0, 1.0), y + rng.normal(0, 1.0), r)),
+              RemoveCircle(op="remove", id=cid),
+              AddCircle(op="add", id=f"new-{step}", circle=(float(rng.uniform(5, 55)), float(rng.uniform(5, 55)),
+                                                               1.5))][step % 3]
+        living.apply([op])
+        keep, nbr = graph._keep.view, graph._mesh.nbr.view
+        t, k = np.nonzero(keep)
+        once = t < nbr[t, k]
+        assert np.array_equal(graph.edges, np.column_stack((t[once], nbr[t, k][once])))
+        assert np.array_equal(graph.used_vertices(), np.flatnonzero(keep.any(axis=1)))
+        fresh = build_graph(layer.world)
+        got = [(r.homotopy, round(r.route.length, 9)) for r in distinct_routes(graph, s, g, 3)]
+        want = [(r.homotopy, round(r.route.length, 9)) for r in distinct_routes(fresh, s, g, 3)]
+        assert got == want

@@ -15,6 +15,7 @@ clearances and edge flags.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -86,7 +87,6 @@ class VoronoiGraph:
         self.world = world
         self._slot: dict[str, int] = {cid: i for i, cid in enumerate(world.ids)}  # circle id -> slot
         self._slot_ids: list[str] = list(world.ids)
-        self._slot_label = Buffer(world.labels.copy())
         self._slot_circle = Buffer(world.circles.copy())
         rows = np.flatnonzero(~world.redundant)
         pts, owner, ordinal = self._circle_samples(world, rows)
@@ -251,7 +251,7 @@ class VoronoiGraph:
             cached = seg[t[unsure], k[unsure]]
             todo = unsure[np.isnan(cached) | recheck_segments]
             if len(todo):
-                exact = compiled.segment_clearance(self.world, cc[t[todo]], cc[n[todo]], rr)
+                exact = self.world.segment_clearance(cc[t[todo]], cc[n[todo]])
                 seg[t[todo], k[todo]] = exact
             ok[unsure] &= seg[t[unsure], k[unsure]] >= rr
         keep = self._keep.view
@@ -283,83 +283,84 @@ class VoronoiGraph:
         old_disks = [old.circles[old_index[c]] for c in changed if c in old_index]
         new_rows = [new_index[c] for c in changed if c in new_index]
         # Circles whose buried samples may change: those overlapping a changed circle, before or after.
-        touched_ids = _overlapping(old, old_disks) | _overlapping(world, [world.circles[i] for i in new_rows])
+        old_rows = [old_index[c] for c in changed if c in old_index]
+        touched_ids = {old.ids[k] for k in old.overlapping(np.array(old_rows, dtype=np.int64)).tolist()}
+        touched_ids |= {world.ids[k] for k in world.overlapping(np.array(new_rows, dtype=np.int64)).tolist()}
         touched_ids -= set(changed)
         self.world = world
         for cid in changed:
             if cid in new_index and cid not in self._slot:
                 self._slot[cid] = len(self._slot_ids)
                 self._slot_ids.append(cid)
-                self._slot_label.append(np.zeros(1, dtype=np.int64))
                 self._slot_circle.append(np.zeros((1, 3)))
         for cid in changed:
             if cid in new_index:
                 self._slot_circle.view[self._slot[cid]] = world.circles[new_index[cid]]
-        slots = np.fromiter((self._slot[c] for c in world.ids), dtype=np.int64, count=world.n_circles)
-        existed = np.ones(world.n_circles, dtype=bool)
-        existed[[new_index[c] for c in changed if c in new_index and c not in old_index]] = False
-        common = slots[existed]
-        label_before = self._slot_label.view[common].copy()
-        self._slot_label.view[slots] = world.labels
-        # Changed circles lose all their samples; their neighbours only those whose burial changed.
+        # Changed circles lose all their samples; their neighbours only those whose burial changed. The samples
+        # of all of them come from one call (one search for the circles that bury them).
         removed = [self._samples_of.pop(c) for c in changed if c in self._samples_of]
         rows = [new_index[c] for c in changed if c in new_index and not world.redundant[new_index[c]]]
-        extra = [self._circle_samples(world, np.array(rows, dtype=np.int64))]
-        for cid in touched_ids:
-            row = new_index.get(cid)
-            if row is None:
-                continue
-            want = self._circle_samples(world, np.array([row] if not world.redundant[row] else [], dtype=np.int64))
+        near = [(cid, new_index[cid]) for cid in touched_ids if cid in new_index]
+        rows += [row for _, row in near if not world.redundant[row]]
+        pts, owner, ordinal = self._circle_samples(world, np.array(rows, dtype=np.int64))
+        fresh_mask = np.ones(len(owner), dtype=bool)  # a changed circle's samples are all new
+        for cid, _ in near:
+            slot = self._slot[cid]
+            sel = np.flatnonzero(owner == slot)
+            want_ord = ordinal[sel]
             have = self._samples_of.get(cid, np.zeros(0, dtype=np.int64))
             have_ord = self._mesh.ordinal.view[have]
-            still = np.isin(have_ord, want[2])
+            still = np.isin(have_ord, want_ord)
             removed.append(have[~still])
             self._samples_of[cid] = have[still]
-            fresh = ~np.isin(want[2], have_ord)
-            extra.append((want[0][fresh], want[1][fresh], want[2][fresh]))
+            fresh_mask[sel[np.isin(want_ord, have_ord)]] = False
+        extra = [(pts[fresh_mask], owner[fresh_mask], ordinal[fresh_mask])]
         removed_idx = np.concatenate(removed) if removed else np.zeros(0, dtype=np.int64)
         new_pts = np.concatenate([e[0] for e in extra])
         new_owner = np.concatenate([e[1] for e in extra])
         new_ord = np.concatenate([e[2] for e in extra])
         stats.removed_samples, stats.added_samples = len(removed_idx), len(new_pts)
-        new_tris = np.zeros(0, dtype=np.int64)
+        fresh = new_tris = np.zeros(0, dtype=np.int64)
         if len(removed_idx) or len(new_pts):
-            new_tris = self._replace_samples(removed_idx, new_pts, new_owner, new_ord, world, stats)
-            if new_tris is None:  # the local triangulation did not tile the cavity: rebuild (counted, rare)
+            done = self._replace_samples(removed_idx, new_pts, new_owner, new_ord, world, stats)
+            if done is None:  # the local triangulation did not tile the cavity: rebuild (counted, rare)
                 self._build(world)
                 stats.rebuilt = True
                 stats.update_ms = (time.perf_counter() - t0) * 1e3
                 return stats
-        regrouped = common[_canonical(label_before, common) != _canonical(self._slot_label.view[common], common)]
-        self._refresh_near(world, old_disks, new_rows, np.concatenate([new_tris, self._triangles_of(regrouped)]))
+            fresh, new_tris = done
+        self._refresh_near(world, old_disks, new_rows, new_tris, fresh)
         stats.update_ms = (time.perf_counter() - t0) * 1e3
         return stats
 
-    def _triangles_of(self, slots: np.ndarray) -> np.ndarray:
-        """Live triangles with a sample of one of the circles in ``slots``."""
-        if len(slots) == 0:
-            return np.zeros(0, dtype=np.int64)
-        mark = np.zeros(self._mesh.pts.n, dtype=bool)
-        for slot in slots.tolist():
-            mark[self._samples_of.get(self._slot_ids[slot], [])] = True
-        return np.flatnonzero(self._mesh.alive.view & mark[self._mesh.tri.view].any(axis=1))
-
     def _refresh_near(self, world: World, old_disks: list[np.ndarray], new_rows: list[int],
-                      touched_tris: np.ndarray) -> None:
-        """Refresh vertex clearances and edge flags near the changed circles and of ``touched_tris``."""
+                      touched_tris: np.ndarray, fresh_tris: np.ndarray) -> None:
+        """Refresh vertex clearances and edge flags near the changed circles and of ``touched_tris``; the
+        clearance of ``fresh_tris`` (the triangles the replacement appended) is computed here."""
         cc, vclear, side = self._mesh.cc.view, self._vclear.view, self._side.view
         rr = world.robot_radius
+        # The new triangles (at the end) have no clearance yet: it is computed below, in one call with the
+        # vertices a removed circle was nearest to.
+        first_new = int(fresh_tris.min()) if len(fresh_tris) else len(vclear)
         # How far a circle can matter: to a vertex it is (or becomes) nearest to, or to an edge it may cut.
-        far = max(self._bound(vclear, "_vclear_bound"), rr + self._bound(side, "_side_bound"))
+        far = max(self._bound(vclear[:first_new], "_vclear_bound"), rr + self._bound(side, "_side_bound"))
         touched = [touched_tris]
+        exact = [fresh_tris]
         for x, y, r in old_disks:  # removed or moved away: clearance may grow where this circle was nearest
             tris = self._window(x, y, r + far)
+            tris = tris[tris < first_new]
             d = np.hypot(cc[tris, 0] - x, cc[tris, 1] - y) - r
             was_nearest = tris[d <= vclear[tris] + 1e-9 * (np.abs(vclear[tris]) + rr)]
-            vclear[was_nearest] = self._vertex_clearance(world, cc[was_nearest])
+            exact.append(was_nearest)
             near = tris[d < rr + side[tris]]
             self._seg_clear.view[near] = np.nan
             touched += [was_nearest, near]
+        redo = np.concatenate(exact)
+        if len(redo):
+            vclear[redo] = self._vertex_clearance(world, cc[redo])
+            grown = vclear[redo][np.isfinite(vclear[redo])]  # a clearance may grow past the running bound
+            if len(grown):
+                self._vclear_bound = max(self._bound(vclear, "_vclear_bound"), float(grown.max()))
         for i in new_rows:  # added or moved here: clearance shrinks near it, edges near it need a new check
             x, y, r = world.circles[i]
             tris = self._window(x, y, r + far)
@@ -369,7 +370,32 @@ class VoronoiGraph:
             near = tris[d < rr + side[tris]]
             self._seg_clear.view[near] = np.nan
             touched += [tris[closer], near]
-        self._refresh_slots(np.concatenate(touched))
+        jit = kernels.mesh()
+        if jit is None:
+            self._refresh_slots(np.concatenate(touched))
+        else:
+            self._refresh_slots_jit(jit, np.concatenate(touched))
+
+    def _refresh_slots_jit(self, jit, tris: np.ndarray) -> None:  # noqa: ANN001
+        """``_refresh_slots`` with the compiled edge flags (``kernels_mesh.edge_flags``; the same flags, a test
+        compares them): two passes around the exact segment checks, which stay ``World.segment_clearance``."""
+        tris = np.unique(tris)
+        if len(tris) == 0:
+            return
+        rr = self.world.robot_radius
+        mesh, seg, f = self._mesh, self._seg_clear.view, kernels.arg
+        nbr, cc = mesh.nbr.view, mesh.cc.view
+        ok, unsure, need = jit.edge_flags(tris, mesh.tri.view, nbr, mesh.alive.view, self._vclear.view, cc, seg,
+                                          mesh.pts.view, mesh.owner.view, mesh.ordinal.view,
+                                          f(self._slot_circle.view), float(self.spacing), f(self.world.bounds),
+                                          rr, KAPPA, False)
+        if len(need):
+            t, k = tris[need // 3], need % 3
+            seg[t, k] = self.world.segment_clearance(cc[t], cc[nbr[t, k]])
+        jit.set_edge_flags(tris, nbr, ok, unsure, seg, self._keep.view, rr)
+        self._csr = None
+        self._bridge = None
+        self._edge_cache = None
 
     def _bound(self, values: np.ndarray, name: str) -> float:
         """A running upper bound of the finite ``values`` (kept as attribute ``name``; refreshed on growth)."""
@@ -387,27 +413,66 @@ class VoronoiGraph:
     def _window(self, x: float, y: float, radius: float) -> np.ndarray:
         """Live triangles whose circumcentre lies in the square of half-side ``radius`` around (x, y).
 
-        Triangles are indexed by the x of their circumcentre (sorted once, re-sorted when a fifth of them
-        are newer than the index); newer ones are scanned directly.
+        Triangles are indexed by the grid cell of their circumcentre (cells of half the first window's size,
+        numbered column by column, so a window is a few ranges of cell numbers): one sorted index built once
+        and again when a fifth of the triangles are newer, and a second, small one into which each update
+        inserts its own.
         """
         cc, alive = self._mesh.cc.view, self._mesh.alive.view
         n = len(cc)
         if getattr(self, "_xindex_n", 0) * 1.2 < n or not hasattr(self, "_xorder"):
-            key = np.where(np.isfinite(cc[:, 0]), cc[:, 0], np.inf)
+            if not hasattr(self, "_cell"):
+                lo, hi = self.world.bounds[:2], self.world.bounds[2:]
+                self._cell = max(0.5 * radius, float((hi - lo).max()) / 4096)
+                size = np.ceil((hi - lo) / self._cell).astype(int) + 1
+                self._grid = (lo, int(size[1]), int(size[0]))
+            key = self._cell_key(cc)
             self._xorder = np.argsort(key, kind="stable")
             self._xsorted = key[self._xorder]
-            self._xindex_n = n
-        lo = np.searchsorted(self._xsorted, x - radius, side="left")
-        hi = np.searchsorted(self._xsorted, x + radius, side="right")
-        cand = np.concatenate([self._xorder[lo:hi], np.arange(self._xindex_n, n)])
+            self._xindex_n = self._rindex_n = n
+            self._rorder, self._rsorted = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        if self._rindex_n < n:  # the newer triangles go into the second, small sorted index
+            fresh = np.arange(self._rindex_n, n)
+            key = self._cell_key(cc[fresh])
+            order = np.argsort(key, kind="stable")
+            at = np.searchsorted(self._rsorted, key[order], side="right")
+            self._rorder = np.insert(self._rorder, at, fresh[order])
+            self._rsorted = np.insert(self._rsorted, at, key[order])
+            self._rindex_n = n
+        (x0, y0), ny, nx = self._grid
+        cell = self._cell
+
+        def index(v: float, lo: float, n: int) -> int:
+            return min(max(math.floor((v - lo) / cell), 0), n - 1) if math.isfinite(v) else (0 if v < 0 else n - 1)
+
+        ix0, ix1 = index(x - radius, x0, nx), index(x + radius, x0, nx)
+        iy0, iy1 = index(y - radius, y0, ny), index(y + radius, y0, ny)
+        cols = np.arange(ix0, ix1 + 1) * ny
+        parts = []
+        for order, keys in ((self._xorder, self._xsorted), (self._rorder, self._rsorted)):
+            lo = np.searchsorted(keys, cols + iy0, side="left")
+            hi = np.searchsorted(keys, cols + iy1, side="right")
+            parts += [order[a:b] for a, b in zip(lo.tolist(), hi.tolist(), strict=True) if b > a]
+        cand = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
         with np.errstate(invalid="ignore"):
             ok = alive[cand] & (np.abs(cc[cand, 1] - y) <= radius) & (np.abs(cc[cand, 0] - x) <= radius)
         return cand[ok]
 
+    def _cell_key(self, p: np.ndarray) -> np.ndarray:
+        """Grid cell number (column-major) of points, outside ones in the border cells; not finite: past all."""
+        (x0, y0), ny, nx = self._grid
+        finite = np.isfinite(p).all(axis=1)
+        q = np.where(finite[:, None], p, 0.0)
+        ix = np.clip(np.floor((q[:, 0] - x0) / self._cell), 0, nx - 1).astype(np.int64)
+        iy = np.clip(np.floor((q[:, 1] - y0) / self._cell), 0, ny - 1).astype(np.int64)
+        return np.where(finite, ix * ny + iy, nx * ny)
+
     def _replace_samples(self, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray,
-                         new_ord: np.ndarray, world: World, stats: UpdateStats) -> np.ndarray | None:
-        """Re-triangulate the cavity and extend the per-triangle data; returns the new triangles and their
-        outside neighbours, or None when the triangulation could not be updated locally."""
+                         new_ord: np.ndarray, world: World,
+                         stats: UpdateStats) -> tuple[np.ndarray, np.ndarray] | None:
+        """Re-triangulate the cavity and extend the per-triangle data (the new triangles' clearance is left to
+        ``_refresh_near``); returns the new triangles, and those with their outside neighbours, or None when
+        the triangulation could not be updated locally."""
         done = self._mesh.replace(removed, new_pts, new_owner, new_ord)
         if done is None:
             return None
@@ -419,13 +484,18 @@ class VoronoiGraph:
             self._samples_of[cid] = mine if have is None else np.concatenate([have, mine])
         self._keep.view[done.cavity] = False
         n = len(done.new_triangles)
-        self._vclear.append(self._vertex_clearance(world, self._mesh.cc.view[done.new_triangles]))
+        self._vclear.append(np.full(n, np.nan))  # computed by ``_refresh_near`` with the others that change
         self._keep.append(np.zeros((n, 3), dtype=bool))
         self._seg_clear.append(np.full((n, 3), np.nan))
         self._side.append(np.zeros(n))
         touched = np.concatenate([done.new_triangles, done.outer])
-        self._update_sides(touched)
-        return touched
+        jit = kernels.mesh()
+        if jit is None:
+            self._update_sides(touched)
+        else:  # the same lengths, compiled (a test compares them)
+            jit.edge_sides(touched, self._mesh.nbr.view, self._mesh.cc.view, kernels.arg(self.world.bounds),
+                           float(self.world.robot_radius), self._side.view)
+        return done.new_triangles, touched
 
     def _longest_side(self) -> np.ndarray:
         """Longest Voronoi edge at every vertex: how far a changed circle can reach an edge from it."""
@@ -734,28 +804,9 @@ def _nearest_first(dist: np.ndarray, k: int) -> np.ndarray:
     return near[np.argsort(dist[near])]
 
 
-def _canonical(labels: np.ndarray, slots: np.ndarray) -> np.ndarray:
-    """Each item's group named by its smallest slot, so two labelings of the same grouping compare equal."""
-    if len(labels) == 0:
-        return labels
-    _, inverse = np.unique(labels, return_inverse=True)
-    first = np.full(inverse.max() + 1, np.iinfo(np.int64).max)
-    np.minimum.at(first, inverse, slots)
-    return first[inverse]
-
-
 def build_graph(world: World, spacing: float | None = None) -> VoronoiGraph:
     """The Voronoi graph of ``world`` built from scratch."""
     return VoronoiGraph(world, spacing)
-
-
-def _overlapping(world: World, disks: list[np.ndarray]) -> set[str]:
-    """Ids of the circles of ``world`` that intersect any of ``disks``."""
-    out: set[str] = set()
-    for x, y, r in disks:
-        _, near = world.near_circles(np.array([[x, y]]), r)  # by radius bucket (``World.buckets``)
-        out.update(world.ids[j] for j in near if np.hypot(*(world.circles[j, :2] - (x, y))) < r + world.circles[j, 2])
-    return out
 
 
 def _without_loops(nodes: list[int]) -> list[int]:
