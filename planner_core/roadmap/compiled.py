@@ -21,13 +21,19 @@ FLAT_HULL = 1e-9
 """Hull triangles flatter than this fraction of the samples' extent are dropped (Qhull drops them too)."""
 
 
+_loaded: ModuleType | None = None
+
+
 def active() -> ModuleType | None:
     """``kernels_roadmap`` when the process has turned the kernels on, else None."""
+    global _loaded
     if kernels.active() is None:
         return None
-    from planner_core.roadmap import kernels_roadmap
+    if _loaded is None:
+        from planner_core.roadmap import kernels_roadmap
 
-    return kernels_roadmap
+        _loaded = kernels_roadmap
+    return _loaded
 
 
 def _grid(world: World, count: int) -> NeighborGrid | None:
