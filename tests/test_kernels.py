@@ -7,7 +7,7 @@ import pytest
 
 from planner_core import kernels
 from planner_core.optimisation.cost import CostFunction
-from planner_core.optimisation.spline import SplineBasis, chord_knots, samples_per_piece
+from planner_core.optimisation.spline import SplineBasis, chord_knots, dense_polyline, samples_per_piece
 from planner_core.roadmap.homotopy import _loop_winding, _loop_winding_numpy
 from planner_core.roadmap.via_points import sight_clearance
 from planner_core.world.geometry import point_segment_distance
@@ -190,7 +190,6 @@ def test_lean_lbfgsb_takes_scipys_iterates():
 def test_iteration_check_equals_check_path(scale):
     """The optimiser's per-iteration check (grid pass) decides and measures as safety.check_path does."""
     from planner_core.optimisation.optimizer import _check_iteration
-    from planner_core.optimisation.spline import dense_polyline
     from planner_core.world.safety import check_path
 
     verdicts = set()
@@ -223,3 +222,55 @@ def test_a_map_snapshot_says_whether_the_kernels_planned() -> None:
     assert MapEngine("m", world).snapshot().kernels is False
     if kernels.enable():
         assert MapEngine("m", world).snapshot().kernels is True
+
+
+@pytest.mark.parametrize("scale", SCALES)
+def test_dense_polyline_kernel_equals_numpy(scale):
+    """``kernels_jit.dense_spline`` against ``spline.dense_polyline``'s numpy construction: same point count,
+    same points to rounding relative to the curve's extent, ends exact."""
+    rng = np.random.default_rng(11)
+    for m in (3, 4, 7, 20):
+        pts = rng.normal(size=(m, 2)).cumsum(axis=0) * 10 * scale
+        knots = chord_knots(pts)
+        got = dense_polyline(pts, knots, 0.3 * scale)
+        kernels.disable()
+        try:
+            want = dense_polyline(pts, knots, 0.3 * scale)
+        finally:
+            kernels.enable()
+        assert got.shape == want.shape
+        assert np.abs(got - want).max() <= 1e-9 * np.ptp(pts, axis=0).max()
+        np.testing.assert_array_equal(got[[0, -1]], pts[[0, -1]])
+
+
+@pytest.mark.parametrize("scale", SCALES)
+def test_spline_basis_kernel_equals_numpy(scale):
+    """``kernels_jit.spline_basis`` against ``SplineBasis.create``'s numpy construction (itself tested against
+    scipy's CubicSpline): the same samples, weights and pieces, coefficients and slopes to rounding."""
+    rng = np.random.default_rng(12)
+    for m in (3, 4, 5, 12, 30):
+        pts = rng.normal(size=(m, 2)).cumsum(axis=0) * scale
+        knots = chord_knots(pts)
+        per = rng.integers(4, 15, size=m - 1)
+        got = SplineBasis.create(knots, per)
+        kernels.disable()
+        try:
+            want = SplineBasis.create(knots, per)
+        finally:
+            kernels.enable()
+        np.testing.assert_array_equal(got.piece, want.piece)
+        for name in ("t", "weights", "coef", "slopes", "b0", "b1", "b2"):
+            a, b = getattr(got, name), getattr(want, name)
+            assert a.shape == b.shape, name
+            assert np.abs(a - b).max() <= 1e-10 * np.abs(b).max(), (m, name)
+
+
+def test_every_compiled_kernel_releases_the_gil():
+    """Planning threads of one daemon run on several cores only if the compiled code releases the GIL: every
+    kernel is compiled ``nogil`` (and none calls back into Python)."""
+    from numba.core.registry import CPUDispatcher
+
+    jit = kernels.active()
+    compiled = {name: f for name, f in vars(jit).items() if isinstance(f, CPUDispatcher)}
+    assert {"cost_kernel", "spline_lbfgs", "lbfgs_tell", "spline_basis", "dense_spline"} <= set(compiled)
+    assert [name for name, f in compiled.items() if not f.targetoptions.get("nogil")] == []

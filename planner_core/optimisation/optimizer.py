@@ -4,7 +4,9 @@ Iteration k minimises F over the via points of the current spline, then cuts the
 equal arc-length pieces to seed iteration k+1 with one more via point. It stops when the path quality
 (R + L) stops improving, when the curve becomes infeasible (the last good spline is kept), at ``max_knots``
 iterations, or at the deadline. ``optimizer="window"`` is a faster variant beside the paper's: it sweeps a
-window of a few via points along the path, each a small Nelder-Mead problem.
+window of a few via points along the path, each a small Nelder-Mead problem. ``optimizer="gradient"`` is
+L-BFGS-B on the analytic gradient: scipy's with the kernels off, the same algorithm compiled around the cost
+kernel with them on (``_compiled_lbfgs``).
 """
 
 from __future__ import annotations
@@ -73,8 +75,9 @@ class _Deadline(Exception):
 
 class Interrupted(Exception):  # noqa: N818 - a signal, not an error
     """Raised out of the optimisation when its ``interrupt`` callback says so (checked before every cost
-    evaluation), or by an observer (after an iteration, as scipy's callbacks raise StopIteration): more urgent
-    work waits. Nothing is returned; the caller may run the same work again later."""
+    evaluation, or with the compiled optimiser before every chunk of ``CHUNK_SAMPLES``), or by an observer
+    (after an iteration, as scipy's callbacks raise StopIteration): more urgent work waits. Nothing is returned;
+    the caller may run the same work again later."""
 
 
 Interrupt = Callable[[], bool]
@@ -193,7 +196,9 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
 
     ``proceed``, when given, sees the first iteration's record and may end the run there (the planner's lazy
     classes: a class whose first iteration is far behind the best class found is not refined further).
-    ``interrupt`` is asked before every cost evaluation; True stops the run with ``Interrupted``.
+    ``interrupt`` is asked before every cost evaluation (the compiled gradient optimiser: before every chunk of
+    at most ``CHUNK_SAMPLES`` samples' evaluations, a fraction of a millisecond); True stops the run with
+    ``Interrupted``.
     """
     world = cost.world
     rr = world.robot_radius
@@ -276,6 +281,8 @@ def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, o
     """One optimisation iteration; returns the optimised knot values and the evaluations spent."""
     n = len(points) - 2
     xatol = 0.1 * cost.world.robot_radius / sigma
+    if optimizer == "gradient" and kernels.active() is not None and cost.world.n_circles and n:
+        return _compiled_lbfgs(cost, basis, points, sigma, min(max_iter, 60), deadline, interrupt)
     if optimizer == "gradient":
         obj = _Objective(cost, basis, points, np.arange(1, n + 1), sigma, deadline, interrupt)
         try:
@@ -306,3 +313,44 @@ def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, o
         current = obj.knot_values(x)
         evals += obj.calls
     return current, evals
+
+
+CHUNK_SAMPLES = 4000
+"""Spline samples' worth of cost evaluations per call of the compiled optimiser (some 0.3-0.6 ms): between
+calls the deadline and ``interrupt`` are asked, so a daemon's world update waits for at most one chunk."""
+LBFGS_MEMORY = 10  # correction pairs, as L-BFGS-B's default
+LBFGS_MAXLS = 20  # evaluations per line search, as L-BFGS-B's default
+
+
+def _compiled_lbfgs(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: float, maxiter: int,
+                    deadline: float, interrupt: Interrupt | None) -> tuple[np.ndarray, int]:
+    """The gradient optimiser's iteration in compiled code (``kernels_jit.spline_lbfgs``: L-BFGS calling the cost
+    kernel), run in chunks of ``CHUNK_SAMPLES`` so the deadline and ``interrupt`` are asked between them. Same
+    stops, line search and iterates as the scipy path (L-BFGS-B without bounds) to rounding."""
+    jit = kernels.active()
+    head, tail = cost.kernel_arguments(basis)
+    base = kernels.arg(points)
+    n = 2 * (len(points) - 2)
+    vec = np.zeros((5, n))
+    s_mem = np.zeros((LBFGS_MEMORY, n))
+    y_mem = np.zeros((LBFGS_MEMORY, n))
+    rho = np.zeros((2, LBFGS_MEMORY))
+    ist = np.zeros(10, dtype=np.int64)
+    ist[jit.LBI_MAXITER], ist[jit.LBI_MAXLS] = maxiter, LBFGS_MAXLS
+    fst = np.zeros(17)
+    fst[jit.LBF_FTOL], fst[jit.LBF_GTOL] = 1e-6, 1e-6
+    chunk = max(1, CHUNK_SAMPLES // len(basis.t))
+
+    def knot_values() -> np.ndarray:
+        y = base.copy()
+        y[1:-1] += sigma * vec[jit.LB_X].reshape(-1, 2)
+        return y
+
+    while True:
+        if interrupt is not None and interrupt():
+            raise Interrupted
+        if time.perf_counter() > deadline:
+            raise _Deadline(knot_values(), int(ist[jit.LBI_EVALS]))
+        status = jit.spline_lbfgs(*head, base, sigma, *tail, vec, s_mem, y_mem, rho, ist, fst, chunk)
+        if status != jit.LB_RUNNING:
+            return knot_values(), int(ist[jit.LBI_EVALS])
