@@ -19,6 +19,16 @@ def scenario_path(name: str) -> Path:
     return path
 
 
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Compile the kernels into numba's on-disk cache once, before any test: on a fresh clone the first compile
+    takes some 20 s, which a daemon test's start (it warms the kernels up before it is ready) must not wait
+    for. The process is left with the kernels off, as every test expects to find it."""
+    from planner_core import kernels
+
+    kernels.warm_up()
+    kernels.disable()
+
+
 @pytest.fixture
 def load():
     from schemas import load_scenario
