@@ -12,6 +12,7 @@ references run: the same answers to rounding (a test compares both), more slowly
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from types import ModuleType
 
 import numpy as np
@@ -21,6 +22,13 @@ T_, R_, L_, A_, TOTAL_, BARRIER_, LENGTH_, MINCLEAR_ = range(8)
 
 _jit: ModuleType | None = None
 _mesh: ModuleType | None = None
+_warmers: list[Callable[[], None]] = []
+
+
+def on_warm_up(fn: Callable[[], None]) -> Callable[[], None]:
+    """Have ``warm_up`` also load ``fn``'s kernels (compiled modules above this layer, e.g. the roadmap's)."""
+    _warmers.append(fn)
+    return fn
 
 
 def active() -> ModuleType | None:
@@ -102,6 +110,8 @@ def warm_up() -> bool:
     pred = np.array([1, 1, -1], dtype=i8)
     k.route_nodes(pred, pred, 1, 0, 0, np.full(3, -1, dtype=i8), np.empty(3, dtype=i8))
     _warm_mesh()
+    for fn in _warmers:
+        fn()
     return True
 
 

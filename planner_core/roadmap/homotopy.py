@@ -11,11 +11,13 @@ unlike the complex H-signature nothing underflows.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
 
 from planner_core import kernels
+from planner_core.roadmap import compiled
 from planner_core.roadmap.voronoi import Route, RouteSearch, VoronoiGraph
 from planner_core.world.obstacles import World
 
@@ -34,11 +36,22 @@ class References:
 
     @classmethod
     def of(cls, world: World) -> References:
+        """The world's reference points (cached per world snapshot: every query of a warm world asks)."""
+        got = _REFERENCES.get(world)
+        if got is None:
+            got = _REFERENCES[world] = cls._of(world)
+        return got
+
+    @classmethod
+    def _of(cls, world: World) -> References:
         if world.n_circles == 0:
             return cls(np.zeros((0, 2)), ())
         order = np.lexsort((np.arange(world.n_circles), -world.circles[:, 2], world.labels))
         first = order[np.r_[True, np.diff(world.labels[order]) != 0]]
         return cls(world.circles[first, :2].copy(), tuple(world.ids[i] for i in first))
+
+
+_REFERENCES: weakref.WeakKeyDictionary[World, References] = weakref.WeakKeyDictionary()
 
 
 def winding_numbers(path: np.ndarray, refs: References) -> np.ndarray:
@@ -125,11 +138,11 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
     out: list[ClassRoute] = []
     seen: set[HomotopyClass] = set()
     rr = graph.world.robot_radius
-    if graph.world.segment_clearance(start[None], goal[None])[0] >= rr:
-        straight = Route(np.stack([start, goal]), graph.world.clearance(np.stack([start, goal])))
+    if compiled.segment_clearance(graph.world, start[None], goal[None], rr)[0] >= rr:
+        straight = Route(np.stack([start, goal]), compiled.point_clearance(graph.world, np.stack([start, goal])))
         out.append(ClassRoute(straight, STRAIGHT))
         seen.add(STRAIGHT)
-    search = graph.shortest_paths(start, goal)
+    search = graph.shortest_paths(start, goal, stretch=max_stretch)
     if search is None or not np.isfinite(search.length):
         return out[:k]
     best_nodes = search.nodes_through(None)
@@ -142,11 +155,12 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
     # near-copies, so their winding numbers are cheap; the full signature is computed for new classes only.
     seen_loops: set[HomotopyClass] = {()}
     through = _RouteNodes(search)
-    for edge in _ranked_edges(graph, search, max_stretch)[:max_tries]:
+    loop_class = _LoopClass(search, best_nodes, refs)
+    for edge in _ranked_edges(graph, search, max_stretch, max_tries):
         if len(out) >= k:
             break
         nodes = through(edge)
-        loop = _loop_class(search, nodes, best_nodes, refs)
+        loop = loop_class(nodes)
         if loop in seen_loops:
             continue
         seen_loops.add(loop)
@@ -179,6 +193,32 @@ class _RouteNodes:
         if size < 0:
             return self.search.nodes_through(edge)  # raises the search's own error for an unreached vertex
         return self.buf[:size].tolist()
+
+
+class _LoopClass:
+    """``_loop_class(search, nodes, best, refs)`` for many routes against one ``best``: one compiled call each
+    (``kernels_roadmap.loop_turns``) with the arrays laid out once; the Python reference with kernels off."""
+
+    def __init__(self, search: RouteSearch, best: list[int], refs: References) -> None:
+        self.search, self.best, self.refs = search, best, refs
+        self.jit = compiled.active()
+        if self.jit is not None:
+            f = kernels.arg
+            self.best_arr = f(np.asarray(best, dtype=np.int64), np.int64)
+            self.verts = f(search.graph.vertices)
+            self.refs_pts = f(refs.points)
+            self.out = np.empty(len(refs.ids), dtype=np.int64)
+            self.ends = (*(float(v) for v in search.start), *(float(v) for v in search.goal))
+
+    def __call__(self, nodes: list[int]) -> HomotopyClass:
+        if self.jit is None or len(self.refs.ids) == 0:
+            return _loop_class(self.search, nodes, self.best, self.refs)
+        arr = kernels.arg(np.asarray(nodes, dtype=np.int64), np.int64)
+        buf = np.empty((len(arr) + len(self.best_arr) + 5, 2))
+        if not self.jit.loop_turns(arr, self.best_arr, self.verts, *self.ends, self.refs_pts, buf, self.out):
+            return ()
+        nz = np.flatnonzero(self.out)
+        return tuple(sorted(zip((self.refs.ids[i] for i in nz), self.out[nz].tolist(), strict=True)))
 
 
 def _loop_class(search: RouteSearch, nodes: list[int], best: list[int], refs: References) -> HomotopyClass:
@@ -218,12 +258,17 @@ def _closed_winding(loop: np.ndarray, refs: References) -> tuple[list[str], list
     return [refs.ids[i] for i in nz], [int(turns[i]) for i in nz]
 
 
-def _ranked_edges(graph: VoronoiGraph, search: RouteSearch, max_stretch: float) -> list[tuple[int, int]]:
-    """Graph edges (u, v) by the length of the shortest route through them, one per distinct length."""
-    e = graph.edges
+def _ranked_edges(graph: VoronoiGraph, search: RouteSearch, max_stretch: float,
+                  limit: int | None = None) -> list[tuple[int, int]]:
+    """Graph edges (u, v) by the length of the shortest route through them, one per distinct length; the
+    first ``limit`` of them (sorting only the shortest few times ``limit``: the same list as a full sort)."""
+    e, w = graph.edge_lengths()
     if len(e) == 0:
         return []
-    w = np.hypot(*(graph.vertices[e[:, 0]] - graph.vertices[e[:, 1]]).T)
+    reached = np.isfinite(search.dist_s)
+    if reached.sum() * 4 < len(reached):  # a bounded search: only edges at a reached vertex can have a cost
+        near = np.flatnonzero(reached[e[:, 0]] | reached[e[:, 1]])  # (in their order: the same ranking)
+        e, w = e[near], w[near]
     fwd = search.dist_s[e[:, 0]] + w + search.dist_g[e[:, 1]]
     bwd = search.dist_s[e[:, 1]] + w + search.dist_g[e[:, 0]]
     flip = bwd < fwd
@@ -232,8 +277,18 @@ def _ranked_edges(graph: VoronoiGraph, search: RouteSearch, max_stretch: float) 
     v = np.where(flip, e[:, 0], e[:, 1])
     ok = np.isfinite(cost) & (cost <= max_stretch * search.length) & (cost > search.length * (1 + 1e-9))
     idx = np.flatnonzero(ok)
-    idx = idx[np.argsort(cost[idx], kind="stable")]
-    if len(idx):  # edges whose best routes have the same length are almost always one route: keep the first
-        distinct = np.r_[True, np.diff(cost[idx]) > 1e-9 * search.length]
-        idx = idx[distinct]
+    if limit is not None and len(idx) > 4 * limit:
+        # The edges up to the (4 limit)-th cost, in stable order, are the full stable sort's first ones.
+        part = idx[cost[idx] <= np.partition(cost[idx], 4 * limit)[4 * limit]]
+        first = _distinct(part[np.argsort(cost[part], kind="stable")], cost, search.length)
+        if len(first) >= limit:
+            return list(zip(u[first[:limit]].tolist(), v[first[:limit]].tolist(), strict=True))
+    idx = _distinct(idx[np.argsort(cost[idx], kind="stable")], cost, search.length)[:limit]
     return list(zip(u[idx].tolist(), v[idx].tolist(), strict=True))
+
+
+def _distinct(idx: np.ndarray, cost: np.ndarray, length: float) -> np.ndarray:
+    """Edges whose best routes have the same length are almost always one route: keep the first of each."""
+    if len(idx) == 0:
+        return idx
+    return idx[np.r_[True, np.diff(cost[idx]) > 1e-9 * length]]

@@ -12,11 +12,12 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from planner_core.roadmap import compiled
 from planner_core.world.obstacles import World
 
 WALL = -1  # owner of the workspace-edge samples
-_MIN_PER_CIRCLE = 8
-_MAX_PER_CIRCLE = 96
+MIN_PER_CIRCLE = 8
+MAX_PER_CIRCLE = 96
 _MAX_SAMPLES = 80_000
 JITTER = 1e-4  # relative radial jitter of the samples: breaks exact co-circularity and collinearity
 
@@ -27,7 +28,7 @@ def sample_spacing(world: World) -> float:
     h = 2.0 * world.robot_radius
     if len(radii):
         h = min(h, float(np.median(radii)))
-        total = np.clip(np.ceil(2 * np.pi * radii / h), _MIN_PER_CIRCLE, _MAX_PER_CIRCLE).sum()
+        total = np.clip(np.ceil(2 * np.pi * radii / h), MIN_PER_CIRCLE, MAX_PER_CIRCLE).sum()
         if total > _MAX_SAMPLES:
             h *= total / _MAX_SAMPLES
     return h
@@ -35,7 +36,7 @@ def sample_spacing(world: World) -> float:
 
 def samples_per_circle(radius: np.ndarray, spacing: float) -> np.ndarray:
     """How many samples a circle of ``radius`` gets: its ordinals count them around it."""
-    return np.clip(np.ceil(2 * np.pi * np.asarray(radius, float) / spacing), _MIN_PER_CIRCLE, _MAX_PER_CIRCLE)
+    return np.clip(np.ceil(2 * np.pi * np.asarray(radius, float) / spacing), MIN_PER_CIRCLE, MAX_PER_CIRCLE)
 
 
 def circle_samples(circles: np.ndarray, ids: Iterable[str], spacing: float) -> tuple[np.ndarray, np.ndarray]:
@@ -86,9 +87,21 @@ def on_outer_boundary(world: World, pts: np.ndarray, owner_rows: np.ndarray) -> 
     one compound obstacle, so a sample inside any other circle is on an inner boundary)."""
     if len(pts) == 0 or world.n_circles < 2:
         return np.ones(len(pts), dtype=bool)
+    fast = compiled.buried(world, pts, owner_rows)
+    if fast is None:
+        return ~_buried(world, pts, owner_rows)
+    out, sure = fast
+    unsure = np.flatnonzero(~sure)
+    if len(unsure):
+        out[unsure] = _buried(world, pts[unsure], owner_rows[unsure])
+    return ~out
+
+
+def _buried(world: World, pts: np.ndarray, owner_rows: np.ndarray) -> np.ndarray:
+    """The numpy reference of the test above (``compiled.buried`` is compared with it)."""
     s_idx, c_idx = world.near_circles(pts, 0.0)  # by radius bucket: one huge circle does not widen the search
     d = np.hypot(*(pts[s_idx] - world.circles[c_idx, :2]).T)
     covered = (c_idx != owner_rows[s_idx]) & (d < world.circles[c_idx, 2] * (1 - 1e-9))
     buried = np.zeros(len(pts), dtype=bool)
     buried[s_idx[covered]] = True
-    return ~buried
+    return buried

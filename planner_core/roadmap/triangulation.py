@@ -15,6 +15,7 @@ import numpy as np
 from scipy.spatial import Delaunay, QhullError
 
 from planner_core import kernels
+from planner_core.roadmap import compiled
 
 QHULL_OPTIONS = "Qbb Qc Qz Q12"
 DEAD = -2  # owner of a removed sample
@@ -61,10 +62,13 @@ class Triangulation:
         self.pts = Buffer(np.asarray(pts, dtype=float))
         self.owner = Buffer(np.asarray(owner, dtype=np.int64))
         self.ordinal = Buffer(np.asarray(ordinal, dtype=np.int64))
-        d = Delaunay(self.pts.view, qhull_options=QHULL_OPTIONS)
-        self.tri = Buffer(d.simplices.astype(np.int64))
-        self.nbr = Buffer(d.neighbors.astype(np.int64))
-        self.alive = Buffer(np.ones(len(d.simplices), dtype=bool))
+        fast = compiled.delaunay(self.pts.view)  # the compiled sweep (same triangles) where kernels are on
+        if fast is None:
+            d = Delaunay(self.pts.view, qhull_options=QHULL_OPTIONS)
+            fast = d.simplices.astype(np.int64), d.neighbors.astype(np.int64)
+        self.tri = Buffer(fast[0])
+        self.nbr = Buffer(fast[1])
+        self.alive = Buffer(np.ones(len(fast[0]), dtype=bool))
         cc, cr2 = circumcircles(self.pts.view, self.tri.view)
         self.cc = Buffer(cc)
         self.cr2 = Buffer(cr2)
@@ -197,7 +201,10 @@ class Triangulation:
 
 
 def circumcircles(p: np.ndarray, tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Centres and squared radii of the triangles' circumcircles (the Voronoi vertices)."""
+    """Centres and squared radii of the triangles' circumcircles (the Voronoi vertices), computed from the
+    vertices in index order: a triangle's centre is the same to the last bit whichever way a triangulation
+    (Qhull, the compiled sweep, a local update) lists its corners."""
+    tri = np.sort(tri, axis=1)
     a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
     b, c = b - a, c - a
     d = 2 * (b[:, 0] * c[:, 1] - b[:, 1] * c[:, 0])

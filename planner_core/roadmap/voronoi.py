@@ -26,7 +26,10 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from planner_core import kernels
+from planner_core.roadmap import compiled
 from planner_core.roadmap.sampling import (
+    MAX_PER_CIRCLE,
+    MIN_PER_CIRCLE,
     WALL,
     circle_samples,
     inside_workspace,
@@ -92,18 +95,46 @@ class VoronoiGraph:
                                    np.concatenate([ordinal, np.zeros(len(wall), dtype=np.int64)]))
         self._samples_of: dict[str, np.ndarray] = {}  # circle id -> indices of its live samples
         order = np.argsort(owner, kind="stable")
-        cuts = np.flatnonzero(np.diff(owner[order])) + 1
-        for group in np.split(order, cuts) if len(order) else []:
-            self._samples_of[self._slot_ids[owner[group[0]]]] = group
+        cuts = np.r_[0, np.flatnonzero(np.diff(owner[order])) + 1, len(order)] if len(order) else np.zeros(1, int)
+        for a, b in zip(cuts[:-1].tolist(), cuts[1:].tolist(), strict=True):  # slices: no copy per circle
+            self._samples_of[self._slot_ids[owner[order[a]]]] = order[a:b]
         cc = self._mesh.cc.view
         self._vclear = Buffer(self._vertex_clearance(world, cc))
         self._keep = Buffer(np.zeros((len(cc), 3), dtype=bool))
         self._seg_clear = Buffer(np.full((len(cc), 3), np.nan))
         self._side = Buffer(np.zeros(len(cc)))
-        self._update_sides(np.arange(len(cc)))
         self._csr: tuple[np.ndarray, np.ndarray] | None = None
+        self._edge_cache: tuple[np.ndarray, np.ndarray] | None = None
         self._bridge: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._refresh_slots(np.arange(len(cc)))
+        if not self._build_flags():
+            self._update_sides(np.arange(len(cc)))
+            self._refresh_slots(np.arange(len(cc)))
+
+    def _build_flags(self) -> bool:
+        """Every triangle's longest side and edge flags in compiled passes, each edge once (what
+        ``_update_sides`` and ``_refresh_slots`` compute for all triangles; the same flags, the segment checks
+        exact); False with kernels off."""
+        jit = compiled.active()
+        if jit is None:
+            return False
+        m, world, f = self._mesh, self.world, kernels.arg
+        rr = world.robot_radius
+        tri, nbr, cc = f(m.tri.view, np.int64), f(m.nbr.view, np.int64), f(m.cc.view)
+        lo, hi = world.bounds[:2] + rr, world.bounds[2:] - rr
+        jit.longest_sides(nbr, cc, float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]), self._side.view)
+        keep, seg = self._keep.view, self._seg_clear.view
+        unsure = np.empty_like(keep)
+        jit.build_flags(tri, nbr, f(m.alive.view, np.bool_), f(self._vclear.view), cc, f(m.pts.view),
+                        f(m.owner.view, np.int64), f(m.ordinal.view, np.int64), f(self._slot_circle.view),
+                        float(self.spacing), f(world.bounds), float(rr), float(KAPPA), MIN_PER_CIRCLE, MAX_PER_CIRCLE,
+                        WALL, keep, unsure)
+        t, k = np.nonzero(unsure)
+        if len(t):
+            exact = compiled.segment_clearance(world, cc[t], cc[nbr[t, k]], rr)
+            seg[t, k] = exact
+            keep[t, k] = exact >= rr
+        jit.mirror_flags(nbr, keep, seg)
+        return True
 
     def _circle_samples(self, world: World, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The outer-boundary samples of the circles ``rows`` of ``world``: points, slots and ordinals."""
@@ -126,7 +157,10 @@ class VoronoiGraph:
             p = cc[ok]
             xmin, ymin, xmax, ymax = world.bounds
             wall = np.minimum.reduce([p[:, 0] - xmin, xmax - p[:, 0], p[:, 1] - ymin, ymax - p[:, 1]])
-            out[ok] = np.minimum(world.clearance(p), wall)
+            # No point is deeper than r_max inside a circle: beyond that far out of the bounds the wall decides.
+            near = np.flatnonzero(wall > -world.r_max) if world.n_circles else np.zeros(0, dtype=np.int64)
+            wall[near] = np.minimum(compiled.point_clearance(world, p[near]), wall[near])
+            out[ok] = wall
         return out
 
     # --- edge flags ---------------------------------------------------------------------------------------
@@ -230,6 +264,7 @@ class VoronoiGraph:
         seg[nb_t, nb_k] = seg[t[back], k[back]]
         self._csr = None
         self._bridge = None
+        self._edge_cache = None
 
     # --- incremental update -------------------------------------------------------------------------------
     def update(self, world: World, changed: Iterable[str]) -> UpdateStats:
@@ -360,6 +395,7 @@ class VoronoiGraph:
         jit.set_edge_flags(tris, nbr, ok, unsure, seg, self._keep.view, rr)
         self._csr = None
         self._bridge = None
+        self._edge_cache = None
 
     def _bound(self, values: np.ndarray, name: str) -> float:
         """A running upper bound of the finite ``values`` (kept as attribute ``name``; refreshed on growth)."""
@@ -490,11 +526,20 @@ class VoronoiGraph:
     @property
     def edges(self) -> np.ndarray:
         """(E, 2) kept edges as vertex (triangle) index pairs, each once."""
-        keep, nbr = self._keep.view, self._mesh.nbr.view
-        t, k = np.nonzero(keep)
-        n = nbr[t, k]
-        once = t < n
-        return np.column_stack((t[once], n[once]))
+        return self.edge_lengths()[0]
+
+    def edge_lengths(self) -> tuple[np.ndarray, np.ndarray]:
+        """The kept edges (as ``edges``) and their lengths, cached until the next change (a warm query ranks
+        every edge)."""
+        if self._edge_cache is None:
+            keep, nbr = self._keep.view, self._mesh.nbr.view
+            t, k = np.nonzero(keep)
+            n = nbr[t, k]
+            once = t < n
+            e = np.column_stack((t[once], n[once]))
+            cc = self._mesh.cc.view
+            self._edge_cache = (e, np.hypot(*(cc[e[:, 0]] - cc[e[:, 1]]).T))
+        return self._edge_cache
 
     def segments(self) -> np.ndarray:
         """(E, 2, 2) edge end points, for drawing."""
@@ -502,7 +547,18 @@ class VoronoiGraph:
         return np.stack([self.vertices[e[:, 0]], self.vertices[e[:, 1]]], axis=1)
 
     def used_vertices(self) -> np.ndarray:
-        return np.flatnonzero(self._keep.view.any(axis=1))
+        """Vertices with a kept edge (cached, read-only, until the next change)."""
+        return self._used()[0]
+
+    def _used(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The used vertices and their x and y as contiguous arrays: a join measures its distance to each."""
+        if getattr(self, "_used_cache", None) is None or self._used_cache[3] is not self._edge_cache:
+            used = np.flatnonzero(self._keep.view.any(axis=1))
+            used.setflags(write=False)
+            xy = self._mesh.cc.view[used]
+            self._used_cache = (used, np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1]),
+                                self.edge_lengths())
+        return self._used_cache[:3]
 
     def _base_csr(self) -> tuple[np.ndarray, np.ndarray]:
         """Adjacency in CSR form with a fixed stride of three (a triangle has three sides); unused sides are
@@ -519,7 +575,7 @@ class VoronoiGraph:
         other = cc[np.maximum(nbr, 0)]
         w = np.hypot(other[..., 0] - cc[:, None, 0], other[..., 1] - cc[:, None, 1])
         w = np.where(keep, w, 1.0)
-        return idx.ravel(), w.ravel()
+        return idx.ravel().astype(np.int32), w.ravel()  # scipy's index type: no conversion per query
 
     def _augmented(self, anchors: list[tuple[np.ndarray, np.ndarray]],
                    bridges: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> csr_matrix:
@@ -528,8 +584,9 @@ class VoronoiGraph:
         idx, w = self._base_csr()
         n = len(self._keep.view)
         counts = [len(a) for a, _ in anchors]
-        indptr = np.concatenate([np.arange(0, 3 * n + 1, 3), 3 * n + np.cumsum(counts)])
-        indices = np.concatenate([idx] + [a for a, _ in anchors])
+        indptr = np.concatenate([np.arange(0, 3 * n + 1, 3, dtype=np.int32),
+                                 (3 * n + np.cumsum(counts)).astype(np.int32)])
+        indices = np.concatenate([idx] + [a.astype(np.int32) for a, _ in anchors])
         data = np.concatenate([w] + [d for _, d in anchors])
         m = n + len(anchors)
         if bridges is None or len(bridges[0]) == 0:
@@ -552,19 +609,26 @@ class VoronoiGraph:
         """Vertices of ``pool`` (default: the graph's) joined to ``point`` by a collision-free segment, nearest
         first, with distances: the visible ones among the ``first`` nearest, further ones (4x as many each
         time) only while none is visible."""
-        used = self.used_vertices() if pool is None else pool
+        if pool is None:
+            used, xs, ys = self._used()
+        else:
+            used, xs, ys = pool, self.vertices[pool, 0], self.vertices[pool, 1]
         if len(used) == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
-        dist = np.hypot(*(self.vertices[used] - point).T)
-        order = np.argsort(dist)
+        d2 = (xs - point[0]) ** 2 + (ys - point[1]) ** 2  # squared: the order, without a root per vertex
+        order = _nearest_first(d2, first)
         k = first
         tried = 0
         while tried < len(order):
             batch = order[tried:k]
-            clear = self.world.segment_clearance(np.repeat(point[None], len(batch), 0), self.vertices[used[batch]])
-            ok = clear >= self.world.robot_radius
+            rr = self.world.robot_radius
+            ends = self.vertices[used[batch]]
+            clear = compiled.segment_clearance(self.world, np.repeat(point[None], len(batch), 0), ends, rr)
+            ok = clear >= rr
             if ok.any():
-                return used[batch[ok]], dist[batch[ok]]
+                return used[batch[ok]], np.hypot(*(ends[ok] - point).T)
+            if tried == 0 and len(order) < len(d2):
+                order = np.argsort(d2)  # the first few were hidden: all in order (rare)
             tried, k = k, min(k * 4, len(order))
             if tried >= 1024:
                 break
@@ -587,20 +651,24 @@ class VoronoiGraph:
         idx, d = self.visible_vertices(lead, pool, first)
         return idx, d + float(np.hypot(*(lead - point))), lead[None]
 
-    def shortest_paths(self, start: np.ndarray, goal: np.ndarray) -> RouteSearch | None:
+    def shortest_paths(self, start: np.ndarray, goal: np.ndarray, stretch: float | None = None) -> RouteSearch | None:
         """Dijkstra from the start and from the goal over the graph (None when either cannot join it).
 
         When the graph does not join them, the search is repeated on the graph bridged through its tight
-        spots (``_bridges``), so that "no route" is only answered where the free space is really cut.
+        spots (``_bridges``), so that "no route" is only answered where the free space is really cut. With
+        ``stretch`` the trees are exact only out to ``stretch`` times the shortest route's length (farther
+        vertices count as unreached): all that routes up to that stretch need, and the search then grows with
+        the route instead of the world.
         """
-        found = self._search(start, goal, bridged=False)
+        found = self._search(start, goal, bridged=False, stretch=stretch)
         if found is None or not np.isfinite(found.length):
-            again = self._search(start, goal, bridged=True)
+            again = self._search(start, goal, bridged=True, stretch=stretch)
             if again is not None and np.isfinite(again.length):
                 return again
         return found
 
-    def _search(self, start: np.ndarray, goal: np.ndarray, bridged: bool) -> RouteSearch | None:
+    def _search(self, start: np.ndarray, goal: np.ndarray, bridged: bool,
+                stretch: float | None = None) -> RouteSearch | None:
         # The bridged search joins more vertices: the nearest visible ones may lie on a dead-end piece.
         pool, first = (self._free_vertices(), _ANCHORS) if bridged else (None, 16)
         s_idx, s_d, s_lead = self.join(start, pool, first)
@@ -609,7 +677,7 @@ class VoronoiGraph:
             return None
         graph = self._augmented([(s_idx, s_d), (g_idx, g_d)], self._bridges() if bridged else None)
         n = len(self._keep.view)
-        dist, pred = dijkstra(graph, directed=True, indices=[n, n + 1], return_predecessors=True)
+        dist, pred = _trees(graph, n, g_idx, g_d, stretch, float(np.hypot(*(goal - start))))
         total = dist[0][g_idx] + g_d
         best = int(np.argmin(total))
         return RouteSearch(self, start, goal, dist[0], pred[0], dist[1], pred[1], n, int(g_idx[best]),
@@ -634,16 +702,17 @@ class VoronoiGraph:
             ok = 0.5 * (vclear[u] + vclear[v] - length) >= rr  # 1-Lipschitz: surely free
             unsure = np.flatnonzero(~ok)
             if len(unsure):
-                ok[unsure] = self.world.segment_clearance(cc[u[unsure]], cc[v[unsure]]) >= rr
+                ok[unsure] = compiled.segment_clearance(self.world, cc[u[unsure]], cc[v[unsure]], rr) >= rr
             self._bridge = (u[ok], v[ok], length[ok])
         return self._bridge
 
     def route(self, start: np.ndarray, goal: np.ndarray) -> Route | None:
         """Shortest collision-free route start -> graph -> goal, or None when there is none."""
         start, goal = np.asarray(start, float), np.asarray(goal, float)
-        if self.world.segment_clearance(start[None], goal[None])[0] >= self.world.robot_radius:
+        rr = self.world.robot_radius
+        if compiled.segment_clearance(self.world, start[None], goal[None], rr)[0] >= rr:
             return Route(np.stack([start, goal]), self.world.clearance(np.stack([start, goal])))
-        search = self.shortest_paths(start, goal)
+        search = self.shortest_paths(start, goal, stretch=1.0)
         if search is None or not np.isfinite(search.length):
             return None
         return search.route_through(None)
@@ -692,11 +761,47 @@ class RouteSearch:
         head = np.concatenate([self.start[None], self.start_lead])
         tail = np.concatenate([self.goal_lead[::-1], self.goal[None]])
         pts = np.concatenate([head, g.vertices[idx], tail])
-        return Route(pts, np.concatenate([g.world.clearance(head), g.clearance[idx], g.world.clearance(tail)]))
+        ends = compiled.point_clearance(g.world, np.concatenate([head, tail]))
+        return Route(pts, np.concatenate([ends[:len(head)], g.clearance[idx], ends[len(head):]]))
 
     def route_through(self, edge: tuple[int, int] | None) -> Route:
         """The route over ``edge`` (see ``nodes_through``)."""
         return self.route_of(self.nodes_through(edge))
+
+
+_FIRST_GUESS = 1.5  # the first bounded search assumes the route at most this many times the straight distance
+
+
+def _trees(graph: csr_matrix, n: int, g_idx: np.ndarray, g_d: np.ndarray, stretch: float | None,
+           straight: float) -> tuple[np.ndarray, np.ndarray]:
+    """Dijkstra from the start (row ``n``) and the goal (``n + 1``), exact out to ``stretch`` times the shortest
+    route's length L (all of it without ``stretch``). L is not known before: the first search stops at
+    ``stretch * _FIRST_GUESS`` times the straight distance; if L turns out longer, once more out to
+    ``stretch * L``, or unbounded when the goal was not reached. Every vertex within the bound has its exact
+    distance and tree predecessor, so every route up to that stretch is the same as from unbounded trees."""
+    def run(limit: float) -> tuple[np.ndarray, np.ndarray, float]:
+        dist, pred = dijkstra(graph, directed=True, indices=[n, n + 1], return_predecessors=True, limit=limit)
+        return dist, pred, float(np.min(dist[0][g_idx] + g_d))
+
+    if stretch is not None and straight > 0:
+        limit = stretch * _FIRST_GUESS * straight
+        dist, pred, length = run(limit)
+        if np.isfinite(length) and stretch * length <= limit:
+            return dist, pred
+        if np.isfinite(length):
+            dist, pred, length = run(stretch * length * (1 + 1e-12))
+            return dist, pred
+    dist, pred, _ = run(np.inf)
+    return dist, pred
+
+
+def _nearest_first(dist: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the ``k`` smallest ``dist`` (and any tied with the k-th), nearest first: what the start of
+    ``np.argsort(dist)`` gives, without sorting the whole graph for the first batch of a join."""
+    if len(dist) <= 4 * k:
+        return np.argsort(dist)
+    near = np.flatnonzero(dist <= np.partition(dist, k - 1)[k - 1])
+    return near[np.argsort(dist[near])]
 
 
 def build_graph(world: World, spacing: float | None = None) -> VoronoiGraph:
