@@ -104,7 +104,8 @@ class PlanRequest(WireMessage):
 
 
 class InputKind(StrEnum):
-    """What an input is (``AppliedInput.kind``), and the daemon worker's one job of its own (a snapshot)."""
+    """What an input is (``AppliedInput.kind``), and the daemon worker's jobs of its own (a snapshot, a
+    checkpoint: never inputs, never recorded as applied)."""
 
     OBSTACLES = "obstacles"
     GOAL = "goal"
@@ -115,6 +116,7 @@ class InputKind(StrEnum):
     REPLAN = "replan"
     RADIUS = "radius"
     SNAPSHOT = "snapshot"  # the world lane copies its graph for planning off the lane (not an input)
+    CHECKPOINT = "checkpoint"  # a new recording segment asks for the map's state in it (not an input)
 
 
 # --- outputs --------------------------------------------------------------------------------------------------

@@ -22,7 +22,7 @@ import service.recording.recorder as recorder_module
 from schemas import AddCircle, PoseUpdate
 from service.bench.recorder import measure
 from service.cli.main import main
-from service.recording.recorder import NotARecording, Recorder, read_recording, run_segments
+from service.recording.recorder import NotARecording, Recorder, read_recording, run_of, run_segments
 from service.replay import replay_file
 from tests.test_service_restart import idle, on_dir_with, wait_status, world_and_goals
 
@@ -86,9 +86,10 @@ def test_a_kept_run_deletes_only_segments_a_restart_no_longer_needs(tmp_path: Pa
 
 
 def test_a_capped_daemon_run_restores_and_replays_from_its_newest_segments(tmp_path: Path) -> None:
-    """A daemon rotating every 20 kB and keeping 4 segments, SIGKILLed after a goal, 40 updates and a pose: old
-    segments were deleted, the restart still has every circle the client sent, and the replay goes on from the
-    first checkpoint after the gap without differences."""
+    """A daemon rotating every 20 kB and keeping 4 segments, SIGKILLed after a goal, 40 updates, a pose and 150
+    status queries (recorded: segments without any state input): old segments were deleted, the restart still
+    has every circle the client sent, and the replay goes on from the first checkpoint after the gap without
+    differences."""
     directory = tmp_path / "rec"
     updates = 40
     daemon = on_dir_with(tmp_path, directory, "--record-rotate-mb", "0.02", "--record-keep", "4",
@@ -97,17 +98,23 @@ def test_a_capped_daemon_run_restores_and_replays_from_its_newest_segments(tmp_p
         with daemon.client() as c:
             n0 = c.status().circles
             c.set_goal("a", (1.0, 5.0), (19.0, 5.5))
+            # inputs on different keys are not ordered among themselves: the pose must not overtake its goal
+            wait_status(c, lambda s: s.robots and s.robots[0].robot_id == "a")
             for k in range(updates):
                 c.send_obstacles([AddCircle(op="add", id=f"rock-{k}", circle=(0.6 + 0.45 * k, 0.6, 0.2))])
             c.send_pose("a", (1.5, 5.0))
             before = wait_status(c, lambda s: s.revision == updates and idle(s) and s.robots
                                  and s.robots[0].pose is not None and tuple(s.robots[0].pose) == (1.5, 5.0))
+            rotated = max(run_of(p)[1] for p in directory.glob("*.mcap"))  # the newest segment's index
+            for _ in range(150):
+                c.status()
         time.sleep(0.7)  # the background flush
     finally:
         daemon.kill()
     (first,) = [p for p in directory.glob("*.mcap") if "." not in p.name[:-5]]
     segments = run_segments(first)
-    indexes = [int(p.name.split(".")[-2]) if p != first else 0 for p in segments]
+    indexes = [run_of(p)[1] for p in segments]
+    assert indexes[-1] > rotated + 2, (indexes, rotated)  # the status queries alone rotated it on
     assert len(segments) <= 5 and indexes[1] > 1, segments  # the open one may overlap the four kept
     again = on_dir_with(tmp_path, directory, "--checkpoint-after", "0")
     try:

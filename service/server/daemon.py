@@ -293,6 +293,8 @@ class MapService:
         if job.kind == InputKind.SNAPSHOT:  # not an input: the planning job waiting for it gives up
             job.payload[1].set_exception(WireError(ErrorCode.BUSY, "the daemon is shutting down"))
             return
+        if job.kind == InputKind.CHECKPOINT:
+            return
         self._record_applied(job, "superseded")
         query = job.query
         if query is not None:  # only at shutdown: queries are never coalesced
@@ -337,13 +339,22 @@ class MapService:
     def _count_applied(self, seconds: float) -> None:
         """After ``checkpoint_after_s`` seconds of worker time on inputs that change the map, its whole state
         goes into the recording (flushed): a restart then re-runs about that much work, not the whole run."""
-        limit = self.daemon.config.checkpoint_after_s
         self._work_since_checkpoint += seconds
-        due = self._work_since_checkpoint >= limit or self.checkpoint_due
-        if limit > 0 and due and self.daemon.recorder is not None:
+        if self._work_since_checkpoint >= self.daemon.config.checkpoint_after_s or self.checkpoint_due:
+            self._checkpoint()
+
+    def _checkpoint(self) -> None:
+        if self.daemon.config.checkpoint_after_s > 0 and self.daemon.recorder is not None:
             self._work_since_checkpoint, self.checkpoint_due = 0.0, False
             self.daemon.record(self.keys.checkpoint, self.engine.checkpoint())
             self.daemon.flush()
+
+    def checkpoint_soon(self) -> None:
+        """A new recording segment needs this map's state in it: after the next state input, or (an idle or
+        only queried map) as a background job of the world lane."""
+        self.checkpoint_due = True
+        self.worker.submit_replan(Job(InputKind.CHECKPOINT, None, coalesce=InputKind.CHECKPOINT,
+                                      key=self.keys.checkpoint))
 
     def _handle(self, job: Job, schedule: bool = True) -> None:
         t0 = time.perf_counter()
@@ -353,6 +364,10 @@ class MapService:
         if job.kind == InputKind.SNAPSHOT:
             radius, future = job.payload
             future.set_result(self.engine.take_snapshot(radius))
+            return
+        if job.kind == InputKind.CHECKPOINT:
+            if self.checkpoint_due:  # not taken after a state input meanwhile
+                self._checkpoint()
             return
         if job.kind == InputKind.POSE and schedule and self._planning.get(job.robot, job.rx) < job.rx:
             self._hold_pose(job)  # it follows a goal still being planned: it goes after that goal
@@ -609,10 +624,10 @@ class Daemon:
         return {m.keys.checkpoint for m in self.maps.values()} or {"(no map yet)"}
 
     def _on_rotate(self, segment: Path) -> None:
-        """A new segment: each map checkpoints after its next state input, so that a restart (and a replay of a
-        run whose older segments were deleted) can start in this segment."""
+        """A new segment: each map checkpoints in it soon, so that a restart (and a replay of a run whose older
+        segments were deleted) can start in this segment."""
         for m in list(self.maps.values()):
-            m.checkpoint_due = True
+            m.checkpoint_soon()
 
     def next_rx(self) -> int:
         return next(self._rx)
