@@ -47,3 +47,12 @@ def _kernels_as_found():
     yield
     if not was_on:
         kernels.disable()
+
+
+@pytest.fixture
+def kernels_on():
+    """The compiled kernels on for a test (``pytestmark = pytest.mark.usefixtures("kernels_on")``);
+    ``_kernels_as_found`` turns them off again after it."""
+    from planner_core import kernels
+
+    assert kernels.warm_up(), "numba is a dependency: the compiled kernels must load"

@@ -16,14 +16,7 @@ from planner_core.world.obstacles import World
 SCALES = (0.01, 1.0, 1e5)
 
 
-@pytest.fixture(autouse=True)
-def _kernels_on():
-    """Every test here runs with the compiled kernels on, and leaves the process as it found it."""
-    was_on = kernels.active() is not None
-    assert kernels.warm_up(), "numba is a dependency: the compiled kernels must load"
-    yield
-    if not was_on:
-        kernels.disable()
+pytestmark = pytest.mark.usefixtures("kernels_on")  # every test here runs with the compiled kernels on
 
 
 def test_kernels_are_used_when_on_and_not_when_off():

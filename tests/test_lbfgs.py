@@ -19,14 +19,7 @@ from planner_core.roadmap.voronoi import build_graph
 from planner_core.world.obstacles import World
 from tests.test_kernels import _forest, _spline
 
-
-@pytest.fixture(autouse=True)
-def _kernels_on():
-    was_on = kernels.active() is not None
-    assert kernels.warm_up(), "numba is a dependency: the compiled kernels must load"
-    yield
-    if not was_on:
-        kernels.disable()
+pytestmark = pytest.mark.usefixtures("kernels_on")  # every test here runs with the compiled kernels on
 
 
 def _minimise(fun, x0: np.ndarray, *, maxiter: int = 2000, ftol: float = 1e-15, gtol: float = 1e-10):  # noqa: ANN001

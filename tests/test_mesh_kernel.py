@@ -11,15 +11,7 @@ from scipy.spatial import Delaunay
 from planner_core import kernels
 from planner_core.roadmap.triangulation import QHULL_OPTIONS, Triangulation
 
-
-@pytest.fixture(autouse=True)
-def _kernels_on():
-    """Every test here runs with the compiled kernels on, and leaves the process as it found it."""
-    was_on = kernels.active() is not None
-    assert kernels.warm_up(), "numba is a dependency: the compiled kernels must load"
-    yield
-    if not was_on:
-        kernels.disable()
+pytestmark = pytest.mark.usefixtures("kernels_on")  # every test here runs with the compiled kernels on
 
 
 def _triples(tri: np.ndarray) -> set[tuple[int, ...]]:

@@ -21,13 +21,7 @@ from service.bench.worlds import forest, suite
 SCENARIOS = sorted((Path(__file__).resolve().parents[2] / "shared" / "scenarios").glob("*.json"))
 
 
-@pytest.fixture(autouse=True)
-def _kernels_on():
-    was_on = kernels.active() is not None
-    assert kernels.warm_up(), "numba is a dependency: the compiled kernels must load"
-    yield
-    if not was_on:
-        kernels.disable()
+pytestmark = pytest.mark.usefixtures("kernels_on")  # every test here runs with the compiled kernels on
 
 
 def _worlds() -> list[tuple[str, World]]:
