@@ -174,9 +174,13 @@ def test_a_ros2_robot_gets_its_path_as_nav_msgs_path(served: tuple[DaemonProcess
     for (x0, y0, yaw), (x1, y1, _) in zip(poses, poses[1:], strict=False):
         if (x1, y1) != (x0, y0):
             assert math.isclose(math.atan2(y1 - y0, x1 - x0), yaw, abs_tol=1e-9)
-    with daemon.client() as c:  # the JSON side sees the same robot
-        status = {r.robot_id: r for r in c.status().robots}
-        assert status["r1"].status is PlanStatus.OK and status["r1"].path_points == len(path)
+    with daemon.client() as c:  # the JSON side sees the same robot, on its newest path
+        status = {r.robot_id: r for r in c.status().robots}["r1"]
+        assert status.status is PlanStatus.OK
+        while status.path_points != len(path):  # the refinement of the first path came meanwhile (else: no plan, fails)
+            _, poses = bridge.plan()
+            path = [(x, y) for x, y, _ in poses]
+            assert_valid_path(path, TWO_WAYS["circles"], TWO_WAYS["bounds"], TWO_WAYS["robot_radius"], start, goal)
 
 
 def test_bad_ros2_input_is_refused_and_the_daemon_goes_on(served: tuple[DaemonProcess, Bridge]) -> None:
