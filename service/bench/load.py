@@ -102,6 +102,7 @@ class LoadConfig:
     movers: int = 6
     queue_size: int | None = None
     checkpoint_after: float | None = None  # the daemon's --checkpoint-after (None: its default)
+    plan_threads: int | None = None  # the daemon's --plan-threads (None: its default)
     restart: bool = False  # afterwards, time a restart on the run's recording directory
     seed: int = 1
     drain_s: float = DRAIN_S
@@ -455,7 +456,8 @@ class _LoadRun:
     def _serve_options(self) -> list[str]:
         cfg = self.cfg
         return [*(["--queue-size", str(cfg.queue_size)] if cfg.queue_size is not None else []),
-                *(["--checkpoint-after", str(cfg.checkpoint_after)] if cfg.checkpoint_after is not None else [])]
+                *(["--checkpoint-after", str(cfg.checkpoint_after)] if cfg.checkpoint_after is not None else []),
+                *(["--plan-threads", str(cfg.plan_threads)] if cfg.plan_threads is not None else [])]
 
     def _restart(self, final: Any) -> dict[str, Any]:
         """A daemon started again on the run's recording directory: how long until it serves, from what (a
@@ -709,13 +711,14 @@ def format_load(results: list[dict[str, Any]]) -> str:
 
 def run_load_bench(*, robots: list[int], seconds: float = 20.0, update_hz: float = 5.0, pose_hz: float = 5.0,
                    speed: float = 8.0, deadline_ms: float = 1000.0, overload: bool = True,
-                   checkpoint_after: float | None = None, json_out: Path | None = None,
-                   print_json: bool = False) -> int:
+                   checkpoint_after: float | None = None, plan_threads: int | None = None,
+                   json_out: Path | None = None, print_json: bool = False) -> int:
     """Every fleet size (each followed by a timed restart on its recording), then the overload run; prints the
     table (on stderr with ``print_json``, which prints the JSON on stdout) and writes the JSON."""
     out = sys.stderr if print_json else sys.stdout
     configs = [LoadConfig(robots=n, seconds=seconds, update_hz=update_hz, pose_hz=pose_hz, speed=speed,
-                          deadline_ms=deadline_ms, checkpoint_after=checkpoint_after, restart=True) for n in robots]
+                          deadline_ms=deadline_ms, checkpoint_after=checkpoint_after, plan_threads=plan_threads,
+                          restart=True) for n in robots]
     if overload:
         configs.append(LoadConfig(robots=32, seconds=10.0, update_hz=20.0, pose_hz=20.0, speed=speed,
                                   deadline_ms=deadline_ms, queue_size=16, label="overload q16"))
@@ -754,6 +757,7 @@ def add_parser(sub: argparse._SubParsersAction, common: argparse.ArgumentParser)
     p.add_argument("--checkpoint-after", type=float, metavar="S",
                    help="the daemon's --checkpoint-after (default: its own, 2 s); 0 shows a restart that re-runs "
                         "the whole history")
+    p.add_argument("--plan-threads", type=int, metavar="N", help="the daemon's --plan-threads (default: its own, 1)")
     p.add_argument("--no-overload", action="store_true",
                    help="skip the overload run (32 robots, queue 16, poses and updates at 20 Hz, 10 s)")
     p.set_defaults(func=_run)
@@ -772,5 +776,6 @@ def _run(args: argparse.Namespace) -> int:
         raise InputError(f"--checkpoint-after must be >= 0, got {args.checkpoint_after:g}")
     return run_load_bench(robots=robots, seconds=args.seconds, update_hz=args.update_hz, pose_hz=args.pose_hz,
                           speed=args.speed, deadline_ms=args.deadline_ms, overload=not args.no_overload,
-                          checkpoint_after=args.checkpoint_after, json_out=Path(args.out) if args.out else None,
+                          checkpoint_after=args.checkpoint_after, plan_threads=args.plan_threads,
+                          json_out=Path(args.out) if args.out else None,
                           print_json=args.json)
