@@ -140,16 +140,7 @@ def edit_grid(grid: NeighborGrid, old: np.ndarray, new: np.ndarray, dirty: np.nd
     def cells_of(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(circle, cell) pairs whose cell centre is within the circle's reach (and half a cell diagonal)."""
         reach = c[:, 2] + np.maximum(c[:, 2] + 2 * robot_radius, margin) + half
-        first = np.clip(np.ceil((c[:, :2] - reach[:, None] - lo) / cell - 0.5), 0, [nx - 1, ny - 1]).astype(np.int64)
-        last = np.clip(np.floor((c[:, :2] + reach[:, None] - lo) / cell - 0.5), -1, [nx - 1, ny - 1]).astype(np.int64)
-        wide = np.maximum(last - first + 1, 0)
-        counts = wide[:, 0] * wide[:, 1]
-        who = np.repeat(np.arange(len(c)), counts)
-        k = np.arange(len(who)) - np.repeat(np.cumsum(counts) - counts, counts)
-        gx = first[who, 0] + k // np.maximum(wide[who, 1], 1)
-        gy = first[who, 1] + k % np.maximum(wide[who, 1], 1)
-        inside = np.hypot(lo[0] + (gx + 0.5) * cell - c[who, 0], lo[1] + (gy + 0.5) * cell - c[who, 1]) <= reach[who]
-        return who[inside], (gx * ny + gy)[inside]
+        return _cells_near(c[:, :2], reach, lo, cell, (nx, ny))
 
     _, out_cells = cells_of(old[gone])
     who, in_cells = cells_of(new[come])
