@@ -38,6 +38,21 @@ class RadiusBucket:
     r_max: float
 
 
+def _min_labels(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """The smallest node of each connected component of the graph on ``n`` nodes with edges ``i[k] - j[k]``:
+    min-label propagation with pointer jumping, a few vectorised passes even for long chains."""
+    label = np.arange(n)
+    while True:
+        low = np.minimum(label[i], label[j])
+        new = label.copy()
+        np.minimum.at(new, i, low)
+        np.minimum.at(new, j, low)
+        new = new[new]
+        if np.array_equal(new, label):
+            return label
+        label = new
+
+
 @dataclass(frozen=True, eq=False)
 class World:
     """Circles ``(x, y, r)`` in a workspace rectangle, for a disk robot of ``robot_radius``."""
@@ -215,17 +230,7 @@ class World:
         """Compound obstacle index of every circle (intersecting circles share one)."""
         n = self.n_circles
         i, j, _ = self._overlaps
-        # Min-label propagation with pointer jumping: a few vectorised passes even for long chains.
-        label = np.arange(n)
-        while True:
-            low = np.minimum(label[i], label[j])
-            new = label.copy()
-            np.minimum.at(new, i, low)
-            np.minimum.at(new, j, low)
-            new = new[new]
-            if np.array_equal(new, label):
-                break
-            label = new
+        label = _min_labels(n, i, j)
         _, dense = np.unique(label, return_inverse=True)
         return dense.astype(np.int64)
 
@@ -518,16 +523,7 @@ class World:
         if len(u):
             values, inv = np.unique(np.concatenate([u, v]), return_inverse=True)
             a, b = inv[: len(u)], inv[len(u):]
-            comp = np.arange(len(values))
-            while True:  # min-label propagation on the few labels involved
-                low = np.minimum(comp[a], comp[b])
-                nxt = comp.copy()
-                np.minimum.at(nxt, a, low)
-                np.minimum.at(nxt, b, low)
-                nxt = nxt[nxt]
-                if np.array_equal(nxt, comp):
-                    break
-                comp = nxt
+            comp = _min_labels(len(values), a, b)  # on the few labels involved
             remap = values[comp]
             pos = np.searchsorted(values, label)
             hit = (pos < len(values)) & (values[np.minimum(pos, len(values) - 1)] == label)
