@@ -292,7 +292,8 @@ def test_bounded_search_gives_the_routes_of_the_full_search(name: str, world: Wo
 
     bounded = answers()
     full = VoronoiGraph.shortest_paths
-    monkeypatch.setattr(VoronoiGraph, "shortest_paths", lambda self, s, g, stretch=None: full(self, s, g))
+    monkeypatch.setattr(VoronoiGraph, "shortest_paths",
+                        lambda self, s, g, stretch=None, best_only=False: full(self, s, g))
     assert answers() == bounded
     assert any(bounded[::2])
 

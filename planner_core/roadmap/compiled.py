@@ -36,6 +36,21 @@ def active() -> ModuleType | None:
     return _loaded
 
 
+_routes: ModuleType | None = None
+
+
+def routes() -> ModuleType | None:
+    """``kernels_routes`` (the warm query's route search) when the process has turned the kernels on, else None."""
+    global _routes
+    if kernels.active() is None:
+        return None
+    if _routes is None:
+        from planner_core.roadmap import kernels_routes
+
+        _routes = kernels_routes
+    return _routes
+
+
 def _grid(world: World, count: int) -> NeighborGrid | None:
     """The cost function's candidate grid without alpha (shared with it), or None where it is not built yet and
     ``count`` queries would not repay building it (about 3 us per circle): an incremental update asks about a
@@ -164,9 +179,31 @@ def warm_up() -> None:
     buf = np.empty((12, 2))
     jit.loop_turns(np.array([0, 1], dtype=np.int64), np.array([1], dtype=np.int64), pts, 0.0, 0.0, 1.0, 1.0, pts,
                    buf, np.empty(4, dtype=np.int64))
+    _warm_routes(routes(), pts)
     start, items = jit.bucket_centres(c, c, 0.0, 0.0, 10.0, 1, 1)
     jit.ring_clearance(pts, c, c, c, 1.0, 0.0, 0.0, 10.0, 1, 1, start, items, _MAX_RINGS, np.empty(4),
                        np.empty(4, dtype=np.bool_))
+
+
+def _warm_routes(jit: ModuleType, cc: np.ndarray) -> None:
+    """Load the route search's kernels with the types ``VoronoiGraph`` and ``distinct_routes`` pass: a path of
+    four vertices (stride-3 adjacency, self-loops where no edge) searched from both ends."""
+    i8 = np.int64
+    idx = np.array([1, 0, 0, 0, 2, 1, 1, 3, 2, 2, 3, 3], dtype=np.int32)
+    w = np.ones(12)
+    one, zero = np.array([0], dtype=i8), np.zeros(1)
+    dist, pred = np.empty((2, 6)), np.empty((2, 6), dtype=i8)
+    settled = np.empty(4, dtype=i8)
+    for t, guided, bound in ((0, True, np.inf), (1, False, 10.0)):
+        jit.search_tree(idx, w, 4, 4 + t, one if t == 0 else one + 3, zero, one + 3 if t == 0 else one, zero, cc,
+                        0.0, 0.0, guided, 3.0, bound, dist[t], pred[t], settled)
+    eu, ev = jit.rank_edges(idx, w, settled, dist[0], dist[1], 3.0, 3.0, 400)
+    refs = np.array([[0.5, 0.5]])
+    lead = np.zeros((0, 2))
+    jit.select_routes(eu, ev, pred[0], pred[1], 4, np.arange(4, dtype=i8), cc, cc[0].copy(), lead, lead,
+                      cc[3].copy(), refs, np.zeros((1, 1), dtype=i8), 2)
+    ys = np.ascontiguousarray(refs[:, 1])
+    jit.loop_winding_banded(cc, refs, ys, np.zeros(1, dtype=i8), np.empty(1, dtype=i8))
 
 
 kernels.on_warm_up(warm_up)

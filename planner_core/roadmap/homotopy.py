@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import weakref
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -33,6 +34,17 @@ class References:
 
     points: np.ndarray
     ids: tuple[str, ...]
+
+    @cached_property
+    def index(self) -> dict[str, int]:
+        """Reference circle id -> its position."""
+        return {ref: i for i, ref in enumerate(self.ids)}
+
+    @cached_property
+    def by_y(self) -> tuple[np.ndarray, np.ndarray]:
+        """The points' y sorted and their order (the banded winding count)."""
+        order = np.argsort(self.points[:, 1], kind="stable").astype(np.int64)
+        return np.ascontiguousarray(self.points[order, 1]), order
 
     @classmethod
     def of(cls, world: World) -> References:
@@ -63,7 +75,14 @@ def winding_numbers(path: np.ndarray, refs: References) -> np.ndarray:
     path = np.asarray(path, dtype=float)
     if len(refs.ids) == 0 or len(path) < 2:
         return np.zeros(len(refs.ids), dtype=np.int64)
-    return _loop_winding(np.concatenate([path, path[:1]]), refs.points)
+    loop = np.concatenate([path, path[:1]])
+    jit = compiled.routes()
+    if jit is not None:  # a dense path around many references: each segment against its y band only
+        ys, order = refs.by_y
+        out = np.empty(len(refs.ids), dtype=np.int64)
+        jit.loop_winding_banded(loop, kernels.arg(refs.points), ys, order, out)
+        return out
+    return _loop_winding(loop, refs.points)
 
 
 def same_class(a: np.ndarray, b: np.ndarray, points: np.ndarray) -> bool:
@@ -142,7 +161,16 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
         straight = Route(np.stack([start, goal]), compiled.point_clearance(graph.world, np.stack([start, goal])))
         out.append(ClassRoute(straight, STRAIGHT))
         seen.add(STRAIGHT)
-    search = graph.shortest_paths(start, goal, stretch=max_stretch)
+    if len(out) >= k:
+        return out[:k]
+    jit = compiled.routes()
+    # Compiled, the search first covers only the routes up to FIRST_STRETCH (only the shortest route when that is
+    # all that is wanted), and widens to max_stretch when the classes wanted are not all among those.
+    only_best = jit is not None and k - len(out) == 1
+    first = max_stretch if jit is None else (1.0 if only_best else min(FIRST_STRETCH, max_stretch))
+    search = graph.shortest_paths(start, goal, stretch=first, best_only=only_best)
+    if search is not None and search.settled is None and first != max_stretch:
+        search = graph.shortest_paths(start, goal, stretch=max_stretch)  # bridged: scipy's search, all of it
     if search is None or not np.isfinite(search.length):
         return out[:k]
     best_nodes = search.nodes_through(None)
@@ -151,6 +179,19 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
     if best_class not in seen and len(out) < k:
         out.append(ClassRoute(best, best_class))
         seen.add(best_class)
+    if len(out) >= k:
+        return out[:k]
+    if search.settled is not None:
+        for stretch in sorted({min(FIRST_STRETCH, max_stretch), max_stretch}):
+            if not search.goal_tree or (search.stretch is not None and search.stretch < stretch):
+                search = graph.widen(search, stretch)
+            if search.settled is None:
+                break  # the compiled heap was full: scipy's search, all of it, below
+            found, complete = _compiled_routes(jit, search, best_nodes, refs, out, k, max_stretch, max_tries)
+            if complete or stretch >= max_stretch:
+                out.extend(found)
+                return out[:k]
+        search = graph.shortest_paths(start, goal, stretch=max_stretch)
     # Candidates are told apart by the loop they make with the shortest route: it is small for the many
     # near-copies, so their winding numbers are cheap; the full signature is computed for new classes only.
     seen_loops: set[HomotopyClass] = {()}
@@ -170,6 +211,56 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
             seen.add(cls)
             out.append(ClassRoute(route, cls))
     return out[:k]
+
+
+FIRST_STRETCH = 1.05
+"""The compiled route search first looks for the classes among routes up to this stretch of the shortest (on the
+given forests the three classes' routes are within 1.012 of it), and only when they are not all there out to
+``max_stretch``: its trees then cover an ellipse around start and goal instead of most of a forest."""
+
+
+def _compiled_routes(jit, search: RouteSearch, best: list[int], refs: References,  # noqa: ANN001 - kernels_routes
+                     found: list[ClassRoute], k: int, max_stretch: float,
+                     max_tries: int) -> tuple[list[ClassRoute], bool]:
+    """The loop of ``distinct_routes`` over the ranked edges in two compiled calls (``kernels_routes.rank_edges``
+    over the searched vertices' edges, ``select_routes``: the same routes and classes); Python builds only the
+    routes it keeps. Over a search exact up to ``search.stretch`` (below ``max_stretch``), the ranking is the full
+    ranking's start, so the routes are final when all ``k`` were found or ``max_tries`` edges were ranked
+    (``complete``)."""
+    f = kernels.arg
+    idx, w = search.graph.adjacency()
+    dist_s, dist_g = f(search.dist_s), f(search.dist_g)
+    cut = max_stretch if search.stretch is None else min(search.stretch, max_stretch)
+    eu, ev = jit.rank_edges(idx, w, f(search.settled, np.int64), dist_s, dist_g, float(search.length), float(cut),
+                            int(max_tries))
+    if len(eu) == 0:
+        return [], False
+    r = len(refs.ids)
+    seen = np.zeros((len(found), r), dtype=np.int64)
+    for i, c in enumerate(found):
+        seen[i] = _dense(c.homotopy, refs)
+    kept = jit.select_routes(eu, ev, f(search.pred_s, np.int64), f(search.pred_g, np.int64), int(search.n),
+                             f(np.asarray(best, dtype=np.int64), np.int64), f(search.graph.vertices), f(search.start),
+                             f(search.start_lead), f(search.goal_lead), f(search.goal), f(refs.points), seen,
+                             k - len(found))
+    out = []
+    for e in kept.tolist():
+        if e < 0:  # a vertex the trees did not reach: the search's own error
+            search.nodes_through((int(eu[-1 - e]), int(ev[-1 - e])))
+            raise ValueError("vertex not reached by the search")
+        route = search.route_of(search.nodes_through((int(eu[e]), int(ev[e]))))
+        out.append(ClassRoute(route, homotopy_class(route.points, refs)))
+    return out, len(found) + len(out) >= k or len(eu) >= max_tries
+
+
+def _dense(cls: HomotopyClass, refs: References) -> np.ndarray:
+    """A class signature as winding numbers over all reference points."""
+    out = np.zeros(len(refs.ids), dtype=np.int64)
+    if cls:
+        where = refs.index
+        for ref, m in cls:
+            out[where[ref]] = m
+    return out
 
 
 class _RouteNodes:

@@ -651,16 +651,18 @@ class VoronoiGraph:
         idx, d = self.visible_vertices(lead, pool, first)
         return idx, d + float(np.hypot(*(lead - point))), lead[None]
 
-    def shortest_paths(self, start: np.ndarray, goal: np.ndarray, stretch: float | None = None) -> RouteSearch | None:
+    def shortest_paths(self, start: np.ndarray, goal: np.ndarray, stretch: float | None = None,
+                       best_only: bool = False) -> RouteSearch | None:
         """Dijkstra from the start and from the goal over the graph (None when either cannot join it).
 
         When the graph does not join them, the search is repeated on the graph bridged through its tight
         spots (``_bridges``), so that "no route" is only answered where the free space is really cut. With
         ``stretch`` the trees are exact only out to ``stretch`` times the shortest route's length (farther
         vertices count as unreached): all that routes up to that stretch need, and the search then grows with
-        the route instead of the world.
+        the route instead of the world. ``best_only``: only the shortest route will be asked for (the compiled
+        search then leaves the goal's tree out; ``widen`` adds it).
         """
-        found = self._search(start, goal, bridged=False, stretch=stretch)
+        found = self._search(start, goal, bridged=False, stretch=stretch, best_only=best_only)
         if found is None or not np.isfinite(found.length):
             again = self._search(start, goal, bridged=True, stretch=stretch)
             if again is not None and np.isfinite(again.length):
@@ -668,20 +670,84 @@ class VoronoiGraph:
         return found
 
     def _search(self, start: np.ndarray, goal: np.ndarray, bridged: bool,
-                stretch: float | None = None) -> RouteSearch | None:
+                stretch: float | None = None, best_only: bool = False) -> RouteSearch | None:
         # The bridged search joins more vertices: the nearest visible ones may lie on a dead-end piece.
         pool, first = (self._free_vertices(), _ANCHORS) if bridged else (None, 16)
         s_idx, s_d, s_lead = self.join(start, pool, first)
         g_idx, g_d, g_lead = self.join(goal, pool, first)
         if len(s_idx) == 0 or len(g_idx) == 0:
             return None
-        graph = self._augmented([(s_idx, s_d), (g_idx, g_d)], self._bridges() if bridged else None)
         n = len(self._keep.view)
+        jit = compiled.routes()
+        if jit is not None and not bridged:  # the compiled search on the adjacency prepared once per graph
+            return self._search_jit(jit, start, goal, (s_idx, s_d, s_lead), (g_idx, g_d, g_lead), stretch, best_only)
+        graph = self._augmented([(s_idx, s_d), (g_idx, g_d)], self._bridges() if bridged else None)
         dist, pred = _trees(graph, n, g_idx, g_d, stretch, float(np.hypot(*(goal - start))))
         total = dist[0][g_idx] + g_d
         best = int(np.argmin(total))
         return RouteSearch(self, start, goal, dist[0], pred[0], dist[1], pred[1], n, int(g_idx[best]),
                            float(total[best]), s_lead, g_lead)
+
+    def widen(self, search: RouteSearch, stretch: float | None) -> RouteSearch:
+        """The compiled ``search`` again, exact out to ``stretch`` (its joins kept): a route search that asked
+        for the first few classes within a small stretch and did not find them all there."""
+        return self._search_jit(compiled.routes(), search.start, search.goal, *search.joins, stretch)
+
+    def _search_jit(self, jit, start: np.ndarray, goal: np.ndarray,  # noqa: ANN001 - kernels_routes
+                    s_join: tuple[np.ndarray, ...], g_join: tuple[np.ndarray, ...],
+                    stretch: float | None, best_only: bool = False) -> RouteSearch | None:
+        trees = self._trees_jit(jit, start, goal, s_join[:2], g_join[:2], stretch, best_only)
+        if trees is None:  # the compiled heap was full (vertices searched again): scipy's search
+            graph = self._augmented([s_join[:2], g_join[:2]])
+            n = len(self._keep.view)
+            dist, pred = _trees(graph, n, g_join[0], g_join[1], stretch, float(np.hypot(*(goal - start))))
+            total = dist[0][g_join[0]] + g_join[1]
+            best = int(np.argmin(total))
+            return RouteSearch(self, start, goal, dist[0], pred[0], dist[1], pred[1], n, int(g_join[0][best]),
+                               float(total[best]), s_join[2], g_join[2])
+        dist, pred, settled = trees
+        g_idx, g_d = g_join[:2]
+        total = dist[0][g_idx] + g_d
+        best = int(np.argmin(total))
+        return RouteSearch(self, start, goal, dist[0], pred[0], dist[1], pred[1], len(self._keep.view),
+                           int(g_idx[best]), float(total[best]), s_join[2], g_join[2], settled, stretch,
+                           (s_join, g_join), not best_only)
+
+    def adjacency(self) -> tuple[np.ndarray, np.ndarray]:
+        """The graph's stride-3 adjacency (``_base_csr``: vertex v's neighbours at ``3 v .. 3 v + 2``, self-loops
+        where a side has no edge) and its edge lengths, cached until the next change."""
+        return self._base_csr()
+
+    def _trees_jit(self, jit, start: np.ndarray, goal: np.ndarray,  # noqa: ANN001 - kernels_routes
+                   s_join: tuple[np.ndarray, np.ndarray], g_join: tuple[np.ndarray, np.ndarray],
+                   stretch: float | None, best_only: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """``_trees`` without bridges in compiled code (``kernels_routes.search_tree``): no matrix per query, and
+        with ``stretch`` an A* cut to the ellipse that routes up to that stretch can pass (the same routes);
+        ``best_only``: the start's tree alone (the goal's unreached). None where the compiled heap was full."""
+        idx, w = self._base_csr()
+        n = len(self._keep.view)
+        f = kernels.arg
+        cc = f(self.vertices)
+        (s_idx, s_d), (g_idx, g_d) = ((f(i, np.int64), f(d)) for i, d in (s_join, g_join))
+        guided = stretch is not None and float(np.hypot(*(goal - start))) > 0
+        factor = float(stretch) if guided else 0.0
+        dist = np.empty((2, n + 2))
+        pred = np.empty((2, n + 2), dtype=np.int64)
+        settled = np.empty(n, dtype=np.int64)
+        scratch = np.empty(n, dtype=np.int64)
+        count, _ = jit.search_tree(idx, w, n, n, s_idx, s_d, g_idx, g_d, cc, float(goal[0]), float(goal[1]), guided,
+                                   factor, np.inf, dist[0], pred[0], settled)
+        if count < 0:
+            return None
+        if best_only:
+            dist[1], pred[1] = np.inf, jit.NO_PRED
+            return dist, pred, settled[:count]
+        length = float(np.min(dist[0][g_idx] + g_d))
+        bound = factor * length * (1 + jit.BOUND_SLACK) if guided and np.isfinite(length) else np.inf
+        if jit.search_tree(idx, w, n, n + 1, g_idx, g_d, s_idx, s_d, cc, float(start[0]), float(start[1]),
+                           guided and np.isfinite(length), factor, bound, dist[1], pred[1], scratch)[0] < 0:
+            return None
+        return dist, pred, settled[:count]
 
     def _free_vertices(self) -> np.ndarray:
         """Live vertices that leave the robot room, in an edge or not."""
@@ -734,6 +800,10 @@ class RouteSearch:
     length: float  # of the shortest route
     start_lead: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # start -> these -> graph
     goal_lead: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # graph -> these -> goal
+    settled: np.ndarray | None = None  # the compiled search's reached vertices of the start tree (else None)
+    stretch: float | None = None  # the compiled search's: its trees are exact for routes up to this stretch
+    joins: tuple = ()  # the compiled search's joins of start and goal (``widen`` keeps them)
+    goal_tree: bool = True  # False: a compiled search for the shortest route only (dist_g, pred_g unreached)
 
     def _walk(self, pred: np.ndarray, node: int, root: int) -> list[int]:
         """Vertices from ``node`` up the tree to (and without) ``root``."""

@@ -1,0 +1,432 @@
+"""Compiled kernels of a warm query's route search (numba), loaded with the roadmap's (``roadmap.compiled``).
+
+A warm query on a large forest spent most of its route search in scipy's Dijkstra over the whole graph (with an
+adjacency matrix assembled per query) and in numpy passes over every edge. Here:
+
+- ``search_tree``: one shortest-path tree over the graph's fixed-stride adjacency (``VoronoiGraph._base_csr``,
+  built once per graph) plus the query's anchor edges, without assembling a matrix. Bounded, it is an A*
+  towards the other end (the straight distance is a lower bound of every route's rest, all edges being straight
+  segments), stopped once no vertex can lie on a route up to ``stretch`` times the shortest: the vertices that
+  the bounded trees need (``ds + dg <= stretch * L``) lie in an ellipse around start and goal instead of two
+  disks of radius ``stretch * L``, and their distances and tree predecessors are Dijkstra's (a settled vertex
+  that gets a shorter distance later is searched again, so rounding in the bound cannot leave one wrong).
+- ``rank_edges``: ``homotopy._ranked_edges`` over the edges at the searched vertices only.
+- ``select_routes``: ``homotopy.distinct_routes``'s loop over the ranked edges (route, loop against the shortest
+  route, class) in one call.
+- ``loop_winding_banded``: ``kernels_jit.loop_winding_kernel`` for many points, each segment tested only against
+  the points in its y band (points sorted by y once per world): the same integer counts.
+
+References (tests/test_route_kernels.py): scipy's Dijkstra (and networkx), the numpy ranking, the Python loop.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from planner_core.kernels_jit import loop_winding_kernel, route_nodes
+from planner_core.roadmap.kernels_roadmap import loop_turns
+
+NO_PRED = -9999  # scipy.sparse.csgraph's "no predecessor"
+BOUND_SLACK = 1e-9  # the bounded search runs this fraction beyond stretch * L: rounding in the A* keys
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _dist(dx, dy):  # noqa: ANN001, ANN202
+    """The A* key's straight distance (within an ulp of ``hypot``, which is slower)."""
+    return math.sqrt(dx * dx + dy * dy)
+
+
+@njit(cache=True, nogil=True)
+def search_tree(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, guided, stretch, bound,  # noqa: ANN001
+                dist, pred, settled):
+    """One shortest-path tree from the virtual vertex ``root`` (n: start, n + 1: goal), joined to graph vertices
+    ``src_idx`` by edges ``src_d``, over the stride-3 adjacency ``idx``/``w`` (self-loops: no edge). ``dist``
+    and ``pred`` (n + 2 each) are filled as scipy's ``dijkstra`` fills them (inf / ``NO_PRED`` where not
+    reached); ``settled`` gets the reached graph vertices; their count is returned with the route length L
+    (count -1: the heap was full, the caller uses scipy's search).
+
+    The other end, reached from ``tgt_idx`` by edges ``tgt_d`` (not part of the tree), at (``tx``, ``ty``).
+    Unguided: every vertex reachable (plain Dijkstra). Guided: A* with the straight distance to the other end,
+    stopped when the smallest key exceeds ``bound`` (given) or ``stretch * L`` (L found on the way): every
+    vertex v with ``d(v) + |v - end| <= stretch * L`` is reached with Dijkstra's distance and predecessor (up
+    to ties of equal lengths), which is all a route up to that stretch passes. The heap is written out here
+    (binary, lazy deletion, fixed size): helper calls and growing arrays cost the search twice its time."""
+    inf = np.inf
+    for i in range(n + 2):
+        dist[i] = inf
+        pred[i] = NO_PRED
+    done = np.zeros(n, dtype=np.bool_)
+    listed = np.zeros(n, dtype=np.bool_)
+    tgt_w = np.full(n, -1.0)
+    for j in range(len(tgt_idx)):
+        tgt_w[tgt_idx[j]] = tgt_d[j]
+    cap = 4 * n + len(src_idx) + 64  # a push per strict improvement: each vertex searched once offers at most 4
+    hk = np.empty(cap)
+    hd = np.empty(cap)
+    hv = np.empty(cap, dtype=np.int64)
+    size = 0
+    limit = bound
+    target = n + 2  # the other end, as a heap item
+    dist[root] = 0.0
+    best_end = inf
+    length = inf
+    count = 0
+    j = 0
+    while True:
+        # the next item to push: the source's edges first, then what the popped vertex offers
+        if j < len(src_idx):
+            v = src_idx[j]
+            d = src_d[j]
+            j += 1
+            if not d < dist[v]:
+                continue
+            key = d + _dist(cc[v, 0] - tx, cc[v, 1] - ty) if guided else d
+            if key > limit:
+                continue
+            dist[v] = d
+            pred[v] = root
+            i = size
+            while i > 0:
+                p = (i - 1) >> 1
+                if hk[p] <= key:
+                    break
+                hk[i] = hk[p]
+                hd[i] = hd[p]
+                hv[i] = hv[p]
+                i = p
+            hk[i] = key
+            hd[i] = d
+            hv[i] = v
+            size += 1
+            continue
+        if size == 0:
+            break
+        key = hk[0]
+        d = hd[0]
+        v = hv[0]
+        size -= 1
+        if size > 0:
+            lk = hk[size]
+            ld = hd[size]
+            lv = hv[size]
+            i = 0
+            while True:
+                c = 2 * i + 1
+                if c >= size:
+                    break
+                if c + 1 < size and hk[c + 1] < hk[c]:
+                    c += 1
+                if hk[c] >= lk:
+                    break
+                hk[i] = hk[c]
+                hd[i] = hd[c]
+                hv[i] = hv[c]
+                i = c
+            hk[i] = lk
+            hd[i] = ld
+            hv[i] = lv
+        if key > limit:
+            break
+        if v == target:
+            if length == inf:
+                length = d
+                if guided and stretch * length * (1.0 + BOUND_SLACK) < limit:
+                    limit = stretch * length * (1.0 + BOUND_SLACK)
+            continue
+        if d > dist[v] or done[v]:
+            continue  # stale: the vertex got shorter since (or was searched at this distance already)
+        done[v] = True
+        if not listed[v]:
+            listed[v] = True
+            settled[count] = v
+            count += 1
+        if size + 4 > cap:  # only vertices searched again (rounding in the keys) can fill it: the caller falls back
+            return -1, length
+        if tgt_w[v] >= 0.0:
+            e = d + tgt_w[v]
+            if e < best_end:
+                best_end = e
+                i = size
+                while i > 0:
+                    p = (i - 1) >> 1
+                    if hk[p] <= e:
+                        break
+                    hk[i] = hk[p]
+                    hd[i] = hd[p]
+                    hv[i] = hv[p]
+                    i = p
+                hk[i] = e
+                hd[i] = e
+                hv[i] = target
+                size += 1
+        base = 3 * v
+        for k in range(3):
+            u = idx[base + k]
+            if u == v:
+                continue
+            nd = d + w[base + k]
+            if nd < dist[u]:
+                key_u = nd + _dist(cc[u, 0] - tx, cc[u, 1] - ty) if guided else nd
+                if key_u > limit:
+                    continue
+                dist[u] = nd
+                pred[u] = v
+                done[u] = False
+                i = size
+                while i > 0:
+                    p = (i - 1) >> 1
+                    if hk[p] <= key_u:
+                        break
+                    hk[i] = hk[p]
+                    hd[i] = hd[p]
+                    hv[i] = hv[p]
+                    i = p
+                hk[i] = key_u
+                hd[i] = nd
+                hv[i] = u
+                size += 1
+    # What was given a distance but not searched at it is beyond the bound: unreached, as in a bounded Dijkstra.
+    kept = 0
+    for i in range(count):
+        v = settled[i]
+        if done[v]:
+            settled[kept] = v
+            kept += 1
+    for v in range(n):
+        if not done[v]:
+            dist[v] = inf
+            pred[v] = NO_PRED
+    return kept, length
+
+
+@njit(cache=True, nogil=True)
+def rank_edges(idx, w, settled, dist_s, dist_g, length, max_stretch, limit):  # noqa: ANN001, ANN201
+    """``homotopy._ranked_edges``: the graph edges (u, v) by the length of the shortest route through them
+    (start ~ u, (u, v), v ~ goal), one per distinct length, the first ``limit`` (< 0: all), ties in the order of
+    ``VoronoiGraph.edges``; only the edges at the start tree's ``settled`` vertices can have a finite length."""
+    m = len(settled)
+    key = np.empty(3 * m, dtype=np.int64)
+    cost = np.empty(3 * m)
+    eu = np.empty(3 * m, dtype=np.int64)
+    ev = np.empty(3 * m, dtype=np.int64)
+    top = max_stretch * length
+    low = length * (1.0 + 1e-9)
+    c = 0
+    for i in range(m):
+        a = settled[i]
+        for k in range(3):
+            b = idx[3 * a + k]
+            if b == a:
+                continue
+            if a < b:
+                slot = 3 * a + k
+            else:
+                if dist_s[b] < np.inf:
+                    continue  # b is settled too: the edge is counted from b, its lower end
+                slot = -1
+                for j in range(3):
+                    if idx[3 * b + j] == a:
+                        slot = 3 * b + j
+                        break
+                if slot < 0:
+                    continue
+            t, s = (a, b) if a < b else (b, a)
+            ww = w[slot]
+            fwd = dist_s[t] + ww + dist_g[s]
+            bwd = dist_s[s] + ww + dist_g[t]
+            flip = bwd < fwd
+            cst = bwd if flip else fwd
+            if not (cst < np.inf and cst <= top and cst > low):
+                continue
+            key[c] = slot
+            cost[c] = cst
+            eu[c] = s if flip else t
+            ev[c] = t if flip else s
+            c += 1
+    key, cost, eu, ev = key[:c], cost[:c], eu[:c], ev[:c]
+    by_key = np.argsort(key)  # the order of VoronoiGraph.edges: the stable sort's ties
+    key, cost, eu, ev = key[by_key], cost[by_key], eu[by_key], ev[by_key]
+    if limit >= 0 and c > 4 * limit:
+        cut = np.partition(cost, 4 * limit)[4 * limit]
+        part = np.flatnonzero(cost <= cut)
+        first = _distinct(part[np.argsort(cost[part], kind="mergesort")], cost, length)
+        if len(first) >= limit:
+            first = first[:limit]
+            return eu[first], ev[first]
+    order = _distinct(np.argsort(cost, kind="mergesort"), cost, length)
+    if limit >= 0:
+        order = order[:limit]
+    return eu[order], ev[order]
+
+
+@njit(cache=True, nogil=True)
+def _distinct(order, cost, length):  # noqa: ANN001, ANN202
+    """``homotopy._distinct``: the first of each run of equal route lengths."""
+    if len(order) == 0:
+        return order
+    keep = np.empty(len(order), dtype=np.bool_)
+    keep[0] = True
+    for i in range(1, len(order)):
+        keep[i] = cost[order[i]] - cost[order[i - 1]] > 1e-9 * length
+    return order[keep]
+
+
+@njit(cache=True, nogil=True)
+def _same(turns, seen_idx, seen_val, seen_ptr, j):  # noqa: ANN001, ANN202
+    """Whether the dense winding vector ``turns`` equals the sparse one ``j`` of the seen list."""
+    a, b = seen_ptr[j], seen_ptr[j + 1]
+    nz = 0
+    for i in range(len(turns)):
+        if turns[i] != 0:
+            nz += 1
+    if nz != b - a:
+        return False
+    for i in range(a, b):  # noqa: SIM110 - numba: no generators
+        if turns[seen_idx[i]] != seen_val[i]:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _route_class(nodes, size, cc, start, start_lead, goal_lead, goal, refs, buf, out):  # noqa: ANN001, ANN202
+    """``homotopy.homotopy_class`` of ``VoronoiGraph.route_of(nodes)``'s polyline as a dense winding vector."""
+    c = 0
+    buf[c, 0], buf[c, 1] = start[0], start[1]
+    c += 1
+    for i in range(len(start_lead)):
+        buf[c, 0], buf[c, 1] = start_lead[i, 0], start_lead[i, 1]
+        c += 1
+    for i in range(size):
+        buf[c, 0], buf[c, 1] = cc[nodes[i], 0], cc[nodes[i], 1]
+        c += 1
+    for i in range(len(goal_lead) - 1, -1, -1):
+        buf[c, 0], buf[c, 1] = goal_lead[i, 0], goal_lead[i, 1]
+        c += 1
+    buf[c, 0], buf[c, 1] = goal[0], goal[1]
+    c += 1
+    buf[c, 0], buf[c, 1] = start[0], start[1]
+    loop_winding_kernel(buf[: c + 1], refs, out)
+
+
+@njit(cache=True, nogil=True)
+def select_routes(eu, ev, pred_s, pred_g, n, best, cc, start, start_lead, goal_lead, goal, refs,  # noqa: ANN001, ANN201
+                  seen_classes, wanted):
+    """``distinct_routes``'s loop over the ranked edges ``eu``/``ev``: each edge's route (``route_nodes``), its
+    loop against the shortest route ``best`` (``loop_turns``), skipped when that loop was seen (or is empty),
+    else its class, kept when it is not among the classes seen so far (``seen_classes``, dense rows, growing).
+    Stops after ``wanted`` new classes. Returns the kept edges' positions and -1 for an edge whose vertex the
+    trees did not reach (the caller raises the search's own error there)."""
+    r = len(refs)
+    pos = np.full(n, -1, dtype=np.int64)
+    nodes = np.empty(n, dtype=np.int64)
+    buf = np.empty((len(best) + n + 5, 2))
+    route_buf = np.empty((n + len(start_lead) + len(goal_lead) + 3, 2))
+    turns = np.zeros(r, dtype=np.int64)
+    cls = np.zeros(r, dtype=np.int64)
+    seen_idx = np.empty(64, dtype=np.int64)
+    seen_val = np.empty(64, dtype=np.int64)
+    seen_ptr = np.zeros(len(eu) + 1, dtype=np.int64)
+    loops = 0
+    classes = seen_classes.copy()
+    n_classes = len(classes)
+    out = np.empty(wanted, dtype=np.int64)
+    got = 0
+    for e in range(len(eu)):
+        if got >= wanted:
+            break
+        size = route_nodes(pred_s, pred_g, n, eu[e], ev[e], pos, nodes)
+        if size < 0:
+            out[got] = -1 - e
+            got += 1
+            break
+        if r == 0 or not loop_turns(nodes[:size], best, cc, start[0], start[1], goal[0], goal[1], refs, buf, turns):
+            continue  # the empty loop: seen from the start
+        empty = True
+        for i in range(r):
+            if turns[i] != 0:
+                empty = False
+                break
+        if empty:
+            continue
+        seen = False
+        for j in range(loops):
+            if _same(turns, seen_idx, seen_val, seen_ptr, j):
+                seen = True
+                break
+        if seen:
+            continue
+        at = seen_ptr[loops]
+        for i in range(r):
+            if turns[i] != 0:
+                if at >= len(seen_idx):
+                    grown_i = np.empty(2 * len(seen_idx), dtype=np.int64)
+                    grown_v = np.empty(2 * len(seen_idx), dtype=np.int64)
+                    grown_i[:at] = seen_idx[:at]
+                    grown_v[:at] = seen_val[:at]
+                    seen_idx, seen_val = grown_i, grown_v
+                seen_idx[at] = i
+                seen_val[at] = turns[i]
+                at += 1
+        loops += 1
+        seen_ptr[loops] = at
+        _route_class(nodes, size, cc, start, start_lead, goal_lead, goal, refs, route_buf, cls)
+        new = True
+        for j in range(n_classes):
+            same = True
+            for i in range(r):
+                if classes[j, i] != cls[i]:
+                    same = False
+                    break
+            if same:
+                new = False
+                break
+        if new:
+            grown = np.empty((n_classes + 1, r), dtype=np.int64)
+            grown[:n_classes] = classes[:n_classes]
+            grown[n_classes] = cls
+            classes = grown
+            n_classes += 1
+            out[got] = e
+            got += 1
+    return out[:got]
+
+
+@njit(cache=True, nogil=True)
+def loop_winding_banded(loop, points, ys, order, out):  # noqa: ANN001
+    """``loop_winding_kernel(loop, points, out)`` with ``ys``/``order`` the points' y sorted and their order: each
+    segment counts only for the points whose y lies in its half-open band, the same tests in another order."""
+    lox = np.inf
+    loy = np.inf
+    hix = -np.inf
+    hiy = -np.inf
+    for i in range(len(loop)):
+        lox = min(lox, loop[i, 0])
+        loy = min(loy, loop[i, 1])
+        hix = max(hix, loop[i, 0])
+        hiy = max(hiy, loop[i, 1])
+    for k in range(len(points)):
+        out[k] = 0
+    for i in range(len(loop) - 1):
+        ay = loop[i, 1]
+        by = loop[i + 1, 1]
+        if ay == by:
+            continue
+        lo = np.searchsorted(ys, min(ay, by), side="left")
+        hi = np.searchsorted(ys, max(ay, by), side="left")
+        ax = loop[i, 0]
+        bx = loop[i + 1, 0]
+        for j in range(lo, hi):
+            k = order[j]
+            px = points[k, 0]
+            py = points[k, 1]
+            if not (px >= lox and px <= hix and py >= loy and py <= hiy):
+                continue
+            cross = (bx - ax) * (py - ay) - (px - ax) * (by - ay)
+            if ay <= py:
+                if cross > 0:
+                    out[k] += 1
+            elif cross < 0:
+                out[k] -= 1
