@@ -64,8 +64,10 @@ def main(repeat: int, files: list[str]) -> None:
                 ker.append(spent[0] * 1e3)
                 assert digest(out) == digest(first)
             mt, mk = statistics.median(tot), statistics.median(ker)
-            over = statistics.median([a - b for a, b in zip(tot, ker, strict=True)])
-            print(f"{name:14s} K={k} plan {mt:7.2f} ms  optimiser {mk:6.2f} ms  rest {over:6.2f} ms  "
+            rest = [a - b for a, b in zip(tot, ker, strict=True)]
+            over = statistics.median(rest)
+            print(f"{name:14s} K={k} plan {mt:7.2f} ms  optimiser {mk:6.2f} ms  rest {over:6.2f} ms "
+                  f"(min {min(rest):5.2f})  "
                   f"{first.status.value} evals {first.evaluations} digest {digest(first)}", flush=True)
 
 

@@ -222,7 +222,7 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
             timed_out = True
             points, evals = stop.args if stop.args else (points, 0)
         out.evaluations += evals
-        path = dense_polyline(points, knots, rr)
+        path = dense_polyline(points, knots, rr, slope_map=basis.slopes)
         check = _check_iteration(world, path, cost.start, cost.goal)
         terms = cost.terms(basis, points)
         out.iterations = k + 1

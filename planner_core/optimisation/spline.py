@@ -12,7 +12,7 @@ then cubic Hermite pieces), the same curve as ``scipy.interpolate.CubicSpline`` 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -34,12 +34,22 @@ def slope_matrix(knots: np.ndarray) -> np.ndarray:
     """(m, m) matrix ``D`` with ``D @ y`` the first derivatives at the knots of the interpolating cubic spline
     through values ``y`` (m, ...): not-a-knot ends for m >= 4, natural (zero second derivative) for m = 3,
     the straight segment for m = 2: ``CubicSpline``'s tridiagonal system for the slopes, solved for all values.
+    The system is built in compiled code where the kernels are on (the same numbers, ``kernels_spline``).
     """
     x = np.asarray(knots, dtype=float)
     m = len(x)
-    h = np.diff(x)
     if m == 2:
-        return np.array([[-1.0, 1.0], [-1.0, 1.0]]) / h[0]
+        h = x[1] - x[0]
+        return np.array([[-1.0, 1.0], [-1.0, 1.0]]) / h
+    jit = _compiled()
+    a, b = jit.slope_system(kernels.arg(x), 2.0) if jit is not None else _slope_system(x)
+    return _solve(a, b)
+
+
+def _slope_system(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The slopes' system ``a @ D = b`` for m >= 3 knots (the reference of ``kernels_spline.slope_system``)."""
+    m = len(x)
+    h = np.diff(x)
     # slope of piece i as a row over the values: (y[i+1] - y[i]) / h[i]
     sl = np.zeros((m - 1, m))
     ar = np.arange(m - 1)
@@ -64,7 +74,45 @@ def slope_matrix(knots: np.ndarray) -> np.ndarray:
         b[0] = 3.0 * h[0] * sl[0]
         a[-1, -1], a[-1, -2] = 2 * h[-1], h[-1]
         b[-1] = 3.0 * h[-1] * sl[-1]
-    return np.linalg.solve(a, b)
+    return a, b
+
+
+def _find_solve():  # noqa: ANN202 - numpy's inner solve or np.linalg.solve
+    """``np.linalg.solve``'s own LAPACK call without its argument checks (a third of its time on these sizes);
+    ``np.linalg.solve`` itself where numpy's internals differ."""
+    try:
+        from numpy.linalg import _umath_linalg
+
+        inner = _umath_linalg.solve
+    except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
+        return np.linalg.solve
+
+    def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            out = inner(a, b, signature="dd->d")
+        return out if np.isfinite(out).all() else np.linalg.solve(a, b)  # singular: numpy's own error
+
+    return solve
+
+
+_solve = _find_solve()
+_jit_spline: list = []
+
+
+def _compiled():  # noqa: ANN202 - kernels_spline or None
+    """``kernels_spline`` when the process turned the kernels on (loaded on first use), else None."""
+    if kernels.active() is None:
+        return None
+    if not _jit_spline:
+        from planner_core import kernels_spline
+
+        _jit_spline.append(kernels_spline)
+    return _jit_spline[0]
+
+
+@kernels.on_warm_up
+def _warm_up() -> None:
+    _compiled().slope_system(np.array([0.0, 0.3, 0.6, 1.0]), 2.0)
 
 
 def hermite_local(knots: np.ndarray, t: np.ndarray, orders: int = 3) -> tuple[np.ndarray, np.ndarray]:
@@ -146,10 +194,17 @@ class SplineBasis:
 
     @classmethod
     def create(cls, knots: np.ndarray, samples_per_piece: np.ndarray | int = 12) -> SplineBasis:
-        """Basis for ``knots`` with ``samples_per_piece`` samples on each piece (an int or one per piece)."""
-        knots = np.asarray(knots, dtype=float)
+        """Basis for ``knots`` with ``samples_per_piece`` samples on each piece (an int or one per piece).
+
+        The last few bases are kept (a basis is never changed once made): the planner ranks classes by their
+        first spline's cost, and the optimiser's first iteration of each class asks for that same basis."""
+        knots = np.ascontiguousarray(knots, dtype=float)
+        per = np.ascontiguousarray(np.broadcast_to(np.asarray(samples_per_piece, dtype=np.int64), (len(knots) - 1,)))
+        return _basis(knots.tobytes(), per.tobytes(), kernels.active() is not None)
+
+    @classmethod
+    def _create(cls, knots: np.ndarray, per: np.ndarray) -> SplineBasis:
         m = len(knots)
-        per = np.broadcast_to(np.asarray(samples_per_piece, dtype=np.int64), (m - 1,))
         jit = kernels.active()
         if jit is not None and m >= 3:
             return cls(knots, *jit.spline_basis(kernels.arg(knots), kernels.arg(per, np.int64)), slope_matrix(knots))
@@ -166,6 +221,12 @@ class SplineBasis:
         return cls(knots, c(t), c(w), c(piece, dtype=np.int64), c(coef), c(slope_matrix(knots), dtype=float))
 
 
+@lru_cache(maxsize=8)
+def _basis(knots: bytes, per: bytes, compiled: bool) -> SplineBasis:  # noqa: ARG001 - ``compiled`` is part of the key
+    """``SplineBasis._create`` for knots and samples per piece given as bytes (the cache's key)."""
+    return SplineBasis._create(np.frombuffer(knots, dtype=float).copy(), np.frombuffer(per, dtype=np.int64).copy())
+
+
 def samples_per_piece(points: np.ndarray, spacing: float, total_cap: int = 4000) -> np.ndarray:
     """Samples on each piece of the polyline through ``points`` so that they are about ``spacing`` apart."""
     lengths = np.hypot(*np.diff(points, axis=0).T)
@@ -175,15 +236,17 @@ def samples_per_piece(points: np.ndarray, spacing: float, total_cap: int = 4000)
     return per
 
 
-def dense_polyline(points: np.ndarray, knots: np.ndarray, spacing: float, max_points: int = 20000) -> np.ndarray:
-    """The spline through ``points`` at ``knots`` sampled about every ``spacing`` of arc length (ends exact)."""
+def dense_polyline(points: np.ndarray, knots: np.ndarray, spacing: float, max_points: int = 20000, *,
+                   slope_map: np.ndarray | None = None) -> np.ndarray:
+    """The spline through ``points`` at ``knots`` sampled about every ``spacing`` of arc length (ends exact);
+    ``slope_map``: ``slope_matrix(knots)`` when known (a basis's ``slopes``)."""
     points = np.asarray(points, dtype=float)
     if len(points) < 3:
         length = float(np.hypot(*(points[-1] - points[0])))
         n = int(np.clip(np.ceil(length / spacing), 1, max_points))
         s = np.linspace(0.0, 1.0, n + 1)[:, None]
         return points[0] + s * (points[-1] - points[0])
-    slopes = slope_matrix(knots) @ points
+    slopes = (slope_matrix(knots) if slope_map is None else slope_map) @ points
     jit = kernels.active()
     if jit is not None:
         return jit.dense_spline(kernels.arg(points), slopes, kernels.arg(knots), 64 * len(points), float(spacing),
