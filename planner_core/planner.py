@@ -18,6 +18,7 @@ from threadpoolctl import ThreadpoolController
 from planner_core.optimisation.cost import CostFunction
 from planner_core.optimisation.optimizer import Interrupt, Interrupted, IterationRecord, Observer, optimize_spline
 from planner_core.optimisation.spline import SplineBasis, chord_knots, samples_per_piece
+from planner_core.roadmap import compiled
 from planner_core.roadmap.homotopy import HomotopyClass, References, distinct_routes, homotopy_class
 from planner_core.roadmap.via_points import line_of_sight_via_points
 from planner_core.roadmap.voronoi import VoronoiGraph, build_graph
@@ -120,7 +121,7 @@ def _endpoint_status(world: World, point: np.ndarray, which: str) -> tuple[PlanS
     if not world.inside_bounds(point)[0]:
         code = PlanStatus.START_OUTSIDE_BOUNDS if which == "start" else PlanStatus.GOAL_OUTSIDE_BOUNDS
         return code, f"the robot's disk at the {which} {point.tolist()} is not inside the bounds"
-    clearance = float(world.clearance(point[None])[0])
+    clearance = float(compiled.point_clearance(world, point[None])[0])  # exact; the grid's where the kernels are on
     if clearance < world.robot_radius:
         code = PlanStatus.START_OCCUPIED if which == "start" else PlanStatus.GOAL_OCCUPIED
         return code, (f"the {which} {point.tolist()} is occupied: clearance {clearance:.6g} "

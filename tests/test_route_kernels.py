@@ -70,7 +70,7 @@ def test_unbounded_trees_equal_scipy_dijkstra(name: str, world: World) -> None:
         reached = np.isfinite(want_d)
         assert np.array_equal(pred[reached], want_p[reached])
         assert (pred[~reached] < 0).all()
-        assert sorted(settled.tolist()) == np.flatnonzero(reached[0][:n]).tolist()
+        assert sorted(settled.tolist()) == np.flatnonzero(reached[1][:n]).tolist()  # the goal's tree
 
 
 @pytest.mark.parametrize(("name", "world"), WORLDS[::2], ids=[n for n, _ in WORLDS[::2]])
@@ -78,7 +78,7 @@ def test_unbounded_trees_equal_scipy_dijkstra(name: str, world: World) -> None:
 def test_bounded_trees_are_exact_where_routes_up_to_the_stretch_pass(name: str, world: World, stretch: float) -> None:
     """The A* trees cut at ``stretch``: every vertex v with d_s(v) + d_g(v) <= stretch * L (L the shortest route,
     d from networkx on the graph's edges) is reached in both trees with networkx's distances (to rounding) and
-    scipy's bit for bit, and far fewer vertices are searched than the whole graph on the forests."""
+    scipy's bit for bit, and the goal's tree searches far fewer vertices than the whole graph on the forests."""
     graph = build_graph(world)
     if len(graph.used_vertices()) < 2:
         pytest.skip("no graph")
@@ -111,7 +111,7 @@ def test_bounded_trees_are_exact_where_routes_up_to_the_stretch_pass(name: str, 
             assert np.allclose(got, [ref[v] for v in inside], rtol=1e-12, atol=0)
             assert np.array_equal(got, want_d[tree][inside])
         if name.startswith("forest") and stretch < 3:
-            assert len(settled) < 0.8 * np.isfinite(want_d[0][:n]).sum()
+            assert len(settled) < 0.5 * np.isfinite(want_d[1][:n]).sum()
 
 
 @pytest.mark.parametrize(("name", "world"), WORLDS, ids=[n for n, _ in WORLDS])
@@ -127,7 +127,8 @@ def test_ranked_edges_equal_the_numpy_ranking(name: str, world: World) -> None:
             continue
         idx, w = graph.adjacency()
         for limit in (1, 7, 400, -1):
-            eu, ev = jit.rank_edges(idx, w, search.settled, search.dist_s, search.dist_g, search.length, 3.0, limit)
+            eu, ev = jit.rank_edges(idx, w, search.settled, search.dist_g, search.dist_s, search.dist_g,
+                                    search.length, 3.0, limit)
             want = homotopy._ranked_edges(graph, search, 3.0, None if limit < 0 else limit)
             assert list(zip(eu.tolist(), ev.tolist(), strict=True)) == want
 

@@ -196,14 +196,17 @@ def _warm_routes(jit: ModuleType, cc: np.ndarray) -> None:
     settled = np.empty(4, dtype=i8)
     for t, guided, bound in ((0, True, np.inf), (1, False, 10.0)):
         jit.search_tree(idx, w, 4, 4 + t, one if t == 0 else one + 3, zero, one + 3 if t == 0 else one, zero, cc,
-                        0.0, 0.0, guided, 3.0, bound, dist[t], pred[t], settled)
-    eu, ev = jit.rank_edges(idx, w, settled, dist[0], dist[1], 3.0, 3.0, 400)
+                        0.0, 0.0, guided, dist[0] if t else np.zeros(0), 3.0, bound, dist[t], pred[t], settled)
+    eu, ev = jit.rank_edges(idx, w, settled, dist[1], dist[0], dist[1], 3.0, 3.0, 400)
     refs = np.array([[0.5, 0.5]])
     lead = np.zeros((0, 2))
+    ys, order = np.ascontiguousarray(refs[:, 1]), np.zeros(1, dtype=i8)
     jit.select_routes(eu, ev, pred[0], pred[1], 4, np.arange(4, dtype=i8), cc, cc[0].copy(), lead, lead,
-                      cc[3].copy(), refs, np.zeros((1, 1), dtype=i8), 2)
-    ys = np.ascontiguousarray(refs[:, 1])
-    jit.loop_winding_banded(cc, refs, ys, np.zeros(1, dtype=i8), np.empty(1, dtype=i8))
+                      cc[3].copy(), refs, ys, order, np.zeros((1, 1), dtype=i8), 2)
+    jit.walk_up(pred[0], 3, 4, np.empty(4, dtype=i8))
+    xs = np.ascontiguousarray(cc[:, 0])
+    jit.nearest_first(xs, xs.copy(), 0.0, 0.0, 1, np.empty(1, dtype=i8))
+    jit.loop_winding_banded(cc, refs, ys, order, np.empty(1, dtype=i8))
 
 
 kernels.on_warm_up(warm_up)

@@ -173,7 +173,7 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
         search = graph.shortest_paths(start, goal, stretch=max_stretch)  # bridged: scipy's search, all of it
     if search is None or not np.isfinite(search.length):
         return out[:k]
-    best_nodes = search.nodes_through(None)
+    best_nodes = _best_nodes(search)
     best = search.route_of(best_nodes)
     best_class = homotopy_class(best.points, refs)
     if best_class not in seen and len(out) < k:
@@ -231,8 +231,8 @@ def _compiled_routes(jit, search: RouteSearch, best: list[int], refs: References
     idx, w = search.graph.adjacency()
     dist_s, dist_g = f(search.dist_s), f(search.dist_g)
     cut = max_stretch if search.stretch is None else min(search.stretch, max_stretch)
-    eu, ev = jit.rank_edges(idx, w, f(search.settled, np.int64), dist_s, dist_g, float(search.length), float(cut),
-                            int(max_tries))
+    eu, ev = jit.rank_edges(idx, w, f(search.settled, np.int64), dist_g, dist_s, dist_g, float(search.length),
+                            float(cut), int(max_tries))
     if len(eu) == 0:
         return [], False
     r = len(refs.ids)
@@ -241,16 +241,27 @@ def _compiled_routes(jit, search: RouteSearch, best: list[int], refs: References
         seen[i] = _dense(c.homotopy, refs)
     kept = jit.select_routes(eu, ev, f(search.pred_s, np.int64), f(search.pred_g, np.int64), int(search.n),
                              f(np.asarray(best, dtype=np.int64), np.int64), f(search.graph.vertices), f(search.start),
-                             f(search.start_lead), f(search.goal_lead), f(search.goal), f(refs.points), seen,
-                             k - len(found))
+                             f(search.start_lead), f(search.goal_lead), f(search.goal), f(refs.points), *refs.by_y,
+                             seen, k - len(found))
     out = []
+    through = _RouteNodes(search)
     for e in kept.tolist():
         if e < 0:  # a vertex the trees did not reach: the search's own error
             search.nodes_through((int(eu[-1 - e]), int(ev[-1 - e])))
             raise ValueError("vertex not reached by the search")
-        route = search.route_of(search.nodes_through((int(eu[e]), int(ev[e]))))
+        route = search.route_of(through((int(eu[e]), int(ev[e]))))
         out.append(ClassRoute(route, homotopy_class(route.points, refs)))
     return out, len(found) + len(out) >= k or len(eu) >= max_tries
+
+
+def _best_nodes(search: RouteSearch) -> list[int]:
+    """``search.nodes_through(None)``: the shortest route's vertices, walked up the start's tree (compiled)."""
+    jit = compiled.routes() if search.settled is not None else None
+    if jit is None:
+        return search.nodes_through(None)
+    out = np.empty(search.n, dtype=np.int64)
+    size = jit.walk_up(search.pred_s, int(search.goal_entry), int(search.n), out)
+    return out[:size].tolist() if size >= 0 else search.nodes_through(None)
 
 
 def _dense(cls: HomotopyClass, refs: References) -> np.ndarray:

@@ -26,8 +26,8 @@ import math
 import numpy as np
 from numba import njit
 
-from planner_core.kernels_jit import loop_winding_kernel, route_nodes
-from planner_core.roadmap.kernels_roadmap import loop_turns
+from planner_core.kernels_jit import route_nodes
+from planner_core.roadmap.kernels_roadmap import _at, _put
 
 NO_PRED = -9999  # scipy.sparse.csgraph's "no predecessor"
 BOUND_SLACK = 1e-9  # the bounded search runs this fraction beyond stretch * L: rounding in the A* keys
@@ -40,8 +40,8 @@ def _dist(dx, dy):  # noqa: ANN001, ANN202
 
 
 @njit(cache=True, nogil=True)
-def search_tree(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, guided, stretch, bound,  # noqa: ANN001
-                dist, pred, settled):
+def search_tree(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, guided, hvals, stretch,  # noqa: ANN001
+                bound, dist, pred, settled):
     """One shortest-path tree from the virtual vertex ``root`` (n: start, n + 1: goal), joined to graph vertices
     ``src_idx`` by edges ``src_d``, over the stride-3 adjacency ``idx``/``w`` (self-loops: no edge). ``dist``
     and ``pred`` (n + 2 each) are filled as scipy's ``dijkstra`` fills them (inf / ``NO_PRED`` where not
@@ -52,9 +52,13 @@ def search_tree(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, gui
     Unguided: every vertex reachable (plain Dijkstra). Guided: A* with the straight distance to the other end,
     stopped when the smallest key exceeds ``bound`` (given) or ``stretch * L`` (L found on the way): every
     vertex v with ``d(v) + |v - end| <= stretch * L`` is reached with Dijkstra's distance and predecessor (up
-    to ties of equal lengths), which is all a route up to that stretch passes. The heap is written out here
+    to ties of equal lengths), which is all a route up to that stretch passes. With ``hvals`` (one per vertex,
+    the other tree's distances where it is exact, inf elsewhere) instead of the straight distance, only the
+    vertices with ``d(v) + hvals(v) <= bound`` are searched: those that routes up to the stretch pass (every
+    vertex on the way to one of them is one of them too). The heap is written out here
     (binary, lazy deletion, fixed size): helper calls and growing arrays cost the search twice its time."""
     inf = np.inf
+    use_h = len(hvals) > 0
     for i in range(n + 2):
         dist[i] = inf
         pred[i] = NO_PRED
@@ -83,7 +87,7 @@ def search_tree(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, gui
             j += 1
             if not d < dist[v]:
                 continue
-            key = d + _dist(cc[v, 0] - tx, cc[v, 1] - ty) if guided else d
+            key = (d + hvals[v] if use_h else d + _dist(cc[v, 0] - tx, cc[v, 1] - ty)) if guided else d
             if key > limit:
                 continue
             dist[v] = d
@@ -169,7 +173,7 @@ def search_tree(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, gui
                 continue
             nd = d + w[base + k]
             if nd < dist[u]:
-                key_u = nd + _dist(cc[u, 0] - tx, cc[u, 1] - ty) if guided else nd
+                key_u = (nd + hvals[u] if use_h else nd + _dist(cc[u, 0] - tx, cc[u, 1] - ty)) if guided else nd
                 if key_u > limit:
                     continue
                 dist[u] = nd
@@ -203,10 +207,11 @@ def search_tree(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, gui
 
 
 @njit(cache=True, nogil=True)
-def rank_edges(idx, w, settled, dist_s, dist_g, length, max_stretch, limit):  # noqa: ANN001, ANN201
+def rank_edges(idx, w, settled, dist_settled, dist_s, dist_g, length, max_stretch, limit):  # noqa: ANN001, ANN201
     """``homotopy._ranked_edges``: the graph edges (u, v) by the length of the shortest route through them
     (start ~ u, (u, v), v ~ goal), one per distinct length, the first ``limit`` (< 0: all), ties in the order of
-    ``VoronoiGraph.edges``; only the edges at the start tree's ``settled`` vertices can have a finite length."""
+    ``VoronoiGraph.edges``; only the edges at one tree's ``settled`` vertices (``dist_settled``: that tree's
+    distances) can have a finite length."""
     m = len(settled)
     key = np.empty(3 * m, dtype=np.int64)
     cost = np.empty(3 * m)
@@ -224,7 +229,7 @@ def rank_edges(idx, w, settled, dist_s, dist_g, length, max_stretch, limit):  # 
             if a < b:
                 slot = 3 * a + k
             else:
-                if dist_s[b] < np.inf:
+                if dist_settled[b] < np.inf:
                     continue  # b is settled too: the edge is counted from b, its lower end
                 slot = -1
                 for j in range(3):
@@ -246,20 +251,50 @@ def rank_edges(idx, w, settled, dist_s, dist_g, length, max_stretch, limit):  # 
             eu[c] = s if flip else t
             ev[c] = t if flip else s
             c += 1
-    key, cost, eu, ev = key[:c], cost[:c], eu[:c], ev[:c]
-    by_key = np.argsort(key)  # the order of VoronoiGraph.edges: the stable sort's ties
-    key, cost, eu, ev = key[by_key], cost[by_key], eu[by_key], ev[by_key]
-    if limit >= 0 and c > 4 * limit:
-        cut = np.partition(cost, 4 * limit)[4 * limit]
-        part = np.flatnonzero(cost <= cut)
-        first = _distinct(part[np.argsort(cost[part], kind="mergesort")], cost, length)
-        if len(first) >= limit:
-            first = first[:limit]
-            return eu[first], ev[first]
-    order = _distinct(np.argsort(cost, kind="mergesort"), cost, length)
-    if limit >= 0:
-        order = order[:limit]
-    return eu[order], ev[order]
+    # The edges by (length, position in VoronoiGraph.edges) - the numpy ranking's stable sort - popped from a
+    # heap: only the first ``limit`` distinct lengths are ever sorted.
+    heap = np.arange(c)
+    for i in range(c // 2 - 1, -1, -1):
+        _down(heap, i, c, cost, key)
+    want = c if limit < 0 else limit
+    out = np.empty(min(want, c), dtype=np.int64)
+    got = 0
+    size = c
+    last = -np.inf
+    while size > 0 and got < want:
+        top_i = heap[0]
+        size -= 1
+        heap[0] = heap[size]
+        _down(heap, 0, size, cost, key)
+        if got == 0 or cost[top_i] - last > 1e-9 * length:  # ``_distinct``: one edge per route length
+            out[got] = top_i
+            got += 1
+        last = cost[top_i]
+    out = out[:got]
+    return eu[out], ev[out]
+
+
+@njit(cache=True, nogil=True)
+def _down(heap, i, size, cost, key):  # noqa: ANN001, ANN202
+    """Sift heap item ``i`` down a min-heap of indices ordered by (cost, key)."""
+    x = heap[i]
+    cx, kx = cost[x], key[x]
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        y = heap[c]
+        if c + 1 < size:
+            z = heap[c + 1]
+            if cost[z] < cost[y] or (cost[z] == cost[y] and key[z] < key[y]):
+                c += 1
+                y = z
+        if cost[y] < cx or (cost[y] == cx and key[y] < kx):
+            heap[i] = y
+            i = c
+        else:
+            break
+    heap[i] = x
 
 
 @njit(cache=True, nogil=True)
@@ -272,126 +307,6 @@ def _distinct(order, cost, length):  # noqa: ANN001, ANN202
     for i in range(1, len(order)):
         keep[i] = cost[order[i]] - cost[order[i - 1]] > 1e-9 * length
     return order[keep]
-
-
-@njit(cache=True, nogil=True)
-def _same(turns, seen_idx, seen_val, seen_ptr, j):  # noqa: ANN001, ANN202
-    """Whether the dense winding vector ``turns`` equals the sparse one ``j`` of the seen list."""
-    a, b = seen_ptr[j], seen_ptr[j + 1]
-    nz = 0
-    for i in range(len(turns)):
-        if turns[i] != 0:
-            nz += 1
-    if nz != b - a:
-        return False
-    for i in range(a, b):  # noqa: SIM110 - numba: no generators
-        if turns[seen_idx[i]] != seen_val[i]:
-            return False
-    return True
-
-
-@njit(cache=True, nogil=True)
-def _route_class(nodes, size, cc, start, start_lead, goal_lead, goal, refs, buf, out):  # noqa: ANN001, ANN202
-    """``homotopy.homotopy_class`` of ``VoronoiGraph.route_of(nodes)``'s polyline as a dense winding vector."""
-    c = 0
-    buf[c, 0], buf[c, 1] = start[0], start[1]
-    c += 1
-    for i in range(len(start_lead)):
-        buf[c, 0], buf[c, 1] = start_lead[i, 0], start_lead[i, 1]
-        c += 1
-    for i in range(size):
-        buf[c, 0], buf[c, 1] = cc[nodes[i], 0], cc[nodes[i], 1]
-        c += 1
-    for i in range(len(goal_lead) - 1, -1, -1):
-        buf[c, 0], buf[c, 1] = goal_lead[i, 0], goal_lead[i, 1]
-        c += 1
-    buf[c, 0], buf[c, 1] = goal[0], goal[1]
-    c += 1
-    buf[c, 0], buf[c, 1] = start[0], start[1]
-    loop_winding_kernel(buf[: c + 1], refs, out)
-
-
-@njit(cache=True, nogil=True)
-def select_routes(eu, ev, pred_s, pred_g, n, best, cc, start, start_lead, goal_lead, goal, refs,  # noqa: ANN001, ANN201
-                  seen_classes, wanted):
-    """``distinct_routes``'s loop over the ranked edges ``eu``/``ev``: each edge's route (``route_nodes``), its
-    loop against the shortest route ``best`` (``loop_turns``), skipped when that loop was seen (or is empty),
-    else its class, kept when it is not among the classes seen so far (``seen_classes``, dense rows, growing).
-    Stops after ``wanted`` new classes. Returns the kept edges' positions and -1 for an edge whose vertex the
-    trees did not reach (the caller raises the search's own error there)."""
-    r = len(refs)
-    pos = np.full(n, -1, dtype=np.int64)
-    nodes = np.empty(n, dtype=np.int64)
-    buf = np.empty((len(best) + n + 5, 2))
-    route_buf = np.empty((n + len(start_lead) + len(goal_lead) + 3, 2))
-    turns = np.zeros(r, dtype=np.int64)
-    cls = np.zeros(r, dtype=np.int64)
-    seen_idx = np.empty(64, dtype=np.int64)
-    seen_val = np.empty(64, dtype=np.int64)
-    seen_ptr = np.zeros(len(eu) + 1, dtype=np.int64)
-    loops = 0
-    classes = seen_classes.copy()
-    n_classes = len(classes)
-    out = np.empty(wanted, dtype=np.int64)
-    got = 0
-    for e in range(len(eu)):
-        if got >= wanted:
-            break
-        size = route_nodes(pred_s, pred_g, n, eu[e], ev[e], pos, nodes)
-        if size < 0:
-            out[got] = -1 - e
-            got += 1
-            break
-        if r == 0 or not loop_turns(nodes[:size], best, cc, start[0], start[1], goal[0], goal[1], refs, buf, turns):
-            continue  # the empty loop: seen from the start
-        empty = True
-        for i in range(r):
-            if turns[i] != 0:
-                empty = False
-                break
-        if empty:
-            continue
-        seen = False
-        for j in range(loops):
-            if _same(turns, seen_idx, seen_val, seen_ptr, j):
-                seen = True
-                break
-        if seen:
-            continue
-        at = seen_ptr[loops]
-        for i in range(r):
-            if turns[i] != 0:
-                if at >= len(seen_idx):
-                    grown_i = np.empty(2 * len(seen_idx), dtype=np.int64)
-                    grown_v = np.empty(2 * len(seen_idx), dtype=np.int64)
-                    grown_i[:at] = seen_idx[:at]
-                    grown_v[:at] = seen_val[:at]
-                    seen_idx, seen_val = grown_i, grown_v
-                seen_idx[at] = i
-                seen_val[at] = turns[i]
-                at += 1
-        loops += 1
-        seen_ptr[loops] = at
-        _route_class(nodes, size, cc, start, start_lead, goal_lead, goal, refs, route_buf, cls)
-        new = True
-        for j in range(n_classes):
-            same = True
-            for i in range(r):
-                if classes[j, i] != cls[i]:
-                    same = False
-                    break
-            if same:
-                new = False
-                break
-        if new:
-            grown = np.empty((n_classes + 1, r), dtype=np.int64)
-            grown[:n_classes] = classes[:n_classes]
-            grown[n_classes] = cls
-            classes = grown
-            n_classes += 1
-            out[got] = e
-            got += 1
-    return out[:got]
 
 
 @njit(cache=True, nogil=True)
@@ -430,3 +345,220 @@ def loop_winding_banded(loop, points, ys, order, out):  # noqa: ANN001
                     out[k] += 1
             elif cross < 0:
                 out[k] -= 1
+
+
+@njit(cache=True, nogil=True)
+def _same(turns, seen_idx, seen_val, seen_ptr, j):  # noqa: ANN001, ANN202
+    """Whether the dense winding vector ``turns`` equals the sparse one ``j`` of the seen list."""
+    a, b = seen_ptr[j], seen_ptr[j + 1]
+    nz = 0
+    for i in range(len(turns)):
+        if turns[i] != 0:
+            nz += 1
+    if nz != b - a:
+        return False
+    for i in range(a, b):  # noqa: SIM110 - numba: no generators
+        if turns[seen_idx[i]] != seen_val[i]:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _route_class(nodes, size, cc, start, start_lead, goal_lead, goal, refs, ys, order, buf, out):  # noqa: ANN001, ANN202
+    """``homotopy.homotopy_class`` of ``VoronoiGraph.route_of(nodes)``'s polyline as a dense winding vector."""
+    c = 0
+    buf[c, 0], buf[c, 1] = start[0], start[1]
+    c += 1
+    for i in range(len(start_lead)):
+        buf[c, 0], buf[c, 1] = start_lead[i, 0], start_lead[i, 1]
+        c += 1
+    for i in range(size):
+        buf[c, 0], buf[c, 1] = cc[nodes[i], 0], cc[nodes[i], 1]
+        c += 1
+    for i in range(len(goal_lead) - 1, -1, -1):
+        buf[c, 0], buf[c, 1] = goal_lead[i, 0], goal_lead[i, 1]
+        c += 1
+    buf[c, 0], buf[c, 1] = goal[0], goal[1]
+    c += 1
+    buf[c, 0], buf[c, 1] = start[0], start[1]
+    loop_winding_banded(buf[: c + 1], refs, ys, order, out)
+
+
+@njit(cache=True, nogil=True)
+def _loop_turns(nodes, best, verts, start, goal, refs, ys, order, buf, out):  # noqa: ANN001, ANN202
+    """``kernels_roadmap.loop_turns`` with the banded winding count (the same loop, the same integers)."""
+    la = len(nodes) + 2
+    lb = len(best) + 2
+    if la == lb:
+        same = True
+        for i in range(len(nodes)):
+            if nodes[i] != best[i]:
+                same = False
+                break
+        if same:
+            return False
+    shortest = min(la, lb)
+    i = 0
+    while i < shortest - 1 and _at(nodes, i) == _at(best, i):
+        i += 1
+    j = 0
+    while j < shortest - i - 1 and _at(nodes, la - 1 - j) == _at(best, lb - 1 - j):
+        j += 1
+    count = 0
+    sx, sy, gx, gy = start[0], start[1], goal[0], goal[1]
+    for idx in range(i - 1, min(la - j + 1, la)):
+        _put(buf, count, _at(nodes, idx), verts, sx, sy, gx, gy)
+        count += 1
+    for idx in range(min(lb - j + 1, lb) - 1, i - 2, -1):
+        _put(buf, count, _at(best, idx), verts, sx, sy, gx, gy)
+        count += 1
+    if count < 3:
+        return False
+    buf[count, 0] = buf[0, 0]
+    buf[count, 1] = buf[0, 1]
+    loop_winding_banded(buf[: count + 1], refs, ys, order, out)
+    return True
+
+
+@njit(cache=True, nogil=True)
+def select_routes(eu, ev, pred_s, pred_g, n, best, cc, start, start_lead, goal_lead, goal, refs, ys, order,  # noqa: ANN001, ANN201
+                  seen_classes, wanted):
+    """``distinct_routes``'s loop over the ranked edges ``eu``/``ev``: each edge's route (``route_nodes``), its
+    loop against the shortest route ``best`` (``loop_turns``), skipped when that loop was seen (or is empty),
+    else its class, kept when it is not among the classes seen so far (``seen_classes``, dense rows, growing).
+    Stops after ``wanted`` new classes. Returns the kept edges' positions and -1 for an edge whose vertex the
+    trees did not reach (the caller raises the search's own error there)."""
+    r = len(refs)
+    pos = np.full(n, -1, dtype=np.int64)
+    nodes = np.empty(n, dtype=np.int64)
+    buf = np.empty((len(best) + n + 5, 2))
+    route_buf = np.empty((n + len(start_lead) + len(goal_lead) + 3, 2))
+    turns = np.zeros(r, dtype=np.int64)
+    cls = np.zeros(r, dtype=np.int64)
+    seen_idx = np.empty(64, dtype=np.int64)
+    seen_val = np.empty(64, dtype=np.int64)
+    seen_ptr = np.zeros(len(eu) + 1, dtype=np.int64)
+    loops = 0
+    classes = seen_classes.copy()
+    n_classes = len(classes)
+    out = np.empty(wanted, dtype=np.int64)
+    got = 0
+    for e in range(len(eu)):
+        if got >= wanted:
+            break
+        size = route_nodes(pred_s, pred_g, n, eu[e], ev[e], pos, nodes)
+        if size < 0:
+            out[got] = -1 - e
+            got += 1
+            break
+        if r == 0 or not _loop_turns(nodes[:size], best, cc, start, goal, refs, ys, order, buf, turns):
+            continue  # the empty loop: seen from the start
+        empty = True
+        for i in range(r):
+            if turns[i] != 0:
+                empty = False
+                break
+        if empty:
+            continue
+        seen = False
+        for j in range(loops):
+            if _same(turns, seen_idx, seen_val, seen_ptr, j):
+                seen = True
+                break
+        if seen:
+            continue
+        at = seen_ptr[loops]
+        for i in range(r):
+            if turns[i] != 0:
+                if at >= len(seen_idx):
+                    grown_i = np.empty(2 * len(seen_idx), dtype=np.int64)
+                    grown_v = np.empty(2 * len(seen_idx), dtype=np.int64)
+                    grown_i[:at] = seen_idx[:at]
+                    grown_v[:at] = seen_val[:at]
+                    seen_idx, seen_val = grown_i, grown_v
+                seen_idx[at] = i
+                seen_val[at] = turns[i]
+                at += 1
+        loops += 1
+        seen_ptr[loops] = at
+        _route_class(nodes, size, cc, start, start_lead, goal_lead, goal, refs, ys, order, route_buf, cls)
+        new = True
+        for j in range(n_classes):
+            same = True
+            for i in range(r):
+                if classes[j, i] != cls[i]:
+                    same = False
+                    break
+            if same:
+                new = False
+                break
+        if new:
+            grown = np.empty((n_classes + 1, r), dtype=np.int64)
+            grown[:n_classes] = classes[:n_classes]
+            grown[n_classes] = cls
+            classes = grown
+            n_classes += 1
+            out[got] = e
+            got += 1
+    return out[:got]
+
+
+@njit(cache=True, nogil=True)
+def walk_up(pred, node, root, out):  # noqa: ANN001, ANN201
+    """``RouteSearch._walk`` reversed: the vertices from the tree's root (without it) down to ``node`` into
+    ``out``, their count returned; -1 when the walk meets an unreached vertex."""
+    size = 0
+    x = node
+    while True:
+        if size >= len(out):
+            return -1
+        out[size] = x
+        size += 1
+        nxt = pred[x]
+        if nxt == root:
+            break
+        if nxt < 0:
+            return -1
+        x = nxt
+    for i in range(size // 2):
+        out[i], out[size - 1 - i] = out[size - 1 - i], out[i]
+    return size
+
+
+@njit(cache=True, nogil=True)
+def nearest_first(xs, ys, px, py, k, out):  # noqa: ANN001, ANN201
+    """``voronoi._nearest_first`` of the squared distances from (px, py) to the points (xs, ys) for
+    ``len(xs) > 4 k``: the ``k`` nearest (and any tied with the k-th) by distance, ties by index, into ``out``
+    (k entries); their count, or -1 when more than ``k`` tie at the k-th distance (numpy's sort may order those
+    otherwise: the caller uses it)."""
+    best = np.full(k, np.inf)
+    for i in range(len(xs)):
+        dx = xs[i] - px
+        dy = ys[i] - py
+        d = dx * dx + dy * dy
+        if d < best[k - 1]:
+            j = k - 1
+            while j > 0 and best[j - 1] > d:
+                best[j] = best[j - 1]
+                j -= 1
+            best[j] = d
+    cut = best[k - 1]
+    count = 0
+    for i in range(len(xs)):
+        dx = xs[i] - px
+        dy = ys[i] - py
+        d = dx * dx + dy * dy
+        if d <= cut:
+            if count >= k:
+                return -1
+            j = count
+            while j > 0:  # insertion by (distance, index): stable, as numpy's sort of k <= 16 items
+                dj = xs[out[j - 1]] - px
+                ej = ys[out[j - 1]] - py
+                if dj * dj + ej * ej <= d:
+                    break
+                out[j] = out[j - 1]
+                j -= 1
+            out[j] = i
+            count += 1
+    return count

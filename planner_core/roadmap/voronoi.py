@@ -615,8 +615,10 @@ class VoronoiGraph:
             used, xs, ys = pool, self.vertices[pool, 0], self.vertices[pool, 1]
         if len(used) == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
-        d2 = (xs - point[0]) ** 2 + (ys - point[1]) ** 2  # squared: the order, without a root per vertex
-        order = _nearest_first(d2, first)
+        order = self._nearest_jit(xs, ys, point, first) if pool is None else None
+        if order is None:
+            d2 = (xs - point[0]) ** 2 + (ys - point[1]) ** 2  # squared: the order, without a root per vertex
+            order = _nearest_first(d2, first)
         k = first
         tried = 0
         while tried < len(order):
@@ -627,12 +629,24 @@ class VoronoiGraph:
             ok = clear >= rr
             if ok.any():
                 return used[batch[ok]], np.hypot(*(ends[ok] - point).T)
-            if tried == 0 and len(order) < len(d2):
+            if tried == 0 and len(order) < len(xs):
+                d2 = (xs - point[0]) ** 2 + (ys - point[1]) ** 2
                 order = np.argsort(d2)  # the first few were hidden: all in order (rare)
             tried, k = k, min(k * 4, len(order))
             if tried >= 1024:
                 break
         return np.zeros(0, dtype=np.int64), np.zeros(0)
+
+    @staticmethod
+    def _nearest_jit(xs: np.ndarray, ys: np.ndarray, point: np.ndarray, first: int) -> np.ndarray | None:
+        """``_nearest_first`` of the squared distances in one compiled pass (no array per vertex); None with the
+        kernels off, for few vertices, or where more than ``first`` tie at the boundary."""
+        jit = compiled.routes()
+        if jit is None or first < 1 or len(xs) <= 4 * first:
+            return None
+        out = np.empty(first, dtype=np.int64)
+        count = jit.nearest_first(xs, ys, float(point[0]), float(point[1]), int(first), out)
+        return out[:count] if count > 0 else None
 
     def join(self, point: np.ndarray, pool: np.ndarray | None = None,
              first: int = 16) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -733,21 +747,25 @@ class VoronoiGraph:
         factor = float(stretch) if guided else 0.0
         dist = np.empty((2, n + 2))
         pred = np.empty((2, n + 2), dtype=np.int64)
-        settled = np.empty(n, dtype=np.int64)
-        scratch = np.empty(n, dtype=np.int64)
+        settled = np.empty((2, n), dtype=np.int64)
+        none = np.zeros(0)
         count, _ = jit.search_tree(idx, w, n, n, s_idx, s_d, g_idx, g_d, cc, float(goal[0]), float(goal[1]), guided,
-                                   factor, np.inf, dist[0], pred[0], settled)
+                                   none, factor, np.inf, dist[0], pred[0], settled[0])
         if count < 0:
             return None
         if best_only:
             dist[1], pred[1] = np.inf, jit.NO_PRED
-            return dist, pred, settled[:count]
+            return dist, pred, settled[0, :count]
         length = float(np.min(dist[0][g_idx] + g_d))
         bound = factor * length * (1 + jit.BOUND_SLACK) if guided and np.isfinite(length) else np.inf
-        if jit.search_tree(idx, w, n, n + 1, g_idx, g_d, s_idx, s_d, cc, float(start[0]), float(start[1]),
-                           guided and np.isfinite(length), factor, bound, dist[1], pred[1], scratch)[0] < 0:
+        # Bounded, the goal's tree is guided by the start's (exact where routes up to the stretch pass): it
+        # searches just those vertices, and the ranking takes the edges at them.
+        guide = dist[0] if np.isfinite(bound) else none
+        count, _ = jit.search_tree(idx, w, n, n + 1, g_idx, g_d, s_idx, s_d, cc, float(start[0]), float(start[1]),
+                                   np.isfinite(bound), guide, factor, bound, dist[1], pred[1], settled[1])
+        if count < 0:
             return None
-        return dist, pred, settled[:count]
+        return dist, pred, settled[1, :count]
 
     def _free_vertices(self) -> np.ndarray:
         """Live vertices that leave the robot room, in an edge or not."""
@@ -800,7 +818,7 @@ class RouteSearch:
     length: float  # of the shortest route
     start_lead: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # start -> these -> graph
     goal_lead: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # graph -> these -> goal
-    settled: np.ndarray | None = None  # the compiled search's reached vertices of the start tree (else None)
+    settled: np.ndarray | None = None  # the compiled search's reached vertices of the goal's tree (start's: best_only)
     stretch: float | None = None  # the compiled search's: its trees are exact for routes up to this stretch
     joins: tuple = ()  # the compiled search's joins of start and goal (``widen`` keeps them)
     goal_tree: bool = True  # False: a compiled search for the shortest route only (dist_g, pred_g unreached)
