@@ -70,14 +70,12 @@ def point_clearance(world: World, pts: np.ndarray) -> np.ndarray:
         return world.clearance(pts)
     f = kernels.arg
     out, sure = np.empty(len(pts)), np.empty(len(pts), dtype=np.bool_)
-    jit.grid_point_clearance(f(pts), f(g.origin), float(g.cell), int(g.shape[0]), int(g.shape[1]),
-                             f(g.table, np.int64), f(g.cx), f(g.cy), f(g.r), float(g.margin), out, sure)
+    jit.grid_point_clearance(f(pts), *_grid_arguments(g), out, sure)
     unsure = np.flatnonzero(~sure)
     if len(unsure):  # beyond the grid's margin: rings of centre cells, exact; the tree for what they leave
-        x0, y0, cell, nx, ny, start, items = _centres(world)
-        c = world.circles
+        x0, y0, cell, nx, ny, start, items, cx, cy, cr = _centres(world)
         part, done = np.empty(len(unsure)), np.empty(len(unsure), dtype=np.bool_)
-        jit.ring_clearance(f(pts[unsure]), f(c[:, 0]), f(c[:, 1]), f(c[:, 2]), float(world.r_max), x0, y0, cell, nx, ny,
+        jit.ring_clearance(f(pts[unsure]), cx, cy, cr, float(world.r_max), x0, y0, cell, nx, ny,
                            start, items, _MAX_RINGS, part, done)
         out[unsure] = part
         left = unsure[~done]
@@ -101,9 +99,27 @@ def _centres(world: World) -> tuple:
         nx, ny = (int(v) for v in np.minimum(np.floor(span / cell) + 1, 1024))
         start, items = active().bucket_centres(kernels.arg(c[:, 0]), kernels.arg(c[:, 1]), float(lo[0]), float(lo[1]),
                                                cell, nx, ny)
-        got = (float(lo[0]), float(lo[1]), cell, nx, ny, start, items)
+        f = kernels.arg
+        got = (float(lo[0]), float(lo[1]), cell, nx, ny, start, items, f(c[:, 0]), f(c[:, 1]), f(c[:, 2]))
         _centre_cells[world] = got
     return got
+
+
+_grid_args: dict[int, tuple] = {}
+
+
+def _grid_arguments(g: NeighborGrid) -> tuple:
+    """The grid as the point kernel takes it (contiguous columns), laid out once per grid: a warm query asks a
+    few points at a time, and copying the columns cost more than the kernel."""
+    got = _grid_args.get(id(g))
+    if got is None or got[0]() is not g:
+        if len(_grid_args) > 64:
+            _grid_args.clear()
+        f = kernels.arg
+        got = (weakref.ref(g), (f(g.origin), float(g.cell), int(g.shape[0]), int(g.shape[1]), f(g.table, np.int64),
+                                f(g.cx), f(g.cy), f(g.r), float(g.margin)))
+        _grid_args[id(g)] = got
+    return got[1]
 
 
 def segment_clearance(world: World, a: np.ndarray, b: np.ndarray, need: float) -> np.ndarray:

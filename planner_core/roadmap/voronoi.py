@@ -822,6 +822,7 @@ class RouteSearch:
     stretch: float | None = None  # the compiled search's: its trees are exact for routes up to this stretch
     joins: tuple = ()  # the compiled search's joins of start and goal (``widen`` keeps them)
     goal_tree: bool = True  # False: a compiled search for the shortest route only (dist_g, pred_g unreached)
+    _ends: np.ndarray | None = field(default=None, repr=False)  # clearance at the start, goal and their leads
 
     def _walk(self, pred: np.ndarray, node: int, root: int) -> list[int]:
         """Vertices from ``node`` up the tree to (and without) ``root``."""
@@ -849,7 +850,9 @@ class RouteSearch:
         head = np.concatenate([self.start[None], self.start_lead])
         tail = np.concatenate([self.goal_lead[::-1], self.goal[None]])
         pts = np.concatenate([head, g.vertices[idx], tail])
-        ends = compiled.point_clearance(g.world, np.concatenate([head, tail]))
+        if self._ends is None:  # the same for every route of the search
+            self._ends = compiled.point_clearance(g.world, np.concatenate([head, tail]))
+        ends = self._ends
         return Route(pts, np.concatenate([ends[:len(head)], g.clearance[idx], ends[len(head):]]))
 
     def route_through(self, edge: tuple[int, int] | None) -> Route:
