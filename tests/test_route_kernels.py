@@ -202,3 +202,71 @@ def test_kept_bases_equal_fresh_ones() -> None:
         assert np.array_equal(getattr(a, field), getattr(fresh, field))
         assert np.array_equal(getattr(b, field), getattr(fresh, field))
     assert len(spline.SplineBasis.create(knots, np.array([5, 6, 8])).t) == len(a.t) + 1
+
+
+@pytest.mark.parametrize(("name", "world"), WORLDS, ids=[n for n, _ in WORLDS])
+def test_sight_walk_keeps_the_vertices_of_the_all_circles_walk(name: str, world: World) -> None:
+    """The walk measuring undecided segments against nearby circles keeps the same vertices as the walk over
+    every circle (``kernels_roadmap.sight_walk``) and as the numpy walk (kernels off), on routes of the graph."""
+    from planner_core.roadmap import via_points
+
+    graph = build_graph(world)
+    if len(graph.used_vertices()) < 2 or world.n_circles == 0:
+        pytest.skip("no graph")
+    rr, routes_seen = world.robot_radius, 0
+    for s, g in _queries(graph, 3, 6):
+        for r in homotopy.distinct_routes(graph, s, g, 3):
+            route, clear = r.route.points, r.route.clearance
+            if len(route) < 3:
+                continue
+            routes_seen += 1
+            got = compiled.sight_walk(world, route, clear, via_points.SIGHT_MARGIN)
+            g_ = compiled._grid(world, world.n_circles)
+            f, c = kernels.arg, world.circles
+            kept = np.empty(len(route), dtype=np.int64)
+            count = compiled.active().sight_walk(
+                f(route), f(clear), float(rr), via_points.SIGHT_MARGIN, f(g_.origin), float(g_.cell), int(g_.shape[0]),
+                int(g_.shape[1]), f(g_.table, np.int64), f(g_.cx), f(g_.cy), f(g_.r), float(g_.margin), f(c[:, 0]),
+                f(c[:, 1]), f(c[:, 2]), kept)
+            assert np.array_equal(got, route[kept[:count]])
+            saved = compiled.sight_walk
+            compiled.sight_walk = lambda *a: None
+            try:
+                assert np.array_equal(got, via_points.line_of_sight_via_points(world, route, clear))
+            finally:
+                compiled.sight_walk = saved
+    assert routes_seen or not name.startswith("forest")
+
+
+@pytest.mark.parametrize(("name", "world"), WORLDS[::3], ids=[n for n, _ in WORLDS[::3]])
+def test_compiled_path_check_equals_the_tree_check(name: str, world: World) -> None:
+    """``check_path`` and the optimiser's iteration check through the compiled grid pass decide as ``check_path``
+    with the kernels off (KD-trees), with the same clearance to rounding, on polylines near the graph's routes,
+    jittered so that some collide or leave the bounds."""
+    from planner_core.optimisation.optimizer import _check_iteration
+    from planner_core.world.safety import check_path
+
+    graph = build_graph(world)
+    if len(graph.used_vertices()) < 2:
+        pytest.skip("no graph")
+    rng = np.random.default_rng(12)
+    scale = max(world.extent, world.robot_radius)
+    cases = []
+    for s, g in _queries(graph, 3, 7):
+        for r in homotopy.distinct_routes(graph, s, g, 2):
+            for jitter in (0.0, 0.3, 1.5):
+                path = r.route.points + rng.normal(size=r.route.points.shape) * jitter * world.robot_radius
+                path[0], path[-1] = r.route.points[0], r.route.points[-1]
+                cases.append((path, path[0], path[-1]))
+    assert cases
+    fast = [(check_path(world, *c), _check_iteration(world, *c)) for c in cases]
+    kernels.disable()
+    try:
+        slow = [check_path(world, *c) for c in cases]
+    finally:
+        kernels.enable()
+    for (a, b), want in zip(fast, slow, strict=True):
+        for got in (a, b):
+            assert got.valid == want.valid and got.reason == want.reason
+            assert got.min_clearance == pytest.approx(want.min_clearance, rel=1e-12, abs=1e-12 * scale)
+    assert any(w.valid for w in slow) and any(not w.valid for w in slow) or not name.startswith("forest")

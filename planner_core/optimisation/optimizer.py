@@ -28,8 +28,7 @@ from planner_core.optimisation.spline import (
     samples_per_piece,
 )
 from planner_core.world.obstacles import World
-from planner_core.world.safety import PathCheck, check_path
-from planner_core.world.spatial import grid_clearance
+from planner_core.world.safety import PathCheck, check_path, grid_path_check
 
 QUALITY_REL_TOL = 1e-2  # "stops improving": less than 1 % better than the best so far
 SAMPLE_SPACING = 1.0  # cost samples about one robot radius apart along the curve
@@ -264,12 +263,11 @@ def _check_iteration(world: World, path: np.ndarray, start: np.ndarray, goal: np
     scale = max(world.extent, rr)
     if np.hypot(*(start - path[0])) > 1e-9 * scale or np.hypot(*(goal - path[-1])) > 1e-9 * scale:
         return check_path(world, path, start, goal)
-    clear, inside, margin = grid_clearance(world, path[:-1], path[1:])
-    near = clear < margin
-    if not inside.all() or not near.any():
+    all_inside, _, best_near, in_bounds, _, _, _ = grid_path_check(world, path)
+    if not all_inside or not np.isfinite(best_near):  # some segment left the grid, or none is below its margin
         return check_path(world, path, start, goal)
-    clearance = float(clear[near].min()) - rr
-    if not world.inside_bounds(path).all():
+    clearance = best_near - rr
+    if not in_bounds:
         return PathCheck(False, clearance, "the robot leaves the workspace bounds")
     if clearance < 0:
         return PathCheck(False, clearance, "the path comes closer to an obstacle than the robot radius")

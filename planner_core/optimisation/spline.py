@@ -34,7 +34,7 @@ def slope_matrix(knots: np.ndarray) -> np.ndarray:
     """(m, m) matrix ``D`` with ``D @ y`` the first derivatives at the knots of the interpolating cubic spline
     through values ``y`` (m, ...): not-a-knot ends for m >= 4, natural (zero second derivative) for m = 3,
     the straight segment for m = 2: ``CubicSpline``'s tridiagonal system for the slopes, solved for all values.
-    The system is built in compiled code where the kernels are on (the same numbers, ``kernels_spline``).
+    The system is built in compiled code where the kernels are on (the same numbers, ``kernels_plan``).
     """
     x = np.asarray(knots, dtype=float)
     m = len(x)
@@ -47,7 +47,7 @@ def slope_matrix(knots: np.ndarray) -> np.ndarray:
 
 
 def _slope_system(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The slopes' system ``a @ D = b`` for m >= 3 knots (the reference of ``kernels_spline.slope_system``)."""
+    """The slopes' system ``a @ D = b`` for m >= 3 knots (the reference of ``kernels_plan.slope_system``)."""
     m = len(x)
     h = np.diff(x)
     # slope of piece i as a row over the values: (y[i+1] - y[i]) / h[i]
@@ -99,14 +99,14 @@ _solve = _find_solve()
 _jit_spline: list = []
 
 
-def _compiled():  # noqa: ANN202 - kernels_spline or None
-    """``kernels_spline`` when the process turned the kernels on (loaded on first use), else None."""
+def _compiled():  # noqa: ANN202 - kernels_plan or None
+    """``kernels_plan`` when the process turned the kernels on (loaded on first use), else None."""
     if kernels.active() is None:
         return None
     if not _jit_spline:
-        from planner_core import kernels_spline
+        from planner_core import kernels_plan
 
-        _jit_spline.append(kernels_spline)
+        _jit_spline.append(kernels_plan)
     return _jit_spline[0]
 
 

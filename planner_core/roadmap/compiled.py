@@ -15,6 +15,7 @@ import numpy as np
 
 from planner_core import kernels
 from planner_core.world.obstacles import World
+from planner_core.world.safety import _grid_arguments
 from planner_core.world.spatial import NeighborGrid
 
 FLAT_HULL = 1e-9
@@ -105,23 +106,6 @@ def _centres(world: World) -> tuple:
     return got
 
 
-_grid_args: dict[int, tuple] = {}
-
-
-def _grid_arguments(g: NeighborGrid) -> tuple:
-    """The grid as the point kernel takes it (contiguous columns), laid out once per grid: a warm query asks a
-    few points at a time, and copying the columns cost more than the kernel."""
-    got = _grid_args.get(id(g))
-    if got is None or got[0]() is not g:
-        if len(_grid_args) > 64:
-            _grid_args.clear()
-        f = kernels.arg
-        got = (weakref.ref(g), (f(g.origin), float(g.cell), int(g.shape[0]), int(g.shape[1]), f(g.table, np.int64),
-                                f(g.cx), f(g.cy), f(g.r), float(g.margin)))
-        _grid_args[id(g)] = got
-    return got[1]
-
-
 def segment_clearance(world: World, a: np.ndarray, b: np.ndarray, need: float) -> np.ndarray:
     """Segment clearances, exact wherever they decide ``clearance < need`` (``need`` below the grid's margin:
     above it a value is only known to be at least the margin); ``world.segment_clearance`` with kernels off."""
@@ -168,11 +152,12 @@ def sight_walk(world: World, route: np.ndarray, clearance: np.ndarray, sight_mar
     g = _grid(world, world.n_circles) if jit is not None and world.n_circles and len(route) >= 3 else None
     if g is None:
         return None
-    f, c = kernels.arg, world.circles
+    f = kernels.arg
     kept = np.empty(len(route), dtype=np.int64)
-    count = jit.sight_walk(f(route), f(clearance), float(world.robot_radius), float(sight_margin), f(g.origin),
-                           float(g.cell), int(g.shape[0]), int(g.shape[1]), f(g.table, np.int64), f(g.cx), f(g.cy),
-                           f(g.r), float(g.margin), f(c[:, 0]), f(c[:, 1]), f(c[:, 2]), kept)
+    x0, y0, cell, nx, ny, start, items, cx, cy, cr = _centres(world)
+    count = routes().sight_walk(f(route), f(clearance), float(world.robot_radius), float(sight_margin),
+                                *_grid_arguments(g), cx, cy, cr, float(world.r_max), x0, y0, cell, nx, ny, start, items,
+                                kept)
     return route[kept[:count]].copy()
 
 
@@ -217,6 +202,9 @@ def _warm_routes(jit: ModuleType, cc: np.ndarray) -> None:
     refs = np.array([[0.5, 0.5]])
     lead = np.zeros((0, 2))
     ys, order = np.ascontiguousarray(refs[:, 1]), np.zeros(1, dtype=i8)
+    table, c, start = np.zeros((1, 1), dtype=i8), np.array([5.0, 1.0]), np.array([0, 2], dtype=i8)
+    jit.sight_walk(cc[:3].copy(), np.ones(3), 0.1, 0.5, np.zeros(2), 10.0, 1, 1, table, c, c, c, 1.0, c, c, c, 1.0,
+                   0.0, 0.0, 10.0, 1, 1, start, np.array([0, 1], dtype=i8), np.empty(3, dtype=i8))
     jit.select_routes(eu, ev, pred[0], pred[1], 4, np.arange(4, dtype=i8), cc, cc[0].copy(), lead, lead,
                       cc[3].copy(), refs, ys, order, np.zeros((1, 1), dtype=i8), 2)
     jit.walk_up(pred[0], 3, 4, np.empty(4, dtype=i8))

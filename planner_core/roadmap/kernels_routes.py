@@ -15,6 +15,8 @@ adjacency matrix assembled per query) and in numpy passes over every edge. Here:
   route, class) in one call.
 - ``loop_winding_banded``: ``kernels_jit.loop_winding_kernel`` for many points, each segment tested only against
   the points in its y band (points sorted by y once per world): the same integer counts.
+- ``sight_walk``: the via points' line of sight (``kernels_roadmap.sight_walk``) with the segments the grid
+  cannot decide measured against the circles near them instead of every circle: the same kept vertices.
 
 References (tests/test_route_kernels.py): scipy's Dijkstra (and networkx), the numpy ranking, the Python loop.
 """
@@ -26,7 +28,7 @@ import math
 import numpy as np
 from numba import njit
 
-from planner_core.kernels_jit import route_nodes
+from planner_core.kernels_jit import grid_segment_clearance, route_nodes
 from planner_core.roadmap.kernels_roadmap import _at, _put
 
 NO_PRED = -9999  # scipy.sparse.csgraph's "no predecessor"
@@ -561,4 +563,73 @@ def nearest_first(xs, ys, px, py, k, out):  # noqa: ANN001, ANN201
                 j -= 1
             out[j] = i
             count += 1
+    return count
+
+
+@njit(cache=True, nogil=True)
+def _near_segment_clearance(ax, ay, bx, by, reach, cx, cy, cr, x0, y0, cell, nx, ny, start, items):  # noqa: ANN001, ANN202
+    """``brute_segment_clearance`` of one segment over the circles whose centre lies within ``reach`` of its
+    bounding box (by centre cells, ``kernels_roadmap.bucket_centres``): the same value wherever the true
+    clearance is below ``reach - r_max`` (the nearest circle is then among them), otherwise at least that."""
+    ex = bx - ax
+    ey = by - ay
+    den = ex * ex + ey * ey
+    i_lo = min(max(int(math.floor((min(ax, bx) - reach - x0) / cell)) - 1, 0), nx - 1)
+    i_hi = min(max(int(math.floor((max(ax, bx) + reach - x0) / cell)) + 1, 0), nx - 1)
+    j_lo = min(max(int(math.floor((min(ay, by) - reach - y0) / cell)) - 1, 0), ny - 1)
+    j_hi = min(max(int(math.floor((max(ay, by) + reach - y0) / cell)) + 1, 0), ny - 1)
+    best = np.inf
+    for i in range(i_lo, i_hi + 1):
+        for j in range(j_lo, j_hi + 1):
+            cell_id = i * ny + j
+            for s in range(start[cell_id], start[cell_id + 1]):
+                c = items[s]
+                px = cx[c] - ax
+                py = cy[c] - ay
+                t = (px * ex + py * ey) / den if den > 0 else 0.0
+                t = min(max(t, 0.0), 1.0)
+                dx = px - t * ex
+                dy = py - t * ey
+                d = np.sqrt(dx * dx + dy * dy) - cr[c]
+                if d < best:
+                    best = d
+    return best
+
+
+@njit(cache=True, nogil=True)
+def sight_walk(route, clear, rr, sight_margin, origin, cell, nx, ny, table, gx, gy, gr, margin, cx, cy, cr,  # noqa: ANN001, ANN201
+               r_max, x0, y0, c_cell, c_nx, c_ny, start, items, kept):
+    """``kernels_roadmap.sight_walk`` (the same kept vertices) with the segments the grid cannot decide measured
+    against the circles near them (by centre cells) instead of all: a segment only has to be told apart from
+    ``need``, and every circle closer than that is near it."""
+    m = len(route)
+    a = np.empty((1, 2))
+    b = np.empty((1, 2))
+    out = np.empty(1)
+    inside = np.empty(1, dtype=np.bool_)
+    count = 0
+    i = 0
+    while i < m - 1:
+        j_stop = m - 1
+        running = clear[i]
+        for j in range(i + 1, m):
+            running = min(running, clear[j])
+            need = rr + sight_margin * max(running - rr, 0.0)
+            a[0, 0] = route[i, 0]
+            a[0, 1] = route[i, 1]
+            b[0, 0] = route[j, 0]
+            b[0, 1] = route[j, 1]
+            grid_segment_clearance(a, b, origin, cell, nx, ny, table, gx, gy, gr, out, inside)
+            if not inside[0] or (out[0] >= margin and need > margin):
+                reach = need + r_max
+                out[0] = _near_segment_clearance(a[0, 0], a[0, 1], b[0, 0], b[0, 1], reach * (1.0 + 1e-9) + 1e-300,
+                                                 cx, cy, cr, x0, y0, c_cell, c_nx, c_ny, start, items)
+            if out[0] < need:
+                j_stop = max(j - 1, i + 1)  # always progress: a route edge itself is safe
+                break
+        if j_stop >= m - 1:
+            break
+        kept[count] = j_stop
+        count += 1
+        i = j_stop
     return count

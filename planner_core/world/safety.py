@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,12 +34,73 @@ def check_path(world: World, path: np.ndarray, start: np.ndarray | None = None,
     for name, want, got in (("start", start, path[0]), ("goal", goal, path[-1])):
         if want is not None and np.hypot(*(np.asarray(want) - got)) > 1e-9 * scale:
             return PathCheck(False, -np.inf, f"the path does not end at the {name}")
+    grid = grid_path_check(world, path)
+    if grid is not None:  # the grid pass and the bounds in one compiled call; the same decisions
+        all_inside, best, _, in_bounds, out, inside, margin = grid
+        if best >= margin:
+            best = float(world.segment_clearance(path[:-1], path[1:]).min())
+        elif not all_inside:
+            outside = ~inside
+            best = min(best, float(world.segment_clearance(path[:-1][outside], path[1:][outside]).min()))
+        clearance = best - world.robot_radius
+        if not in_bounds:
+            return PathCheck(False, clearance, "the robot leaves the workspace bounds")
+        if clearance < 0:
+            return PathCheck(False, clearance, "the path comes closer to an obstacle than the robot radius")
+        return PathCheck(True, clearance)
     clearance = min_segment_clearance(world, path[:-1], path[1:]) - world.robot_radius
     if not world.inside_bounds(path).all():
         return PathCheck(False, clearance, "the robot leaves the workspace bounds")
     if clearance < 0:
         return PathCheck(False, clearance, "the path comes closer to an obstacle than the robot radius")
     return PathCheck(True, clearance)
+
+
+def grid_path_check(world: World, path: np.ndarray) -> tuple | None:
+    """The grid pass over the segments of ``path`` (n >= 2 finite points) and its bounds check in one compiled
+    call (``kernels_plan.path_grid_check``): (every segment in the grid, smallest clearance inside it, smallest
+    below the margin, inside the bounds, clearances, in-grid flags, margin), or None with the kernels off or
+    without circles. Clearances are exact below the margin, as ``spatial.grid_clearance``'s."""
+    if kernels.active() is None or world.n_circles == 0:
+        return None
+    jit = _plan_kernels()
+    grid = world.neighbor_grid(4 * world.robot_radius)  # the cost function's grid without alpha: shared
+    m = len(path) - 1
+    out, inside = np.empty(m), np.empty(m, dtype=np.bool_)
+    all_inside, best_in, best_near, in_bounds = jit.path_grid_check(
+        kernels.arg(path), *_grid_arguments(grid), _bounds(world), float(world.robot_radius), out, inside)
+    return bool(all_inside), float(best_in), float(best_near), bool(in_bounds), out, inside, float(grid.margin)
+
+
+_grid_args: dict[int, tuple] = {}
+
+
+def _grid_arguments(g) -> tuple:  # noqa: ANN001 - spatial.NeighborGrid
+    """The grid as the kernels take it (contiguous columns), laid out once per grid."""
+    got = _grid_args.get(id(g))
+    if got is None or got[0]() is not g:
+        if len(_grid_args) > 64:
+            _grid_args.clear()
+        f = kernels.arg
+        got = (weakref.ref(g), (f(g.origin), float(g.cell), int(g.shape[0]), int(g.shape[1]), f(g.table, np.int64),
+                                f(g.cx), f(g.cy), f(g.r), float(g.margin)))
+        _grid_args[id(g)] = got
+    return got[1]
+
+
+def _bounds(world: World) -> np.ndarray:
+    return kernels.arg(world.bounds)
+
+
+_plan: list = []
+
+
+def _plan_kernels():  # noqa: ANN202 - kernels_plan
+    if not _plan:
+        from planner_core import kernels_plan
+
+        _plan.append(kernels_plan)
+    return _plan[0]
 
 
 def min_segment_clearance(world: World, a: np.ndarray, b: np.ndarray) -> float:
@@ -72,3 +134,14 @@ def clear_of(path: np.ndarray, circles: np.ndarray, robot_radius: float) -> bool
     dist = point_segment_distance(np.repeat(circles[:, :2], m, 0), np.tile(path[:-1], (k, 1)),
                                   np.tile(path[1:], (k, 1)))
     return bool((dist - np.repeat(circles[:, 2], m) - robot_radius >= 0).all())
+
+
+@kernels.on_warm_up
+def _warm_up() -> None:
+    """Load the compiled path check with the types ``grid_path_check`` passes."""
+    table = np.zeros((1, 1), dtype=np.int64)
+    c = np.array([5.0, 1.0])
+    path = np.array([[0.0, 0.0], [1.0, 1.0]])
+    bounds = np.array([-1.0, -1.0, 2.0, 2.0])
+    _plan_kernels().path_grid_check(path, np.zeros(2), 10.0, 1, 1, table, c, c, c, 1.0, bounds, 0.1, np.empty(1),
+                                    np.empty(1, dtype=np.bool_))

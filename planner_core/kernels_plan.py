@@ -1,6 +1,7 @@
-"""Compiled pieces of the spline bases that the optimiser's loop builds every iteration (numba, loaded with the
-kernels: ``planner_core.kernels``). Each has its numpy reference in ``optimisation.spline`` and a test that
-compares the two bit for bit (``tests/test_spline_cost.py``)."""
+"""Compiled pieces of a warm plan's loop that numpy did in a dozen small calls each (numba, loaded with the
+kernels: ``planner_core.kernels``): the spline bases' slope system (its reference ``optimisation.spline``, the
+same numbers bit for bit) and the grid pass of the exact path check (``world.safety``, the same decisions).
+Tests: ``tests/test_route_kernels.py``."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from planner_core.kernels_jit import grid_segment_clearance
 
 
 @njit(cache=True, nogil=True)
@@ -57,3 +60,31 @@ def slope_system(x, two):  # noqa: ANN001, ANN201
         b[m - 1, m - 2] = 3.0 * h[m - 2] * (-1.0 / h[m - 2])
         b[m - 1, m - 1] = 3.0 * h[m - 2] * (1.0 / h[m - 2])
     return a, b
+
+
+@njit(cache=True, nogil=True)
+def path_grid_check(path, origin, cell, nx, ny, table, cx, cy, cr, margin, bounds, rr, out, inside):  # noqa: ANN001, ANN201
+    """The grid pass of ``safety`` over the polyline ``path``'s segments in one call: fills ``out`` / ``inside``
+    as ``kernels_jit.grid_segment_clearance`` does and returns whether every segment stayed in the grid, the
+    smallest clearance among the segments inside it (inf: none), the smallest below ``margin`` (inf: none) and
+    whether every point keeps the robot's disk in ``bounds`` (``World.inside_bounds``)."""
+    m = len(path) - 1
+    grid_segment_clearance(path[:m], path[1:], origin, cell, nx, ny, table, cx, cy, cr, out, inside)
+    all_inside = True
+    best_in = np.inf
+    best_near = np.inf
+    for i in range(m):
+        if inside[i]:
+            best_in = min(best_in, out[i])
+            if out[i] < margin:
+                best_near = min(best_near, out[i])
+        else:
+            all_inside = False
+    in_bounds = True
+    for i in range(len(path)):
+        x = path[i, 0]
+        y = path[i, 1]
+        if not (x >= bounds[0] + rr and x <= bounds[2] - rr and y >= bounds[1] + rr and y <= bounds[3] - rr):
+            in_bounds = False
+            break
+    return all_inside, best_in, best_near, in_bounds
