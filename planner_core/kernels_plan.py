@@ -88,3 +88,176 @@ def path_grid_check(path, origin, cell, nx, ny, table, cx, cy, cr, margin, bound
             in_bounds = False
             break
     return all_inside, best_in, best_near, in_bounds
+
+
+@njit(cache=True, nogil=True)
+def _block_sum(a, lo, n):  # noqa: ANN001, ANN202
+    """numpy's pairwise sum of ``a[lo:lo + n]`` for n <= 128: 8 accumulators (sequential below 8 items)."""
+    if n < 8:
+        res = -0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@njit(cache=True, nogil=True)
+def _pairwise_sum(a, lo, n):  # noqa: ANN001, ANN202
+    """``np.sum`` of ``a[lo:lo + n]`` as numpy adds doubles (blocks of at most 128 split in halves, a multiple of 8
+    first): the same number to the last bit. Written without recursion (numba's cache cannot load a recursive
+    function)."""
+    if n <= 128:
+        return _block_sum(a, lo, n)
+    # post-order walk of numpy's split tree with explicit stacks
+    s_lo = np.empty(128, dtype=np.int64)
+    s_n = np.empty(128, dtype=np.int64)
+    s_state = np.zeros(128, dtype=np.int64)
+    vals = np.empty(128)
+    top = 0
+    nv = 0
+    s_lo[0], s_n[0], s_state[0] = lo, n, 0
+    while top >= 0:
+        cl, cn = s_lo[top], s_n[top]
+        if cn <= 128:
+            vals[nv] = _block_sum(a, cl, cn)
+            nv += 1
+            top -= 1
+            continue
+        n2 = cn // 2
+        n2 -= n2 % 8
+        if s_state[top] == 0:  # left half first
+            s_state[top] = 1
+            top += 1
+            s_lo[top], s_n[top], s_state[top] = cl, n2, 0
+        elif s_state[top] == 1:  # then the right half
+            s_state[top] = 2
+            top += 1
+            s_lo[top], s_n[top], s_state[top] = cl + n2, cn - n2, 0
+        else:  # both done: left + right
+            right = vals[nv - 1]
+            left = vals[nv - 2]
+            nv -= 2
+            vals[nv] = left + right
+            nv += 1
+            top -= 1
+    return vals[0]
+
+
+@njit(cache=True, nogil=True)
+def _steps(points):  # noqa: ANN001, ANN202
+    """``np.hypot(*np.diff(points, axis=0).T)``."""
+    d = np.empty(len(points) - 1)
+    for i in range(len(points) - 1):
+        d[i] = math.hypot(points[i + 1, 0] - points[i, 0], points[i + 1, 1] - points[i, 1])
+    return d
+
+
+@njit(cache=True, nogil=True)
+def chord_knots(points):  # noqa: ANN001, ANN201
+    """``spline.chord_knots`` (the same numbers; ``points`` has at least two rows)."""
+    m = len(points)
+    d = _steps(points)
+    total = _pairwise_sum(d, 0, m - 1)
+    t = np.empty(m)
+    degenerate = not (total > 0 and total < np.inf)
+    for i in range(m - 1):
+        if d[i] <= total * 1e-9:
+            degenerate = True
+    if degenerate:  # np.linspace(0, 1, m)
+        step = 1.0 / (m - 1)
+        for i in range(m):
+            t[i] = i * step + 0.0
+        t[m - 1] = 1.0
+        return t
+    acc = 0.0
+    t[0] = 0.0 / total
+    for i in range(m - 1):
+        acc = d[i] if i == 0 else acc + d[i]
+        t[i + 1] = acc / total
+    t[m - 1] = 1.0
+    return t
+
+
+@njit(cache=True, nogil=True)
+def samples_per_piece(points, spacing, total_cap):  # noqa: ANN001, ANN201
+    """``spline.samples_per_piece`` (the same counts)."""
+    d = _steps(points)
+    per = np.empty(len(d), dtype=np.int64)
+    total = 0
+    for i in range(len(d)):
+        per[i] = int(max(4.0, math.ceil(d[i] / spacing)))
+        total += per[i]
+    if total > total_cap:
+        for i in range(len(d)):
+            per[i] = int(max(4.0, math.ceil(float(per[i] * total_cap) / float(total))))
+    return per
+
+
+@njit(cache=True, nogil=True)
+def mean_step(points):  # noqa: ANN001, ANN201
+    """``float(np.hypot(*np.diff(points, axis=0).T).mean())``."""
+    d = _steps(points)
+    return _pairwise_sum(d, 0, len(d)) / len(d)
+
+
+@njit(cache=True, nogil=True)
+def reseed_equal_arc(curve, n_via):  # noqa: ANN001, ANN201
+    """``spline.reseed_equal_arc`` (``np.cumsum``, ``np.linspace`` and ``np.interp`` as numpy computes them)."""
+    m = len(curve)
+    arc = np.empty(m)
+    arc[0] = 0.0
+    d = _steps(curve)
+    for i in range(m - 1):
+        arc[i + 1] = d[i] if i == 0 else arc[i] + d[i]
+    out = np.empty((n_via, 2))
+    div = n_via + 1
+    step = arc[m - 1] / div
+    for k in range(n_via):
+        x = (k + 1) / div * arc[m - 1] + 0.0 if step == 0 else (k + 1) * step + 0.0
+        # np.interp: the last j with arc[j] <= x
+        if x > arc[m - 1]:
+            j = m
+        elif x < arc[0]:
+            j = -1
+        else:
+            lo, hi = 0, m
+            while lo < hi:
+                mid = (lo + hi) >> 1
+                if x >= arc[mid]:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            j = lo - 1
+        for c in range(2):
+            if j == -1:
+                v = curve[0, c]
+            elif j >= m - 1:
+                v = curve[m - 1, c]
+            elif arc[j] == x:
+                v = curve[j, c]
+            else:
+                slope = (curve[j + 1, c] - curve[j, c]) / (arc[j + 1] - arc[j])
+                v = slope * (x - arc[j]) + curve[j, c]
+                if np.isnan(v):
+                    v = slope * (x - arc[j + 1]) + curve[j + 1, c]
+                    if np.isnan(v) and curve[j, c] == curve[j + 1, c]:
+                        v = curve[j, c]
+            out[k, c] = v
+    return out

@@ -270,3 +270,35 @@ def test_compiled_path_check_equals_the_tree_check(name: str, world: World) -> N
             assert got.valid == want.valid and got.reason == want.reason
             assert got.min_clearance == pytest.approx(want.min_clearance, rel=1e-12, abs=1e-12 * scale)
     assert any(w.valid for w in slow) and any(not w.valid for w in slow) or not name.startswith("forest")
+
+
+def test_seed_kernels_equal_numpy_bit_for_bit() -> None:
+    """The optimiser loop's compiled knots, samples per piece, mean spacing and equal-arc reseeding against the
+    numpy functions (kernels off), bit for bit, on random polylines at scales 0.01 to 1e5, with repeated points
+    (zero-length steps, the degenerate knots), and more samples than the cap."""
+    rng = np.random.default_rng(21)
+    cases = []
+    for scale in (0.01, 1.0, 1e5):
+        for m in (2, 3, 5, 9, 17, 40, 300):
+            pts = np.cumsum(rng.normal(size=(m, 2)), axis=0) * scale
+            cases.append(pts)
+            dup = pts.copy()
+            dup[m // 2] = dup[m // 2 - 1]
+            cases.append(dup)
+    def run() -> list:  # noqa: E306
+        out = []
+        for pts in cases:
+            rr = float(np.abs(pts).max()) * 0.01 + 1e-300
+            out.append((spline.chord_knots(pts), spline.samples_per_piece(pts, rr),
+                        spline.samples_per_piece(pts, rr * 1e-3, total_cap=500), spline.mean_step(pts),
+                        *(spline.reseed_equal_arc(pts, n) for n in (1, 4, 13))))
+        return out
+    fast = run()
+    kernels.disable()
+    try:
+        slow = run()
+    finally:
+        kernels.enable()
+    for a, b in zip(fast, slow, strict=True):
+        for x, y in zip(a, b, strict=True):
+            assert np.array_equal(np.asarray(x), np.asarray(y)) and np.asarray(x).dtype == np.asarray(y).dtype

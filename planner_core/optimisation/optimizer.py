@@ -24,6 +24,7 @@ from planner_core.optimisation.spline import (
     SplineBasis,
     chord_knots,
     dense_polyline,
+    mean_step,
     reseed_equal_arc,
     samples_per_piece,
 )
@@ -211,7 +212,7 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
         points = np.concatenate([cost.start[None], via, cost.goal[None]])
         knots = chord_knots(points)
         basis = SplineBasis.create(knots, samples_per_piece(points, SAMPLE_SPACING * rr))
-        spacing_mean = float(np.hypot(*np.diff(points, axis=0).T).mean())
+        spacing_mean = mean_step(points)
         sigma = max(rr, 0.25 * spacing_mean)
         timed_out = False
         try:

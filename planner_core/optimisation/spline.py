@@ -21,6 +21,9 @@ from planner_core import kernels
 
 def chord_knots(points: np.ndarray) -> np.ndarray:
     """Spline parameters in [0, 1] proportional to the cumulative chord length (uniform for equal spacing)."""
+    jit = _compiled()
+    if jit is not None and len(points) >= 2:
+        return jit.chord_knots(kernels.arg(points))
     d = np.hypot(*np.diff(points, axis=0).T)
     total = d.sum()
     if not np.isfinite(total) or total <= 0 or np.any(d <= total * 1e-9):
@@ -112,7 +115,13 @@ def _compiled():  # noqa: ANN202 - kernels_plan or None
 
 @kernels.on_warm_up
 def _warm_up() -> None:
-    _compiled().slope_system(np.array([0.0, 0.3, 0.6, 1.0]), 2.0)
+    jit = _compiled()
+    jit.slope_system(np.array([0.0, 0.3, 0.6, 1.0]), 2.0)
+    pts = np.array([[0.0, 0.0], [1.0, 0.5], [2.0, 0.0]])
+    jit.chord_knots(pts)
+    jit.samples_per_piece(pts, 0.5, 4000)
+    jit.mean_step(pts)
+    jit.reseed_equal_arc(pts, 2)
 
 
 def hermite_local(knots: np.ndarray, t: np.ndarray, orders: int = 3) -> tuple[np.ndarray, np.ndarray]:
@@ -229,6 +238,9 @@ def _basis(knots: bytes, per: bytes, compiled: bool) -> SplineBasis:  # noqa: AR
 
 def samples_per_piece(points: np.ndarray, spacing: float, total_cap: int = 4000) -> np.ndarray:
     """Samples on each piece of the polyline through ``points`` so that they are about ``spacing`` apart."""
+    jit = _compiled()
+    if jit is not None and len(points) >= 2:
+        return jit.samples_per_piece(kernels.arg(points), float(spacing), int(total_cap))
     lengths = np.hypot(*np.diff(points, axis=0).T)
     per = np.maximum(4, np.ceil(lengths / spacing)).astype(np.int64)
     if per.sum() > total_cap:
@@ -264,6 +276,17 @@ def dense_polyline(points: np.ndarray, knots: np.ndarray, spacing: float, max_po
 
 def reseed_equal_arc(curve: np.ndarray, n_via: int) -> np.ndarray:
     """``n_via`` points cutting a sampled curve into ``n_via + 1`` pieces of equal arc length."""
+    jit = _compiled()
+    if jit is not None and len(curve) >= 2:
+        return jit.reseed_equal_arc(kernels.arg(curve), int(n_via))
     arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(curve, axis=0).T))])
     targets = np.linspace(0.0, arc[-1], n_via + 2)[1:-1]
     return np.column_stack((np.interp(targets, arc, curve[:, 0]), np.interp(targets, arc, curve[:, 1])))
+
+
+def mean_step(points: np.ndarray) -> float:
+    """The mean distance between consecutive ``points`` (at least two)."""
+    jit = _compiled()
+    if jit is not None:
+        return float(jit.mean_step(kernels.arg(points)))
+    return float(np.hypot(*np.diff(points, axis=0).T).mean())
