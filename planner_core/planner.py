@@ -10,13 +10,11 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from contextlib import nullcontext
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 from threadpoolctl import ThreadpoolController
 
-from planner_core import kernels
 from planner_core.optimisation.cost import CostFunction
 from planner_core.optimisation.optimizer import Interrupt, Interrupted, IterationRecord, Observer, optimize_spline
 from planner_core.optimisation.spline import SplineBasis, chord_knots, samples_per_piece
@@ -188,11 +186,7 @@ _BLAS: list[ThreadpoolController] = []
 
 def _one_blas_thread():  # noqa: ANN202 - threadpoolctl's context manager
     """BLAS limited to one thread, with the libraries found once per process (``threadpool_limits`` looks them
-    up on every call, a third of a millisecond: a tenth of a warm plan). With the compiled kernels on, the
-    optimiser calls no BLAS (the cost, the L-BFGS and the bases are compiled; what numpy is left does products
-    of a few dozen numbers, below BLAS's threading threshold), so the process-wide limit is not set at all."""
-    if kernels.active() is not None:
-        return nullcontext()
+    up on every call, a third of a millisecond: a tenth of a warm plan)."""
     if not _BLAS:
         _BLAS.append(ThreadpoolController())
     return _BLAS[0].limit(limits=1, user_api="blas")
