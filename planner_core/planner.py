@@ -279,8 +279,10 @@ def _optimise_classes(cost: CostFunction, seeds: list[tuple[np.ndarray, np.ndarr
     """
     lazy = params.optimizer != "nelder-mead" and len(seeds) > 1 and np.isfinite(LAZY_CLASS_MARGIN)
     order = list(range(len(seeds)))
+    first: dict[int, tuple[float, SplineBasis | None]] = {}
     if lazy:
-        order.sort(key=lambda i: _first_spline_cost(cost, seeds[i][1]))
+        first = {i: _first_spline_cost(cost, seeds[i][1]) for i in order}
+        order.sort(key=lambda i: first[i][0])
     found: dict[int, Candidate] = {}
     best = np.inf
 
@@ -290,21 +292,23 @@ def _optimise_classes(cost: CostFunction, seeds: list[tuple[np.ndarray, np.ndarr
     for index in order:
         initial, via = seeds[index]
         cand = optimise_candidate(cost, initial, via, params, refs, deadline, index, observer, history, t0,
-                                  proceed=proceed if lazy and np.isfinite(best) else None, interrupt=interrupt)
+                                  proceed=proceed if lazy and np.isfinite(best) else None, interrupt=interrupt,
+                                  first_basis=first.get(index, (0.0, None))[1])
         found[index] = cand
         if cand.valid and cand.cost is not None:
             best = min(best, cand.cost.total)
     return [found[i] for i in range(len(seeds))]
 
 
-def _first_spline_cost(cost: CostFunction, via: np.ndarray | None) -> float:
-    """F + barrier of the spline through the seed's via points: the order in which lazy classes are tried."""
+def _first_spline_cost(cost: CostFunction, via: np.ndarray | None) -> tuple[float, SplineBasis | None]:
+    """F + barrier of the spline through the seed's via points (the order in which lazy classes are tried) and
+    its basis (the optimiser's first iteration of the class takes it)."""
     if via is None:
-        return 0.0
+        return 0.0, None
     points = np.concatenate([cost.start[None], via, cost.goal[None]])
-    t = cost.terms(SplineBasis.create(chord_knots(points), samples_per_piece(points, cost.world.robot_radius)),
-                   points)
-    return t.total + t.barrier
+    basis = SplineBasis.create(chord_knots(points), samples_per_piece(points, cost.world.robot_radius))
+    t = cost.terms(basis, points)
+    return t.total + t.barrier, basis
 
 
 def refine(world: World, start: np.ndarray, goal: np.ndarray, path: np.ndarray, params: PlannerParams, *,
@@ -336,7 +340,7 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
                        history: list[IterationRecord] | None = None, t0: float | None = None,
                        fallback: np.ndarray | None = None,
                        proceed: Callable[[IterationRecord], bool] | None = None,
-                       interrupt: Interrupt | None = None) -> Candidate:
+                       interrupt: Interrupt | None = None, first_basis: SplineBasis | None = None) -> Candidate:
     """Optimise the spline from the via points ``via`` (None: the straight line) and check it exactly.
 
     With via points, their polyline is the default fallback: line-of-sight via points make it collision
@@ -357,7 +361,7 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
 
     result = optimize_spline(cost, via0, optimizer=params.optimizer, max_knots=params.max_knots,
                              max_nm_iterations=params.max_nm_iterations, deadline=deadline, observer=observe, t0=t0,
-                             proceed=proceed, interrupt=interrupt)
+                             proceed=proceed, interrupt=interrupt, first_basis=first_basis)
     common = {"initial_path": initial, "iterations": result.iterations, "evaluations": result.evaluations,
               "timed_out": result.timed_out}
     if result.path is not None:

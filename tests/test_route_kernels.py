@@ -192,16 +192,20 @@ def test_slope_system_equals_the_numpy_construction() -> None:
             assert np.array_equal(spline.slope_matrix(x), np.linalg.solve(a, b))
 
 
-def test_kept_bases_equal_fresh_ones() -> None:
-    """A basis from the cache equals one built anew; other samples per piece give another basis."""
-    knots = np.array([0.0, 0.2, 0.55, 1.0])
-    a = spline.SplineBasis.create(knots, np.array([5, 6, 7]))
-    b = spline.SplineBasis.create(knots.copy(), np.array([5, 6, 7]))
-    fresh = spline.SplineBasis._create(knots, np.array([5, 6, 7]))
+def test_first_basis_is_taken_only_where_it_fits() -> None:
+    """The optimiser takes the planner's first basis only when its knots and samples per piece are the first
+    iteration's: the same basis as one built anew, and not for other samples."""
+    from planner_core.optimisation.optimizer import _made_for
+
+    knots, per = np.array([0.0, 0.2, 0.55, 1.0]), np.array([5, 6, 7])
+    basis = spline.SplineBasis.create(knots, per)
+    fresh = spline.SplineBasis._create(knots, per)
     for field in ("knots", "t", "weights", "piece", "coef", "slopes"):
-        assert np.array_equal(getattr(a, field), getattr(fresh, field))
-        assert np.array_equal(getattr(b, field), getattr(fresh, field))
-    assert len(spline.SplineBasis.create(knots, np.array([5, 6, 8])).t) == len(a.t) + 1
+        assert np.array_equal(getattr(basis, field), getattr(fresh, field))
+    assert _made_for(basis, knots.copy(), per.copy())
+    assert not _made_for(basis, knots, np.array([5, 7, 6]))
+    assert not _made_for(basis, knots * 0.99, per)
+    assert not _made_for(basis, knots[:3] / knots[2], per[:2])
 
 
 @pytest.mark.parametrize(("name", "world"), WORLDS, ids=[n for n, _ in WORLDS])

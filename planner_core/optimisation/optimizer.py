@@ -191,14 +191,15 @@ def _nelder_mead(obj: _Objective, dims: int, max_iter: int, xatol: float) -> np.
 def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "nelder-mead", max_knots: int = 18,
                     max_nm_iterations: int = 250, deadline: float = np.inf, observer: Observer | None = None,
                     t0: float | None = None, proceed: Callable[[IterationRecord], bool] | None = None,
-                    interrupt: Interrupt | None = None) -> SplineResult:
+                    interrupt: Interrupt | None = None, first_basis: SplineBasis | None = None) -> SplineResult:
     """Run the iterative optimisation from the via points ``via0`` (n, 2); see the module docstring.
 
     ``proceed``, when given, sees the first iteration's record and may end the run there (the planner's lazy
     classes: a class whose first iteration is far behind the best class found is not refined further).
     ``interrupt`` is asked before every cost evaluation (the compiled gradient optimiser: before every chunk of
     at most ``CHUNK_SAMPLES`` samples' evaluations, a fraction of a millisecond); True stops the run with
-    ``Interrupted``.
+    ``Interrupted``. ``first_basis``: the basis of the spline through ``via0`` when the caller made it already
+    (the planner ranks classes by their first spline), used where its knots and samples are the first iteration's.
     """
     world = cost.world
     rr = world.robot_radius
@@ -211,7 +212,11 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
             raise Interrupted
         points = np.concatenate([cost.start[None], via, cost.goal[None]])
         knots = chord_knots(points)
-        basis = SplineBasis.create(knots, samples_per_piece(points, SAMPLE_SPACING * rr))
+        per = samples_per_piece(points, SAMPLE_SPACING * rr)
+        if k == 0 and first_basis is not None and _made_for(first_basis, knots, per):
+            basis = first_basis
+        else:
+            basis = SplineBasis.create(knots, per)
         spacing_mean = mean_step(points)
         sigma = max(rr, 0.25 * spacing_mean)
         timed_out = False
@@ -249,6 +254,13 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
             break
         via = reseed_equal_arc(path, len(via) + 1)
     return out
+
+
+def _made_for(basis: SplineBasis, knots: np.ndarray, per: np.ndarray) -> bool:
+    """Whether ``basis`` is ``SplineBasis.create(knots, per)``: the same knots and samples on each piece."""
+    if len(basis.knots) != len(knots) or len(basis.t) != int(per.sum()) + 1 or not np.array_equal(basis.knots, knots):
+        return False
+    return bool(np.array_equal(np.bincount(basis.piece[:-1], minlength=len(per)), per))
 
 
 def _check_iteration(world: World, path: np.ndarray, start: np.ndarray, goal: np.ndarray) -> PathCheck:

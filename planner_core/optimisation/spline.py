@@ -12,7 +12,7 @@ then cubic Hermite pieces), the same curve as ``scipy.interpolate.CubicSpline`` 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property, lru_cache
+from functools import cached_property
 
 import numpy as np
 
@@ -203,13 +203,10 @@ class SplineBasis:
 
     @classmethod
     def create(cls, knots: np.ndarray, samples_per_piece: np.ndarray | int = 12) -> SplineBasis:
-        """Basis for ``knots`` with ``samples_per_piece`` samples on each piece (an int or one per piece).
-
-        The last few bases are kept (a basis is never changed once made): the planner ranks classes by their
-        first spline's cost, and the optimiser's first iteration of each class asks for that same basis."""
+        """Basis for ``knots`` with ``samples_per_piece`` samples on each piece (an int or one per piece)."""
         knots = np.ascontiguousarray(knots, dtype=float)
         per = np.ascontiguousarray(np.broadcast_to(np.asarray(samples_per_piece, dtype=np.int64), (len(knots) - 1,)))
-        return _basis(knots.tobytes(), per.tobytes(), kernels.active() is not None)
+        return cls._create(knots, per)
 
     @classmethod
     def _create(cls, knots: np.ndarray, per: np.ndarray) -> SplineBasis:
@@ -228,12 +225,6 @@ class SplineBasis:
         piece, coef = hermite_local(knots, t)
         c = np.ascontiguousarray  # one memory layout: the compiled cost kernel is specialised on it
         return cls(knots, c(t), c(w), c(piece, dtype=np.int64), c(coef), c(slope_matrix(knots), dtype=float))
-
-
-@lru_cache(maxsize=8)
-def _basis(knots: bytes, per: bytes, compiled: bool) -> SplineBasis:  # noqa: ARG001 - ``compiled`` is part of the key
-    """``SplineBasis._create`` for knots and samples per piece given as bytes (the cache's key)."""
-    return SplineBasis._create(np.frombuffer(knots, dtype=float).copy(), np.frombuffer(per, dtype=np.int64).copy())
 
 
 def samples_per_piece(points: np.ndarray, spacing: float, total_cap: int = 4000) -> np.ndarray:
