@@ -114,14 +114,16 @@ def _signature(h: HomotopyClass | None) -> list[tuple[str, int]]:
     return [(str(ref), int(m)) for ref, m in (h or ())]
 
 
-def _endpoint_status(world: World, point: np.ndarray, which: str) -> tuple[PlanStatus, str] | None:
-    """Why ``point`` cannot be a start or goal, or None."""
+def _endpoint_status(world: World, point: np.ndarray, which: str,
+                     clearance: float | None = None) -> tuple[PlanStatus, str] | None:
+    """Why ``point`` cannot be a start or goal, or None (``clearance``: the point's, when known)."""
     if point.shape != (2,) or not np.all(np.isfinite(point)):
         return PlanStatus.INVALID_REQUEST, f"{which} must be two finite numbers"
     if not world.inside_bounds(point)[0]:
         code = PlanStatus.START_OUTSIDE_BOUNDS if which == "start" else PlanStatus.GOAL_OUTSIDE_BOUNDS
         return code, f"the robot's disk at the {which} {point.tolist()} is not inside the bounds"
-    clearance = float(compiled.point_clearance(world, point[None])[0])  # exact; the grid's where the kernels are on
+    if clearance is None:  # exact; the grid's where the kernels are on
+        clearance = float(compiled.point_clearance(world, point[None])[0])
     if clearance < world.robot_radius:
         code = PlanStatus.START_OCCUPIED if which == "start" else PlanStatus.GOAL_OCCUPIED
         return code, (f"the {which} {point.tolist()} is occupied: clearance {clearance:.6g} "
@@ -206,8 +208,10 @@ def _trivial(world: World, start, goal, method: str,  # noqa: ANN001 - array-lik
         goal = np.asarray(goal, dtype=float).reshape(-1)
     except (TypeError, ValueError):
         return _finish(PlanOutcome(PlanStatus.INVALID_REQUEST, "start and goal must be numbers", method), t0)
-    for point, which in ((start, "start"), (goal, "goal")):
-        problem = _endpoint_status(world, point, which)
+    both = (start.shape == (2,) and goal.shape == (2,) and np.all(np.isfinite(start)) and np.all(np.isfinite(goal)))
+    clear = compiled.point_clearance(world, np.stack([start, goal])).tolist() if both else [None, None]
+    for point, which, c in ((start, "start", clear[0]), (goal, "goal", clear[1])):
+        problem = _endpoint_status(world, point, which, c)
         if problem is not None:
             return _finish(PlanOutcome(problem[0], problem[1], method), t0)
     if np.hypot(*(goal - start)) <= 1e-9 * max(world.extent, world.robot_radius):

@@ -91,8 +91,7 @@ def _find_solve():  # noqa: ANN202 - numpy's inner solve or np.linalg.solve
         return np.linalg.solve
 
     def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            out = inner(a, b, signature="dd->d")
+        out = inner(a, b, signature="dd->d")
         return out if np.isfinite(out).all() else np.linalg.solve(a, b)  # singular: numpy's own error
 
     return solve
@@ -205,8 +204,10 @@ class SplineBasis:
     def create(cls, knots: np.ndarray, samples_per_piece: np.ndarray | int = 12) -> SplineBasis:
         """Basis for ``knots`` with ``samples_per_piece`` samples on each piece (an int or one per piece)."""
         knots = np.ascontiguousarray(knots, dtype=float)
-        per = np.ascontiguousarray(np.broadcast_to(np.asarray(samples_per_piece, dtype=np.int64), (len(knots) - 1,)))
-        return cls._create(knots, per)
+        per = samples_per_piece
+        if not (isinstance(per, np.ndarray) and per.dtype == np.int64 and per.shape == (len(knots) - 1,)):
+            per = np.broadcast_to(np.asarray(per, dtype=np.int64), (len(knots) - 1,))
+        return cls._create(knots, np.ascontiguousarray(per))
 
     @classmethod
     def _create(cls, knots: np.ndarray, per: np.ndarray) -> SplineBasis:
