@@ -22,6 +22,7 @@ T_, R_, L_, A_, TOTAL_, BARRIER_, LENGTH_, MINCLEAR_ = range(8)
 
 _jit: ModuleType | None = None
 _mesh: ModuleType | None = None
+_newton: ModuleType | None = None
 _warmers: list[Callable[[], None]] = []
 
 
@@ -41,22 +42,27 @@ def mesh() -> ModuleType | None:
     return _mesh
 
 
+def newton() -> ModuleType | None:
+    """The compiled Newton optimiser (``kernels_newton``) when the kernels are on, else None."""
+    return _newton
+
+
 def enable() -> bool:
     """Turn the compiled kernels on (imports numba); False where numba is missing or ``SPLINENAV_KERNELS=0``."""
-    global _jit, _mesh
+    global _jit, _mesh, _newton
     if _jit is None and os.environ.get("SPLINENAV_KERNELS", "") != "0":
         try:
-            from planner_core import kernels_jit, kernels_mesh
+            from planner_core import kernels_jit, kernels_mesh, kernels_newton
         except ImportError:  # numba is a dependency; without it the numpy references serve
             return False
-        _jit, _mesh = kernels_jit, kernels_mesh
+        _jit, _mesh, _newton = kernels_jit, kernels_mesh, kernels_newton
     return _jit is not None
 
 
 def disable() -> None:
     """Back to the numpy references (tests compare both paths)."""
-    global _jit, _mesh
-    _jit = _mesh = None
+    global _jit, _mesh, _newton
+    _jit = _mesh = _newton = None
 
 
 def arg(a: np.ndarray, dtype: type = np.float64) -> np.ndarray:
@@ -100,6 +106,8 @@ def warm_up() -> bool:
                    1.0, 1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05, vec, s_mem, s_mem.copy(), rho, ist, fst,
                    3)
     k.lbfgs_tell(vec, s_mem, s_mem.copy(), rho, ist, fst, 1.0)
+    _warm_newton(piece, coef, b, wt, y, (origin, 20.0, 1, 1, table, circ, circ, inv, circ, 2.0, bounds, 0.5, 1.0,
+                                         1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05))
     k.spline_basis(np.array([0.0, 0.4, 0.7, 1.0]), np.array([2, 3, 2], dtype=i8))
     k.dense_spline(y, y.copy(), np.array([0.0, 0.5, 1.0]), 8, 0.5, 100)
     seg = y[:2].copy()
@@ -113,6 +121,18 @@ def warm_up() -> bool:
     for fn in _warmers:
         fn()
     return True
+
+
+def _warm_newton(piece: np.ndarray, coef: np.ndarray, b: np.ndarray, wt: np.ndarray, y: np.ndarray,
+                 tail: tuple) -> None:
+    """Load the Newton optimiser's kernels with the planner's argument types (one free knot)."""
+    nk = _newton
+    nk.cost_hessian(piece, coef, b, wt, y, *tail, np.empty((6, 6)))
+    vec = np.zeros((5, 2))
+    ist = np.zeros(8, dtype=np.int64)
+    ist[nk.NI_MAXITER], ist[nk.NI_MAXREJ] = 2, 2
+    fst = np.zeros(8)
+    nk.spline_newton(piece, coef, b, wt, y, 1.0, *tail, vec, np.zeros((2, 2)), ist, fst, 3)
 
 
 def _warm_mesh() -> None:
