@@ -127,12 +127,12 @@ def _warm_newton(piece: np.ndarray, coef: np.ndarray, b: np.ndarray, wt: np.ndar
                  tail: tuple) -> None:
     """Load the Newton optimiser's kernels with the planner's argument types (one free knot)."""
     nk = _newton
-    nk.cost_hessian(piece, coef, b, wt, y, *tail, np.empty((6, 6)))
+    nk.cost_hessian(piece, coef, b, wt, y, *tail, np.empty(8), np.empty((3, 2)), np.empty((6, 6)))
     vec = np.zeros((5, 2))
     ist = np.zeros(8, dtype=np.int64)
     ist[nk.NI_MAXITER], ist[nk.NI_MAXREJ] = 2, 2
     fst = np.zeros(8)
-    nk.spline_newton(piece, coef, b, wt, y, 1.0, *tail, vec, np.zeros((2, 2)), ist, fst, 3)
+    nk.spline_newton(piece, coef, b, wt, y, 1.0, *tail, vec, np.zeros((2, 2, 2)), ist, fst, 3)
 
 
 def _warm_mesh() -> None:

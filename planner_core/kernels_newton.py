@@ -4,7 +4,7 @@
 both with central differences of the analytic gradient); it works on the spline's local form (each sample a
 Hermite piece of y_p, sl_p, y_{p+1}, sl_{p+1}), assembles the Hessian in (knot values, knot slopes) space where
 it is banded, and maps it to the knot values with [I; slopes]. ``spline_newton`` is ``newton.newton_numpy``'s
-loop compiled, calling ``kernels_jit.cost_kernel`` for F and its gradient: run in chunks (its state lives in
+loop compiled, one ``cost_hessian`` call per point it tries: run in chunks (its state lives in
 the arrays it is given) so that the caller can ask its deadline and interrupt between them.
 """
 
@@ -13,21 +13,22 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from planner_core.kernels_jit import BARRIER_, SIG_CUT, TOTAL_, cost_kernel
+from planner_core.kernels_jit import BARRIER_, SIG_CUT, TOTAL_
 
 # The Newton loop's state: rows of ``vec`` (n,), entries of ``ist`` and ``fst``, its answers.
 NV_X, NV_G, NV_XT, NV_GT, NV_P = range(5)
-NI_ITER, NI_EVALS, NI_HESS, NI_MAXITER, NI_PHASE, NI_REJECTS, NI_MAXREJ, NI_STATUS = range(8)
+NI_ITER, NI_EVALS, NI_SPARE, NI_MAXITER, NI_PHASE, NI_REJECTS, NI_MAXREJ, NI_STATUS = range(8)
 NF_F, NF_FT, NF_LAM, NF_NU, NF_FTOL, NF_GTOL, NF_XTOL, NF_LAMBDA0 = range(8)
 NT_RUNNING, NT_CONVERGED, NT_MAXITER, NT_STALLED = range(4)
-HESS_WORK = 2  # a Hessian costs about two cost evaluations of a chunk's budget
 
 
 @njit(cache=True, fastmath=False, nogil=True)
 def cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
-                 bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, hess):
-    """The Hessian of F + barrier with respect to the knot values ``y`` (m, 2) into ``hess`` (2m, 2m), index
-    ``2 j + k``: the same arguments as ``cost_kernel`` (the grid's candidates, the same cut of far sigmoids)."""
+                 bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, out, grad, hess):
+    """``cost_kernel``'s F terms into ``out`` (8,) and gradient into ``grad`` (m, 2) (the same formulas, in one
+    pass with the rest), and the Hessian of F + barrier with respect to the knot values ``y`` (m, 2) into
+    ``hess`` (2m, 2m), index ``2 j + k``: the same arguments as ``cost_kernel`` (the grid's candidates, the
+    same cut of far sigmoids)."""
     s_count = len(piece)
     m = y.shape[0]
     kk = table.shape[1]
@@ -57,9 +58,12 @@ def cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy
     side = np.empty(s_count, dtype=np.int64)
     length = 0.0
     s2 = 0.0
+    t_sum = 0.0
+    min_clear = np.inf
+    min_wall = np.inf
+    qq = np.empty(2)
     for s in range(s_count):
         p = piece[s]
-        qq = np.empty(2)
         for k in range(2):
             ya = y[p, k]
             sa = sl[p, k]
@@ -115,6 +119,7 @@ def cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy
                 hp[s, 1] += (d2 - cv) * ux * uy
                 hp[s, 2] += d2 * uy * uy + cv * (1.0 - uy * uy)
         phi[s] = (2.0 * beta) * sig_sum
+        t_sum += phi[s] * v * wt[s]
         if best >= cap:
             clear[s] = cap
         else:
@@ -140,15 +145,18 @@ def cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy
             wv = w3
         wall[s] = wv
         side[s] = sd
-    use_a = use_a and length > 0 and g4 != 0.0
+        min_clear = min(min_clear, clear[s])
+        min_wall = min(min_wall, wv)
+    a_on = use_a and length > 0
+    use_a = a_on and g4 != 0.0
     a_sum = 0.0
-    if use_a:
+    if a_on:
         for s in range(s_count):
             below = a_eff - clear[s]
             if not paper and below < 0.0:
                 below = 0.0
             a_sum += (below / a_eff) ** 2 * sp[s] * wt[s]
-    a_term = a_sum / length if use_a else 0.0
+    a_term = a_sum / length if a_on else 0.0
     r_root = np.sqrt(s2)
     hdd_c = g2 / (l0 * r_root) if (s2 > 0 and g2 != 0.0) else 0.0
     # Pass 2: per sample the 8 x 8 block in the local (y_p, sl_p, y_p+1, sl_p+1) x (x, y) variables.
@@ -157,10 +165,15 @@ def cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy
     g_len = np.zeros((m2, 2))  # gradients in (values, slopes) space: length, A's numerator, S
     g_num = np.zeros((m2, 2))
     g_s = np.zeros((m2, 2))
+    gz = np.zeros((m2, 2))  # the gradient
+    b_sum = 0.0
+    cd_c = g2 / (r_root * l0) if s2 > 0 else 0.0
     cb = bweight / l0
     ca = g4 / length if use_a else 0.0
     hqq = np.empty(3)
     zi = np.empty(4, dtype=np.int64)
+    loc = np.zeros((3, 4, 4))  # the current piece's block (upper triangles for xx and yy)
+    cur = piece[0] if s_count else 0
     for s in range(s_count):
         w = wt[s]
         v = sp[s]
@@ -181,6 +194,7 @@ def cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy
         short = need - (ws if by_wall else clear[s])
         if short > 0.0:
             short /= rr
+            b_sum += short * short * ds
             if by_wall:
                 sd = side[s]
                 gsx = -(1.0 if sd == 0 else (-1.0 if sd == 1 else 0.0)) / rr
@@ -221,10 +235,9 @@ def cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy
         hqq[2] = ds * hyy
         hv = w * h / v if v > 0 else 0.0
         p = piece[s]
-        zi[0] = p
-        zi[1] = m + p
-        zi[2] = p + 1
-        zi[3] = m + p + 1
+        if p != cur:  # samples come piece by piece: add the finished piece's block
+            _flush(hz, loc, cur, m)
+            cur = p
         for pair in range(3):
             k = 0 if pair < 2 else 1
             lc = 0 if pair == 0 else 1
@@ -234,16 +247,34 @@ def cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy
             ul = ux if lc == 0 else uy
             qv_kl = w * gk * ul  # d2 f / dq_k dv_l
             qv_lk = w * gl * uk
-            vv = hv * ((1.0 if k == lc else 0.0) - uk * ul)
-            hd = hdd_c * w if k == lc else 0.0
             qq_ = hqq[pair]
-            for a in range(4):
-                ta = qq_ * coef[s, a] + qv_lk * coef[s, 4 + a]
-                va = qv_kl * coef[s, a] + vv * coef[s, 4 + a]
-                da = hd * coef[s, 8 + a]
-                za = zi[a]
-                for b in range(4):
-                    hz[pair, za, zi[b]] += ta * coef[s, b] + va * coef[s, 4 + b] + da * coef[s, 8 + b]
+            if pair == 1:
+                for a in range(4):
+                    ta = qq_ * coef[s, a] + qv_lk * coef[s, 4 + a]
+                    va = qv_kl * coef[s, a] - hv * uk * ul * coef[s, 4 + a]
+                    for b in range(4):
+                        loc[1, a, b] += ta * coef[s, b] + va * coef[s, 4 + b]
+            else:
+                vv = hv * (1.0 - uk * uk)
+                hd = hdd_c * w
+                for a in range(4):
+                    ta = qq_ * coef[s, a] + qv_lk * coef[s, 4 + a]
+                    va = qv_kl * coef[s, a] + vv * coef[s, 4 + a]
+                    da = hd * coef[s, 8 + a]
+                    for b in range(a, 4):
+                        loc[pair, a, b] += ta * coef[s, b] + va * coef[s, 4 + b] + da * coef[s, 8 + b]
+        zi[0] = p
+        zi[1] = m + p
+        zi[2] = p + 1
+        zi[3] = m + p + 1
+        gvx = w * h * ux
+        gvy = w * h * uy
+        gdx = cd_c * w * dd[s, 0]
+        gdy = cd_c * w * dd[s, 1]
+        for a in range(4):
+            za = zi[a]
+            gz[za, 0] += coef[s, a] * ds * ghx + coef[s, 4 + a] * gvx + coef[s, 8 + a] * gdx
+            gz[za, 1] += coef[s, a] * ds * ghy + coef[s, 4 + a] * gvy + coef[s, 8 + a] * gdy
         if use_a:
             for a in range(4):
                 za = zi[a]
@@ -256,6 +287,23 @@ def cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy
                 za = zi[a]
                 g_s[za, 0] += 2.0 * w * dd[s, 0] * coef[s, 8 + a]
                 g_s[za, 1] += 2.0 * w * dd[s, 1] * coef[s, 8 + a]
+    if s_count:
+        _flush(hz, loc, cur, m)
+    t_term = t_sum / l0
+    r_term = r_root / l0
+    l_term = 0.5 * length / l0
+    out[0] = t_term
+    out[1] = r_term
+    out[2] = l_term
+    out[3] = a_term
+    out[4] = g1 * t_term + g2 * r_term + g3 * l_term + g4 * a_term
+    out[5] = bweight * b_sum / l0
+    out[6] = length
+    out[7] = min(min_clear, min_wall) - rr
+    gv = _to_values(gz, slopes)
+    for j in range(m):
+        grad[j, 0] = gv[2 * j]
+        grad[j, 1] = gv[2 * j + 1]
     # Map (values, slopes) -> values: H = P^T Z P with P = [I; slopes]; Z's slope columns are banded.
     for pair in range(3):
         k = 0 if pair < 2 else 1
@@ -270,14 +318,18 @@ def cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy
                 if zri != 0.0:
                     for j in range(m):
                         zp[r, j] += zri * slopes[i, j]
+        hp = zp[:m].copy()  # + slopes^T Z_s P, row by row (contiguous inner loops)
+        for i in range(m):
+            for a in range(m):
+                c = slopes[i, a]
+                if c != 0.0:
+                    for j in range(m):
+                        hp[a, j] += c * zp[m + i, j]
         for a in range(m):
             for j in range(m):
-                acc = zp[a, j]
-                for i in range(m):
-                    acc += slopes[i, a] * zp[m + i, j]
-                hess[2 * a + k, 2 * j + lc] = acc
+                hess[2 * a + k, 2 * j + lc] = hp[a, j]
                 if pair == 1:
-                    hess[2 * j + lc, 2 * a + k] = acc
+                    hess[2 * j + lc, 2 * a + k] = hp[a, j]
     # The global low-rank parts: R's - g2 / (4 l0 S^1.5) grad S grad S^T, A's - (gA gL^T + gL gA^T) / length.
     if hdd_c != 0.0:
         vs = _to_values(g_s, slopes)
@@ -296,6 +348,22 @@ def cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy
 
 
 @njit(cache=True, nogil=True)
+def _flush(hz, loc, p, m):  # noqa: ANN001, ANN202
+    """Add piece ``p``'s block (local variables y_p, sl_p, y_p+1, sl_p+1) to ``hz`` and clear it."""
+    zi = np.empty(4, dtype=np.int64)
+    zi[0] = p
+    zi[1] = m + p
+    zi[2] = p + 1
+    zi[3] = m + p + 1
+    for pair in range(3):
+        for a in range(4):
+            for b in range(4):
+                v = loc[pair, a, b] if (pair == 1 or b >= a) else loc[pair, b, a]
+                hz[pair, zi[a], zi[b]] += v
+    loc[:] = 0.0
+
+
+@njit(cache=True, nogil=True)
 def _to_values(gz, slopes):  # noqa: ANN001, ANN202
     """A gradient in (values, slopes) space (2m, 2) as one over the values, flat (2m,): gy + slopes^T gs."""
     m = slopes.shape[0]
@@ -310,112 +378,103 @@ def _to_values(gz, slopes):  # noqa: ANN001, ANN202
 
 
 @njit(cache=True, nogil=True)
-def cholesky(a, out):  # noqa: ANN001
-    """Lower Cholesky factor of the symmetric ``a`` into ``out``; False when ``a`` is not positive definite."""
+def cholesky(a, lam, out):  # noqa: ANN001
+    """The upper Cholesky factor U (``a + lam I = U^T U``) of the symmetric ``a`` into ``out``'s upper
+    triangle; False when ``a + lam I`` is not positive definite. Right-looking, so the inner loops are
+    contiguous updates (no reductions: LLVM vectorises them without fastmath)."""
     n = a.shape[0]
+    for i in range(n):
+        for k in range(i, n):
+            out[i, k] = a[i, k]
+        out[i, i] += lam
     for j in range(n):
-        s = a[j, j]
-        for k in range(j):
-            s -= out[j, k] * out[j, k]
-        if not s > 0.0:  # also NaN
+        d = out[j, j]
+        if not d > 0.0:  # also NaN
             return False
-        d = np.sqrt(s)
+        d = np.sqrt(d)
         out[j, j] = d
+        inv = 1.0 / d
+        for k in range(j + 1, n):
+            out[j, k] *= inv
         for i in range(j + 1, n):
-            t = a[i, j]
-            for k in range(j):
-                t -= out[i, k] * out[j, k]
-            out[i, j] = t / d
-        for i in range(j):
-            out[i, j] = 0.0
+            c = out[j, i]
+            if c != 0.0:
+                for k in range(i, n):
+                    out[i, k] -= c * out[j, k]
     return True
 
 
 @njit(cache=True, nogil=True)
-def chol_solve(low, b, out):  # noqa: ANN001
-    """(L L^T)^-1 b into ``out``."""
+def chol_solve(up, b, out):  # noqa: ANN001
+    """(U^T U)^-1 b into ``out`` for the upper factor ``up`` of ``cholesky``."""
     n = len(b)
     for i in range(n):
-        t = b[i]
-        for k in range(i):
-            t -= low[i, k] * out[k]
-        out[i] = t / low[i, i]
-    for i in range(n - 1, -1, -1):
+        out[i] = b[i]
+    for i in range(n):  # U^T z = b
+        out[i] /= up[i, i]
+        zi = out[i]
+        for k in range(i + 1, n):
+            out[k] -= up[i, k] * zi
+    for i in range(n - 1, -1, -1):  # U x = z
         t = out[i]
         for k in range(i + 1, n):
-            t -= low[k, i] * out[k]
-        out[i] = t / low[i, i]
+            t -= up[i, k] * out[k]
+        out[i] = t / up[i, i]
 
 
 @njit(cache=True, nogil=True)
 def _evaluate(piece, coef, slopes, wt, base, sigma, x, origin, cell, nx, ny, table, cx, cy, cr,  # noqa: ANN001, ANN202
-              inv_inf, cap, bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, g_out,
-              y, grad, out):
-    """F + barrier at the variables ``x`` (knots = base + sigma x), its gradient in x into ``g_out``."""
-    m = base.shape[0]
-    for r in range(1, m - 1):
-        y[r, 0] = base[r, 0] + sigma * x[2 * (r - 1)]
-        y[r, 1] = base[r, 1] + sigma * x[2 * (r - 1) + 1]
-    cost_kernel(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds, rr, l0,
-                g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, True, out, grad)
-    for r in range(1, m - 1):
-        g_out[2 * (r - 1)] = sigma * grad[r, 0]
-        g_out[2 * (r - 1) + 1] = sigma * grad[r, 1]
-    return out[TOTAL_] + out[BARRIER_]
-
-
-@njit(cache=True, nogil=True)
-def _hessian(piece, coef, slopes, wt, base, sigma, x, origin, cell, nx, ny, table, cx, cy, cr,  # noqa: ANN001, ANN202
-             inv_inf, cap, bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, h_out,
-             y, hy):
-    """The Hessian in the variables x (the free knots' rows and columns of the knots' one, times sigma^2)."""
+              inv_inf, cap, bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, g_out, h_out,
+              y, grad, out, hy):
+    """F + barrier at the variables ``x`` (knots = base + sigma x), its gradient and Hessian in x (the free
+    knots' rows and columns of the knots' ones, times sigma and sigma^2) into ``g_out`` and ``h_out``."""
     m = base.shape[0]
     for r in range(1, m - 1):
         y[r, 0] = base[r, 0] + sigma * x[2 * (r - 1)]
         y[r, 1] = base[r, 1] + sigma * x[2 * (r - 1) + 1]
     cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds, rr, l0,
-                 g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, hy)
+                 g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, out, grad, hy)
     n = h_out.shape[0]
     s2 = sigma * sigma
     for i in range(n):
+        g_out[i] = sigma * grad[1 + i // 2, i % 2]
         for j in range(n):
             h_out[i, j] = s2 * hy[2 + i, 2 + j]
+    return out[TOTAL_] + out[BARRIER_]
 
 
 @njit(cache=True, nogil=True)
 def spline_newton(piece, coef, slopes, wt, base, sigma, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
                   bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin,
-                  vec, hmat, ist, fst, max_work):
-    """Up to ``max_work`` units (a cost evaluation 1, a Hessian ``HESS_WORK``) of ``newton.newton_numpy``'s
+                  vec, hmat, ist, fst, max_evals):
+    """Up to ``max_evals`` evaluations (F, gradient and Hessian at a point) of ``newton.newton_numpy``'s
     Levenberg-Marquardt loop on F + barrier of the spline through ``base`` moved by ``sigma`` times the
-    variables (``vec[NV_X]``, zero at the start). Returns ``NT_RUNNING`` when the budget is spent (call again
-    with the same arrays) or why it stopped."""
+    variables (``vec[NV_X]``, zero at the start; ``hmat`` (2, n, n): the Hessian at x and at the trial point).
+    Returns ``NT_RUNNING`` when the budget is spent (call again with the same arrays) or why it stopped."""
     m = base.shape[0]
-    n = hmat.shape[0]
+    n = hmat.shape[1]
     y = base.copy()
     grad = np.empty((m, 2))
     out = np.empty(8)
     hy = np.empty((2 * m, 2 * m))
     low = np.empty((n, n))
-    damped = np.empty((n, n))
     x = vec[NV_X]
     g = vec[NV_G]
     xt = vec[NV_XT]
     gt = vec[NV_GT]
     p = vec[NV_P]
-    work = 0
+    h = hmat[0]
+    ht = hmat[1]
+    evals = 0
     if ist[NI_PHASE] == 0:  # the start: F, gradient and Hessian at x
         fst[NF_F] = _evaluate(piece, coef, slopes, wt, base, sigma, x, origin, cell, nx, ny, table, cx, cy, cr,
                               inv_inf, cap, bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight,
-                              bmargin, g, y, grad, out)
+                              bmargin, g, h, y, grad, out, hy)
         ist[NI_EVALS] += 1
-        _hessian(piece, coef, slopes, wt, base, sigma, x, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,
-                 bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, hmat, y, hy)
-        ist[NI_HESS] += 1
-        work += 1 + HESS_WORK
+        evals += 1
         big = 0.0
         for i in range(n):
-            big = max(big, abs(hmat[i, i]))
+            big = max(big, abs(h[i, i]))
         fst[NF_LAM] = fst[NF_LAMBDA0] * max(big, 1e-300)
         fst[NF_NU] = 2.0
         ist[NI_PHASE] = 1
@@ -429,32 +488,29 @@ def spline_newton(piece, coef, slopes, wt, base, sigma, origin, cell, nx, ny, ta
         if gmax <= fst[NF_GTOL]:
             ist[NI_STATUS] = NT_CONVERGED
             return NT_CONVERGED
-        if work >= max_work:
+        if evals >= max_evals:
             return NT_RUNNING
         lam = fst[NF_LAM]
-        for i in range(n):
-            for j in range(n):
-                damped[i, j] = hmat[i, j]
-            damped[i, i] += lam
-        if not cholesky(damped, low):
+        if not cholesky(h, lam, low):
             if _reject(ist, fst):
                 return NT_STALLED
             continue
         chol_solve(low, g, p)
-        pred = 0.0
         for i in range(n):
             p[i] = -p[i]
+        pred = 0.0
+        for i in range(n):
             hp = 0.0
             for j in range(n):
-                hp += hmat[i, j] * p[j]
+                hp += h[i, j] * p[j]
             pred -= g[i] * p[i] + 0.5 * p[i] * hp
         for i in range(n):
             xt[i] = x[i] + p[i]
         ft = _evaluate(piece, coef, slopes, wt, base, sigma, xt, origin, cell, nx, ny, table, cx, cy, cr, inv_inf,
-                       cap, bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gt, y, grad,
-                       out)
+                       cap, bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gt, ht, y,
+                       grad, out, hy)
         ist[NI_EVALS] += 1
-        work += 1
+        evals += 1
         f = fst[NF_F]
         rho = (f - ft) / pred if pred > 0 else -1.0
         if np.isfinite(ft) and rho > 0:
@@ -466,19 +522,14 @@ def spline_newton(piece, coef, slopes, wt, base, sigma, origin, cell, nx, ny, ta
                 x[i] = xt[i]
                 g[i] = gt[i]
                 pmax = max(pmax, abs(p[i]))
+                for j in range(n):
+                    h[i, j] = ht[i, j]
             fst[NF_F] = ft
             fst[NF_LAM] = lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
             fst[NF_NU] = 2.0
             if drop <= fst[NF_FTOL] * max(abs(ft), abs(f), 1.0) or pmax <= fst[NF_XTOL]:
                 ist[NI_STATUS] = NT_CONVERGED
                 return NT_CONVERGED
-            if ist[NI_ITER] >= ist[NI_MAXITER]:
-                ist[NI_STATUS] = NT_MAXITER
-                return NT_MAXITER
-            _hessian(piece, coef, slopes, wt, base, sigma, x, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,
-                     bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, hmat, y, hy)
-            ist[NI_HESS] += 1
-            work += HESS_WORK
         elif _reject(ist, fst):
             return NT_STALLED
 

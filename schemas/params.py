@@ -9,7 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from schemas.common import Finite, PositiveFinite
 
 Method = Literal["smart", "original"]
-Optimizer = Literal["nelder-mead", "window", "gradient"]
+Optimizer = Literal["nelder-mead", "window", "gradient", "newton"]
 
 
 class CostWeights(BaseModel):
@@ -56,7 +56,8 @@ class PlannerParams(BaseModel):
     optimizer: Optimizer = Field(
         "gradient",
         description="nelder-mead: all via points at once (the paper); window: a few via points at a time; "
-        "gradient: L-BFGS-B on the analytic gradient of F",
+        "gradient: L-BFGS-B on the analytic gradient of F; newton: damped Newton (Levenberg-Marquardt) on its exact "
+        "Hessian",
     )
     weights: CostWeights = Field(default_factory=CostWeights)
     alpha: PositiveFinite | None = Field(

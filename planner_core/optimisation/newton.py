@@ -56,41 +56,11 @@ def hessian_numpy(cost: CostFunction, basis: SplineBasis, y: np.ndarray) -> np.n
     length = float(ds.sum())
     eye = np.eye(2)
 
-    # The potential, its gradient and Hessian in q (all candidate circles, as the gradient's reference).
-    grid, inv_inflated = cost._lookup
-    cand = grid.candidates(q)
-    dx = q[:, 0, None] - grid.cx[cand]
-    dy = q[:, 1, None] - grid.cy[cand]
-    dist = np.sqrt(dx * dx + dy * dy)
-    inv = inv_inflated[cand]
-    k2 = 2.0 * STEEPNESS
-    sig = 1.0 / (1.0 + np.exp(np.minimum(k2 * (dist * inv - 1.0), 700.0)))
-    phi = (2.0 * BETA) * sig.sum(axis=1)
-    safe = np.where(dist > 0, dist, 1.0)
-    ux, uy = np.where(dist > 0, dx / safe, 0.0), np.where(dist > 0, dy / safe, 0.0)
-    d1 = -(2.0 * BETA) * sig * (1.0 - sig) * k2 * inv  # d phi_j / d dist
-    d2 = (2.0 * BETA) * sig * (1.0 - sig) * (1.0 - 2.0 * sig) * (k2 * inv) ** 2
-    grad_phi = np.stack(((d1 * ux).sum(1), (d1 * uy).sum(1)), axis=1)
-    c = np.where(dist > 0, d1 / safe, 0.0)  # the distance's curvature (I - u u^T) / d
-    hxx = (d2 * ux * ux + c * (1 - ux * ux)).sum(1)
-    hxy = (d2 * ux * uy - c * ux * uy).sum(1)
-    hyy = (d2 * uy * uy + c * (1 - uy * uy)).sum(1)
-    hess_phi = np.stack((np.stack((hxx, hxy), 1), np.stack((hxy, hyy), 1)), 1)
-
-    # The clearance (nearest circle, capped at the grid's margin) and the walls.
-    clear_j = dist - grid.r[cand]
-    rows = np.arange(s_count)
-    nearest = clear_j.argmin(axis=1)
-    clear = np.minimum(clear_j[rows, nearest], grid.margin)
-    live = clear_j[rows, nearest] < grid.margin
-    un = np.stack((ux[rows, nearest], uy[rows, nearest]), 1) * live[:, None]
-    dn = dist[rows, nearest]
-    curv = np.where((dn > 0) & live, 1.0 / np.where(dn > 0, dn, 1.0), 0.0)[:, None, None] * (
-        eye - un[:, :, None] * un[:, None, :])  # Hessian of the clearance
+    phi, grad_phi, hess_phi, clear, un, curv = _circles(cost, q)
     xmin, ymin, xmax, ymax = w.bounds
     sides = np.column_stack((q[:, 0] - xmin, xmax - q[:, 0], q[:, 1] - ymin, ymax - q[:, 1]))
     side = sides.argmin(axis=1)
-    wall = sides[rows, side]
+    wall = sides[np.arange(s_count), side]
 
     # h(q) per unit arc length, its gradient and Hessian: potential, length, barrier, safety.
     h = (g1 / l0) * phi + 0.5 * g3 / l0
@@ -147,6 +117,47 @@ def hessian_numpy(cost: CostFunction, basis: SplineBasis, y: np.ndarray) -> np.n
         grad_a = (grad_n - a_term * grad_len) / length
         hess -= (g4 / length) * (np.outer(grad_a, grad_len) + np.outer(grad_len, grad_a))
     return hess
+
+
+def _circles(cost: CostFunction, q: np.ndarray) -> tuple[np.ndarray, ...]:
+    """At the samples q (S, 2): the potential, its gradient and Hessian (all candidate circles, as the
+    gradient's reference), the clearance (nearest circle, capped at the grid's margin), its gradient and
+    Hessian (zero beyond the cap)."""
+    s_count = len(q)
+    eye = np.eye(2)
+    if cost.world.n_circles == 0:
+        zero = np.zeros((s_count, 2))
+        return np.zeros(s_count), zero, np.zeros((s_count, 2, 2)), np.full(s_count, np.inf), zero, \
+            np.zeros((s_count, 2, 2))
+    grid, inv_inflated = cost._lookup
+    cand = grid.candidates(q)
+    dx = q[:, 0, None] - grid.cx[cand]
+    dy = q[:, 1, None] - grid.cy[cand]
+    dist = np.sqrt(dx * dx + dy * dy)
+    inv = inv_inflated[cand]
+    k2 = 2.0 * STEEPNESS
+    sig = 1.0 / (1.0 + np.exp(np.minimum(k2 * (dist * inv - 1.0), 700.0)))
+    phi = (2.0 * BETA) * sig.sum(axis=1)
+    safe = np.where(dist > 0, dist, 1.0)
+    ux, uy = np.where(dist > 0, dx / safe, 0.0), np.where(dist > 0, dy / safe, 0.0)
+    d1 = -(2.0 * BETA) * sig * (1.0 - sig) * k2 * inv  # d phi_j / d dist
+    d2 = (2.0 * BETA) * sig * (1.0 - sig) * (1.0 - 2.0 * sig) * (k2 * inv) ** 2
+    grad_phi = np.stack(((d1 * ux).sum(1), (d1 * uy).sum(1)), axis=1)
+    c = np.where(dist > 0, d1 / safe, 0.0)  # with the distance's curvature (I - u u^T) / d
+    hxx = (d2 * ux * ux + c * (1 - ux * ux)).sum(1)
+    hxy = (d2 * ux * uy - c * ux * uy).sum(1)
+    hyy = (d2 * uy * uy + c * (1 - uy * uy)).sum(1)
+    hess_phi = np.stack((np.stack((hxx, hxy), 1), np.stack((hxy, hyy), 1)), 1)
+    clear_j = dist - grid.r[cand]
+    rows = np.arange(s_count)
+    nearest = clear_j.argmin(axis=1)
+    clear = np.minimum(clear_j[rows, nearest], grid.margin)
+    live = clear_j[rows, nearest] < grid.margin
+    un = np.stack((ux[rows, nearest], uy[rows, nearest]), 1) * live[:, None]
+    dn = dist[rows, nearest]
+    curv = np.where((dn > 0) & live, 1.0 / np.where(dn > 0, dn, 1.0), 0.0)[:, None, None] * (
+        eye - un[:, :, None] * un[:, None, :])
+    return phi, grad_phi, hess_phi, clear, un, curv
 
 
 def newton_numpy(fun: Callable[[np.ndarray, bool], tuple[float, np.ndarray | None]],

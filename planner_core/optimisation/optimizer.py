@@ -19,6 +19,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from planner_core import kernels
+from planner_core.optimisation import newton
 from planner_core.optimisation.cost import CostFunction, Terms
 from planner_core.optimisation.spline import (
     SplineBasis,
@@ -281,9 +282,13 @@ def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, o
     """One optimisation iteration; returns the optimised knot values and the evaluations spent."""
     n = len(points) - 2
     xatol = 0.1 * cost.world.robot_radius / sigma
-    if optimizer == "gradient" and kernels.active() is not None and cost.world.n_circles and n:
+    if optimizer == "newton" and n:
+        if kernels.newton() is not None and cost.world.n_circles:
+            return _compiled_newton(cost, basis, points, sigma, deadline, interrupt)
+        return _numpy_newton(cost, basis, points, sigma, deadline, interrupt)
+    if optimizer in ("gradient", "newton") and kernels.active() is not None and cost.world.n_circles and n:
         return _compiled_lbfgs(cost, basis, points, sigma, min(max_iter, 60), deadline, interrupt)
-    if optimizer == "gradient":
+    if optimizer in ("gradient", "newton"):  # (newton without via points: nothing to move)
         obj = _Objective(cost, basis, points, np.arange(1, n + 1), sigma, deadline, interrupt)
         try:
             x_end, f_end = lbfgsb(obj.with_gradient, np.zeros(2 * n), maxiter=min(max_iter, 60), ftol=1e-6, gtol=1e-6)
@@ -354,3 +359,69 @@ def _compiled_lbfgs(cost: CostFunction, basis: SplineBasis, points: np.ndarray, 
         status = jit.spline_lbfgs(*head, base, sigma, *tail, vec, s_mem, y_mem, rho, ist, fst, chunk)
         if status != jit.LB_RUNNING:
             return knot_values(), int(ist[jit.LBI_EVALS])
+
+
+NEWTON_WORK = 3  # an evaluation with the Hessian costs about three of the cost kernel's: the chunk is smaller
+
+
+def _newton_xtol(cost: CostFunction, sigma: float) -> float:
+    """The Newton optimiser's step stop in its variables: ``newton.XTOL`` of the robot radius."""
+    return newton.XTOL * cost.world.robot_radius / sigma
+
+
+def _compiled_newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: float, deadline: float,
+                     interrupt: Interrupt | None) -> tuple[np.ndarray, int]:
+    """The Newton optimiser's iteration compiled (``kernels_newton.spline_newton``: Levenberg-Marquardt on the
+    exact Hessian, the cost kernel for F and its gradient), in chunks of ``CHUNK_SAMPLES`` samples' worth of
+    work as ``_compiled_lbfgs``: the deadline and ``interrupt`` are asked between them. Every accepted step
+    lowers F, so the current point is always the best one."""
+    nk = kernels.newton()
+    head, tail = cost.kernel_arguments(basis)
+    base = kernels.arg(points)
+    n = 2 * (len(points) - 2)
+    vec = np.zeros((5, n))
+    hmat = np.zeros((2, n, n))
+    ist = np.zeros(8, dtype=np.int64)
+    ist[nk.NI_MAXITER], ist[nk.NI_MAXREJ] = newton.MAX_ITER, newton.MAX_REJECTS
+    fst = np.zeros(8)
+    fst[nk.NF_FTOL], fst[nk.NF_GTOL], fst[nk.NF_XTOL] = newton.FTOL, newton.GTOL, _newton_xtol(cost, sigma)
+    fst[nk.NF_LAMBDA0] = newton.LAMBDA0
+    chunk = max(1, CHUNK_SAMPLES // (NEWTON_WORK * len(basis.t)))
+
+    def knot_values() -> np.ndarray:
+        y = base.copy()
+        y[1:-1] += sigma * vec[nk.NV_X].reshape(-1, 2)
+        return y
+
+    while True:
+        if interrupt is not None and interrupt():
+            raise Interrupted
+        if time.perf_counter() > deadline:
+            raise _Deadline(knot_values(), int(ist[nk.NI_EVALS]))
+        status = nk.spline_newton(*head, base, sigma, *tail, vec, hmat, ist, fst, chunk)
+        if status != nk.NT_RUNNING:
+            return knot_values(), int(ist[nk.NI_EVALS])
+
+
+def _numpy_newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: float, deadline: float,
+                  interrupt: Interrupt | None) -> tuple[np.ndarray, int]:
+    """The Newton optimiser with the kernels off (or a world without circles): ``newton.newton_numpy`` on the
+    numpy cost and ``newton.hessian_numpy``, the compiled loop's reference. The deadline and ``interrupt`` are
+    asked before every evaluation."""
+    n = len(points) - 2
+    free = np.arange(1, n + 1)
+    obj = _Objective(cost, basis, points, free, sigma, deadline, interrupt)
+    cols = (2 * free[:, None] + np.arange(2)).ravel()
+
+    def fun(x: np.ndarray, gradient: bool) -> tuple[float, np.ndarray]:
+        return obj.with_gradient(x)
+
+    def hess(x: np.ndarray) -> np.ndarray:
+        obj._stop()
+        return sigma * sigma * newton.hessian_numpy(cost, basis, obj.knot_values(x))[np.ix_(cols, cols)]
+
+    try:
+        x, _, _, _ = newton.newton_numpy(fun, hess, np.zeros(2 * n), xtol=_newton_xtol(cost, sigma))
+    except _Deadline:
+        raise _Deadline(obj.knot_values(obj.best_x) if obj.best_x is not None else points, obj.calls) from None
+    return obj.knot_values(x), obj.calls

@@ -783,5 +783,5 @@ def _work_estimate(job: Job) -> float:
     if job.kind != InputKind.PLAN:
         return 1.0
     p = job.payload.params
-    steps = p.max_nm_iterations / 50.0 if p.optimizer != "gradient" else 4.0
+    steps = p.max_nm_iterations / 50.0 if p.optimizer not in ("gradient", "newton") else 4.0
     return 1.0 + p.homotopies * p.max_knots * steps
