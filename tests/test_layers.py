@@ -18,7 +18,8 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS = {
     "schemas": [["schemas"]],
     "planner_core": [
-        ["planner_core.kernels_jit", "planner_core.kernels_mesh", "planner_core.kernels_newton"],
+        ["planner_core.kernels_jit", "planner_core.kernels_mesh"],
+        ["planner_core.kernels_newton"],
         ["planner_core.kernels"],
         ["planner_core.world"],
         ["planner_core.roadmap", "planner_core.optimisation"],
