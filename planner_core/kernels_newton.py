@@ -18,7 +18,7 @@ from planner_core.kernels_jit import BARRIER_, SIG_CUT, TOTAL_
 # The Newton loop's state: rows of ``vec`` (n,), entries of ``ist`` and ``fst``, its answers.
 NV_X, NV_G, NV_XT, NV_GT, NV_P = range(5)
 NI_ITER, NI_EVALS, NI_SPARE, NI_MAXITER, NI_PHASE, NI_REJECTS, NI_MAXREJ, NI_STATUS = range(8)
-NF_F, NF_FT, NF_LAM, NF_NU, NF_FTOL, NF_GTOL, NF_XTOL, NF_LAMBDA0 = range(8)
+NF_F, NF_MAXSTEP, NF_LAM, NF_NU, NF_FTOL, NF_GTOL, NF_XTOL, NF_LAMBDA0 = range(8)
 NT_RUNNING, NT_CONVERGED, NT_MAXITER, NT_STALLED = range(4)
 
 
@@ -496,8 +496,12 @@ def spline_newton(piece, coef, slopes, wt, base, sigma, origin, cell, nx, ny, ta
                 return NT_STALLED
             continue
         chol_solve(low, g, p)
+        pmax = 0.0
         for i in range(n):
-            p[i] = -p[i]
+            pmax = max(pmax, abs(p[i]))
+        cut = -1.0 if pmax <= fst[NF_MAXSTEP] else -fst[NF_MAXSTEP] / pmax  # no via point moves further
+        for i in range(n):
+            p[i] *= cut
         pred = 0.0
         for i in range(n):
             hp = 0.0

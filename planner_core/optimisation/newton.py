@@ -29,15 +29,18 @@ from scipy.linalg import solve_triangular
 from planner_core.optimisation.cost import BARRIER_MARGIN, BARRIER_WEIGHT, BETA, STEEPNESS, CostFunction
 from planner_core.optimisation.spline import SplineBasis
 
+LBFGS_START = 5  # iterations of the gradient optimiser before Newton (see optimizer._newton)
 MAX_ITER = 40  # accepted Newton steps per knot iteration (it converges in 5-20 where L-BFGS-B needs 60+)
 MAX_REJECTS = 30  # rejected steps in a row before giving up (lambda has grown by 2^30: no descent left)
 FTOL = 1e-6  # relative F reduction of an accepted step below which it stops (L-BFGS-B's ftol as factr)
 GTOL = 1e-6  # largest gradient component (normalised variables) below which it stops
 XTOL = 1e-4  # accepted step below this fraction of the robot radius (every via point): stop
+MAX_STEP = 1.0  # largest move of a via point coordinate per step, in sigma (a quarter of the via points' spacing,
+# at least the robot radius): a full Newton step can jump a via point across an obstacle into a poor local minimum
 LAMBDA0 = 1e-3  # initial damping relative to the largest diagonal entry of H (Nielsen's tau)
 
 
-def hessian_numpy(cost: CostFunction, basis: SplineBasis, y: np.ndarray) -> np.ndarray:
+def hessian_numpy(cost: CostFunction, basis: SplineBasis, y: np.ndarray, exact: bool = True) -> np.ndarray:
     """The Hessian (2m, 2m) of F + barrier with respect to the knot values ``y`` (m, 2), index ``2 j + k``."""
     g1, g2, g3, g4 = (float(g) for g in cost.weights)
     w = cost.world
@@ -72,7 +75,7 @@ def hessian_numpy(cost: CostFunction, basis: SplineBasis, y: np.ndarray) -> np.n
     short = np.maximum(need - np.where(by_wall, wall_shifted, clear), 0.0) / rr
     wall_dir = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])[side]
     g_short = -np.where(by_wall[:, None], wall_dir, un) / rr
-    h_short = -np.where(by_wall[:, None, None], 0.0, curv) / rr
+    h_short = -np.where(by_wall[:, None, None] | (not exact), 0.0, curv) / rr
     on = short > 0
     cb = BARRIER_WEIGHT / l0
     h = h + cb * short**2
@@ -162,7 +165,7 @@ def _circles(cost: CostFunction, q: np.ndarray) -> tuple[np.ndarray, ...]:
 
 def newton_numpy(fun: Callable[[np.ndarray, bool], tuple[float, np.ndarray | None]],
                  hess: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, *, maxiter: int = MAX_ITER,
-                 ftol: float = FTOL, gtol: float = GTOL, xtol: float = 0.0,
+                 ftol: float = FTOL, gtol: float = GTOL, xtol: float = 0.0, max_step: float = np.inf,
                  max_rejects: int = MAX_REJECTS) -> tuple[np.ndarray, float, int, int]:
     """Levenberg-Marquardt from ``x0``: ``fun(x, gradient)`` gives F (and its gradient), ``hess(x)`` its
     Hessian. Returns (x, F, evaluations of ``fun``, accepted iterations). The reference of the compiled
@@ -192,6 +195,9 @@ def newton_numpy(fun: Callable[[np.ndarray, bool], tuple[float, np.ndarray | Non
                 break
             continue
         p = -_chol_solve(chol, g)
+        p_max = float(np.max(np.abs(p)))
+        if p_max > max_step:  # no via point moves further than max_step in one step
+            p *= max_step / p_max
         pred = -(float(g @ p) + 0.5 * float(p @ h @ p))
         xt = x + p
         ft, gt = fun(xt, True)

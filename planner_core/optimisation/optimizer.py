@@ -283,9 +283,7 @@ def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, o
     n = len(points) - 2
     xatol = 0.1 * cost.world.robot_radius / sigma
     if optimizer == "newton" and n:
-        if kernels.newton() is not None and cost.world.n_circles:
-            return _compiled_newton(cost, basis, points, sigma, deadline, interrupt)
-        return _numpy_newton(cost, basis, points, sigma, deadline, interrupt)
+        return _newton(cost, basis, points, sigma, max_iter, deadline, interrupt)
     if optimizer in ("gradient", "newton") and kernels.active() is not None and cost.world.n_circles and n:
         return _compiled_lbfgs(cost, basis, points, sigma, min(max_iter, 60), deadline, interrupt)
     if optimizer in ("gradient", "newton"):  # (newton without via points: nothing to move)
@@ -369,6 +367,29 @@ def _newton_xtol(cost: CostFunction, sigma: float) -> float:
     return newton.XTOL * cost.world.robot_radius / sigma
 
 
+def _newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: float, max_iter: int,
+            deadline: float, interrupt: Interrupt | None) -> tuple[np.ndarray, int]:
+    """The Newton optimiser's iteration: ``newton.LBFGS_START`` iterations of the gradient optimiser, then
+    Levenberg-Marquardt on the exact Hessian from there (compiled with the kernels on, numpy without). The
+    first-order start makes the long moves out of the barrier (a spline through a wall of circles) that the
+    local quadratic model cannot: from the start alone Newton stalls there (serpentine: F 3752 against
+    L-BFGS-B's 7.54)."""
+    compiled = kernels.newton() is not None and cost.world.n_circles
+    spent = 0
+    if newton.LBFGS_START:
+        points, spent = _optimise_once(cost, basis, points, "gradient", sigma, min(max_iter, newton.LBFGS_START),
+                                       deadline, interrupt)
+    try:
+        if compiled:
+            y, evals = _compiled_newton(cost, basis, points, sigma, deadline, interrupt)
+        else:
+            y, evals = _numpy_newton(cost, basis, points, sigma, deadline, interrupt)
+    except _Deadline as stop:
+        y, evals = stop.args if stop.args else (points, 0)
+        raise _Deadline(y, spent + evals) from None
+    return y, spent + evals
+
+
 def _compiled_newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: float, deadline: float,
                      interrupt: Interrupt | None) -> tuple[np.ndarray, int]:
     """The Newton optimiser's iteration compiled (``kernels_newton.spline_newton``: Levenberg-Marquardt on the
@@ -385,7 +406,7 @@ def _compiled_newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray,
     ist[nk.NI_MAXITER], ist[nk.NI_MAXREJ] = newton.MAX_ITER, newton.MAX_REJECTS
     fst = np.zeros(8)
     fst[nk.NF_FTOL], fst[nk.NF_GTOL], fst[nk.NF_XTOL] = newton.FTOL, newton.GTOL, _newton_xtol(cost, sigma)
-    fst[nk.NF_LAMBDA0] = newton.LAMBDA0
+    fst[nk.NF_LAMBDA0], fst[nk.NF_MAXSTEP] = newton.LAMBDA0, newton.MAX_STEP
     chunk = max(1, CHUNK_SAMPLES // (NEWTON_WORK * len(basis.t)))
 
     def knot_values() -> np.ndarray:
@@ -421,7 +442,8 @@ def _numpy_newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, si
         return sigma * sigma * newton.hessian_numpy(cost, basis, obj.knot_values(x))[np.ix_(cols, cols)]
 
     try:
-        x, _, _, _ = newton.newton_numpy(fun, hess, np.zeros(2 * n), xtol=_newton_xtol(cost, sigma))
+        x, _, _, _ = newton.newton_numpy(fun, hess, np.zeros(2 * n), xtol=_newton_xtol(cost, sigma),
+                                         max_step=newton.MAX_STEP)
     except _Deadline:
         raise _Deadline(obj.knot_values(obj.best_x) if obj.best_x is not None else points, obj.calls) from None
     return obj.knot_values(x), obj.calls
