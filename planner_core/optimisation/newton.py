@@ -16,7 +16,7 @@ lowers F as the model promised).
 
 ``hessian_numpy`` is the reference (dense rows ``b0, b1, b2``) that ``kernels_newton.cost_hessian`` (the
 local form, compiled) is tested against; ``newton_numpy`` is the optimiser with the kernels off, the same
-algorithm as the compiled ``kernels_newton.newton_tell``.
+algorithm as the compiled ``kernels_newton.spline_newton``.
 """
 
 from __future__ import annotations
@@ -29,7 +29,8 @@ from scipy.linalg import solve_triangular
 from planner_core.optimisation.cost import BARRIER_MARGIN, BARRIER_WEIGHT, BETA, STEEPNESS, CostFunction
 from planner_core.optimisation.spline import SplineBasis
 
-LBFGS_START = 5  # iterations of the gradient optimiser before Newton (see optimizer._newton)
+RESCUE_ITER = 10  # iterations of the gradient optimiser after a stuck run (see optimizer._newton)
+STUCK_DAMPING = 1.0  # Newton ended with lambda above this times H's largest diagonal entry: it was stuck
 MAX_ITER = 40  # accepted Newton steps per knot iteration (it converges in 5-20 where L-BFGS-B needs 60+)
 MAX_REJECTS = 30  # rejected steps in a row before giving up (lambda has grown by 2^30: no descent left)
 FTOL = 1e-6  # relative F reduction of an accepted step below which it stops (L-BFGS-B's ftol as factr)
@@ -40,7 +41,7 @@ MAX_STEP = 1.0  # largest move of a via point coordinate per step, in sigma (a q
 LAMBDA0 = 1e-3  # initial damping relative to the largest diagonal entry of H (Nielsen's tau)
 
 
-def hessian_numpy(cost: CostFunction, basis: SplineBasis, y: np.ndarray, exact: bool = True) -> np.ndarray:
+def hessian_numpy(cost: CostFunction, basis: SplineBasis, y: np.ndarray) -> np.ndarray:
     """The Hessian (2m, 2m) of F + barrier with respect to the knot values ``y`` (m, 2), index ``2 j + k``."""
     g1, g2, g3, g4 = (float(g) for g in cost.weights)
     w = cost.world
@@ -75,7 +76,7 @@ def hessian_numpy(cost: CostFunction, basis: SplineBasis, y: np.ndarray, exact: 
     short = np.maximum(need - np.where(by_wall, wall_shifted, clear), 0.0) / rr
     wall_dir = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])[side]
     g_short = -np.where(by_wall[:, None], wall_dir, un) / rr
-    h_short = -np.where(by_wall[:, None, None] | (not exact), 0.0, curv) / rr
+    h_short = -np.where(by_wall[:, None, None], 0.0, curv) / rr
     on = short > 0
     cb = BARRIER_WEIGHT / l0
     h = h + cb * short**2
@@ -166,10 +167,10 @@ def _circles(cost: CostFunction, q: np.ndarray) -> tuple[np.ndarray, ...]:
 def newton_numpy(fun: Callable[[np.ndarray, bool], tuple[float, np.ndarray | None]],
                  hess: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, *, maxiter: int = MAX_ITER,
                  ftol: float = FTOL, gtol: float = GTOL, xtol: float = 0.0, max_step: float = np.inf,
-                 max_rejects: int = MAX_REJECTS) -> tuple[np.ndarray, float, int, int]:
+                 max_rejects: int = MAX_REJECTS) -> tuple[np.ndarray, float, int, bool]:
     """Levenberg-Marquardt from ``x0``: ``fun(x, gradient)`` gives F (and its gradient), ``hess(x)`` its
-    Hessian. Returns (x, F, evaluations of ``fun``, accepted iterations). The reference of the compiled
-    ``kernels_newton.newton_tell``, step for step."""
+    Hessian. Returns (x, F, evaluations of ``fun``, whether it got ``stuck``). The reference of the compiled
+    ``kernels_newton.spline_newton``, step for step."""
     x = np.array(x0, dtype=float)
     f, g = fun(x, True)
     evals = 1
@@ -177,6 +178,7 @@ def newton_numpy(fun: Callable[[np.ndarray, bool], tuple[float, np.ndarray | Non
     state = {"lam": LAMBDA0 * max(float(np.max(np.abs(np.diag(h)))), 1e-300), "nu": 2.0, "rejects": 0}
     it = 0
     n = len(x)
+    stalled = False
 
     def reject() -> bool:
         state["rejects"] += 1
@@ -192,6 +194,7 @@ def newton_numpy(fun: Callable[[np.ndarray, bool], tuple[float, np.ndarray | Non
             chol = np.linalg.cholesky(h + lam * np.eye(n))
         except np.linalg.LinAlgError:
             if reject():
+                stalled = True
                 break
             continue
         p = -_chol_solve(chol, g)
@@ -215,8 +218,16 @@ def newton_numpy(fun: Callable[[np.ndarray, bool], tuple[float, np.ndarray | Non
             if it < maxiter:
                 h = hess(x)
         elif reject():
+            stalled = True
             break
-    return x, float(f), evals, it
+    lam_ratio = state["lam"] / max(float(np.max(np.abs(np.diag(h)))), 1e-300)
+    return x, float(f), evals, stuck(stalled, lam_ratio)
+
+
+def stuck(stalled: bool, lam_ratio: float) -> bool:
+    """Whether a run ended without converging: too many rejected steps, or so much damping (``lam_ratio``:
+    lambda over H's largest diagonal entry) that its last steps were short gradient steps, not Newton's."""
+    return stalled or lam_ratio > STUCK_DAMPING
 
 
 def _chol_solve(chol: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -369,29 +369,30 @@ def _newton_xtol(cost: CostFunction, sigma: float) -> float:
 
 def _newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: float, max_iter: int,
             deadline: float, interrupt: Interrupt | None) -> tuple[np.ndarray, int]:
-    """The Newton optimiser's iteration: ``newton.LBFGS_START`` iterations of the gradient optimiser, then
-    Levenberg-Marquardt on the exact Hessian from there (compiled with the kernels on, numpy without). The
-    first-order start makes the long moves out of the barrier (a spline through a wall of circles) that the
-    local quadratic model cannot: from the start alone Newton stalls there (serpentine: F 3752 against
-    L-BFGS-B's 7.54)."""
-    compiled = kernels.newton() is not None and cost.world.n_circles
+    """The Newton optimiser's iteration: Levenberg-Marquardt on the exact Hessian (compiled with the kernels
+    on, numpy without). Where it gets stuck (``newton.stuck``: a spline through a wall of overlapping circles,
+    where the barrier's gradient jumps from circle to circle and no quadratic model holds: serpentine, F 3752
+    where L-BFGS-B reaches 7.54) ``newton.RESCUE_ITER`` iterations of the gradient optimiser make the long move
+    out, and Newton finishes from there."""
+    run = _compiled_newton if kernels.newton() is not None and cost.world.n_circles else _numpy_newton
     spent = 0
-    if newton.LBFGS_START:
-        points, spent = _optimise_once(cost, basis, points, "gradient", sigma, min(max_iter, newton.LBFGS_START),
-                                       deadline, interrupt)
     try:
-        if compiled:
-            y, evals = _compiled_newton(cost, basis, points, sigma, deadline, interrupt)
-        else:
-            y, evals = _numpy_newton(cost, basis, points, sigma, deadline, interrupt)
+        y, evals, stuck = run(cost, basis, points, sigma, deadline, interrupt)
+        spent += evals
+        if stuck:
+            y, evals = _optimise_once(cost, basis, y, "gradient", sigma, min(max_iter, newton.RESCUE_ITER), deadline,
+                                      interrupt)
+            spent += evals
+            y, evals, _ = run(cost, basis, y, sigma, deadline, interrupt)
+            spent += evals
     except _Deadline as stop:
         y, evals = stop.args if stop.args else (points, 0)
         raise _Deadline(y, spent + evals) from None
-    return y, spent + evals
+    return y, spent
 
 
 def _compiled_newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: float, deadline: float,
-                     interrupt: Interrupt | None) -> tuple[np.ndarray, int]:
+                     interrupt: Interrupt | None) -> tuple[np.ndarray, int, bool]:
     """The Newton optimiser's iteration compiled (``kernels_newton.spline_newton``: Levenberg-Marquardt on the
     exact Hessian, the cost kernel for F and its gradient), in chunks of ``CHUNK_SAMPLES`` samples' worth of
     work as ``_compiled_lbfgs``: the deadline and ``interrupt`` are asked between them. Every accepted step
@@ -421,11 +422,12 @@ def _compiled_newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray,
             raise _Deadline(knot_values(), int(ist[nk.NI_EVALS]))
         status = nk.spline_newton(*head, base, sigma, *tail, vec, hmat, ist, fst, chunk)
         if status != nk.NT_RUNNING:
-            return knot_values(), int(ist[nk.NI_EVALS])
+            lam_ratio = fst[nk.NF_LAM] / max(float(np.abs(np.diag(hmat[0])).max()), 1e-300)
+            return knot_values(), int(ist[nk.NI_EVALS]), newton.stuck(status == nk.NT_STALLED, lam_ratio)
 
 
 def _numpy_newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: float, deadline: float,
-                  interrupt: Interrupt | None) -> tuple[np.ndarray, int]:
+                  interrupt: Interrupt | None) -> tuple[np.ndarray, int, bool]:
     """The Newton optimiser with the kernels off (or a world without circles): ``newton.newton_numpy`` on the
     numpy cost and ``newton.hessian_numpy``, the compiled loop's reference. The deadline and ``interrupt`` are
     asked before every evaluation."""
@@ -442,8 +444,8 @@ def _numpy_newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, si
         return sigma * sigma * newton.hessian_numpy(cost, basis, obj.knot_values(x))[np.ix_(cols, cols)]
 
     try:
-        x, _, _, _ = newton.newton_numpy(fun, hess, np.zeros(2 * n), xtol=_newton_xtol(cost, sigma),
+        x, _, _, stuck = newton.newton_numpy(fun, hess, np.zeros(2 * n), xtol=_newton_xtol(cost, sigma),
                                          max_step=newton.MAX_STEP)
     except _Deadline:
         raise _Deadline(obj.knot_values(obj.best_x) if obj.best_x is not None else points, obj.calls) from None
-    return obj.knot_values(x), obj.calls
+    return obj.knot_values(x), obj.calls, stuck
