@@ -238,31 +238,33 @@ def cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy
         if p != cur:  # samples come piece by piece: add the finished piece's block
             _flush(hz, loc, cur, m)
             cur = p
-        for pair in range(3):
-            k = 0 if pair < 2 else 1
-            lc = 0 if pair == 0 else 1
-            gk = ghx if k == 0 else ghy
-            gl = ghx if lc == 0 else ghy
-            uk = ux if k == 0 else uy
-            ul = ux if lc == 0 else uy
-            qv_kl = w * gk * ul  # d2 f / dq_k dv_l
-            qv_lk = w * gl * uk
-            qq_ = hqq[pair]
-            if pair == 1:
-                for a in range(4):
-                    ta = qq_ * coef[s, a] + qv_lk * coef[s, 4 + a]
-                    va = qv_kl * coef[s, a] - hv * uk * ul * coef[s, 4 + a]
-                    for b in range(4):
-                        loc[1, a, b] += ta * coef[s, b] + va * coef[s, 4 + b]
-            else:
-                vv = hv * (1.0 - uk * uk)
-                hd = hdd_c * w
-                for a in range(4):
-                    ta = qq_ * coef[s, a] + qv_lk * coef[s, 4 + a]
-                    va = qv_kl * coef[s, a] + vv * coef[s, 4 + a]
-                    da = hd * coef[s, 8 + a]
-                    for b in range(a, 4):
-                        loc[pair, a, b] += ta * coef[s, b] + va * coef[s, 4 + b] + da * coef[s, 8 + b]
+        # d2 f / dq_k dv_l = w gh_k u_l; the velocity block hv (I - u u^T); R's constant part hd I.
+        qvxx = w * ghx * ux
+        qvxy = w * ghx * uy
+        qvyx = w * ghy * ux
+        qvyy = w * ghy * uy
+        vxx = hv * (1.0 - ux * ux)
+        vxy = -hv * ux * uy
+        vyy = hv * (1.0 - uy * uy)
+        hd = hdd_c * w
+        for a in range(4):
+            cqa = coef[s, a]
+            cva = coef[s, 4 + a]
+            cda = hd * coef[s, 8 + a]
+            t0 = hqq[0] * cqa + qvxx * cva  # xx
+            v0 = qvxx * cqa + vxx * cva
+            t2 = hqq[2] * cqa + qvyy * cva  # yy
+            v2 = qvyy * cqa + vyy * cva
+            t1 = hqq[1] * cqa + qvyx * cva  # xy
+            v1 = qvxy * cqa + vxy * cva
+            for b in range(4):
+                cqb = coef[s, b]
+                cvb = coef[s, 4 + b]
+                loc[1, a, b] += t1 * cqb + v1 * cvb
+                if b >= a:
+                    cdb = coef[s, 8 + b]
+                    loc[0, a, b] += t0 * cqb + v0 * cvb + cda * cdb
+                    loc[2, a, b] += t2 * cqb + v2 * cvb + cda * cdb
         zi[0] = p
         zi[1] = m + p
         zi[2] = p + 1

@@ -104,8 +104,11 @@ def hessian_numpy(cost: CostFunction, basis: SplineBasis, y: np.ndarray) -> np.n
     hqv = wt[:, None, None] * gh[:, :, None] * u[:, None, :]  # d2 / dq_k dv_l
     inv_sp = np.divide(1.0, sp, out=np.zeros_like(sp), where=sp > 0)
     hvv = (wt * h * inv_sp)[:, None, None] * (eye - u[:, :, None] * u[:, None, :])
-    hess = (np.einsum("sj,skl,si->jkil", b0, hqq, b0) + np.einsum("sj,skl,si->jkil", b0, hqv, b1)
-            + np.einsum("sj,slk,si->jkil", b1, hqv, b0) + np.einsum("sj,skl,si->jkil", b1, hvv, b1))
+    hess = np.empty((m, 2, m, 2))  # sum_s J_s^T H_s J_s, one coordinate pair at a time (matrix products)
+    for k in range(2):
+        for li in range(2):
+            hess[:, k, :, li] = (b0.T @ (hqq[:, k, li, None] * b0 + hqv[:, k, li, None] * b1)
+                                 + b1.T @ (hqv[:, li, k, None] * b0 + hvv[:, k, li, None] * b1))
     hess = hess.reshape(2 * m, 2 * m)
 
     # R = sqrt(S) / l0: S's constant Hessian and the rank one part.
