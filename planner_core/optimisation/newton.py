@@ -31,8 +31,9 @@ from planner_core.optimisation.spline import SplineBasis
 
 RESCUE_ITER = 10  # iterations of the gradient optimiser after a stuck run (see optimizer._newton)
 STUCK_DAMPING = 1.0  # Newton ended with lambda above this times H's largest diagonal entry: it was stuck
+STUCK_BARRIER = 0.1  # ... if the barrier is above this fraction of F there (else it ended at a kink of F)
 MAX_ITER = 40  # accepted Newton steps per knot iteration (it converges in 5-20 where L-BFGS-B needs 60+)
-MAX_REJECTS = 30  # rejected steps in a row before giving up (lambda has grown by 2^30: no descent left)
+MAX_REJECTS = 10  # rejected steps in a row before giving up (lambda has grown by 2^55: no descent left)
 FTOL = 1e-6  # relative F reduction of an accepted step below which it stops (L-BFGS-B's ftol as factr)
 GTOL = 1e-6  # largest gradient component (normalised variables) below which it stops
 XTOL = 1e-4  # accepted step below this fraction of the robot radius (every via point): stop

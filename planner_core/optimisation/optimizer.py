@@ -6,7 +6,8 @@ equal arc-length pieces to seed iteration k+1 with one more via point. It stops 
 iterations, or at the deadline. ``optimizer="window"`` is a faster variant beside the paper's: it sweeps a
 window of a few via points along the path, each a small Nelder-Mead problem. ``optimizer="gradient"`` is
 L-BFGS-B on the analytic gradient: scipy's with the kernels off, the same algorithm compiled around the cost
-kernel with them on (``_compiled_lbfgs``).
+kernel with them on (``_compiled_lbfgs``). ``optimizer="newton"`` is damped Newton (Levenberg-Marquardt) on the
+exact Hessian (``newton``; compiled as ``kernels_newton.spline_newton``, ``_newton``).
 """
 
 from __future__ import annotations
@@ -379,6 +380,10 @@ def _newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: f
     try:
         y, evals, stuck = run(cost, basis, points, sigma, deadline, interrupt)
         spent += evals
+        if stuck:  # and held by the barrier, not just ended at a kink of F (nearest circle, alpha) with damping
+            terms = cost.terms(basis, y)
+            spent += 1
+            stuck = terms.barrier > newton.STUCK_BARRIER * terms.total
         if stuck:
             y, evals = _optimise_once(cost, basis, y, "gradient", sigma, min(max_iter, newton.RESCUE_ITER), deadline,
                                       interrupt)
