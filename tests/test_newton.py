@@ -252,3 +252,23 @@ def test_a_stuck_newton_run_is_rescued_by_the_gradient_optimiser():
         assert cost.objective(basis, y, False)[0] > 10 * oracle
         y, evals = optimizer._newton(cost, basis, points, sigma, 250, np.inf, None)
         assert cost.objective(basis, y, False)[0] <= oracle * (1 + NEWTON_MARGIN)
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_the_deadline_returns_the_best_knots_so_far(compiled):
+    """A spent budget raises ``_Deadline`` with knot values (the start or a better point) and the evaluations
+    spent, kernels on and off, whichever stage of ``_newton`` it hits."""
+    import time
+
+    if compiled:
+        assert kernels.warm_up()
+    cost, basis, pts = _newton_problem(2)
+    f0 = cost.objective(basis, pts, False)[0]
+    for delay in (-1.0, 0.002):
+        with pytest.raises(optimizer._Deadline) as stop:
+            optimizer._newton(cost, basis, pts, 1.0, 250, time.perf_counter() + delay,
+                              lambda: time.sleep(0.001) or False)
+        y, evals = stop.value.args
+        assert y.shape == pts.shape and evals >= 0
+        np.testing.assert_array_equal(y[[0, -1]], pts[[0, -1]])
+        assert cost.objective(basis, y, False)[0] <= f0
