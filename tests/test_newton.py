@@ -161,13 +161,12 @@ def test_newton_reaches_l_bfgs_b_s_tight_minimum_on_forest_200(load, scale):
     assert len(problems) == 3
     for basis, points, sigma in problems:
         oracle = _lbfgsb_oracle(cost, basis, points, sigma)
-        y_np, evals_np, stuck = optimizer._numpy_newton(cost, basis, points, sigma, np.inf, None)
-        assert not stuck
+        y_np, evals_np = optimizer._numpy_newton(cost, basis, points, sigma, np.inf, None)
         f_np = cost.objective(basis, y_np, False)[0]
         assert f_np <= oracle * (1 + NEWTON_MARGIN)
         assert evals_np < 60  # far fewer than L-BFGS-B's 60-iteration cap
         assert kernels.warm_up()
-        y_c, evals_c, _ = optimizer._compiled_newton(cost, basis, points, sigma, np.inf, None)
+        y_c, evals_c = optimizer._compiled_newton(cost, basis, points, sigma, np.inf, None)
         f_c = cost.objective(basis, y_c, False)[0]
         y_lb, _ = optimizer._compiled_lbfgs(cost, basis, points, sigma, 60, np.inf, None)
         kernels.disable()
@@ -192,10 +191,10 @@ def test_chunked_newton_equals_one_uninterrupted_call(monkeypatch):
     between each) ends on the same point, bit for bit, as a run in one call."""
     cost, basis, pts = _newton_problem(4)
     monkeypatch.setattr(optimizer, "CHUNK_SAMPLES", 10**9)
-    whole, evals, _ = optimizer._compiled_newton(cost, basis, pts, 1.0, np.inf, None)
+    whole, evals = optimizer._compiled_newton(cost, basis, pts, 1.0, np.inf, None)
     monkeypatch.setattr(optimizer, "CHUNK_SAMPLES", 1)
     asked = []
-    chunked, evals_chunked, _ = optimizer._compiled_newton(cost, basis, pts, 1.0, np.inf,
+    chunked, evals_chunked = optimizer._compiled_newton(cost, basis, pts, 1.0, np.inf,
                                                         lambda: asked.append(1) and False)
     np.testing.assert_array_equal(chunked, whole)
     assert evals_chunked == evals > 3
@@ -230,9 +229,9 @@ def test_plan_with_newton_is_exactly_valid(load, compiled, scale):
 
 
 def test_a_stuck_newton_run_is_rescued_by_the_gradient_optimiser():
-    """The serpentine's first spline runs through walls of overlapping circles: Newton alone gets stuck far
-    from any minimum (``newton.stuck``), and the rescue (a few L-BFGS iterations, then Newton again) ends
-    within ``NEWTON_MARGIN`` of the tight L-BFGS-B oracle, kernels off and on alike."""
+    """The serpentine's first spline runs through walls of overlapping circles: Newton alone ends held by the
+    barrier far from any minimum, and ``_newton``'s second run (a few L-BFGS iterations, then Newton again)
+    ends within ``NEWTON_MARGIN`` of the tight L-BFGS-B oracle, kernels off and on alike."""
     from pathlib import Path
 
     from schemas import load_scenario
@@ -247,9 +246,10 @@ def test_a_stuck_newton_run_is_rescued_by_the_gradient_optimiser():
         if compiled:
             assert kernels.warm_up()
         run = optimizer._compiled_newton if compiled else optimizer._numpy_newton
-        y, _, stuck = run(cost, basis, points, sigma, np.inf, None)
-        assert stuck
-        assert cost.objective(basis, y, False)[0] > 10 * oracle
+        y, _ = run(cost, basis, points, sigma, np.inf, None)
+        terms = cost.terms(basis, y)
+        assert terms.barrier > optimizer.newton.STUCK_BARRIER * terms.total
+        assert terms.total + terms.barrier > 10 * oracle
         y, evals = optimizer._newton(cost, basis, points, sigma, 250, np.inf, None)
         assert cost.objective(basis, y, False)[0] <= oracle * (1 + NEWTON_MARGIN)
 

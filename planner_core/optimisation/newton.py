@@ -29,9 +29,8 @@ from scipy.linalg import solve_triangular
 from planner_core.optimisation.cost import BARRIER_MARGIN, BARRIER_WEIGHT, BETA, STEEPNESS, CostFunction
 from planner_core.optimisation.spline import SplineBasis
 
-RESCUE_ITER = 10  # iterations of the gradient optimiser after a stuck run (see optimizer._newton)
-STUCK_DAMPING = 1.0  # Newton ended with lambda above this times H's largest diagonal entry: it was stuck
-STUCK_BARRIER = 0.1  # ... if the barrier is above this fraction of F there (else it ended at a kink of F)
+RESCUE_ITER = 10  # iterations of the gradient optimiser before a second run (see optimizer._newton)
+STUCK_BARRIER = 0.1  # a run that ends with the barrier above this fraction of F is held by it: run again
 MAX_ITER = 40  # accepted Newton steps per knot iteration (it converges in 5-20 where L-BFGS-B needs 60+)
 MAX_REJECTS = 10  # rejected steps in a row before giving up (lambda has grown by 2^55: no descent left)
 FTOL = 1e-6  # relative F reduction of an accepted step below which it stops (L-BFGS-B's ftol as factr)
@@ -171,9 +170,9 @@ def _circles(cost: CostFunction, q: np.ndarray) -> tuple[np.ndarray, ...]:
 def newton_numpy(fun: Callable[[np.ndarray, bool], tuple[float, np.ndarray | None]],
                  hess: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, *, maxiter: int = MAX_ITER,
                  ftol: float = FTOL, gtol: float = GTOL, xtol: float = 0.0, max_step: float = np.inf,
-                 max_rejects: int = MAX_REJECTS) -> tuple[np.ndarray, float, int, bool]:
+                 max_rejects: int = MAX_REJECTS) -> tuple[np.ndarray, float, int, int]:
     """Levenberg-Marquardt from ``x0``: ``fun(x, gradient)`` gives F (and its gradient), ``hess(x)`` its
-    Hessian. Returns (x, F, evaluations of ``fun``, whether it got ``stuck``). The reference of the compiled
+    Hessian. Returns (x, F, evaluations of ``fun``, accepted steps). The reference of the compiled
     ``kernels_newton.spline_newton``, step for step."""
     x = np.array(x0, dtype=float)
     f, g = fun(x, True)
@@ -182,7 +181,6 @@ def newton_numpy(fun: Callable[[np.ndarray, bool], tuple[float, np.ndarray | Non
     state = {"lam": LAMBDA0 * max(float(np.max(np.abs(np.diag(h)))), 1e-300), "nu": 2.0, "rejects": 0}
     it = 0
     n = len(x)
-    stalled = False
 
     def reject() -> bool:
         state["rejects"] += 1
@@ -198,7 +196,6 @@ def newton_numpy(fun: Callable[[np.ndarray, bool], tuple[float, np.ndarray | Non
             chol = np.linalg.cholesky(h + lam * np.eye(n))
         except np.linalg.LinAlgError:
             if reject():
-                stalled = True
                 break
             continue
         p = -_chol_solve(chol, g)
@@ -222,16 +219,8 @@ def newton_numpy(fun: Callable[[np.ndarray, bool], tuple[float, np.ndarray | Non
             if it < maxiter:
                 h = hess(x)
         elif reject():
-            stalled = True
             break
-    lam_ratio = state["lam"] / max(float(np.max(np.abs(np.diag(h)))), 1e-300)
-    return x, float(f), evals, stuck(stalled, lam_ratio)
-
-
-def stuck(stalled: bool, lam_ratio: float) -> bool:
-    """Whether a run ended without converging: too many rejected steps, or so much damping (``lam_ratio``:
-    lambda over H's largest diagonal entry) that its last steps were short gradient steps, not Newton's."""
-    return stalled or lam_ratio > STUCK_DAMPING
+    return x, float(f), evals, it
 
 
 def _chol_solve(chol: np.ndarray, b: np.ndarray) -> np.ndarray:

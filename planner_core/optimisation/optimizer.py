@@ -371,25 +371,26 @@ def _newton_xtol(cost: CostFunction, sigma: float) -> float:
 def _newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: float, max_iter: int,
             deadline: float, interrupt: Interrupt | None) -> tuple[np.ndarray, int]:
     """The Newton optimiser's iteration: Levenberg-Marquardt on the exact Hessian (compiled with the kernels
-    on, numpy without). Where it gets stuck (``newton.stuck``: a spline through a wall of overlapping circles,
-    where the barrier's gradient jumps from circle to circle and no quadratic model holds: serpentine, F 3752
-    where L-BFGS-B reaches 7.54) ``newton.RESCUE_ITER`` iterations of the gradient optimiser make the long move
-    out, and Newton finishes from there."""
+    on, numpy without). Where it ends held by the barrier (more than ``newton.STUCK_BARRIER`` of F: a spline
+    through a wall of overlapping circles, where the barrier's gradient jumps from circle to circle and no
+    quadratic model holds; serpentine: F 3752 where L-BFGS-B reaches 7.54; the original method's straight line
+    through dynamic_block) it runs again from the start after ``newton.RESCUE_ITER`` iterations of the gradient
+    optimiser, whose line search makes the long moves out, and keeps the better end."""
     run = _compiled_newton if kernels.newton() is not None and cost.world.n_circles else _numpy_newton
     spent = 0
     try:
-        y, evals, stuck = run(cost, basis, points, sigma, deadline, interrupt)
-        spent += evals
-        if stuck:  # and held by the barrier, not just ended at a kink of F (nearest circle, alpha) with damping
-            terms = cost.terms(basis, y)
-            spent += 1
-            stuck = terms.barrier > newton.STUCK_BARRIER * terms.total
-        if stuck:
-            y, evals = _optimise_once(cost, basis, y, "gradient", sigma, min(max_iter, newton.RESCUE_ITER), deadline,
-                                      interrupt)
+        y, evals = run(cost, basis, points, sigma, deadline, interrupt)
+        spent += evals + 1
+        terms = cost.terms(basis, y)
+        if terms.barrier > newton.STUCK_BARRIER * terms.total:
+            y2, evals = _optimise_once(cost, basis, points, "gradient", sigma, min(max_iter, newton.RESCUE_ITER),
+                                       deadline, interrupt)
             spent += evals
-            y, evals, _ = run(cost, basis, y, sigma, deadline, interrupt)
-            spent += evals
+            y2, evals = run(cost, basis, y2, sigma, deadline, interrupt)
+            spent += evals + 1
+            second = cost.terms(basis, y2)
+            if second.total + second.barrier < terms.total + terms.barrier:
+                y = y2
     except _Deadline as stop:
         y, evals = stop.args if stop.args else (points, 0)
         raise _Deadline(y, spent + evals) from None
@@ -397,7 +398,7 @@ def _newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: f
 
 
 def _compiled_newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: float, deadline: float,
-                     interrupt: Interrupt | None) -> tuple[np.ndarray, int, bool]:
+                     interrupt: Interrupt | None) -> tuple[np.ndarray, int]:
     """The Newton optimiser's iteration compiled (``kernels_newton.spline_newton``: Levenberg-Marquardt on the
     exact Hessian, the cost kernel for F and its gradient), in chunks of ``CHUNK_SAMPLES`` samples' worth of
     work as ``_compiled_lbfgs``: the deadline and ``interrupt`` are asked between them. Every accepted step
@@ -427,12 +428,11 @@ def _compiled_newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray,
             raise _Deadline(knot_values(), int(ist[nk.NI_EVALS]))
         status = nk.spline_newton(*head, base, sigma, *tail, vec, hmat, ist, fst, chunk)
         if status != nk.NT_RUNNING:
-            lam_ratio = fst[nk.NF_LAM] / max(float(np.abs(np.diag(hmat[0])).max()), 1e-300)
-            return knot_values(), int(ist[nk.NI_EVALS]), newton.stuck(status == nk.NT_STALLED, lam_ratio)
+            return knot_values(), int(ist[nk.NI_EVALS])
 
 
 def _numpy_newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: float, deadline: float,
-                  interrupt: Interrupt | None) -> tuple[np.ndarray, int, bool]:
+                  interrupt: Interrupt | None) -> tuple[np.ndarray, int]:
     """The Newton optimiser with the kernels off (or a world without circles): ``newton.newton_numpy`` on the
     numpy cost and ``newton.hessian_numpy``, the compiled loop's reference. The deadline and ``interrupt`` are
     asked before every evaluation."""
@@ -449,8 +449,8 @@ def _numpy_newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, si
         return sigma * sigma * newton.hessian_numpy(cost, basis, obj.knot_values(x))[np.ix_(cols, cols)]
 
     try:
-        x, _, _, stuck = newton.newton_numpy(fun, hess, np.zeros(2 * n), xtol=_newton_xtol(cost, sigma),
+        x, _, _, _ = newton.newton_numpy(fun, hess, np.zeros(2 * n), xtol=_newton_xtol(cost, sigma),
                                          max_step=newton.MAX_STEP)
     except _Deadline:
         raise _Deadline(obj.knot_values(obj.best_x) if obj.best_x is not None else points, obj.calls) from None
-    return obj.knot_values(x), obj.calls, stuck
+    return obj.knot_values(x), obj.calls
