@@ -374,8 +374,8 @@ def _newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: f
     on, numpy without). Where it ends held by the barrier (more than ``newton.STUCK_BARRIER`` of F: a spline
     through a wall of overlapping circles, where the barrier's gradient jumps from circle to circle and no
     quadratic model holds; serpentine: F 3752 where L-BFGS-B reaches 7.54; the original method's straight line
-    through dynamic_block) it runs again from the start after ``newton.RESCUE_ITER`` iterations of the gradient
-    optimiser, whose line search makes the long moves out, and keeps the better end."""
+    through dynamic_block) it runs again from the start after ``newton.RESCUE_ITER`` iterations of the
+    gradient optimiser, whose line search makes the long moves out, and keeps the better end."""
     run = _compiled_newton if kernels.newton() is not None and cost.world.n_circles else _numpy_newton
     spent = 0
     try:
