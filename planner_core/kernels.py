@@ -131,7 +131,7 @@ def _warm_newton(piece: np.ndarray, coef: np.ndarray, b: np.ndarray, wt: np.ndar
     vec = np.zeros((5, 2))
     ist = np.zeros(8, dtype=np.int64)
     ist[nk.NI_MAXITER], ist[nk.NI_MAXREJ] = 2, 2
-    fst = np.zeros(8)
+    fst = np.zeros(11)
     nk.spline_newton(piece, coef, b, wt, y, 1.0, *tail, vec, np.zeros((2, 2, 2)), ist, fst, 3)
 
 

@@ -18,7 +18,8 @@ from planner_core.kernels_jit import BARRIER_, SIG_CUT, TOTAL_
 # The Newton loop's state: rows of ``vec`` (n,), entries of ``ist`` and ``fst``, its answers.
 NV_X, NV_G, NV_XT, NV_GT, NV_P = range(5)
 NI_ITER, NI_EVALS, NI_SPARE, NI_MAXITER, NI_PHASE, NI_REJECTS, NI_MAXREJ, NI_STATUS = range(8)
-NF_F, NF_MAXSTEP, NF_LAM, NF_NU, NF_FTOL, NF_GTOL, NF_XTOL, NF_LAMBDA0 = range(8)
+NF_F, NF_MAXSTEP, NF_LAM, NF_NU, NF_FTOL, NF_GTOL, NF_XTOL, NF_LAMBDA0, NF_DOWN, NF_CHOLUP, NF_SCALE = range(11)
+LAMBDA_CAP = 1e20  # lambda above this times H's start scale: no positive definite H + lambda I (NaN): give up
 NT_RUNNING, NT_CONVERGED, NT_MAXITER, NT_STALLED = range(4)
 
 
@@ -172,7 +173,7 @@ def cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy
     ca = g4 / length if use_a else 0.0
     hqq = np.empty(3)
     zi = np.empty(4, dtype=np.int64)
-    loc = np.zeros((3, 4, 4))  # the current piece's block (upper triangles for xx and yy)
+    loc = np.zeros((3, 4, 4))  # the current piece's block
     cur = piece[0] if s_count else 0
     for s in range(s_count):
         w = wt[s]
@@ -257,14 +258,13 @@ def cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy
             v2 = qvyy * cqa + vyy * cva
             t1 = hqq[1] * cqa + qvyx * cva  # xy
             v1 = qvxy * cqa + vxy * cva
-            for b in range(4):
+            for b in range(4):  # full rows, branch free (the symmetric halves are added once, in _flush)
                 cqb = coef[s, b]
                 cvb = coef[s, 4 + b]
+                cdb = coef[s, 8 + b]
+                loc[0, a, b] += t0 * cqb + v0 * cvb + cda * cdb
                 loc[1, a, b] += t1 * cqb + v1 * cvb
-                if b >= a:
-                    cdb = coef[s, 8 + b]
-                    loc[0, a, b] += t0 * cqb + v0 * cvb + cda * cdb
-                    loc[2, a, b] += t2 * cqb + v2 * cvb + cda * cdb
+                loc[2, a, b] += t2 * cqb + v2 * cvb + cda * cdb
         zi[0] = p
         zi[1] = m + p
         zi[2] = p + 1
@@ -360,8 +360,7 @@ def _flush(hz, loc, p, m):  # noqa: ANN001, ANN202
     for pair in range(3):
         for a in range(4):
             for b in range(4):
-                v = loc[pair, a, b] if (pair == 1 or b >= a) else loc[pair, b, a]
-                hz[pair, zi[a], zi[b]] += v
+                hz[pair, zi[a], zi[b]] += loc[pair, a, b]
     loc[:] = 0.0
 
 
@@ -477,7 +476,8 @@ def spline_newton(piece, coef, slopes, wt, base, sigma, origin, cell, nx, ny, ta
         big = 0.0
         for i in range(n):
             big = max(big, abs(h[i, i]))
-        fst[NF_LAM] = fst[NF_LAMBDA0] * max(big, 1e-300)
+        fst[NF_SCALE] = max(big, 1e-300)
+        fst[NF_LAM] = fst[NF_LAMBDA0] * fst[NF_SCALE]
         fst[NF_NU] = 2.0
         ist[NI_PHASE] = 1
     while True:
@@ -493,8 +493,10 @@ def spline_newton(piece, coef, slopes, wt, base, sigma, origin, cell, nx, ny, ta
         if evals >= max_evals:
             return NT_RUNNING
         lam = fst[NF_LAM]
-        if not cholesky(h, lam, low):
-            if _reject(ist, fst):
+        if not cholesky(h, lam, low):  # indefinite: more damping (not counted as a rejected step)
+            fst[NF_LAM] = lam * fst[NF_CHOLUP]
+            if not fst[NF_LAM] <= LAMBDA_CAP * fst[NF_SCALE]:
+                ist[NI_STATUS] = NT_STALLED
                 return NT_STALLED
             continue
         chol_solve(low, g, p)
@@ -531,7 +533,7 @@ def spline_newton(piece, coef, slopes, wt, base, sigma, origin, cell, nx, ny, ta
                 for j in range(n):
                     h[i, j] = ht[i, j]
             fst[NF_F] = ft
-            fst[NF_LAM] = lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+            fst[NF_LAM] = lam * max(fst[NF_DOWN], 1.0 - (2.0 * rho - 1.0) ** 3)
             fst[NF_NU] = 2.0
             if drop <= fst[NF_FTOL] * max(abs(ft), abs(f), 1.0) or pmax <= fst[NF_XTOL]:
                 ist[NI_STATUS] = NT_CONVERGED
@@ -542,7 +544,7 @@ def spline_newton(piece, coef, slopes, wt, base, sigma, origin, cell, nx, ny, ta
 
 @njit(cache=True, nogil=True)
 def _reject(ist, fst):  # noqa: ANN001, ANN202
-    """A rejected step (or a damped Hessian that is not positive definite): more damping. True: give up."""
+    """A rejected step: more damping (Nielsen's nu doubling). True: give up."""
     ist[NI_REJECTS] += 1
     if ist[NI_REJECTS] >= ist[NI_MAXREJ]:
         ist[NI_STATUS] = NT_STALLED

@@ -31,6 +31,7 @@ from planner_core.optimisation.spline import SplineBasis
 
 RESCUE_ITER = 10  # iterations of the gradient optimiser before a second run (see optimizer._newton)
 STUCK_BARRIER = 0.1  # a run that ends with the barrier above this fraction of F is held by it: run again
+LAMBDA_CAP = 1e20  # lambda above this times H's start scale: no positive definite H + lambda I (NaN): give up
 MAX_ITER = 40  # accepted Newton steps per knot iteration (it converges in 5-20 where L-BFGS-B needs 60+)
 MAX_REJECTS = 10  # rejected steps in a row before giving up (lambda has grown by 2^55: no descent left)
 FTOL = 1e-6  # relative F reduction of an accepted step below which it stops (L-BFGS-B's ftol as factr)
@@ -38,6 +39,8 @@ GTOL = 1e-6  # largest gradient component (normalised variables) below which it 
 XTOL = 1e-4  # accepted step below this fraction of the robot radius (every via point): stop
 MAX_STEP = 1.0  # largest move of a via point coordinate per step, in sigma (a quarter of the via points' spacing,
 # at least the robot radius): a full Newton step can jump a via point across an obstacle into a poor local minimum
+LAMBDA_DOWN = 0.1  # the most lambda falls after a step (Nielsen: max(this, 1 - (2 rho - 1)^3), his floor 1/3)
+CHOL_UP = 2.0  # lambda's factor when H + lambda I is not positive definite (no evaluation spent)
 LAMBDA0 = 1e-3  # initial damping relative to the largest diagonal entry of H (Nielsen's tau)
 
 
@@ -178,7 +181,8 @@ def newton_numpy(fun: Callable[[np.ndarray, bool], tuple[float, np.ndarray | Non
     f, g = fun(x, True)
     evals = 1
     h = hess(x)
-    state = {"lam": LAMBDA0 * max(float(np.max(np.abs(np.diag(h)))), 1e-300), "nu": 2.0, "rejects": 0}
+    scale = max(float(np.max(np.abs(np.diag(h)))), 1e-300)
+    state = {"lam": LAMBDA0 * scale, "nu": 2.0, "rejects": 0}
     it = 0
     n = len(x)
 
@@ -194,8 +198,9 @@ def newton_numpy(fun: Callable[[np.ndarray, bool], tuple[float, np.ndarray | Non
         lam = state["lam"]
         try:
             chol = np.linalg.cholesky(h + lam * np.eye(n))
-        except np.linalg.LinAlgError:
-            if reject():
+        except np.linalg.LinAlgError:  # indefinite: more damping (not counted as a rejected step)
+            state["lam"] = lam * CHOL_UP
+            if not state["lam"] <= LAMBDA_CAP * scale:
                 break
             continue
         p = -_chol_solve(chol, g)
@@ -212,7 +217,7 @@ def newton_numpy(fun: Callable[[np.ndarray, bool], tuple[float, np.ndarray | Non
             state["rejects"] = 0
             drop = f - ft
             x, f_old, f, g = xt, f, ft, gt
-            state["lam"] = lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+            state["lam"] = lam * max(LAMBDA_DOWN, 1.0 - (2.0 * rho - 1.0) ** 3)
             state["nu"] = 2.0
             if drop <= ftol * max(abs(f), abs(f_old), 1.0) or float(np.max(np.abs(p))) <= xtol:
                 break

@@ -411,9 +411,10 @@ def _compiled_newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray,
     hmat = np.zeros((2, n, n))
     ist = np.zeros(8, dtype=np.int64)
     ist[nk.NI_MAXITER], ist[nk.NI_MAXREJ] = newton.MAX_ITER, newton.MAX_REJECTS
-    fst = np.zeros(8)
+    fst = np.zeros(11)
     fst[nk.NF_FTOL], fst[nk.NF_GTOL], fst[nk.NF_XTOL] = newton.FTOL, newton.GTOL, _newton_xtol(cost, sigma)
     fst[nk.NF_LAMBDA0], fst[nk.NF_MAXSTEP] = newton.LAMBDA0, newton.MAX_STEP
+    fst[nk.NF_DOWN], fst[nk.NF_CHOLUP] = newton.LAMBDA_DOWN, newton.CHOL_UP
     chunk = max(1, CHUNK_SAMPLES // (NEWTON_WORK * len(basis.t)))
 
     def knot_values() -> np.ndarray:
