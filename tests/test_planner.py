@@ -70,9 +70,10 @@ def test_safety_term_moves_the_path_away_from_obstacles(load):
 @pytest.mark.parametrize("name", ["paper_fig1_compound", "trap_u", "corridor_safety"])
 def test_scaled_scenes_give_the_same_path_up_to_scale(load, name):
     """Nelder-Mead takes exactly the same steps at every scale; L-BFGS-B's line search may take one step
-    more or less from rounding, so its path is compared by distance, relative to the path's length."""
+    more or less from rounding (and Newton's damping a rejection), so their paths are compared by distance,
+    relative to the path's length."""
     sc = load(name)
-    for optimizer in ("nelder-mead", "gradient"):
+    for optimizer in ("nelder-mead", "gradient", "newton"):
         base = _plan(sc, optimizer=optimizer)
         for factor in (1000.0, 0.01):
             out = _plan(sc.scaled(factor), optimizer=optimizer)
@@ -136,7 +137,7 @@ def test_endpoint_statuses():
     assert same.status is PlanStatus.OK and len(same.path) == 2
 
 
-@pytest.mark.parametrize("optimizer", ["nelder-mead", "window", "gradient"])
+@pytest.mark.parametrize("optimizer", ["nelder-mead", "window", "gradient", "newton"])
 def test_every_optimizer_gives_valid_smooth_paths(load, optimizer):
     for name in ("paper_fig1_compound", "forest_200"):
         sc = load(name)
