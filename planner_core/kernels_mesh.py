@@ -489,3 +489,232 @@ def edge_sides(tris, nbr, cc, bounds, rr, side):  # noqa: ANN001, ANN201
                 if lo_x <= ox <= hi_x and lo_y <= oy <= hi_y:
                     best = max(best, np.hypot(ox - x, oy - y))
         side[t] = best
+
+
+# --- the living world's update: circles by the cell of their centre, windows of triangles ------------------
+@njit(cache=True, nogil=True)
+def _cell_of(v, lo, cell, n):  # noqa: ANN001, ANN202
+    """The cell index of coordinate ``v``, clamped to the grid (``floor`` then ``clip``; nan: the first)."""
+    u = (v - lo) / cell
+    if not u >= 0.0:
+        return 0
+    if u >= n:
+        return n - 1
+    return int(u)
+
+
+@njit(cache=True, nogil=True)
+def centre_cells(cx, cy, x0, y0, cell, nx, ny):  # noqa: ANN001, ANN201
+    """Circles by the cell of their centre (a counting sort, column by column): ``start`` (nx * ny + 1) and
+    ``items`` (circle rows, ascending within a cell)."""
+    n = len(cx)
+    which = np.empty(n, dtype=np.int64)
+    start = np.zeros(nx * ny + 1, dtype=np.int64)
+    for c in range(n):
+        which[c] = _cell_of(cx[c], x0, cell, nx) * ny + _cell_of(cy[c], y0, cell, ny)
+        start[which[c] + 1] += 1
+    for k in range(nx * ny):
+        start[k + 1] += start[k]
+    fill = start[:-1].copy()
+    items = np.empty(n, dtype=np.int64)
+    for c in range(n):
+        items[fill[which[c]]] = c
+        fill[which[c]] += 1
+    return start, items
+
+
+@njit(cache=True, nogil=True)
+def ring_clearance(p, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items, max_rings, out, sure):  # noqa: ANN001
+    """Exact ``min_c |p - c| - r_c`` by rings of centre cells around each point, stopping once no circle beyond
+    the ring can be nearer (its centre is beyond the ring's edge, its radius at most ``r_max``); ``sure`` false
+    where ``max_rings`` did not suffice (one huge circle, a far point: the caller asks the world)."""
+    for k in range(len(p)):
+        px, py = p[k, 0], p[k, 1]
+        ci, cj = _cell_of(px, x0, cell, nx), _cell_of(py, y0, cell, ny)
+        best = np.inf
+        done = False
+        for ring in range(max_rings + 1):
+            i_lo, i_hi, j_lo, j_hi = ci - ring, ci + ring, cj - ring, cj + ring
+            for i in range(max(i_lo, 0), min(i_hi, nx - 1) + 1):
+                edge_i = i in (i_lo, i_hi)
+                for j in range(max(j_lo, 0), min(j_hi, ny - 1) + 1):
+                    if not edge_i and j != j_lo and j != j_hi:
+                        continue
+                    cid = i * ny + j
+                    for s in range(start[cid], start[cid + 1]):
+                        c = items[s]
+                        d = np.hypot(px - cx[c], py - cy[c]) - cr[c]
+                        if d < best:
+                            best = d
+            gap = np.inf  # every centre not seen yet lies outside the block of cells [i_lo, i_hi] x [j_lo, j_hi]
+            if i_lo > 0:
+                gap = min(gap, px - (x0 + i_lo * cell))
+            if i_hi < nx - 1:
+                gap = min(gap, x0 + (i_hi + 1) * cell - px)
+            if j_lo > 0:
+                gap = min(gap, py - (y0 + j_lo * cell))
+            if j_hi < ny - 1:
+                gap = min(gap, y0 + (j_hi + 1) * cell - py)
+            if gap == np.inf or gap - r_max >= best:
+                done = True
+                break
+        out[k] = best
+        sure[k] = done
+
+
+@njit(cache=True, nogil=True)
+def disk_pairs(q, reach, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items):  # noqa: ANN001, ANN201
+    """Pairs (query, circle row) of every circle whose boundary is within ``reach[i]`` of point ``q[i]``
+    (``|q - c| - r <= reach``; ``World.near_circles``): the centre cells within ``reach + r_max``, or every
+    circle where those cells would outnumber them."""
+    qi, ci = [], []
+    n = len(cx)
+    for k in range(len(q)):
+        px, py, h = q[k, 0], q[k, 1], reach[k] + r_max
+        i0, i1 = _cell_of(px - h, x0, cell, nx), _cell_of(px + h, x0, cell, nx)
+        j0, j1 = _cell_of(py - h, y0, cell, ny), _cell_of(py + h, y0, cell, ny)
+        if (i1 - i0 + 1) * (j1 - j0 + 1) > n:
+            for c in range(n):
+                if np.hypot(px - cx[c], py - cy[c]) - cr[c] <= reach[k]:
+                    qi.append(k)
+                    ci.append(c)
+            continue
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                cid = i * ny + j
+                for s in range(start[cid], start[cid + 1]):
+                    c = items[s]
+                    if np.hypot(px - cx[c], py - cy[c]) - cr[c] <= reach[k]:
+                        qi.append(k)
+                        ci.append(c)
+    a = np.empty(len(qi), dtype=np.int64)
+    b = np.empty(len(qi), dtype=np.int64)
+    for m in range(len(qi)):
+        a[m], b[m] = qi[m], ci[m]
+    return a, b
+
+
+@njit(cache=True, nogil=True)
+def buried_samples(p, owner, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items, out):  # noqa: ANN001
+    """Whether each sample lies strictly inside a circle other than its ``owner`` row (``sampling._buried``,
+    with ``kernels_roadmap.grid_buried``'s test): the centre cells within ``r_max``, or every circle where
+    those cells would outnumber them."""
+    n = len(cx)
+    for k in range(len(p)):
+        px, py = p[k, 0], p[k, 1]
+        out[k] = False
+        i0, i1 = _cell_of(px - r_max, x0, cell, nx), _cell_of(px + r_max, x0, cell, nx)
+        j0, j1 = _cell_of(py - r_max, y0, cell, ny), _cell_of(py + r_max, y0, cell, ny)
+        brute = (i1 - i0 + 1) * (j1 - j0 + 1) > n
+        for i in range(i0 if not brute else 0, (i1 if not brute else 0) + 1):
+            for j in range(j0 if not brute else 0, (j1 if not brute else 0) + 1):
+                lo, hi = (start[i * ny + j], start[i * ny + j + 1]) if not brute else (0, n)
+                for s in range(lo, hi):
+                    c = items[s] if not brute else s
+                    if c != owner[k] and np.hypot(px - cx[c], py - cy[c]) < cr[c] * (1 - 1e-9):
+                        out[k] = True
+                        break
+                if out[k]:
+                    break
+            if out[k]:
+                break
+
+
+@njit(cache=True, nogil=True)
+def _window(x, y, radius, cc, alive, order, keys, x0, y0, cell, ny, nx, tail, found):  # noqa: ANN001, ANN202
+    """``VoronoiGraph._window``: live triangles whose circumcentre lies in the square of half-side ``radius``
+    around (x, y), from the sorted cell index of the triangles before ``tail`` (a few ranges of cell
+    numbers) and a pass over the newer ones; appended to ``found``."""
+    i0, i1 = _cell_of(x - radius, x0, cell, nx), _cell_of(x + radius, x0, cell, nx)
+    j0, j1 = _cell_of(y - radius, y0, cell, ny), _cell_of(y + radius, y0, cell, ny)
+    for i in range(i0, i1 + 1):
+        lo = np.searchsorted(keys, i * ny + j0, side="left")
+        hi = np.searchsorted(keys, i * ny + j1, side="right")
+        for s in range(lo, hi):
+            t = order[s]
+            if alive[t] and abs(cc[t, 1] - y) <= radius and abs(cc[t, 0] - x) <= radius:
+                found.append(t)
+    for t in range(tail, len(cc)):
+        if alive[t] and abs(cc[t, 1] - y) <= radius and abs(cc[t, 0] - x) <= radius:
+            found.append(t)
+
+
+@njit(cache=True, nogil=True)
+def _as_array(items):  # noqa: ANN001, ANN202
+    out = np.empty(len(items), dtype=np.int64)
+    for m in range(len(items)):
+        out[m] = items[m]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def near_removed(disks, far, first_new, cc, alive, vclear, side, seg, rr, order, keys, x0, y0, cell, ny, nx,  # noqa: ANN001, ANN201
+                 tail):
+    """The first half of ``VoronoiGraph._refresh_near``: for each circle ``(x, y, r)`` removed or moved away,
+    the triangles older than ``first_new`` in its window whose vertex it may have been nearest to (their
+    clearance may grow: ``redo``), and those whose edges it may have cut (segment clearances forgotten);
+    returns ``redo`` and every triangle touched."""
+    redo, touched, found = [0], [0], [0]
+    redo.pop()
+    touched.pop()
+    for m in range(len(disks)):
+        x, y, r = disks[m, 0], disks[m, 1], disks[m, 2]
+        found.clear()
+        _window(x, y, r + far, cc, alive, order, keys, x0, y0, cell, ny, nx, tail, found)
+        for t in found:
+            if t >= first_new:
+                continue
+            d = np.hypot(cc[t, 0] - x, cc[t, 1] - y) - r
+            if d <= vclear[t] + 1e-9 * (abs(vclear[t]) + rr):
+                redo.append(t)
+                touched.append(t)
+            if d < rr + side[t]:
+                seg[t, 0] = seg[t, 1] = seg[t, 2] = np.nan
+                touched.append(t)
+    return _as_array(redo), _as_array(touched)
+
+
+@njit(cache=True, nogil=True)
+def near_added(disks, far, cc, alive, vclear, side, seg, rr, order, keys, x0, y0, cell, ny, nx, tail):  # noqa: ANN001, ANN201
+    """The second half of ``VoronoiGraph._refresh_near``: for each circle ``(x, y, r)`` added or moved here, the
+    clearance of the vertices in its window it comes nearer to, and the segment clearances of the edges it
+    may cut forgotten; returns every triangle touched."""
+    touched, found = [0], [0]
+    touched.pop()
+    for m in range(len(disks)):
+        x, y, r = disks[m, 0], disks[m, 1], disks[m, 2]
+        found.clear()
+        _window(x, y, r + far, cc, alive, order, keys, x0, y0, cell, ny, nx, tail, found)
+        for t in found:
+            d = np.hypot(cc[t, 0] - x, cc[t, 1] - y) - r
+            if d < vclear[t]:
+                vclear[t] = d
+                touched.append(t)
+            if d < rr + side[t]:
+                seg[t, 0] = seg[t, 1] = seg[t, 2] = np.nan
+                touched.append(t)
+    return _as_array(touched)
+
+
+@njit(cache=True, nogil=True)
+def vertex_clearance(p, bounds, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items, max_rings, out, sure):  # noqa: ANN001
+    """``VoronoiGraph._vertex_clearance``: the exact clearance of points to the circles and the walls (-inf
+    where a point is not finite); the circles by ``ring_clearance``, only for points less than ``r_max``
+    outside the bounds (no point farther out is nearer to a circle than to the wall). ``sure`` false where
+    the rings did not suffice: the caller measures those another way and takes the minimum with ``out``."""
+    one = np.empty((1, 2))
+    best = np.empty(1)
+    done = np.empty(1, dtype=np.bool_)
+    for k in range(len(p)):
+        px, py = p[k, 0], p[k, 1]
+        sure[k] = True
+        if not (np.isfinite(px) and np.isfinite(py)):
+            out[k] = -np.inf
+            continue
+        wall = min(px - bounds[0], bounds[2] - px, py - bounds[1], bounds[3] - py)
+        if len(cx) and wall > -r_max:
+            one[0, 0], one[0, 1] = px, py
+            ring_clearance(one, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items, max_rings, best, done)
+            wall = min(wall, best[0])
+            sure[k] = done[0]
+        out[k] = wall

@@ -158,7 +158,8 @@ class LivingWorld:
 
     def validate(self, ops: Sequence[ObstacleOp]) -> None:
         """Raise ValueError naming the first op that cannot apply (unknown id, duplicate add); no change."""
-        check_ids(set(self._table.ids), ops)
+        known = self._table.row_of  # only the ids the ops name matter: no set of the whole table per batch
+        check_ids({op.id for op in ops if op.id in known}, ops)
 
     def apply(self, ops: Sequence[ObstacleOp], *, observer: Observer | None = None,
               on_switch: Callable[[Repair], None] | None = None, defer: bool = False) -> UpdateReport:

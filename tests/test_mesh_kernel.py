@@ -129,7 +129,11 @@ def test_compiled_edge_flags_equal_the_reference(load, family):
     graph._refresh_slots(tris)
     other._refresh_slots_jit(kernels.mesh(), tris)
     np.testing.assert_array_equal(other._keep.view, graph._keep.view)
-    np.testing.assert_array_equal(other._seg_clear.view, graph._seg_clear.view)
+    # The same segment clearances to rounding: the compiled path measures a segment whole against every circle
+    # (``VoronoiGraph._segment_clearance``), the reference in pieces through the trees.
+    np.testing.assert_array_equal(np.isnan(other._seg_clear.view), np.isnan(graph._seg_clear.view))
+    np.testing.assert_allclose(other._seg_clear.view, graph._seg_clear.view, rtol=1e-12,
+                               atol=1e-12 * world.robot_radius)
     assert graph._keep.view.any()
     # The longest usable Voronoi edge per vertex (how far a changed circle can reach an edge from it).
     want = graph._side.view.copy()

@@ -46,6 +46,8 @@ KAPPA = 2.0
 apart along its boundary: two walls meeting at 60 degrees or less form a corridor, a flat boundary does not."""
 
 
+_MAX_RINGS = 24  # rings of centre cells an update's clearance query searches before it asks the world
+_BRUTE_PAIRS = 1 << 16  # segment-circle pairs below which an update's few exact segment checks go over all circles
 _ANCHORS = 64  # nearest free vertices a start or goal tries to see in the bridged search
 _BRIDGE = 3.0  # bridges join free vertices up to this many sample spacings apart (a wall of circles is two thick)
 
@@ -136,15 +138,24 @@ class VoronoiGraph:
         jit.mirror_flags(nbr, keep, seg)
         return True
 
-    def _circle_samples(self, world: World, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The outer-boundary samples of the circles ``rows`` of ``world``: points, slots and ordinals."""
+    def _circle_samples(self, world: World, rows: np.ndarray,
+                        local: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The outer-boundary samples of the circles ``rows`` of ``world``: points, slots and ordinals (``local``:
+        the few circles of an update, whose burial the snapshot's centre cells decide when the kernels are on)."""
         rows = np.asarray(rows, dtype=np.int64)
         if len(rows) == 0:
             return np.zeros((0, 2)), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
         pts, which = circle_samples(world.circles[rows], [world.ids[i] for i in rows], self.spacing)
         first = np.searchsorted(which, np.arange(len(rows)))
         ordinal = np.arange(len(which)) - first[which]
-        keep = on_outer_boundary(world, pts, rows[which]) & inside_workspace(world, pts)
+        grid = world.centre_grid if local and world.n_circles >= 2 else None
+        if grid is None:
+            keep = on_outer_boundary(world, pts, rows[which])
+        else:  # a few samples of a fresh snapshot: its centre cells, not the candidate grid (``compiled.buried``)
+            keep = np.empty(len(pts), dtype=np.bool_)
+            kernels.mesh().buried_samples(pts, rows[which], *grid.args, keep)
+            keep = ~keep
+        keep &= inside_workspace(world, pts)
         slots = np.array([self._slot[world.ids[i]] for i in rows], dtype=np.int64)
         return pts[keep], slots[which[keep]], ordinal[keep]
 
@@ -161,6 +172,20 @@ class VoronoiGraph:
             near = np.flatnonzero(wall > -world.r_max) if world.n_circles else np.zeros(0, dtype=np.int64)
             wall[near] = np.minimum(compiled.point_clearance(world, p[near]), wall[near])
             out[ok] = wall
+        return out
+
+    @staticmethod
+    def _vertex_clearance_local(world: World, cc: np.ndarray) -> np.ndarray:
+        """``_vertex_clearance`` of the few vertices an update changes: one compiled call over the snapshot's
+        centre cells (``kernels_mesh.vertex_clearance``), the world's exact query where those cannot decide."""
+        grid = world.centre_grid
+        if grid is None or len(cc) == 0:
+            return VoronoiGraph._vertex_clearance(world, cc)
+        out, sure = np.empty(len(cc)), np.empty(len(cc), dtype=np.bool_)
+        kernels.mesh().vertex_clearance(kernels.arg(cc), world.bounds.copy(), *grid.args, _MAX_RINGS, out, sure)
+        unsure = np.flatnonzero(~sure)
+        if len(unsure):  # rare: one huge circle, a point far outside
+            out[unsure] = np.minimum(out[unsure], world.clearance(cc[unsure]))
         return out
 
     # --- edge flags ---------------------------------------------------------------------------------------
@@ -302,7 +327,7 @@ class VoronoiGraph:
         rows = [new_index[c] for c in changed if c in new_index and not world.redundant[new_index[c]]]
         near = [(cid, new_index[cid]) for cid in touched_ids if cid in new_index]
         rows += [row for _, row in near if not world.redundant[row]]
-        pts, owner, ordinal = self._circle_samples(world, np.array(rows, dtype=np.int64))
+        pts, owner, ordinal = self._circle_samples(world, np.array(rows, dtype=np.int64), local=True)
         fresh_mask = np.ones(len(owner), dtype=bool)  # a changed circle's samples are all new
         for cid, _ in near:
             slot = self._slot[cid]
@@ -329,7 +354,12 @@ class VoronoiGraph:
                 stats.update_ms = (time.perf_counter() - t0) * 1e3
                 return stats
             fresh, new_tris = done
-        self._refresh_near(world, old_disks, new_rows, new_tris, fresh)
+        jit = kernels.mesh()
+        if jit is None:
+            self._refresh_near(world, old_disks, new_rows, new_tris, fresh)
+        else:
+            self._refresh_near_jit(jit, world, np.array(old_disks, dtype=float).reshape(-1, 3),
+                                   np.array(world.circles[new_rows], dtype=float).reshape(-1, 3), new_tris, fresh)
         stats.update_ms = (time.perf_counter() - t0) * 1e3
         return stats
 
@@ -376,6 +406,36 @@ class VoronoiGraph:
         else:
             self._refresh_slots_jit(jit, np.concatenate(touched))
 
+    def _refresh_near_jit(self, jit, world: World, old_disks: np.ndarray, new_disks: np.ndarray,  # noqa: ANN001
+                          touched_tris: np.ndarray, fresh_tris: np.ndarray) -> None:
+        """``_refresh_near`` in three compiled calls (``kernels_mesh.near_removed``, ``vertex_clearance``,
+        ``near_added``: the same windows and tests, a test compares the graphs with rebuilt ones) and the edge
+        flags; the windows search the sorted cell index and pass over the triangles newer than it."""
+        cc, vclear, side, alive = self._mesh.cc.view, self._vclear.view, self._side.view, self._mesh.alive.view
+        seg = self._seg_clear.view
+        rr = world.robot_radius
+        first_new = int(fresh_tris.min()) if len(fresh_tris) else len(vclear)
+        far = max(self._bound(vclear[:first_new], "_vclear_bound"), rr + self._bound(side, "_side_bound"))
+        if len(old_disks) or len(new_disks):
+            self._window_index(float(np.r_[old_disks[:, 2], new_disks[:, 2]].max()) + far)
+        (x0, y0), ny, nx = self._grid if hasattr(self, "_grid") else ((0.0, 0.0), 1, 1)
+        index = (self._xorder, self._xsorted, float(x0), float(y0), float(self._cell), ny, nx, self._xindex_n) \
+            if hasattr(self, "_xorder") else None
+        touched = [touched_tris]
+        redo = fresh_tris
+        if len(old_disks):
+            was_nearest, near = jit.near_removed(old_disks, far, first_new, cc, alive, vclear, side, seg, rr, *index)
+            redo = np.concatenate([fresh_tris, was_nearest])
+            touched.append(near)
+        if len(redo):
+            vclear[redo] = self._vertex_clearance_local(world, cc[redo])
+            grown = vclear[redo][np.isfinite(vclear[redo])]  # a clearance may grow past the running bound
+            if len(grown):
+                self._vclear_bound = max(self._bound(vclear, "_vclear_bound"), float(grown.max()))
+        if len(new_disks):
+            touched.append(jit.near_added(new_disks, far, cc, alive, vclear, side, seg, rr, *index))
+        self._refresh_slots_jit(jit, np.concatenate(touched))
+
     def _refresh_slots_jit(self, jit, tris: np.ndarray) -> None:  # noqa: ANN001
         """``_refresh_slots`` with the compiled edge flags (``kernels_mesh.edge_flags``; the same flags, a test
         compares them): two passes around the exact segment checks, which stay ``World.segment_clearance``."""
@@ -391,11 +451,24 @@ class VoronoiGraph:
                                           rr, KAPPA, False)
         if len(need):
             t, k = tris[need // 3], need % 3
-            seg[t, k] = self.world.segment_clearance(cc[t], cc[nbr[t, k]])
+            seg[t, k] = self._segment_clearance(cc[t], cc[nbr[t, k]])
         jit.set_edge_flags(tris, nbr, ok, unsure, seg, self._keep.view, rr)
         self._csr = None
         self._bridge = None
         self._edge_cache = None
+
+    def _segment_clearance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """``World.segment_clearance`` of the few edges an update must check exactly: one compiled pass over every
+        circle where that is cheaper than the tree searches (``kernels_jit.brute_segment_clearance``)."""
+        world, jit = self.world, kernels.active()
+        if jit is None or world.n_circles == 0 or world.n_circles * len(a) > _BRUTE_PAIRS:
+            return world.segment_clearance(a, b)
+        grid = world.centre_grid
+        cx, cy, cr = (grid.cx, grid.cy, grid.cr) if grid is not None else \
+            (np.ascontiguousarray(world.circles[:, k]) for k in range(3))
+        out = np.empty(len(a))
+        jit.brute_segment_clearance(kernels.arg(a), kernels.arg(b), cx, cy, cr, out)
+        return out
 
     def _bound(self, values: np.ndarray, name: str) -> float:
         """A running upper bound of the finite ``values`` (kept as attribute ``name``; refreshed on growth)."""
@@ -420,17 +493,7 @@ class VoronoiGraph:
         """
         cc, alive = self._mesh.cc.view, self._mesh.alive.view
         n = len(cc)
-        if getattr(self, "_xindex_n", 0) * 1.2 < n or not hasattr(self, "_xorder"):
-            if not hasattr(self, "_cell"):
-                lo, hi = self.world.bounds[:2], self.world.bounds[2:]
-                self._cell = max(0.5 * radius, float((hi - lo).max()) / 4096)
-                size = np.ceil((hi - lo) / self._cell).astype(int) + 1
-                self._grid = (lo, int(size[1]), int(size[0]))
-            key = self._cell_key(cc)
-            self._xorder = np.argsort(key, kind="stable")
-            self._xsorted = key[self._xorder]
-            self._xindex_n = self._rindex_n = n
-            self._rorder, self._rsorted = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        self._window_index(radius)
         if self._rindex_n < n:  # the newer triangles go into the second, small sorted index
             fresh = np.arange(self._rindex_n, n)
             key = self._cell_key(cc[fresh])
@@ -457,6 +520,22 @@ class VoronoiGraph:
         with np.errstate(invalid="ignore"):
             ok = alive[cand] & (np.abs(cc[cand, 1] - y) <= radius) & (np.abs(cc[cand, 0] - x) <= radius)
         return cand[ok]
+
+    def _window_index(self, radius: float) -> None:
+        """The sorted cell index of the circumcentres (``_window``), built at the first window (cells of half its
+        size) and again when a fifth of the triangles are newer than it."""
+        n = self._mesh.cc.n
+        if getattr(self, "_xindex_n", 0) * 1.2 < n or not hasattr(self, "_xorder"):
+            if not hasattr(self, "_cell"):
+                lo, hi = self.world.bounds[:2], self.world.bounds[2:]
+                self._cell = max(0.5 * radius, float((hi - lo).max()) / 4096)
+                size = np.ceil((hi - lo) / self._cell).astype(int) + 1
+                self._grid = (lo, int(size[1]), int(size[0]))
+            key = self._cell_key(self._mesh.cc.view)
+            self._xorder = np.argsort(key, kind="stable")
+            self._xsorted = key[self._xorder]
+            self._xindex_n = self._rindex_n = n
+            self._rorder, self._rsorted = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
 
     def _cell_key(self, p: np.ndarray) -> np.ndarray:
         """Grid cell number (column-major) of points, outside ones in the border cells; not finite: past all."""

@@ -17,8 +17,9 @@ from functools import cached_property
 import numpy as np
 from scipy.spatial import cKDTree
 
+from planner_core import kernels
 from planner_core.world.geometry import point_segment_distance, split_long_segments
-from planner_core.world.spatial import NeighborGrid, edit_grid
+from planner_core.world.spatial import CentreGrid, NeighborGrid, edit_grid
 
 _KNN = 8  # nearest centres looked at before the exact fallback of a clearance query
 _BUCKET_RATIO = 8.0  # radii within this factor share a radius bucket
@@ -154,6 +155,14 @@ class World:
             out[bucket.rows[live], 0] = k
             out[bucket.rows[live], 1] = np.flatnonzero(live)
         return out
+
+    @cached_property
+    def centre_grid(self) -> CentreGrid | None:
+        """The circles by the cell of their centre (``spatial.CentreGrid``), for the few questions an incremental
+        update asks of each snapshot; None with the kernels off or without circles."""
+        if kernels.mesh() is None or self.n_circles == 0:
+            return None
+        return CentreGrid.build(self.circles)
 
     def near_circles(self, points: np.ndarray, reach: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pairs (point index, circle row) of every circle whose boundary is within ``reach`` of a point
@@ -487,7 +496,12 @@ class World:
             return i, j, d
         c = new.circles
         # A little wider than touching, then the test of ``_overlaps`` itself: the same pairs to the last bit.
-        p, q = new.near_circles(c[new_dirty, :2], c[new_dirty, 2] * (1 + 1e-9) + 1e-12 * new.extent)
+        centres, reach = c[new_dirty, :2], c[new_dirty, 2] * (1 + 1e-9) + 1e-12 * new.extent
+        grid = new.centre_grid
+        if grid is None:
+            p, q = new.near_circles(centres, reach)
+        else:  # the same pairs (the same test) by a few centre cells, compiled
+            p, q = kernels.mesh().disk_pairs(kernels.arg(centres), kernels.arg(reach), *grid.args)
         a, b = new_dirty[p], q
         fresh = a != b
         dirty = np.zeros(new.n_circles, dtype=bool)

@@ -79,6 +79,45 @@ class NeighborGrid:
         return self.table[ij[:, 0] * self.shape[1] + ij[:, 1]]
 
 
+@dataclass(frozen=True)
+class CentreGrid:
+    """The circles by the cell of their centre (cells of about one circle each): what the living world's update
+    asks of each new snapshot (the nearest circle to a few points, the circles near a changed one, the samples
+    another circle buries) is a few cells' circles, where a KD-tree or the candidate grid would cost more to
+    build than the questions. One compiled counting sort (``kernels_mesh.centre_cells``) per snapshot."""
+
+    cx: np.ndarray
+    cy: np.ndarray
+    cr: np.ndarray
+    r_max: float
+    x0: float
+    y0: float
+    cell: float
+    nx: int
+    ny: int
+    start: np.ndarray  # (nx * ny + 1): the circles of cell i * ny + j are items[start[c]:start[c + 1]]
+    items: np.ndarray
+
+    @classmethod
+    def build(cls, circles: np.ndarray) -> CentreGrid:
+        """The grid of ``circles`` (at least one); needs the compiled kernels."""
+        jit = kernels.mesh()
+        cx, cy, cr = (np.ascontiguousarray(circles[:, k], dtype=float) for k in range(3))
+        x0, x1, y0, y1 = float(cx.min()), float(cx.max()), float(cy.min()), float(cy.max())
+        span = max(x1 - x0, y1 - y0, 1e-300)
+        w, h = max(x1 - x0, 1e-12 * span), max(y1 - y0, 1e-12 * span)
+        cell = max(float(np.sqrt(w * h / len(cx))), span / 1024)
+        nx, ny = int(min(w // cell + 1, 1024)), int(min(h // cell + 1, 1024))
+        start, items = jit.centre_cells(cx, cy, x0, y0, cell, nx, ny)
+        return cls(cx, cy, cr, float(cr.max()), x0, y0, cell, nx, ny, start, items)
+
+    @property
+    def args(self) -> tuple:
+        """The grid as the kernels take it: ``cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items``."""
+        return (self.cx, self.cy, self.cr, self.r_max, self.x0, self.y0, self.cell, self.nx, self.ny, self.start,
+                self.items)
+
+
 def _cells_near(centres: np.ndarray, radius: np.ndarray, lo: np.ndarray, cell: float,
                 shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Pairs (circle, cell) whose cell centre is within ``radius`` of the circle's centre: each circle's box of
