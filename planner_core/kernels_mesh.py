@@ -504,6 +504,23 @@ def _cell_of(v, lo, cell, n):  # noqa: ANN001, ANN202
 
 
 @njit(cache=True, nogil=True)
+def centre_grid(circles, max_cells):  # noqa: ANN001, ANN201
+    """``spatial.CentreGrid.build`` in one call: the columns, the largest radius, the grid over the centres (cells
+    of about one circle each, at most ``max_cells`` a side) and ``centre_cells``."""
+    n = len(circles)
+    cx, cy, cr = np.empty(n), np.empty(n), np.empty(n)
+    for c in range(n):
+        cx[c], cy[c], cr[c] = circles[c, 0], circles[c, 1], circles[c, 2]
+    x0, x1, y0, y1, r_max = cx.min(), cx.max(), cy.min(), cy.max(), cr.max()
+    span = max(x1 - x0, y1 - y0, 1e-300)
+    w, h = max(x1 - x0, 1e-12 * span), max(y1 - y0, 1e-12 * span)
+    cell = max(np.sqrt(w * h / n), span / max_cells)
+    nx, ny = int(min(w // cell + 1, max_cells)), int(min(h // cell + 1, max_cells))
+    start, items = centre_cells(cx, cy, x0, y0, cell, nx, ny)
+    return cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items
+
+
+@njit(cache=True, nogil=True)
 def centre_cells(cx, cy, x0, y0, cell, nx, ny):  # noqa: ANN001, ANN201
     """Circles by the cell of their centre (a counting sort, column by column): ``start`` (nx * ny + 1) and
     ``items`` (circle rows, ascending within a cell)."""
@@ -718,3 +735,86 @@ def vertex_clearance(p, bounds, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, 
             wall = min(wall, best[0])
             sure[k] = done[0]
         out[k] = wall
+
+
+@njit(cache=True, nogil=True)
+def edit_overlaps(i, j, d, n_old, old_dirty, new_dirty, circles, slack, cx, cy, cr, r_max, x0, y0, cell, nx, ny,  # noqa: ANN001, ANN201
+                  start, items):
+    """``World._edit_overlaps``: the old pairs between unchanged rows, then the pairs of each changed row of
+    ``circles`` (the new world's), found in its centre cells (``disk_pairs`` with the reach ``r (1 + 1e-9) +
+    slack``) and kept where the circles touch, by the same test as ``World._overlaps``."""
+    gone = np.zeros(n_old, dtype=np.bool_)
+    for r in old_dirty:
+        gone[r] = True
+    n = len(circles)
+    dirty = np.zeros(n, dtype=np.bool_)
+    for r in new_dirty:
+        dirty[r] = True
+    q = np.empty((len(new_dirty), 2))
+    reach = np.empty(len(new_dirty))
+    for k in range(len(new_dirty)):
+        q[k, 0], q[k, 1] = circles[new_dirty[k], 0], circles[new_dirty[k], 1]
+        reach[k] = circles[new_dirty[k], 2] * (1 + 1e-9) + slack
+    p, c = disk_pairs(q, reach, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items) if n >= 2 else (
+        np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
+    keep = 0
+    for m in range(len(i)):
+        keep += not (gone[i[m]] or gone[j[m]])
+    oi = np.empty(keep + len(p), dtype=np.int64)
+    oj = np.empty(keep + len(p), dtype=np.int64)
+    od = np.empty(keep + len(p))
+    k = 0
+    for m in range(len(i)):
+        if not (gone[i[m]] or gone[j[m]]):
+            oi[k], oj[k], od[k] = i[m], j[m], d[m]
+            k += 1
+    for m in range(len(p)):
+        a, b = new_dirty[p[m]], c[m]
+        if a == b or (dirty[b] and a > b):  # itself; a pair of two changed circles is found twice: once
+            continue
+        lo, hi = min(a, b), max(a, b)
+        dd = np.hypot(circles[lo, 0] - circles[hi, 0], circles[lo, 1] - circles[hi, 1])
+        if dd <= circles[lo, 2] + circles[hi, 2]:
+            oi[k], oj[k], od[k] = lo, hi, dd
+            k += 1
+    return oi[:k], oj[:k], od[:k]
+
+
+@njit(cache=True, nogil=True)
+def edit_redundant(was_redundant, oi, oj, old_dirty, i, j, d, new_dirty, circles):  # noqa: ANN001, ANN201
+    """``World._edit_redundant``: the old flags, recomputed for the changed rows, the rows that shared an old pair
+    with one, and the rows that share a new pair with any of those."""
+    n, n_old = len(circles), len(was_redundant)
+    out = np.zeros(n, dtype=np.bool_)
+    for r in range(min(n, n_old)):
+        out[r] = was_redundant[r]
+    gone = np.zeros(n_old, dtype=np.bool_)
+    for r in old_dirty:
+        gone[r] = True
+    seed = np.zeros(n, dtype=np.bool_)
+    for r in new_dirty:
+        seed[r] = True
+    for m in range(len(oi)):
+        if gone[oi[m]] and oj[m] < n:
+            seed[oj[m]] = True
+        if gone[oj[m]] and oi[m] < n:
+            seed[oi[m]] = True
+    redo = seed.copy()
+    for m in range(len(i)):
+        if seed[j[m]]:
+            redo[i[m]] = True
+        if seed[i[m]]:
+            redo[j[m]] = True
+    for r in range(n):
+        if redo[r]:
+            out[r] = False
+    for m in range(len(i)):
+        a, b = i[m], j[m]
+        if not (redo[a] or redo[b]):
+            continue
+        ra, rb = circles[a, 2], circles[b, 2]
+        if redo[a] and d[m] + ra <= rb and not (d[m] == 0 and ra == rb):  # a inside b
+            out[a] = True
+        if redo[b] and d[m] + rb <= ra:  # b inside a (an exact duplicate drops the later one)
+            out[b] = True
+    return out

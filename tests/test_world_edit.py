@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from planner_core import kernels
 from planner_core.world import obstacles
 from planner_core.world.geometry import point_segment_distance
 from planner_core.world.obstacles import World
@@ -89,12 +90,29 @@ def _use_everything(world: World) -> None:
     _ = world.index, world.labels, world.redundant, world.buckets
 
 
+@pytest.fixture(params=[False, True], ids=["numpy", "compiled"])
+def compiled(request):
+    """With the numpy references and with the compiled kernels (an edited world's overlap pairs and redundancy
+    then come from ``kernels_mesh``); the process is left as it was found."""
+    was_on = kernels.active() is not None
+    if request.param:
+        assert kernels.warm_up()
+    else:
+        kernels.disable()
+    yield request.param
+    if was_on:
+        kernels.enable()
+    else:
+        kernels.disable()
+
+
 @pytest.mark.parametrize("scale", [0.01, 1.0, 1e5])
 @pytest.mark.parametrize("seed", [0, 1])
 @pytest.mark.parametrize("hint", [False, True], ids=["compared", "rows-given"])
-def test_edited_worlds_answer_as_rebuilt_ones_and_as_brute_force(scale, seed, hint, monkeypatch):
+def test_edited_worlds_answer_as_rebuilt_ones_and_as_brute_force(scale, seed, hint, monkeypatch, compiled):
     """Edits as the living world makes them (adds, moves, swap-removes, rows trading places), with the changed
-    rows found by comparison or given by the table."""
+    rows found by comparison or given by the table; with the kernels on and off (the rebuilt world, built
+    from scratch by the trees, is the oracle either way)."""
     rng = np.random.default_rng(seed)
     n = 60
     circles = np.column_stack((rng.uniform(0, 100, (n, 2)), rng.uniform(0.5, 4.0, n))) * scale

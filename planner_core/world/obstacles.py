@@ -373,9 +373,9 @@ class World:
         else:
             n_old, n_new = self.n_circles, len(circles)
             m = min(n_old, n_new)
-            hint = np.unique(np.asarray(rows, dtype=np.int64))
-            old_dirty = np.union1d(hint[hint < n_old], np.arange(m, n_old)).astype(np.int64)
-            new_dirty = np.union1d(hint[hint < n_new], np.arange(m, n_new)).astype(np.int64)
+            hint = set(map(int, rows))  # a few rows: sets, not array unions
+            old_dirty = np.array(sorted({r for r in hint if r < n_old} | set(range(m, n_old))), dtype=np.int64)
+            new_dirty = np.array(sorted({r for r in hint if r < n_new} | set(range(m, n_new))), dtype=np.int64)
             new = self._derived(circles, ids, new_dirty)
         new.__dict__["_parent"] = (weakref.ref(self), old_dirty, new_dirty)
         theirs = new.__dict__
@@ -394,9 +394,15 @@ class World:
         self._pass_grids(new, old_dirty, new_dirty)
         if "_overlaps" in mine:
             theirs["_overlaps"] = self._edit_overlaps(new, old_dirty, new_dirty)
+            jit = kernels.mesh() if "redundant" in mine else None
+            if jit is not None:  # the same flags in one compiled pass (a test compares edited worlds with rebuilt)
+                oi, oj, _ = self._overlaps
+                i, j, d = theirs["_overlaps"]
+                theirs["redundant"] = jit.edit_redundant(self.redundant, oi, oj, old_dirty, i, j, d, new_dirty,
+                                                         new.circles)
             if "labels" in mine:
                 theirs["labels"] = self._edit_labels(new, old_dirty, new_dirty)
-            if "redundant" in mine:
+            if "redundant" in mine and "redundant" not in theirs:
                 theirs["redundant"] = self._edit_redundant(new, old_dirty, new_dirty)
         return new
 
@@ -404,15 +410,14 @@ class World:
         """Let ``new`` patch this world's candidate grids when it needs one (``spatial.edit_grid``), instead of
         building it: the grids themselves are made on demand, and a chain of edits that needs none costs
         nothing but the union of the rows changed since the grids' world."""
-        dirty = np.union1d(old_dirty, new_dirty).astype(np.int64)
         grids = self.__dict__.get("_grids")
         if grids:
-            source = (dict(grids), self.circles, dirty)
+            source = (dict(grids), self.circles, np.union1d(old_dirty, new_dirty).astype(np.int64))
         else:
             source = self.__dict__.get("_grid_source")
             if source is None:
                 return
-            source = (source[0], source[1], np.union1d(source[2], dirty).astype(np.int64))
+            source = (source[0], source[1], np.union1d(source[2], np.r_[old_dirty, new_dirty]).astype(np.int64))
         if len(source[2]) <= int(np.clip(2 * np.sqrt(new.n_circles), _LOOSE_MIN, _LOOSE_MAX)):
             new.__dict__["_grid_source"] = source
 
@@ -488,6 +493,10 @@ class World:
         """The overlap pairs of ``new``: this world's pairs between unchanged rows, and the pairs of the changed
         rows searched anew."""
         i, j, d = self._overlaps
+        grid = new.centre_grid if len(new_dirty) else None
+        if grid is not None:  # in one compiled pass: the same pairs, by the same tests
+            return kernels.mesh().edit_overlaps(i, j, d, self.n_circles, old_dirty, new_dirty, new.circles,
+                                                1e-12 * new.extent, *grid.args)
         gone = np.zeros(self.n_circles, dtype=bool)
         gone[old_dirty] = True
         keep = ~(gone[i] | gone[j])
@@ -496,12 +505,7 @@ class World:
             return i, j, d
         c = new.circles
         # A little wider than touching, then the test of ``_overlaps`` itself: the same pairs to the last bit.
-        centres, reach = c[new_dirty, :2], c[new_dirty, 2] * (1 + 1e-9) + 1e-12 * new.extent
-        grid = new.centre_grid
-        if grid is None:
-            p, q = new.near_circles(centres, reach)
-        else:  # the same pairs (the same test) by a few centre cells, compiled
-            p, q = kernels.mesh().disk_pairs(kernels.arg(centres), kernels.arg(reach), *grid.args)
+        p, q = new.near_circles(c[new_dirty, :2], c[new_dirty, 2] * (1 + 1e-9) + 1e-12 * new.extent)
         a, b = new_dirty[p], q
         fresh = a != b
         dirty = np.zeros(new.n_circles, dtype=bool)

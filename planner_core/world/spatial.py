@@ -101,15 +101,7 @@ class CentreGrid:
     @classmethod
     def build(cls, circles: np.ndarray) -> CentreGrid:
         """The grid of ``circles`` (at least one); needs the compiled kernels."""
-        jit = kernels.mesh()
-        cx, cy, cr = (np.ascontiguousarray(circles[:, k], dtype=float) for k in range(3))
-        x0, x1, y0, y1 = float(cx.min()), float(cx.max()), float(cy.min()), float(cy.max())
-        span = max(x1 - x0, y1 - y0, 1e-300)
-        w, h = max(x1 - x0, 1e-12 * span), max(y1 - y0, 1e-12 * span)
-        cell = max(float(np.sqrt(w * h / len(cx))), span / 1024)
-        nx, ny = int(min(w // cell + 1, 1024)), int(min(h // cell + 1, 1024))
-        start, items = jit.centre_cells(cx, cy, x0, y0, cell, nx, ny)
-        return cls(cx, cy, cr, float(cr.max()), x0, y0, cell, nx, ny, start, items)
+        return cls(*kernels.mesh().centre_grid(circles, 1024))
 
     @property
     def args(self) -> tuple:
