@@ -818,3 +818,25 @@ def edit_redundant(was_redundant, oi, oj, old_dirty, i, j, d, new_dirty, circles
         if redo[b] and d[m] + rb <= ra:  # b inside a (an exact duplicate drops the later one)
             out[b] = True
     return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def circumcircles(p, tris, cc, cr2):  # noqa: ANN001
+    """``triangulation.circumcircles`` (the same arithmetic in the same order, corners sorted by index, so the
+    same bits; a test compares them) of the few triangles an update adds, into ``cc`` and ``cr2``."""
+    for t in range(len(tris)):
+        i, j, k = tris[t, 0], tris[t, 1], tris[t, 2]
+        if i > j:
+            i, j = j, i
+        if j > k:
+            j, k = k, j
+        if i > j:
+            i, j = j, i
+        ax, ay = p[i, 0], p[i, 1]
+        bx, by = p[j, 0] - ax, p[j, 1] - ay
+        cx, cy = p[k, 0] - ax, p[k, 1] - ay
+        d = 2 * (bx * cy - by * cx)
+        bb, c2 = bx * bx + by * by, cx * cx + cy * cy
+        ux, uy = (cy * bb - by * c2) / d, (bx * c2 - cx * bb) / d
+        cc[t, 0], cc[t, 1] = ax + ux, ay + uy
+        cr2[t] = ux * ux + uy * uy

@@ -107,8 +107,7 @@ class Triangulation:
             f(np.sort(removed), i8), f(new_pts), self._seen, self._incav, self._stamp, hint)
         if status != jit.OK:
             return None
-        return self._commit(removed, new_pts, new_owner, new_ord, cavity, new_tris, new_nbr,
-                            [tuple(x) for x in links.tolist()])
+        return self._commit(removed, new_pts, new_owner, new_ord, cavity, new_tris, new_nbr, links, jit)
 
     def _vertex_triangles(self) -> np.ndarray:
         """One live triangle of every sample (-1: none), kept up to date by ``_commit`` once it exists: where
@@ -166,25 +165,30 @@ class Triangulation:
         if linked is None:
             return None
         new_nbr, outer_links = linked
-        return self._commit(removed, new_pts, new_owner, new_ord, cavity, new_tris, new_nbr, outer_links)
+        return self._commit(removed, new_pts, new_owner, new_ord, cavity, new_tris, new_nbr,
+                            np.array(outer_links, dtype=np.int64).reshape(-1, 3))
 
     def _commit(self, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray, new_ord: np.ndarray,
-                cavity: np.ndarray, new_tris: np.ndarray, new_nbr: np.ndarray,
-                outer_links: list[tuple[int, int, int]]) -> Replacement:
-        """Samples, triangles, and the links from outside into the new triangles."""
+                cavity: np.ndarray, new_tris: np.ndarray, new_nbr: np.ndarray, links: np.ndarray,
+                jit=None) -> Replacement:  # noqa: ANN001
+        """Samples, triangles, and the ``links`` (outer triangle, its side, new triangle) from outside into the
+        new triangles; their circumcircles compiled where ``jit`` (``kernels_mesh``) is given."""
         n_tri = self.tri.n
         self.owner.view[removed] = DEAD
         idx_pts = self.pts.append(new_pts)
         self.owner.append(new_owner)
         self.ordinal.append(new_ord)
         self.alive.view[cavity] = False
-        nbr = self.nbr.view
-        for o, ok, j in outer_links:
-            nbr[o, ok] = n_tri + j
+        if len(links):
+            self.nbr.view[links[:, 0], links[:, 1]] = n_tri + links[:, 2]
         idx = self.tri.append(new_tris)
         self.nbr.append(new_nbr)
         self.alive.append(np.ones(len(idx), dtype=bool))
-        cc_new, cr2_new = circumcircles(self.pts.view, new_tris)
+        if jit is None:
+            cc_new, cr2_new = circumcircles(self.pts.view, new_tris)
+        else:
+            cc_new, cr2_new = np.empty((len(new_tris), 2)), np.empty(len(new_tris))
+            jit.circumcircles(self.pts.view, new_tris, cc_new, cr2_new)
         self.cc.append(cc_new)
         self.cr2.append(cr2_new)
         self.cr.append(np.sqrt(cr2_new))
@@ -196,8 +200,7 @@ class Triangulation:
                 vt.view[new_tris[:, k]] = idx
             if len(idx):
                 self._hint = int(idx[0])
-        outer = np.array([o for o, _, _ in outer_links], dtype=np.int64)
-        return Replacement(idx_pts, idx, outer, cavity)
+        return Replacement(idx_pts, idx, links[:, 0].copy(), cavity)
 
 
 def circumcircles(p: np.ndarray, tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
