@@ -840,3 +840,19 @@ def circumcircles(p, tris, cc, cr2):  # noqa: ANN001
         ux, uy = (cy * bb - by * c2) / d, (bx * c2 - cx * bb) / d
         cc[t, 0], cc[t, 1] = ax + ux, ay + uy
         cr2[t] = ux * ux + uy * uy
+
+
+@njit(cache=True, nogil=True)
+def overlapping(i, j, rows, n):  # noqa: ANN001, ANN201
+    """``World.overlapping``: the rows (ascending) that share a pair ``(i, j)`` with one of ``rows``, those
+    themselves excluded."""
+    mark = np.zeros(n, dtype=np.bool_)
+    for r in rows:
+        mark[r] = True
+    hit = np.zeros(n, dtype=np.bool_)
+    for m in range(len(i)):
+        if mark[i[m]] and not mark[j[m]]:
+            hit[j[m]] = True
+        if mark[j[m]] and not mark[i[m]]:
+            hit[i[m]] = True
+    return np.flatnonzero(hit)

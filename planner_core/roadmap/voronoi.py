@@ -417,7 +417,7 @@ class VoronoiGraph:
         first_new = int(fresh_tris.min()) if len(fresh_tris) else len(vclear)
         far = max(self._bound(vclear[:first_new], "_vclear_bound"), rr + self._bound(side, "_side_bound"))
         if len(old_disks) or len(new_disks):
-            self._window_index(float(np.r_[old_disks[:, 2], new_disks[:, 2]].max()) + far)
+            self._window_index(max(old_disks[:, 2].max(initial=-np.inf), new_disks[:, 2].max(initial=-np.inf)) + far)
         (x0, y0), ny, nx = self._grid if hasattr(self, "_grid") else ((0.0, 0.0), 1, 1)
         index = (self._xorder, self._xsorted, float(x0), float(y0), float(self._cell), ny, nx, self._xindex_n) \
             if hasattr(self, "_xorder") else None

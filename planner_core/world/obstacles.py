@@ -8,6 +8,7 @@ overlaps, compound labels and redundancy where rows differ, instead of rebuildin
 
 from __future__ import annotations
 
+import math
 import operator
 import weakref
 from collections.abc import Sequence
@@ -24,6 +25,11 @@ from planner_core.world.spatial import CentreGrid, NeighborGrid, edit_grid
 _KNN = 8  # nearest centres looked at before the exact fallback of a clearance query
 _BUCKET_RATIO = 8.0  # radii within this factor share a radius bucket
 _LOOSE_MIN, _LOOSE_MAX = 16, 256  # circles an edited world searches by brute force before its index is rebuilt
+
+
+def _loose_limit(n: int) -> int:
+    """Changed circles an edited world searches by brute force (and rows its grids patch) before it rebuilds."""
+    return min(max(int(2 * math.sqrt(n)), _LOOSE_MIN), _LOOSE_MAX)
 
 
 @dataclass(frozen=True, eq=False)
@@ -197,7 +203,8 @@ class World:
             grid = None
             if source is not None and margin in source[0]:
                 grids, circles, dirty = source
-                grid = edit_grid(grids[margin], circles, self.circles, dirty, self.bounds, self.robot_radius)
+                grid = edit_grid(grids[margin], circles, self.circles, np.array(sorted(dirty), dtype=np.int64),
+                                 self.bounds, self.robot_radius)
             if grid is None:
                 grid = NeighborGrid.build(self.circles, self.bounds, self.robot_radius, margin)
             cache[margin] = grid
@@ -229,6 +236,9 @@ class World:
     def overlapping(self, rows: np.ndarray) -> np.ndarray:
         """Rows of the circles that intersect or touch one of the circles ``rows`` (those themselves excluded)."""
         i, j, _ = self._overlaps
+        jit = kernels.mesh()
+        if jit is not None:
+            return jit.overlapping(i, j, np.asarray(rows, dtype=np.int64), self.n_circles)
         mark = np.zeros(self.n_circles, dtype=bool)
         mark[np.asarray(rows, dtype=np.int64)] = True
         other = np.unique(np.concatenate([j[mark[i]], i[mark[j]]]))
@@ -412,13 +422,13 @@ class World:
         nothing but the union of the rows changed since the grids' world."""
         grids = self.__dict__.get("_grids")
         if grids:
-            source = (dict(grids), self.circles, np.union1d(old_dirty, new_dirty).astype(np.int64))
+            source = (dict(grids), self.circles, frozenset(old_dirty.tolist()) | frozenset(new_dirty.tolist()))
         else:
             source = self.__dict__.get("_grid_source")
             if source is None:
                 return
-            source = (source[0], source[1], np.union1d(source[2], np.r_[old_dirty, new_dirty]).astype(np.int64))
-        if len(source[2]) <= int(np.clip(2 * np.sqrt(new.n_circles), _LOOSE_MIN, _LOOSE_MAX)):
+            source = (source[0], source[1], source[2] | frozenset(old_dirty.tolist()) | frozenset(new_dirty.tolist()))
+        if len(source[2]) <= _loose_limit(new.n_circles):  # the rows as a set: a few, joined at every edit
             new.__dict__["_grid_source"] = source
 
     def _derived(self, circles: np.ndarray, ids: tuple[str, ...], dirty: np.ndarray) -> World:
@@ -426,10 +436,10 @@ class World:
         only the dirty rows are checked."""
         if len(ids) != len(circles):
             raise ValueError("ids must be unique, one per circle")
-        c = circles[dirty]
-        if not np.all(np.isfinite(c)):
+        c = circles[dirty].tolist()  # a few rows: plain floats
+        if not all(map(math.isfinite, (v for row in c for v in row))):
             raise ValueError("circles and bounds must be finite")
-        if np.any(c[:, 2] <= 0):
+        if any(row[2] <= 0 for row in c):
             raise ValueError("every circle radius must be > 0")
         circles.setflags(write=False)
         new = object.__new__(World)
@@ -479,7 +489,7 @@ class World:
         dirty = set(new_dirty.tolist())
         loose = {r for r in self.loose.tolist() if r < new.n_circles and r not in dirty}
         loose.update(r for r in dirty if new_placed[r, 0] < 0)
-        limit = int(np.clip(2 * np.sqrt(new.n_circles), _LOOSE_MIN, _LOOSE_MAX))
+        limit = _loose_limit(new.n_circles)
         if len(loose) > limit or stale > limit:  # too much brute force: ``new`` builds its own trees on demand
             return
         theirs = new.__dict__
