@@ -302,7 +302,8 @@ class VoronoiGraph:
         stats = UpdateStats()
         changed = list(dict.fromkeys(changed))
         old = self.world
-        if world.robot_radius != old.robot_radius or not np.array_equal(world.bounds, old.bounds):
+        if world.robot_radius != old.robot_radius or (world.bounds is not old.bounds
+                                                       and not np.array_equal(world.bounds, old.bounds)):
             raise ValueError("an update keeps the bounds and the robot radius")
         old_index, new_index = old.index, world.index
         old_disks = [old.circles[old_index[c]] for c in changed if c in old_index]
@@ -339,11 +340,11 @@ class VoronoiGraph:
             removed.append(have[~still])
             self._samples_of[cid] = have[still]
             fresh_mask[sel[np.isin(want_ord, have_ord)]] = False
-        extra = [(pts[fresh_mask], owner[fresh_mask], ordinal[fresh_mask])]
         removed_idx = np.concatenate(removed) if removed else np.zeros(0, dtype=np.int64)
-        new_pts = np.concatenate([e[0] for e in extra])
-        new_owner = np.concatenate([e[1] for e in extra])
-        new_ord = np.concatenate([e[2] for e in extra])
+        if near:
+            new_pts, new_owner, new_ord = pts[fresh_mask], owner[fresh_mask], ordinal[fresh_mask]
+        else:
+            new_pts, new_owner, new_ord = pts, owner, ordinal
         stats.removed_samples, stats.added_samples = len(removed_idx), len(new_pts)
         fresh = new_tris = np.zeros(0, dtype=np.int64)
         if len(removed_idx) or len(new_pts):
