@@ -856,3 +856,83 @@ def overlapping(i, j, rows, n):  # noqa: ANN001, ANN201
         if mark[j[m]] and not mark[i[m]]:
             hit[i[m]] = True
     return np.flatnonzero(hit)
+
+
+REFRESHED, RINGS_UNSURE, SEGMENTS_LEFT = 0, 1, 2
+
+
+@njit(cache=True, nogil=True)
+def refresh_near(old_disks, new_disks, far, first_new, fresh_tris, touched_tris, cc, alive, vclear, side, seg, rr,  # noqa: ANN001, ANN201
+                 order, keys, x0, y0, cell, ny, nx, tail, bounds, cx, cy, cr, r_max, gx0, gy0, gcell, gnx, gny,
+                 start, items, max_rings, tri, nbr, pts, owner, ordinal, slot_circle, spacing, kappa, keep,
+                 brute_pairs):
+    """``VoronoiGraph._refresh_near`` and its edge flags in one call: ``near_removed``, the clearance of the
+    vertices that changed (``vertex_clearance``), ``near_added``, then ``edge_flags``, the exact segment checks
+    over every circle (while at most ``brute_pairs`` segment-circle pairs) and ``set_edge_flags``.
+
+    Returns (status, largest new finite clearance, touched triangles, ok, unsure, need). ``RINGS_UNSURE``: a
+    clearance the centre cells could not decide; nothing but forgotten segment clearances was written, the
+    caller takes the step by step path. ``SEGMENTS_LEFT``: clearances and flags are written except the last
+    pass; the caller measures the segments ``need`` and runs ``set_edge_flags``."""
+    none = np.zeros(0, dtype=np.int64)
+    nob = np.zeros(0, dtype=np.bool_)
+    if len(old_disks):
+        redo0, near_old = near_removed(old_disks, far, first_new, cc, alive, vclear, side, seg, rr, order, keys, x0,
+                                       y0, cell, ny, nx, tail)
+    else:
+        redo0, near_old = none, none
+    redo = np.concatenate((fresh_tris, redo0))
+    value = np.empty(len(redo))
+    sure = np.empty(len(redo), dtype=np.bool_)
+    p = np.empty((len(redo), 2))
+    for k in range(len(redo)):
+        p[k, 0], p[k, 1] = cc[redo[k], 0], cc[redo[k], 1]
+    vertex_clearance(p, bounds, cx, cy, cr, r_max, gx0, gy0, gcell, gnx, gny, start, items, max_rings, value, sure)
+    for k in range(len(redo)):
+        if not sure[k]:
+            return RINGS_UNSURE, -np.inf, none, nob, nob, none
+    grown = -np.inf
+    for k in range(len(redo)):
+        vclear[redo[k]] = value[k]
+        if np.isfinite(value[k]) and value[k] > grown:
+            grown = value[k]
+    near_new = near_added(new_disks, far, cc, alive, vclear, side, seg, rr, order, keys, x0, y0, cell, ny, nx,
+                          tail) if len(new_disks) else none
+    tris = np.unique(np.concatenate((touched_tris, redo0, near_old, near_new)))
+    ok, unsure, need = edge_flags(tris, tri, nbr, alive, vclear, cc, seg, pts, owner, ordinal, slot_circle, spacing,
+                                  bounds, rr, kappa, False)
+    if len(need) * len(cx) > brute_pairs:
+        return SEGMENTS_LEFT, grown, tris, ok, unsure, need
+    if len(need):
+        a = np.empty((len(need), 2))
+        b = np.empty((len(need), 2))
+        for m in range(len(need)):
+            t, k = tris[need[m] // 3], need[m] % 3
+            n = nbr[t, k]
+            a[m, 0], a[m, 1], b[m, 0], b[m, 1] = cc[t, 0], cc[t, 1], cc[n, 0], cc[n, 1]
+        out = np.empty(len(need))
+        segment_clearance(a, b, cx, cy, cr, out)
+        for m in range(len(need)):
+            seg[tris[need[m] // 3], need[m] % 3] = out[m]
+    set_edge_flags(tris, nbr, ok, unsure, seg, keep, rr)
+    return REFRESHED, grown, tris, ok, unsure, need
+
+
+@njit(cache=True, nogil=True)
+def segment_clearance(a, b, cx, cy, cr, out):  # noqa: ANN001
+    """Exact ``min_c distance(segment a[i] b[i], centre c) - r_c`` over every circle (``World.segment_clearance``,
+    the segment whole; ``kernels_jit.brute_segment_clearance``'s arithmetic): for the few edges an update checks."""
+    for i in range(len(a)):
+        ax, ay = a[i, 0], a[i, 1]
+        ex, ey = b[i, 0] - ax, b[i, 1] - ay
+        den = ex * ex + ey * ey
+        best = np.inf
+        for c in range(len(cx)):
+            px, py = cx[c] - ax, cy[c] - ay
+            t = (px * ex + py * ey) / den if den > 0 else 0.0
+            t = min(max(t, 0.0), 1.0)
+            dx, dy = px - t * ex, py - t * ey
+            d = np.sqrt(dx * dx + dy * dy) - cr[c]
+            if d < best:
+                best = d
+        out[i] = best

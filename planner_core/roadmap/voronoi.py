@@ -174,20 +174,6 @@ class VoronoiGraph:
             out[ok] = wall
         return out
 
-    @staticmethod
-    def _vertex_clearance_local(world: World, cc: np.ndarray) -> np.ndarray:
-        """``_vertex_clearance`` of the few vertices an update changes: one compiled call over the snapshot's
-        centre cells (``kernels_mesh.vertex_clearance``), the world's exact query where those cannot decide."""
-        grid = world.centre_grid
-        if grid is None or len(cc) == 0:
-            return VoronoiGraph._vertex_clearance(world, cc)
-        out, sure = np.empty(len(cc)), np.empty(len(cc), dtype=np.bool_)
-        kernels.mesh().vertex_clearance(kernels.arg(cc), world.bounds.copy(), *grid.args, _MAX_RINGS, out, sure)
-        unsure = np.flatnonzero(~sure)
-        if len(unsure):  # rare: one huge circle, a point far outside
-            out[unsure] = np.minimum(out[unsure], world.clearance(cc[unsure]))
-        return out
-
     # --- edge flags ---------------------------------------------------------------------------------------
     def _far_along_boundary(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Whether the Voronoi edge between samples ``p`` and ``q`` can be part of the medial axis: they are on
@@ -409,16 +395,45 @@ class VoronoiGraph:
 
     def _refresh_near_jit(self, jit, world: World, old_disks: np.ndarray, new_disks: np.ndarray,  # noqa: ANN001
                           touched_tris: np.ndarray, fresh_tris: np.ndarray) -> None:
-        """``_refresh_near`` in three compiled calls (``kernels_mesh.near_removed``, ``vertex_clearance``,
-        ``near_added``: the same windows and tests, a test compares the graphs with rebuilt ones) and the edge
-        flags; the windows search the sorted cell index and pass over the triangles newer than it."""
+        """``_refresh_near`` and the edge flags in one compiled call (``kernels_mesh.refresh_near``: the same
+        windows, tests and flags; a test compares the graphs with rebuilt ones); the windows search the sorted
+        cell index and pass over the triangles newer than it. Step by step where the call cannot finish."""
         cc, vclear, side, alive = self._mesh.cc.view, self._vclear.view, self._side.view, self._mesh.alive.view
-        seg = self._seg_clear.view
+        seg, mesh = self._seg_clear.view, self._mesh
         rr = world.robot_radius
         first_new = int(fresh_tris.min()) if len(fresh_tris) else len(vclear)
         far = max(self._bound(vclear[:first_new], "_vclear_bound"), rr + self._bound(side, "_side_bound"))
         if len(old_disks) or len(new_disks):
             self._window_index(max(old_disks[:, 2].max(initial=-np.inf), new_disks[:, 2].max(initial=-np.inf)) + far)
+        grid = world.centre_grid
+        if grid is None or not hasattr(self, "_xorder"):
+            return self._refresh_near_steps(jit, world, old_disks, new_disks, touched_tris, fresh_tris, far, first_new)
+        (x0, y0), ny, nx = self._grid
+        bounds = world.bounds.copy()
+        status, grown, tris, ok, unsure, need = jit.refresh_near(
+            old_disks, new_disks, far, first_new, fresh_tris, touched_tris, cc, alive, vclear, side, seg, rr,
+            self._xorder, self._xsorted, float(x0), float(y0), float(self._cell), ny, nx, self._xindex_n, bounds,
+            *grid.args, _MAX_RINGS, mesh.tri.view, mesh.nbr.view, mesh.pts.view, mesh.owner.view, mesh.ordinal.view,
+            kernels.arg(self._slot_circle.view), float(self.spacing), KAPPA, self._keep.view, _BRUTE_PAIRS)
+        if status == jit.RINGS_UNSURE:
+            return self._refresh_near_steps(jit, world, old_disks, new_disks, touched_tris, fresh_tris, far, first_new)
+        if np.isfinite(grown):  # a clearance may grow past the running bound
+            self._vclear_bound = max(self._bound(vclear, "_vclear_bound"), grown)
+        if status == jit.SEGMENTS_LEFT:
+            t, k = tris[need // 3], need % 3
+            seg[t, k] = world.segment_clearance(cc[t], cc[mesh.nbr.view[t, k]])
+            jit.set_edge_flags(tris, mesh.nbr.view, ok, unsure, seg, self._keep.view, rr)
+        self._csr = None
+        self._bridge = None
+        self._edge_cache = None
+
+    def _refresh_near_steps(self, jit, world: World, old_disks: np.ndarray, new_disks: np.ndarray,  # noqa: ANN001
+                            touched_tris: np.ndarray, fresh_tris: np.ndarray, far: float, first_new: int) -> None:
+        """``_refresh_near_jit`` call by call (``near_removed``, the world's clearance, ``near_added``, edge flags):
+        where the snapshot has no centre cells, or they could not decide a clearance."""
+        cc, vclear, side, alive = self._mesh.cc.view, self._vclear.view, self._side.view, self._mesh.alive.view
+        seg = self._seg_clear.view
+        rr = world.robot_radius
         (x0, y0), ny, nx = self._grid if hasattr(self, "_grid") else ((0.0, 0.0), 1, 1)
         index = (self._xorder, self._xsorted, float(x0), float(y0), float(self._cell), ny, nx, self._xindex_n) \
             if hasattr(self, "_xorder") else None
@@ -429,7 +444,7 @@ class VoronoiGraph:
             redo = np.concatenate([fresh_tris, was_nearest])
             touched.append(near)
         if len(redo):
-            vclear[redo] = self._vertex_clearance_local(world, cc[redo])
+            vclear[redo] = self._vertex_clearance(world, cc[redo])
             grown = vclear[redo][np.isfinite(vclear[redo])]  # a clearance may grow past the running bound
             if len(grown):
                 self._vclear_bound = max(self._bound(vclear, "_vclear_bound"), float(grown.max()))
@@ -460,15 +475,13 @@ class VoronoiGraph:
 
     def _segment_clearance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """``World.segment_clearance`` of the few edges an update must check exactly: one compiled pass over every
-        circle where that is cheaper than the tree searches (``kernels_jit.brute_segment_clearance``)."""
-        world, jit = self.world, kernels.active()
-        if jit is None or world.n_circles == 0 or world.n_circles * len(a) > _BRUTE_PAIRS:
-            return world.segment_clearance(a, b)
+        circle where that is cheaper than the tree searches (``kernels_mesh.segment_clearance``)."""
+        world, jit = self.world, kernels.mesh()
         grid = world.centre_grid
-        cx, cy, cr = (grid.cx, grid.cy, grid.cr) if grid is not None else \
-            (np.ascontiguousarray(world.circles[:, k]) for k in range(3))
+        if jit is None or grid is None or len(grid.cx) * len(a) > _BRUTE_PAIRS:
+            return world.segment_clearance(a, b)
         out = np.empty(len(a))
-        jit.brute_segment_clearance(kernels.arg(a), kernels.arg(b), cx, cy, cr, out)
+        jit.segment_clearance(kernels.arg(a), kernels.arg(b), grid.cx, grid.cy, grid.cr, out)
         return out
 
     def _bound(self, values: np.ndarray, name: str) -> float:
