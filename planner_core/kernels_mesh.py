@@ -936,3 +936,39 @@ def segment_clearance(a, b, cx, cy, cr, out):  # noqa: ANN001
             if d < best:
                 best = d
         out[i] = best
+
+
+_JITTER = 1e-4  # ``sampling.JITTER``
+
+
+@njit(cache=True, nogil=True)
+def update_samples(circles, rows, slots, phase, spacing, bounds, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start,  # noqa: ANN001, ANN201
+                   items):
+    """``VoronoiGraph._circle_samples`` of the few circles ``rows`` of an update: ``sampling.circle_samples`` (the
+    same arithmetic in the same order: the same bits, a test compares them; ``phase`` from the ids), kept where
+    no other circle buries them (``buried_samples``) and inside the workspace; points, slots and ordinals."""
+    total = 0
+    for m in range(len(rows)):
+        total += int(_samples_around(circles[rows[m], 2], spacing))
+    pts = np.empty((total, 2))
+    owner_row = np.empty(total, dtype=np.int64)
+    slot = np.empty(total, dtype=np.int64)
+    ordinal = np.empty(total, dtype=np.int64)
+    s = 0
+    for m in range(len(rows)):
+        x, y, r = circles[rows[m], 0], circles[rows[m], 1], circles[rows[m], 2]
+        count = int(_samples_around(r, spacing))
+        for k in range(count):
+            angle = 2 * np.pi * (k + phase[m]) / count
+            radius = r * (1.0 + _JITTER * ((k * 0.6180339887) % 1.0))
+            pts[s, 0], pts[s, 1] = x + radius * np.cos(angle), y + radius * np.sin(angle)
+            owner_row[s], slot[s], ordinal[s] = rows[m], slots[m], k
+            s += 1
+    buried = np.empty(total, dtype=np.bool_)
+    buried_samples(pts, owner_row, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items, buried)
+    keep = np.empty(total, dtype=np.bool_)
+    for s in range(total):
+        px, py = pts[s, 0], pts[s, 1]
+        keep[s] = not buried[s] and bounds[0] < px < bounds[2] and bounds[1] < py < bounds[3]
+    sel = np.flatnonzero(keep)
+    return pts[sel], slot[sel], ordinal[sel]

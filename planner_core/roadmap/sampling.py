@@ -50,11 +50,16 @@ def circle_samples(circles: np.ndarray, ids: Iterable[str], spacing: float) -> t
     which = np.repeat(np.arange(len(circles)), counts)
     first = np.cumsum(counts) - counts
     k = np.arange(len(which)) - first[which]
-    phase = np.array([(zlib.crc32(i.encode()) % 997) / 997.0 for i in ids], dtype=float).reshape(-1)
+    phase = circle_phases(ids)
     angle = 2 * np.pi * (k + phase[which]) / counts[which]
     radius = circles[which, 2] * (1.0 + JITTER * ((k * 0.6180339887) % 1.0))
     pts = circles[which, :2] + radius[:, None] * np.column_stack((np.cos(angle), np.sin(angle)))
     return pts, which
+
+
+def circle_phases(ids: Iterable[str]) -> np.ndarray:
+    """The angular phase of each circle's samples, in [0, 1) of a sample step: from its id only."""
+    return np.array([(zlib.crc32(i.encode()) % 997) / 997.0 for i in ids], dtype=float).reshape(-1)
 
 
 def wall_samples(world: World, spacing: float) -> np.ndarray:

@@ -31,6 +31,7 @@ from planner_core.roadmap.sampling import (
     MAX_PER_CIRCLE,
     MIN_PER_CIRCLE,
     WALL,
+    circle_phases,
     circle_samples,
     inside_workspace,
     on_outer_boundary,
@@ -145,17 +146,16 @@ class VoronoiGraph:
         rows = np.asarray(rows, dtype=np.int64)
         if len(rows) == 0:
             return np.zeros((0, 2)), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        grid = world.centre_grid if local and world.n_circles >= 2 else None
+        if grid is not None:  # one compiled call: the samples, their burial and the workspace test
+            ids = [world.ids[i] for i in rows.tolist()]
+            return kernels.mesh().update_samples(
+                world.circles, rows, np.array([self._slot[cid] for cid in ids], dtype=np.int64), circle_phases(ids),
+                float(self.spacing), world.bounds.copy(), *grid.args)
         pts, which = circle_samples(world.circles[rows], [world.ids[i] for i in rows], self.spacing)
         first = np.searchsorted(which, np.arange(len(rows)))
         ordinal = np.arange(len(which)) - first[which]
-        grid = world.centre_grid if local and world.n_circles >= 2 else None
-        if grid is None:
-            keep = on_outer_boundary(world, pts, rows[which])
-        else:  # a few samples of a fresh snapshot: its centre cells, not the candidate grid (``compiled.buried``)
-            keep = np.empty(len(pts), dtype=np.bool_)
-            kernels.mesh().buried_samples(pts, rows[which], *grid.args, keep)
-            keep = ~keep
-        keep &= inside_workspace(world, pts)
+        keep = on_outer_boundary(world, pts, rows[which]) & inside_workspace(world, pts)
         slots = np.array([self._slot[world.ids[i]] for i in rows], dtype=np.int64)
         return pts[keep], slots[which[keep]], ordinal[keep]
 

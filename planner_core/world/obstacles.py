@@ -162,12 +162,16 @@ class World:
             out[bucket.rows[live], 1] = np.flatnonzero(live)
         return out
 
-    @cached_property
+    @property
     def centre_grid(self) -> CentreGrid | None:
-        """The circles by the cell of their centre (``spatial.CentreGrid``), for the few questions an incremental
-        update asks of each snapshot; None with the kernels off or without circles."""
+        """The circles by the cell of their centre (``spatial.CentreGrid``, built once per snapshot), for the few
+        questions an incremental update asks of each snapshot; None with the kernels off or without circles."""
         if kernels.mesh() is None or self.n_circles == 0:
             return None
+        return self._centre_grid
+
+    @cached_property
+    def _centre_grid(self) -> CentreGrid:
         return CentreGrid.build(self.circles)
 
     def near_circles(self, points: np.ndarray, reach: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
