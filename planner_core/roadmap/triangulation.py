@@ -30,15 +30,20 @@ class Buffer:
 
     def append(self, rows: np.ndarray) -> np.ndarray:
         """Append rows; returns their indices."""
-        need = self.n + len(rows)
+        first = self.n
+        self.extend(rows)
+        return np.arange(first, self.n)
+
+    def extend(self, rows: np.ndarray | float, count: int | None = None) -> None:
+        """Append rows (or ``count`` rows of one value)."""
+        n = self.n
+        need = n + (len(rows) if count is None else count)
         if need > len(self.data):
             grown = np.empty((max(need, 2 * len(self.data)),) + self.data.shape[1:], dtype=self.data.dtype)
-            grown[: self.n] = self.data[: self.n]
+            grown[:n] = self.data[:n]
             self.data = grown
-        self.data[self.n:need] = rows
-        idx = np.arange(self.n, need)
+        self.data[n:need] = rows
         self.n = need
-        return idx
 
     @property
     def view(self) -> np.ndarray:
@@ -176,25 +181,25 @@ class Triangulation:
         n_tri = self.tri.n
         self.owner.view[removed] = DEAD
         idx_pts = self.pts.append(new_pts)
-        self.owner.append(new_owner)
-        self.ordinal.append(new_ord)
+        self.owner.extend(new_owner)
+        self.ordinal.extend(new_ord)
         self.alive.view[cavity] = False
         if len(links):
             self.nbr.view[links[:, 0], links[:, 1]] = n_tri + links[:, 2]
         idx = self.tri.append(new_tris)
-        self.nbr.append(new_nbr)
-        self.alive.append(np.ones(len(idx), dtype=bool))
+        self.nbr.extend(new_nbr)
+        self.alive.extend(True, len(idx))
         if jit is None:
             cc_new, cr2_new = circumcircles(self.pts.view, new_tris)
         else:
             cc_new, cr2_new = np.empty((len(new_tris), 2)), np.empty(len(new_tris))
             jit.circumcircles(self.pts.view, new_tris, cc_new, cr2_new)
-        self.cc.append(cc_new)
-        self.cr2.append(cr2_new)
-        self.cr.append(np.sqrt(cr2_new))
+        self.cc.extend(cc_new)
+        self.cr2.extend(cr2_new)
+        self.cr.extend(np.sqrt(cr2_new))
         vt = getattr(self, "_vtri", None)
         if vt is not None:
-            vt.append(np.full(len(new_pts), -1, dtype=np.int64))
+            vt.extend(-1, len(new_pts))
             vt.view[removed] = -1
             for k in range(3):
                 vt.view[new_tris[:, k]] = idx

@@ -322,10 +322,13 @@ class VoronoiGraph:
             want_ord = ordinal[sel]
             have = self._samples_of.get(cid, np.zeros(0, dtype=np.int64))
             have_ord = self._mesh.ordinal.view[have]
-            still = np.isin(have_ord, want_ord)
+            # Ordinals count a circle's samples (at most MAX_PER_CIRCLE): membership by a lookup table.
+            wanted, had = np.zeros(MAX_PER_CIRCLE + 1, dtype=bool), np.zeros(MAX_PER_CIRCLE + 1, dtype=bool)
+            wanted[want_ord], had[have_ord] = True, True
+            still = wanted[have_ord]
             removed.append(have[~still])
             self._samples_of[cid] = have[still]
-            fresh_mask[sel[np.isin(want_ord, have_ord)]] = False
+            fresh_mask[sel[had[want_ord]]] = False
         removed_idx = np.concatenate(removed) if removed else np.zeros(0, dtype=np.int64)
         if near:
             new_pts, new_owner, new_ord = pts[fresh_mask], owner[fresh_mask], ordinal[fresh_mask]
@@ -577,10 +580,10 @@ class VoronoiGraph:
             self._samples_of[cid] = mine if have is None else np.concatenate([have, mine])
         self._keep.view[done.cavity] = False
         n = len(done.new_triangles)
-        self._vclear.append(np.full(n, np.nan))  # computed by ``_refresh_near`` with the others that change
-        self._keep.append(np.zeros((n, 3), dtype=bool))
-        self._seg_clear.append(np.full((n, 3), np.nan))
-        self._side.append(np.zeros(n))
+        self._vclear.extend(np.nan, n)  # computed by ``_refresh_near`` with the others that change
+        self._keep.extend(False, n)
+        self._seg_clear.extend(np.nan, n)
+        self._side.extend(0.0, n)
         touched = np.concatenate([done.new_triangles, done.outer])
         jit = kernels.mesh()
         if jit is None:
