@@ -130,7 +130,9 @@ def _circum(ax, ay, bx, by, cx, cy):  # noqa: ANN001, ANN202
 @njit(cache=True, nogil=True)
 def local_delaunay(x, y):  # noqa: ANN001, ANN201
     """Delaunay triangles (indices into ``x``, ``y``) of a few points: Bowyer-Watson from a super triangle, on
-    coordinates scaled to the points' extent."""
+    coordinates scaled to the points' extent. Each insertion scans the live triangles only (a list of them,
+    swap-removed), and pairs the bad region's sides by an insertion sort of their keys in a reused buffer;
+    triangles are stored in the order they are made."""
     n = len(x)
     x0, x1, y0, y1 = x.min(), x.max(), y.min(), y.max()
     size = max(x1 - x0, y1 - y0)
@@ -147,57 +149,73 @@ def local_delaunay(x, y):  # noqa: ANN001, ANN201
     cap = 8 * n + 16
     tv = np.empty((cap, 3), dtype=np.int64)
     tc = np.empty((cap, 3))
-    live = np.zeros(cap, dtype=np.bool_)
+    act = np.empty(cap, dtype=np.int64)  # the live triangles, unordered
+    where = np.empty(cap, dtype=np.int64)  # each live triangle's place in ``act``
     tv[0, 0], tv[0, 1], tv[0, 2] = n, n + 1, n + 2
     tc[0, 0], tc[0, 1], tc[0, 2] = _circum(px[n], py[n], px[n + 1], py[n + 1], px[n + 2], py[n + 2])
-    live[0] = True
+    act[0], where[0] = 0, 0
+    n_act = 1
     count = 1
     bad = np.empty(cap, dtype=np.int64)
+    keys = np.empty(3 * cap, dtype=np.int64)
+    code = np.empty(3 * cap, dtype=np.int64)  # 3 * (index into ``bad``) + side
     edges = np.empty((3 * cap, 2), dtype=np.int64)
+    big = np.int64(n + 3)
     for i in range(n):
         qx, qy = px[i], py[i]
         nb = 0
-        for t in range(count):
-            if live[t]:
-                dx, dy = tc[t, 0] - qx, tc[t, 1] - qy
-                if dx * dx + dy * dy < tc[t, 2]:
-                    bad[nb] = t
-                    nb += 1
-        # The sides of the bad region's boundary: those of one bad triangle only (sorted side keys; nearly
-        # co-circular samples, a new circle's, make the region large).
-        side_key = np.empty(3 * nb, dtype=np.int64)
+        for a in range(n_act):
+            t = act[a]
+            dx, dy = tc[t, 0] - qx, tc[t, 1] - qy
+            if dx * dx + dy * dy < tc[t, 2]:
+                bad[nb] = t
+                nb += 1
+        # The sides of the bad region's boundary: those of one bad triangle only (keys sorted by insertion;
+        # nearly co-circular samples, a new circle's, make the region large).
+        m = 0
         for a in range(nb):
             t = bad[a]
             for k in range(3):
                 u, v = tv[t, (k + 1) % 3], tv[t, (k + 2) % 3]
-                side_key[3 * a + k] = min(u, v) * np.int64(n + 3) + max(u, v)
-        order = np.argsort(side_key)
+                key = min(u, v) * big + max(u, v)
+                j = m
+                while j > 0 and keys[j - 1] > key:
+                    keys[j], code[j] = keys[j - 1], code[j - 1]
+                    j -= 1
+                keys[j], code[j] = key, 3 * a + k
+                m += 1
         ne = 0
         j = 0
-        while j < 3 * nb:
+        while j < m:
             run = 1
-            while j + run < 3 * nb and side_key[order[j + run]] == side_key[order[j]]:
+            while j + run < m and keys[j + run] == keys[j]:
                 run += 1
             if run == 1:
-                e = order[j]
-                t, k = bad[e // 3], e % 3
+                t, k = bad[code[j] // 3], code[j] % 3
                 edges[ne, 0], edges[ne, 1] = tv[t, (k + 1) % 3], tv[t, (k + 2) % 3]
                 ne += 1
             j += run
-        for a in range(nb):
-            live[bad[a]] = False
-        if count + ne > cap:  # grow (compacting the dead ones away)
-            keep = np.flatnonzero(live[:count])
-            cap2 = 2 * (len(keep) + ne) + 16
+        for a in range(nb):  # swap-remove the bad triangles from the live list
+            t = bad[a]
+            w = where[t]
+            last = act[n_act - 1]
+            act[w], where[last] = last, w
+            n_act -= 1
+        if count + ne > cap:  # grow (the dead stay: the output keeps the order triangles were made in)
+            cap2 = 2 * (count + ne) + 16
             tv2 = np.empty((cap2, 3), dtype=np.int64)
             tc2 = np.empty((cap2, 3))
-            live2 = np.zeros(cap2, dtype=np.bool_)
-            for j in range(len(keep)):
-                tv2[j] = tv[keep[j]]
-                tc2[j] = tc[keep[j]]
-                live2[j] = True
-            tv, tc, live, count = tv2, tc2, live2, len(keep)
+            tv2[:count] = tv[:count]
+            tc2[:count] = tc[:count]
+            tv, tc = tv2, tc2
+            act2 = np.empty(cap2, dtype=np.int64)
+            act2[:n_act] = act[:n_act]
+            where2 = np.empty(cap2, dtype=np.int64)
+            where2[:count] = where[:count]
+            act, where = act2, where2
             bad = np.empty(cap2, dtype=np.int64)
+            keys = np.empty(3 * cap2, dtype=np.int64)
+            code = np.empty(3 * cap2, dtype=np.int64)
             edges2 = np.empty((3 * cap2, 2), dtype=np.int64)
             edges2[:ne] = edges[:ne]
             edges = edges2
@@ -206,8 +224,12 @@ def local_delaunay(x, y):  # noqa: ANN001, ANN201
             u, v = edges[e, 0], edges[e, 1]
             tv[count, 0], tv[count, 1], tv[count, 2] = u, v, i
             tc[count, 0], tc[count, 1], tc[count, 2] = _circum(px[u], py[u], px[v], py[v], qx, qy)
-            live[count] = True
+            act[n_act], where[count] = count, n_act
+            n_act += 1
             count += 1
+    live = np.zeros(count, dtype=np.bool_)
+    for a in range(n_act):
+        live[act[a]] = True
     m = 0
     for t in range(count):
         if live[t] and tv[t, 0] < n and tv[t, 1] < n and tv[t, 2] < n:
