@@ -994,3 +994,51 @@ def update_samples(circles, rows, slots, phase, spacing, bounds, cx, cy, cr, r_m
         keep[s] = not buried[s] and bounds[0] < px < bounds[2] and bounds[1] < py < bounds[3]
     sel = np.flatnonzero(keep)
     return pts[sel], slot[sel], ordinal[sel]
+
+
+@njit(cache=True, nogil=True)
+def commit_mesh(pts, owner, ordinal, vtri, tri, nbr, alive, cc, cr2, cr, n_pts, n_tri, removed, new_pts, new_owner,  # noqa: ANN001
+                new_ord, cavity, new_tris, new_nbr, links):
+    """``Triangulation._commit`` in one call, into the buffers' arrays (room made for the new rows; the first
+    ``n_pts`` samples and ``n_tri`` triangles are in use): removed samples dead, new samples and triangles
+    appended, the cavity dead, the links from outside set, the circumcircles (``circumcircles``) and every
+    sample's triangle, in the reference's order."""
+    k, m = len(new_pts), len(new_tris)
+    for v in removed:
+        owner[v] = -2  # ``triangulation.DEAD``
+    for s in range(k):
+        pts[n_pts + s, 0], pts[n_pts + s, 1] = new_pts[s, 0], new_pts[s, 1]
+        owner[n_pts + s], ordinal[n_pts + s] = new_owner[s], new_ord[s]
+    for t in cavity:
+        alive[t] = False
+    for r in range(len(links)):
+        nbr[links[r, 0], links[r, 1]] = n_tri + links[r, 2]
+    for j in range(m):
+        for c in range(3):
+            tri[n_tri + j, c], nbr[n_tri + j, c] = new_tris[j, c], new_nbr[j, c]
+        alive[n_tri + j] = True
+    circumcircles(pts[:n_pts + k], new_tris, cc[n_tri:n_tri + m], cr2[n_tri:n_tri + m])
+    for j in range(m):
+        cr[n_tri + j] = np.sqrt(cr2[n_tri + j])
+    for s in range(k):
+        vtri[n_pts + s] = -1
+    for v in removed:
+        vtri[v] = -1
+    for c in range(3):
+        for j in range(m):
+            vtri[new_tris[j, c]] = n_tri + j
+
+
+@njit(cache=True, nogil=True)
+def extend_graph(keep, vclear, seg, side, first, m, cavity, touched, nbr, cc, bounds, rr):  # noqa: ANN001
+    """``VoronoiGraph._replace_samples``' per-triangle data for the ``m`` triangles from ``first`` (room made):
+    the cavity's flags cleared, the new rows' clearances unknown, and the longest sides of ``touched``
+    (``edge_sides``)."""
+    for t in cavity:
+        keep[t, 0] = keep[t, 1] = keep[t, 2] = False
+    for t in range(first, first + m):
+        vclear[t] = np.nan
+        keep[t, 0] = keep[t, 1] = keep[t, 2] = False
+        seg[t, 0] = seg[t, 1] = seg[t, 2] = np.nan
+        side[t] = 0.0
+    edge_sides(touched, nbr, cc, bounds, rr, side)

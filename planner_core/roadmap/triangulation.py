@@ -34,6 +34,15 @@ class Buffer:
         self.extend(rows)
         return np.arange(first, self.n)
 
+    def reserve(self, count: int) -> np.ndarray:
+        """Room for ``count`` more rows (``data`` beyond ``n``, for a kernel to fill); returns ``data``."""
+        need = self.n + count
+        if need > len(self.data):
+            grown = np.empty((max(need, 2 * len(self.data)),) + self.data.shape[1:], dtype=self.data.dtype)
+            grown[:self.n] = self.data[:self.n]
+            self.data = grown
+        return self.data
+
     def extend(self, rows: np.ndarray | float, count: int | None = None) -> None:
         """Append rows (or ``count`` rows of one value)."""
         n = self.n
@@ -112,7 +121,19 @@ class Triangulation:
             f(np.sort(removed), i8), f(new_pts), self._seen, self._incav, self._stamp, hint)
         if status != jit.OK:
             return None
-        return self._commit(removed, new_pts, new_owner, new_ord, cavity, new_tris, new_nbr, links, jit)
+        # ``_commit`` in one compiled call, into the buffers (the same rows; the kernels' tests compare the steps)
+        n_pts, n_tri, k, m = self.pts.n, self.tri.n, len(new_pts), len(new_tris)
+        points, triangles = (self.pts, self.owner, self.ordinal, self._vtri), (self.tri, self.nbr, self.alive, self.cc,
+                                                                                self.cr2, self.cr)
+        jit.commit_mesh(*(b.reserve(k) for b in points), *(b.reserve(m) for b in triangles), n_pts, n_tri, removed,
+                        new_pts, f(new_owner, i8), f(new_ord, i8), cavity, new_tris, new_nbr, links)
+        for b in points:
+            b.n += k
+        for b in triangles:
+            b.n += m
+        if m:
+            self._hint = n_tri
+        return Replacement(np.arange(n_pts, n_pts + k), np.arange(n_tri, n_tri + m), links[:, 0].copy(), cavity)
 
     def _vertex_triangles(self) -> np.ndarray:
         """One live triangle of every sample (-1: none), kept up to date by ``_commit`` once it exists: where

@@ -578,19 +578,22 @@ class VoronoiGraph:
             mine = done.new_points[new_owner == slot]
             have = self._samples_of.get(cid)
             self._samples_of[cid] = mine if have is None else np.concatenate([have, mine])
-        self._keep.view[done.cavity] = False
         n = len(done.new_triangles)
-        self._vclear.extend(np.nan, n)  # computed by ``_refresh_near`` with the others that change
-        self._keep.extend(False, n)
-        self._seg_clear.extend(np.nan, n)
-        self._side.extend(0.0, n)
         touched = np.concatenate([done.new_triangles, done.outer])
         jit = kernels.mesh()
         if jit is None:
+            self._keep.view[done.cavity] = False
+            self._vclear.extend(np.nan, n)  # computed by ``_refresh_near`` with the others that change
+            self._keep.extend(False, n)
+            self._seg_clear.extend(np.nan, n)
+            self._side.extend(0.0, n)
             self._update_sides(touched)
-        else:  # the same lengths, compiled (a test compares them)
-            jit.edge_sides(touched, self._mesh.nbr.view, self._mesh.cc.view, kernels.arg(self.world.bounds),
-                           float(self.world.robot_radius), self._side.view)
+        else:  # the same rows and lengths in one compiled call (a test compares ``edge_sides`` with the reference)
+            first, rows = self._keep.n, (self._keep, self._vclear, self._seg_clear, self._side)
+            jit.extend_graph(*(b.reserve(n) for b in rows), first, n, done.cavity, touched, self._mesh.nbr.view,
+                             self._mesh.cc.view, self.world.bounds.copy(), float(self.world.robot_radius))
+            for b in rows:
+                b.n += n
         return done.new_triangles, touched
 
     def _longest_side(self) -> np.ndarray:
