@@ -613,3 +613,4 @@ def warm_up() -> None:
     living.apply([AddCircle(op="add", id="warm", circle=(x + 0.5 * r, y, r))])
     living.apply([MoveCircle(op="move", id="warm", circle=(10.0, 10.0, 0.8))])
     living.apply([RemoveCircle(op="remove", id="warm")])
+    living.graph._segment_clearance(np.zeros((1, 2)), np.ones((1, 2)))  # the step by step refresh's exact check
