@@ -477,14 +477,17 @@ class World:
         new_placed = np.empty((new.n_circles, 2), dtype=np.int64)
         new_placed[:m] = placed[:m]
         new_placed[new_dirty] = -1
-        rows = [b.rows.copy() for b in buckets]
+        rows = [b.rows for b in buckets]  # copied where a row changes (the buckets of ``self`` stay as they are)
+        copied = [False] * len(buckets)
         new_index = new.__dict__.get("index")
         for r in old_dirty.tolist():
             k, pos = placed[r].tolist()
             if k < 0:
                 continue
+            if not copied[k]:
+                rows[k], copied[k] = rows[k].copy(), True
             nr = new_index.get(self.ids[r]) if new_index is not None else None
-            if nr is not None and np.array_equal(new.circles[nr], self.circles[r]):  # only its row changed
+            if nr is not None and new.circles[nr].tolist() == self.circles[r].tolist():  # only its row changed
                 rows[k][pos] = nr
                 new_placed[nr] = k, pos
             else:
@@ -497,7 +500,8 @@ class World:
         if len(loose) > limit or stale > limit:  # too much brute force: ``new`` builds its own trees on demand
             return
         theirs = new.__dict__
-        theirs["buckets"] = tuple(RadiusBucket(rk, b.tree, b.r_max) for rk, b in zip(rows, buckets, strict=True))
+        theirs["buckets"] = tuple(RadiusBucket(rk, b.tree, b.r_max) if c else b
+                                  for rk, b, c in zip(rows, buckets, copied, strict=True))
         theirs["loose"] = np.array(sorted(loose), dtype=np.int64)
         theirs["_placed"] = new_placed
         theirs["_stale"] = stale
