@@ -191,3 +191,34 @@ def test_refresh_fallbacks_keep_the_graph_equal_to_a_rebuilt_one(jit, load, monk
         assert len(calls) >= 10  # the step by step path ran
     else:
         assert not calls and sum(segments) > 0  # the world measured the segments the call left
+
+
+def _scaled(sc, scale: float) -> World:
+    c = np.asarray(sc.circles, dtype=float) * scale
+    return World(c, np.asarray(sc.bounds, dtype=float) * scale, sc.robot_radius * scale, tuple(sc.circle_ids))
+
+
+@pytest.mark.parametrize("scale", [0.01, 1e5])
+def test_compiled_updates_equal_a_rebuild_at_other_scales(jit, load, scale):
+    """Adds on top of circles (overlapping, inside), moves and removes with the kernels on, at the scales the
+    scenes range over: after every step the graph's edges equal a graph built from scratch."""
+    sc = load("forest_200")
+    lw = LivingWorld(_scaled(sc, scale))
+    rng = np.random.default_rng(9)
+    lo, hi = np.array(sc.bounds[:2]) * scale, np.array(sc.bounds[2:]) * scale
+    for step in range(15):
+        kind = ("add", "move", "remove")[step % 3]
+        if kind == "add":
+            x, y, r = lw.world.circles[rng.integers(lw.world.n_circles)]
+            circle = (x + 0.5 * r, y, r * rng.uniform(0.3, 1.5)) if step % 2 else (*rng.uniform(lo, hi), r)
+            op, last = AddCircle(op="add", id=f"x{step}", circle=circle), f"x{step}"
+        elif kind == "move":
+            op = MoveCircle(op="move", id=last, circle=(*rng.uniform(lo, hi), rng.uniform(0.5, 2.0) * scale))
+        else:
+            op = RemoveCircle(op="remove", id=last)
+        assert not lw.apply([op]).rebuilt
+        fresh = build_graph(lw.world, spacing=lw.graph.spacing)
+        unit = scale * 1e-9
+        want = set(map(tuple, np.round(np.sort(fresh.segments(), axis=1).reshape(-1, 4) / unit).astype(np.int64)))
+        got = set(map(tuple, np.round(np.sort(lw.graph.segments(), axis=1).reshape(-1, 4) / unit).astype(np.int64)))
+        assert got == want
