@@ -884,7 +884,8 @@ REFRESHED, RINGS_UNSURE, SEGMENTS_LEFT = 0, 1, 2
 
 
 @njit(cache=True, nogil=True)
-def refresh_near(old_disks, new_disks, far, first_new, fresh_tris, touched_tris, cc, alive, vclear, side, seg, rr,  # noqa: ANN001, ANN201
+def refresh_near(old_disks, new_disks, running, running_n, first_new, fresh_tris, touched_tris, cc, alive, vclear,  # noqa: ANN001, ANN201, E501
+                 side, seg, rr,
                  order, keys, x0, y0, cell, ny, nx, tail, bounds, cx, cy, cr, r_max, gx0, gy0, gcell, gnx, gny,
                  start, items, max_rings, tri, nbr, pts, owner, ordinal, slot_circle, spacing, kappa, keep,
                  brute_pairs):
@@ -892,12 +893,18 @@ def refresh_near(old_disks, new_disks, far, first_new, fresh_tris, touched_tris,
     vertices that changed (``vertex_clearance``), ``near_added``, then ``edge_flags``, the exact segment checks
     over every circle (while at most ``brute_pairs`` segment-circle pairs) and ``set_edge_flags``.
 
-    Returns (status, largest new finite clearance, touched triangles, ok, unsure, need). ``RINGS_UNSURE``: a
-    clearance the centre cells could not decide; nothing but forgotten segment clearances was written, the
+    How far a circle can matter comes from ``VoronoiGraph._bound``'s two running bounds (``running``: the finite
+    vertex clearances' and longest sides' maxima over their first ``running_n`` rows), brought up to date here.
+
+    Returns (status, that reach, touched triangles, ok, unsure, need). ``RINGS_UNSURE``: a clearance the centre
+    cells could not decide; nothing but the running bounds and forgotten segment clearances was written, the
     caller takes the step by step path. ``SEGMENTS_LEFT``: clearances and flags are written except the last
     pass; the caller measures the segments ``need`` and runs ``set_edge_flags``."""
     none = np.zeros(0, dtype=np.int64)
     nob = np.zeros(0, dtype=np.bool_)
+    _raise_bound(running, running_n, 0, vclear, first_new)
+    _raise_bound(running, running_n, 1, side, len(side))
+    far = max(running[0], rr + running[1])
     if len(old_disks):
         redo0, near_old = near_removed(old_disks, far, first_new, cc, alive, vclear, side, seg, rr, order, keys, x0,
                                        y0, cell, ny, nx, tail)
@@ -912,19 +919,21 @@ def refresh_near(old_disks, new_disks, far, first_new, fresh_tris, touched_tris,
     vertex_clearance(p, bounds, cx, cy, cr, r_max, gx0, gy0, gcell, gnx, gny, start, items, max_rings, value, sure)
     for k in range(len(redo)):
         if not sure[k]:
-            return RINGS_UNSURE, -np.inf, none, nob, nob, none
-    grown = -np.inf
+            return RINGS_UNSURE, far, none, nob, nob, none
     for k in range(len(redo)):
         vclear[redo[k]] = value[k]
-        if np.isfinite(value[k]) and value[k] > grown:
-            grown = value[k]
+    if len(redo):  # a clearance may grow past the running bound
+        _raise_bound(running, running_n, 0, vclear, len(vclear))
+        for k in range(len(redo)):
+            if np.isfinite(value[k]) and value[k] > running[0]:
+                running[0] = value[k]
     near_new = near_added(new_disks, far, cc, alive, vclear, side, seg, rr, order, keys, x0, y0, cell, ny, nx,
                           tail) if len(new_disks) else none
     tris = np.unique(np.concatenate((touched_tris, redo0, near_old, near_new)))
     ok, unsure, need = edge_flags(tris, tri, nbr, alive, vclear, cc, seg, pts, owner, ordinal, slot_circle, spacing,
                                   bounds, rr, kappa, False)
     if len(need) * len(cx) > brute_pairs:
-        return SEGMENTS_LEFT, grown, tris, ok, unsure, need
+        return SEGMENTS_LEFT, far, tris, ok, unsure, need
     if len(need):
         a = np.empty((len(need), 2))
         b = np.empty((len(need), 2))
@@ -937,7 +946,18 @@ def refresh_near(old_disks, new_disks, far, first_new, fresh_tris, touched_tris,
         for m in range(len(need)):
             seg[tris[need[m] // 3], need[m] % 3] = out[m]
     set_edge_flags(tris, nbr, ok, unsure, seg, keep, rr)
-    return REFRESHED, grown, tris, ok, unsure, need
+    return REFRESHED, far, tris, ok, unsure, need
+
+
+@njit(cache=True, nogil=True)
+def _raise_bound(running, running_n, k, values, upto):  # noqa: ANN001, ANN202
+    """``VoronoiGraph._bound``: bound ``k`` over the finite ``values[running_n[k]:upto]`` too."""
+    if running_n[k] < upto:
+        for t in range(running_n[k], upto):
+            v = values[t]
+            if np.isfinite(v) and v > running[k]:
+                running[k] = v
+        running_n[k] = upto
 
 
 @njit(cache=True, nogil=True)

@@ -190,7 +190,9 @@ def test_refresh_fallbacks_keep_the_graph_equal_to_a_rebuilt_one(jit, load, monk
     if fallback == "rings":
         assert len(calls) >= 10  # the step by step path ran
     else:
-        assert not calls and sum(segments) > 0  # the world measured the segments the call left
+        # the world measured the segments the call left (the first update, which sizes the window index's
+        # cells, goes step by step)
+        assert len(calls) <= 1 and sum(segments) > 0
 
 
 def _scaled(sc, scale: float) -> World:

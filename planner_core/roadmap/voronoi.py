@@ -88,6 +88,11 @@ class VoronoiGraph:
     # --- construction -------------------------------------------------------------------------------------
     def _build(self, world: World) -> None:
         self.world = world
+        # The update's running state describes the triangles of the build before (a rebuild renumbers them).
+        self._running = np.full(2, -np.inf)  # upper bounds of the finite vertex clearances and longest sides
+        self._running_n = np.zeros(2, dtype=np.int64)  # how many rows of each they have seen
+        for name in ("_xorder", "_xsorted", "_xindex_n", "_rindex_n", "_rorder", "_rsorted", "_cell", "_grid"):
+            self.__dict__.pop(name, None)
         self._slot: dict[str, int] = {cid: i for i, cid in enumerate(world.ids)}  # circle id -> slot
         self._slot_ids: list[str] = list(world.ids)
         self._slot_circle = Buffer(world.circles.copy())
@@ -363,7 +368,7 @@ class VoronoiGraph:
         # vertices a removed circle was nearest to.
         first_new = int(fresh_tris.min()) if len(fresh_tris) else len(vclear)
         # How far a circle can matter: to a vertex it is (or becomes) nearest to, or to an edge it may cut.
-        far = max(self._bound(vclear[:first_new], "_vclear_bound"), rr + self._bound(side, "_side_bound"))
+        far = max(self._bound(vclear[:first_new], 0), rr + self._bound(side, 1))
         touched = [touched_tris]
         exact = [fresh_tris]
         for x, y, r in old_disks:  # removed or moved away: clearance may grow where this circle was nearest
@@ -380,7 +385,7 @@ class VoronoiGraph:
             vclear[redo] = self._vertex_clearance(world, cc[redo])
             grown = vclear[redo][np.isfinite(vclear[redo])]  # a clearance may grow past the running bound
             if len(grown):
-                self._vclear_bound = max(self._bound(vclear, "_vclear_bound"), float(grown.max()))
+                self._running[0] = max(self._bound(vclear, 0), float(grown.max()))
         for i in new_rows:  # added or moved here: clearance shrinks near it, edges near it need a new check
             x, y, r = world.circles[i]
             tris = self._window(x, y, r + far)
@@ -405,23 +410,24 @@ class VoronoiGraph:
         seg, mesh = self._seg_clear.view, self._mesh
         rr = world.robot_radius
         first_new = int(fresh_tris.min()) if len(fresh_tris) else len(vclear)
-        far = max(self._bound(vclear[:first_new], "_vclear_bound"), rr + self._bound(side, "_side_bound"))
-        if len(old_disks) or len(new_disks):
-            self._window_index(max(old_disks[:, 2].max(initial=-np.inf), new_disks[:, 2].max(initial=-np.inf)) + far)
         grid = world.centre_grid
-        if grid is None or not hasattr(self, "_xorder"):
+        if grid is None or not hasattr(self, "_cell") or not (len(old_disks) or len(new_disks)):
+            far = max(self._bound(vclear[:first_new], 0), rr + self._bound(side, 1))
+            if len(old_disks) or len(new_disks):
+                self._window_index(max(old_disks[:, 2].max(initial=-np.inf),
+                                       new_disks[:, 2].max(initial=-np.inf)) + far)
             return self._refresh_near_steps(jit, world, old_disks, new_disks, touched_tris, fresh_tris, far, first_new)
+        self._window_index(0.0)  # its cell size was chosen at the first window
         (x0, y0), ny, nx = self._grid
         bounds = world.bounds.copy()
-        status, grown, tris, ok, unsure, need = jit.refresh_near(
-            old_disks, new_disks, far, first_new, fresh_tris, touched_tris, cc, alive, vclear, side, seg, rr,
+        status, far, tris, ok, unsure, need = jit.refresh_near(
+            old_disks, new_disks, self._running, self._running_n, first_new, fresh_tris, touched_tris, cc, alive,
+            vclear, side, seg, rr,
             self._xorder, self._xsorted, float(x0), float(y0), float(self._cell), ny, nx, self._xindex_n, bounds,
             *grid.args, _MAX_RINGS, mesh.tri.view, mesh.nbr.view, mesh.pts.view, mesh.owner.view, mesh.ordinal.view,
             kernels.arg(self._slot_circle.view), float(self.spacing), KAPPA, self._keep.view, _BRUTE_PAIRS)
-        if status == jit.RINGS_UNSURE:
+        if status == jit.RINGS_UNSURE:  # the running bounds are up to date, nothing else was written but seg
             return self._refresh_near_steps(jit, world, old_disks, new_disks, touched_tris, fresh_tris, far, first_new)
-        if np.isfinite(grown):  # a clearance may grow past the running bound
-            self._vclear_bound = max(self._bound(vclear, "_vclear_bound"), grown)
         if status == jit.SEGMENTS_LEFT:
             t, k = tris[need // 3], need % 3
             seg[t, k] = world.segment_clearance(cc[t], cc[mesh.nbr.view[t, k]])
@@ -450,7 +456,7 @@ class VoronoiGraph:
             vclear[redo] = self._vertex_clearance(world, cc[redo])
             grown = vclear[redo][np.isfinite(vclear[redo])]  # a clearance may grow past the running bound
             if len(grown):
-                self._vclear_bound = max(self._bound(vclear, "_vclear_bound"), float(grown.max()))
+                self._running[0] = max(self._bound(vclear, 0), float(grown.max()))
         if len(new_disks):
             touched.append(jit.near_added(new_disks, far, cc, alive, vclear, side, seg, rr, *index))
         self._refresh_slots_jit(jit, np.concatenate(touched))
@@ -487,18 +493,17 @@ class VoronoiGraph:
         jit.segment_clearance(kernels.arg(a), kernels.arg(b), grid.cx, grid.cy, grid.cr, out)
         return out
 
-    def _bound(self, values: np.ndarray, name: str) -> float:
-        """A running upper bound of the finite ``values`` (kept as attribute ``name``; refreshed on growth)."""
-        seen = getattr(self, name + "_n", 0)
-        bound = getattr(self, name, -np.inf)
+    def _bound(self, values: np.ndarray, k: int) -> float:
+        """A running upper bound of the finite ``values`` (k = 0: vertex clearances, 1: longest sides), refreshed
+        on growth (``kernels_mesh.refresh_near`` keeps the same two bounds)."""
+        seen = int(self._running_n[k])
         if seen < len(values):
             fresh = values[seen:]
             fresh = fresh[np.isfinite(fresh)]
             if len(fresh):
-                bound = max(bound, float(fresh.max()))
-            setattr(self, name, bound)
-            setattr(self, name + "_n", len(values))
-        return bound
+                self._running[k] = max(self._running[k], float(fresh.max()))
+            self._running_n[k] = len(values)
+        return float(self._running[k])
 
     def _window(self, x: float, y: float, radius: float) -> np.ndarray:
         """Live triangles whose circumcentre lies in the square of half-side ``radius`` around (x, y).
