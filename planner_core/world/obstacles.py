@@ -168,11 +168,10 @@ class World:
         questions an incremental update asks of each snapshot; None with the kernels off or without circles."""
         if kernels.mesh() is None or self.n_circles == 0:
             return None
-        return self._centre_grid
-
-    @cached_property
-    def _centre_grid(self) -> CentreGrid:
-        return CentreGrid.build(self.circles)
+        grid = self.__dict__.get("_centre_cells")  # cached by hand: asked several times per snapshot
+        if grid is None:
+            grid = self.__dict__["_centre_cells"] = CentreGrid.build(self.circles)
+        return grid
 
     def near_circles(self, points: np.ndarray, reach: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pairs (point index, circle row) of every circle whose boundary is within ``reach`` of a point
@@ -450,6 +449,8 @@ class World:
         for name, value in (("circles", circles), ("bounds", self.bounds), ("robot_radius", self.robot_radius),
                             ("ids", ids)):
             object.__setattr__(new, name, value)
+        if "extent" in self.__dict__:  # the same bounds
+            new.__dict__["extent"] = self.__dict__["extent"]
         return new
 
     def changed_rows(self, other: World) -> tuple[np.ndarray, np.ndarray]:
