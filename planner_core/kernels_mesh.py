@@ -1062,3 +1062,64 @@ def extend_graph(keep, vclear, seg, side, first, m, cavity, touched, nbr, cc, bo
         seg[t, 0] = seg[t, 1] = seg[t, 2] = np.nan
         side[t] = 0.0
     edge_sides(touched, nbr, cc, bounds, rr, side)
+
+
+@njit(cache=True, nogil=True)
+def cell_index(cc, x0, y0, cell, ny, nx):  # noqa: ANN001, ANN201
+    """``VoronoiGraph._window_index``'s sorted cell index of the circumcentres by a counting sort (stable: the
+    order of ``np.argsort(key, kind="stable")``): the order and the sorted keys (``_cell_key``: column by
+    column, points outside in the border cells, not finite past all)."""
+    n = len(cc)
+    past = nx * ny
+    key = np.empty(n, dtype=np.int64)
+    count = np.zeros(past + 2, dtype=np.int64)
+    for t in range(n):
+        x, y = cc[t, 0], cc[t, 1]
+        if np.isfinite(x) and np.isfinite(y):
+            key[t] = _cell_of(x, x0, cell, nx) * ny + _cell_of(y, y0, cell, ny)
+        else:
+            key[t] = past
+        count[key[t] + 1] += 1
+    for k in range(past + 1):
+        count[k + 1] += count[k]
+    order = np.empty(n, dtype=np.int64)
+    keys = np.empty(n, dtype=np.int64)
+    for t in range(n):
+        at = count[key[t]]
+        order[at], keys[at] = t, key[t]
+        count[key[t]] = at + 1
+    return order, keys
+
+
+@njit(cache=True, nogil=True)
+def merge_cell_index(order, keys, cc, alive, tail, x0, y0, cell, ny, nx):  # noqa: ANN001, ANN201
+    """The window index grown by the triangles from ``tail`` on, its dead triangles dropped: the newer ones
+    keyed (``cell_index``'s keys) and sorted, then merged, older first within a cell. The live part is the
+    order of ``cell_index`` of every triangle (a stable sort: within a cell by triangle number)."""
+    n = len(cc)
+    m = n - tail
+    past = nx * ny
+    fresh_key = np.empty(m, dtype=np.int64)
+    for j in range(m):
+        x, y = cc[tail + j, 0], cc[tail + j, 1]
+        if np.isfinite(x) and np.isfinite(y):
+            fresh_key[j] = _cell_of(x, x0, cell, nx) * ny + _cell_of(y, y0, cell, ny)
+        else:
+            fresh_key[j] = past
+    fresh = np.argsort(fresh_key, kind="mergesort")  # stable: within a cell by triangle number
+    out_order = np.empty(len(order) + m, dtype=np.int64)
+    out_keys = np.empty(len(order) + m, dtype=np.int64)
+    i = j = k = 0
+    while i < len(order) or j < m:
+        if j >= m or (i < len(order) and keys[i] <= fresh_key[fresh[j]]):
+            if alive[order[i]]:
+                out_order[k], out_keys[k] = order[i], keys[i]
+                k += 1
+            i += 1
+        else:
+            t = tail + fresh[j]
+            if alive[t]:
+                out_order[k], out_keys[k] = t, fresh_key[fresh[j]]
+                k += 1
+            j += 1
+    return out_order[:k].copy(), out_keys[:k].copy()

@@ -613,4 +613,10 @@ def warm_up() -> None:
     living.apply([AddCircle(op="add", id="warm", circle=(x + 0.5 * r, y, r))])
     living.apply([MoveCircle(op="move", id="warm", circle=(10.0, 10.0, 0.8))])
     living.apply([RemoveCircle(op="remove", id="warm")])
-    living.graph._segment_clearance(np.zeros((1, 2)), np.ones((1, 2)))  # the step by step refresh's exact check
+    graph = living.graph
+    graph._segment_clearance(np.zeros((1, 2)), np.ones((1, 2)))  # the step by step refresh's exact check
+    jit = kernels.mesh()
+    if jit is not None and hasattr(graph, "_xorder"):  # the window index's merge (after a twentieth more triangles)
+        (x0, y0), ny, nx = graph._grid
+        jit.merge_cell_index(graph._xorder, graph._xsorted, graph._mesh.cc.view, graph._mesh.alive.view,
+                             graph._xindex_n, float(x0), float(y0), float(graph._cell), ny, nx)

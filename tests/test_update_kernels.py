@@ -224,3 +224,34 @@ def test_compiled_updates_equal_a_rebuild_at_other_scales(jit, load, scale):
         want = set(map(tuple, np.round(np.sort(fresh.segments(), axis=1).reshape(-1, 4) / unit).astype(np.int64)))
         got = set(map(tuple, np.round(np.sort(lw.graph.segments(), axis=1).reshape(-1, 4) / unit).astype(np.int64)))
         assert got == want
+
+
+def test_compiled_cell_index_is_the_stable_argsort(jit):
+    """The window index by a counting sort: the order of ``np.argsort(_cell_key(cc), kind="stable")``, with
+    points outside the grid in its border cells and circumcentres that are not finite past every cell."""
+    rng = np.random.default_rng(10)
+    graph = VoronoiGraph.__new__(VoronoiGraph)
+    for scale in (0.01, 1.0, 1e5):
+        cc = rng.uniform(-20, 120, (5000, 2)) * scale
+        cc[::97] = np.nan
+        cc[::89, 0] = np.inf
+        graph._cell, graph._grid = 3.0 * scale, (np.zeros(2), 34, 34)
+        key = graph._cell_key(cc)
+        order, keys = jit.cell_index(cc, 0.0, 0.0, 3.0 * scale, 34, 34)
+        np.testing.assert_array_equal(order, np.argsort(key, kind="stable"))
+        np.testing.assert_array_equal(keys, key[order])
+
+
+def test_merged_cell_index_keeps_the_live_order(jit):
+    """Newer triangles merged into the index (the dead dropped) give the live triangles in the order of the
+    index built from scratch."""
+    rng = np.random.default_rng(11)
+    cc = rng.uniform(-20, 120, (6000, 2))
+    cc[::97] = np.nan
+    alive = rng.random(len(cc)) < 0.7
+    order, keys = jit.cell_index(cc[:4000], 0.0, 0.0, 3.0, 34, 34)
+    got_order, got_keys = jit.merge_cell_index(order, keys, cc, alive, 4000, 0.0, 0.0, 3.0, 34, 34)
+    full_order, full_keys = jit.cell_index(cc, 0.0, 0.0, 3.0, 34, 34)
+    live = alive[full_order]
+    np.testing.assert_array_equal(got_order, full_order[live])
+    np.testing.assert_array_equal(got_keys, full_keys[live])

@@ -545,17 +545,30 @@ class VoronoiGraph:
 
     def _window_index(self, radius: float) -> None:
         """The sorted cell index of the circumcentres (``_window``), built at the first window (cells of half its
-        size) and again when a fifth of the triangles are newer than it."""
+        size) and again when a fifth of the triangles are newer than it; with the kernels on, the newer ones
+        are merged into it (and the dead dropped) once they are a twentieth."""
         n = self._mesh.cc.n
-        if getattr(self, "_xindex_n", 0) * 1.2 < n or not hasattr(self, "_xorder"):
+        jit = kernels.mesh()
+        grow = 1.05 if jit is not None else 1.2  # compiled, a rebuild is one pass: newer triangles are scanned
+        if getattr(self, "_xindex_n", 0) * grow < n or not hasattr(self, "_xorder"):
             if not hasattr(self, "_cell"):
                 lo, hi = self.world.bounds[:2], self.world.bounds[2:]
                 self._cell = max(0.5 * radius, float((hi - lo).max()) / 4096)
                 size = np.ceil((hi - lo) / self._cell).astype(int) + 1
                 self._grid = (lo, int(size[1]), int(size[0]))
-            key = self._cell_key(self._mesh.cc.view)
-            self._xorder = np.argsort(key, kind="stable")
-            self._xsorted = key[self._xorder]
+            (x0, y0), ny, nx = self._grid
+            mesh = self._mesh
+            if jit is not None and hasattr(self, "_xorder"):  # the newer triangles merged in, the dead dropped
+                self._xorder, self._xsorted = jit.merge_cell_index(self._xorder, self._xsorted, mesh.cc.view,
+                                                                   mesh.alive.view, self._xindex_n, float(x0),
+                                                                   float(y0), float(self._cell), ny, nx)
+            elif jit is not None and nx * ny <= 8 * n + 4096:  # a counting sort: the same stable order
+                self._xorder, self._xsorted = jit.cell_index(mesh.cc.view, float(x0), float(y0), float(self._cell),
+                                                             ny, nx)
+            else:
+                key = self._cell_key(self._mesh.cc.view)
+                self._xorder = np.argsort(key, kind="stable")
+                self._xsorted = key[self._xorder]
             self._xindex_n = self._rindex_n = n
             self._rorder, self._rsorted = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
 
