@@ -591,9 +591,15 @@ class VoronoiGraph:
         if done is None:
             return None
         stats.cavity_triangles = len(done.cavity)
-        for slot in np.unique(new_owner):
-            cid = self._slot_ids[int(slot)]
-            mine = done.new_points[new_owner == slot]
+        # The new samples come circle by circle: one run of slots each (else, by slot).
+        cuts = (np.flatnonzero(new_owner[1:] != new_owner[:-1]) + 1).tolist()
+        first, last = ([0, *cuts], [*cuts, len(new_owner)]) if len(new_owner) else ([], [])
+        slots = new_owner[first].tolist()
+        runs = zip(slots, first, last, strict=True) if len(set(slots)) == len(slots) else \
+            ((slot, None, None) for slot in np.unique(new_owner).tolist())
+        for slot, a, b in runs:
+            cid = self._slot_ids[slot]
+            mine = done.new_points[a:b] if a is not None else done.new_points[new_owner == slot]
             have = self._samples_of.get(cid)
             self._samples_of[cid] = mine if have is None else np.concatenate([have, mine])
         n = len(done.new_triangles)
