@@ -45,14 +45,9 @@ class Buffer:
 
     def extend(self, rows: np.ndarray | float, count: int | None = None) -> None:
         """Append rows (or ``count`` rows of one value)."""
-        n = self.n
-        need = n + (len(rows) if count is None else count)
-        if need > len(self.data):
-            grown = np.empty((max(need, 2 * len(self.data)),) + self.data.shape[1:], dtype=self.data.dtype)
-            grown[:n] = self.data[:n]
-            self.data = grown
-        self.data[n:need] = rows
-        self.n = need
+        count = len(rows) if count is None else count
+        self.reserve(count)[self.n:self.n + count] = rows
+        self.n += count
 
     @property
     def view(self) -> np.ndarray:
@@ -195,10 +190,9 @@ class Triangulation:
                             np.array(outer_links, dtype=np.int64).reshape(-1, 3))
 
     def _commit(self, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray, new_ord: np.ndarray,
-                cavity: np.ndarray, new_tris: np.ndarray, new_nbr: np.ndarray, links: np.ndarray,
-                jit=None) -> Replacement:  # noqa: ANN001
+                cavity: np.ndarray, new_tris: np.ndarray, new_nbr: np.ndarray, links: np.ndarray) -> Replacement:
         """Samples, triangles, and the ``links`` (outer triangle, its side, new triangle) from outside into the
-        new triangles; their circumcircles compiled where ``jit`` (``kernels_mesh``) is given."""
+        new triangles (``kernels_mesh.commit_mesh`` is its compiled twin)."""
         n_tri = self.tri.n
         self.owner.view[removed] = DEAD
         idx_pts = self.pts.append(new_pts)
@@ -210,11 +204,7 @@ class Triangulation:
         idx = self.tri.append(new_tris)
         self.nbr.extend(new_nbr)
         self.alive.extend(True, len(idx))
-        if jit is None:
-            cc_new, cr2_new = circumcircles(self.pts.view, new_tris)
-        else:
-            cc_new, cr2_new = np.empty((len(new_tris), 2)), np.empty(len(new_tris))
-            jit.circumcircles(self.pts.view, new_tris, cc_new, cr2_new)
+        cc_new, cr2_new = circumcircles(self.pts.view, new_tris)
         self.cc.extend(cc_new)
         self.cr2.extend(cr2_new)
         self.cr.extend(np.sqrt(cr2_new))
