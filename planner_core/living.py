@@ -605,11 +605,13 @@ def _ms(t0: float) -> float:
 def warm_up() -> None:
     """Load the update's compiled passes (``kernels_mesh``: centre cells, edited overlaps and redundancy, the
     re-triangulation, the refresh near the changed circles) with the types a running update passes: a small
-    living world takes an add on top of a circle, a move and a remove."""
+    living world takes a move (its first update, which goes step by step), an add on top of a circle, a move
+    and a remove."""
     rng = np.random.default_rng(0)
     circles = np.column_stack((rng.uniform(2, 18, (12, 2)), rng.uniform(0.5, 1.5, 12)))
     living = LivingWorld(World(circles, np.array([0.0, 0.0, 20.0, 20.0]), 0.3))
     x, y, r = circles[0]
+    living.apply([MoveCircle(op="move", id="1", circle=(5.0, 15.0, 1.0))])
     living.apply([AddCircle(op="add", id="warm", circle=(x + 0.5 * r, y, r))])
     living.apply([MoveCircle(op="move", id="warm", circle=(10.0, 10.0, 0.8))])
     living.apply([RemoveCircle(op="remove", id="warm")])
