@@ -129,7 +129,23 @@ def cmd_serve(args: argparse.Namespace) -> int:
                           liveliness_grace_s=args.liveliness_grace, ros2=args.ros2 or args.ros2_prefix is not None,
                           ros2_prefix=args.ros2_prefix or "", plan_threads=args.plan_threads,
                           argv=["splinenav", *sys.argv[1:]])
-    return serve(config, announce=lambda line: print(line, flush=True))
+    code = serve(config, announce=lambda line: print(line, flush=True))
+    _exit_now(code)
+    return code  # not reached
+
+
+def _exit_now(code: int) -> None:
+    """End the process without the interpreter's finalisation, once the daemon has closed what it owns (session,
+    workers, views, the recording: ``Daemon.close``). Native threads that outlive it (zenoh's runtime, numba's and
+    BLAS's pools) can wake during finalisation and abort the process (SIGABRT, seen about once in four test-suite
+    runs on a stop by SIGTERM); a stopped daemon has nothing left for finalisation to do."""
+    import logging
+    import os
+
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def _client(args: argparse.Namespace):  # noqa: ANN202 - service.client.Client
