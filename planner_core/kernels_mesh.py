@@ -130,7 +130,9 @@ def _circum(ax, ay, bx, by, cx, cy):  # noqa: ANN001, ANN202
 @njit(cache=True, nogil=True)
 def local_delaunay(x, y):  # noqa: ANN001, ANN201
     """Delaunay triangles (indices into ``x``, ``y``) of a few points: Bowyer-Watson from a super triangle, on
-    coordinates scaled to the points' extent."""
+    coordinates scaled to the points' extent. Each insertion scans the live triangles only (a list of them,
+    swap-removed), and pairs the bad region's sides by an insertion sort of their keys in a reused buffer;
+    triangles are stored in the order they are made."""
     n = len(x)
     x0, x1, y0, y1 = x.min(), x.max(), y.min(), y.max()
     size = max(x1 - x0, y1 - y0)
@@ -147,57 +149,73 @@ def local_delaunay(x, y):  # noqa: ANN001, ANN201
     cap = 8 * n + 16
     tv = np.empty((cap, 3), dtype=np.int64)
     tc = np.empty((cap, 3))
-    live = np.zeros(cap, dtype=np.bool_)
+    act = np.empty(cap, dtype=np.int64)  # the live triangles, unordered
+    where = np.empty(cap, dtype=np.int64)  # each live triangle's place in ``act``
     tv[0, 0], tv[0, 1], tv[0, 2] = n, n + 1, n + 2
     tc[0, 0], tc[0, 1], tc[0, 2] = _circum(px[n], py[n], px[n + 1], py[n + 1], px[n + 2], py[n + 2])
-    live[0] = True
+    act[0], where[0] = 0, 0
+    n_act = 1
     count = 1
     bad = np.empty(cap, dtype=np.int64)
+    keys = np.empty(3 * cap, dtype=np.int64)
+    code = np.empty(3 * cap, dtype=np.int64)  # 3 * (index into ``bad``) + side
     edges = np.empty((3 * cap, 2), dtype=np.int64)
+    big = np.int64(n + 3)
     for i in range(n):
         qx, qy = px[i], py[i]
         nb = 0
-        for t in range(count):
-            if live[t]:
-                dx, dy = tc[t, 0] - qx, tc[t, 1] - qy
-                if dx * dx + dy * dy < tc[t, 2]:
-                    bad[nb] = t
-                    nb += 1
-        # The sides of the bad region's boundary: those of one bad triangle only (sorted side keys; nearly
-        # co-circular samples, a new circle's, make the region large).
-        side_key = np.empty(3 * nb, dtype=np.int64)
+        for a in range(n_act):
+            t = act[a]
+            dx, dy = tc[t, 0] - qx, tc[t, 1] - qy
+            if dx * dx + dy * dy < tc[t, 2]:
+                bad[nb] = t
+                nb += 1
+        # The sides of the bad region's boundary: those of one bad triangle only (keys sorted by insertion;
+        # nearly co-circular samples, a new circle's, make the region large).
+        m = 0
         for a in range(nb):
             t = bad[a]
             for k in range(3):
                 u, v = tv[t, (k + 1) % 3], tv[t, (k + 2) % 3]
-                side_key[3 * a + k] = min(u, v) * np.int64(n + 3) + max(u, v)
-        order = np.argsort(side_key)
+                key = min(u, v) * big + max(u, v)
+                j = m
+                while j > 0 and keys[j - 1] > key:
+                    keys[j], code[j] = keys[j - 1], code[j - 1]
+                    j -= 1
+                keys[j], code[j] = key, 3 * a + k
+                m += 1
         ne = 0
         j = 0
-        while j < 3 * nb:
+        while j < m:
             run = 1
-            while j + run < 3 * nb and side_key[order[j + run]] == side_key[order[j]]:
+            while j + run < m and keys[j + run] == keys[j]:
                 run += 1
             if run == 1:
-                e = order[j]
-                t, k = bad[e // 3], e % 3
+                t, k = bad[code[j] // 3], code[j] % 3
                 edges[ne, 0], edges[ne, 1] = tv[t, (k + 1) % 3], tv[t, (k + 2) % 3]
                 ne += 1
             j += run
-        for a in range(nb):
-            live[bad[a]] = False
-        if count + ne > cap:  # grow (compacting the dead ones away)
-            keep = np.flatnonzero(live[:count])
-            cap2 = 2 * (len(keep) + ne) + 16
+        for a in range(nb):  # swap-remove the bad triangles from the live list
+            t = bad[a]
+            w = where[t]
+            last = act[n_act - 1]
+            act[w], where[last] = last, w
+            n_act -= 1
+        if count + ne > cap:  # grow (the dead stay: the output keeps the order triangles were made in)
+            cap2 = 2 * (count + ne) + 16
             tv2 = np.empty((cap2, 3), dtype=np.int64)
             tc2 = np.empty((cap2, 3))
-            live2 = np.zeros(cap2, dtype=np.bool_)
-            for j in range(len(keep)):
-                tv2[j] = tv[keep[j]]
-                tc2[j] = tc[keep[j]]
-                live2[j] = True
-            tv, tc, live, count = tv2, tc2, live2, len(keep)
+            tv2[:count] = tv[:count]
+            tc2[:count] = tc[:count]
+            tv, tc = tv2, tc2
+            act2 = np.empty(cap2, dtype=np.int64)
+            act2[:n_act] = act[:n_act]
+            where2 = np.empty(cap2, dtype=np.int64)
+            where2[:count] = where[:count]
+            act, where = act2, where2
             bad = np.empty(cap2, dtype=np.int64)
+            keys = np.empty(3 * cap2, dtype=np.int64)
+            code = np.empty(3 * cap2, dtype=np.int64)
             edges2 = np.empty((3 * cap2, 2), dtype=np.int64)
             edges2[:ne] = edges[:ne]
             edges = edges2
@@ -206,8 +224,12 @@ def local_delaunay(x, y):  # noqa: ANN001, ANN201
             u, v = edges[e, 0], edges[e, 1]
             tv[count, 0], tv[count, 1], tv[count, 2] = u, v, i
             tc[count, 0], tc[count, 1], tc[count, 2] = _circum(px[u], py[u], px[v], py[v], qx, qy)
-            live[count] = True
+            act[n_act], where[count] = count, n_act
+            n_act += 1
             count += 1
+    live = np.zeros(count, dtype=np.bool_)
+    for a in range(n_act):
+        live[act[a]] = True
     m = 0
     for t in range(count):
         if live[t] and tv[t, 0] < n and tv[t, 1] < n and tv[t, 2] < n:
@@ -489,3 +511,615 @@ def edge_sides(tris, nbr, cc, bounds, rr, side):  # noqa: ANN001, ANN201
                 if lo_x <= ox <= hi_x and lo_y <= oy <= hi_y:
                     best = max(best, np.hypot(ox - x, oy - y))
         side[t] = best
+
+
+# --- the living world's update: circles by the cell of their centre, windows of triangles ------------------
+@njit(cache=True, nogil=True)
+def _cell_of(v, lo, cell, n):  # noqa: ANN001, ANN202
+    """The cell index of coordinate ``v``, clamped to the grid (``floor`` then ``clip``; nan: the first)."""
+    u = (v - lo) / cell
+    if not u >= 0.0:
+        return 0
+    if u >= n:
+        return n - 1
+    return int(u)
+
+
+@njit(cache=True, nogil=True)
+def centre_grid(circles, max_cells):  # noqa: ANN001, ANN201
+    """``spatial.CentreGrid.build`` in one call: the columns, the largest radius, the grid over the centres (cells
+    of about one circle each, at most ``max_cells`` a side) and ``centre_cells``."""
+    n = len(circles)
+    cx, cy, cr = np.empty(n), np.empty(n), np.empty(n)
+    for c in range(n):
+        cx[c], cy[c], cr[c] = circles[c, 0], circles[c, 1], circles[c, 2]
+    x0, x1, y0, y1, r_max = cx.min(), cx.max(), cy.min(), cy.max(), cr.max()
+    span = max(x1 - x0, y1 - y0, 1e-300)
+    w, h = max(x1 - x0, 1e-12 * span), max(y1 - y0, 1e-12 * span)
+    cell = max(np.sqrt(w * h / n), span / max_cells)
+    nx, ny = int(min(w // cell + 1, max_cells)), int(min(h // cell + 1, max_cells))
+    start, items = centre_cells(cx, cy, x0, y0, cell, nx, ny)
+    return cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items
+
+
+@njit(cache=True, nogil=True)
+def centre_cells(cx, cy, x0, y0, cell, nx, ny):  # noqa: ANN001, ANN201
+    """Circles by the cell of their centre (a counting sort, column by column): ``start`` (nx * ny + 1) and
+    ``items`` (circle rows, ascending within a cell)."""
+    n = len(cx)
+    which = np.empty(n, dtype=np.int64)
+    start = np.zeros(nx * ny + 1, dtype=np.int64)
+    for c in range(n):
+        which[c] = _cell_of(cx[c], x0, cell, nx) * ny + _cell_of(cy[c], y0, cell, ny)
+        start[which[c] + 1] += 1
+    for k in range(nx * ny):
+        start[k + 1] += start[k]
+    fill = start[:-1].copy()
+    items = np.empty(n, dtype=np.int64)
+    for c in range(n):
+        items[fill[which[c]]] = c
+        fill[which[c]] += 1
+    return start, items
+
+
+@njit(cache=True, nogil=True)
+def ring_clearance(p, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items, max_rings, out, sure):  # noqa: ANN001
+    """Exact ``min_c |p - c| - r_c`` by rings of centre cells around each point, stopping once no circle beyond
+    the ring can be nearer (its centre is beyond the ring's edge, its radius at most ``r_max``); ``sure`` false
+    where ``max_rings`` did not suffice (one huge circle, a far point: the caller asks the world)."""
+    for k in range(len(p)):
+        px, py = p[k, 0], p[k, 1]
+        ci, cj = _cell_of(px, x0, cell, nx), _cell_of(py, y0, cell, ny)
+        best = np.inf
+        done = False
+        for ring in range(max_rings + 1):
+            i_lo, i_hi, j_lo, j_hi = ci - ring, ci + ring, cj - ring, cj + ring
+            for i in range(max(i_lo, 0), min(i_hi, nx - 1) + 1):
+                edge_i = i in (i_lo, i_hi)
+                for j in range(max(j_lo, 0), min(j_hi, ny - 1) + 1):
+                    if not edge_i and j != j_lo and j != j_hi:
+                        continue
+                    cid = i * ny + j
+                    for s in range(start[cid], start[cid + 1]):
+                        c = items[s]
+                        d = np.hypot(px - cx[c], py - cy[c]) - cr[c]
+                        if d < best:
+                            best = d
+            gap = np.inf  # every centre not seen yet lies outside the block of cells [i_lo, i_hi] x [j_lo, j_hi]
+            if i_lo > 0:
+                gap = min(gap, px - (x0 + i_lo * cell))
+            if i_hi < nx - 1:
+                gap = min(gap, x0 + (i_hi + 1) * cell - px)
+            if j_lo > 0:
+                gap = min(gap, py - (y0 + j_lo * cell))
+            if j_hi < ny - 1:
+                gap = min(gap, y0 + (j_hi + 1) * cell - py)
+            if gap == np.inf or gap - r_max >= best:
+                done = True
+                break
+        out[k] = best
+        sure[k] = done
+
+
+@njit(cache=True, nogil=True)
+def disk_pairs(q, reach, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items):  # noqa: ANN001, ANN201
+    """Pairs (query, circle row) of every circle whose boundary is within ``reach[i]`` of point ``q[i]``
+    (``|q - c| - r <= reach``; ``World.near_circles``): the centre cells within ``reach + r_max``, or every
+    circle where those cells would outnumber them."""
+    qi, ci = [], []
+    n = len(cx)
+    for k in range(len(q)):
+        px, py, h = q[k, 0], q[k, 1], reach[k] + r_max
+        i0, i1 = _cell_of(px - h, x0, cell, nx), _cell_of(px + h, x0, cell, nx)
+        j0, j1 = _cell_of(py - h, y0, cell, ny), _cell_of(py + h, y0, cell, ny)
+        if (i1 - i0 + 1) * (j1 - j0 + 1) > n:
+            for c in range(n):
+                if np.hypot(px - cx[c], py - cy[c]) - cr[c] <= reach[k]:
+                    qi.append(k)
+                    ci.append(c)
+            continue
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                cid = i * ny + j
+                for s in range(start[cid], start[cid + 1]):
+                    c = items[s]
+                    if np.hypot(px - cx[c], py - cy[c]) - cr[c] <= reach[k]:
+                        qi.append(k)
+                        ci.append(c)
+    a = np.empty(len(qi), dtype=np.int64)
+    b = np.empty(len(qi), dtype=np.int64)
+    for m in range(len(qi)):
+        a[m], b[m] = qi[m], ci[m]
+    return a, b
+
+
+@njit(cache=True, nogil=True)
+def buried_samples(p, owner, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items, out):  # noqa: ANN001
+    """Whether each sample lies strictly inside a circle other than its ``owner`` row (``sampling._buried``,
+    with ``kernels_roadmap.grid_buried``'s test): the centre cells within ``r_max``, or every circle where
+    those cells would outnumber them."""
+    n = len(cx)
+    for k in range(len(p)):
+        px, py = p[k, 0], p[k, 1]
+        out[k] = False
+        i0, i1 = _cell_of(px - r_max, x0, cell, nx), _cell_of(px + r_max, x0, cell, nx)
+        j0, j1 = _cell_of(py - r_max, y0, cell, ny), _cell_of(py + r_max, y0, cell, ny)
+        brute = (i1 - i0 + 1) * (j1 - j0 + 1) > n
+        for i in range(i0 if not brute else 0, (i1 if not brute else 0) + 1):
+            for j in range(j0 if not brute else 0, (j1 if not brute else 0) + 1):
+                lo, hi = (start[i * ny + j], start[i * ny + j + 1]) if not brute else (0, n)
+                for s in range(lo, hi):
+                    c = items[s] if not brute else s
+                    if c != owner[k] and np.hypot(px - cx[c], py - cy[c]) < cr[c] * (1 - 1e-9):
+                        out[k] = True
+                        break
+                if out[k]:
+                    break
+            if out[k]:
+                break
+
+
+@njit(cache=True, nogil=True)
+def _window(x, y, radius, cc, alive, order, keys, x0, y0, cell, ny, nx, tail, found):  # noqa: ANN001, ANN202
+    """``VoronoiGraph._window``: live triangles whose circumcentre lies in the square of half-side ``radius``
+    around (x, y), from the sorted cell index of the triangles before ``tail`` (a few ranges of cell
+    numbers) and a pass over the newer ones; appended to ``found``."""
+    i0, i1 = _cell_of(x - radius, x0, cell, nx), _cell_of(x + radius, x0, cell, nx)
+    j0, j1 = _cell_of(y - radius, y0, cell, ny), _cell_of(y + radius, y0, cell, ny)
+    for i in range(i0, i1 + 1):
+        lo = np.searchsorted(keys, i * ny + j0, side="left")
+        hi = np.searchsorted(keys, i * ny + j1, side="right")
+        for s in range(lo, hi):
+            t = order[s]
+            if alive[t] and abs(cc[t, 1] - y) <= radius and abs(cc[t, 0] - x) <= radius:
+                found.append(t)
+    for t in range(tail, len(cc)):
+        if alive[t] and abs(cc[t, 1] - y) <= radius and abs(cc[t, 0] - x) <= radius:
+            found.append(t)
+
+
+@njit(cache=True, nogil=True)
+def _as_array(items):  # noqa: ANN001, ANN202
+    out = np.empty(len(items), dtype=np.int64)
+    for m in range(len(items)):
+        out[m] = items[m]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def near_removed(disks, far, first_new, cc, alive, vclear, side, seg, rr, order, keys, x0, y0, cell, ny, nx,  # noqa: ANN001, ANN201
+                 tail):
+    """The first half of ``VoronoiGraph._refresh_near``: for each circle ``(x, y, r)`` removed or moved away,
+    the triangles older than ``first_new`` in its window whose vertex it may have been nearest to (their
+    clearance may grow: ``redo``), and those whose edges it may have cut (segment clearances forgotten);
+    returns ``redo`` and every triangle touched."""
+    redo, touched, found = [0], [0], [0]
+    redo.pop()
+    touched.pop()
+    for m in range(len(disks)):
+        x, y, r = disks[m, 0], disks[m, 1], disks[m, 2]
+        found.clear()
+        _window(x, y, r + far, cc, alive, order, keys, x0, y0, cell, ny, nx, tail, found)
+        for t in found:
+            if t >= first_new:
+                continue
+            d = np.hypot(cc[t, 0] - x, cc[t, 1] - y) - r
+            if d <= vclear[t] + 1e-9 * (abs(vclear[t]) + rr):
+                redo.append(t)
+                touched.append(t)
+            if d < rr + side[t]:
+                seg[t, 0] = seg[t, 1] = seg[t, 2] = np.nan
+                touched.append(t)
+    return _as_array(redo), _as_array(touched)
+
+
+@njit(cache=True, nogil=True)
+def near_added(disks, far, cc, alive, vclear, side, seg, rr, order, keys, x0, y0, cell, ny, nx, tail):  # noqa: ANN001, ANN201
+    """The second half of ``VoronoiGraph._refresh_near``: for each circle ``(x, y, r)`` added or moved here, the
+    clearance of the vertices in its window it comes nearer to, and the segment clearances of the edges it
+    may cut forgotten; returns every triangle touched."""
+    touched, found = [0], [0]
+    touched.pop()
+    for m in range(len(disks)):
+        x, y, r = disks[m, 0], disks[m, 1], disks[m, 2]
+        found.clear()
+        _window(x, y, r + far, cc, alive, order, keys, x0, y0, cell, ny, nx, tail, found)
+        for t in found:
+            d = np.hypot(cc[t, 0] - x, cc[t, 1] - y) - r
+            if d < vclear[t]:
+                vclear[t] = d
+                touched.append(t)
+            if d < rr + side[t]:
+                seg[t, 0] = seg[t, 1] = seg[t, 2] = np.nan
+                touched.append(t)
+    return _as_array(touched)
+
+
+@njit(cache=True, nogil=True)
+def vertex_clearance(p, bounds, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items, max_rings, out, sure):  # noqa: ANN001
+    """``VoronoiGraph._vertex_clearance``: the exact clearance of points to the circles and the walls (-inf
+    where a point is not finite); the circles by ``ring_clearance``, only for points less than ``r_max``
+    outside the bounds (no point farther out is nearer to a circle than to the wall). ``sure`` false where
+    the rings did not suffice: the caller measures those another way and takes the minimum with ``out``."""
+    one = np.empty((1, 2))
+    best = np.empty(1)
+    done = np.empty(1, dtype=np.bool_)
+    for k in range(len(p)):
+        px, py = p[k, 0], p[k, 1]
+        sure[k] = True
+        if not (np.isfinite(px) and np.isfinite(py)):
+            out[k] = -np.inf
+            continue
+        wall = min(px - bounds[0], bounds[2] - px, py - bounds[1], bounds[3] - py)
+        if len(cx) and wall > -r_max:
+            one[0, 0], one[0, 1] = px, py
+            ring_clearance(one, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items, max_rings, best, done)
+            wall = min(wall, best[0])
+            sure[k] = done[0]
+        out[k] = wall
+
+
+@njit(cache=True, nogil=True)
+def edit_overlaps(i, j, d, n_old, old_dirty, new_dirty, circles, slack, cx, cy, cr, r_max, x0, y0, cell, nx, ny,  # noqa: ANN001, ANN201
+                  start, items):
+    """``World._edit_overlaps``: the old pairs between unchanged rows, then the pairs of each changed row of
+    ``circles`` (the new world's), found in its centre cells (``disk_pairs`` with the reach ``r (1 + 1e-9) +
+    slack``) and kept where the circles touch, by the same test as ``World._overlaps``."""
+    gone = np.zeros(n_old, dtype=np.bool_)
+    for r in old_dirty:
+        gone[r] = True
+    n = len(circles)
+    dirty = np.zeros(n, dtype=np.bool_)
+    for r in new_dirty:
+        dirty[r] = True
+    q = np.empty((len(new_dirty), 2))
+    reach = np.empty(len(new_dirty))
+    for k in range(len(new_dirty)):
+        q[k, 0], q[k, 1] = circles[new_dirty[k], 0], circles[new_dirty[k], 1]
+        reach[k] = circles[new_dirty[k], 2] * (1 + 1e-9) + slack
+    p, c = disk_pairs(q, reach, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items) if n >= 2 else (
+        np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
+    keep = 0
+    for m in range(len(i)):
+        keep += not (gone[i[m]] or gone[j[m]])
+    oi = np.empty(keep + len(p), dtype=np.int64)
+    oj = np.empty(keep + len(p), dtype=np.int64)
+    od = np.empty(keep + len(p))
+    k = 0
+    for m in range(len(i)):
+        if not (gone[i[m]] or gone[j[m]]):
+            oi[k], oj[k], od[k] = i[m], j[m], d[m]
+            k += 1
+    for m in range(len(p)):
+        a, b = new_dirty[p[m]], c[m]
+        if a == b or (dirty[b] and a > b):  # itself; a pair of two changed circles is found twice: once
+            continue
+        lo, hi = min(a, b), max(a, b)
+        dd = np.hypot(circles[lo, 0] - circles[hi, 0], circles[lo, 1] - circles[hi, 1])
+        if dd <= circles[lo, 2] + circles[hi, 2]:
+            oi[k], oj[k], od[k] = lo, hi, dd
+            k += 1
+    return oi[:k], oj[:k], od[:k]
+
+
+@njit(cache=True, nogil=True)
+def edit_redundant(was_redundant, oi, oj, old_dirty, i, j, d, new_dirty, circles):  # noqa: ANN001, ANN201
+    """``World._edit_redundant``: the old flags, recomputed for the changed rows, the rows that shared an old pair
+    with one, and the rows that share a new pair with any of those."""
+    n, n_old = len(circles), len(was_redundant)
+    out = np.zeros(n, dtype=np.bool_)
+    for r in range(min(n, n_old)):
+        out[r] = was_redundant[r]
+    gone = np.zeros(n_old, dtype=np.bool_)
+    for r in old_dirty:
+        gone[r] = True
+    seed = np.zeros(n, dtype=np.bool_)
+    for r in new_dirty:
+        seed[r] = True
+    for m in range(len(oi)):
+        if gone[oi[m]] and oj[m] < n:
+            seed[oj[m]] = True
+        if gone[oj[m]] and oi[m] < n:
+            seed[oi[m]] = True
+    redo = seed.copy()
+    for m in range(len(i)):
+        if seed[j[m]]:
+            redo[i[m]] = True
+        if seed[i[m]]:
+            redo[j[m]] = True
+    for r in range(n):
+        if redo[r]:
+            out[r] = False
+    for m in range(len(i)):
+        a, b = i[m], j[m]
+        if not (redo[a] or redo[b]):
+            continue
+        ra, rb = circles[a, 2], circles[b, 2]
+        if redo[a] and d[m] + ra <= rb and not (d[m] == 0 and ra == rb):  # a inside b
+            out[a] = True
+        if redo[b] and d[m] + rb <= ra:  # b inside a (an exact duplicate drops the later one)
+            out[b] = True
+    return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def circumcircles(p, tris, cc, cr2):  # noqa: ANN001
+    """``triangulation.circumcircles`` (the same arithmetic in the same order, corners sorted by index, so the
+    same bits; a test compares them) of the few triangles an update adds, into ``cc`` and ``cr2``."""
+    for t in range(len(tris)):
+        i, j, k = tris[t, 0], tris[t, 1], tris[t, 2]
+        if i > j:
+            i, j = j, i
+        if j > k:
+            j, k = k, j
+        if i > j:
+            i, j = j, i
+        ax, ay = p[i, 0], p[i, 1]
+        bx, by = p[j, 0] - ax, p[j, 1] - ay
+        cx, cy = p[k, 0] - ax, p[k, 1] - ay
+        d = 2 * (bx * cy - by * cx)
+        bb, c2 = bx * bx + by * by, cx * cx + cy * cy
+        ux, uy = (cy * bb - by * c2) / d, (bx * c2 - cx * bb) / d
+        cc[t, 0], cc[t, 1] = ax + ux, ay + uy
+        cr2[t] = ux * ux + uy * uy
+
+
+@njit(cache=True, nogil=True)
+def overlapping(i, j, rows, n):  # noqa: ANN001, ANN201
+    """``World.overlapping``: the rows (ascending) that share a pair ``(i, j)`` with one of ``rows``, those
+    themselves excluded."""
+    mark = np.zeros(n, dtype=np.bool_)
+    for r in rows:
+        mark[r] = True
+    hit = np.zeros(n, dtype=np.bool_)
+    for m in range(len(i)):
+        if mark[i[m]] and not mark[j[m]]:
+            hit[j[m]] = True
+        if mark[j[m]] and not mark[i[m]]:
+            hit[i[m]] = True
+    return np.flatnonzero(hit)
+
+
+REFRESHED, RINGS_UNSURE, SEGMENTS_LEFT = 0, 1, 2
+
+
+@njit(cache=True, nogil=True)
+def refresh_near(old_disks, new_disks, running, running_n, first_new, fresh_tris, touched_tris, cc, alive, vclear,  # noqa: ANN001, ANN201, E501
+                 side, seg, rr,
+                 order, keys, x0, y0, cell, ny, nx, tail, bounds, cx, cy, cr, r_max, gx0, gy0, gcell, gnx, gny,
+                 start, items, max_rings, tri, nbr, pts, owner, ordinal, slot_circle, spacing, kappa, keep,
+                 brute_pairs):
+    """``VoronoiGraph._refresh_near`` and its edge flags in one call: ``near_removed``, the clearance of the
+    vertices that changed (``vertex_clearance``), ``near_added``, then ``edge_flags``, the exact segment checks
+    over every circle (while at most ``brute_pairs`` segment-circle pairs) and ``set_edge_flags``.
+
+    How far a circle can matter comes from ``VoronoiGraph._bound``'s two running bounds (``running``: the finite
+    vertex clearances' and longest sides' maxima over their first ``running_n`` rows), brought up to date here.
+
+    Returns (status, that reach, touched triangles, ok, unsure, need). ``RINGS_UNSURE``: a clearance the centre
+    cells could not decide; nothing but the running bounds and forgotten segment clearances was written, the
+    caller takes the step by step path. ``SEGMENTS_LEFT``: clearances and flags are written except the last
+    pass; the caller measures the segments ``need`` and runs ``set_edge_flags``."""
+    none = np.zeros(0, dtype=np.int64)
+    nob = np.zeros(0, dtype=np.bool_)
+    _raise_bound(running, running_n, 0, vclear, first_new)
+    _raise_bound(running, running_n, 1, side, len(side))
+    far = max(running[0], rr + running[1])
+    if len(old_disks):
+        redo0, near_old = near_removed(old_disks, far, first_new, cc, alive, vclear, side, seg, rr, order, keys, x0,
+                                       y0, cell, ny, nx, tail)
+    else:
+        redo0, near_old = none, none
+    redo = np.concatenate((fresh_tris, redo0))
+    value = np.empty(len(redo))
+    sure = np.empty(len(redo), dtype=np.bool_)
+    p = np.empty((len(redo), 2))
+    for k in range(len(redo)):
+        p[k, 0], p[k, 1] = cc[redo[k], 0], cc[redo[k], 1]
+    vertex_clearance(p, bounds, cx, cy, cr, r_max, gx0, gy0, gcell, gnx, gny, start, items, max_rings, value, sure)
+    for k in range(len(redo)):
+        if not sure[k]:
+            return RINGS_UNSURE, far, none, nob, nob, none
+    for k in range(len(redo)):
+        vclear[redo[k]] = value[k]
+    if len(redo):  # a clearance may grow past the running bound
+        _raise_bound(running, running_n, 0, vclear, len(vclear))
+        for k in range(len(redo)):
+            if np.isfinite(value[k]) and value[k] > running[0]:
+                running[0] = value[k]
+    near_new = near_added(new_disks, far, cc, alive, vclear, side, seg, rr, order, keys, x0, y0, cell, ny, nx,
+                          tail) if len(new_disks) else none
+    tris = np.unique(np.concatenate((touched_tris, redo0, near_old, near_new)))
+    ok, unsure, need = edge_flags(tris, tri, nbr, alive, vclear, cc, seg, pts, owner, ordinal, slot_circle, spacing,
+                                  bounds, rr, kappa, False)
+    if len(need) * len(cx) > brute_pairs:
+        return SEGMENTS_LEFT, far, tris, ok, unsure, need
+    if len(need):
+        a = np.empty((len(need), 2))
+        b = np.empty((len(need), 2))
+        for m in range(len(need)):
+            t, k = tris[need[m] // 3], need[m] % 3
+            n = nbr[t, k]
+            a[m, 0], a[m, 1], b[m, 0], b[m, 1] = cc[t, 0], cc[t, 1], cc[n, 0], cc[n, 1]
+        out = np.empty(len(need))
+        segment_clearance(a, b, cx, cy, cr, out)
+        for m in range(len(need)):
+            seg[tris[need[m] // 3], need[m] % 3] = out[m]
+    set_edge_flags(tris, nbr, ok, unsure, seg, keep, rr)
+    return REFRESHED, far, tris, ok, unsure, need
+
+
+@njit(cache=True, nogil=True)
+def _raise_bound(running, running_n, k, values, upto):  # noqa: ANN001, ANN202
+    """``VoronoiGraph._bound``: bound ``k`` over the finite ``values[running_n[k]:upto]`` too."""
+    if running_n[k] < upto:
+        for t in range(running_n[k], upto):
+            v = values[t]
+            if np.isfinite(v) and v > running[k]:
+                running[k] = v
+        running_n[k] = upto
+
+
+@njit(cache=True, nogil=True)
+def segment_clearance(a, b, cx, cy, cr, out):  # noqa: ANN001
+    """Exact ``min_c distance(segment a[i] b[i], centre c) - r_c`` over every circle (``World.segment_clearance``,
+    the segment whole; ``kernels_jit.brute_segment_clearance``'s arithmetic): for the few edges an update checks."""
+    for i in range(len(a)):
+        ax, ay = a[i, 0], a[i, 1]
+        ex, ey = b[i, 0] - ax, b[i, 1] - ay
+        den = ex * ex + ey * ey
+        best = np.inf
+        for c in range(len(cx)):
+            px, py = cx[c] - ax, cy[c] - ay
+            t = (px * ex + py * ey) / den if den > 0 else 0.0
+            t = min(max(t, 0.0), 1.0)
+            dx, dy = px - t * ex, py - t * ey
+            d = np.sqrt(dx * dx + dy * dy) - cr[c]
+            if d < best:
+                best = d
+        out[i] = best
+
+
+_JITTER = 1e-4  # ``sampling.JITTER``
+
+
+@njit(cache=True, nogil=True)
+def update_samples(circles, rows, slots, phase, spacing, bounds, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start,  # noqa: ANN001, ANN201
+                   items):
+    """``VoronoiGraph._circle_samples`` of the few circles ``rows`` of an update: ``sampling.circle_samples`` (the
+    same arithmetic in the same order: the same bits, a test compares them; ``phase`` from the ids), kept where
+    no other circle buries them (``buried_samples``) and inside the workspace; points, slots and ordinals."""
+    total = 0
+    for m in range(len(rows)):
+        total += int(_samples_around(circles[rows[m], 2], spacing))
+    pts = np.empty((total, 2))
+    owner_row = np.empty(total, dtype=np.int64)
+    slot = np.empty(total, dtype=np.int64)
+    ordinal = np.empty(total, dtype=np.int64)
+    s = 0
+    for m in range(len(rows)):
+        x, y, r = circles[rows[m], 0], circles[rows[m], 1], circles[rows[m], 2]
+        count = int(_samples_around(r, spacing))
+        for k in range(count):
+            angle = 2 * np.pi * (k + phase[m]) / count
+            radius = r * (1.0 + _JITTER * ((k * 0.6180339887) % 1.0))
+            pts[s, 0], pts[s, 1] = x + radius * np.cos(angle), y + radius * np.sin(angle)
+            owner_row[s], slot[s], ordinal[s] = rows[m], slots[m], k
+            s += 1
+    buried = np.empty(total, dtype=np.bool_)
+    buried_samples(pts, owner_row, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items, buried)
+    keep = np.empty(total, dtype=np.bool_)
+    for s in range(total):
+        px, py = pts[s, 0], pts[s, 1]
+        keep[s] = not buried[s] and bounds[0] < px < bounds[2] and bounds[1] < py < bounds[3]
+    sel = np.flatnonzero(keep)
+    return pts[sel], slot[sel], ordinal[sel]
+
+
+@njit(cache=True, nogil=True)
+def commit_mesh(pts, owner, ordinal, vtri, tri, nbr, alive, cc, cr2, cr, n_pts, n_tri, removed, new_pts, new_owner,  # noqa: ANN001
+                new_ord, cavity, new_tris, new_nbr, links):
+    """``Triangulation._commit`` in one call, into the buffers' arrays (room made for the new rows; the first
+    ``n_pts`` samples and ``n_tri`` triangles are in use): removed samples dead, new samples and triangles
+    appended, the cavity dead, the links from outside set, the circumcircles (``circumcircles``) and every
+    sample's triangle, in the reference's order."""
+    k, m = len(new_pts), len(new_tris)
+    for v in removed:
+        owner[v] = -2  # ``triangulation.DEAD``
+    for s in range(k):
+        pts[n_pts + s, 0], pts[n_pts + s, 1] = new_pts[s, 0], new_pts[s, 1]
+        owner[n_pts + s], ordinal[n_pts + s] = new_owner[s], new_ord[s]
+    for t in cavity:
+        alive[t] = False
+    for r in range(len(links)):
+        nbr[links[r, 0], links[r, 1]] = n_tri + links[r, 2]
+    for j in range(m):
+        for c in range(3):
+            tri[n_tri + j, c], nbr[n_tri + j, c] = new_tris[j, c], new_nbr[j, c]
+        alive[n_tri + j] = True
+    circumcircles(pts[:n_pts + k], new_tris, cc[n_tri:n_tri + m], cr2[n_tri:n_tri + m])
+    for j in range(m):
+        cr[n_tri + j] = np.sqrt(cr2[n_tri + j])
+    for s in range(k):
+        vtri[n_pts + s] = -1
+    for v in removed:
+        vtri[v] = -1
+    for c in range(3):
+        for j in range(m):
+            vtri[new_tris[j, c]] = n_tri + j
+
+
+@njit(cache=True, nogil=True)
+def extend_graph(keep, vclear, seg, side, first, m, cavity, touched, nbr, cc, bounds, rr):  # noqa: ANN001
+    """``VoronoiGraph._replace_samples``' per-triangle data for the ``m`` triangles from ``first`` (room made):
+    the cavity's flags cleared, the new rows' clearances unknown, and the longest sides of ``touched``
+    (``edge_sides``)."""
+    for t in cavity:
+        keep[t, 0] = keep[t, 1] = keep[t, 2] = False
+    for t in range(first, first + m):
+        vclear[t] = np.nan
+        keep[t, 0] = keep[t, 1] = keep[t, 2] = False
+        seg[t, 0] = seg[t, 1] = seg[t, 2] = np.nan
+        side[t] = 0.0
+    edge_sides(touched, nbr, cc, bounds, rr, side)
+
+
+@njit(cache=True, nogil=True)
+def cell_index(cc, x0, y0, cell, ny, nx):  # noqa: ANN001, ANN201
+    """``VoronoiGraph._window_index``'s sorted cell index of the circumcentres by a counting sort (stable: the
+    order of ``np.argsort(key, kind="stable")``): the order and the sorted keys (``_cell_key``: column by
+    column, points outside in the border cells, not finite past all)."""
+    n = len(cc)
+    past = nx * ny
+    key = np.empty(n, dtype=np.int64)
+    count = np.zeros(past + 2, dtype=np.int64)
+    for t in range(n):
+        x, y = cc[t, 0], cc[t, 1]
+        if np.isfinite(x) and np.isfinite(y):
+            key[t] = _cell_of(x, x0, cell, nx) * ny + _cell_of(y, y0, cell, ny)
+        else:
+            key[t] = past
+        count[key[t] + 1] += 1
+    for k in range(past + 1):
+        count[k + 1] += count[k]
+    order = np.empty(n, dtype=np.int64)
+    keys = np.empty(n, dtype=np.int64)
+    for t in range(n):
+        at = count[key[t]]
+        order[at], keys[at] = t, key[t]
+        count[key[t]] = at + 1
+    return order, keys
+
+
+@njit(cache=True, nogil=True)
+def merge_cell_index(order, keys, cc, alive, tail, x0, y0, cell, ny, nx):  # noqa: ANN001, ANN201
+    """The window index grown by the triangles from ``tail`` on, its dead triangles dropped: the newer ones
+    keyed (``cell_index``'s keys) and sorted, then merged, older first within a cell. The live part is the
+    order of ``cell_index`` of every triangle (a stable sort: within a cell by triangle number)."""
+    n = len(cc)
+    m = n - tail
+    past = nx * ny
+    fresh_key = np.empty(m, dtype=np.int64)
+    for j in range(m):
+        x, y = cc[tail + j, 0], cc[tail + j, 1]
+        if np.isfinite(x) and np.isfinite(y):
+            fresh_key[j] = _cell_of(x, x0, cell, nx) * ny + _cell_of(y, y0, cell, ny)
+        else:
+            fresh_key[j] = past
+    fresh = np.argsort(fresh_key, kind="mergesort")  # stable: within a cell by triangle number
+    out_order = np.empty(len(order) + m, dtype=np.int64)
+    out_keys = np.empty(len(order) + m, dtype=np.int64)
+    i = j = k = 0
+    while i < len(order) or j < m:
+        if j >= m or (i < len(order) and keys[i] <= fresh_key[fresh[j]]):
+            if alive[order[i]]:
+                out_order[k], out_keys[k] = order[i], keys[i]
+                k += 1
+            i += 1
+        else:
+            t = tail + fresh[j]
+            if alive[t]:
+                out_order[k], out_keys[k] = t, fresh_key[fresh[j]]
+                k += 1
+            j += 1
+    return out_order[:k].copy(), out_keys[:k].copy()

@@ -28,6 +28,7 @@ from typing import Literal
 
 import numpy as np
 
+from planner_core import kernels
 from planner_core.optimisation.optimizer import Interrupt, Observer
 from planner_core.planner import Candidate, PlanOutcome, first_path, plan, refine
 from planner_core.roadmap.homotopy import HomotopyClass, References, distinct_routes, homotopy_class, same_class
@@ -158,7 +159,8 @@ class LivingWorld:
 
     def validate(self, ops: Sequence[ObstacleOp]) -> None:
         """Raise ValueError naming the first op that cannot apply (unknown id, duplicate add); no change."""
-        check_ids(set(self._table.ids), ops)
+        known = self._table.row_of  # only the ids the ops name matter: no set of the whole table per batch
+        check_ids({op.id for op in ops if op.id in known}, ops)
 
     def apply(self, ops: Sequence[ObstacleOp], *, observer: Observer | None = None,
               on_switch: Callable[[Repair], None] | None = None, defer: bool = False) -> UpdateReport:
@@ -597,3 +599,26 @@ def _ahead(via: np.ndarray, path: np.ndarray, pose: np.ndarray) -> np.ndarray:
 
 def _ms(t0: float) -> float:
     return (time.perf_counter() - t0) * 1e3
+
+
+@kernels.on_warm_up
+def warm_up() -> None:
+    """Load the update's compiled passes (``kernels_mesh``: centre cells, edited overlaps and redundancy, the
+    re-triangulation, the refresh near the changed circles) with the types a running update passes: a small
+    living world takes a move (its first update, which goes step by step), an add on top of a circle, a move
+    and a remove."""
+    rng = np.random.default_rng(0)
+    circles = np.column_stack((rng.uniform(2, 18, (12, 2)), rng.uniform(0.5, 1.5, 12)))
+    living = LivingWorld(World(circles, np.array([0.0, 0.0, 20.0, 20.0]), 0.3))
+    x, y, r = circles[0]
+    living.apply([MoveCircle(op="move", id="1", circle=(5.0, 15.0, 1.0))])
+    living.apply([AddCircle(op="add", id="warm", circle=(x + 0.5 * r, y, r))])
+    living.apply([MoveCircle(op="move", id="warm", circle=(10.0, 10.0, 0.8))])
+    living.apply([RemoveCircle(op="remove", id="warm")])
+    graph = living.graph
+    graph._segment_clearance(np.zeros((1, 2)), np.ones((1, 2)))  # the step by step refresh's exact check
+    jit = kernels.mesh()
+    if jit is not None and hasattr(graph, "_xorder"):  # the window index's merge (after a twentieth more triangles)
+        (x0, y0), ny, nx = graph._grid
+        jit.merge_cell_index(graph._xorder, graph._xsorted, graph._mesh.cc.view, graph._mesh.alive.view,
+                             graph._xindex_n, float(x0), float(y0), float(graph._cell), ny, nx)

@@ -30,15 +30,24 @@ class Buffer:
 
     def append(self, rows: np.ndarray) -> np.ndarray:
         """Append rows; returns their indices."""
-        need = self.n + len(rows)
+        first = self.n
+        self.extend(rows)
+        return np.arange(first, self.n)
+
+    def reserve(self, count: int) -> np.ndarray:
+        """Room for ``count`` more rows (``data`` beyond ``n``, for a kernel to fill); returns ``data``."""
+        need = self.n + count
         if need > len(self.data):
             grown = np.empty((max(need, 2 * len(self.data)),) + self.data.shape[1:], dtype=self.data.dtype)
-            grown[: self.n] = self.data[: self.n]
+            grown[:self.n] = self.data[:self.n]
             self.data = grown
-        self.data[self.n:need] = rows
-        idx = np.arange(self.n, need)
-        self.n = need
-        return idx
+        return self.data
+
+    def extend(self, rows: np.ndarray | float, count: int | None = None) -> None:
+        """Append rows (or ``count`` rows of one value)."""
+        count = len(rows) if count is None else count
+        self.reserve(count)[self.n:self.n + count] = rows
+        self.n += count
 
     @property
     def view(self) -> np.ndarray:
@@ -107,8 +116,19 @@ class Triangulation:
             f(np.sort(removed), i8), f(new_pts), self._seen, self._incav, self._stamp, hint)
         if status != jit.OK:
             return None
-        return self._commit(removed, new_pts, new_owner, new_ord, cavity, new_tris, new_nbr,
-                            [tuple(x) for x in links.tolist()])
+        # ``_commit`` in one compiled call, into the buffers (the same rows; the kernels' tests compare the steps)
+        n_pts, n_tri, k, m = self.pts.n, self.tri.n, len(new_pts), len(new_tris)
+        points, triangles = (self.pts, self.owner, self.ordinal, self._vtri), (self.tri, self.nbr, self.alive, self.cc,
+                                                                                self.cr2, self.cr)
+        jit.commit_mesh(*(b.reserve(k) for b in points), *(b.reserve(m) for b in triangles), n_pts, n_tri, removed,
+                        new_pts, f(new_owner, i8), f(new_ord, i8), cavity, new_tris, new_nbr, links)
+        for b in points:
+            b.n += k
+        for b in triangles:
+            b.n += m
+        if m:
+            self._hint = n_tri
+        return Replacement(np.arange(n_pts, n_pts + k), np.arange(n_tri, n_tri + m), links[:, 0].copy(), cavity)
 
     def _vertex_triangles(self) -> np.ndarray:
         """One live triangle of every sample (-1: none), kept up to date by ``_commit`` once it exists: where
@@ -166,38 +186,37 @@ class Triangulation:
         if linked is None:
             return None
         new_nbr, outer_links = linked
-        return self._commit(removed, new_pts, new_owner, new_ord, cavity, new_tris, new_nbr, outer_links)
+        return self._commit(removed, new_pts, new_owner, new_ord, cavity, new_tris, new_nbr,
+                            np.array(outer_links, dtype=np.int64).reshape(-1, 3))
 
     def _commit(self, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray, new_ord: np.ndarray,
-                cavity: np.ndarray, new_tris: np.ndarray, new_nbr: np.ndarray,
-                outer_links: list[tuple[int, int, int]]) -> Replacement:
-        """Samples, triangles, and the links from outside into the new triangles."""
+                cavity: np.ndarray, new_tris: np.ndarray, new_nbr: np.ndarray, links: np.ndarray) -> Replacement:
+        """Samples, triangles, and the ``links`` (outer triangle, its side, new triangle) from outside into the
+        new triangles (``kernels_mesh.commit_mesh`` is its compiled twin)."""
         n_tri = self.tri.n
         self.owner.view[removed] = DEAD
         idx_pts = self.pts.append(new_pts)
-        self.owner.append(new_owner)
-        self.ordinal.append(new_ord)
+        self.owner.extend(new_owner)
+        self.ordinal.extend(new_ord)
         self.alive.view[cavity] = False
-        nbr = self.nbr.view
-        for o, ok, j in outer_links:
-            nbr[o, ok] = n_tri + j
+        if len(links):
+            self.nbr.view[links[:, 0], links[:, 1]] = n_tri + links[:, 2]
         idx = self.tri.append(new_tris)
-        self.nbr.append(new_nbr)
-        self.alive.append(np.ones(len(idx), dtype=bool))
+        self.nbr.extend(new_nbr)
+        self.alive.extend(True, len(idx))
         cc_new, cr2_new = circumcircles(self.pts.view, new_tris)
-        self.cc.append(cc_new)
-        self.cr2.append(cr2_new)
-        self.cr.append(np.sqrt(cr2_new))
+        self.cc.extend(cc_new)
+        self.cr2.extend(cr2_new)
+        self.cr.extend(np.sqrt(cr2_new))
         vt = getattr(self, "_vtri", None)
         if vt is not None:
-            vt.append(np.full(len(new_pts), -1, dtype=np.int64))
+            vt.extend(-1, len(new_pts))
             vt.view[removed] = -1
             for k in range(3):
                 vt.view[new_tris[:, k]] = idx
             if len(idx):
                 self._hint = int(idx[0])
-        outer = np.array([o for o, _, _ in outer_links], dtype=np.int64)
-        return Replacement(idx_pts, idx, outer, cavity)
+        return Replacement(idx_pts, idx, links[:, 0].copy(), cavity)
 
 
 def circumcircles(p: np.ndarray, tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -31,6 +31,7 @@ from planner_core.roadmap.sampling import (
     MAX_PER_CIRCLE,
     MIN_PER_CIRCLE,
     WALL,
+    circle_phases,
     circle_samples,
     inside_workspace,
     on_outer_boundary,
@@ -46,6 +47,8 @@ KAPPA = 2.0
 apart along its boundary: two walls meeting at 60 degrees or less form a corridor, a flat boundary does not."""
 
 
+_MAX_RINGS = 24  # rings of centre cells an update's clearance query searches before it asks the world
+_BRUTE_PAIRS = 1 << 16  # segment-circle pairs below which an update's few exact segment checks go over all circles
 _ANCHORS = 64  # nearest free vertices a start or goal tries to see in the bridged search
 _BRIDGE = 3.0  # bridges join free vertices up to this many sample spacings apart (a wall of circles is two thick)
 
@@ -85,6 +88,11 @@ class VoronoiGraph:
     # --- construction -------------------------------------------------------------------------------------
     def _build(self, world: World) -> None:
         self.world = world
+        # The update's running state describes the triangles of the build before (a rebuild renumbers them).
+        self._running = np.full(2, -np.inf)  # upper bounds of the finite vertex clearances and longest sides
+        self._running_n = np.zeros(2, dtype=np.int64)  # how many rows of each they have seen
+        for name in ("_xorder", "_xsorted", "_xindex_n", "_rindex_n", "_rorder", "_rsorted", "_cell", "_grid"):
+            self.__dict__.pop(name, None)
         self._slot: dict[str, int] = {cid: i for i, cid in enumerate(world.ids)}  # circle id -> slot
         self._slot_ids: list[str] = list(world.ids)
         self._slot_circle = Buffer(world.circles.copy())
@@ -136,11 +144,19 @@ class VoronoiGraph:
         jit.mirror_flags(nbr, keep, seg)
         return True
 
-    def _circle_samples(self, world: World, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The outer-boundary samples of the circles ``rows`` of ``world``: points, slots and ordinals."""
+    def _circle_samples(self, world: World, rows: np.ndarray,
+                        local: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The outer-boundary samples of the circles ``rows`` of ``world``: points, slots and ordinals (``local``:
+        the few circles of an update, whose burial the snapshot's centre cells decide when the kernels are on)."""
         rows = np.asarray(rows, dtype=np.int64)
         if len(rows) == 0:
             return np.zeros((0, 2)), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        grid = world.centre_grid if local and world.n_circles >= 2 else None
+        if grid is not None:  # one compiled call: the samples, their burial and the workspace test
+            ids = [world.ids[i] for i in rows.tolist()]
+            return kernels.mesh().update_samples(
+                world.circles, rows, np.array([self._slot[cid] for cid in ids], dtype=np.int64), circle_phases(ids),
+                float(self.spacing), world.bounds.copy(), *grid.args)
         pts, which = circle_samples(world.circles[rows], [world.ids[i] for i in rows], self.spacing)
         first = np.searchsorted(which, np.arange(len(rows)))
         ordinal = np.arange(len(which)) - first[which]
@@ -277,7 +293,8 @@ class VoronoiGraph:
         stats = UpdateStats()
         changed = list(dict.fromkeys(changed))
         old = self.world
-        if world.robot_radius != old.robot_radius or not np.array_equal(world.bounds, old.bounds):
+        if world.robot_radius != old.robot_radius or (world.bounds is not old.bounds
+                                                       and not np.array_equal(world.bounds, old.bounds)):
             raise ValueError("an update keeps the bounds and the robot radius")
         old_index, new_index = old.index, world.index
         old_disks = [old.circles[old_index[c]] for c in changed if c in old_index]
@@ -302,7 +319,7 @@ class VoronoiGraph:
         rows = [new_index[c] for c in changed if c in new_index and not world.redundant[new_index[c]]]
         near = [(cid, new_index[cid]) for cid in touched_ids if cid in new_index]
         rows += [row for _, row in near if not world.redundant[row]]
-        pts, owner, ordinal = self._circle_samples(world, np.array(rows, dtype=np.int64))
+        pts, owner, ordinal = self._circle_samples(world, np.array(rows, dtype=np.int64), local=True)
         fresh_mask = np.ones(len(owner), dtype=bool)  # a changed circle's samples are all new
         for cid, _ in near:
             slot = self._slot[cid]
@@ -310,15 +327,18 @@ class VoronoiGraph:
             want_ord = ordinal[sel]
             have = self._samples_of.get(cid, np.zeros(0, dtype=np.int64))
             have_ord = self._mesh.ordinal.view[have]
-            still = np.isin(have_ord, want_ord)
+            # Ordinals count a circle's samples (at most MAX_PER_CIRCLE): membership by a lookup table.
+            wanted, had = np.zeros(MAX_PER_CIRCLE + 1, dtype=bool), np.zeros(MAX_PER_CIRCLE + 1, dtype=bool)
+            wanted[want_ord], had[have_ord] = True, True
+            still = wanted[have_ord]
             removed.append(have[~still])
             self._samples_of[cid] = have[still]
-            fresh_mask[sel[np.isin(want_ord, have_ord)]] = False
-        extra = [(pts[fresh_mask], owner[fresh_mask], ordinal[fresh_mask])]
+            fresh_mask[sel[had[want_ord]]] = False
         removed_idx = np.concatenate(removed) if removed else np.zeros(0, dtype=np.int64)
-        new_pts = np.concatenate([e[0] for e in extra])
-        new_owner = np.concatenate([e[1] for e in extra])
-        new_ord = np.concatenate([e[2] for e in extra])
+        if near:
+            new_pts, new_owner, new_ord = pts[fresh_mask], owner[fresh_mask], ordinal[fresh_mask]
+        else:
+            new_pts, new_owner, new_ord = pts, owner, ordinal
         stats.removed_samples, stats.added_samples = len(removed_idx), len(new_pts)
         fresh = new_tris = np.zeros(0, dtype=np.int64)
         if len(removed_idx) or len(new_pts):
@@ -329,7 +349,12 @@ class VoronoiGraph:
                 stats.update_ms = (time.perf_counter() - t0) * 1e3
                 return stats
             fresh, new_tris = done
-        self._refresh_near(world, old_disks, new_rows, new_tris, fresh)
+        jit = kernels.mesh()
+        if jit is None:
+            self._refresh_near(world, old_disks, new_rows, new_tris, fresh)
+        else:
+            self._refresh_near_jit(jit, world, np.array(old_disks, dtype=float).reshape(-1, 3),
+                                   np.array(world.circles[new_rows], dtype=float).reshape(-1, 3), new_tris, fresh)
         stats.update_ms = (time.perf_counter() - t0) * 1e3
         return stats
 
@@ -343,7 +368,7 @@ class VoronoiGraph:
         # vertices a removed circle was nearest to.
         first_new = int(fresh_tris.min()) if len(fresh_tris) else len(vclear)
         # How far a circle can matter: to a vertex it is (or becomes) nearest to, or to an edge it may cut.
-        far = max(self._bound(vclear[:first_new], "_vclear_bound"), rr + self._bound(side, "_side_bound"))
+        far = max(self._bound(vclear[:first_new], 0), rr + self._bound(side, 1))
         touched = [touched_tris]
         exact = [fresh_tris]
         for x, y, r in old_disks:  # removed or moved away: clearance may grow where this circle was nearest
@@ -360,7 +385,7 @@ class VoronoiGraph:
             vclear[redo] = self._vertex_clearance(world, cc[redo])
             grown = vclear[redo][np.isfinite(vclear[redo])]  # a clearance may grow past the running bound
             if len(grown):
-                self._vclear_bound = max(self._bound(vclear, "_vclear_bound"), float(grown.max()))
+                self._running[0] = max(self._bound(vclear, 0), float(grown.max()))
         for i in new_rows:  # added or moved here: clearance shrinks near it, edges near it need a new check
             x, y, r = world.circles[i]
             tris = self._window(x, y, r + far)
@@ -375,6 +400,66 @@ class VoronoiGraph:
             self._refresh_slots(np.concatenate(touched))
         else:
             self._refresh_slots_jit(jit, np.concatenate(touched))
+
+    def _refresh_near_jit(self, jit, world: World, old_disks: np.ndarray, new_disks: np.ndarray,  # noqa: ANN001
+                          touched_tris: np.ndarray, fresh_tris: np.ndarray) -> None:
+        """``_refresh_near`` and the edge flags in one compiled call (``kernels_mesh.refresh_near``: the same
+        windows, tests and flags; a test compares the graphs with rebuilt ones); the windows search the sorted
+        cell index and pass over the triangles newer than it. Step by step where the call cannot finish."""
+        cc, vclear, side, alive = self._mesh.cc.view, self._vclear.view, self._side.view, self._mesh.alive.view
+        seg, mesh = self._seg_clear.view, self._mesh
+        rr = world.robot_radius
+        first_new = int(fresh_tris.min()) if len(fresh_tris) else len(vclear)
+        grid = world.centre_grid
+        if grid is None or not hasattr(self, "_cell") or not (len(old_disks) or len(new_disks)):
+            far = max(self._bound(vclear[:first_new], 0), rr + self._bound(side, 1))
+            if len(old_disks) or len(new_disks):
+                self._window_index(max(old_disks[:, 2].max(initial=-np.inf),
+                                       new_disks[:, 2].max(initial=-np.inf)) + far)
+            return self._refresh_near_steps(jit, world, old_disks, new_disks, touched_tris, fresh_tris, far, first_new)
+        self._window_index(0.0)  # its cell size was chosen at the first window
+        (x0, y0), ny, nx = self._grid
+        bounds = world.bounds.copy()
+        status, far, tris, ok, unsure, need = jit.refresh_near(
+            old_disks, new_disks, self._running, self._running_n, first_new, fresh_tris, touched_tris, cc, alive,
+            vclear, side, seg, rr,
+            self._xorder, self._xsorted, float(x0), float(y0), float(self._cell), ny, nx, self._xindex_n, bounds,
+            *grid.args, _MAX_RINGS, mesh.tri.view, mesh.nbr.view, mesh.pts.view, mesh.owner.view, mesh.ordinal.view,
+            kernels.arg(self._slot_circle.view), float(self.spacing), KAPPA, self._keep.view, _BRUTE_PAIRS)
+        if status == jit.RINGS_UNSURE:  # the running bounds are up to date, nothing else was written but seg
+            return self._refresh_near_steps(jit, world, old_disks, new_disks, touched_tris, fresh_tris, far, first_new)
+        if status == jit.SEGMENTS_LEFT:
+            t, k = tris[need // 3], need % 3
+            seg[t, k] = world.segment_clearance(cc[t], cc[mesh.nbr.view[t, k]])
+            jit.set_edge_flags(tris, mesh.nbr.view, ok, unsure, seg, self._keep.view, rr)
+        self._csr = None
+        self._bridge = None
+        self._edge_cache = None
+
+    def _refresh_near_steps(self, jit, world: World, old_disks: np.ndarray, new_disks: np.ndarray,  # noqa: ANN001
+                            touched_tris: np.ndarray, fresh_tris: np.ndarray, far: float, first_new: int) -> None:
+        """``_refresh_near_jit`` call by call (``near_removed``, the world's clearance, ``near_added``, edge flags):
+        where the snapshot has no centre cells, or they could not decide a clearance."""
+        cc, vclear, side, alive = self._mesh.cc.view, self._vclear.view, self._side.view, self._mesh.alive.view
+        seg = self._seg_clear.view
+        rr = world.robot_radius
+        (x0, y0), ny, nx = self._grid if hasattr(self, "_grid") else ((0.0, 0.0), 1, 1)
+        index = (self._xorder, self._xsorted, float(x0), float(y0), float(self._cell), ny, nx, self._xindex_n) \
+            if hasattr(self, "_xorder") else None
+        touched = [touched_tris]
+        redo = fresh_tris
+        if len(old_disks):
+            was_nearest, near = jit.near_removed(old_disks, far, first_new, cc, alive, vclear, side, seg, rr, *index)
+            redo = np.concatenate([fresh_tris, was_nearest])
+            touched.append(near)
+        if len(redo):
+            vclear[redo] = self._vertex_clearance(world, cc[redo])
+            grown = vclear[redo][np.isfinite(vclear[redo])]  # a clearance may grow past the running bound
+            if len(grown):
+                self._running[0] = max(self._bound(vclear, 0), float(grown.max()))
+        if len(new_disks):
+            touched.append(jit.near_added(new_disks, far, cc, alive, vclear, side, seg, rr, *index))
+        self._refresh_slots_jit(jit, np.concatenate(touched))
 
     def _refresh_slots_jit(self, jit, tris: np.ndarray) -> None:  # noqa: ANN001
         """``_refresh_slots`` with the compiled edge flags (``kernels_mesh.edge_flags``; the same flags, a test
@@ -391,24 +476,34 @@ class VoronoiGraph:
                                           rr, KAPPA, False)
         if len(need):
             t, k = tris[need // 3], need % 3
-            seg[t, k] = self.world.segment_clearance(cc[t], cc[nbr[t, k]])
+            seg[t, k] = self._segment_clearance(cc[t], cc[nbr[t, k]])
         jit.set_edge_flags(tris, nbr, ok, unsure, seg, self._keep.view, rr)
         self._csr = None
         self._bridge = None
         self._edge_cache = None
 
-    def _bound(self, values: np.ndarray, name: str) -> float:
-        """A running upper bound of the finite ``values`` (kept as attribute ``name``; refreshed on growth)."""
-        seen = getattr(self, name + "_n", 0)
-        bound = getattr(self, name, -np.inf)
+    def _segment_clearance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """``World.segment_clearance`` of the few edges an update must check exactly: one compiled pass over every
+        circle where that is cheaper than the tree searches (``kernels_mesh.segment_clearance``)."""
+        world, jit = self.world, kernels.mesh()
+        grid = world.centre_grid
+        if jit is None or grid is None or len(grid.cx) * len(a) > _BRUTE_PAIRS:
+            return world.segment_clearance(a, b)
+        out = np.empty(len(a))
+        jit.segment_clearance(kernels.arg(a), kernels.arg(b), grid.cx, grid.cy, grid.cr, out)
+        return out
+
+    def _bound(self, values: np.ndarray, k: int) -> float:
+        """A running upper bound of the finite ``values`` (k = 0: vertex clearances, 1: longest sides), refreshed
+        on growth (``kernels_mesh.refresh_near`` keeps the same two bounds)."""
+        seen = int(self._running_n[k])
         if seen < len(values):
             fresh = values[seen:]
             fresh = fresh[np.isfinite(fresh)]
             if len(fresh):
-                bound = max(bound, float(fresh.max()))
-            setattr(self, name, bound)
-            setattr(self, name + "_n", len(values))
-        return bound
+                self._running[k] = max(self._running[k], float(fresh.max()))
+            self._running_n[k] = len(values)
+        return float(self._running[k])
 
     def _window(self, x: float, y: float, radius: float) -> np.ndarray:
         """Live triangles whose circumcentre lies in the square of half-side ``radius`` around (x, y).
@@ -420,17 +515,7 @@ class VoronoiGraph:
         """
         cc, alive = self._mesh.cc.view, self._mesh.alive.view
         n = len(cc)
-        if getattr(self, "_xindex_n", 0) * 1.2 < n or not hasattr(self, "_xorder"):
-            if not hasattr(self, "_cell"):
-                lo, hi = self.world.bounds[:2], self.world.bounds[2:]
-                self._cell = max(0.5 * radius, float((hi - lo).max()) / 4096)
-                size = np.ceil((hi - lo) / self._cell).astype(int) + 1
-                self._grid = (lo, int(size[1]), int(size[0]))
-            key = self._cell_key(cc)
-            self._xorder = np.argsort(key, kind="stable")
-            self._xsorted = key[self._xorder]
-            self._xindex_n = self._rindex_n = n
-            self._rorder, self._rsorted = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        self._window_index(radius)
         if self._rindex_n < n:  # the newer triangles go into the second, small sorted index
             fresh = np.arange(self._rindex_n, n)
             key = self._cell_key(cc[fresh])
@@ -458,6 +543,35 @@ class VoronoiGraph:
             ok = alive[cand] & (np.abs(cc[cand, 1] - y) <= radius) & (np.abs(cc[cand, 0] - x) <= radius)
         return cand[ok]
 
+    def _window_index(self, radius: float) -> None:
+        """The sorted cell index of the circumcentres (``_window``), built at the first window (cells of half its
+        size) and again when a fifth of the triangles are newer than it; with the kernels on, the newer ones
+        are merged into it (and the dead dropped) once they are a twentieth."""
+        n = self._mesh.cc.n
+        jit = kernels.mesh()
+        grow = 1.05 if jit is not None else 1.2  # compiled, a rebuild is one pass: newer triangles are scanned
+        if getattr(self, "_xindex_n", 0) * grow < n or not hasattr(self, "_xorder"):
+            if not hasattr(self, "_cell"):
+                lo, hi = self.world.bounds[:2], self.world.bounds[2:]
+                self._cell = max(0.5 * radius, float((hi - lo).max()) / 4096)
+                size = np.ceil((hi - lo) / self._cell).astype(int) + 1
+                self._grid = (lo, int(size[1]), int(size[0]))
+            (x0, y0), ny, nx = self._grid
+            mesh = self._mesh
+            if jit is not None and hasattr(self, "_xorder"):  # the newer triangles merged in, the dead dropped
+                self._xorder, self._xsorted = jit.merge_cell_index(self._xorder, self._xsorted, mesh.cc.view,
+                                                                   mesh.alive.view, self._xindex_n, float(x0),
+                                                                   float(y0), float(self._cell), ny, nx)
+            elif jit is not None and nx * ny <= 8 * n + 4096:  # a counting sort: the same stable order
+                self._xorder, self._xsorted = jit.cell_index(mesh.cc.view, float(x0), float(y0), float(self._cell),
+                                                             ny, nx)
+            else:
+                key = self._cell_key(self._mesh.cc.view)
+                self._xorder = np.argsort(key, kind="stable")
+                self._xsorted = key[self._xorder]
+            self._xindex_n = self._rindex_n = n
+            self._rorder, self._rsorted = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+
     def _cell_key(self, p: np.ndarray) -> np.ndarray:
         """Grid cell number (column-major) of points, outside ones in the border cells; not finite: past all."""
         (x0, y0), ny, nx = self._grid
@@ -477,24 +591,33 @@ class VoronoiGraph:
         if done is None:
             return None
         stats.cavity_triangles = len(done.cavity)
-        for slot in np.unique(new_owner):
-            cid = self._slot_ids[int(slot)]
-            mine = done.new_points[new_owner == slot]
+        # The new samples come circle by circle: one run of slots each (else, by slot).
+        cuts = (np.flatnonzero(new_owner[1:] != new_owner[:-1]) + 1).tolist()
+        first, last = ([0, *cuts], [*cuts, len(new_owner)]) if len(new_owner) else ([], [])
+        slots = new_owner[first].tolist()
+        runs = zip(slots, first, last, strict=True) if len(set(slots)) == len(slots) else \
+            ((slot, None, None) for slot in np.unique(new_owner).tolist())
+        for slot, a, b in runs:
+            cid = self._slot_ids[slot]
+            mine = done.new_points[a:b] if a is not None else done.new_points[new_owner == slot]
             have = self._samples_of.get(cid)
             self._samples_of[cid] = mine if have is None else np.concatenate([have, mine])
-        self._keep.view[done.cavity] = False
         n = len(done.new_triangles)
-        self._vclear.append(np.full(n, np.nan))  # computed by ``_refresh_near`` with the others that change
-        self._keep.append(np.zeros((n, 3), dtype=bool))
-        self._seg_clear.append(np.full((n, 3), np.nan))
-        self._side.append(np.zeros(n))
         touched = np.concatenate([done.new_triangles, done.outer])
         jit = kernels.mesh()
         if jit is None:
+            self._keep.view[done.cavity] = False
+            self._vclear.extend(np.nan, n)  # computed by ``_refresh_near`` with the others that change
+            self._keep.extend(False, n)
+            self._seg_clear.extend(np.nan, n)
+            self._side.extend(0.0, n)
             self._update_sides(touched)
-        else:  # the same lengths, compiled (a test compares them)
-            jit.edge_sides(touched, self._mesh.nbr.view, self._mesh.cc.view, kernels.arg(self.world.bounds),
-                           float(self.world.robot_radius), self._side.view)
+        else:  # the same rows and lengths in one compiled call (a test compares ``edge_sides`` with the reference)
+            first, rows = self._keep.n, (self._keep, self._vclear, self._seg_clear, self._side)
+            jit.extend_graph(*(b.reserve(n) for b in rows), first, n, done.cavity, touched, self._mesh.nbr.view,
+                             self._mesh.cc.view, self.world.bounds.copy(), float(self.world.robot_radius))
+            for b in rows:
+                b.n += n
         return done.new_triangles, touched
 
     def _longest_side(self) -> np.ndarray:

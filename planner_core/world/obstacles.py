@@ -8,6 +8,7 @@ overlaps, compound labels and redundancy where rows differ, instead of rebuildin
 
 from __future__ import annotations
 
+import math
 import operator
 import weakref
 from collections.abc import Sequence
@@ -17,12 +18,18 @@ from functools import cached_property
 import numpy as np
 from scipy.spatial import cKDTree
 
+from planner_core import kernels
 from planner_core.world.geometry import point_segment_distance, split_long_segments
-from planner_core.world.spatial import NeighborGrid, edit_grid
+from planner_core.world.spatial import CentreGrid, NeighborGrid, edit_grid
 
 _KNN = 8  # nearest centres looked at before the exact fallback of a clearance query
 _BUCKET_RATIO = 8.0  # radii within this factor share a radius bucket
 _LOOSE_MIN, _LOOSE_MAX = 16, 256  # circles an edited world searches by brute force before its index is rebuilt
+
+
+def _loose_limit(n: int) -> int:
+    """Changed circles an edited world searches by brute force (and rows its grids patch) before it rebuilds."""
+    return min(max(int(2 * math.sqrt(n)), _LOOSE_MIN), _LOOSE_MAX)
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,6 +162,17 @@ class World:
             out[bucket.rows[live], 1] = np.flatnonzero(live)
         return out
 
+    @property
+    def centre_grid(self) -> CentreGrid | None:
+        """The circles by the cell of their centre (``spatial.CentreGrid``, built once per snapshot), for the few
+        questions an incremental update asks of each snapshot; None with the kernels off or without circles."""
+        if kernels.mesh() is None or self.n_circles == 0:
+            return None
+        grid = self.__dict__.get("_centre_cells")  # cached by hand: asked several times per snapshot
+        if grid is None:
+            grid = self.__dict__["_centre_cells"] = CentreGrid.build(self.circles)
+        return grid
+
     def near_circles(self, points: np.ndarray, reach: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pairs (point index, circle row) of every circle whose boundary is within ``reach`` of a point
         (``|p - c| - r <= reach``; a circle around the point counts), searched bucket by bucket."""
@@ -188,7 +206,8 @@ class World:
             grid = None
             if source is not None and margin in source[0]:
                 grids, circles, dirty = source
-                grid = edit_grid(grids[margin], circles, self.circles, dirty, self.bounds, self.robot_radius)
+                grid = edit_grid(grids[margin], circles, self.circles, np.array(sorted(dirty), dtype=np.int64),
+                                 self.bounds, self.robot_radius)
             if grid is None:
                 grid = NeighborGrid.build(self.circles, self.bounds, self.robot_radius, margin)
             cache[margin] = grid
@@ -220,6 +239,9 @@ class World:
     def overlapping(self, rows: np.ndarray) -> np.ndarray:
         """Rows of the circles that intersect or touch one of the circles ``rows`` (those themselves excluded)."""
         i, j, _ = self._overlaps
+        jit = kernels.mesh()
+        if jit is not None:
+            return jit.overlapping(i, j, np.asarray(rows, dtype=np.int64), self.n_circles)
         mark = np.zeros(self.n_circles, dtype=bool)
         mark[np.asarray(rows, dtype=np.int64)] = True
         other = np.unique(np.concatenate([j[mark[i]], i[mark[j]]]))
@@ -364,9 +386,9 @@ class World:
         else:
             n_old, n_new = self.n_circles, len(circles)
             m = min(n_old, n_new)
-            hint = np.unique(np.asarray(rows, dtype=np.int64))
-            old_dirty = np.union1d(hint[hint < n_old], np.arange(m, n_old)).astype(np.int64)
-            new_dirty = np.union1d(hint[hint < n_new], np.arange(m, n_new)).astype(np.int64)
+            hint = set(map(int, rows))  # a few rows: sets, not array unions
+            old_dirty = np.array(sorted({r for r in hint if r < n_old} | set(range(m, n_old))), dtype=np.int64)
+            new_dirty = np.array(sorted({r for r in hint if r < n_new} | set(range(m, n_new))), dtype=np.int64)
             new = self._derived(circles, ids, new_dirty)
         new.__dict__["_parent"] = (weakref.ref(self), old_dirty, new_dirty)
         theirs = new.__dict__
@@ -385,9 +407,15 @@ class World:
         self._pass_grids(new, old_dirty, new_dirty)
         if "_overlaps" in mine:
             theirs["_overlaps"] = self._edit_overlaps(new, old_dirty, new_dirty)
+            jit = kernels.mesh() if "redundant" in mine else None
+            if jit is not None:  # the same flags in one compiled pass (a test compares edited worlds with rebuilt)
+                oi, oj, _ = self._overlaps
+                i, j, d = theirs["_overlaps"]
+                theirs["redundant"] = jit.edit_redundant(self.redundant, oi, oj, old_dirty, i, j, d, new_dirty,
+                                                         new.circles)
             if "labels" in mine:
                 theirs["labels"] = self._edit_labels(new, old_dirty, new_dirty)
-            if "redundant" in mine:
+            if "redundant" in mine and "redundant" not in theirs:
                 theirs["redundant"] = self._edit_redundant(new, old_dirty, new_dirty)
         return new
 
@@ -395,16 +423,15 @@ class World:
         """Let ``new`` patch this world's candidate grids when it needs one (``spatial.edit_grid``), instead of
         building it: the grids themselves are made on demand, and a chain of edits that needs none costs
         nothing but the union of the rows changed since the grids' world."""
-        dirty = np.union1d(old_dirty, new_dirty).astype(np.int64)
         grids = self.__dict__.get("_grids")
         if grids:
-            source = (dict(grids), self.circles, dirty)
+            source = (dict(grids), self.circles, frozenset(old_dirty.tolist()) | frozenset(new_dirty.tolist()))
         else:
             source = self.__dict__.get("_grid_source")
             if source is None:
                 return
-            source = (source[0], source[1], np.union1d(source[2], dirty).astype(np.int64))
-        if len(source[2]) <= int(np.clip(2 * np.sqrt(new.n_circles), _LOOSE_MIN, _LOOSE_MAX)):
+            source = (source[0], source[1], source[2] | frozenset(old_dirty.tolist()) | frozenset(new_dirty.tolist()))
+        if len(source[2]) <= _loose_limit(new.n_circles):  # the rows as a set: a few, joined at every edit
             new.__dict__["_grid_source"] = source
 
     def _derived(self, circles: np.ndarray, ids: tuple[str, ...], dirty: np.ndarray) -> World:
@@ -412,16 +439,18 @@ class World:
         only the dirty rows are checked."""
         if len(ids) != len(circles):
             raise ValueError("ids must be unique, one per circle")
-        c = circles[dirty]
-        if not np.all(np.isfinite(c)):
+        c = circles[dirty].tolist()  # a few rows: plain floats
+        if not all(map(math.isfinite, (v for row in c for v in row))):
             raise ValueError("circles and bounds must be finite")
-        if np.any(c[:, 2] <= 0):
+        if any(row[2] <= 0 for row in c):
             raise ValueError("every circle radius must be > 0")
         circles.setflags(write=False)
         new = object.__new__(World)
         for name, value in (("circles", circles), ("bounds", self.bounds), ("robot_radius", self.robot_radius),
                             ("ids", ids)):
             object.__setattr__(new, name, value)
+        if "extent" in self.__dict__:  # the same bounds
+            new.__dict__["extent"] = self.__dict__["extent"]
         return new
 
     def changed_rows(self, other: World) -> tuple[np.ndarray, np.ndarray]:
@@ -449,14 +478,17 @@ class World:
         new_placed = np.empty((new.n_circles, 2), dtype=np.int64)
         new_placed[:m] = placed[:m]
         new_placed[new_dirty] = -1
-        rows = [b.rows.copy() for b in buckets]
+        rows = [b.rows for b in buckets]  # copied where a row changes (the buckets of ``self`` stay as they are)
+        copied = [False] * len(buckets)
         new_index = new.__dict__.get("index")
         for r in old_dirty.tolist():
             k, pos = placed[r].tolist()
             if k < 0:
                 continue
+            if not copied[k]:
+                rows[k], copied[k] = rows[k].copy(), True
             nr = new_index.get(self.ids[r]) if new_index is not None else None
-            if nr is not None and np.array_equal(new.circles[nr], self.circles[r]):  # only its row changed
+            if nr is not None and new.circles[nr].tolist() == self.circles[r].tolist():  # only its row changed
                 rows[k][pos] = nr
                 new_placed[nr] = k, pos
             else:
@@ -465,11 +497,12 @@ class World:
         dirty = set(new_dirty.tolist())
         loose = {r for r in self.loose.tolist() if r < new.n_circles and r not in dirty}
         loose.update(r for r in dirty if new_placed[r, 0] < 0)
-        limit = int(np.clip(2 * np.sqrt(new.n_circles), _LOOSE_MIN, _LOOSE_MAX))
+        limit = _loose_limit(new.n_circles)
         if len(loose) > limit or stale > limit:  # too much brute force: ``new`` builds its own trees on demand
             return
         theirs = new.__dict__
-        theirs["buckets"] = tuple(RadiusBucket(rk, b.tree, b.r_max) for rk, b in zip(rows, buckets, strict=True))
+        theirs["buckets"] = tuple(RadiusBucket(rk, b.tree, b.r_max) if c else b
+                                  for rk, b, c in zip(rows, buckets, copied, strict=True))
         theirs["loose"] = np.array(sorted(loose), dtype=np.int64)
         theirs["_placed"] = new_placed
         theirs["_stale"] = stale
@@ -479,6 +512,10 @@ class World:
         """The overlap pairs of ``new``: this world's pairs between unchanged rows, and the pairs of the changed
         rows searched anew."""
         i, j, d = self._overlaps
+        grid = new.centre_grid if len(new_dirty) else None
+        if grid is not None:  # in one compiled pass: the same pairs, by the same tests
+            return kernels.mesh().edit_overlaps(i, j, d, self.n_circles, old_dirty, new_dirty, new.circles,
+                                                1e-12 * new.extent, *grid.args)
         gone = np.zeros(self.n_circles, dtype=bool)
         gone[old_dirty] = True
         keep = ~(gone[i] | gone[j])

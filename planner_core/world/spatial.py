@@ -79,6 +79,37 @@ class NeighborGrid:
         return self.table[ij[:, 0] * self.shape[1] + ij[:, 1]]
 
 
+@dataclass(frozen=True)
+class CentreGrid:
+    """The circles by the cell of their centre (cells of about one circle each): what the living world's update
+    asks of each new snapshot (the nearest circle to a few points, the circles near a changed one, the samples
+    another circle buries) is a few cells' circles, where a KD-tree or the candidate grid would cost more to
+    build than the questions. One compiled counting sort (``kernels_mesh.centre_cells``) per snapshot."""
+
+    cx: np.ndarray
+    cy: np.ndarray
+    cr: np.ndarray
+    r_max: float
+    x0: float
+    y0: float
+    cell: float
+    nx: int
+    ny: int
+    start: np.ndarray  # (nx * ny + 1): the circles of cell i * ny + j are items[start[c]:start[c + 1]]
+    items: np.ndarray
+
+    @classmethod
+    def build(cls, circles: np.ndarray) -> CentreGrid:
+        """The grid of ``circles`` (at least one); needs the compiled kernels."""
+        return cls(*kernels.mesh().centre_grid(circles, 1024))
+
+    @property
+    def args(self) -> tuple:
+        """The grid as the kernels take it: ``cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items``."""
+        return (self.cx, self.cy, self.cr, self.r_max, self.x0, self.y0, self.cell, self.nx, self.ny, self.start,
+                self.items)
+
+
 def _cells_near(centres: np.ndarray, radius: np.ndarray, lo: np.ndarray, cell: float,
                 shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Pairs (circle, cell) whose cell centre is within ``radius`` of the circle's centre: each circle's box of
