@@ -92,9 +92,11 @@ def warm_up() -> bool:
     origin = bounds[:2].copy()
     out = np.empty(8, dtype=f8)
     grad = np.empty((3, 2), dtype=f8)
+    band = np.array([[0, 3], [0, 3], [0, 3]], dtype=i8)
     for gradient in (False, True):
-        k.cost_kernel(piece, coef, b, wt, y, origin, 20.0, 1, 1, table, circ, circ, np.array([1.0, 1e-300]), circ, 2.0,
-                      bounds, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05, gradient, out, grad)
+        k.cost_kernel(piece, coef, b, band, wt, y, origin, 20.0, 1, 1, table, circ, circ, np.array([1.0, 1e-300]),
+                      circ, 2.0, bounds, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05, gradient,
+                      out, grad)
     vec = np.zeros((5, 2), dtype=f8)
     s_mem = np.zeros((2, 2), dtype=f8)
     rho = np.zeros((2, 2), dtype=f8)
@@ -102,11 +104,11 @@ def warm_up() -> bool:
     ist[k.LBI_MAXITER], ist[k.LBI_MAXLS] = 2, 2
     fst = np.zeros(17, dtype=f8)
     inv = np.array([1.0, 1e-300])
-    k.spline_lbfgs(piece, coef, b, wt, y, 1.0, origin, 20.0, 1, 1, table, circ, circ, inv, circ, 2.0, bounds, 0.5,
+    k.spline_lbfgs(piece, coef, b, band, wt, y, 1.0, origin, 20.0, 1, 1, table, circ, circ, inv, circ, 2.0, bounds, 0.5,
                    1.0, 1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05, vec, s_mem, s_mem.copy(), rho, ist, fst,
                    3)
     k.lbfgs_tell(vec, s_mem, s_mem.copy(), rho, ist, fst, 1.0)
-    _warm_newton(piece, coef, b, wt, y, (origin, 20.0, 1, 1, table, circ, circ, inv, circ, 2.0, bounds, 0.5, 1.0,
+    _warm_newton(piece, coef, b, band, wt, y, (origin, 20.0, 1, 1, table, circ, circ, inv, circ, 2.0, bounds, 0.5, 1.0,
                                          1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05))
     k.spline_basis(np.array([0.0, 0.4, 0.7, 1.0]), np.array([2, 3, 2], dtype=i8))
     k.dense_spline(y, y.copy(), np.array([0.0, 0.5, 1.0]), 8, 0.5, 100)
@@ -123,16 +125,16 @@ def warm_up() -> bool:
     return True
 
 
-def _warm_newton(piece: np.ndarray, coef: np.ndarray, b: np.ndarray, wt: np.ndarray, y: np.ndarray,
-                 tail: tuple) -> None:
+def _warm_newton(piece: np.ndarray, coef: np.ndarray, b: np.ndarray, band: np.ndarray, wt: np.ndarray,
+                 y: np.ndarray, tail: tuple) -> None:
     """Load the Newton optimiser's kernels with the planner's argument types (one free knot)."""
     nk = _newton
-    nk.cost_hessian(piece, coef, b, wt, y, *tail, np.empty(8), np.empty((3, 2)), np.empty((6, 6)))
+    nk.cost_hessian(piece, coef, b, band, wt, y, *tail, np.empty(8), np.empty((3, 2)), np.empty((6, 6)))
     vec = np.zeros((5, 2))
     ist = np.zeros(8, dtype=np.int64)
     ist[nk.NI_MAXITER], ist[nk.NI_MAXREJ] = 2, 2
     fst = np.zeros(11)
-    nk.spline_newton(piece, coef, b, wt, y, 1.0, *tail, vec, np.zeros((2, 2, 2)), ist, fst, 3)
+    nk.spline_newton(piece, coef, b, band, wt, y, 1.0, *tail, vec, np.zeros((2, 2, 2)), ist, fst, 3)
 
 
 def _warm_mesh() -> None:

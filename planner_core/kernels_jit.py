@@ -20,13 +20,15 @@ T_, R_, L_, A_, TOTAL_, BARRIER_, LENGTH_, MINCLEAR_ = range(8)
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def cost_kernel(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
+def cost_kernel(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
                 bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad):
     """F's terms into ``out`` (8,) and, with ``gradient``, d(F + barrier)/d(knot values) into ``grad`` (m, 2).
 
     The spline comes in local form (``spline.SplineBasis``: ``piece``, ``coef``, ``slopes``): each sample is a
     cubic Hermite piece of two knot values and two knot slopes, so a sample costs a dozen products whatever
     the knot count (the dense rows ``b0 @ y`` of the numpy reference cost one per knot, and a BLAS call).
+    The slope products run over each row's ``band`` (``SplineBasis.band``: the columns outside it are zero), so
+    a long route's hundreds of knots cost O(knots x band), not O(knots^2).
     ``alpha`` NaN means no safety term; ``paper`` the two-sided A. Same formulas as the numpy reference.
     """
     s_count = len(piece)
@@ -36,7 +38,7 @@ def cost_kernel(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy,
     xmin, ymin, xmax, ymax = bounds[0], bounds[1], bounds[2], bounds[3]
     sl = np.zeros((m, 2))  # the knot slopes: slopes @ y
     for i in range(m):
-        for j in range(m):
+        for j in range(band[i, 0], band[i, 1]):
             c = slopes[i, j]
             sl[i, 0] += c * y[j, 0]
             sl[i, 1] += c * y[j, 1]
@@ -242,7 +244,7 @@ def cost_kernel(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy,
         grad[j, 0] = gy[j, 0]
         grad[j, 1] = gy[j, 1]
     for i in range(m):
-        for j in range(m):
+        for j in range(band[i, 0], band[i, 1]):
             c = slopes[i, j]
             grad[j, 0] += c * gs[i, 0]
             grad[j, 1] += c * gs[i, 1]
@@ -777,7 +779,7 @@ def _dcstep(stx, fx, dx, sty, fy, dy, stp, fp, dp, brackt, stpmin, stpmax):  # n
 
 
 @njit(cache=True, nogil=True)
-def spline_lbfgs(piece, coef, slopes, wt, base, sigma, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
+def spline_lbfgs(piece, coef, slopes, band, wt, base, sigma, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
                  bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin,
                  vec, s_mem, y_mem, rho, ist, fst, max_evals):
     """Up to ``max_evals`` steps of ``lbfgs_tell`` on F + barrier of the spline through ``base`` (start, via
@@ -794,8 +796,8 @@ def spline_lbfgs(piece, coef, slopes, wt, base, sigma, origin, cell, nx, ny, tab
         for r in range(1, m - 1):
             y[r, 0] = base[r, 0] + sigma * xt[2 * (r - 1)]
             y[r, 1] = base[r, 1] + sigma * xt[2 * (r - 1) + 1]
-        cost_kernel(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds, rr, l0,
-                    g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, True, out, grad)
+        cost_kernel(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds, rr,
+                    l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, True, out, grad)
         for r in range(1, m - 1):
             gt[2 * (r - 1)] = sigma * grad[r, 0]
             gt[2 * (r - 1) + 1] = sigma * grad[r, 1]

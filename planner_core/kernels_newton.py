@@ -24,7 +24,7 @@ NT_RUNNING, NT_CONVERGED, NT_MAXITER, NT_STALLED = range(4)
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
+def cost_hessian(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
                  bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, out, grad, hess):
     """``cost_kernel``'s F terms into ``out`` (8,) and gradient into ``grad`` (m, 2) (the same formulas, in one
     pass with the rest), and the Hessian of F + barrier with respect to the knot values ``y`` (m, 2) into
@@ -37,7 +37,7 @@ def cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy
     xmin, ymin, xmax, ymax = bounds[0], bounds[1], bounds[2], bounds[3]
     sl = np.zeros((m, 2))
     for i in range(m):
-        for j in range(m):
+        for j in range(band[i, 0], band[i, 1]):
             c = slopes[i, j]
             sl[i, 0] += c * y[j, 0]
             sl[i, 1] += c * y[j, 1]
@@ -424,7 +424,7 @@ def chol_solve(up, b, out):  # noqa: ANN001
 
 
 @njit(cache=True, nogil=True)
-def _evaluate(piece, coef, slopes, wt, base, sigma, x, origin, cell, nx, ny, table, cx, cy, cr,  # noqa: ANN001, ANN202
+def _evaluate(piece, coef, slopes, band, wt, base, sigma, x, origin, cell, nx, ny, table, cx, cy, cr,  # noqa: ANN001, ANN202
               inv_inf, cap, bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, g_out, h_out,
               y, grad, out, hy):
     """F + barrier at the variables ``x`` (knots = base + sigma x), its gradient and Hessian in x (the free
@@ -433,8 +433,8 @@ def _evaluate(piece, coef, slopes, wt, base, sigma, x, origin, cell, nx, ny, tab
     for r in range(1, m - 1):
         y[r, 0] = base[r, 0] + sigma * x[2 * (r - 1)]
         y[r, 1] = base[r, 1] + sigma * x[2 * (r - 1) + 1]
-    cost_hessian(piece, coef, slopes, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds, rr, l0,
-                 g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, out, grad, hy)
+    cost_hessian(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds, rr,
+                 l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, out, grad, hy)
     n = h_out.shape[0]
     s2 = sigma * sigma
     for i in range(n):
@@ -445,7 +445,7 @@ def _evaluate(piece, coef, slopes, wt, base, sigma, x, origin, cell, nx, ny, tab
 
 
 @njit(cache=True, nogil=True)
-def spline_newton(piece, coef, slopes, wt, base, sigma, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
+def spline_newton(piece, coef, slopes, band, wt, base, sigma, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
                   bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin,
                   vec, hmat, ist, fst, max_evals):
     """Up to ``max_evals`` evaluations (F, gradient and Hessian at a point) of ``newton.newton_numpy``'s
@@ -468,7 +468,7 @@ def spline_newton(piece, coef, slopes, wt, base, sigma, origin, cell, nx, ny, ta
     ht = hmat[1]
     evals = 0
     if ist[NI_PHASE] == 0:  # the start: F, gradient and Hessian at x
-        fst[NF_F] = _evaluate(piece, coef, slopes, wt, base, sigma, x, origin, cell, nx, ny, table, cx, cy, cr,
+        fst[NF_F] = _evaluate(piece, coef, slopes, band, wt, base, sigma, x, origin, cell, nx, ny, table, cx, cy, cr,
                               inv_inf, cap, bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight,
                               bmargin, g, h, y, grad, out, hy)
         ist[NI_EVALS] += 1
@@ -514,7 +514,7 @@ def spline_newton(piece, coef, slopes, wt, base, sigma, origin, cell, nx, ny, ta
             pred -= g[i] * p[i] + 0.5 * p[i] * hp
         for i in range(n):
             xt[i] = x[i] + p[i]
-        ft = _evaluate(piece, coef, slopes, wt, base, sigma, xt, origin, cell, nx, ny, table, cx, cy, cr, inv_inf,
+        ft = _evaluate(piece, coef, slopes, band, wt, base, sigma, xt, origin, cell, nx, ny, table, cx, cy, cr, inv_inf,
                        cap, bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gt, ht, y,
                        grad, out, hy)
         ist[NI_EVALS] += 1

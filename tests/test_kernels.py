@@ -267,3 +267,44 @@ def test_every_compiled_kernel_releases_the_gil():
     compiled = {name: f for name, f in vars(jit).items() if isinstance(f, CPUDispatcher)}
     assert {"cost_kernel", "spline_lbfgs", "lbfgs_tell", "spline_basis", "dense_spline"} <= set(compiled)
     assert [name for name, f in compiled.items() if not f.targetoptions.get("nogil")] == []
+
+
+@pytest.mark.parametrize("m", [128, 301, 700])
+def test_banded_slope_map_equals_scipys_cubic_spline(m):
+    """From ``BANDED_FROM`` knots the slopes' map is the tridiagonal solve cut to its band: the knot slopes it
+    gives equal scipy's not-a-knot CubicSpline (an independent oracle) to rounding, on knots whose spacing
+    varies twentyfold, and the band holds every non-zero entry."""
+    from scipy.interpolate import CubicSpline
+
+    from planner_core.optimisation.spline import BANDED_FROM, slope_matrix
+
+    assert m >= BANDED_FROM
+    rng = np.random.default_rng(m)
+    x = np.concatenate([[0.0], np.cumsum(rng.uniform(0.05, 1.0, m - 1))])
+    x /= x[-1]
+    y = rng.normal(0.0, 1e3, (m, 2))
+    d = slope_matrix(x)
+    want = CubicSpline(x, y, bc_type="not-a-knot")(x, 1)
+    np.testing.assert_allclose(d @ y, want, rtol=0, atol=1e-9 * np.abs(want).max())
+    assert np.count_nonzero(d) < 0.5 * m * m  # cut to a band, not dense
+    basis = SplineBasis.create(x, 4)
+    lo, hi = basis.band[:, 0], basis.band[:, 1]
+    cols = np.arange(m)
+    outside = (cols[None, :] < lo[:, None]) | (cols[None, :] >= hi[:, None])
+    assert not basis.slopes[outside].any()
+
+
+@pytest.mark.parametrize("scale", SCALES)
+def test_cost_kernel_equals_numpy_reference_on_a_long_route(scale):
+    """A spline of 200 via points (a long route's dense retry): the banded slope products give the numpy
+    reference's F, barrier and gradient (which multiply by the whole matrix) to rounding."""
+    world = _forest(scale, 11)
+    basis, pts, start, goal = _spline(world, 11, 200)
+    assert basis.band[:, 1].max() - basis.band[:, 0].min() == len(pts)  # the band is per row, not the whole
+    assert (basis.band[:, 1] - basis.band[:, 0]).max() < len(pts)
+    cost = CostFunction(world, start, goal, (5.0, 0.1, 0.1, 1.0), 3.0 * scale)
+    ref, g_ref = cost._evaluate_numpy(basis, pts, True)
+    got, g_got = cost._evaluate_kernel(basis, pts, True)
+    for name in ("T", "R", "L", "A", "total", "barrier", "length"):
+        assert getattr(got, name) == pytest.approx(getattr(ref, name), rel=1e-9, abs=0), name
+    np.testing.assert_allclose(g_got, g_ref, rtol=0, atol=1e-9 * np.abs(g_ref).max())

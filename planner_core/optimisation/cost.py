@@ -146,7 +146,7 @@ class CostFunction:
         f = kernels.arg
         g1, g2, g3, g4 = (float(g) for g in self.weights)
         alpha = np.nan if self.alpha is None else float(self.alpha)
-        head = (f(basis.piece, np.int64), f(basis.coef), f(basis.slopes), f(basis.weights))
+        head = (f(basis.piece, np.int64), f(basis.coef), f(basis.slopes), basis.band, f(basis.weights))
         tail = (*self._kernel_args, float(self.world.robot_radius), float(self.l0), g1, g2, g3, g4, alpha,
                 self.safety == "paper", STEEPNESS, BETA, BARRIER_WEIGHT, BARRIER_MARGIN)
         return head, tail

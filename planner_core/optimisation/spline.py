@@ -46,7 +46,36 @@ def slope_matrix(knots: np.ndarray) -> np.ndarray:
         return np.array([[-1.0, 1.0], [-1.0, 1.0]]) / h
     jit = _compiled()
     a, b = jit.slope_system(kernels.arg(x), 2.0) if jit is not None else _slope_system(x)
-    return _solve(a, b)
+    return _solve(a, b) if m < BANDED_FROM else _solve_banded(a, b)
+
+
+BANDED_FROM = 128
+"""Knots from which the slopes' map is solved as the tridiagonal system it is and cut to its band: a long
+route's dense via points (hundreds of knots) would cost LAPACK's dense O(m^3) solve per basis and O(m^2) slope
+products per cost evaluation. Below, the dense solve (the same bits as before)."""
+BAND_CUT = 2.0**-60
+"""The map's entries fall off geometrically away from the diagonal; those below this fraction of their row's
+largest are set to zero, below the rounding of the row's products with the knot values (each term of which is
+at most the row's largest entry times a knot value)."""
+
+
+def _solve_banded(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a @ D = b`` for the tridiagonal ``a`` (O(m^2) for the dense right-hand side), then cut to the band."""
+    from scipy.linalg import solve_banded
+
+    ab = np.zeros((3, len(a)))
+    ab[0, 1:] = np.diagonal(a, 1)
+    ab[1] = np.diagonal(a)
+    ab[2, :-1] = np.diagonal(a, -1)
+    try:
+        d = solve_banded((1, 1), ab, b, check_finite=False)
+    except np.linalg.LinAlgError:
+        d = None
+    if d is None or not np.isfinite(d).all():  # singular (coincident knots): numpy's own error, as the dense solve
+        return np.linalg.solve(a, b)
+    big = np.abs(d).max(axis=1, keepdims=True)
+    d[np.abs(d) < big * BAND_CUT] = 0.0
+    return d
 
 
 def _slope_system(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -175,6 +204,17 @@ class SplineBasis:
     piece: np.ndarray  # (S,) each sample's piece (``hermite_local``),
     coef: np.ndarray  # (S, 12) its Hermite coefficients,
     slopes: np.ndarray  # (n+2, n+2) and the knot slopes' map (``slope_matrix``): what the compiled kernel takes
+
+    @cached_property
+    def band(self) -> np.ndarray:
+        """(n+2, 2) int64: for each row of ``slopes`` the columns [lo, hi) outside which it is zero (the whole row
+        below ``BANDED_FROM`` knots): the compiled kernels' slope products run over these only."""
+        nz = self.slopes != 0
+        m = nz.shape[1]
+        some = nz.any(axis=1)
+        lo = np.where(some, nz.argmax(axis=1), 0)
+        hi = np.where(some, m - nz[:, ::-1].argmax(axis=1), 0)
+        return np.ascontiguousarray(np.column_stack((lo, hi)), dtype=np.int64)
 
     @cached_property
     def b0(self) -> np.ndarray:
