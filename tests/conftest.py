@@ -49,6 +49,24 @@ def _kernels_as_found():
         kernels.disable()
 
 
+@pytest.fixture(params=[False, True], ids=["numpy", "compiled"])
+def compiled(request):
+    """Run a test twice: with the numpy references and with the compiled kernels (True); the process is left as
+    it was found."""
+    from planner_core import kernels
+
+    was_on = kernels.active() is not None
+    if request.param:
+        assert kernels.warm_up()
+    else:
+        kernels.disable()
+    yield request.param
+    if was_on:
+        kernels.enable()
+    else:
+        kernels.disable()
+
+
 @pytest.fixture
 def kernels_on():
     """The compiled kernels on for a test (``pytestmark = pytest.mark.usefixtures("kernels_on")``);

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner_core import kernels
 from planner_core.living import LivingWorld
 from planner_core.roadmap.homotopy import same_class
 from planner_core.roadmap.voronoi import VoronoiGraph, build_graph
@@ -20,22 +19,6 @@ FAST = PlannerParams(homotopies=3)
 def _edge_keys(graph: VoronoiGraph, scale: float) -> set[tuple[int, ...]]:
     seg = np.sort(graph.segments(), axis=1).reshape(-1, 4)
     return set(map(tuple, np.round(seg / (scale * 1e-9)).astype(np.int64)))
-
-
-@pytest.fixture(params=[False, True], ids=["numpy", "compiled"])
-def compiled(request):
-    """Run with the numpy references and with the compiled kernels (the local re-triangulation among them);
-    the process is left as it was found."""
-    was_on = kernels.active() is not None
-    if request.param:
-        assert kernels.warm_up()
-    else:
-        kernels.disable()
-    yield request.param
-    if was_on:
-        kernels.enable()
-    else:
-        kernels.disable()
 
 
 def _assert_world_as_rebuilt(world: World) -> None:

@@ -209,15 +209,15 @@ def test_first_basis_is_taken_only_where_it_fits() -> None:
 
 
 @pytest.mark.parametrize(("name", "world"), WORLDS, ids=[n for n, _ in WORLDS])
-def test_sight_walk_keeps_the_vertices_of_the_all_circles_walk(name: str, world: World) -> None:
-    """The walk measuring undecided segments against nearby circles keeps the same vertices as the walk over
-    every circle (``kernels_roadmap.sight_walk``) and as the numpy walk (kernels off), on routes of the graph."""
+def test_sight_walk_keeps_the_vertices_of_the_numpy_walk(name: str, world: World) -> None:
+    """The compiled walk, measuring undecided segments against nearby circles, keeps the same vertices as the numpy
+    walk (kernels off: ``sight_clearance`` per batch over every circle), on routes of the graph."""
     from planner_core.roadmap import via_points
 
     graph = build_graph(world)
     if len(graph.used_vertices()) < 2 or world.n_circles == 0:
         pytest.skip("no graph")
-    rr, routes_seen = world.robot_radius, 0
+    routes_seen = 0
     for s, g in _queries(graph, 3, 6):
         for r in homotopy.distinct_routes(graph, s, g, 3):
             route, clear = r.route.points, r.route.clearance
@@ -225,14 +225,7 @@ def test_sight_walk_keeps_the_vertices_of_the_all_circles_walk(name: str, world:
                 continue
             routes_seen += 1
             got = compiled.sight_walk(world, route, clear, via_points.SIGHT_MARGIN)
-            g_ = compiled._grid(world, world.n_circles)
-            f, c = kernels.arg, world.circles
-            kept = np.empty(len(route), dtype=np.int64)
-            count = compiled.active().sight_walk(
-                f(route), f(clear), float(rr), via_points.SIGHT_MARGIN, f(g_.origin), float(g_.cell), int(g_.shape[0]),
-                int(g_.shape[1]), f(g_.table, np.int64), f(g_.cx), f(g_.cy), f(g_.r), float(g_.margin), f(c[:, 0]),
-                f(c[:, 1]), f(c[:, 2]), kept)
-            assert np.array_equal(got, route[kept[:count]])
+            assert got is not None
             saved = compiled.sight_walk
             compiled.sight_walk = lambda *a: None
             try:

@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner_core import kernels
 from planner_core.world import obstacles
 from planner_core.world.geometry import point_segment_distance
 from planner_core.world.obstacles import World
@@ -88,22 +87,6 @@ def _assert_same_grid(got, want, n: int) -> None:
 def _use_everything(world: World) -> None:
     """Ask for every derived index, so that the next edit has something to patch."""
     _ = world.index, world.labels, world.redundant, world.buckets
-
-
-@pytest.fixture(params=[False, True], ids=["numpy", "compiled"])
-def compiled(request):
-    """With the numpy references and with the compiled kernels (an edited world's overlap pairs and redundancy
-    then come from ``kernels_mesh``); the process is left as it was found."""
-    was_on = kernels.active() is not None
-    if request.param:
-        assert kernels.warm_up()
-    else:
-        kernels.disable()
-    yield request.param
-    if was_on:
-        kernels.enable()
-    else:
-        kernels.disable()
 
 
 @pytest.mark.parametrize("scale", [0.01, 1.0, 1e5])

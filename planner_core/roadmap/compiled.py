@@ -174,9 +174,6 @@ def warm_up() -> None:
     jit.grid_point_clearance(pts, origin, 10.0, 1, 1, table, c, c, c, 1.0, np.empty(4), np.empty(4, dtype=np.bool_))
     jit.grid_buried(pts, np.zeros(4, dtype=np.int64), origin, 10.0, 1, 1, table, c, c, c,
                     np.empty(4, dtype=np.bool_), np.empty(4, dtype=np.bool_))
-    route = np.array([[0.0, 0.0], [1.0, 0.5], [2.0, 0.0]])
-    jit.sight_walk(route, np.ones(3), 0.1, 0.5, origin, 10.0, 1, 1, table, c, c, c, 1.0, c, c, c,
-                   np.empty(3, dtype=np.int64))
     buf = np.empty((12, 2))
     jit.loop_turns(np.array([0, 1], dtype=np.int64), np.array([1], dtype=np.int64), pts, 0.0, 0.0, 1.0, 1.0, pts,
                    buf, np.empty(4, dtype=np.int64))

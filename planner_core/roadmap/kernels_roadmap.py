@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-from planner_core.kernels_jit import brute_segment_clearance, grid_segment_clearance, loop_winding_kernel
+from planner_core.kernels_jit import loop_winding_kernel
 
 _EPS = 2.0**-52
 
@@ -482,44 +482,6 @@ def ring_clearance(p, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items, max
                 break
         out[k] = best
         sure[k] = done
-
-
-@njit(cache=True, nogil=True)
-def sight_walk(route, clear, rr, sight_margin, origin, cell, nx, ny, table, gx, gy, gr, margin, cx, cy, cr,  # noqa: ANN001
-               kept):
-    """``via_points.line_of_sight_via_points`` compiled: from the last kept vertex walk along the route and keep
-    the vertex before the first whose segment comes closer than ``rr + sight_margin * (route clearance between
-    - rr)``; each segment by the grid pass, exact below its margin, over all circles where that cannot decide.
-    Writes the kept indices into ``kept`` and returns their number."""
-    m = len(route)
-    a = np.empty((1, 2))
-    b = np.empty((1, 2))
-    out = np.empty(1)
-    inside = np.empty(1, dtype=np.bool_)
-    count = 0
-    i = 0
-    while i < m - 1:
-        j_stop = m - 1
-        running = clear[i]
-        for j in range(i + 1, m):
-            running = min(running, clear[j])
-            need = rr + sight_margin * max(running - rr, 0.0)
-            a[0, 0] = route[i, 0]
-            a[0, 1] = route[i, 1]
-            b[0, 0] = route[j, 0]
-            b[0, 1] = route[j, 1]
-            grid_segment_clearance(a, b, origin, cell, nx, ny, table, gx, gy, gr, out, inside)
-            if not inside[0] or (out[0] >= margin and need > margin):
-                brute_segment_clearance(a, b, cx, cy, cr, out)
-            if out[0] < need:
-                j_stop = max(j - 1, i + 1)  # always progress: a route edge itself is safe
-                break
-        if j_stop >= m - 1:
-            break
-        kept[count] = j_stop
-        count += 1
-        i = j_stop
-    return count
 
 
 @njit(cache=True, nogil=True)

@@ -15,7 +15,7 @@ adjacency matrix assembled per query) and in numpy passes over every edge. Here:
   route, class) in one call.
 - ``loop_winding_banded``: ``kernels_jit.loop_winding_kernel`` for many points, each segment tested only against
   the points in its y band (points sorted by y once per world): the same integer counts.
-- ``sight_walk``: the via points' line of sight (``kernels_roadmap.sight_walk``) with the segments the grid
+- ``sight_walk``: the via points' line of sight with the segments the grid
   cannot decide measured against the circles near them instead of every circle: the same kept vertices.
 
 References (tests/test_route_kernels.py): scipy's Dijkstra (and networkx), the numpy ranking, the Python loop.
@@ -599,9 +599,11 @@ def _near_segment_clearance(ax, ay, bx, by, reach, cx, cy, cr, x0, y0, cell, nx,
 @njit(cache=True, nogil=True)
 def sight_walk(route, clear, rr, sight_margin, origin, cell, nx, ny, table, gx, gy, gr, margin, cx, cy, cr,  # noqa: ANN001, ANN201
                r_max, x0, y0, c_cell, c_nx, c_ny, start, items, kept):
-    """``kernels_roadmap.sight_walk`` (the same kept vertices) with the segments the grid cannot decide measured
-    against the circles near them (by centre cells) instead of all: a segment only has to be told apart from
-    ``need``, and every circle closer than that is near it."""
+    """``via_points.line_of_sight_via_points`` compiled: from the last kept vertex walk along the route and keep
+    the vertex before the first whose segment comes closer than ``rr + sight_margin * (route clearance between
+    - rr)``. Each segment by the grid pass, exact below its margin; where that cannot decide, against the circles
+    near it (by centre cells): a segment only has to be told apart from ``need``, and every circle closer than
+    that is near it. Writes the kept indices into ``kept`` and returns their number."""
     m = len(route)
     a = np.empty((1, 2))
     b = np.empty((1, 2))
