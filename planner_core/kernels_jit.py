@@ -19,6 +19,24 @@ SIG_CUT = 37.0
 T_, R_, L_, A_, TOTAL_, BARRIER_, LENGTH_, MINCLEAR_ = range(8)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def nearest_wall(px, py, xmin, ymin, xmax, ymax):  # noqa: ANN001, ANN201
+    """The distance from (px, py) to the nearest side of the bounds and which side it is (0: x min, 1: x max,
+    2: y min, 3: y max; the first of equals): the barrier's wall term, in the cost kernels of both optimisers."""
+    sd = 0
+    wv = px - xmin
+    if xmax - px < wv:
+        sd = 1
+        wv = xmax - px
+    if py - ymin < wv:
+        sd = 2
+        wv = py - ymin
+    if ymax - py < wv:
+        sd = 3
+        wv = ymax - py
+    return wv, sd
+
+
 @njit(cache=True, fastmath=False, nogil=True)
 def cost_kernel(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
                 bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad):
@@ -137,21 +155,7 @@ def cost_kernel(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, c
             gcx[s] = bux
             gcy[s] = buy
         t_sum += phi[s] * ds
-        w0 = px - xmin
-        w1 = xmax - px
-        w2 = py - ymin
-        w3 = ymax - py
-        sd = 0
-        wv = w0
-        if w1 < wv:
-            sd = 1
-            wv = w1
-        if w2 < wv:
-            sd = 2
-            wv = w2
-        if w3 < wv:
-            sd = 3
-            wv = w3
+        wv, sd = nearest_wall(px, py, xmin, ymin, xmax, ymax)
         wall[s] = wv
         side[s] = sd
         if clear[s] < min_clear:

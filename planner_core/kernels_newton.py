@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from planner_core.kernels_jit import BARRIER_, SIG_CUT, TOTAL_
+from planner_core.kernels_jit import BARRIER_, SIG_CUT, TOTAL_, nearest_wall
 
 # The Newton loop's state: rows of ``vec`` (n,), entries of ``ist`` and ``fst``, its answers.
 NV_X, NV_G, NV_XT, NV_GT, NV_P = range(5)
@@ -129,21 +129,7 @@ def cost_hessian(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, 
                 un[s, 0] = bdx / bd
                 un[s, 1] = bdy / bd
                 ic[s] = 1.0 / bd
-        w0 = px - xmin
-        w1 = xmax - px
-        w2 = py - ymin
-        w3 = ymax - py
-        sd = 0
-        wv = w0
-        if w1 < wv:
-            sd = 1
-            wv = w1
-        if w2 < wv:
-            sd = 2
-            wv = w2
-        if w3 < wv:
-            sd = 3
-            wv = w3
+        wv, sd = nearest_wall(px, py, xmin, ymin, xmax, ymax)
         wall[s] = wv
         side[s] = sd
         min_clear = min(min_clear, clear[s])
