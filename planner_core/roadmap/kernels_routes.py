@@ -41,6 +41,24 @@ def _dist(dx, dy):  # noqa: ANN001, ANN202
     return math.sqrt(dx * dx + dy * dy)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _push(hk, hd, hv, size, key, d, v):  # noqa: ANN001, ANN202
+    """Push (key, distance, vertex) on the binary min-heap of keys ``hk`` holding ``size`` entries; the new size."""
+    i = size
+    while i > 0:
+        p = (i - 1) >> 1
+        if hk[p] <= key:
+            break
+        hk[i] = hk[p]
+        hd[i] = hd[p]
+        hv[i] = hv[p]
+        i = p
+    hk[i] = key
+    hd[i] = d
+    hv[i] = v
+    return size + 1
+
+
 @njit(cache=True, nogil=True)
 def search_tree(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, guided, hvals, stretch,  # noqa: ANN001
                 bound, dist, pred, settled):
@@ -94,19 +112,7 @@ def search_tree(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, gui
                 continue
             dist[v] = d
             pred[v] = root
-            i = size
-            while i > 0:
-                p = (i - 1) >> 1
-                if hk[p] <= key:
-                    break
-                hk[i] = hk[p]
-                hd[i] = hd[p]
-                hv[i] = hv[p]
-                i = p
-            hk[i] = key
-            hd[i] = d
-            hv[i] = v
-            size += 1
+            size = _push(hk, hd, hv, size, key, d, v)
             continue
         if size == 0:
             break
@@ -155,19 +161,7 @@ def search_tree(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, gui
             e = d + tgt_w[v]
             if e < best_end:
                 best_end = e
-                i = size
-                while i > 0:
-                    p = (i - 1) >> 1
-                    if hk[p] <= e:
-                        break
-                    hk[i] = hk[p]
-                    hd[i] = hd[p]
-                    hv[i] = hv[p]
-                    i = p
-                hk[i] = e
-                hd[i] = e
-                hv[i] = target
-                size += 1
+                size = _push(hk, hd, hv, size, e, e, target)
         base = 3 * v
         for k in range(3):
             u = idx[base + k]
@@ -181,19 +175,7 @@ def search_tree(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, gui
                 dist[u] = nd
                 pred[u] = v
                 done[u] = False
-                i = size
-                while i > 0:
-                    p = (i - 1) >> 1
-                    if hk[p] <= key_u:
-                        break
-                    hk[i] = hk[p]
-                    hd[i] = hd[p]
-                    hv[i] = hv[p]
-                    i = p
-                hk[i] = key_u
-                hd[i] = nd
-                hv[i] = u
-                size += 1
+                size = _push(hk, hd, hv, size, key_u, nd, u)
     # What was given a distance but not searched at it is beyond the bound: unreached, as in a bounded Dijkstra.
     kept = 0
     for i in range(count):
