@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit
 
 from planner_core.kernels_jit import loop_winding_kernel
+from planner_core.kernels_mesh import ring_clearance  # noqa: F401 - the roadmap's point clearance (compiled.py)
 
 _EPS = 2.0**-52
 
@@ -440,48 +441,6 @@ def bucket_centres(cx, cy, x0, y0, cell, nx, ny):  # noqa: ANN001, ANN201
         items[fill[which[c]]] = c
         fill[which[c]] += 1
     return start, items
-
-
-@njit(cache=True, nogil=True)
-def ring_clearance(p, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items, max_rings, out, sure):  # noqa: ANN001
-    """Exact ``min_c |p - c| - r_c`` by rings of centre cells around each point, stopping once no circle
-    beyond the ring can be nearer (its centre is farther than the ring's edge, its radius at most ``r_max``);
-    ``sure`` false where ``max_rings`` did not suffice (one huge circle, a far point)."""
-    for k in range(len(p)):
-        px = p[k, 0]
-        py = p[k, 1]
-        ci = min(max(int(math.floor((px - x0) / cell)), 0), nx - 1)
-        cj = min(max(int(math.floor((py - y0) / cell)), 0), ny - 1)
-        best = np.inf
-        done = False
-        for ring in range(max_rings + 1):
-            i_lo, i_hi, j_lo, j_hi = ci - ring, ci + ring, cj - ring, cj + ring
-            for i in range(max(i_lo, 0), min(i_hi, nx - 1) + 1):
-                edge_i = i in (i_lo, i_hi)
-                for j in range(max(j_lo, 0), min(j_hi, ny - 1) + 1):
-                    if not edge_i and j != j_lo and j != j_hi:
-                        continue
-                    cell_id = i * ny + j
-                    for s in range(start[cell_id], start[cell_id + 1]):
-                        c = items[s]
-                        d = math.hypot(px - cx[c], py - cy[c]) - cr[c]
-                        if d < best:
-                            best = d
-            # Every centre not yet seen lies outside the block of cells [i_lo, i_hi] x [j_lo, j_hi].
-            gap = np.inf
-            if i_lo > 0:
-                gap = min(gap, px - (x0 + i_lo * cell))
-            if i_hi < nx - 1:
-                gap = min(gap, x0 + (i_hi + 1) * cell - px)
-            if j_lo > 0:
-                gap = min(gap, py - (y0 + j_lo * cell))
-            if j_hi < ny - 1:
-                gap = min(gap, y0 + (j_hi + 1) * cell - py)
-            if gap == np.inf or gap - r_max >= best:
-                done = True
-                break
-        out[k] = best
-        sure[k] = done
 
 
 @njit(cache=True, nogil=True)
