@@ -98,8 +98,8 @@ def _centres(world: World) -> tuple:
         span = np.maximum(hi - lo, 1e-12 * max(world.extent, 1e-300))
         cell = float(max(np.sqrt(span.prod() / len(c)), span.max() / 1024))
         nx, ny = (int(v) for v in np.minimum(np.floor(span / cell) + 1, 1024))
-        start, items = active().bucket_centres(kernels.arg(c[:, 0]), kernels.arg(c[:, 1]), float(lo[0]), float(lo[1]),
-                                               cell, nx, ny)
+        start, items = kernels.mesh().centre_cells(kernels.arg(c[:, 0]), kernels.arg(c[:, 1]), float(lo[0]),
+                                                   float(lo[1]), cell, nx, ny)
         f = kernels.arg
         got = (float(lo[0]), float(lo[1]), cell, nx, ny, start, items, f(c[:, 0]), f(c[:, 1]), f(c[:, 2]))
         _centre_cells[world] = got
@@ -178,7 +178,7 @@ def warm_up() -> None:
     jit.loop_turns(np.array([0, 1], dtype=np.int64), np.array([1], dtype=np.int64), pts, 0.0, 0.0, 1.0, 1.0, pts,
                    buf, np.empty(4, dtype=np.int64))
     _warm_routes(routes(), pts)
-    start, items = jit.bucket_centres(c, c, 0.0, 0.0, 10.0, 1, 1)
+    start, items = kernels.mesh().centre_cells(c, c, 0.0, 0.0, 10.0, 1, 1)
     jit.ring_clearance(pts, c, c, c, 1.0, 0.0, 0.0, 10.0, 1, 1, start, items, _MAX_RINGS, np.empty(4),
                        np.empty(4, dtype=np.bool_))
 

@@ -423,27 +423,6 @@ def grid_buried(p, owner, origin, cell, nx, ny, table, cx, cy, cr, out, sure):  
 
 
 @njit(cache=True, nogil=True)
-def bucket_centres(cx, cy, x0, y0, cell, nx, ny):  # noqa: ANN001, ANN201
-    """Circles by the cell of their centre (a counting sort): ``start`` (nx * ny + 1) and ``items``."""
-    n = len(cx)
-    which = np.empty(n, dtype=np.int64)
-    start = np.zeros(nx * ny + 1, dtype=np.int64)
-    for c in range(n):
-        i = min(max(int((cx[c] - x0) / cell), 0), nx - 1)
-        j = min(max(int((cy[c] - y0) / cell), 0), ny - 1)
-        which[c] = i * ny + j
-        start[which[c] + 1] += 1
-    for k in range(nx * ny):
-        start[k + 1] += start[k]
-    fill = start[:-1].copy()
-    items = np.empty(n, dtype=np.int64)
-    for c in range(n):
-        items[fill[which[c]]] = c
-        fill[which[c]] += 1
-    return start, items
-
-
-@njit(cache=True, nogil=True)
 def _far_along(p, q, pts, owner, ordinal, slot_circle, spacing, bounds, kappa, n_min, n_max, wall):  # noqa: ANN001, ANN202
     """``VoronoiGraph._far_along_boundary`` for one pair of samples, the same formulas in the same order."""
     op = owner[p]

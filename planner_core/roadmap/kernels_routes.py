@@ -551,7 +551,7 @@ def nearest_first(xs, ys, px, py, k, out):  # noqa: ANN001, ANN201
 @njit(cache=True, nogil=True)
 def _near_segment_clearance(ax, ay, bx, by, reach, cx, cy, cr, x0, y0, cell, nx, ny, start, items):  # noqa: ANN001, ANN202
     """``brute_segment_clearance`` of one segment over the circles whose centre lies within ``reach`` of its
-    bounding box (by centre cells, ``kernels_roadmap.bucket_centres``): the same value wherever the true
+    bounding box (by centre cells, ``kernels_mesh.centre_cells``): the same value wherever the true
     clearance is below ``reach - r_max`` (the nearest circle is then among them), otherwise at least that."""
     ex = bx - ax
     ey = by - ay
