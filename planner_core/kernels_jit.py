@@ -20,6 +20,32 @@ T_, R_, L_, A_, TOTAL_, BARRIER_, LENGTH_, MINCLEAR_ = range(8)
 
 
 @njit(cache=True, nogil=True, inline="always")
+def grid_row(px, py, origin, cell, nx, ny):  # noqa: ANN001, ANN201
+    """The row of ``spatial.NeighborGrid``'s table for the point (px, py): its cell, clamped to the grid (a
+    non-finite coordinate: the first cell), as ``NeighborGrid.candidates`` finds it."""
+    fx = np.floor((px - origin[0]) / cell)
+    fy = np.floor((py - origin[1]) / cell)
+    ix = 0 if not np.isfinite(fx) else int(min(max(fx, 0.0), nx - 1.0))
+    iy = 0 if not np.isfinite(fy) else int(min(max(fy, 0.0), ny - 1.0))
+    return ix * ny + iy
+
+
+@njit(cache=True, nogil=True, inline="always")
+def loop_box(loop):  # noqa: ANN001, ANN201
+    """The bounding box (x min, y min, x max, y max) of a polyline: a point outside it has winding number 0."""
+    lox = np.inf
+    loy = np.inf
+    hix = -np.inf
+    hiy = -np.inf
+    for i in range(len(loop)):
+        lox = min(lox, loop[i, 0])
+        loy = min(loy, loop[i, 1])
+        hix = max(hix, loop[i, 0])
+        hiy = max(hiy, loop[i, 1])
+    return lox, loy, hix, hiy
+
+
+@njit(cache=True, nogil=True, inline="always")
 def nearest_wall(px, py, xmin, ymin, xmax, ymax):  # noqa: ANN001, ANN201
     """The distance from (px, py) to the nearest side of the bounds and which side it is (0: x min, 1: x max,
     2: y min, 3: y max; the first of equals): the barrier's wall term, in the cost kernels of both optimisers."""
@@ -106,11 +132,7 @@ def cost_kernel(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, c
         length += ds
         s2 += (ax * ax + ay * ay) * wt[s]
         # Candidate circles of the sample's grid cell (spatial.NeighborGrid.candidates).
-        fx = np.floor((px - origin[0]) / cell)
-        fy = np.floor((py - origin[1]) / cell)
-        ix = 0 if not np.isfinite(fx) else int(min(max(fx, 0.0), nx - 1.0))
-        iy = 0 if not np.isfinite(fy) else int(min(max(fy, 0.0), ny - 1.0))
-        row = ix * ny + iy
+        row = grid_row(px, py, origin, cell, nx, ny)
         sig_sum = 0.0
         best = np.inf
         bdx = 0.0
@@ -259,15 +281,7 @@ def loop_winding_kernel(loop, points, out):  # noqa: ANN001
     """Winding number of the closed polyline ``loop`` (last point == first) around each of ``points`` into
     ``out``: signed crossings of a ray from each point, exactly as ``homotopy._loop_winding`` counts them."""
     n_seg = len(loop) - 1
-    lox = np.inf
-    loy = np.inf
-    hix = -np.inf
-    hiy = -np.inf
-    for i in range(len(loop)):
-        lox = min(lox, loop[i, 0])
-        loy = min(loy, loop[i, 1])
-        hix = max(hix, loop[i, 0])
-        hiy = max(hiy, loop[i, 1])
+    lox, loy, hix, hiy = loop_box(loop)
     for k in range(len(points)):
         px = points[k, 0]
         py = points[k, 1]

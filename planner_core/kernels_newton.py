@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from planner_core.kernels_jit import BARRIER_, SIG_CUT, TOTAL_, nearest_wall
+from planner_core.kernels_jit import BARRIER_, SIG_CUT, TOTAL_, grid_row, nearest_wall
 
 # The Newton loop's state: rows of ``vec`` (n,), entries of ``ist`` and ``fst``, its answers.
 NV_X, NV_G, NV_XT, NV_GT, NV_P = range(5)
@@ -79,11 +79,7 @@ def cost_hessian(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, 
         sp[s] = v
         length += v * wt[s]
         s2 += (dd[s, 0] * dd[s, 0] + dd[s, 1] * dd[s, 1]) * wt[s]
-        fx = np.floor((px - origin[0]) / cell)
-        fy = np.floor((py - origin[1]) / cell)
-        ix = 0 if not np.isfinite(fx) else int(min(max(fx, 0.0), nx - 1.0))
-        iy = 0 if not np.isfinite(fy) else int(min(max(fy, 0.0), ny - 1.0))
-        row = ix * ny + iy
+        row = grid_row(px, py, origin, cell, nx, ny)
         sig_sum = 0.0
         best = np.inf
         bdx = 0.0

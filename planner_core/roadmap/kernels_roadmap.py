@@ -560,10 +560,10 @@ def _put(buf, count, node, verts, sx, sy, gx, gy):  # noqa: ANN001, ANN202
 
 
 @njit(cache=True, nogil=True)
-def loop_turns(nodes, best, verts, sx, sy, gx, gy, refs, buf, out):  # noqa: ANN001, ANN201
-    """``homotopy._loop_class`` compiled: the winding numbers around ``refs`` of the loop route ``nodes`` then
-    route ``best`` backwards, cut to where they differ (their common start and end dropped), into ``out``;
-    returns False (``out`` untouched) when the routes are equal or the loop has fewer than three points."""
+def loop_polyline(nodes, best, verts, sx, sy, gx, gy, buf):  # noqa: ANN001, ANN201
+    """The closed loop of route ``nodes`` then route ``best`` backwards, cut to where they differ (their common
+    start and end dropped), into ``buf``; returns its point count with the closing point (0 when the routes are
+    equal or the loop has fewer than three points)."""
     la = len(nodes) + 2
     lb = len(best) + 2
     if la == lb:
@@ -573,7 +573,7 @@ def loop_turns(nodes, best, verts, sx, sy, gx, gy, refs, buf, out):  # noqa: ANN
                 same = False
                 break
         if same:
-            return False
+            return 0
     shortest = min(la, lb)
     i = 0
     while i < shortest - 1 and _at(nodes, i) == _at(best, i):
@@ -589,8 +589,18 @@ def loop_turns(nodes, best, verts, sx, sy, gx, gy, refs, buf, out):  # noqa: ANN
         _put(buf, count, _at(best, idx), verts, sx, sy, gx, gy)
         count += 1
     if count < 3:
-        return False
+        return 0
     buf[count, 0] = buf[0, 0]
     buf[count, 1] = buf[0, 1]
-    loop_winding_kernel(buf[: count + 1], refs, out)
+    return count + 1
+
+
+@njit(cache=True, nogil=True)
+def loop_turns(nodes, best, verts, sx, sy, gx, gy, refs, buf, out):  # noqa: ANN001, ANN201
+    """``homotopy._loop_class`` compiled: the winding numbers around ``refs`` of ``loop_polyline`` into ``out``;
+    returns False (``out`` untouched) when the routes are equal or the loop has fewer than three points."""
+    n = loop_polyline(nodes, best, verts, sx, sy, gx, gy, buf)
+    if n == 0:
+        return False
+    loop_winding_kernel(buf[:n], refs, out)
     return True

@@ -28,8 +28,8 @@ import math
 import numpy as np
 from numba import njit
 
-from planner_core.kernels_jit import grid_segment_clearance, route_nodes
-from planner_core.roadmap.kernels_roadmap import _at, _put
+from planner_core.kernels_jit import grid_segment_clearance, loop_box, route_nodes
+from planner_core.roadmap.kernels_roadmap import loop_polyline
 
 NO_PRED = -9999  # scipy.sparse.csgraph's "no predecessor"
 BOUND_SLACK = 1e-9  # the bounded search runs this fraction beyond stretch * L: rounding in the A* keys
@@ -297,15 +297,7 @@ def _distinct(order, cost, length):  # noqa: ANN001, ANN202
 def loop_winding_banded(loop, points, ys, order, out):  # noqa: ANN001
     """``loop_winding_kernel(loop, points, out)`` with ``ys``/``order`` the points' y sorted and their order: each
     segment counts only for the points whose y lies in its half-open band, the same tests in another order."""
-    lox = np.inf
-    loy = np.inf
-    hix = -np.inf
-    hiy = -np.inf
-    for i in range(len(loop)):
-        lox = min(lox, loop[i, 0])
-        loy = min(loy, loop[i, 1])
-        hix = max(hix, loop[i, 0])
-        hiy = max(hiy, loop[i, 1])
+    lox, loy, hix, hiy = loop_box(loop)
     for k in range(len(points)):
         out[k] = 0
     for i in range(len(loop) - 1):
@@ -371,36 +363,10 @@ def _route_class(nodes, size, cc, start, start_lead, goal_lead, goal, refs, ys, 
 @njit(cache=True, nogil=True)
 def _loop_turns(nodes, best, verts, start, goal, refs, ys, order, buf, out):  # noqa: ANN001, ANN202
     """``kernels_roadmap.loop_turns`` with the banded winding count (the same loop, the same integers)."""
-    la = len(nodes) + 2
-    lb = len(best) + 2
-    if la == lb:
-        same = True
-        for i in range(len(nodes)):
-            if nodes[i] != best[i]:
-                same = False
-                break
-        if same:
-            return False
-    shortest = min(la, lb)
-    i = 0
-    while i < shortest - 1 and _at(nodes, i) == _at(best, i):
-        i += 1
-    j = 0
-    while j < shortest - i - 1 and _at(nodes, la - 1 - j) == _at(best, lb - 1 - j):
-        j += 1
-    count = 0
-    sx, sy, gx, gy = start[0], start[1], goal[0], goal[1]
-    for idx in range(i - 1, min(la - j + 1, la)):
-        _put(buf, count, _at(nodes, idx), verts, sx, sy, gx, gy)
-        count += 1
-    for idx in range(min(lb - j + 1, lb) - 1, i - 2, -1):
-        _put(buf, count, _at(best, idx), verts, sx, sy, gx, gy)
-        count += 1
-    if count < 3:
+    n = loop_polyline(nodes, best, verts, start[0], start[1], goal[0], goal[1], buf)
+    if n == 0:
         return False
-    buf[count, 0] = buf[0, 0]
-    buf[count, 1] = buf[0, 1]
-    loop_winding_banded(buf[: count + 1], refs, ys, order, out)
+    loop_winding_banded(buf[:n], refs, ys, order, out)
     return True
 
 
