@@ -377,25 +377,34 @@ def grid_segment_clearance(a, b, origin, cell, nx, ny, table, cx, cy, cr, out, i
         out[i] = best
 
 
+@njit(cache=True, nogil=True, inline="always")
+def tree_walk(pred, node, root, out):  # noqa: ANN001, ANN201
+    """``node``, its predecessor, ... up a shortest-path tree to ``root`` (not included) into ``out``; their count,
+    -1 when the walk meets an unreached vertex or does not fit."""
+    size = 0
+    x = node
+    while True:
+        if size >= len(out):
+            return -1
+        out[size] = x
+        size += 1
+        nxt = pred[x]
+        if nxt == root:
+            return size
+        if nxt < 0:
+            return -1
+        x = nxt
+
+
 @njit(cache=True, nogil=True)
 def route_nodes(pred_s, pred_g, n, u, v, pos, out):  # noqa: ANN001
     """Vertices of the route start ~ u, (u, v), v ~ goal over two shortest-path trees, every revisit cut out
     (``voronoi.RouteSearch.nodes_through`` without the lists): written to ``out``, their count returned, -1
     when a vertex is not reached. ``pos`` (one per vertex, all -1) is scratch and is left all -1."""
     chain = np.empty(len(pred_s), dtype=np.int64)
-    c = 0
-    x = u
-    while True:  # u up the start tree
-        if c >= len(chain):
-            return -1
-        chain[c] = x
-        c += 1
-        nxt = pred_s[x]
-        if nxt == n:
-            break
-        if nxt < 0:
-            return -1
-        x = nxt
+    c = tree_walk(pred_s, u, n, chain)  # u up the start tree
+    if c < 0:
+        return -1
     size = 0
     for step in range(c + len(pred_g) + 1):
         if step < c:

@@ -28,7 +28,7 @@ import math
 import numpy as np
 from numba import njit
 
-from planner_core.kernels_jit import grid_segment_clearance, loop_box, route_nodes
+from planner_core.kernels_jit import grid_segment_clearance, loop_box, route_nodes, tree_walk
 from planner_core.roadmap.kernels_roadmap import loop_polyline
 
 NO_PRED = -9999  # scipy.sparse.csgraph's "no predecessor"
@@ -457,19 +457,9 @@ def select_routes(eu, ev, pred_s, pred_g, n, best, cc, start, start_lead, goal_l
 def walk_up(pred, node, root, out):  # noqa: ANN001, ANN201
     """``RouteSearch._walk`` reversed: the vertices from the tree's root (without it) down to ``node`` into
     ``out``, their count returned; -1 when the walk meets an unreached vertex."""
-    size = 0
-    x = node
-    while True:
-        if size >= len(out):
-            return -1
-        out[size] = x
-        size += 1
-        nxt = pred[x]
-        if nxt == root:
-            break
-        if nxt < 0:
-            return -1
-        x = nxt
+    size = tree_walk(pred, node, root, out)
+    if size < 0:
+        return -1
     for i in range(size // 2):
         out[i], out[size - 1 - i] = out[size - 1 - i], out[i]
     return size
