@@ -63,76 +63,233 @@ def nearest_wall(px, py, xmin, ymin, xmax, ymax):  # noqa: ANN001, ANN201
     return wv, sd
 
 
+# Columns of the cost kernel's per-sample workspace ``work`` (samples, COST_COLS): the sample's point, velocity and
+# acceleration, speed, arc-length weight, grid row; the circle pass's potential sum (then phi), nearest surface
+# distance and its offset and centre distance, the potential's gradient; the clearance and the nearest wall.
+(W_QX, W_QY, W_VX, W_VY, W_AX, W_AY, W_SP, W_DS, W_ROW, W_PHI, W_BEST, W_BDX, W_BDY, W_BD, W_HX, W_HY, W_CLEAR,
+ W_WALL, W_SIDE) = range(19)
+COST_COLS = 19
+KNOT_COLS = 6  # ``knot`` (m, KNOT_COLS): the knot slopes (x, y), then the gradient through the values and the slopes
+
+
 @njit(cache=True, fastmath=False, nogil=True)
 def cost_kernel(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
                 bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad):
-    """F's terms into ``out`` (8,) and, with ``gradient``, d(F + barrier)/d(knot values) into ``grad`` (m, 2).
+    """F's terms into ``out`` (8,) and, with ``gradient``, d(F + barrier)/d(knot values) into ``grad`` (m, 2):
+    ``cost_eval`` with a workspace of its own (callers that evaluate many times keep one: ``spline_lbfgs``)."""
+    work = np.empty((len(piece), COST_COLS))
+    knot = np.empty((y.shape[0], KNOT_COLS))
+    cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds, rr, l0,
+              g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad, work, knot)
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
+              bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad,
+              work, knot):
+    """``cost_kernel`` in a caller's workspace: ``work`` (samples, COST_COLS) and ``knot`` (m, KNOT_COLS), any
+    contents (every cell read is written first in the same call).
 
     The spline comes in local form (``spline.SplineBasis``: ``piece``, ``coef``, ``slopes``): each sample is a
     cubic Hermite piece of two knot values and two knot slopes, so a sample costs a dozen products whatever
     the knot count (the dense rows ``b0 @ y`` of the numpy reference cost one per knot, and a BLAS call).
     The slope products run over each row's ``band`` (``SplineBasis.band``: the columns outside it are zero), so
     a long route's hundreds of knots cost O(knots x band), not O(knots^2).
-    ``alpha`` NaN means no safety term; ``paper`` the two-sided A. Same formulas as the numpy reference.
+    ``alpha`` NaN means no safety term; ``paper`` the two-sided A. Same formulas as the numpy reference, and
+    every sum in the same order as the one-loop kernel this replaced (the optimiser's iterates are bit for bit
+    the same). The circle loop is a function of its own (``_circle_pass``): compiled apart from the rest, its few
+    live values stay in registers across the ``exp`` calls, which makes an evaluation some 10 % cheaper.
     """
     s_count = len(piece)
     m = y.shape[0]
-    kk = table.shape[1]
-    dummy = len(cx) - 1
     xmin, ymin, xmax, ymax = bounds[0], bounds[1], bounds[2], bounds[3]
-    sl = np.zeros((m, 2))  # the knot slopes: slopes @ y
-    for i in range(m):
+    for i in range(m):  # the knot slopes: slopes @ y over each row's band
+        a0 = 0.0
+        a1 = 0.0
         for j in range(band[i, 0], band[i, 1]):
             c = slopes[i, j]
-            sl[i, 0] += c * y[j, 0]
-            sl[i, 1] += c * y[j, 1]
-    q = np.empty((s_count, 2))
-    dq = np.empty((s_count, 2))
-    dd = np.empty((s_count, 2))
-    for s in range(s_count):
-        p = piece[s]
-        for k in range(2):
-            ya = y[p, k]
-            sa = sl[p, k]
-            yb = y[p + 1, k]
-            sb = sl[p + 1, k]
-            q[s, k] = coef[s, 0] * ya + coef[s, 1] * sa + coef[s, 2] * yb + coef[s, 3] * sb
-            dq[s, k] = coef[s, 4] * ya + coef[s, 5] * sa + coef[s, 6] * yb + coef[s, 7] * sb
-            dd[s, k] = coef[s, 8] * ya + coef[s, 9] * sa + coef[s, 10] * yb + coef[s, 11] * sb
-    speed = np.empty(s_count)
-    phi = np.empty(s_count)
-    gpx = np.zeros(s_count)
-    gpy = np.zeros(s_count)
-    clear = np.empty(s_count)
-    gcx = np.zeros(s_count)
-    gcy = np.zeros(s_count)
-    wall = np.empty(s_count)
-    side = np.empty(s_count, dtype=np.int64)
+            a0 += c * y[j, 0]
+            a1 += c * y[j, 1]
+        knot[i, 0] = a0
+        knot[i, 1] = a1
     length = 0.0
-    t_sum = 0.0
     s2 = 0.0
+    for s in range(s_count):  # the samples: point, velocity, acceleration, arc length, grid row
+        p = piece[s]
+        ya = y[p, 0]
+        sa = knot[p, 0]
+        yb = y[p + 1, 0]
+        sb = knot[p + 1, 0]
+        px = coef[s, 0] * ya + coef[s, 1] * sa + coef[s, 2] * yb + coef[s, 3] * sb
+        vx = coef[s, 4] * ya + coef[s, 5] * sa + coef[s, 6] * yb + coef[s, 7] * sb
+        ax = coef[s, 8] * ya + coef[s, 9] * sa + coef[s, 10] * yb + coef[s, 11] * sb
+        ya = y[p, 1]
+        sa = knot[p, 1]
+        yb = y[p + 1, 1]
+        sb = knot[p + 1, 1]
+        py = coef[s, 0] * ya + coef[s, 1] * sa + coef[s, 2] * yb + coef[s, 3] * sb
+        vy = coef[s, 4] * ya + coef[s, 5] * sa + coef[s, 6] * yb + coef[s, 7] * sb
+        ay = coef[s, 8] * ya + coef[s, 9] * sa + coef[s, 10] * yb + coef[s, 11] * sb
+        work[s, W_QX] = px
+        work[s, W_QY] = py
+        work[s, W_VX] = vx
+        work[s, W_VY] = vy
+        work[s, W_AX] = ax
+        work[s, W_AY] = ay
+        sp = np.sqrt(vx * vx + vy * vy)
+        work[s, W_SP] = sp
+        ds = sp * wt[s]
+        work[s, W_DS] = ds
+        length += ds
+        s2 += (ax * ax + ay * ay) * wt[s]
+        work[s, W_ROW] = grid_row(px, py, origin, cell, nx, ny)  # exact in a float64 (rows < 2^53)
+    k2 = 2.0 * steep
+    _circle_pass(work, s_count, table, cx, cy, cr, inv_inf, k2, beta, gradient)
+    t_sum = 0.0
     min_clear = np.inf
     min_wall = np.inf
-    k2 = 2.0 * steep
     use_a = not np.isnan(alpha)  # (and a curve of positive length, checked at the end)
     a_eff = max(alpha, rr)
     a_sum = 0.0
     need = rr * (1.0 + bmargin)
     b_sum = 0.0
+    for s in range(s_count):  # the sums, in sample order
+        phi = (2.0 * beta) * work[s, W_PHI]
+        work[s, W_PHI] = phi
+        best = work[s, W_BEST]
+        if best >= cap:
+            clear = cap
+            work[s, W_BD] = 0.0  # no clearance gradient beyond the cap (the gradient pass reads a zero direction)
+        else:
+            clear = best
+        work[s, W_CLEAR] = clear
+        ds = work[s, W_DS]
+        t_sum += phi * ds
+        wv, sd = nearest_wall(work[s, W_QX], work[s, W_QY], xmin, ymin, xmax, ymax)
+        work[s, W_WALL] = wv
+        work[s, W_SIDE] = sd
+        if clear < min_clear:
+            min_clear = clear
+        if wv < min_wall:
+            min_wall = wv
+        if use_a:
+            below = a_eff - clear
+            if not paper and below < 0.0:
+                below = 0.0
+            a_sum += (below / a_eff) ** 2 * ds
+        ws = wv + rr * bmargin
+        short = need - (ws if ws < clear else clear)
+        if short > 0.0:
+            short /= rr
+            b_sum += short * short * ds
+    use_a = use_a and length > 0
+    t_term = t_sum / l0
+    r_root = np.sqrt(s2)
+    r_term = r_root / l0
+    l_term = 0.5 * length / l0
+    a_term = a_sum / length if use_a else 0.0
+    barrier = bweight * b_sum / l0
+    out[T_] = t_term
+    out[R_] = r_term
+    out[L_] = l_term
+    out[A_] = a_term
+    out[TOTAL_] = g1 * t_term + g2 * r_term + g3 * l_term + g4 * a_term
+    out[BARRIER_] = barrier
+    out[LENGTH_] = length
+    out[MINCLEAR_] = min(min_clear, min_wall) - rr
+    if not gradient:
+        return
+    for i in range(m):  # d/d(knot values) through the values (columns 2, 3), and through the slopes (4, 5)
+        knot[i, 2] = 0.0
+        knot[i, 3] = 0.0
+        knot[i, 4] = 0.0
+        knot[i, 5] = 0.0
+    do_a = use_a and g4 != 0.0
+    do_b = barrier > 0.0
+    ct = g1 / l0
+    cl = 0.5 * g3 / l0
+    cr2 = g2 / (r_root * l0) if s2 > 0 else 0.0
     for s in range(s_count):
-        px = q[s, 0]
-        py = q[s, 1]
-        vx = dq[s, 0]
-        vy = dq[s, 1]
-        ax = dd[s, 0]
-        ay = dd[s, 1]
-        sp = np.sqrt(vx * vx + vy * vy)
-        speed[s] = sp
-        ds = sp * wt[s]
-        length += ds
-        s2 += (ax * ax + ay * ay) * wt[s]
-        # Candidate circles of the sample's grid cell (spatial.NeighborGrid.candidates).
-        row = grid_row(px, py, origin, cell, nx, ny)
+        w = wt[s]
+        sp = work[s, W_SP]
+        ds = work[s, W_DS]
+        ux = work[s, W_VX] / sp if sp > 0 else 0.0
+        uy = work[s, W_VY] / sp if sp > 0 else 0.0
+        gqx = ct * ds * work[s, W_HX]
+        gqy = ct * ds * work[s, W_HY]
+        f = ct * work[s, W_PHI] * w + cl * w
+        gcx = 0.0
+        gcy = 0.0
+        clear = 0.0
+        if do_a or do_b:  # the nearest surface's direction: only these terms need it
+            bd = work[s, W_BD]
+            gcx = work[s, W_BDX] / bd if bd > 0 else 0.0
+            gcy = work[s, W_BDY] / bd if bd > 0 else 0.0
+            clear = work[s, W_CLEAR]
+        if do_a:
+            below = a_eff - clear
+            if not paper and below < 0.0:
+                below = 0.0
+            a_s = (below / a_eff) ** 2
+            ca = (g4 / length) * (ds * (-2.0 * below / (a_eff * a_eff)))
+            gqx += ca * gcx
+            gqy += ca * gcy
+            f += (g4 / length) * (w * (a_s - a_term))
+        if do_b:
+            ws = work[s, W_WALL] + rr * bmargin
+            by_wall = ws < clear
+            closest = ws if by_wall else clear
+            short = need - closest
+            if short < 0.0:
+                short = 0.0
+            short /= rr
+            if by_wall:
+                sd = work[s, W_SIDE]
+                cgx = 1.0 if sd == 0 else (-1.0 if sd == 1 else 0.0)
+                cgy = 1.0 if sd == 2 else (-1.0 if sd == 3 else 0.0)
+            else:
+                cgx = gcx
+                cgy = gcy
+            cb = (bweight / l0) * (ds * 2.0 * short * (-1.0 / rr))
+            gqx += cb * cgx
+            gqy += cb * cgy
+            f += (bweight / l0) * (w * short * short)
+        gdx = f * ux
+        gdy = f * uy
+        c2 = cr2 * w if s2 > 0 else 0.0
+        gax = c2 * work[s, W_AX]
+        gay = c2 * work[s, W_AY]
+        p = piece[s]
+        knot[p, 2] += coef[s, 0] * gqx + coef[s, 4] * gdx + coef[s, 8] * gax
+        knot[p, 3] += coef[s, 0] * gqy + coef[s, 4] * gdy + coef[s, 8] * gay
+        knot[p, 4] += coef[s, 1] * gqx + coef[s, 5] * gdx + coef[s, 9] * gax
+        knot[p, 5] += coef[s, 1] * gqy + coef[s, 5] * gdy + coef[s, 9] * gay
+        knot[p + 1, 2] += coef[s, 2] * gqx + coef[s, 6] * gdx + coef[s, 10] * gax
+        knot[p + 1, 3] += coef[s, 2] * gqy + coef[s, 6] * gdy + coef[s, 10] * gay
+        knot[p + 1, 4] += coef[s, 3] * gqx + coef[s, 7] * gdx + coef[s, 11] * gax
+        knot[p + 1, 5] += coef[s, 3] * gqy + coef[s, 7] * gdy + coef[s, 11] * gay
+    for j in range(m):  # grad = gy + slopes.T @ gs
+        grad[j, 0] = knot[j, 2]
+        grad[j, 1] = knot[j, 3]
+    for i in range(m):
+        for j in range(band[i, 0], band[i, 1]):
+            c = slopes[i, j]
+            grad[j, 0] += c * knot[i, 4]
+            grad[j, 1] += c * knot[i, 5]
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def _circle_pass(work, s_count, table, cx, cy, cr, inv_inf, k2, beta, gradient):  # noqa: ANN001, ANN202
+    """Each sample's candidate circles (its grid row, ``spatial.NeighborGrid.candidates``): the potential's sum,
+    the nearest surface (distance, offset, centre distance; the first of equals) and, with ``gradient``, the
+    potential's gradient, into ``work``."""
+    kk = table.shape[1]
+    dummy = len(cx) - 1
+    b2 = -(2.0 * beta)
+    for s in range(s_count):
+        px = work[s, W_QX]
+        py = work[s, W_QY]
+        row = int(work[s, W_ROW])
         sig_sum = 0.0
         best = np.inf
         bdx = 0.0
@@ -160,120 +317,16 @@ def cost_kernel(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, c
             sig = 1.0 / (1.0 + np.exp(z))
             sig_sum += sig
             if gradient and d > 0:
-                dphi = -(2.0 * beta) * sig * (1.0 - sig) * k2 * inv / d
+                dphi = b2 * sig * (1.0 - sig) * k2 * inv / d
                 hx += dphi * dx
                 hy += dphi * dy
-        bux = bdx / bd if bd > 0 else 0.0
-        buy = bdy / bd if bd > 0 else 0.0
-        phi[s] = (2.0 * beta) * sig_sum
-        gpx[s] = hx
-        gpy[s] = hy
-        if best >= cap:
-            clear[s] = cap
-            gcx[s] = 0.0
-            gcy[s] = 0.0
-        else:
-            clear[s] = best
-            gcx[s] = bux
-            gcy[s] = buy
-        t_sum += phi[s] * ds
-        wv, sd = nearest_wall(px, py, xmin, ymin, xmax, ymax)
-        wall[s] = wv
-        side[s] = sd
-        if clear[s] < min_clear:
-            min_clear = clear[s]
-        if wv < min_wall:
-            min_wall = wv
-        if use_a:
-            below = a_eff - clear[s]
-            if not paper and below < 0.0:
-                below = 0.0
-            a_sum += (below / a_eff) ** 2 * ds
-        ws = wv + rr * bmargin
-        short = need - (ws if ws < clear[s] else clear[s])
-        if short > 0.0:
-            short /= rr
-            b_sum += short * short * ds
-    use_a = use_a and length > 0
-    t_term = t_sum / l0
-    r_root = np.sqrt(s2)
-    r_term = r_root / l0
-    l_term = 0.5 * length / l0
-    a_term = a_sum / length if use_a else 0.0
-    barrier = bweight * b_sum / l0
-    out[T_] = t_term
-    out[R_] = r_term
-    out[L_] = l_term
-    out[A_] = a_term
-    out[TOTAL_] = g1 * t_term + g2 * r_term + g3 * l_term + g4 * a_term
-    out[BARRIER_] = barrier
-    out[LENGTH_] = length
-    out[MINCLEAR_] = min(min_clear, min_wall) - rr
-    if not gradient:
-        return
-    gy = np.zeros((m, 2))  # d/d(knot values) through the values, and through the slopes
-    gs = np.zeros((m, 2))
-    do_a = use_a and g4 != 0.0
-    do_b = barrier > 0.0
-    for s in range(s_count):
-        w = wt[s]
-        sp = speed[s]
-        ds = sp * w
-        ux = dq[s, 0] / sp if sp > 0 else 0.0
-        uy = dq[s, 1] / sp if sp > 0 else 0.0
-        gqx = (g1 / l0) * ds * gpx[s]
-        gqy = (g1 / l0) * ds * gpy[s]
-        f = (g1 / l0) * phi[s] * w + (0.5 * g3 / l0) * w
-        if do_a:
-            below = a_eff - clear[s]
-            if not paper and below < 0.0:
-                below = 0.0
-            a_s = (below / a_eff) ** 2
-            ca = (g4 / length) * (ds * (-2.0 * below / (a_eff * a_eff)))
-            gqx += ca * gcx[s]
-            gqy += ca * gcy[s]
-            f += (g4 / length) * (w * (a_s - a_term))
-        if do_b:
-            ws = wall[s] + rr * bmargin
-            by_wall = ws < clear[s]
-            closest = ws if by_wall else clear[s]
-            short = need - closest
-            if short < 0.0:
-                short = 0.0
-            short /= rr
-            if by_wall:
-                sd = side[s]
-                cgx = 1.0 if sd == 0 else (-1.0 if sd == 1 else 0.0)
-                cgy = 1.0 if sd == 2 else (-1.0 if sd == 3 else 0.0)
-            else:
-                cgx = gcx[s]
-                cgy = gcy[s]
-            cb = (bweight / l0) * (ds * 2.0 * short * (-1.0 / rr))
-            gqx += cb * cgx
-            gqy += cb * cgy
-            f += (bweight / l0) * (w * short * short)
-        gdx = f * ux
-        gdy = f * uy
-        cr2 = (g2 / (r_root * l0)) * w if s2 > 0 else 0.0
-        gax = cr2 * dd[s, 0]
-        gay = cr2 * dd[s, 1]
-        p = piece[s]
-        gy[p, 0] += coef[s, 0] * gqx + coef[s, 4] * gdx + coef[s, 8] * gax
-        gy[p, 1] += coef[s, 0] * gqy + coef[s, 4] * gdy + coef[s, 8] * gay
-        gs[p, 0] += coef[s, 1] * gqx + coef[s, 5] * gdx + coef[s, 9] * gax
-        gs[p, 1] += coef[s, 1] * gqy + coef[s, 5] * gdy + coef[s, 9] * gay
-        gy[p + 1, 0] += coef[s, 2] * gqx + coef[s, 6] * gdx + coef[s, 10] * gax
-        gy[p + 1, 1] += coef[s, 2] * gqy + coef[s, 6] * gdy + coef[s, 10] * gay
-        gs[p + 1, 0] += coef[s, 3] * gqx + coef[s, 7] * gdx + coef[s, 11] * gax
-        gs[p + 1, 1] += coef[s, 3] * gqy + coef[s, 7] * gdy + coef[s, 11] * gay
-    for j in range(m):  # grad = gy + slopes.T @ gs
-        grad[j, 0] = gy[j, 0]
-        grad[j, 1] = gy[j, 1]
-    for i in range(m):
-        for j in range(band[i, 0], band[i, 1]):
-            c = slopes[i, j]
-            grad[j, 0] += c * gs[i, 0]
-            grad[j, 1] += c * gs[i, 1]
+        work[s, W_PHI] = sig_sum
+        work[s, W_BEST] = best
+        work[s, W_BDX] = bdx
+        work[s, W_BDY] = bdy
+        work[s, W_BD] = bd
+        work[s, W_HX] = hx
+        work[s, W_HY] = hy
 
 
 @njit(cache=True, nogil=True)
@@ -816,6 +869,8 @@ def spline_lbfgs(piece, coef, slopes, band, wt, base, sigma, origin, cell, nx, n
     y = base.copy()
     grad = np.empty((m, 2))
     out = np.empty(8)
+    work = np.empty((len(piece), COST_COLS))  # the cost kernel's workspace, once per call, not per evaluation
+    knot = np.empty((m, KNOT_COLS))
     xt = vec[LB_XT]
     gt = vec[LB_GT]
     status = LB_RUNNING
@@ -823,8 +878,8 @@ def spline_lbfgs(piece, coef, slopes, band, wt, base, sigma, origin, cell, nx, n
         for r in range(1, m - 1):
             y[r, 0] = base[r, 0] + sigma * xt[2 * (r - 1)]
             y[r, 1] = base[r, 1] + sigma * xt[2 * (r - 1) + 1]
-        cost_kernel(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds, rr,
-                    l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, True, out, grad)
+        cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds, rr,
+                  l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, True, out, grad, work, knot)
         for r in range(1, m - 1):
             gt[2 * (r - 1)] = sigma * grad[r, 0]
             gt[2 * (r - 1) + 1] = sigma * grad[r, 1]
