@@ -96,9 +96,10 @@ def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx,
     The slope products run over each row's ``band`` (``SplineBasis.band``: the columns outside it are zero), so
     a long route's hundreds of knots cost O(knots x band), not O(knots^2).
     ``alpha`` NaN means no safety term; ``paper`` the two-sided A. Same formulas as the numpy reference, and
-    every sum in the same order as the one-loop kernel this replaced (the optimiser's iterates are bit for bit
-    the same). The circle loop is a function of its own (``_circle_pass``): compiled apart from the rest, its few
-    live values stay in registers across the ``exp`` calls, which makes an evaluation some 10 % cheaper.
+    every sum in the same order as the single-pass kernel this replaced, so the optimiser's iterates are the same
+    bit for bit. The circle loop is a pass of its own over the samples (``_circle_pass``) between the samples'
+    pass and the sums': split so, it compiles to tighter code, 8-13 % off an evaluation
+    (``docs/bench/kernel_eval.py``); a workspace kept by the caller saves its dozen allocations.
     """
     s_count = len(piece)
     m = y.shape[0]
