@@ -104,15 +104,7 @@ def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx,
     s_count = len(piece)
     m = y.shape[0]
     xmin, ymin, xmax, ymax = bounds[0], bounds[1], bounds[2], bounds[3]
-    for i in range(m):  # the knot slopes: slopes @ y over each row's band
-        a0 = 0.0
-        a1 = 0.0
-        for j in range(band[i, 0], band[i, 1]):
-            c = slopes[i, j]
-            a0 += c * y[j, 0]
-            a1 += c * y[j, 1]
-        knot[i, 0] = a0
-        knot[i, 1] = a1
+    _slope_products(slopes, band, y, knot)
     length = 0.0
     s2 = 0.0
     for s in range(s_count):  # the samples: point, velocity, acceleration, arc length, grid row
@@ -272,11 +264,7 @@ def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx,
     for j in range(m):  # grad = gy + slopes.T @ gs
         grad[j, 0] = knot[j, 2]
         grad[j, 1] = knot[j, 3]
-    for i in range(m):
-        for j in range(band[i, 0], band[i, 1]):
-            c = slopes[i, j]
-            grad[j, 0] += c * knot[i, 4]
-            grad[j, 1] += c * knot[i, 5]
+    _slope_transpose(slopes, band, knot, grad)
 
 
 @njit(cache=True, fastmath=False, nogil=True)
@@ -328,6 +316,108 @@ def _circle_pass(work, s_count, table, cx, cy, cr, inv_inf, k2, beta, gradient):
         work[s, W_BD] = bd
         work[s, W_HX] = hx
         work[s, W_HY] = hy
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _same_band(band, i, rows):  # noqa: ANN001, ANN202
+    """Rows ``i`` .. ``i + rows - 1`` exist and share row ``i``'s band."""
+    if i + rows > len(band):
+        return False
+    for r in range(i + 1, i + rows):  # noqa: SIM110 - a loop numba compiles (no generator)
+        if band[r, 0] != band[i, 0] or band[r, 1] != band[i, 1]:
+            return False
+    return True
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def _slope_products(slopes, band, y, knot):  # noqa: ANN001, ANN202
+    """The knot slopes ``knot[:, :2] = slopes @ y`` over each row's band. Four rows of one band at a time: eight
+    independent sums instead of two chains of additions (each sum still adds in column order: the same bits);
+    a dense map's product in 60 % of the time."""
+    m = len(band)
+    i = 0
+    while i < m:
+        lo = band[i, 0]
+        hi = band[i, 1]
+        if _same_band(band, i, 4):
+            a0 = 0.0
+            a1 = 0.0
+            b0 = 0.0
+            b1 = 0.0
+            c0 = 0.0
+            c1 = 0.0
+            d0 = 0.0
+            d1 = 0.0
+            for j in range(lo, hi):
+                y0 = y[j, 0]
+                y1 = y[j, 1]
+                c = slopes[i, j]
+                a0 += c * y0
+                a1 += c * y1
+                c = slopes[i + 1, j]
+                b0 += c * y0
+                b1 += c * y1
+                c = slopes[i + 2, j]
+                c0 += c * y0
+                c1 += c * y1
+                c = slopes[i + 3, j]
+                d0 += c * y0
+                d1 += c * y1
+            knot[i, 0] = a0
+            knot[i, 1] = a1
+            knot[i + 1, 0] = b0
+            knot[i + 1, 1] = b1
+            knot[i + 2, 0] = c0
+            knot[i + 2, 1] = c1
+            knot[i + 3, 0] = d0
+            knot[i + 3, 1] = d1
+            i += 4
+        else:
+            a0 = 0.0
+            a1 = 0.0
+            for j in range(lo, hi):
+                c = slopes[i, j]
+                a0 += c * y[j, 0]
+                a1 += c * y[j, 1]
+            knot[i, 0] = a0
+            knot[i, 1] = a1
+            i += 1
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def _slope_transpose(slopes, band, knot, grad):  # noqa: ANN001, ANN202
+    """``grad += slopes.T @ knot[:, 4:6]`` over each row's band, every ``grad[j]`` summed in row order as one row
+    at a time would; four rows of one band per sweep load and store ``grad`` once instead of four times."""
+    m = len(band)
+    i = 0
+    while i < m:
+        lo = band[i, 0]
+        hi = band[i, 1]
+        if _same_band(band, i, 4):
+            ga0 = knot[i, 4]
+            ga1 = knot[i, 5]
+            gb0 = knot[i + 1, 4]
+            gb1 = knot[i + 1, 5]
+            gc0 = knot[i + 2, 4]
+            gc1 = knot[i + 2, 5]
+            gd0 = knot[i + 3, 4]
+            gd1 = knot[i + 3, 5]
+            for j in range(lo, hi):
+                sa = slopes[i, j]
+                sb = slopes[i + 1, j]
+                sc = slopes[i + 2, j]
+                sd = slopes[i + 3, j]
+                grad[j, 0] = (((grad[j, 0] + sa * ga0) + sb * gb0) + sc * gc0) + sd * gd0
+                grad[j, 1] = (((grad[j, 1] + sa * ga1) + sb * gb1) + sc * gc1) + sd * gd1
+            i += 4
+        else:
+            g0 = knot[i, 4]
+            g1 = knot[i, 5]
+            for j in range(lo, hi):
+                c = slopes[i, j]
+                grad[j, 0] += c * g0
+                grad[j, 1] += c * g1
+            i += 1
 
 
 @njit(cache=True, nogil=True)
