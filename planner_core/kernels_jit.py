@@ -70,6 +70,16 @@ def nearest_wall(px, py, xmin, ymin, xmax, ymax):  # noqa: ANN001, ANN201
  W_WALL, W_SIDE) = range(19)
 COST_COLS = 19
 KNOT_COLS = 6  # ``knot`` (m, KNOT_COLS): the knot slopes (x, y), then the gradient through the values and the slopes
+N_DX, N_DY, N_D, N_INV, N_Z, N_S = range(6)  # ``near`` (CIRCLE_BLOCK x K, NEAR_COLS): a block's (sample, circle) pairs
+NEAR_COLS = 6
+CIRCLE_BLOCK = 32  # samples per block of the circle pass (its pairs stay in the L1 cache)
+
+
+@njit(cache=True, nogil=True)
+def cost_workspace(samples, m, k):  # noqa: ANN001, ANN201
+    """``cost_eval``'s workspace (``work``, ``knot``, ``near``) for ``samples`` spline samples, ``m`` knots and a
+    candidate table ``k`` wide."""
+    return np.empty((samples, COST_COLS)), np.empty((m, KNOT_COLS)), np.empty((CIRCLE_BLOCK * k, NEAR_COLS))
 
 
 @njit(cache=True, fastmath=False, nogil=True)
@@ -77,18 +87,17 @@ def cost_kernel(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, c
                 bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad):
     """F's terms into ``out`` (8,) and, with ``gradient``, d(F + barrier)/d(knot values) into ``grad`` (m, 2):
     ``cost_eval`` with a workspace of its own (callers that evaluate many times keep one: ``spline_lbfgs``)."""
-    work = np.empty((len(piece), COST_COLS))
-    knot = np.empty((y.shape[0], KNOT_COLS))
+    work, knot, near = cost_workspace(len(piece), y.shape[0], table.shape[1])
     cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds, rr, l0,
-              g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad, work, knot)
+              g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad, work, knot, near)
 
 
 @njit(cache=True, fastmath=False, nogil=True)
 def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
               bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad,
-              work, knot):
-    """``cost_kernel`` in a caller's workspace: ``work`` (samples, COST_COLS) and ``knot`` (m, KNOT_COLS), any
-    contents (every cell read is written first in the same call).
+              work, knot, near):
+    """``cost_kernel`` in a caller's workspace (``cost_workspace``: ``work``, ``knot``, ``near``), of any contents
+    (every cell read is written first in the same call).
 
     The spline comes in local form (``spline.SplineBasis``: ``piece``, ``coef``, ``slopes``): each sample is a
     cubic Hermite piece of two knot values and two knot slopes, so a sample costs a dozen products whatever
@@ -98,8 +107,8 @@ def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx,
     ``alpha`` NaN means no safety term; ``paper`` the two-sided A. Same formulas as the numpy reference, and
     every sum in the same order as the single-pass kernel this replaced, so the optimiser's iterates are the same
     bit for bit. The circle loop is a pass of its own over the samples (``_circle_pass``) between the samples'
-    pass and the sums': split so, it compiles to tighter code, 8-13 % off an evaluation
-    (``docs/bench/kernel_eval.py``); a workspace kept by the caller saves its dozen allocations.
+    pass and the sums' (``docs/bench/kernel_eval.py`` times an evaluation); a workspace kept by the caller saves
+    the dozen allocations of an evaluation.
     """
     s_count = len(piece)
     m = y.shape[0]
@@ -137,7 +146,7 @@ def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx,
         s2 += (ax * ax + ay * ay) * wt[s]
         work[s, W_ROW] = grid_row(px, py, origin, cell, nx, ny)  # exact in a float64 (rows < 2^53)
     k2 = 2.0 * steep
-    _circle_pass(work, s_count, table, cx, cy, cr, inv_inf, k2, beta, gradient)
+    _circle_pass(work, s_count, table, cx, cy, cr, inv_inf, k2, beta, gradient, near)
     t_sum = 0.0
     min_clear = np.inf
     min_wall = np.inf
@@ -268,55 +277,69 @@ def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx,
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def _circle_pass(work, s_count, table, cx, cy, cr, inv_inf, k2, beta, gradient):  # noqa: ANN001, ANN202
+def _circle_pass(work, s_count, table, cx, cy, cr, inv_inf, k2, beta, gradient, near):  # noqa: ANN001, ANN202
     """Each sample's candidate circles (its grid row, ``spatial.NeighborGrid.candidates``): the potential's sum,
     the nearest surface (distance, offset, centre distance; the first of equals) and, with ``gradient``, the
-    potential's gradient, into ``work``."""
+    potential's gradient, into ``work``.
+
+    By blocks of ``CIRCLE_BLOCK`` samples: first the distances (and the nearest surface) of every pair of a
+    sample and a circle the potential has not left, into ``near``; then one lean loop over those pairs with the
+    ``exp`` and the sigmoid's chain, whose long latency the processor overlaps across pairs (with the distances
+    in the same loop it could not: an evaluation 15-20 % cheaper). Each sum still adds its terms in the order
+    of the candidates, so the bits are those of one loop over the circles."""
     kk = table.shape[1]
     dummy = len(cx) - 1
     b2 = -(2.0 * beta)
-    for s in range(s_count):
-        px = work[s, W_QX]
-        py = work[s, W_QY]
-        row = int(work[s, W_ROW])
-        sig_sum = 0.0
-        best = np.inf
-        bdx = 0.0
-        bdy = 0.0
-        bd = 0.0
-        hx = 0.0
-        hy = 0.0
-        for c in range(kk):
-            idx = table[row, c]
-            if idx == dummy:  # the rest of the row is padding (spatial.NeighborGrid: candidates come first)
-                break
-            dx = px - cx[idx]
-            dy = py - cy[idx]
-            d = np.sqrt(dx * dx + dy * dy)
-            cj = d - cr[idx]
-            if cj < best:
-                best = cj
-                bdx = dx
-                bdy = dy
-                bd = d
-            inv = inv_inf[idx]
-            z = k2 * (d * inv - 1.0)
-            if z > SIG_CUT:  # sigmoid below 1e-16 of its peak: no exp for circles the potential has left
-                continue
-            sig = 1.0 / (1.0 + np.exp(z))
-            sig_sum += sig
+    for s0 in range(0, s_count, CIRCLE_BLOCK):
+        n = 0
+        for s in range(s0, min(s0 + CIRCLE_BLOCK, s_count)):
+            px = work[s, W_QX]
+            py = work[s, W_QY]
+            row = int(work[s, W_ROW])
+            best = np.inf
+            bdx = 0.0
+            bdy = 0.0
+            bd = 0.0
+            for c in range(kk):
+                idx = table[row, c]
+                if idx == dummy:  # the rest of the row is padding (spatial.NeighborGrid: candidates come first)
+                    break
+                dx = px - cx[idx]
+                dy = py - cy[idx]
+                d = np.sqrt(dx * dx + dy * dy)
+                cj = d - cr[idx]
+                if cj < best:
+                    best = cj
+                    bdx = dx
+                    bdy = dy
+                    bd = d
+                inv = inv_inf[idx]
+                z = k2 * (d * inv - 1.0)
+                if z > SIG_CUT:  # sigmoid below 1e-16 of its peak: no exp for circles the potential has left
+                    continue
+                near[n, N_DX] = dx
+                near[n, N_DY] = dy
+                near[n, N_D] = d
+                near[n, N_INV] = inv
+                near[n, N_Z] = z
+                near[n, N_S] = s
+                n += 1
+            work[s, W_BEST] = best
+            work[s, W_BDX] = bdx
+            work[s, W_BDY] = bdy
+            work[s, W_BD] = bd
+            work[s, W_PHI] = 0.0
+            work[s, W_HX] = 0.0
+            work[s, W_HY] = 0.0
+        for i in range(n):
+            s = int(near[i, N_S])
+            sig = 1.0 / (1.0 + np.exp(near[i, N_Z]))
+            work[s, W_PHI] += sig
+            d = near[i, N_D]
             if gradient and d > 0:
-                dphi = b2 * sig * (1.0 - sig) * k2 * inv / d
-                hx += dphi * dx
-                hy += dphi * dy
-        work[s, W_PHI] = sig_sum
-        work[s, W_BEST] = best
-        work[s, W_BDX] = bdx
-        work[s, W_BDY] = bdy
-        work[s, W_BD] = bd
-        work[s, W_HX] = hx
-        work[s, W_HY] = hy
-
+                dphi = b2 * sig * (1.0 - sig) * k2 * near[i, N_INV] / d
+                work[s, W_HX] += dphi * near[i, N_DX]
+                work[s, W_HY] += dphi * near[i, N_DY]
 
 @njit(cache=True, nogil=True, inline="always")
 def _same_band(band, i, rows):  # noqa: ANN001, ANN202
@@ -960,8 +983,7 @@ def spline_lbfgs(piece, coef, slopes, band, wt, base, sigma, origin, cell, nx, n
     y = base.copy()
     grad = np.empty((m, 2))
     out = np.empty(8)
-    work = np.empty((len(piece), COST_COLS))  # the cost kernel's workspace, once per call, not per evaluation
-    knot = np.empty((m, KNOT_COLS))
+    work, knot, near = cost_workspace(len(piece), m, table.shape[1])  # once per call, not per evaluation
     xt = vec[LB_XT]
     gt = vec[LB_GT]
     status = LB_RUNNING
@@ -970,7 +992,8 @@ def spline_lbfgs(piece, coef, slopes, band, wt, base, sigma, origin, cell, nx, n
             y[r, 0] = base[r, 0] + sigma * xt[2 * (r - 1)]
             y[r, 1] = base[r, 1] + sigma * xt[2 * (r - 1) + 1]
         cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds, rr,
-                  l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, True, out, grad, work, knot)
+                  l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, True, out, grad, work, knot,
+                  near)
         for r in range(1, m - 1):
             gt[2 * (r - 1)] = sigma * grad[r, 0]
             gt[2 * (r - 1) + 1] = sigma * grad[r, 1]

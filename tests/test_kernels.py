@@ -313,15 +313,16 @@ def test_cost_kernel_equals_numpy_reference_on_a_long_route(scale):
 @pytest.mark.parametrize(("alpha", "safety"), [(None, "at-least"), (3.0, "paper")])
 def test_cost_eval_in_a_reused_workspace_equals_a_fresh_evaluation(alpha, safety):
     """The optimiser keeps one workspace for hundreds of evaluations (``spline_lbfgs``): filled with NaN, then
-    reused across splines, knot values and the gradient flag, it gives ``cost_kernel``'s own-workspace answer bit
-    for bit (a cell read before it is written would carry the NaN or an earlier spline's value)."""
+    reused across knot values and the gradient flag, it gives ``cost_kernel``'s own-workspace answer bit
+    for bit (a cell read before it is written would carry the NaN or an earlier evaluation's value)."""
     jit = kernels.active()
     world = _forest(1.0, 5)
     basis, pts, start, goal = _spline(world, 5, 6)
     cost = CostFunction(world, start, goal, (5.0, 0.1, 0.1, 1.0), alpha, safety)
     head, tail = cost.kernel_arguments(basis)
-    work = np.full((len(basis.piece), jit.COST_COLS), np.nan)
-    knot = np.full((len(pts), jit.KNOT_COLS), np.nan)
+    workspace = jit.cost_workspace(len(basis.piece), len(pts), tail[4].shape[1])  # tail[4]: the candidate table
+    for a in workspace:
+        a.fill(np.nan)
     rng = np.random.default_rng(5)
     barriers = 0
     for trial in range(12):
@@ -331,7 +332,7 @@ def test_cost_eval_in_a_reused_workspace_equals_a_fresh_evaluation(alpha, safety
             out_ref, grad_ref = np.empty(8), np.zeros_like(y)
             jit.cost_kernel(*head, y, *tail, gradient, out_ref, grad_ref)
             out, grad = np.empty(8), np.zeros_like(y)
-            jit.cost_eval(*head, y, *tail, gradient, out, grad, work, knot)
+            jit.cost_eval(*head, y, *tail, gradient, out, grad, *workspace)
             assert out.tobytes() == out_ref.tobytes()
             assert grad.tobytes() == grad_ref.tobytes()
         barriers += out_ref[kernels.BARRIER_] > 0
