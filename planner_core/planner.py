@@ -16,8 +16,15 @@ import numpy as np
 from threadpoolctl import ThreadpoolController
 
 from planner_core.optimisation.cost import CostFunction
-from planner_core.optimisation.optimizer import Interrupt, Interrupted, IterationRecord, Observer, optimize_spline
-from planner_core.optimisation.spline import SplineBasis, chord_knots, samples_per_piece
+from planner_core.optimisation.optimizer import (
+    Interrupt,
+    Interrupted,
+    IterationRecord,
+    Observer,
+    SplineResult,
+    optimize_spline,
+)
+from planner_core.optimisation.spline import SplineBasis, chord_knots
 from planner_core.roadmap import compiled
 from planner_core.roadmap.homotopy import HomotopyClass, References, distinct_routes, homotopy_class
 from planner_core.roadmap.via_points import line_of_sight_via_points
@@ -262,9 +269,11 @@ def first_path(world: World, start, goal, params: PlannerParams | None = None, *
                                homotopy=cls, candidates=[cand], chosen=0, graph=graph), t0)
 
 
-LAZY_CLASS_MARGIN = 0.25
+LAZY_CLASS_MARGIN = 0.2
 """Lazy classes (a heuristic, see ``_optimise_classes``): a class is refined beyond its first iteration only
-while that iteration's F is within this fraction of the best class's final F."""
+while that iteration's F is within this fraction of the best class's final F. On the benchmark scenes, every
+class optimised in full ends at most 16 % (dynamic_block's first class: 0.689 -> 0.581) below its first
+iteration's F."""
 
 
 def _optimise_classes(cost: CostFunction, seeds: list[tuple[np.ndarray, np.ndarray | None]], params: PlannerParams,
@@ -273,46 +282,62 @@ def _optimise_classes(cost: CostFunction, seeds: list[tuple[np.ndarray, np.ndarr
                       interrupt: Interrupt | None = None) -> list[Candidate]:
     """One optimised candidate per seed, returned in the seeds' order.
 
-    The gradient and window optimisers take the classes most promising first (lowest F of the first spline,
-    one evaluation each) and refine a later class past its first iteration only when that iteration's F is
-    within ``LAZY_CLASS_MARGIN`` of the best final F so far. This is a heuristic, not a bound: F after the
-    first iteration is not a lower bound of what more knots reach, but on the benchmark scenes later
-    iterations lower F by under 16 %, and a class cut short still gives a valid candidate (its first
-    iteration), so every class keeps a path for quick switches. The paper's Nelder-Mead runs every class in
-    full, as before.
+    The gradient and window optimisers run every class's first iteration, then refine the classes in the order
+    of that iteration's F, and a class beyond the lowest only while its first F is within ``LAZY_CLASS_MARGIN`` of
+    the best final F so far. This is a heuristic, not a bound: F after the first iteration is not a lower bound
+    of what more knots reach, but a class cut short still gives a valid candidate (its first iteration), so every
+    class keeps a path for quick switches. Ordering by the first iteration's F (not the first spline's) takes the
+    class that ends best first on the benchmark scenes (on forest_200 and forest_1000 the first spline's F put it
+    last), so the cut falls where it saves. Each class's iterations are the same as when run alone. The paper's
+    Nelder-Mead runs every class in full, in order, as before.
     """
-    lazy = params.optimizer != "nelder-mead" and len(seeds) > 1 and np.isfinite(LAZY_CLASS_MARGIN)
-    order = list(range(len(seeds)))
-    first: dict[int, tuple[float, SplineBasis | None]] = {}
-    if lazy:
-        first = {i: _first_spline_cost(cost, seeds[i][1]) for i in order}
-        order.sort(key=lambda i: first[i][0])
+    if params.optimizer == "nelder-mead" or len(seeds) < 2 or not np.isfinite(LAZY_CLASS_MARGIN):
+        return [optimise_candidate(cost, initial, via, params, refs, deadline, index, observer, history, t0,
+                                   interrupt=interrupt) for index, (initial, via) in enumerate(seeds)]
+    firsts = [first_iteration(cost, via, params, deadline, index, observer, history, t0, interrupt)
+              for index, (_, via) in enumerate(seeds)]
     found: dict[int, Candidate] = {}
     best = np.inf
-
-    def proceed(record: IterationRecord) -> bool:
-        return record.terms.total <= best * (1 + LAZY_CLASS_MARGIN)
-
-    for index in order:
+    for index in sorted(range(len(seeds)), key=lambda i: _first_cost(firsts[i])):
         initial, via = seeds[index]
         cand = optimise_candidate(cost, initial, via, params, refs, deadline, index, observer, history, t0,
-                                  proceed=proceed if lazy and np.isfinite(best) else None, interrupt=interrupt,
-                                  first_basis=first.get(index, (0.0, None))[1])
+                                  interrupt=interrupt, partial=firsts[index],
+                                  go_on=_first_cost(firsts[index]) <= best * (1 + LAZY_CLASS_MARGIN))
         found[index] = cand
         if cand.valid and cand.cost is not None:
             best = min(best, cand.cost.total)
     return [found[i] for i in range(len(seeds))]
 
 
-def _first_spline_cost(cost: CostFunction, via: np.ndarray | None) -> tuple[float, SplineBasis | None]:
-    """F + barrier of the spline through the seed's via points (the order in which lazy classes are tried) and
-    its basis (the optimiser's first iteration of the class takes it)."""
-    if via is None:
-        return 0.0, None
-    points = np.concatenate([cost.start[None], via, cost.goal[None]])
-    basis = SplineBasis.create(chord_knots(points), samples_per_piece(points, cost.world.robot_radius))
-    t = cost.terms(basis, points)
-    return t.total + t.barrier, basis
+def _first_cost(result: SplineResult) -> float:
+    """F of a run's first iteration (infinite when it has none: out of time)."""
+    return result.history[0].terms.total if result.history else np.inf
+
+
+def first_iteration(cost: CostFunction, via: np.ndarray | None, params: PlannerParams, deadline: float,
+                    index: int = 0, observer: Observer | None = None, history: list[IterationRecord] | None = None,
+                    t0: float | None = None, interrupt: Interrupt | None = None) -> SplineResult:
+    """The first iteration of ``optimise_candidate``'s optimisation, resumable (``partial=``)."""
+    return optimize_spline(cost, _first_via(cost, via), optimizer=params.optimizer, max_knots=params.max_knots,
+                           max_nm_iterations=params.max_nm_iterations, deadline=deadline,
+                           observer=_observe_as(index, observer, history), t0=t0, interrupt=interrupt, iterations=1)
+
+
+def _first_via(cost: CostFunction, via: np.ndarray | None) -> np.ndarray:
+    """The first spline's via points: ``via``, or without any the midpoint of the straight line."""
+    return via if via is not None and len(via) else 0.5 * (cost.start + cost.goal)[None]
+
+
+def _observe_as(index: int, observer: Observer | None, history: list[IterationRecord] | None) -> Observer:
+    """An observer that labels records with the candidate ``index``, keeps them in ``history`` and passes them on."""
+    def observe(record: IterationRecord) -> None:
+        record = replace(record, candidate=index)
+        if history is not None:
+            history.append(record)
+        if observer is not None:
+            observer(record)
+
+    return observe
 
 
 def refine(world: World, start: np.ndarray, goal: np.ndarray, path: np.ndarray, params: PlannerParams, *,
@@ -344,28 +369,27 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
                        history: list[IterationRecord] | None = None, t0: float | None = None,
                        fallback: np.ndarray | None = None,
                        proceed: Callable[[IterationRecord], bool] | None = None,
-                       interrupt: Interrupt | None = None, first_basis: SplineBasis | None = None) -> Candidate:
+                       interrupt: Interrupt | None = None, first_basis: SplineBasis | None = None,
+                       partial: SplineResult | None = None, go_on: bool = True) -> Candidate:
     """Optimise the spline from the via points ``via`` (None: the straight line) and check it exactly.
 
     With via points, their polyline is the default fallback: line-of-sight via points make it collision
     free by construction, so a smart candidate is always valid, smooth when the optimisation stays feasible.
+    ``partial``: the run's start (``first_iteration`` of the same arguments), continued when ``go_on``, else
+    taken as it is.
     """
     world = cost.world
     start, goal = cost.start, cost.goal
     if fallback is None and via is not None:
         fallback = np.concatenate([start[None], via, goal[None]])
-    via0 = via if via is not None and len(via) else 0.5 * (start + goal)[None]
-
-    def observe(record: IterationRecord) -> None:
-        record = replace(record, candidate=index)
-        if history is not None:
-            history.append(record)
-        if observer is not None:
-            observer(record)
-
-    result = optimize_spline(cost, via0, optimizer=params.optimizer, max_knots=params.max_knots,
-                             max_nm_iterations=params.max_nm_iterations, deadline=deadline, observer=observe, t0=t0,
-                             proceed=proceed, interrupt=interrupt, first_basis=first_basis)
+    observe = _observe_as(index, observer, history)
+    if partial is not None and not go_on:
+        result = partial
+    else:
+        result = optimize_spline(cost, _first_via(cost, via), optimizer=params.optimizer,
+                                 max_knots=params.max_knots, max_nm_iterations=params.max_nm_iterations,
+                                 deadline=deadline, observer=observe, t0=t0, proceed=proceed, interrupt=interrupt,
+                                 first_basis=first_basis, resume=partial)
     common = {"initial_path": initial, "iterations": result.iterations, "evaluations": result.evaluations,
               "timed_out": result.timed_out}
     if result.path is not None:

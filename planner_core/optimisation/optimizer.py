@@ -69,6 +69,8 @@ class SplineResult:
     evaluations: int = 0
     timed_out: bool = False
     history: list[IterationRecord] = field(default_factory=list)
+    next_via: np.ndarray | None = None  # the next iteration's seed while the run can go on (``iterations=``)
+    best_quality: float = np.inf  # R + L of the kept spline, the stop rule's reference when the run goes on
 
 
 class _Deadline(Exception):
@@ -193,8 +195,14 @@ def _nelder_mead(obj: _Objective, dims: int, max_iter: int, xatol: float) -> np.
 def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "nelder-mead", max_knots: int = 18,
                     max_nm_iterations: int = 250, deadline: float = np.inf, observer: Observer | None = None,
                     t0: float | None = None, proceed: Callable[[IterationRecord], bool] | None = None,
-                    interrupt: Interrupt | None = None, first_basis: SplineBasis | None = None) -> SplineResult:
+                    interrupt: Interrupt | None = None, first_basis: SplineBasis | None = None,
+                    iterations: int | None = None, resume: SplineResult | None = None) -> SplineResult:
     """Run the iterative optimisation from the via points ``via0`` (n, 2); see the module docstring.
+
+    ``iterations``, when given, ends this call after that many knot iterations with the run resumable: the
+    result's ``next_via`` is the next iteration's seed (None when the run ended by its own rules), and
+    ``resume=`` that result goes on where it stopped (``via0`` is then ignored), to the same end as one
+    uninterrupted call (the planner's lazy classes run every class's first iteration before refining any).
 
     ``proceed``, when given, sees the first iteration's record and may end the run there (the planner's lazy
     classes: a class whose first iteration is far behind the best class found is not refined further).
@@ -206,10 +214,14 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
     world = cost.world
     rr = world.robot_radius
     t0 = time.perf_counter() if t0 is None else t0
-    out = SplineResult()
-    via = np.asarray(via0, dtype=float).reshape(-1, 2)
-    best_quality = np.inf
-    for k in range(max_knots):
+    if resume is not None:
+        if resume.next_via is None:
+            return resume
+        out, via, best_quality, first_k = resume, resume.next_via, resume.best_quality, resume.iterations
+        out.next_via = None
+    else:
+        out, via, best_quality, first_k = SplineResult(), np.asarray(via0, dtype=float).reshape(-1, 2), np.inf, 0
+    for k in range(first_k, max_knots):
         if interrupt is not None and interrupt():  # also between iterations (the exact check, the re-seeding)
             raise Interrupted
         points = np.concatenate([cost.start[None], via, cost.goal[None]])
@@ -255,6 +267,9 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
         if k == 0 and proceed is not None and not proceed(record):
             break
         via = reseed_equal_arc(path, len(via) + 1)
+        if iterations is not None and k + 1 - first_k >= iterations and k + 1 < max_knots:
+            out.next_via, out.best_quality = via, best_quality
+            break
     return out
 
 
