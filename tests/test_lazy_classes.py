@@ -48,3 +48,43 @@ def test_nelder_mead_is_never_lazy(load):
     params = sc.params.model_copy(update={"optimizer": "nelder-mead", "max_knots": 3})
     out = plan(World.from_scenario(sc), sc.start, sc.goal, params)
     assert all(c.iterations >= 2 for c in out.candidates if c.valid)
+
+
+@pytest.mark.parametrize("name", ("forest_200", "forest_1000"))
+def test_lazy_classes_choose_as_every_class_in_full_on_forests(load, monkeypatch, compiled, name):
+    """The forests (with the kernels on, as the benchmarks run them, and off): the chosen path is the one of
+    optimising every class in full, point for point, for fewer evaluations, and the first class refined past
+    its first iteration is the chosen one (the order by the first iteration's F; by the first spline's F it was
+    tried last on both)."""
+    sc = load(name)
+    world = World.from_scenario(sc)
+    graph = build_graph(world)
+    lazy = plan(world, sc.start, sc.goal, sc.params, graph=graph)
+    monkeypatch.setattr(planner, "LAZY_CLASS_MARGIN", np.inf)
+    full = plan(world, sc.start, sc.goal, sc.params, graph=graph)
+    assert lazy.status is full.status
+    assert lazy.homotopy == full.homotopy
+    assert np.array_equal(lazy.path, full.path)
+    assert lazy.evaluations < 0.9 * full.evaluations
+    refined = [r.candidate for r in lazy.history if r.iteration == 2]
+    assert refined and refined[0] == lazy.chosen
+
+
+def test_every_class_keeps_its_own_iterations(load, monkeypatch):
+    """Breadth-first classes interleave their records, not their work: each class's iterations (via points and
+    F) are those of the class optimised alone (K = 1 on its route is the first class; the seeds' order is the
+    routes'), and its records come in iteration order."""
+    sc = load("forest_200")
+    world = World.from_scenario(sc)
+    graph = build_graph(world)
+    out = plan(world, sc.start, sc.goal, sc.params, graph=graph)
+    alone = plan(world, sc.start, sc.goal, sc.params.model_copy(update={"homotopies": 1}), graph=graph)
+    mine = [r for r in out.history if r.candidate == 0]
+    assert [r.iteration for r in mine] == list(range(1, len(mine) + 1))
+    assert len(mine) <= len(alone.history)
+    for a, b in zip(mine, alone.history, strict=False):
+        assert np.array_equal(a.via_points, b.via_points)
+        assert a.terms.total == b.terms.total
+    for c in set(r.candidate for r in out.history):
+        its = [r.iteration for r in out.history if r.candidate == c]
+        assert its == sorted(its)

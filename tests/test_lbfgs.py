@@ -14,7 +14,10 @@ from scipy.optimize import minimize
 from planner_core import kernels
 from planner_core.optimisation import optimizer
 from planner_core.optimisation.cost import CostFunction
+from planner_core.optimisation.optimizer import optimize_spline
 from planner_core.planner import plan
+from planner_core.roadmap.homotopy import distinct_routes
+from planner_core.roadmap.via_points import line_of_sight_via_points
 from planner_core.roadmap.voronoi import build_graph
 from planner_core.world.obstacles import World
 from tests.test_kernels import _forest, _spline
@@ -209,3 +212,27 @@ def test_planner_with_the_compiled_optimiser_is_as_good_as_the_reference(load, n
     assert ours.status is ref.status
     assert ours.homotopy == ref.homotopy
     assert ours.cost.total <= ref.cost.total * (1 + QUALITY_MARGIN)
+
+
+@pytest.mark.parametrize("optimizer", ["gradient", "nelder-mead"])
+def test_a_resumed_run_ends_as_one_uninterrupted_run(load, optimizer):
+    """``optimize_spline(iterations=1)`` then ``resume=``: the same iterations, via points and end as one call;
+    a run that ended by its own rules is returned as it is."""
+    sc = load("paper_fig5_concave")
+    world = World.from_scenario(sc)
+    cost = CostFunction(world, np.asarray(sc.start, float), np.asarray(sc.goal, float), sc.params.weights.as_tuple(),
+                        sc.params.alpha, sc.params.safety)
+    graph = build_graph(world)
+    route = distinct_routes(graph, cost.start, cost.goal, 1)[0].route
+    via = line_of_sight_via_points(world, route.points, route.clearance)
+    kw = {"optimizer": optimizer, "max_knots": 4, "max_nm_iterations": 60}
+    whole = optimize_spline(cost, via, **kw)
+    part = optimize_spline(cost, via, iterations=1, **kw)
+    assert part.iterations == 1 and part.next_via is not None
+    assert len(part.next_via) == len(via) + 1
+    rest = optimize_spline(cost, np.zeros((0, 2)), resume=part, **kw)
+    assert rest.next_via is None
+    assert rest.iterations == whole.iterations >= 2 and rest.evaluations == whole.evaluations
+    assert [r.terms.total for r in rest.history] == [r.terms.total for r in whole.history]
+    assert np.array_equal(rest.via_points, whole.via_points) and np.array_equal(rest.path, whole.path)
+    assert optimize_spline(cost, via, resume=rest, **kw) is rest
