@@ -282,14 +282,15 @@ def _optimise_classes(cost: CostFunction, seeds: list[tuple[np.ndarray, np.ndarr
                       interrupt: Interrupt | None = None) -> list[Candidate]:
     """One optimised candidate per seed, returned in the seeds' order.
 
-    The gradient and window optimisers run every class's first iteration, then refine the classes in the order
-    of that iteration's F, and a class beyond the lowest only while its first F is within ``LAZY_CLASS_MARGIN`` of
-    the best final F so far. This is a heuristic, not a bound: F after the first iteration is not a lower bound
-    of what more knots reach, but a class cut short still gives a valid candidate (its first iteration), so every
-    class keeps a path for quick switches. Ordering by the first iteration's F (not the first spline's) takes the
-    class that ends best first on the benchmark scenes (on forest_200 and forest_1000 the first spline's F put it
-    last), so the cut falls where it saves. Each class's iterations are the same as when run alone. The paper's
-    Nelder-Mead runs every class in full, in order, as before.
+    The gradient, Newton and window optimisers run every class's first iteration, then refine the classes in the
+    order of that iteration's F: a class beyond the lowest only while its first F is within ``LAZY_CLASS_MARGIN``
+    of the best final F so far, or its first iteration was not collision free (``_worth_refining``). This is a
+    heuristic, not a bound: F after the first iteration is not a lower bound of what more knots reach, but a class
+    cut short still gives a valid candidate (its first iteration), so every class keeps a path for quick switches.
+    Ordering by the first iteration's F (not the first spline's) takes the class that ends best first on the
+    benchmark scenes (on forest_200 and forest_1000 the first spline's F put it last), so the cut falls where it
+    saves. Each class's iterations are the same as when run alone. The paper's Nelder-Mead runs every class in
+    full, in order, as before.
     """
     if params.optimizer == "nelder-mead" or len(seeds) < 2 or not np.isfinite(LAZY_CLASS_MARGIN):
         return [optimise_candidate(cost, initial, via, params, refs, deadline, index, observer, history, t0,
@@ -302,11 +303,19 @@ def _optimise_classes(cost: CostFunction, seeds: list[tuple[np.ndarray, np.ndarr
         initial, via = seeds[index]
         cand = optimise_candidate(cost, initial, via, params, refs, deadline, index, observer, history, t0,
                                   interrupt=interrupt, partial=firsts[index],
-                                  go_on=_first_cost(firsts[index]) <= best * (1 + LAZY_CLASS_MARGIN))
+                                  go_on=_worth_refining(firsts[index], best))
         found[index] = cand
         if cand.valid and cand.cost is not None:
             best = min(best, cand.cost.total)
     return [found[i] for i in range(len(seeds))]
+
+
+def _worth_refining(first: SplineResult, best: float) -> bool:
+    """Whether a class goes on past its first iteration: when that iteration's F is within the margin of the
+    best final F, or when it gave no collision-free spline (cut there, the class would need the dense retry,
+    which costs more than refining: corridor_safety's second class, 217 evaluations against 208, 6674 against
+    1173 with the window optimiser)."""
+    return first.path is None or _first_cost(first) <= best * (1 + LAZY_CLASS_MARGIN)
 
 
 def _first_cost(result: SplineResult) -> float:

@@ -88,3 +88,18 @@ def test_every_class_keeps_its_own_iterations(load, monkeypatch):
     for c in set(r.candidate for r in out.history):
         its = [r.iteration for r in out.history if r.candidate == c]
         assert its == sorted(its)
+
+
+def test_a_class_without_a_collision_free_first_iteration_is_refined(load):
+    """Cut after an infeasible first iteration, a class would need the dense retry from its route (more work, a
+    worse spline): corridor_safety's second class is refined instead, far behind as its first F is."""
+    sc = load("corridor_safety")
+    out = plan(World.from_scenario(sc), sc.start, sc.goal, sc.params)
+    firsts = {r.candidate: r for r in out.history if r.iteration == 1}
+    blocked = [c for c, r in firsts.items() if not r.feasible]
+    assert blocked
+    for c in blocked:
+        assert firsts[c].terms.total > out.cost.total * (1 + planner.LAZY_CLASS_MARGIN)  # the margin alone would cut
+        assert out.candidates[c].iterations > 1
+        assert "along the route" not in out.candidates[c].message
+        assert out.candidates[c].valid
