@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner_core import planner
+from planner_core import kernels, planner
 from planner_core.planner import plan
 from planner_core.roadmap.voronoi import build_graph
 from planner_core.world.obstacles import World
@@ -92,7 +92,9 @@ def test_every_class_keeps_its_own_iterations(load, monkeypatch):
 
 def test_a_class_without_a_collision_free_first_iteration_is_refined(load):
     """Cut after an infeasible first iteration, a class would need the dense retry from its route (more work, a
-    worse spline): corridor_safety's second class is refined instead, far behind as its first F is."""
+    worse spline): corridor_safety's second class is refined instead, far behind as its first F is (with the
+    kernels on, as the benchmarks run: the numpy optimiser's first iteration of that class ends feasible)."""
+    assert kernels.warm_up()
     sc = load("corridor_safety")
     out = plan(World.from_scenario(sc), sc.start, sc.goal, sc.params)
     firsts = {r.candidate: r for r in out.history if r.iteration == 1}
