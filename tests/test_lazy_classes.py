@@ -97,7 +97,9 @@ def test_a_class_without_a_collision_free_first_iteration_is_refined(load):
     assert kernels.warm_up()
     sc = load("corridor_safety")
     out = plan(World.from_scenario(sc), sc.start, sc.goal, sc.params)
-    firsts = {r.candidate: r for r in out.history if r.iteration == 1}
+    firsts = {}
+    for r in out.history:
+        firsts.setdefault(r.candidate, r)
     blocked = [c for c, r in firsts.items() if not r.feasible]
     assert blocked
     for c in blocked:
