@@ -36,7 +36,7 @@ from planner_core.roadmap.via_points import line_of_sight_via_points
 from planner_core.roadmap.voronoi import VoronoiGraph
 from planner_core.world.geometry import nearest_on_path
 from planner_core.world.obstacles import World
-from planner_core.world.safety import check_path, clear_of
+from planner_core.world.safety import check_path, paths_clear_of
 from schemas import AddCircle, MoveCircle, PlannerParams, PlanStatus, RemoveCircle
 from schemas.scenario import check_ids
 
@@ -199,12 +199,17 @@ class LivingWorld:
                 refs[rr] = References.of(self._layers[rr].world)
             return refs[rr]
 
-        repairs = []
-        for robot in self.robots.values():
-            repair = self._check_after_update(robot, may_open, moved, refs_of(self._key(robot.robot_radius)))
+        robots = list(self.robots.values())
+        # Which paths the batch blocked, for every robot in one exact pass; the blocked ones are checked and
+        # switched first, so that a quick switch never waits for the bookkeeping of robots that keep their path.
+        clear = paths_clear_of([r.path for r in robots], np.array([r.robot_radius for r in robots]), moved)
+        repairs: list[Repair | None] = [None] * len(robots)
+        for i in [*np.flatnonzero(~clear), *np.flatnonzero(clear)]:
+            robot = robots[i]
+            repair = self._check_after_update(robot, may_open, bool(clear[i]), refs_of(self._key(robot.robot_radius)))
             if defer and repair.refining and on_switch is not None:
                 on_switch(repair)
-            repairs.append(repair)
+            repairs[i] = repair
         if not defer:  # one policy: the same check, then each robot's pending replan at once
             repairs = [self._finish_now(repair, observer, on_switch) for repair in repairs]
         pending = [rid for rid, robot in self.robots.items() if robot.pending is not None]
@@ -371,12 +376,12 @@ class LivingWorld:
         if robot.pending is None or _RANK[kind] >= _RANK[robot.pending.kind]:
             robot.pending = PendingReplan(kind, _EMPTY.copy() if via is None else via, switched)
 
-    def _check_after_update(self, robot: RobotGoal, may_open: bool, moved: np.ndarray,
-                            refs: References) -> Repair:
-        """``defer`` mode: the exact check, and a quick switch when blocked; optimisation is left pending.
+    def _check_after_update(self, robot: RobotGoal, may_open: bool, clear: bool, refs: References) -> Repair:
+        """``defer`` mode: the exact check's answer, and a quick switch when blocked; optimisation is left pending.
 
-        The robot's path was valid before the batch (every path it gets is checked), so checking it against
-        the circles the batch added or moved (``moved``) is the exact check against the whole new world.
+        The robot's path was valid before the batch (every path it gets is checked), so ``clear``, its exact
+        check against the circles the batch added or moved (``paths_clear_of``), is the exact check against the
+        whole new world.
         """
         t0 = time.perf_counter()
         world = self.layer(robot.robot_radius).world
@@ -385,7 +390,7 @@ class LivingWorld:
             return self._record(robot, Repair(robot.robot_id, robot.status, "no path yet: a replan is pending",
                                               robot.path, robot.homotopy, False, self.revision, _ms(t0), "update",
                                               changed=False))
-        if clear_of(robot.path, moved, robot.robot_radius):
+        if clear:
             robot.homotopy, robot.status = homotopy_class(robot.path, refs), PlanStatus.OK
             if may_open:
                 self._leave(robot, "reconsider")

@@ -13,7 +13,7 @@ from planner_core import kernels
 from planner_core.roadmap import compiled
 from planner_core.roadmap.sampling import _buried, on_outer_boundary
 from planner_core.roadmap.triangulation import QHULL_OPTIONS
-from planner_core.roadmap.voronoi import build_graph
+from planner_core.roadmap.voronoi import build_graph, stride3_adjacency
 from planner_core.world.obstacles import World
 from schemas import load_scenario
 from service.bench.worlds import forest, suite
@@ -368,3 +368,21 @@ def test_cached_edges_follow_incremental_updates(kernels_on: bool) -> None:
         got = [(r.homotopy, round(r.route.length, 9)) for r in distinct_routes(graph, s, g, 3)]
         want = [(r.homotopy, round(r.route.length, 9)) for r in distinct_routes(fresh, s, g, 3)]
         assert got == want
+
+
+@pytest.mark.parametrize(("name", "world"), WORLDS, ids=[n for n, _ in WORLDS])
+def test_stride3_adjacency_equals_the_numpy_reference(name: str, world: World) -> None:
+    """The compiled adjacency the route search takes after every update: the same neighbours and the same
+    edge lengths bit for bit as the numpy reference (a tie between two routes must break the same way), and
+    every edge's length the distance between its two vertices."""
+    graph = build_graph(world)
+    keep, nbr, cc = graph._keep.view, graph._mesh.nbr.view, graph._mesh.cc.view
+    want_idx, want_w = stride3_adjacency(keep, nbr, cc)
+    idx, w = np.empty(3 * len(keep), dtype=np.int32), np.empty(3 * len(keep))
+    compiled.active().stride3_adjacency(keep, nbr, cc, idx, w)
+    assert np.array_equal(idx, want_idx) and np.array_equal(w, want_w)
+    t, k = np.nonzero(keep)
+    assert keep.any() and np.array_equal(idx.reshape(-1, 3)[t, k], nbr[t, k])
+    length = np.sqrt(((cc[nbr[t, k]] - cc[t]) ** 2).sum(axis=1))
+    assert np.allclose(w.reshape(-1, 3)[t, k], length, rtol=1e-14, atol=0)
+    assert (idx.reshape(-1, 3)[~keep] == np.nonzero(~keep)[0]).all()

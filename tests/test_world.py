@@ -87,3 +87,27 @@ def test_path_position_against_brute_force() -> None:
             back = point_at_arc(path, pos.s)
             assert np.allclose(back, pos.point, atol=1e-9 * scale)
         assert np.allclose(point_at_arc(path, -1.0), path[0]) and np.allclose(point_at_arc(path, cum[-1] * 2), path[-1])
+
+
+@pytest.mark.parametrize("scale", [2.0**-7, 1.0, 2.0**17])
+def test_paths_clear_of_agrees_with_brute_force_and_a_touching_circle(scale: float, compiled: bool) -> None:
+    """The one-pass check of many robots' paths against the circles a batch moved: a robot is clear exactly when
+    the brute-force clearance of ``tests.exact`` is at least its radius (random paths of several lengths, one
+    robot without a path, radii of two sizes); and a circle at exactly the robot's radius from a segment
+    (closed form, dyadic numbers) is clear, one a hair closer is not."""
+    from planner_core.world.safety import paths_clear_of
+
+    rng = np.random.default_rng(5)
+    paths = [scale * np.cumsum(rng.normal(0, 3, (n, 2)), axis=0) for n in (2, 5, 40, 300, 7)] + [np.zeros((0, 2))]
+    radii = scale * np.array([0.5, 0.5, 1.0, 0.5, 1.0, 0.5])
+    circles = np.column_stack([scale * rng.uniform(-20, 20, (6, 2)), scale * rng.uniform(0.5, 3, 6)])
+    got = paths_clear_of(paths, radii, circles)
+    want = [len(p) < 2 or min_segment_circle_clearance(p, circles) - r >= 0 for p, r in zip(paths, radii, strict=True)]
+    assert got.tolist() == want and not all(want) and any(want[:-1])
+    segment = scale * np.array([[0.0, 0.0], [8.0, 0.0]])
+    rr, r = 0.5 * scale, 1.25 * scale
+    touching = np.array([[4.0 * scale, r + rr, r]])
+    closer = np.array([[4.0 * scale, np.nextafter(r + rr, 0.0), r]])
+    assert paths_clear_of([segment, segment], np.array([rr, rr]), touching).tolist() == [True, True]
+    assert paths_clear_of([segment], np.array([rr]), closer).tolist() == [False]
+    assert paths_clear_of([segment], np.array([rr]), np.zeros((0, 3))).tolist() == [True]

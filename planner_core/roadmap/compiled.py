@@ -178,6 +178,8 @@ def warm_up() -> None:
     jit.loop_turns(np.array([0, 1], dtype=np.int64), np.array([1], dtype=np.int64), pts, 0.0, 0.0, 1.0, 1.0, pts,
                    buf, np.empty(4, dtype=np.int64))
     _warm_routes(routes(), pts)
+    jit.stride3_adjacency(np.ones((1, 3), dtype=np.bool_), np.zeros((1, 3), dtype=np.int64), np.zeros((1, 2)),
+                          np.empty(3, dtype=np.int32), np.empty(3))
     start, items = kernels.mesh().centre_cells(c, c, 0.0, 0.0, 10.0, 1, 1)
     jit.ring_clearance(pts, c, c, c, 1.0, 0.0, 0.0, 10.0, 1, 1, start, items, _MAX_RINGS, np.empty(4),
                        np.empty(4, dtype=np.bool_))

@@ -604,3 +604,19 @@ def loop_turns(nodes, best, verts, sx, sy, gx, gy, refs, buf, out):  # noqa: ANN
         return False
     loop_winding_kernel(buf[:n], refs, out)
     return True
+
+
+@njit(cache=True, nogil=True)
+def stride3_adjacency(keep, nbr, cc, idx, w):  # noqa: ANN001
+    """``VoronoiGraph._make_csr`` compiled: triangle t's three sides at ``3 t .. 3 t + 2`` of ``idx`` (the
+    neighbour, or t itself where the side is no edge) and ``w`` (the length between circumcentres, or 1)."""
+    for t in range(len(keep)):
+        for k in range(3):
+            j = 3 * t + k
+            if keep[t, k]:
+                o = nbr[t, k]
+                idx[j] = o
+                w[j] = np.hypot(cc[o, 0] - cc[t, 0], cc[o, 1] - cc[t, 1])
+            else:
+                idx[j] = t
+                w[j] = 1.0

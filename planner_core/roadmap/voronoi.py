@@ -692,13 +692,13 @@ class VoronoiGraph:
 
     def _make_csr(self) -> tuple[np.ndarray, np.ndarray]:
         keep, nbr, cc = self._keep.view, self._mesh.nbr.view, self._mesh.cc.view
-        n = len(keep)
-        own = np.repeat(np.arange(n), 3).reshape(n, 3)
-        idx = np.where(keep, nbr, own)
-        other = cc[np.maximum(nbr, 0)]
-        w = np.hypot(other[..., 0] - cc[:, None, 0], other[..., 1] - cc[:, None, 1])
-        w = np.where(keep, w, 1.0)
-        return idx.ravel().astype(np.int32), w.ravel()  # scipy's index type: no conversion per query
+        jit = compiled.active()
+        if jit is None:
+            return stride3_adjacency(keep, nbr, cc)
+        # after every update the first route search builds it: the numpy pass took 2-4 ms at 200 circles
+        idx, w = np.empty(3 * len(keep), dtype=np.int32), np.empty(3 * len(keep))
+        jit.stride3_adjacency(keep, nbr, cc, idx, w)
+        return idx, w
 
     def _augmented(self, anchors: list[tuple[np.ndarray, np.ndarray]],
                    bridges: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> csr_matrix:
@@ -1016,6 +1016,19 @@ def _nearest_first(dist: np.ndarray, k: int) -> np.ndarray:
         return np.argsort(dist)
     near = np.flatnonzero(dist <= np.partition(dist, k - 1)[k - 1])
     return near[np.argsort(dist[near])]
+
+
+def stride3_adjacency(keep: np.ndarray, nbr: np.ndarray, cc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The graph's adjacency with a fixed stride of three (triangle t's sides at ``3 t .. 3 t + 2``): the neighbour
+    and the distance between circumcentres where the side is an edge, else t itself and 1 (a self-loop, which no
+    shortest path takes). The reference of ``kernels_roadmap.stride3_adjacency``."""
+    n = len(keep)
+    own = np.repeat(np.arange(n), 3).reshape(n, 3)
+    idx = np.where(keep, nbr, own)
+    other = cc[np.maximum(nbr, 0)]
+    w = np.hypot(other[..., 0] - cc[:, None, 0], other[..., 1] - cc[:, None, 1])
+    w = np.where(keep, w, 1.0)
+    return idx.ravel().astype(np.int32), w.ravel()  # scipy's index type: no conversion per query
 
 
 def build_graph(world: World, spacing: float | None = None) -> VoronoiGraph:

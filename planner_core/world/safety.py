@@ -119,21 +119,38 @@ def min_segment_clearance(world: World, a: np.ndarray, b: np.ndarray) -> float:
     return best
 
 
-def clear_of(path: np.ndarray, circles: np.ndarray, robot_radius: float) -> bool:
-    """Whether every segment of ``path`` keeps the robot's disk off each of ``circles`` (K, 3), exactly.
+def paths_clear_of(paths: list[np.ndarray], robot_radii: np.ndarray, circles: np.ndarray) -> np.ndarray:
+    """Whether each path keeps its robot's disk off every one of ``circles`` (K, 3), exactly.
 
     A path valid in a world stays valid after an update exactly when it is clear of the circles the update
-    added or moved: the others did not change, and a removal cannot block. Segments x changed circles, one
-    vectorised distance, instead of a check against the whole world for every robot on every update.
+    added or moved: the others did not change, and a removal cannot block. One pass over the segments of all
+    paths (compiled where the kernels are on): an obstacle batch learns which robots it blocked before it spends
+    anything on any one robot, so the blocked ones are switched first.
     """
-    path = np.asarray(path, dtype=float).reshape(-1, 2)
+    radii = np.asarray(robot_radii, dtype=float).reshape(-1)
     circles = np.asarray(circles, dtype=float).reshape(-1, 3)
-    if len(circles) == 0 or len(path) < 2:
-        return True
-    k, m = len(circles), len(path) - 1
-    dist = point_segment_distance(np.repeat(circles[:, :2], m, 0), np.tile(path[:-1], (k, 1)),
-                                  np.tile(path[1:], (k, 1)))
-    return bool((dist - np.repeat(circles[:, 2], m) - robot_radius >= 0).all())
+    out = np.ones(len(paths), dtype=bool)
+    if len(circles) == 0 or len(paths) == 0:
+        return out
+    pts = [np.asarray(p, dtype=float).reshape(-1, 2) for p in paths]
+    count = np.array([max(len(p) - 1, 0) for p in pts], dtype=np.int64)
+    if count.sum() == 0:
+        return out
+    a = np.concatenate([p[:-1] for p in pts if len(p) > 1])
+    b = np.concatenate([p[1:] for p in pts if len(p) > 1])
+    owner = np.repeat(np.arange(len(pts)), count)
+    jit = kernels.active()
+    if jit is not None:
+        clearance = np.empty(len(a))  # min over circles of distance - radius, per segment
+        jit.brute_segment_clearance(a, b, circles[:, 0].copy(), circles[:, 1].copy(), circles[:, 2].copy(), clearance)
+    else:
+        k, m = len(circles), len(a)
+        dist = point_segment_distance(np.repeat(circles[:, :2], m, 0), np.tile(a, (k, 1)), np.tile(b, (k, 1)))
+        clearance = (dist - np.repeat(circles[:, 2], m)).reshape(k, m).min(axis=0)
+    ok = clearance - radii[owner] >= 0
+    blocked = np.unique(owner[~ok])
+    out[blocked] = False
+    return out
 
 
 @kernels.on_warm_up
