@@ -9,7 +9,6 @@ infeasible the smart method falls back to its via-point polyline, which is colli
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -377,7 +376,6 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
                        refs: References, deadline: float, index: int = 0, observer: Observer | None = None,
                        history: list[IterationRecord] | None = None, t0: float | None = None,
                        fallback: np.ndarray | None = None,
-                       proceed: Callable[[IterationRecord], bool] | None = None,
                        interrupt: Interrupt | None = None, first_basis: SplineBasis | None = None,
                        partial: SplineResult | None = None, go_on: bool = True) -> Candidate:
     """Optimise the spline from the via points ``via`` (None: the straight line) and check it exactly.
@@ -397,7 +395,7 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
     else:
         result = optimize_spline(cost, _first_via(cost, via), optimizer=params.optimizer,
                                  max_knots=params.max_knots, max_nm_iterations=params.max_nm_iterations,
-                                 deadline=deadline, observer=observe, t0=t0, proceed=proceed, interrupt=interrupt,
+                                 deadline=deadline, observer=observe, t0=t0, interrupt=interrupt,
                                  first_basis=first_basis, resume=partial)
     common = {"initial_path": initial, "iterations": result.iterations, "evaluations": result.evaluations,
               "timed_out": result.timed_out}

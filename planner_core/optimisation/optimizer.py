@@ -194,8 +194,7 @@ def _nelder_mead(obj: _Objective, dims: int, max_iter: int, xatol: float) -> np.
 
 def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "nelder-mead", max_knots: int = 18,
                     max_nm_iterations: int = 250, deadline: float = np.inf, observer: Observer | None = None,
-                    t0: float | None = None, proceed: Callable[[IterationRecord], bool] | None = None,
-                    interrupt: Interrupt | None = None, first_basis: SplineBasis | None = None,
+                    t0: float | None = None, interrupt: Interrupt | None = None, first_basis: SplineBasis | None = None,
                     iterations: int | None = None, resume: SplineResult | None = None) -> SplineResult:
     """Run the iterative optimisation from the via points ``via0`` (n, 2); see the module docstring.
 
@@ -204,12 +203,10 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
     ``resume=`` that result goes on where it stopped (``via0`` is then ignored), to the same end as one
     uninterrupted call (the planner's lazy classes run every class's first iteration before refining any).
 
-    ``proceed``, when given, sees the first iteration's record and may end the run there (the planner's lazy
-    classes: a class whose first iteration is far behind the best class found is not refined further).
     ``interrupt`` is asked before every cost evaluation (the compiled gradient optimiser: before every chunk of
     at most ``CHUNK_SAMPLES`` samples' evaluations, a fraction of a millisecond); True stops the run with
-    ``Interrupted``. ``first_basis``: the basis of the spline through ``via0`` when the caller made it already
-    (the planner ranks classes by their first spline), used where its knots and samples are the first iteration's.
+    ``Interrupted``. ``first_basis``: the basis of the spline through ``via0`` when the caller made it already,
+    used where its knots and samples are the first iteration's.
     """
     world = cost.world
     rr = world.robot_radius
@@ -263,8 +260,6 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
             break  # became infeasible: keep the last good spline
         if timed_out:
             out.timed_out = True
-            break
-        if k == 0 and proceed is not None and not proceed(record):
             break
         via = reseed_equal_arc(path, len(via) + 1)
         if iterations is not None and k + 1 - first_k >= iterations and k + 1 < max_knots:
