@@ -300,3 +300,22 @@ def test_an_integer_too_long_to_read_gets_a_clean_error_published_and_as_a_query
         client.query_raw(client.keys.plan, f'{{"start": [{big}, 1], "goal": [2, 2]}}'.encode(), timeout=10)
     assert info.value.code == ErrorCode.MALFORMED_JSON
     assert client.plan(START, GOAL, params=FAST).status is PlanStatus.OK
+
+
+def test_settle_heap_takes_the_start_up_objects_out_of_every_later_full_collection() -> None:
+    """``serve`` freezes what is alive when it is ready: an object made before is no longer among those the
+    collector scans (``gc.get_objects``), one made after still is; unfrozen again, the first is back."""
+    import gc
+
+    from service.server.daemon import settle_heap
+
+    before = [["start-up"]]
+    try:
+        frozen = settle_heap()
+        after = [["later"]]
+        assert frozen >= 1 and gc.get_freeze_count() == frozen
+        scanned = {id(o) for o in gc.get_objects()}
+        assert id(before) not in scanned and id(after) in scanned
+    finally:
+        gc.unfreeze()
+    assert id(before) in {id(o) for o in gc.get_objects()}

@@ -9,6 +9,7 @@ reaches the world. Every input is recorded when received, the worker records whi
 from __future__ import annotations
 
 import contextlib
+import gc
 import itertools
 import logging
 import signal
@@ -764,6 +765,7 @@ def serve(config: DaemonConfig, announce: Callable[[str], None] = print) -> int:
                          f"({since}{len(history.inputs)} inputs{_file_state(history)}): "
                          f"revision {status.revision}, {status.circles} circles, {len(status.robots)} robot(s)")
             where = ", ".join(config.listen or []) or "config file endpoints"
+            settle_heap()
             announce(f"splinenav serve: ready; maps {maps}; listening on {where}; "
                      f"recording {daemon.recording or 'off'}")
             while not stop.wait(0.5):
@@ -774,6 +776,19 @@ def serve(config: DaemonConfig, announce: Callable[[str], None] = print) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return 0
+
+
+def settle_heap() -> int:
+    """Collect once, then move every object alive to the collector's permanent generation (``gc.freeze``);
+    returns how many objects it holds.
+
+    The modules, kernels, schemas and graphs of start-up live as long as the process, yet every full collection
+    scanned them all: under ``bench load`` (32 robots) those passes took 60-160 ms, with every thread stopped,
+    and they were the quick switch's p99. Frozen, they are never scanned again (full passes then take 1-2 ms).
+    """
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
 
 
 def _work_estimate(job: Job) -> float:
