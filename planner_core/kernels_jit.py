@@ -211,6 +211,7 @@ def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx,
     ct = g1 / l0
     cl = 0.5 * g3 / l0
     cr2 = g2 / (r_root * l0) if s2 > 0 else 0.0
+    cbw = bweight / l0
     for s in range(s_count):
         w = wt[s]
         sp = work[s, W_SP]
@@ -222,14 +223,9 @@ def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx,
         f = ct * work[s, W_PHI] * w + cl * w
         gcx = 0.0
         gcy = 0.0
-        clear = 0.0
-        if do_a or do_b:  # the nearest surface's direction: only these terms need it
-            bd = work[s, W_BD]
-            gcx = work[s, W_BDX] / bd if bd > 0 else 0.0
-            gcy = work[s, W_BDY] / bd if bd > 0 else 0.0
-            clear = work[s, W_CLEAR]
         if do_a:
-            below = a_eff - clear
+            gcx, gcy = _surface_direction(work, s)
+            below = a_eff - work[s, W_CLEAR]
             if not paper and below < 0.0:
                 below = 0.0
             a_s = (below / a_eff) ** 2
@@ -238,6 +234,7 @@ def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx,
             gqy += ca * gcy
             f += (g4 / length) * (w * (a_s - a_term))
         if do_b:
+            clear = work[s, W_CLEAR]
             ws = work[s, W_WALL] + rr * bmargin
             by_wall = ws < clear
             closest = ws if by_wall else clear
@@ -245,17 +242,24 @@ def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx,
             if short < 0.0:
                 short = 0.0
             short /= rr
-            if by_wall:
-                sd = work[s, W_SIDE]
-                cgx = 1.0 if sd == 0 else (-1.0 if sd == 1 else 0.0)
-                cgy = 1.0 if sd == 2 else (-1.0 if sd == 3 else 0.0)
-            else:
-                cgx = gcx
-                cgy = gcy
-            cb = (bweight / l0) * (ds * 2.0 * short * (-1.0 / rr))
-            gqx += cb * cgx
-            gqy += cb * cgy
-            f += (bweight / l0) * (w * short * short)
+            # Most samples are clear: their term is a finite zero, which leaves gqx, gqy and f as they are
+            # wherever those are not zero (x + 0 = x, either zero's sign); skipped there, bit for bit.
+            zero = (short == 0.0 and gqx != 0.0 and gqy != 0.0 and f != 0.0 and ds < np.inf and cbw < np.inf
+                    and (by_wall or work[s, W_BD] < np.inf))
+            if not zero:
+                if by_wall:
+                    sd = work[s, W_SIDE]
+                    cgx = 1.0 if sd == 0 else (-1.0 if sd == 1 else 0.0)
+                    cgy = 1.0 if sd == 2 else (-1.0 if sd == 3 else 0.0)
+                else:
+                    if not do_a:
+                        gcx, gcy = _surface_direction(work, s)
+                    cgx = gcx
+                    cgy = gcy
+                cb = cbw * (ds * 2.0 * short * (-1.0 / rr))
+                gqx += cb * cgx
+                gqy += cb * cgy
+                f += cbw * (w * short * short)
         gdx = f * ux
         gdy = f * uy
         c2 = cr2 * w if s2 > 0 else 0.0
@@ -274,6 +278,14 @@ def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx,
         grad[j, 0] = knot[j, 2]
         grad[j, 1] = knot[j, 3]
     _slope_transpose(slopes, band, knot, grad)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _surface_direction(work, s):  # noqa: ANN001, ANN202
+    """The unit vector from the nearest circle's centre to sample ``s`` (zero beyond the clearance cap, where
+    ``W_BD`` is zero): the clearance's gradient, which only the safety and barrier terms need."""
+    bd = work[s, W_BD]
+    return (work[s, W_BDX] / bd if bd > 0 else 0.0), (work[s, W_BDY] / bd if bd > 0 else 0.0)
 
 
 @njit(cache=True, fastmath=False, nogil=True)
