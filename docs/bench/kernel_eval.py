@@ -12,8 +12,10 @@ state on entry). Then, per scene:
   the plan), time per cost evaluation, the L-BFGS steps included: what the optimiser costs per evaluation.
 
 CPU time of this thread (``time.thread_time``); each figure is the median of R runs, printed with its min and
-max. Also the samples per evaluation and ns per sample. The cost kernel's public signature is what is timed,
-so the same script runs on a tree before and after a kernel change.
+max. Also the samples per evaluation and ns per sample. The cost kernel's public signature is what is timed
+(``cost_kernel``, which since session 4 allocates its workspace on each call; ``spline_lbfgs`` keeps one per
+call), so the same script runs on a tree before and after a kernel change. The machine is shared: run the two
+trees interleaved (before, after, before, after) and compare medians.
 """
 
 from __future__ import annotations
