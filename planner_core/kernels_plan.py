@@ -10,7 +10,7 @@ import math
 import numpy as np
 from numba import njit
 
-from planner_core.kernels_jit import grid_segment_clearance
+from planner_core.kernels_jit import dense_spline, grid_segment_clearance, spline_basis
 
 
 @njit(cache=True, nogil=True)
@@ -261,3 +261,63 @@ def reseed_equal_arc(curve, n_via):  # noqa: ANN001, ANN201
                         v = curve[j, c]
             out[k, c] = v
     return out
+
+
+@njit(cache=True, nogil=True)
+def iteration_basis(points, spacing, total_cap, two):  # noqa: ANN001, ANN201
+    """A knot iteration's spline inputs from its knot values ``points`` (m >= 3) in one call: ``chord_knots``,
+    ``samples_per_piece``, ``kernels_jit.spline_basis`` of those, the slopes' system (``slope_system``) and
+    ``mean_step``, each the same numbers as its own kernel (and so as its numpy reference). The slopes' solve
+    stays numpy's (LAPACK), as ``spline.slope_matrix`` does it."""
+    knots = chord_knots(points)
+    per = samples_per_piece(points, spacing, total_cap)
+    t, w, piece, coef = spline_basis(knots, per)
+    a, b = slope_system(knots, two)
+    return knots, per, t, w, piece, coef, a, b, mean_step(points)
+
+
+@njit(cache=True, nogil=True)
+def row_band(slopes):  # noqa: ANN001, ANN201
+    """``SplineBasis.band``: for each row of ``slopes`` the columns [lo, hi) outside which it is zero ((0, 0) for a
+    row of zeros), as the numpy reference's ``!= 0`` (a NaN counts as non-zero)."""
+    m, n = slopes.shape
+    out = np.zeros((m, 2), dtype=np.int64)
+    for i in range(m):
+        lo = -1
+        for j in range(n):
+            if slopes[i, j] != 0.0:
+                lo = j
+                break
+        if lo < 0:
+            continue
+        hi = n
+        for j in range(n - 1, -1, -1):
+            if slopes[i, j] != 0.0:
+                hi = j + 1
+                break
+        out[i, 0] = lo
+        out[i, 1] = hi
+    return out
+
+
+@njit(cache=True, nogil=True)
+def dense_check(points, slopes, knots, n_fine, spacing, max_points, origin, cell, nx, ny, table, cx, cy, cr,  # noqa: ANN001, ANN201
+                margin, bounds, rr):
+    """An iteration's dense polyline (``kernels_jit.dense_spline``) and, when it is finite, the grid pass of its
+    exact check (``path_grid_check``) in one call: (path, finite, every segment in the grid, smallest clearance
+    inside it, smallest below ``margin``, inside the bounds, clearances, in-grid flags). Not finite: the flags are
+    False / inf and the caller's ``check_path`` decides."""
+    path = dense_spline(points, slopes, knots, n_fine, spacing, max_points)
+    m = len(path) - 1
+    out = np.empty(max(m, 0))
+    inside = np.zeros(max(m, 0), dtype=np.bool_)
+    finite = True
+    for i in range(len(path)):
+        if not (np.isfinite(path[i, 0]) and np.isfinite(path[i, 1])):
+            finite = False
+            break
+    if not finite or m < 1:
+        return path, False, False, np.inf, np.inf, False, out, inside
+    all_inside, best_in, best_near, in_bounds = path_grid_check(path, origin, cell, nx, ny, table, cx, cy, cr, margin,
+                                                                bounds, rr, out, inside)
+    return path, True, all_inside, best_in, best_near, in_bounds, out, inside

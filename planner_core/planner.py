@@ -17,7 +17,7 @@ from threadpoolctl import ThreadpoolController
 
 from planner_core.optimisation.cost import CostFunction
 from planner_core.optimisation.optimizer import Interrupt, Interrupted, IterationRecord, Observer, optimize_spline
-from planner_core.optimisation.spline import SplineBasis, chord_knots, samples_per_piece
+from planner_core.optimisation.spline import SplineBasis, chord_knots, iteration_basis, samples_per_piece
 from planner_core.roadmap import compiled
 from planner_core.roadmap.homotopy import HomotopyClass, References, distinct_routes, homotopy_class
 from planner_core.roadmap.via_points import line_of_sight_via_points
@@ -183,15 +183,35 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
     return _finish(out, t0)
 
 
-_BLAS: list[ThreadpoolController] = []
+_BLAS: list[list] = []
 
 
-def _one_blas_thread():  # noqa: ANN202 - threadpoolctl's context manager
+class _OneBlasThread:
+    """BLAS limited to one thread inside, each BLAS library's own count restored after: what
+    ``ThreadpoolController.limit(limits=1, user_api="blas")`` does, without its per-call inventory of every
+    library's version and configuration (some 30 us, more than the rest of this context)."""
+
+    def __init__(self, libraries: list) -> None:  # threadpoolctl's LibController objects of the BLAS libraries
+        self.libraries = libraries
+        self.saved: list[tuple[object, int]] = []
+
+    def __enter__(self) -> _OneBlasThread:
+        self.saved = [(lib, lib.get_num_threads()) for lib in self.libraries]
+        for lib, _ in self.saved:
+            lib.set_num_threads(1)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for lib, count in self.saved:
+            lib.set_num_threads(count)
+
+
+def _one_blas_thread() -> _OneBlasThread:
     """BLAS limited to one thread, with the libraries found once per process (``threadpool_limits`` looks them
     up on every call, a third of a millisecond: a tenth of a warm plan)."""
     if not _BLAS:
-        _BLAS.append(ThreadpoolController())
-    return _BLAS[0].limit(limits=1, user_api="blas")
+        _BLAS.append([lib for lib in ThreadpoolController().lib_controllers if lib.user_api == "blas"])
+    return _OneBlasThread(_BLAS[0])
 
 
 def _check_interrupt(interrupt: Interrupt | None) -> None:
@@ -310,7 +330,11 @@ def _first_spline_cost(cost: CostFunction, via: np.ndarray | None) -> tuple[floa
     if via is None:
         return 0.0, None
     points = np.concatenate([cost.start[None], via, cost.goal[None]])
-    basis = SplineBasis.create(chord_knots(points), samples_per_piece(points, cost.world.robot_radius))
+    fast = iteration_basis(points, cost.world.robot_radius)
+    if fast is not None:
+        basis = fast[2]
+    else:
+        basis = SplineBasis.create(chord_knots(points), samples_per_piece(points, cost.world.robot_radius))
     t = cost.terms(basis, points)
     return t.total + t.barrier, basis
 

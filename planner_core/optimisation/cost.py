@@ -142,13 +142,18 @@ class CostFunction:
 
     def kernel_arguments(self, basis: SplineBasis) -> tuple[tuple, tuple]:
         """The compiled cost kernel's arguments before and after the knot values (``kernels_jit.cost_kernel``),
-        laid out once per basis: the optimiser calls it hundreds of times per basis."""
+        laid out once per basis: the optimiser calls it hundreds of times per basis (and kept on the basis for
+        this cost function: its iteration's terms and the next class's first iteration take them again)."""
+        kept = basis.__dict__.get("_kernel_arguments")
+        if kept is not None and kept[0] is self:
+            return kept[1]
         f = kernels.arg
         g1, g2, g3, g4 = (float(g) for g in self.weights)
         alpha = np.nan if self.alpha is None else float(self.alpha)
         head = (f(basis.piece, np.int64), f(basis.coef), f(basis.slopes), basis.band, f(basis.weights))
         tail = (*self._kernel_args, float(self.world.robot_radius), float(self.l0), g1, g2, g3, g4, alpha,
                 self.safety == "paper", STEEPNESS, BETA, BARRIER_WEIGHT, BARRIER_MARGIN)
+        basis.__dict__["_kernel_arguments"] = (self, (head, tail))
         return head, tail
 
     def bound_objective(self, basis: SplineBasis) -> Callable[[np.ndarray, bool], tuple[float, np.ndarray | None]]:

@@ -26,12 +26,13 @@ from planner_core.optimisation.spline import (
     SplineBasis,
     chord_knots,
     dense_polyline,
+    iteration_basis,
     mean_step,
     reseed_equal_arc,
     samples_per_piece,
 )
 from planner_core.world.obstacles import World
-from planner_core.world.safety import PathCheck, check_path, grid_path_check
+from planner_core.world.safety import PathCheck, _bounds, _grid_arguments, _plan_kernels, check_path, grid_path_check
 
 QUALITY_REL_TOL = 1e-2  # "stops improving": less than 1 % better than the best so far
 SAMPLE_SPACING = 1.0  # cost samples about one robot radius apart along the curve
@@ -213,13 +214,7 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
         if interrupt is not None and interrupt():  # also between iterations (the exact check, the re-seeding)
             raise Interrupted
         points = np.concatenate([cost.start[None], via, cost.goal[None]])
-        knots = chord_knots(points)
-        per = samples_per_piece(points, SAMPLE_SPACING * rr)
-        if k == 0 and first_basis is not None and _made_for(first_basis, knots, per):
-            basis = first_basis
-        else:
-            basis = SplineBasis.create(knots, per)
-        spacing_mean = mean_step(points)
+        knots, basis, spacing_mean = _iteration_basis(points, SAMPLE_SPACING * rr, first_basis if k == 0 else None)
         sigma = max(rr, 0.25 * spacing_mean)
         timed_out = False
         try:
@@ -229,8 +224,7 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
             timed_out = True
             points, evals = stop.args if stop.args else (points, 0)
         out.evaluations += evals
-        path = dense_polyline(points, knots, rr, slope_map=basis.slopes)
-        check = _check_iteration(world, path, cost.start, cost.goal)
+        path, check = _iteration_path(world, points, knots, basis, cost.start, cost.goal)
         terms = cost.terms(basis, points)
         out.iterations = k + 1
         record = IterationRecord(k + 1, points[1:-1].copy(), path, terms, out.evaluations, time.perf_counter() - t0,
@@ -258,6 +252,42 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
     return out
 
 
+def _iteration_basis(points: np.ndarray, spacing: float,
+                     first_basis: SplineBasis | None) -> tuple[np.ndarray, SplineBasis, float]:
+    """An iteration's knots, basis (``first_basis`` where it was made for them) and mean knot spacing: one
+    compiled call with the kernels on (``spline.iteration_basis``, the same arrays), the separate steps without."""
+    if first_basis is None:
+        fast = iteration_basis(points, spacing)
+        if fast is not None:
+            knots, _, basis, mean = fast
+            return knots, basis, mean
+    knots = chord_knots(points)
+    per = samples_per_piece(points, spacing)
+    if first_basis is not None and _made_for(first_basis, knots, per):
+        basis = first_basis
+    else:
+        basis = SplineBasis.create(knots, per)
+    return knots, basis, mean_step(points)
+
+
+def _iteration_path(world: World, points: np.ndarray, knots: np.ndarray, basis: SplineBasis, start: np.ndarray,
+                    goal: np.ndarray) -> tuple[np.ndarray, PathCheck]:
+    """The iteration's spline as a dense polyline (``dense_polyline``, about a robot radius per step) and its
+    check (``_check_iteration``): with the kernels on, both in one compiled call (``kernels_plan.dense_check``,
+    the same polyline and decisions)."""
+    rr = world.robot_radius
+    if kernels.active() is None or world.n_circles == 0 or len(points) < 3:
+        path = dense_polyline(points, knots, rr, slope_map=basis.slopes)
+        return path, _check_iteration(world, path, start, goal)
+    grid = world.neighbor_grid(4 * rr)  # the grid of ``grid_path_check``
+    path, finite, all_inside, _, best_near, in_bounds, _, _ = _plan_kernels().dense_check(
+        kernels.arg(points), basis.slopes @ points, kernels.arg(knots), 64 * len(points), float(rr), 20000,
+        *_grid_arguments(grid), _bounds(world), float(rr))
+    if not finite:
+        return path, check_path(world, path, start, goal)
+    return path, _grid_decision(world, path, start, goal, all_inside, best_near, in_bounds)
+
+
 def _made_for(basis: SplineBasis, knots: np.ndarray, per: np.ndarray) -> bool:
     """Whether ``basis`` is ``SplineBasis.create(knots, per)``: the same knots and samples on each piece."""
     if len(basis.knots) != len(knots) or len(basis.t) != int(per.sum()) + 1 or not np.array_equal(basis.knots, knots):
@@ -272,13 +302,20 @@ def _check_iteration(world: World, path: np.ndarray, start: np.ndarray, goal: np
     among those; otherwise (or with the kernels off, or a segment leaving the grid) ``check_path`` itself
     decides. The planner still re-checks the path it returns with ``check_path``.
     """
-    rr = world.robot_radius
     if kernels.active() is None or world.n_circles == 0 or len(path) < 2 or not np.all(np.isfinite(path)):
         return check_path(world, path, start, goal)
+    all_inside, _, best_near, in_bounds, _, _, _ = grid_path_check(world, path)
+    return _grid_decision(world, path, start, goal, all_inside, best_near, in_bounds)
+
+
+def _grid_decision(world: World, path: np.ndarray, start: np.ndarray, goal: np.ndarray, all_inside: bool,
+                   best_near: float, in_bounds: bool) -> PathCheck:
+    """``_check_iteration``'s verdict from the grid pass of a finite ``path``: ``check_path`` where the pass
+    cannot decide (or the ends are not ``start`` and ``goal``)."""
+    rr = world.robot_radius
     scale = max(world.extent, rr)
     if np.hypot(*(start - path[0])) > 1e-9 * scale or np.hypot(*(goal - path[-1])) > 1e-9 * scale:
         return check_path(world, path, start, goal)
-    all_inside, _, best_near, in_bounds, _, _, _ = grid_path_check(world, path)
     if not all_inside or not np.isfinite(best_near):  # some segment left the grid, or none is below its margin
         return check_path(world, path, start, goal)
     clearance = best_near - rr
@@ -369,6 +406,16 @@ def _compiled_lbfgs(cost: CostFunction, basis: SplineBasis, points: np.ndarray, 
         status = jit.spline_lbfgs(*head, base, sigma, *tail, vec, s_mem, y_mem, rho, ist, fst, chunk)
         if status != jit.LB_RUNNING:
             return knot_values(), int(ist[jit.LBI_EVALS])
+
+
+@kernels.on_warm_up
+def _warm_up() -> None:
+    """Load the iteration's compiled polyline and check with the types ``_iteration_path`` passes."""
+    pts = np.array([[0.0, 0.0], [1.0, 0.5], [2.0, 0.0]])
+    table = np.zeros((1, 1), dtype=np.int64)
+    c = np.array([5.0, 1.0])
+    _plan_kernels().dense_check(pts, pts.copy(), np.array([0.0, 0.5, 1.0]), 8, 0.5, 100, np.zeros(2), 10.0, 1, 1,
+                                table, c, c, c, 1.0, np.array([-1.0, -1.0, 3.0, 3.0]), 0.1)
 
 
 NEWTON_WORK = 3  # an evaluation with the Hessian costs about three of the cost kernel's: the chunk is smaller

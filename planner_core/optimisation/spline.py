@@ -46,7 +46,12 @@ def slope_matrix(knots: np.ndarray) -> np.ndarray:
         return np.array([[-1.0, 1.0], [-1.0, 1.0]]) / h
     jit = _compiled()
     a, b = jit.slope_system(kernels.arg(x), 2.0) if jit is not None else _slope_system(x)
-    return _solve(a, b) if m < BANDED_FROM else _solve_banded(a, b)
+    return _solve_system(a, b)
+
+
+def _solve_system(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The slopes' map from its system: the dense solve below ``BANDED_FROM`` knots, the banded one from there."""
+    return _solve(a, b) if len(a) < BANDED_FROM else _solve_banded(a, b)
 
 
 BANDED_FROM = 128
@@ -150,6 +155,8 @@ def _warm_up() -> None:
     jit.samples_per_piece(pts, 0.5, 4000)
     jit.mean_step(pts)
     jit.reseed_equal_arc(pts, 2)
+    jit.row_band(np.eye(3))
+    jit.iteration_basis(pts, 0.5, 4000, 2.0)
 
 
 def hermite_local(knots: np.ndarray, t: np.ndarray, orders: int = 3) -> tuple[np.ndarray, np.ndarray]:
@@ -266,6 +273,22 @@ class SplineBasis:
         piece, coef = hermite_local(knots, t)
         c = np.ascontiguousarray  # one memory layout: the compiled cost kernel is specialised on it
         return cls(knots, c(t), c(w), c(piece, dtype=np.int64), c(coef), c(slope_matrix(knots), dtype=float))
+
+
+def iteration_basis(points: np.ndarray, spacing: float,
+                    total_cap: int = 4000) -> tuple[np.ndarray, np.ndarray, SplineBasis, float] | None:
+    """``chord_knots(points)``, ``samples_per_piece(points, spacing, total_cap)``, ``SplineBasis.create`` of those
+    (its ``band`` too) and ``mean_step(points)``: an optimiser iteration's spline inputs, the same arrays, from one
+    compiled call and the slopes' solve. None with the kernels off or fewer than three points (call those)."""
+    jit = _compiled()
+    if jit is None or len(points) < 3:
+        return None
+    knots, per, t, w, piece, coef, a, b, mean = jit.iteration_basis(kernels.arg(points), float(spacing),
+                                                                    int(total_cap), 2.0)
+    slopes = _solve_system(a, b)
+    basis = SplineBasis(knots, t, w, piece, coef, slopes)
+    basis.__dict__["band"] = jit.row_band(slopes)  # the cached property, from one compiled pass
+    return knots, per, basis, float(mean)
 
 
 def samples_per_piece(points: np.ndarray, spacing: float, total_cap: int = 4000) -> np.ndarray:
