@@ -321,3 +321,11 @@ def dense_check(points, slopes, knots, n_fine, spacing, max_points, origin, cell
     all_inside, best_in, best_near, in_bounds = path_grid_check(path, origin, cell, nx, ny, table, cx, cy, cr, margin,
                                                                 bounds, rr, out, inside)
     return path, True, all_inside, best_in, best_near, in_bounds, out, inside
+
+
+@njit(cache=True, nogil=True)
+def polyline_length(path):  # noqa: ANN001, ANN201
+    """``geometry.polyline_length`` (``np.hypot`` of the steps, numpy's pairwise sum: the same number); at least
+    two points."""
+    d = _steps(path)
+    return _pairwise_sum(d, 0, len(d))

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from threadpoolctl import ThreadpoolController
 
+from planner_core import kernels
 from planner_core.optimisation.cost import CostFunction
 from planner_core.optimisation.optimizer import Interrupt, Interrupted, IterationRecord, Observer, optimize_spline
 from planner_core.optimisation.spline import SplineBasis, chord_knots, iteration_basis, samples_per_piece
@@ -129,6 +130,15 @@ def _endpoint_status(world: World, point: np.ndarray, which: str,
         return code, (f"the {which} {point.tolist()} is occupied: clearance {clearance:.6g} "
                       f"is below the robot radius {world.robot_radius:.6g}")
     return None
+
+
+def _length(path: np.ndarray) -> float:
+    """``polyline_length(path)``, in one compiled call where the kernels are on (the same number)."""
+    if kernels.active() is None or len(path) < 2:
+        return polyline_length(path)
+    from planner_core import kernels_plan  # loaded with the kernels (numba)
+
+    return float(kernels_plan.polyline_length(kernels.arg(path)))
 
 
 def _cost_terms(terms) -> CostTerms:  # noqa: ANN001 - planner_core.optimisation.cost.Terms
@@ -274,7 +284,7 @@ def first_path(world: World, start, goal, params: PlannerParams | None = None, *
         return _finish(PlanOutcome(PlanStatus.NO_VALID_PATH, f"the shortest route's polyline fails the exact check "
                                    f"({check.reason})", params.method, graph=graph), t0)
     cls = homotopy_class(path, References.of(world))
-    length = polyline_length(path)
+    length = _length(path)
     cand = Candidate(cls, True, path, via, route.points, None, length, check.min_clearance,
                      message="first valid path: the via-point polyline of the shortest Voronoi route (not optimised)")
     return _finish(PlanOutcome(PlanStatus.OK, cand.message, params.method, path=path, via_points=via,
@@ -396,7 +406,7 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
         check = check_path(world, result.path, start, goal)
         if check.valid:  # re-checked here: nothing reaches OK without the exact check
             return Candidate(homotopy_class(result.path, refs), True, result.path, result.via_points,
-                             cost=_cost_terms(result.terms), length=polyline_length(result.path),
+                             cost=_cost_terms(result.terms), length=_length(result.path),
                              min_clearance=check.min_clearance,
                              message=f"smooth path after {result.iterations} iteration(s)", **common)
     retry = _dense_retry(cost, initial, params, deadline, observe, t0) if via is not None else None
@@ -406,7 +416,7 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
         common["iterations"] += res.iterations
         common["evaluations"] += res.evaluations
         return Candidate(homotopy_class(path, refs), True, path, res.via_points, cost=_cost_terms(res.terms),
-                         length=polyline_length(path), min_clearance=check.min_clearance,
+                         length=_length(path), min_clearance=check.min_clearance,
                          message=f"smooth path after {common['iterations']} iteration(s), the last from "
                          f"{len(res.via_points)} via points along the route", **common)
     if fallback is not None:
@@ -414,7 +424,7 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
         if check.valid:
             terms = cost.terms(SplineBasis.create(chord_knots(fallback)), fallback)
             return Candidate(homotopy_class(fallback, refs), True, fallback, fallback[1:-1],
-                             cost=_cost_terms(terms), length=polyline_length(fallback),
+                             cost=_cost_terms(terms), length=_length(fallback),
                              min_clearance=check.min_clearance, message="the optimised spline was not collision "
                              "free; this is the collision-free polyline it started from", **common)
     return Candidate((), False, _EMPTY.copy(), _EMPTY.copy(), cost=None, length=None, min_clearance=None,

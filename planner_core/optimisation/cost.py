@@ -110,16 +110,12 @@ class CostFunction:
 
     @cached_property
     def _lookup(self) -> tuple[NeighborGrid, np.ndarray]:
-        grid = self.world.neighbor_grid(self.margin)
-        return grid, 1.0 / (grid.r + self.world.robot_radius)
+        return _world_side(self.world, self.margin)[:2]
 
     @cached_property
     def _kernel_args(self) -> tuple:
         """The world's side of the compiled kernel's arguments, laid out once (contiguous, fixed dtypes)."""
-        grid, inv_inflated = self._lookup
-        f = kernels.arg
-        return (f(grid.origin), float(grid.cell), int(grid.shape[0]), int(grid.shape[1]), f(grid.table, np.int64),
-                f(grid.cx), f(grid.cy), f(grid.r), f(inv_inflated), float(grid.margin), f(self.world.bounds))
+        return _world_side(self.world, self.margin)[2]
 
     def terms(self, basis: SplineBasis, knot_values: np.ndarray) -> Terms:
         """F's terms for the spline through ``knot_values`` (start, via points, goal) at ``basis``'s knots."""
@@ -251,6 +247,23 @@ class CostFunction:
             g_dq += (BARRIER_WEIGHT / l0) * (wt * short**2)[:, None] * unit
         grad = basis.b0.T @ g_q + basis.b1.T @ g_dq + basis.b2.T @ g_ddq
         return terms, grad
+
+
+def _world_side(world: World, margin: float) -> tuple[NeighborGrid, np.ndarray, tuple]:
+    """The candidate grid for ``margin``, its circles' inverse inflated radii and the kernel's arguments made of
+    them, once per world snapshot and margin (every plan of a warm world makes a new ``CostFunction``). Kept in
+    the world's own ``__dict__`` beside its grids, which ``World.edited`` does not hand on: a changed world is a
+    new snapshot and lays them out anew."""
+    cache = world.__dict__.setdefault("_cost_side", {})
+    got = cache.get(margin)
+    if got is None:
+        grid = world.neighbor_grid(margin)
+        inv_inflated = 1.0 / (grid.r + world.robot_radius)
+        f = kernels.arg
+        args = (f(grid.origin), float(grid.cell), int(grid.shape[0]), int(grid.shape[1]), f(grid.table, np.int64),
+                f(grid.cx), f(grid.cy), f(grid.r), f(inv_inflated), float(grid.margin), f(world.bounds))
+        got = cache[margin] = (grid, inv_inflated, args)
+    return got
 
 
 def _need_kernels():  # noqa: ANN202 - the kernels' module

@@ -261,6 +261,9 @@ def _iteration_basis(points: np.ndarray, spacing: float,
         if fast is not None:
             knots, _, basis, mean = fast
             return knots, basis, mean
+    made = first_basis.__dict__.get("made_from") if first_basis is not None else None
+    if made is not None and made[0] == spacing and np.array_equal(made[1], points):
+        return made[2], first_basis, made[3]  # ``iteration_basis`` of these very points and spacing
     knots = chord_knots(points)
     per = samples_per_piece(points, spacing)
     if first_basis is not None and _made_for(first_basis, knots, per):
@@ -313,9 +316,11 @@ def _grid_decision(world: World, path: np.ndarray, start: np.ndarray, goal: np.n
     """``_check_iteration``'s verdict from the grid pass of a finite ``path``: ``check_path`` where the pass
     cannot decide (or the ends are not ``start`` and ``goal``)."""
     rr = world.robot_radius
-    scale = max(world.extent, rr)
-    if np.hypot(*(start - path[0])) > 1e-9 * scale or np.hypot(*(goal - path[-1])) > 1e-9 * scale:
-        return check_path(world, path, start, goal)
+    exact_ends = start[0] == path[0, 0] and start[1] == path[0, 1] and goal[0] == path[-1, 0] and goal[1] == path[-1, 1]
+    if not exact_ends:  # (an iteration's polyline ends exactly there: its spline's ends are set to them)
+        scale = max(world.extent, rr)
+        if np.hypot(*(start - path[0])) > 1e-9 * scale or np.hypot(*(goal - path[-1])) > 1e-9 * scale:
+            return check_path(world, path, start, goal)
     if not all_inside or not np.isfinite(best_near):  # some segment left the grid, or none is below its margin
         return check_path(world, path, start, goal)
     clearance = best_near - rr

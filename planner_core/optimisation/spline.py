@@ -157,6 +157,7 @@ def _warm_up() -> None:
     jit.reseed_equal_arc(pts, 2)
     jit.row_band(np.eye(3))
     jit.iteration_basis(pts, 0.5, 4000, 2.0)
+    jit.polyline_length(pts)
 
 
 def hermite_local(knots: np.ndarray, t: np.ndarray, orders: int = 3) -> tuple[np.ndarray, np.ndarray]:
@@ -288,7 +289,11 @@ def iteration_basis(points: np.ndarray, spacing: float,
     slopes = _solve_system(a, b)
     basis = SplineBasis(knots, t, w, piece, coef, slopes)
     basis.__dict__["band"] = jit.row_band(slopes)  # the cached property, from one compiled pass
-    return knots, per, basis, float(mean)
+    mean = float(mean)
+    # What it was made from, for a caller that hands the basis on (the planner's first spline of a class): the
+    # same points and spacing give the same knots and mean spacing, without computing them again.
+    basis.__dict__["made_from"] = (float(spacing), points.copy(), knots, mean)
+    return knots, per, basis, mean
 
 
 def samples_per_piece(points: np.ndarray, spacing: float, total_cap: int = 4000) -> np.ndarray:
