@@ -150,7 +150,7 @@ class CostFunction:
         tail = (*self._kernel_args, float(self.world.robot_radius), float(self.l0), g1, g2, g3, g4, alpha,
                 self.safety == "paper", STEEPNESS, BETA, BARRIER_WEIGHT, BARRIER_MARGIN)
         basis.__dict__["_kernel_arguments"] = (self, (head, tail))
-        return head, tail
+        return basis.__dict__["_kernel_arguments"][1]
 
     def bound_objective(self, basis: SplineBasis) -> Callable[[np.ndarray, bool], tuple[float, np.ndarray | None]]:
         """``objective`` for one basis with every argument but the knot values laid out once (the argument

@@ -1,0 +1,267 @@
+"""The warm plan's fused steps (an iteration's basis inputs, its dense polyline and check, the kept kernel
+arguments, the compiled polyline length, the BLAS thread context) against the separate steps they replace, the
+numpy references with the kernels off, and brute force; and whole plans through them against plans through the
+separate steps, bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner_core import kernels
+from planner_core.optimisation import optimizer, spline
+from planner_core.optimisation.cost import CostFunction
+from planner_core.planner import _length, _one_blas_thread, plan
+from planner_core.roadmap import homotopy
+from planner_core.roadmap.voronoi import build_graph
+from planner_core.world.geometry import polyline_length
+from planner_core.world.obstacles import World
+from planner_core.world.safety import check_path
+from schemas import PlannerParams
+from service.bench.worlds import forest, free_points
+
+pytestmark = pytest.mark.usefixtures("kernels_on")
+
+BASIS_FIELDS = ("knots", "t", "weights", "piece", "coef", "slopes")
+
+
+def _random_points(rng: np.random.Generator, m: int, scale: float) -> np.ndarray:
+    """A wandering polyline of ``m`` points at ``scale``, some steps tiny (uneven knots)."""
+    steps = rng.normal(size=(m, 2)) * rng.choice([1.0, 1.0, 1e-3], size=(m, 1))
+    return np.cumsum(steps, axis=0) * scale
+
+
+def test_iteration_basis_is_the_separate_steps() -> None:
+    """``iteration_basis`` gives the knots, samples, basis (and its band) and mean spacing of the separate
+    compiled steps bit for bit, and the numpy references' (kernels off) to rounding: 3 to 140 points (the banded
+    slopes' map from 128 knots), scales 1e-3 to 1e5."""
+    rng = np.random.default_rng(5)
+    cases = []
+    for m in [3, 4, 5, 7, 12, 30, 60, 129, 140]:
+        for _ in range(6):
+            scale = 10 ** rng.uniform(-3, 5)
+            cases.append((_random_points(rng, m, scale), scale * rng.uniform(0.05, 2.0)))
+    fused = [spline.iteration_basis(p, h) for p, h in cases]
+    for (points, h), (knots, per, basis, mean) in zip(cases, fused, strict=True):
+        want_knots = spline.chord_knots(points)
+        want_per = spline.samples_per_piece(points, h)
+        want = spline.SplineBasis.create(want_knots, want_per)
+        assert np.array_equal(knots, want_knots) and np.array_equal(per, want_per)
+        for name in BASIS_FIELDS:
+            assert np.array_equal(getattr(basis, name), getattr(want, name)), name
+        assert np.array_equal(basis.band, spline.SplineBasis.band.func(want))
+        assert mean == spline.mean_step(points)
+    kernels.disable()
+    try:
+        for (points, h), (knots, per, basis, mean) in zip(cases, fused, strict=True):
+            assert spline.iteration_basis(points, h) is None  # kernels off: the caller's separate steps
+            ref_knots = spline.chord_knots(points)
+            ref = spline.SplineBasis.create(ref_knots, spline.samples_per_piece(points, h))
+            assert np.array_equal(per, np.bincount(ref.piece[:-1], minlength=len(points) - 1))
+            np.testing.assert_allclose(knots, ref_knots, rtol=1e-13, atol=1e-15)
+            for name in BASIS_FIELDS[1:]:
+                a, b = getattr(basis, name), getattr(ref, name)
+                np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(b).max())
+            assert mean == pytest.approx(spline.mean_step(points), rel=1e-13)
+    finally:
+        kernels.enable()
+
+
+def test_row_band_is_the_numpy_band() -> None:
+    """The compiled band of a slopes' map equals ``SplineBasis.band``'s numpy, and a brute-force scan of every
+    row, on matrices with zero rows, zero ends, isolated entries and NaN."""
+    rng = np.random.default_rng(9)
+    jit = spline._compiled()
+    for _ in range(200):
+        m, n = rng.integers(1, 12), rng.integers(1, 12)
+        a = rng.normal(size=(m, n)) * (rng.random((m, n)) < rng.uniform(0.05, 1.0))
+        if rng.random() < 0.2:
+            a[rng.integers(m), rng.integers(n)] = np.nan
+        basis = spline.SplineBasis(np.zeros(n), np.zeros(1), np.zeros(1), np.zeros(1, np.int64), np.zeros((1, 12)), a)
+        got = jit.row_band(a)
+        assert np.array_equal(got, spline.SplineBasis.band.func(basis))
+        for i in range(m):
+            nz = np.flatnonzero(a[i] != 0)
+            assert tuple(got[i]) == ((nz[0], nz[-1] + 1) if len(nz) else (0, 0))
+
+
+WORLD = World.from_scenario(forest(150, 60.0, seed=4))
+GRAPH = build_graph(WORLD)
+
+
+def _route_points(seed: int, count: int) -> list[np.ndarray]:
+    """Knot values near routes of the graph: the line-of-sight via points, jittered so that some splines
+    collide or leave the bounds."""
+    rng = np.random.default_rng(seed)
+    pts = GRAPH.vertices[GRAPH.used_vertices()]
+    out = []
+    while len(out) < count:
+        s, g = pts[rng.integers(len(pts), size=2)]
+        for r in homotopy.distinct_routes(GRAPH, s, g, 2):
+            via = r.route.points[1:-1]
+            if len(via) == 0:
+                continue
+            jitter = rng.choice([0.0, 0.5, 2.0]) * WORLD.robot_radius
+            knots = np.concatenate([s[None], via + rng.normal(size=via.shape) * jitter, g[None]])
+            out.append(knots)
+    return out
+
+
+def test_iteration_path_is_the_dense_polyline_and_its_check() -> None:
+    """``_iteration_path`` (one compiled call) gives ``dense_polyline`` bit for bit and ``_check_iteration``'s
+    verdict, and that verdict is the kernels-off ``check_path``'s (KD-trees), on splines through jittered
+    route points; valid and invalid ones both occur."""
+    cases = _route_points(3, 24)
+    rr = WORLD.robot_radius
+    scale = WORLD.extent
+    got = []
+    for points in cases:
+        knots, basis, _ = optimizer._iteration_basis(points, rr, None)
+        path, check = optimizer._iteration_path(WORLD, points, knots, basis, points[0], points[-1])
+        want_path = spline.dense_polyline(points, knots, rr, slope_map=basis.slopes)
+        assert np.array_equal(path, want_path)
+        want = optimizer._check_iteration(WORLD, want_path, points[0], points[-1])
+        assert (check.valid, check.reason) == (want.valid, want.reason)
+        assert check.min_clearance == want.min_clearance
+        got.append((path, check))
+    kernels.disable()
+    try:
+        for points, (path, check) in zip(cases, got, strict=True):
+            ref = check_path(WORLD, path, points[0], points[-1])
+            assert (check.valid, check.reason) == (ref.valid, ref.reason)
+            assert check.min_clearance == pytest.approx(ref.min_clearance, rel=1e-12, abs=1e-12 * scale)
+    finally:
+        kernels.enable()
+    assert any(c.valid for _, c in got) and any(not c.valid for _, c in got)
+
+
+def test_iteration_path_fails_on_non_finite_knots_as_the_separate_steps() -> None:
+    """A knot value that is not finite: the fused call raises the error the separate steps raise (the compiled
+    dense polyline cannot size itself), rather than passing non-finite coordinates to the grid pass."""
+    points = _route_points(4, 1)[0].copy()
+    points[1, 0] = np.nan
+    rr = WORLD.robot_radius
+    knots = np.linspace(0.0, 1.0, len(points))
+    basis = spline.SplineBasis.create(knots, 6)
+    with pytest.raises(ValueError) as fused:
+        optimizer._iteration_path(WORLD, points, knots, basis, points[0], points[-1])
+    with pytest.raises(ValueError) as apart:
+        spline.dense_polyline(points, knots, rr, slope_map=basis.slopes)
+    assert str(fused.value) == str(apart.value)
+
+
+def test_first_basis_is_handed_on_only_for_its_own_points() -> None:
+    """A basis from ``iteration_basis`` is taken for the same points and spacing with its knots and mean spacing,
+    not for other points or another spacing (then the iteration's own basis, equal to a fresh one)."""
+    points = _route_points(5, 1)[0]
+    rr = WORLD.robot_radius
+    knots, _, first, mean = spline.iteration_basis(points, rr)
+    k2, b2, m2 = optimizer._iteration_basis(points.copy(), rr, first)
+    assert b2 is first and k2 is knots and m2 == mean
+    moved = points.copy()
+    moved[1] += 0.1 * rr
+    for pts, h in ((moved, rr), (points, 0.5 * rr)):
+        k3, b3, m3 = optimizer._iteration_basis(pts, h, first)
+        fk, _, fresh, fm = spline.iteration_basis(pts, h)
+        assert b3 is not first and np.array_equal(k3, fk) and m3 == fm
+        for name in BASIS_FIELDS:
+            assert np.array_equal(getattr(b3, name), getattr(fresh, name))
+
+
+def test_kernel_arguments_are_kept_per_cost_function() -> None:
+    """A basis keeps the kernel arguments of the cost function that asked: the same cost gets the same tuples,
+    another cost (other weights, other world) its own, equal to a fresh layout."""
+    points = _route_points(6, 1)[0]
+    s, g = points[0], points[-1]
+    basis = spline.iteration_basis(points, WORLD.robot_radius)[2]
+    a = CostFunction(WORLD, s, g, (5.0, 0.1, 0.1, 1.0), 1.0)
+    b = CostFunction(WORLD, s, g, (1.0, 0.2, 0.3, 0.5), 2.0)
+    first = a.kernel_arguments(basis)
+    assert a.kernel_arguments(basis) is first
+    other = b.kernel_arguments(basis)
+    assert other is not first
+    assert first[1][13:18] == (5.0, 0.1, 0.1, 1.0, 1.0) and other[1][13:18] == (1.0, 0.2, 0.3, 0.5, 2.0)
+    fresh = spline.SplineBasis(*(getattr(basis, n) for n in BASIS_FIELDS))
+    for got, want in ((first, a.kernel_arguments(fresh)), (other, b.kernel_arguments(fresh))):
+        for x, y in zip((*got[0], *got[1]), (*want[0], *want[1]), strict=True):
+            assert np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y
+
+
+def test_world_side_is_laid_out_anew_for_an_edited_world() -> None:
+    """The cost kernel's world arguments are kept per world snapshot: an edited world (a circle moved) gets those
+    of a world built from scratch with its circles, and the first world keeps its own."""
+    s, g = np.array([2.0, 2.0]), np.array([58.0, 58.0])
+    cost = CostFunction(WORLD, s, g, (5.0, 0.1, 0.1, 1.0))
+    before = cost._kernel_args
+    circles = WORLD.circles.copy()
+    circles[3, :2] += 7.0 * WORLD.robot_radius
+    edited = WORLD.edited(circles, WORLD.ids, [3])
+    scratch = World(circles, WORLD.bounds, WORLD.robot_radius, WORLD.ids)
+    for w in (edited, scratch):
+        args = CostFunction(w, s, g, (5.0, 0.1, 0.1, 1.0))._kernel_args
+        want = CostFunction(scratch, s, g, (5.0, 0.1, 0.1, 1.0))._kernel_args
+        for x, y in zip(args, want, strict=True):
+            assert np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y
+    assert CostFunction(WORLD, s, g, (5.0, 0.1, 0.1, 1.0))._kernel_args is before
+    assert not np.array_equal(before[5], CostFunction(edited, s, g, (5.0, 0.1, 0.1, 1.0))._kernel_args[5])
+
+
+def test_compiled_polyline_length_is_numpys() -> None:
+    """The planner's compiled length is ``polyline_length``'s number bit for bit (numpy's pairwise sum) for 2 to
+    700 points at scales 1e-3 to 1e5, and close to a plain sum of math.hypot steps (a second method)."""
+    import math
+
+    rng = np.random.default_rng(8)
+    for m in [2, 3, 7, 8, 9, 16, 100, 127, 128, 129, 130, 257, 700]:
+        path = _random_points(rng, m, 10 ** rng.uniform(-3, 5))
+        got = _length(path)
+        assert got == polyline_length(path)
+        plain = sum(math.hypot(*(b - a)) for a, b in zip(path[:-1], path[1:], strict=True))
+        assert got == pytest.approx(plain, rel=1e-12)
+
+
+def test_one_blas_thread_sets_and_restores_each_library() -> None:
+    """Inside the context every BLAS library threadpoolctl finds runs one thread; after it, each is back at its
+    count before (also after an error inside)."""
+    from threadpoolctl import threadpool_info
+
+    def counts() -> list[int]:
+        return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+
+    before = counts()
+    with _one_blas_thread():
+        assert all(c == 1 for c in counts())
+    assert counts() == before
+    with pytest.raises(RuntimeError), _one_blas_thread():
+        raise RuntimeError("inside")
+    assert counts() == before
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_plans_through_the_fused_steps_equal_the_separate_steps(monkeypatch: pytest.MonkeyPatch, k: int) -> None:
+    """Whole warm plans (every candidate's path, via points, costs, counts) are the same bit for bit whether the
+    optimiser loop runs the fused compiled steps or the separate ones they replace."""
+    scenario = forest(120, 50.0, seed=11)
+    world = World.from_scenario(scenario)
+    graph = build_graph(world)
+    params = PlannerParams(method="smart", optimizer="gradient", homotopies=k)
+    ends = [(np.array(scenario.start), np.array(scenario.goal)), tuple(free_points(scenario, 2, seed=2))]
+    fused = [plan(world, s, g, params, graph=graph) for s, g in ends]
+    monkeypatch.setattr(optimizer, "iteration_basis", lambda *a: None)
+
+    def separate(world, points, knots, basis, start, goal):  # noqa: ANN001, ANN202
+        path = spline.dense_polyline(points, knots, world.robot_radius, slope_map=basis.slopes)
+        return path, optimizer._check_iteration(world, path, start, goal)
+
+    monkeypatch.setattr(optimizer, "_iteration_path", separate)
+    monkeypatch.setattr("planner_core.planner.iteration_basis", lambda *a: None)
+    monkeypatch.setattr("planner_core.planner._length", polyline_length)
+    apart = [plan(world, s, g, params, graph=graph) for s, g in ends]
+    for a, b in zip(fused, apart, strict=True):
+        assert a.status == b.status and a.ok and a.chosen == b.chosen and a.homotopy == b.homotopy
+        assert np.array_equal(a.path, b.path) and a.length == b.length and a.cost == b.cost
+        assert len(a.candidates) == len(b.candidates)
+        for x, y in zip(a.candidates, b.candidates, strict=True):
+            assert np.array_equal(x.path, y.path) and np.array_equal(x.via_points, y.via_points)
+            assert (x.cost, x.length, x.min_clearance, x.iterations, x.evaluations) == \
+                (y.cost, y.length, y.min_clearance, y.iterations, y.evaluations)
