@@ -195,6 +195,11 @@ def _warm_routes(jit: ModuleType, cc: np.ndarray) -> None:
     for t, guided, bound in ((0, True, np.inf), (1, False, 10.0)):
         jit.search_tree(idx, w, 4, 4 + t, one if t == 0 else one + 3, zero, one + 3 if t == 0 else one, zero, cc,
                         0.0, 0.0, guided, dist[0] if t else np.zeros(0), 3.0, bound, dist[t], pred[t], settled)
+        cap = jit.heap_capacity(4, 1)
+        jit.search_tree_in(idx, w, 4, 4 + t, one if t == 0 else one + 3, zero, one + 3 if t == 0 else one, zero, cc,
+                           0.0, 0.0, guided, dist[0] if t else np.zeros(0), 3.0, bound, dist[t], pred[t], settled,
+                           np.empty(4, dtype=np.bool_), np.empty(4, dtype=np.bool_), np.empty(4), np.empty(cap),
+                           np.empty(cap), np.empty(cap, dtype=i8))
     eu, ev = jit.rank_edges(idx, w, settled, dist[1], dist[0], dist[1], 3.0, 3.0, 400)
     refs = np.array([[0.5, 0.5]])
     lead = np.zeros((0, 2))

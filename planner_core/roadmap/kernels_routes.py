@@ -62,6 +62,22 @@ def _push(hk, hd, hv, size, key, d, v):  # noqa: ANN001, ANN202
 @njit(cache=True, nogil=True)
 def search_tree(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, guided, hvals, stretch,  # noqa: ANN001
                 bound, dist, pred, settled):
+    """``search_tree_in`` with its working arrays allocated here (see there)."""
+    cap = heap_capacity(n, len(src_idx))
+    return search_tree_in(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, guided, hvals, stretch, bound,
+                          dist, pred, settled, np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_), np.empty(n),
+                          np.empty(cap), np.empty(cap), np.empty(cap, dtype=np.int64))
+
+
+@njit(cache=True, nogil=True)
+def heap_capacity(n, sources):  # noqa: ANN001, ANN201
+    """The search's heap size: a push per strict improvement, and each vertex searched once offers at most 4."""
+    return 4 * n + sources + 64
+
+
+@njit(cache=True, nogil=True)
+def search_tree_in(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, guided, hvals, stretch,  # noqa: ANN001
+                   bound, dist, pred, settled, done, listed, tgt_w, hk, hd, hv):
     """One shortest-path tree from the virtual vertex ``root`` (n: start, n + 1: goal), joined to graph vertices
     ``src_idx`` by edges ``src_d``, over the stride-3 adjacency ``idx``/``w`` (self-loops: no edge). ``dist``
     and ``pred`` (n + 2 each) are filled as scipy's ``dijkstra`` fills them (inf / ``NO_PRED`` where not
@@ -76,21 +92,23 @@ def search_tree(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, gui
     the other tree's distances where it is exact, inf elsewhere) instead of the straight distance, only the
     vertices with ``d(v) + hvals(v) <= bound`` are searched: those that routes up to the stretch pass (every
     vertex on the way to one of them is one of them too). The heap is written out here
-    (binary, lazy deletion, fixed size): helper calls and growing arrays cost the search twice its time."""
+    (binary, lazy deletion, fixed size): helper calls and growing arrays cost the search twice its time.
+
+    The working arrays are the caller's (set here; a warm query's search reuses them instead of fresh pages of
+    memory per call, which cost the kernel's page faults): ``done``, ``listed``, ``tgt_w`` of ``n`` and the heap
+    ``hk``, ``hd``, ``hv`` of ``heap_capacity(n, len(src_idx))`` items exactly (its size is the full-heap test)."""
     inf = np.inf
     use_h = len(hvals) > 0
     for i in range(n + 2):
         dist[i] = inf
         pred[i] = NO_PRED
-    done = np.zeros(n, dtype=np.bool_)
-    listed = np.zeros(n, dtype=np.bool_)
-    tgt_w = np.full(n, -1.0)
+    for i in range(n):
+        done[i] = False
+        listed[i] = False
+        tgt_w[i] = -1.0
     for j in range(len(tgt_idx)):
         tgt_w[tgt_idx[j]] = tgt_d[j]
-    cap = 4 * n + len(src_idx) + 64  # a push per strict improvement: each vertex searched once offers at most 4
-    hk = np.empty(cap)
-    hd = np.empty(cap)
-    hv = np.empty(cap, dtype=np.int64)
+    cap = len(hk)
     size = 0
     limit = bound
     target = n + 2  # the other end, as a heap item

@@ -16,6 +16,7 @@ clearances and edge flags.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -872,8 +873,9 @@ class VoronoiGraph:
         pred = np.empty((2, n + 2), dtype=np.int64)
         settled = np.empty((2, n), dtype=np.int64)
         none = np.zeros(0)
-        count, _ = jit.search_tree(idx, w, n, n, s_idx, s_d, g_idx, g_d, cc, float(goal[0]), float(goal[1]), guided,
-                                   none, factor, np.inf, dist[0], pred[0], settled[0])
+        count, _ = jit.search_tree_in(idx, w, n, n, s_idx, s_d, g_idx, g_d, cc, float(goal[0]), float(goal[1]),
+                                      guided, none, factor, np.inf, dist[0], pred[0], settled[0],
+                                      *_search_workspace(jit, n, len(s_idx)))
         if count < 0:
             return None
         if best_only:
@@ -884,8 +886,9 @@ class VoronoiGraph:
         # Bounded, the goal's tree is guided by the start's (exact where routes up to the stretch pass): it
         # searches just those vertices, and the ranking takes the edges at them.
         guide = dist[0] if np.isfinite(bound) else none
-        count, _ = jit.search_tree(idx, w, n, n + 1, g_idx, g_d, s_idx, s_d, cc, float(start[0]), float(start[1]),
-                                   np.isfinite(bound), guide, factor, bound, dist[1], pred[1], settled[1])
+        count, _ = jit.search_tree_in(idx, w, n, n + 1, g_idx, g_d, s_idx, s_d, cc, float(start[0]),
+                                      float(start[1]), np.isfinite(bound), guide, factor, bound, dist[1], pred[1],
+                                      settled[1], *_search_workspace(jit, n, len(g_idx)))
         if count < 0:
             return None
         return dist, pred, settled[1, :count]
@@ -981,6 +984,24 @@ class RouteSearch:
     def route_through(self, edge: tuple[int, int] | None) -> Route:
         """The route over ``edge`` (see ``nodes_through``)."""
         return self.route_of(self.nodes_through(edge))
+
+
+_WORKSPACE = threading.local()
+
+
+def _search_workspace(jit, n: int, sources: int) -> tuple[np.ndarray, ...]:  # noqa: ANN001 - kernels_routes
+    """The compiled search's working arrays for ``n`` vertices and ``sources`` source edges (``search_tree_in``:
+    the heap exactly ``heap_capacity`` long), views of buffers kept per thread and grown as needed: a warm query
+    on a large graph spent a tenth of its route search in the page faults of fresh ones (planning threads each
+    have their own)."""
+    cap = int(jit.heap_capacity(n, sources))
+    held = getattr(_WORKSPACE, "arrays", None)
+    if held is None or len(held[0]) < n or len(held[3]) < cap:
+        size, heap = max(n, 0 if held is None else len(held[0])), max(cap, 0 if held is None else len(held[3]))
+        held = (np.empty(size, dtype=np.bool_), np.empty(size, dtype=np.bool_), np.empty(size), np.empty(heap),
+                np.empty(heap), np.empty(heap, dtype=np.int64))
+        _WORKSPACE.arrays = held
+    return held[0][:n], held[1][:n], held[2][:n], held[3][:cap], held[4][:cap], held[5][:cap]
 
 
 _FIRST_GUESS = 1.5  # the first bounded search assumes the route at most this many times the straight distance
