@@ -265,3 +265,37 @@ def test_plans_through_the_fused_steps_equal_the_separate_steps(monkeypatch: pyt
             assert np.array_equal(x.path, y.path) and np.array_equal(x.via_points, y.via_points)
             assert (x.cost, x.length, x.min_clearance, x.iterations, x.evaluations) == \
                 (y.cost, y.length, y.min_clearance, y.iterations, y.evaluations)
+
+
+def test_route_search_workspace_leaves_no_trace() -> None:
+    """The compiled A* on the per-thread workspace: a query after queries on a larger and a smaller graph (the
+    buffers grown, then used in part, full of their values) gives the trees of the same query run first, and of
+    the search with its own fresh arrays (``search_tree``), bit for bit."""
+    from planner_core.roadmap import compiled
+
+    jit = compiled.routes()
+    big = build_graph(World.from_scenario(forest(400, 140.0, seed=3)))
+    queries = [(GRAPH, np.array([2.0, 2.0]), np.array([58.0, 58.0])), (big, np.array([2.0, 2.0]),
+               np.array([138.0, 138.0])), (GRAPH, np.array([2.0, 2.0]), np.array([58.0, 58.0]))]
+    got = []
+    for graph, s, g in queries:
+        for stretch, best_only in ((1.0, True), (1.05, False), (3.0, False)):
+            got.append(graph.shortest_paths(s, g, stretch=stretch, best_only=best_only))
+    first, last = got[:3], got[-3:]
+    for a, b in zip(first, last, strict=True):
+        for name in ("dist_s", "pred_s", "dist_g", "pred_g", "settled"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), name
+        assert a.length == b.length and a.goal_entry == b.goal_entry
+    # the same search with the kernel's own fresh arrays
+    g = queries[0][2]
+    search = first[1]
+    (s_idx, s_d, _), _ = search.joins
+    idx, w = GRAPH.adjacency()
+    n = search.n
+    dist, pred, settled = np.empty(n + 2), np.empty(n + 2, dtype=np.int64), np.empty(n, dtype=np.int64)
+    g_idx, g_d, _ = search.joins[1]
+    f = kernels.arg
+    count, _ = jit.search_tree(idx, w, n, n, f(s_idx, np.int64), f(s_d), f(g_idx, np.int64), f(g_d),
+                               f(GRAPH.vertices), float(g[0]), float(g[1]), True, np.zeros(0), 1.05, np.inf, dist,
+                               pred, settled)
+    assert count > 0 and np.array_equal(dist, search.dist_s) and np.array_equal(pred, search.pred_s)
