@@ -8,6 +8,7 @@ infeasible the smart method falls back to its via-point polyline, which is colli
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -118,9 +119,12 @@ def _signature(h: HomotopyClass | None) -> list[tuple[str, int]]:
 def _endpoint_status(world: World, point: np.ndarray, which: str,
                      clearance: float | None = None) -> tuple[PlanStatus, str] | None:
     """Why ``point`` cannot be a start or goal, or None (``clearance``: the point's, when known)."""
-    if point.shape != (2,) or not np.all(np.isfinite(point)):
+    if point.shape != (2,) or not (math.isfinite(point[0]) and math.isfinite(point[1])):
         return PlanStatus.INVALID_REQUEST, f"{which} must be two finite numbers"
-    if not world.inside_bounds(point)[0]:
+    x, y = float(point[0]), float(point[1])
+    rr = world.robot_radius
+    xmin, ymin, xmax, ymax = world.bounds.tolist()
+    if not (x >= xmin + rr and x <= xmax - rr and y >= ymin + rr and y <= ymax - rr):  # ``World.inside_bounds``
         code = PlanStatus.START_OUTSIDE_BOUNDS if which == "start" else PlanStatus.GOAL_OUTSIDE_BOUNDS
         return code, f"the robot's disk at the {which} {point.tolist()} is not inside the bounds"
     if clearance is None:  # exact; the grid's where the kernels are on
@@ -238,7 +242,7 @@ def _trivial(world: World, start, goal, method: str,  # noqa: ANN001 - array-lik
         goal = np.asarray(goal, dtype=float).reshape(-1)
     except (TypeError, ValueError):
         return _finish(PlanOutcome(PlanStatus.INVALID_REQUEST, "start and goal must be numbers", method), t0)
-    both = (start.shape == (2,) and goal.shape == (2,) and np.all(np.isfinite(start)) and np.all(np.isfinite(goal)))
+    both = start.shape == (2,) and goal.shape == (2,) and all(math.isfinite(v) for v in (*start, *goal))
     clear = compiled.point_clearance(world, np.stack([start, goal])).tolist() if both else [None, None]
     for point, which, c in ((start, "start", clear[0]), (goal, "goal", clear[1])):
         problem = _endpoint_status(world, point, which, c)
