@@ -329,3 +329,23 @@ def _pool() -> list:
     from planner_core.roadmap import voronoi
 
     return voronoi._WORKSPACE.trees
+
+
+def test_join_first_batch_in_one_call_is_the_separate_steps(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A join's nearest vertices and their segments' clearances from one compiled call (``_nearest_sight``) give
+    the visible vertices and distances of the separate steps (``nearest_first`` then ``segment_clearance``) bit
+    for bit, from free points all over two forests (some with no vertex in sight among the first few)."""
+    from planner_core.roadmap.voronoi import VoronoiGraph
+
+    cases = []
+    for scene in (SCENE, forest(400, 140.0, seed=3)):
+        graph = GRAPH if scene is SCENE else build_graph(World.from_scenario(scene))
+        graph.world.neighbor_grid(4 * graph.world.robot_radius)  # built, as a warm world's is
+        cases += [(graph, p) for p in free_points(scene, 60, seed=5)]
+    fused = [graph.visible_vertices(p) for graph, p in cases]
+    assert sum(VoronoiGraph._nearest_sight(g, *g._used()[1:], p, 16)[0] is not None for g, p in cases) > 100
+    monkeypatch.setattr(VoronoiGraph, "_nearest_sight", lambda *a: (None, None))
+    for (graph, p), (idx, d) in zip(cases, fused, strict=True):
+        want_idx, want_d = graph.visible_vertices(p)
+        assert np.array_equal(idx, want_idx) and np.array_equal(d, want_d)
+    assert all(len(i) for i, _ in fused)

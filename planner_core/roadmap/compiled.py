@@ -178,6 +178,9 @@ def warm_up() -> None:
     jit.loop_turns(np.array([0, 1], dtype=np.int64), np.array([1], dtype=np.int64), pts, 0.0, 0.0, 1.0, 1.0, pts,
                    buf, np.empty(4, dtype=np.int64))
     _warm_routes(routes(), pts)
+    order, clear, inside = np.empty(2, dtype=np.int64), np.empty(2), np.empty(2, dtype=np.bool_)
+    routes().nearest_sight(pts[:, 0].copy(), pts[:, 1].copy(), 0.5, 0.5, 2, order, origin, 10.0, 1, 1, table, c, c, c,
+                           clear, inside)
     start, items = kernels.mesh().centre_cells(c, c, 0.0, 0.0, 10.0, 1, 1)
     jit.ring_clearance(pts, c, c, c, 1.0, 0.0, 0.0, 10.0, 1, 1, start, items, _MAX_RINGS, np.empty(4),
                        np.empty(4, dtype=np.bool_))

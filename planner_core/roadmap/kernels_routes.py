@@ -523,6 +523,25 @@ def nearest_first(xs, ys, px, py, k, out):  # noqa: ANN001, ANN201
 
 
 @njit(cache=True, nogil=True)
+def nearest_sight(xs, ys, px, py, k, order, origin, cell, nx, ny, table, cx, cy, cr, clear, inside):  # noqa: ANN001, ANN201
+    """``nearest_first`` into ``order`` and, for the vertices found, the grid pass of the segments from (px, py) to
+    them (``kernels_jit.grid_segment_clearance`` into ``clear`` / ``inside``, k entries each): a join's first
+    batch in one call. Returns ``nearest_first``'s count (-1: ties, nothing measured)."""
+    count = nearest_first(xs, ys, px, py, k, order)
+    if count <= 0:
+        return count
+    a = np.empty((count, 2))
+    b = np.empty((count, 2))
+    for i in range(count):
+        a[i, 0] = px
+        a[i, 1] = py
+        b[i, 0] = xs[order[i]]
+        b[i, 1] = ys[order[i]]
+    grid_segment_clearance(a, b, origin, cell, nx, ny, table, cx, cy, cr, clear, inside)
+    return count
+
+
+@njit(cache=True, nogil=True)
 def _near_segment_clearance(ax, ay, bx, by, reach, cx, cy, cr, x0, y0, cell, nx, ny, start, items):  # noqa: ANN001, ANN202
     """``brute_segment_clearance`` of one segment over the circles whose centre lies within ``reach`` of its
     bounding box (by centre cells, ``kernels_mesh.centre_cells``): the same value wherever the true

@@ -43,6 +43,7 @@ from planner_core.roadmap.sampling import (
 )
 from planner_core.roadmap.triangulation import Buffer, Triangulation
 from planner_core.world.obstacles import World
+from planner_core.world.safety import _grid_arguments
 
 KAPPA = 2.0
 """An edge between two samples of one obstacle is kept when they are more than this many times their distance
@@ -740,7 +741,9 @@ class VoronoiGraph:
             used, xs, ys = pool, self.vertices[pool, 0], self.vertices[pool, 1]
         if len(used) == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
-        order = self._nearest_jit(xs, ys, point, first) if pool is None else None
+        order, near = self._nearest_sight(xs, ys, point, first) if pool is None else (None, None)
+        if order is None:
+            order = self._nearest_jit(xs, ys, point, first) if pool is None else None
         if order is None:
             d2 = (xs - point[0]) ** 2 + (ys - point[1]) ** 2  # squared: the order, without a root per vertex
             order = _nearest_first(d2, first)
@@ -750,7 +753,10 @@ class VoronoiGraph:
             batch = order[tried:k]
             rr = self.world.robot_radius
             ends = self.vertices[used[batch]]
-            clear = compiled.segment_clearance(self.world, np.repeat(point[None], len(batch), 0), ends, rr)
+            if tried == 0 and near is not None:  # the first batch's clearances came with its vertices
+                clear = near
+            else:
+                clear = compiled.segment_clearance(self.world, np.repeat(point[None], len(batch), 0), ends, rr)
             ok = clear >= rr
             if ok.any():
                 return used[batch[ok]], np.hypot(*(ends[ok] - point).T)
@@ -761,6 +767,32 @@ class VoronoiGraph:
             if tried >= 1024:
                 break
         return np.zeros(0, dtype=np.int64), np.zeros(0)
+
+    def _nearest_sight(self, xs: np.ndarray, ys: np.ndarray, point: np.ndarray,
+                       first: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """``_nearest_jit`` and ``compiled.segment_clearance`` of the segments from ``point`` to those vertices, in
+        one compiled call (``kernels_routes.nearest_sight``: the same order and clearances; the grid's undecided
+        segments measured exactly here, as there); (None, None) where that call does not apply (kernels off, few
+        vertices, ties at the ``first``-th, no circles or no candidate grid built yet): the separate steps."""
+        jit = compiled.routes()
+        world = self.world
+        rr = world.robot_radius
+        if jit is None or first < 1 or len(xs) <= 4 * first or world.n_circles == 0 or \
+                4 * rr not in world.__dict__.get("_grids", {}):  # (``compiled._grid``: built, so it is taken)
+            return None, None
+        grid = world.neighbor_grid(4 * rr)
+        order, clear, inside = np.empty(first, dtype=np.int64), np.empty(first), np.empty(first, dtype=np.bool_)
+        count = jit.nearest_sight(xs, ys, float(point[0]), float(point[1]), int(first), order,
+                                  *_grid_arguments(grid)[:8], clear, inside)
+        if count <= 0:
+            return None, None
+        order, clear, inside = order[:count], clear[:count], inside[:count]
+        margin = grid.margin
+        unsure = np.flatnonzero(~inside | ((clear >= margin) & (rr >= margin)))
+        if len(unsure):  # as ``compiled.segment_clearance``: beyond the grid, exact
+            ends = np.column_stack((xs[order[unsure]], ys[order[unsure]]))
+            clear[unsure] = world.segment_clearance(np.repeat(point[None], len(unsure), 0), ends)
+        return order, clear
 
     @staticmethod
     def _nearest_jit(xs: np.ndarray, ys: np.ndarray, point: np.ndarray, first: int) -> np.ndarray | None:
