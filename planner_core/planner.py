@@ -168,13 +168,13 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
     early = _trivial(world, start, goal, method, t0)
     if isinstance(early, PlanOutcome):
         return early
-    start, goal = early
+    start, goal, ends = early
     cost = CostFunction(world, start, goal, params.weights.as_tuple(), params.alpha, params.safety)
 
     refs = References.of(world)
     if method == "smart":
         graph = graph if graph is not None else build_graph(world)
-        routes = distinct_routes(graph, start, goal, params.homotopies)
+        routes = distinct_routes(graph, start, goal, params.homotopies, ends_clearance=ends)
         if not routes:
             return _finish(PlanOutcome(PlanStatus.NO_VALID_PATH, "start and goal are not connected through free "
                                        "space wide enough for the robot (Voronoi graph)", method, graph=graph), t0)
@@ -234,16 +234,17 @@ def _check_interrupt(interrupt: Interrupt | None) -> None:
 
 
 def _trivial(world: World, start, goal, method: str,  # noqa: ANN001 - array-likes
-             t0: float) -> PlanOutcome | tuple[np.ndarray, np.ndarray]:
+             t0: float) -> PlanOutcome | tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The answer when there is nothing to plan (bad numbers, start or goal outside or occupied, start == goal),
-    else start and goal as arrays."""
+    else start and goal as arrays and their clearance (``compiled.point_clearance``: the route search takes it)."""
     try:
         start = np.asarray(start, dtype=float).reshape(-1)
         goal = np.asarray(goal, dtype=float).reshape(-1)
     except (TypeError, ValueError):
         return _finish(PlanOutcome(PlanStatus.INVALID_REQUEST, "start and goal must be numbers", method), t0)
     both = start.shape == (2,) and goal.shape == (2,) and all(math.isfinite(v) for v in (*start, *goal))
-    clear = compiled.point_clearance(world, np.stack([start, goal])).tolist() if both else [None, None]
+    measured = compiled.point_clearance(world, np.stack([start, goal])) if both else None
+    clear = measured.tolist() if both else [None, None]
     for point, which, c in ((start, "start", clear[0]), (goal, "goal", clear[1])):
         problem = _endpoint_status(world, point, which, c)
         if problem is not None:
@@ -254,7 +255,7 @@ def _trivial(world: World, start, goal, method: str,  # noqa: ANN001 - array-lik
         return _finish(PlanOutcome(PlanStatus.OK, "start and goal coincide", method, path=path, length=0.0,
                                    cost=zero, min_clearance=float(world.clearance(start[None])[0]) - world.robot_radius,
                                    homotopy=()), t0)
-    return start, goal
+    return start, goal, measured
 
 
 def first_path(world: World, start, goal, params: PlannerParams | None = None, *,  # noqa: ANN001 - array-likes
@@ -271,10 +272,10 @@ def first_path(world: World, start, goal, params: PlannerParams | None = None, *
     early = _trivial(world, start, goal, params.method, t0)
     if isinstance(early, PlanOutcome):
         return early
-    start, goal = early
+    start, goal, ends = early
     graph = graph if graph is not None else build_graph(world)
     _check_interrupt(interrupt)
-    routes = distinct_routes(graph, start, goal, 1)
+    routes = distinct_routes(graph, start, goal, 1, ends_clearance=ends)
     if not routes:
         return _finish(PlanOutcome(PlanStatus.NO_VALID_PATH, "start and goal are not connected through free space "
                                    "wide enough for the robot (Voronoi graph)", params.method, graph=graph), t0)

@@ -349,3 +349,33 @@ def test_join_first_batch_in_one_call_is_the_separate_steps(monkeypatch: pytest.
         want_idx, want_d = graph.visible_vertices(p)
         assert np.array_equal(idx, want_idx) and np.array_equal(d, want_d)
     assert all(len(i) for i, _ in fused)
+
+
+def test_routes_with_the_ends_clearance_given_are_the_routes_measured() -> None:
+    """``distinct_routes`` handed the endpoints' clearance (the planner's endpoint check) gives the routes, classes
+    and route clearances it gives measuring them itself, and those ends are the exact clearance (KD-tree, kernels
+    off) to rounding: straight routes and routes through the graph."""
+    from planner_core.roadmap import compiled
+
+    pts = free_points(SCENE, 30, seed=9)
+    pairs = [(pts[i], pts[i + 1]) for i in range(0, 30, 2)] + [(pts[0], pts[0] + 0.5 * WORLD.robot_radius)]
+    seen_straight = 0
+    for s, g in pairs:
+        ends = compiled.point_clearance(WORLD, np.stack([s, g]))
+        for k in (1, 3):
+            given = homotopy.distinct_routes(GRAPH, s, g, k, ends_clearance=ends)
+            measured = homotopy.distinct_routes(GRAPH, s, g, k)
+            assert [r.homotopy for r in given] == [r.homotopy for r in measured]
+            for a, b in zip(given, measured, strict=True):
+                assert np.array_equal(a.route.points, b.route.points)
+                assert np.array_equal(a.route.clearance, b.route.clearance)
+            seen_straight += given[0].homotopy == ()
+    assert seen_straight
+    kernels.disable()
+    try:
+        exact = [WORLD.clearance(np.stack([s, g])) for s, g in pairs]
+    finally:
+        kernels.enable()
+    for (s, g), want in zip(pairs, exact, strict=True):
+        got = homotopy.distinct_routes(GRAPH, s, g, 1, ends_clearance=compiled.point_clearance(WORLD, np.stack([s, g])))
+        assert got[0].route.clearance[[0, -1]] == pytest.approx(want, rel=1e-12, abs=1e-12 * WORLD.extent)

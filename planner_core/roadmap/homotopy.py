@@ -143,14 +143,16 @@ class ClassRoute:
 
 
 def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k: int, *,
-                    max_stretch: float = 3.0, max_tries: int = 400) -> list[ClassRoute]:
+                    max_stretch: float = 3.0, max_tries: int = 400,
+                    ends_clearance: np.ndarray | None = None) -> list[ClassRoute]:
     """Up to ``k`` short routes of pairwise different homotopy classes, shortest first.
 
     Shortest-path trees from the start and from the goal give, for every graph edge (u, v), the shortest
     route through it: start ~ u, (u, v), v ~ goal. These are ranked by length, made simple, and kept when
     their class is new: two Dijkstra runs and a sort, instead of enumerating the many near-identical routes
     of one class that k-shortest-paths would list first. Routes longer than ``max_stretch`` times the
-    shortest are not considered.
+    shortest are not considered. ``ends_clearance``: the clearance of start and goal as
+    ``compiled.point_clearance`` measures it, where the caller has it (the planner's endpoint check).
     """
     start, goal = np.asarray(start, float), np.asarray(goal, float)
     refs = References.of(graph.world)
@@ -158,7 +160,9 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
     seen: set[HomotopyClass] = set()
     rr = graph.world.robot_radius
     if compiled.segment_clearance(graph.world, start[None], goal[None], rr)[0] >= rr:
-        straight = Route(np.stack([start, goal]), compiled.point_clearance(graph.world, np.stack([start, goal])))
+        ends = np.stack([start, goal])
+        straight = Route(ends, compiled.point_clearance(graph.world, ends) if ends_clearance is None
+                         else np.array(ends_clearance, dtype=float))
         out.append(ClassRoute(straight, STRAIGHT))
         seen.add(STRAIGHT)
     if len(out) >= k:
@@ -173,6 +177,7 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
         search = graph.shortest_paths(start, goal, stretch=max_stretch)  # bridged: scipy's search, all of it
     if search is None or not np.isfinite(search.length):
         return out[:k]
+    _known_ends(search, ends_clearance)
     best_nodes = _best_nodes(search)
     best = search.route_of(best_nodes)
     best_class = homotopy_class(best.points, refs)
@@ -185,6 +190,7 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
         for stretch in sorted({min(FIRST_STRETCH, max_stretch), max_stretch}):
             if not search.goal_tree or (search.stretch is not None and search.stretch < stretch):
                 search = graph.widen(search, stretch)
+                _known_ends(search, ends_clearance)
             if search.settled is None:
                 break  # the compiled heap was full: scipy's search, all of it, below
             found, complete = _compiled_routes(jit, search, best_nodes, refs, out, k, max_stretch, max_tries)
@@ -192,6 +198,7 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
                 out.extend(found)
                 return out[:k]
         search = graph.shortest_paths(start, goal, stretch=max_stretch)
+        _known_ends(search, ends_clearance)
     # Candidates are told apart by the loop they make with the shortest route: it is small for the many
     # near-copies, so their winding numbers are cheap; the full signature is computed for new classes only.
     seen_loops: set[HomotopyClass] = {()}
@@ -211,6 +218,14 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
             seen.add(cls)
             out.append(ClassRoute(route, cls))
     return out[:k]
+
+
+def _known_ends(search: RouteSearch | None, ends_clearance: np.ndarray | None) -> None:
+    """Give ``search`` the clearance of its ends where the caller measured it and no lead lies between (its
+    routes' first and last points are start and goal): ``route_of`` need not measure it again."""
+    if search is not None and ends_clearance is not None and search._ends is None and len(search.start_lead) == 0 \
+            and len(search.goal_lead) == 0:
+        search._ends = np.array(ends_clearance, dtype=float)
 
 
 FIRST_STRETCH = 1.05
