@@ -181,7 +181,7 @@ class CostFunction:
                          gradient: bool) -> tuple[Terms, np.ndarray | None]:
         """``_evaluate_numpy`` in one compiled pass (planner_core.kernels)."""
         out, grad = self._run_kernel(basis, knot_values, gradient)
-        return Terms(*(float(v) for v in out)), grad
+        return Terms(*out.tolist()), grad  # Python floats, as float() of each
 
     def _run_kernel(self, basis: SplineBasis, knot_values: np.ndarray,
                     gradient: bool) -> tuple[np.ndarray, np.ndarray | None]:
