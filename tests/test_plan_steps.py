@@ -255,7 +255,6 @@ def test_plans_through_the_fused_steps_equal_the_separate_steps(monkeypatch: pyt
         return path, optimizer._check_iteration(world, path, start, goal)
 
     monkeypatch.setattr(optimizer, "_iteration_path", separate)
-    monkeypatch.setattr("planner_core.planner.iteration_basis", lambda *a: None)
     monkeypatch.setattr("planner_core.planner._length", polyline_length)
     apart = [plan(world, s, g, params, graph=graph) for s, g in ends]
     for a, b in zip(fused, apart, strict=True):
