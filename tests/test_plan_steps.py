@@ -301,35 +301,6 @@ def test_route_search_workspace_leaves_no_trace() -> None:
     assert count > 0 and np.array_equal(dist, search.dist_s) and np.array_equal(pred, search.pred_s)
 
 
-def test_tree_buffers_are_reused_only_when_nothing_holds_them() -> None:
-    """The compiled trees' arrays come from a per-thread pool: a search kept alive (or only a view of one of its
-    arrays) keeps its numbers through later searches; a search dropped gives its arrays to the next one."""
-    import gc
-
-    a, b = (np.array([2.0, 2.0]), np.array([58.0, 58.0])), tuple(free_points(SCENE, 2, seed=1))
-    held = GRAPH.shortest_paths(*a, stretch=1.05)
-    want = held.dist_s.copy(), held.pred_g.copy(), held.settled.copy()
-    only_view = GRAPH.shortest_paths(*b, stretch=1.05).dist_s  # the search is gone, a view of its row stays
-    view_copy = only_view.copy()
-    for _ in range(4):
-        GRAPH.shortest_paths(*b, stretch=3.0)
-        GRAPH.shortest_paths(*a, stretch=1.0, best_only=True)
-    assert np.array_equal(held.dist_s, want[0]) and np.array_equal(held.pred_g, want[1])
-    assert np.array_equal(held.settled, want[2]) and np.array_equal(only_view, view_copy)
-    base = held.dist_s.base
-    del held, only_view
-    gc.collect()
-    again = GRAPH.shortest_paths(*a, stretch=1.05)
-    assert again.dist_s.base is base or any(again.dist_s.base is t[0] for t in _pool())
-    assert np.array_equal(again.dist_s, want[0]) and np.array_equal(again.settled, want[2])
-
-
-def _pool() -> list:
-    from planner_core.roadmap import voronoi
-
-    return voronoi._WORKSPACE.trees
-
-
 def test_join_first_batch_in_one_call_is_the_separate_steps(monkeypatch: pytest.MonkeyPatch) -> None:
     """A join's nearest vertices and their segments' clearances from one compiled call (``_nearest_sight``) give
     the visible vertices and distances of the separate steps (``nearest_first`` then ``segment_clearance``) bit

@@ -16,7 +16,6 @@ clearances and edge flags.
 from __future__ import annotations
 
 import math
-import sys
 import threading
 import time
 from collections.abc import Iterable
@@ -902,7 +901,8 @@ class VoronoiGraph:
         (s_idx, s_d), (g_idx, g_d) = ((f(i, np.int64), f(d)) for i, d in (s_join, g_join))
         guided = stretch is not None and float(np.hypot(*(goal - start))) > 0
         factor = float(stretch) if guided else 0.0
-        dist, pred, settled = _tree_buffers(n)
+        dist, pred = np.empty((2, n + 2)), np.empty((2, n + 2), dtype=np.int64)  # kept by the RouteSearch
+        settled = np.empty((2, n), dtype=np.int64)
         none = np.zeros(0)
         count, _ = jit.search_tree_in(idx, w, n, n, s_idx, s_d, g_idx, g_d, cc, float(goal[0]), float(goal[1]),
                                       guided, none, factor, np.inf, dist[0], pred[0], settled[0],
@@ -1033,30 +1033,6 @@ def _search_workspace(jit, n: int, sources: int) -> tuple[np.ndarray, ...]:  # n
                 np.empty(heap), np.empty(heap, dtype=np.int64))
         _WORKSPACE.arrays = held
     return held[0][:n], held[1][:n], held[2][:n], held[3][:cap], held[4][:cap], held[5][:cap]
-
-
-_TREE_POOL = 2  # buffer sets kept per thread: a widened search is made while the one it widens is alive
-
-
-def _tree_buffers(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Arrays for the compiled trees' distances, predecessors (2, n + 2) and settled vertices (2, n) (their
-    contents are all written by the search): a per-thread set that nothing references any more (no search,
-    no view of it alive: the reference count tells), else fresh ones. A warm query on a large graph otherwise
-    spent a tenth of its route search in the page faults of the fresh memory these take."""
-    pool = getattr(_WORKSPACE, "trees", None)
-    if pool is None:
-        pool = _WORKSPACE.trees = []
-    probe = (np.empty(0),)
-    free = sys.getrefcount(probe[0])  # an array held by a tuple alone; any search or view of it adds one
-    for held in pool:
-        if held[0].shape[1] == n + 2 and all(sys.getrefcount(held[k]) == free for k in range(3)):
-            return held
-    made = (np.empty((2, n + 2)), np.empty((2, n + 2), dtype=np.int64), np.empty((2, n), dtype=np.int64))
-    if len(pool) < _TREE_POOL:
-        pool.append(made)
-    else:  # replace a set of another size, or one still in use (which then stays its holder's alone)
-        pool[0] = made
-    return made
 
 
 _FIRST_GUESS = 1.5  # the first bounded search assumes the route at most this many times the straight distance
