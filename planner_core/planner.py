@@ -8,12 +8,14 @@ infeasible the smart method falls back to its via-point polyline, which is colli
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 from threadpoolctl import ThreadpoolController
 
+from planner_core import kernels
 from planner_core.optimisation.cost import CostFunction
 from planner_core.optimisation.optimizer import (
     Interrupt,
@@ -123,9 +125,12 @@ def _signature(h: HomotopyClass | None) -> list[tuple[str, int]]:
 def _endpoint_status(world: World, point: np.ndarray, which: str,
                      clearance: float | None = None) -> tuple[PlanStatus, str] | None:
     """Why ``point`` cannot be a start or goal, or None (``clearance``: the point's, when known)."""
-    if point.shape != (2,) or not np.all(np.isfinite(point)):
+    if point.shape != (2,) or not (math.isfinite(point[0]) and math.isfinite(point[1])):
         return PlanStatus.INVALID_REQUEST, f"{which} must be two finite numbers"
-    if not world.inside_bounds(point)[0]:
+    x, y = float(point[0]), float(point[1])
+    rr = world.robot_radius
+    xmin, ymin, xmax, ymax = world.bounds.tolist()
+    if not (x >= xmin + rr and x <= xmax - rr and y >= ymin + rr and y <= ymax - rr):  # ``World.inside_bounds``
         code = PlanStatus.START_OUTSIDE_BOUNDS if which == "start" else PlanStatus.GOAL_OUTSIDE_BOUNDS
         return code, f"the robot's disk at the {which} {point.tolist()} is not inside the bounds"
     if clearance is None:  # exact; the grid's where the kernels are on
@@ -135,6 +140,15 @@ def _endpoint_status(world: World, point: np.ndarray, which: str,
         return code, (f"the {which} {point.tolist()} is occupied: clearance {clearance:.6g} "
                       f"is below the robot radius {world.robot_radius:.6g}")
     return None
+
+
+def _length(path: np.ndarray) -> float:
+    """``polyline_length(path)``, in one compiled call where the kernels are on (the same number)."""
+    if kernels.active() is None or len(path) < 2:
+        return polyline_length(path)
+    from planner_core import kernels_plan  # loaded with the kernels (numba)
+
+    return float(kernels_plan.polyline_length(kernels.arg(path)))
 
 
 def _cost_terms(terms) -> CostTerms:  # noqa: ANN001 - planner_core.optimisation.cost.Terms
@@ -160,13 +174,13 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
     early = _trivial(world, start, goal, method, t0)
     if isinstance(early, PlanOutcome):
         return early
-    start, goal = early
+    start, goal, ends = early
     cost = CostFunction(world, start, goal, params.weights.as_tuple(), params.alpha, params.safety)
 
     refs = References.of(world)
     if method == "smart":
         graph = graph if graph is not None else build_graph(world)
-        routes = distinct_routes(graph, start, goal, params.homotopies)
+        routes = distinct_routes(graph, start, goal, params.homotopies, ends_clearance=ends)
         if not routes:
             return _finish(PlanOutcome(PlanStatus.NO_VALID_PATH, "start and goal are not connected through free "
                                        "space wide enough for the robot (Voronoi graph)", method, graph=graph), t0)
@@ -189,15 +203,35 @@ def plan(world: World, start, goal, params: PlannerParams | None = None, *,  # n
     return _finish(out, t0)
 
 
-_BLAS: list[ThreadpoolController] = []
+_BLAS: list[list] = []
 
 
-def _one_blas_thread():  # noqa: ANN202 - threadpoolctl's context manager
+class _OneBlasThread:
+    """BLAS limited to one thread inside, each BLAS library's own count restored after: what
+    ``ThreadpoolController.limit(limits=1, user_api="blas")`` does, without its per-call inventory of every
+    library's version and configuration (some 30 us, more than the rest of this context)."""
+
+    def __init__(self, libraries: list) -> None:  # threadpoolctl's LibController objects of the BLAS libraries
+        self.libraries = libraries
+        self.saved: list[tuple[object, int]] = []
+
+    def __enter__(self) -> _OneBlasThread:
+        self.saved = [(lib, lib.get_num_threads()) for lib in self.libraries]
+        for lib, _ in self.saved:
+            lib.set_num_threads(1)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for lib, count in self.saved:
+            lib.set_num_threads(count)
+
+
+def _one_blas_thread() -> _OneBlasThread:
     """BLAS limited to one thread, with the libraries found once per process (``threadpool_limits`` looks them
     up on every call, a third of a millisecond: a tenth of a warm plan)."""
     if not _BLAS:
-        _BLAS.append(ThreadpoolController())
-    return _BLAS[0].limit(limits=1, user_api="blas")
+        _BLAS.append([lib for lib in ThreadpoolController().lib_controllers if lib.user_api == "blas"])
+    return _OneBlasThread(_BLAS[0])
 
 
 def _check_interrupt(interrupt: Interrupt | None) -> None:
@@ -206,16 +240,17 @@ def _check_interrupt(interrupt: Interrupt | None) -> None:
 
 
 def _trivial(world: World, start, goal, method: str,  # noqa: ANN001 - array-likes
-             t0: float) -> PlanOutcome | tuple[np.ndarray, np.ndarray]:
+             t0: float) -> PlanOutcome | tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The answer when there is nothing to plan (bad numbers, start or goal outside or occupied, start == goal),
-    else start and goal as arrays."""
+    else start and goal as arrays and their clearance (``compiled.point_clearance``: the route search takes it)."""
     try:
         start = np.asarray(start, dtype=float).reshape(-1)
         goal = np.asarray(goal, dtype=float).reshape(-1)
     except (TypeError, ValueError):
         return _finish(PlanOutcome(PlanStatus.INVALID_REQUEST, "start and goal must be numbers", method), t0)
-    both = (start.shape == (2,) and goal.shape == (2,) and np.all(np.isfinite(start)) and np.all(np.isfinite(goal)))
-    clear = compiled.point_clearance(world, np.stack([start, goal])).tolist() if both else [None, None]
+    both = start.shape == (2,) and goal.shape == (2,) and all(math.isfinite(v) for v in (*start, *goal))
+    measured = compiled.point_clearance(world, np.stack([start, goal])) if both else None
+    clear = measured.tolist() if both else [None, None]
     for point, which, c in ((start, "start", clear[0]), (goal, "goal", clear[1])):
         problem = _endpoint_status(world, point, which, c)
         if problem is not None:
@@ -226,7 +261,7 @@ def _trivial(world: World, start, goal, method: str,  # noqa: ANN001 - array-lik
         return _finish(PlanOutcome(PlanStatus.OK, "start and goal coincide", method, path=path, length=0.0,
                                    cost=zero, min_clearance=float(world.clearance(start[None])[0]) - world.robot_radius,
                                    homotopy=()), t0)
-    return start, goal
+    return start, goal, measured
 
 
 def first_path(world: World, start, goal, params: PlannerParams | None = None, *,  # noqa: ANN001 - array-likes
@@ -243,10 +278,10 @@ def first_path(world: World, start, goal, params: PlannerParams | None = None, *
     early = _trivial(world, start, goal, params.method, t0)
     if isinstance(early, PlanOutcome):
         return early
-    start, goal = early
+    start, goal, ends = early
     graph = graph if graph is not None else build_graph(world)
     _check_interrupt(interrupt)
-    routes = distinct_routes(graph, start, goal, 1)
+    routes = distinct_routes(graph, start, goal, 1, ends_clearance=ends)
     if not routes:
         return _finish(PlanOutcome(PlanStatus.NO_VALID_PATH, "start and goal are not connected through free space "
                                    "wide enough for the robot (Voronoi graph)", params.method, graph=graph), t0)
@@ -260,7 +295,7 @@ def first_path(world: World, start, goal, params: PlannerParams | None = None, *
         return _finish(PlanOutcome(PlanStatus.NO_VALID_PATH, f"the shortest route's polyline fails the exact check "
                                    f"({check.reason})", params.method, graph=graph), t0)
     cls = homotopy_class(path, References.of(world))
-    length = polyline_length(path)
+    length = _length(path)
     cand = Candidate(cls, True, path, via, route.points, None, length, check.min_clearance,
                      message="first valid path: the via-point polyline of the shortest Voronoi route (not optimised)")
     return _finish(PlanOutcome(PlanStatus.OK, cand.message, params.method, path=path, via_points=via,
@@ -403,7 +438,7 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
         check = check_path(world, result.path, start, goal)
         if check.valid:  # re-checked here: nothing reaches OK without the exact check
             return Candidate(homotopy_class(result.path, refs), True, result.path, result.via_points,
-                             cost=_cost_terms(result.terms), length=polyline_length(result.path),
+                             cost=_cost_terms(result.terms), length=_length(result.path),
                              min_clearance=check.min_clearance,
                              message=f"smooth path after {result.iterations} iteration(s)", **common)
     retry = _dense_retry(cost, initial, params, deadline, observe, t0) if via is not None else None
@@ -413,7 +448,7 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
         common["iterations"] += res.iterations
         common["evaluations"] += res.evaluations
         return Candidate(homotopy_class(path, refs), True, path, res.via_points, cost=_cost_terms(res.terms),
-                         length=polyline_length(path), min_clearance=check.min_clearance,
+                         length=_length(path), min_clearance=check.min_clearance,
                          message=f"smooth path after {common['iterations']} iteration(s), the last from "
                          f"{len(res.via_points)} via points along the route", **common)
     if fallback is not None:
@@ -421,7 +456,7 @@ def optimise_candidate(cost: CostFunction, initial: np.ndarray, via: np.ndarray 
         if check.valid:
             terms = cost.terms(SplineBasis.create(chord_knots(fallback)), fallback)
             return Candidate(homotopy_class(fallback, refs), True, fallback, fallback[1:-1],
-                             cost=_cost_terms(terms), length=polyline_length(fallback),
+                             cost=_cost_terms(terms), length=_length(fallback),
                              min_clearance=check.min_clearance, message="the optimised spline was not collision "
                              "free; this is the collision-free polyline it started from", **common)
     return Candidate((), False, _EMPTY.copy(), _EMPTY.copy(), cost=None, length=None, min_clearance=None,

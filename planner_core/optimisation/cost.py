@@ -110,16 +110,12 @@ class CostFunction:
 
     @cached_property
     def _lookup(self) -> tuple[NeighborGrid, np.ndarray]:
-        grid = self.world.neighbor_grid(self.margin)
-        return grid, 1.0 / (grid.r + self.world.robot_radius)
+        return _world_side(self.world, self.margin)[:2]
 
     @cached_property
     def _kernel_args(self) -> tuple:
         """The world's side of the compiled kernel's arguments, laid out once (contiguous, fixed dtypes)."""
-        grid, inv_inflated = self._lookup
-        f = kernels.arg
-        return (f(grid.origin), float(grid.cell), int(grid.shape[0]), int(grid.shape[1]), f(grid.table, np.int64),
-                f(grid.cx), f(grid.cy), f(grid.r), f(inv_inflated), float(grid.margin), f(self.world.bounds))
+        return _world_side(self.world, self.margin)[2]
 
     def terms(self, basis: SplineBasis, knot_values: np.ndarray) -> Terms:
         """F's terms for the spline through ``knot_values`` (start, via points, goal) at ``basis``'s knots."""
@@ -142,14 +138,19 @@ class CostFunction:
 
     def kernel_arguments(self, basis: SplineBasis) -> tuple[tuple, tuple]:
         """The compiled cost kernel's arguments before and after the knot values (``kernels_jit.cost_kernel``),
-        laid out once per basis: the optimiser calls it hundreds of times per basis."""
+        laid out once per basis: the optimiser calls it hundreds of times per basis (and kept on the basis for
+        this cost function: its iteration's terms and the next class's first iteration take them again)."""
+        kept = basis.__dict__.get("_kernel_arguments")
+        if kept is not None and kept[0] is self:
+            return kept[1]
         f = kernels.arg
         g1, g2, g3, g4 = (float(g) for g in self.weights)
         alpha = np.nan if self.alpha is None else float(self.alpha)
         head = (f(basis.piece, np.int64), f(basis.coef), f(basis.slopes), basis.band, f(basis.weights))
         tail = (*self._kernel_args, float(self.world.robot_radius), float(self.l0), g1, g2, g3, g4, alpha,
                 self.safety == "paper", STEEPNESS, BETA, BARRIER_WEIGHT, BARRIER_MARGIN)
-        return head, tail
+        basis.__dict__["_kernel_arguments"] = (self, (head, tail))
+        return basis.__dict__["_kernel_arguments"][1]
 
     def bound_objective(self, basis: SplineBasis) -> Callable[[np.ndarray, bool], tuple[float, np.ndarray | None]]:
         """``objective`` for one basis with every argument but the knot values laid out once (the argument
@@ -180,7 +181,7 @@ class CostFunction:
                          gradient: bool) -> tuple[Terms, np.ndarray | None]:
         """``_evaluate_numpy`` in one compiled pass (planner_core.kernels)."""
         out, grad = self._run_kernel(basis, knot_values, gradient)
-        return Terms(*(float(v) for v in out)), grad
+        return Terms(*out.tolist()), grad  # Python floats, as float() of each
 
     def _run_kernel(self, basis: SplineBasis, knot_values: np.ndarray,
                     gradient: bool) -> tuple[np.ndarray, np.ndarray | None]:
@@ -246,6 +247,23 @@ class CostFunction:
             g_dq += (BARRIER_WEIGHT / l0) * (wt * short**2)[:, None] * unit
         grad = basis.b0.T @ g_q + basis.b1.T @ g_dq + basis.b2.T @ g_ddq
         return terms, grad
+
+
+def _world_side(world: World, margin: float) -> tuple[NeighborGrid, np.ndarray, tuple]:
+    """The candidate grid for ``margin``, its circles' inverse inflated radii and the kernel's arguments made of
+    them, once per world snapshot and margin (every plan of a warm world makes a new ``CostFunction``). Kept in
+    the world's own ``__dict__`` beside its grids, which ``World.edited`` does not hand on: a changed world is a
+    new snapshot and lays them out anew."""
+    cache = world.__dict__.setdefault("_cost_side", {})
+    got = cache.get(margin)
+    if got is None:
+        grid = world.neighbor_grid(margin)
+        inv_inflated = 1.0 / (grid.r + world.robot_radius)
+        f = kernels.arg
+        args = (f(grid.origin), float(grid.cell), int(grid.shape[0]), int(grid.shape[1]), f(grid.table, np.int64),
+                f(grid.cx), f(grid.cy), f(grid.r), f(inv_inflated), float(grid.margin), f(world.bounds))
+        got = cache[margin] = (grid, inv_inflated, args)
+    return got
 
 
 def _need_kernels():  # noqa: ANN202 - the kernels' module

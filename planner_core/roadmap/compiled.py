@@ -178,6 +178,9 @@ def warm_up() -> None:
     jit.loop_turns(np.array([0, 1], dtype=np.int64), np.array([1], dtype=np.int64), pts, 0.0, 0.0, 1.0, 1.0, pts,
                    buf, np.empty(4, dtype=np.int64))
     _warm_routes(routes(), pts)
+    order, clear, inside = np.empty(2, dtype=np.int64), np.empty(2), np.empty(2, dtype=np.bool_)
+    routes().nearest_sight(pts[:, 0].copy(), pts[:, 1].copy(), 0.5, 0.5, 2, order, origin, 10.0, 1, 1, table, c, c, c,
+                           clear, inside)
     jit.stride3_adjacency(np.ones((1, 3), dtype=np.bool_), np.zeros((1, 3), dtype=np.int64), np.zeros((1, 2)),
                           np.empty(3, dtype=np.int32), np.empty(3))
     start, items = kernels.mesh().centre_cells(c, c, 0.0, 0.0, 10.0, 1, 1)
@@ -197,6 +200,11 @@ def _warm_routes(jit: ModuleType, cc: np.ndarray) -> None:
     for t, guided, bound in ((0, True, np.inf), (1, False, 10.0)):
         jit.search_tree(idx, w, 4, 4 + t, one if t == 0 else one + 3, zero, one + 3 if t == 0 else one, zero, cc,
                         0.0, 0.0, guided, dist[0] if t else np.zeros(0), 3.0, bound, dist[t], pred[t], settled)
+        cap = jit.heap_capacity(4, 1)
+        jit.search_tree_in(idx, w, 4, 4 + t, one if t == 0 else one + 3, zero, one + 3 if t == 0 else one, zero, cc,
+                           0.0, 0.0, guided, dist[0] if t else np.zeros(0), 3.0, bound, dist[t], pred[t], settled,
+                           np.empty(4, dtype=np.bool_), np.empty(4, dtype=np.bool_), np.empty(4), np.empty(cap),
+                           np.empty(cap), np.empty(cap, dtype=i8))
     eu, ev = jit.rank_edges(idx, w, settled, dist[1], dist[0], dist[1], 3.0, 3.0, 400)
     refs = np.array([[0.5, 0.5]])
     lead = np.zeros((0, 2))

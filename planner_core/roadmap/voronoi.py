@@ -16,6 +16,7 @@ clearances and edge flags.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -41,6 +42,7 @@ from planner_core.roadmap.sampling import (
 )
 from planner_core.roadmap.triangulation import Buffer, Triangulation
 from planner_core.world.obstacles import World
+from planner_core.world.safety import _grid_arguments
 
 KAPPA = 2.0
 """An edge between two samples of one obstacle is kept when they are more than this many times their distance
@@ -738,7 +740,9 @@ class VoronoiGraph:
             used, xs, ys = pool, self.vertices[pool, 0], self.vertices[pool, 1]
         if len(used) == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
-        order = self._nearest_jit(xs, ys, point, first) if pool is None else None
+        order, near = self._nearest_sight(xs, ys, point, first) if pool is None else (None, None)
+        if order is None:
+            order = self._nearest_jit(xs, ys, point, first) if pool is None else None
         if order is None:
             d2 = (xs - point[0]) ** 2 + (ys - point[1]) ** 2  # squared: the order, without a root per vertex
             order = _nearest_first(d2, first)
@@ -748,7 +752,10 @@ class VoronoiGraph:
             batch = order[tried:k]
             rr = self.world.robot_radius
             ends = self.vertices[used[batch]]
-            clear = compiled.segment_clearance(self.world, np.repeat(point[None], len(batch), 0), ends, rr)
+            if tried == 0 and near is not None:  # the first batch's clearances came with its vertices
+                clear = near
+            else:
+                clear = compiled.segment_clearance(self.world, np.repeat(point[None], len(batch), 0), ends, rr)
             ok = clear >= rr
             if ok.any():
                 return used[batch[ok]], np.hypot(*(ends[ok] - point).T)
@@ -759,6 +766,32 @@ class VoronoiGraph:
             if tried >= 1024:
                 break
         return np.zeros(0, dtype=np.int64), np.zeros(0)
+
+    def _nearest_sight(self, xs: np.ndarray, ys: np.ndarray, point: np.ndarray,
+                       first: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """``_nearest_jit`` and ``compiled.segment_clearance`` of the segments from ``point`` to those vertices, in
+        one compiled call (``kernels_routes.nearest_sight``: the same order and clearances; the grid's undecided
+        segments measured exactly here, as there); (None, None) where that call does not apply (kernels off, few
+        vertices, ties at the ``first``-th, no circles or no candidate grid built yet): the separate steps."""
+        jit = compiled.routes()
+        world = self.world
+        rr = world.robot_radius
+        if jit is None or first < 1 or len(xs) <= 4 * first or world.n_circles == 0 or \
+                4 * rr not in world.__dict__.get("_grids", {}):  # (``compiled._grid``: built, so it is taken)
+            return None, None
+        grid = world.neighbor_grid(4 * rr)
+        order, clear, inside = np.empty(first, dtype=np.int64), np.empty(first), np.empty(first, dtype=np.bool_)
+        count = jit.nearest_sight(xs, ys, float(point[0]), float(point[1]), int(first), order,
+                                  *_grid_arguments(grid)[:8], clear, inside)
+        if count <= 0:
+            return None, None
+        order, clear, inside = order[:count], clear[:count], inside[:count]
+        margin = grid.margin
+        unsure = np.flatnonzero(~inside | ((clear >= margin) & (rr >= margin)))
+        if len(unsure):  # as ``compiled.segment_clearance``: beyond the grid, exact
+            ends = np.column_stack((xs[order[unsure]], ys[order[unsure]]))
+            clear[unsure] = world.segment_clearance(np.repeat(point[None], len(unsure), 0), ends)
+        return order, clear
 
     @staticmethod
     def _nearest_jit(xs: np.ndarray, ys: np.ndarray, point: np.ndarray, first: int) -> np.ndarray | None:
@@ -868,12 +901,12 @@ class VoronoiGraph:
         (s_idx, s_d), (g_idx, g_d) = ((f(i, np.int64), f(d)) for i, d in (s_join, g_join))
         guided = stretch is not None and float(np.hypot(*(goal - start))) > 0
         factor = float(stretch) if guided else 0.0
-        dist = np.empty((2, n + 2))
-        pred = np.empty((2, n + 2), dtype=np.int64)
+        dist, pred = np.empty((2, n + 2)), np.empty((2, n + 2), dtype=np.int64)  # kept by the RouteSearch
         settled = np.empty((2, n), dtype=np.int64)
         none = np.zeros(0)
-        count, _ = jit.search_tree(idx, w, n, n, s_idx, s_d, g_idx, g_d, cc, float(goal[0]), float(goal[1]), guided,
-                                   none, factor, np.inf, dist[0], pred[0], settled[0])
+        count, _ = jit.search_tree_in(idx, w, n, n, s_idx, s_d, g_idx, g_d, cc, float(goal[0]), float(goal[1]),
+                                      guided, none, factor, np.inf, dist[0], pred[0], settled[0],
+                                      *_search_workspace(jit, n, len(s_idx)))
         if count < 0:
             return None
         if best_only:
@@ -884,8 +917,9 @@ class VoronoiGraph:
         # Bounded, the goal's tree is guided by the start's (exact where routes up to the stretch pass): it
         # searches just those vertices, and the ranking takes the edges at them.
         guide = dist[0] if np.isfinite(bound) else none
-        count, _ = jit.search_tree(idx, w, n, n + 1, g_idx, g_d, s_idx, s_d, cc, float(start[0]), float(start[1]),
-                                   np.isfinite(bound), guide, factor, bound, dist[1], pred[1], settled[1])
+        count, _ = jit.search_tree_in(idx, w, n, n + 1, g_idx, g_d, s_idx, s_d, cc, float(start[0]),
+                                      float(start[1]), np.isfinite(bound), guide, factor, bound, dist[1], pred[1],
+                                      settled[1], *_search_workspace(jit, n, len(g_idx)))
         if count < 0:
             return None
         return dist, pred, settled[1, :count]
@@ -981,6 +1015,24 @@ class RouteSearch:
     def route_through(self, edge: tuple[int, int] | None) -> Route:
         """The route over ``edge`` (see ``nodes_through``)."""
         return self.route_of(self.nodes_through(edge))
+
+
+_WORKSPACE = threading.local()
+
+
+def _search_workspace(jit, n: int, sources: int) -> tuple[np.ndarray, ...]:  # noqa: ANN001 - kernels_routes
+    """The compiled search's working arrays for ``n`` vertices and ``sources`` source edges (``search_tree_in``:
+    the heap exactly ``heap_capacity`` long), views of buffers kept per thread and grown as needed: a warm query
+    on a large graph spent a tenth of its route search in the page faults of fresh ones (planning threads each
+    have their own)."""
+    cap = int(jit.heap_capacity(n, sources))
+    held = getattr(_WORKSPACE, "arrays", None)
+    if held is None or len(held[0]) < n or len(held[3]) < cap:
+        size, heap = max(n, 0 if held is None else len(held[0])), max(cap, 0 if held is None else len(held[3]))
+        held = (np.empty(size, dtype=np.bool_), np.empty(size, dtype=np.bool_), np.empty(size), np.empty(heap),
+                np.empty(heap), np.empty(heap, dtype=np.int64))
+        _WORKSPACE.arrays = held
+    return held[0][:n], held[1][:n], held[2][:n], held[3][:cap], held[4][:cap], held[5][:cap]
 
 
 _FIRST_GUESS = 1.5  # the first bounded search assumes the route at most this many times the straight distance
