@@ -45,7 +45,8 @@ not_a_number = st.one_of(st.none(), st.booleans().map(lambda b: {"b": b}), st.di
                          st.lists(st.integers(), min_size=3, max_size=4))
 not_a_point = st.one_of(not_a_number, st.lists(st.floats(-5, 5), min_size=3, max_size=5), st.just([]),
                         st.just([1.0]))
-not_a_circle = st.one_of(not_a_number, st.lists(st.floats(0.1, 5), min_size=4, max_size=6),
+not_a_circle = st.one_of(not_a_number.filter(lambda v: not (isinstance(v, list) and len(v) == 3)),  # [0, 0, 1] is one
+                         st.lists(st.floats(0.1, 5), min_size=4, max_size=6),
                          st.lists(st.floats(0.1, 5), max_size=2))
 non_finite = st.sampled_from(["NaN", "Infinity", "-Infinity", "1e400", "-1e999"])
 huge = st.sampled_from([1e300, -1e300, 1.7976931348623157e308, 1e150])
