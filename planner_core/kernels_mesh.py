@@ -1050,6 +1050,26 @@ def commit_mesh(pts, owner, ordinal, vtri, tri, nbr, alive, cc, cr2, cr, n_pts, 
 
 
 @njit(cache=True, nogil=True)
+def replace_commit(pts, owner, ordinal, vtri, tri, nbr, alive, cc, cr2, cr, n_pts, n_tri, removed, new_pts, new_owner,  # noqa: ANN001, ANN201
+                   new_ord, seen, incav, stamp, hint):
+    """``mesh_replace`` on the buffers' first ``n_pts`` samples and ``n_tri`` triangles, then ``commit_mesh`` into
+    them where they have room for the new rows (one call instead of two, for the few-sample updates of a living
+    world). Returns ``mesh_replace``'s five results and whether they were committed (False with ``OK``: no room;
+    the caller makes it and commits them)."""
+    status, cav, new_tris, new_nbr, links = mesh_replace(pts[:n_pts], tri[:n_tri], nbr[:n_tri], alive[:n_tri],
+                                                         cc[:n_tri], cr2[:n_tri], vtri[:n_pts], removed, new_pts,
+                                                         seen, incav, stamp, hint)
+    k, m = len(new_pts), len(new_tris)
+    room = (n_pts + k <= min(len(pts), len(owner), len(ordinal), len(vtri))
+            and n_tri + m <= min(len(tri), len(nbr), len(alive), len(cc), len(cr2), len(cr)))
+    if status != OK or not room:
+        return status, cav, new_tris, new_nbr, links, False
+    commit_mesh(pts, owner, ordinal, vtri, tri, nbr, alive, cc, cr2, cr, n_pts, n_tri, removed, new_pts, new_owner,
+                new_ord, cav, new_tris, new_nbr, links)
+    return status, cav, new_tris, new_nbr, links, True
+
+
+@njit(cache=True, nogil=True)
 def extend_graph(keep, vclear, seg, side, first, m, cavity, touched, nbr, cc, bounds, rr):  # noqa: ANN001
     """``VoronoiGraph._replace_samples``' per-triangle data for the ``m`` triangles from ``first`` (room made):
     the cavity's flags cleared, the new rows' clearances unknown, and the longest sides of ``touched``

@@ -102,26 +102,35 @@ class Triangulation:
 
     def _replace_jit(self, jit, removed: np.ndarray, new_pts: np.ndarray, new_owner: np.ndarray,  # noqa: ANN001
                      new_ord: np.ndarray) -> Replacement | None:
-        """The compiled replacement (None: the kernel could not decide; nothing changed)."""
-        vtri = self._vertex_triangles()
-        n_tri = self.tri.n
+        """The compiled replacement (None: the kernel could not decide; nothing changed): found and committed
+        into the buffers in one call where they have room for a few more rows (``kernels_mesh.replace_commit``)."""
+        self._vertex_triangles()
+        n_pts, n_tri, k = self.pts.n, self.tri.n, len(new_pts)
         if len(self._seen) < n_tri:
             self._seen = np.zeros(2 * n_tri, dtype=np.int64)
             self._incav = np.zeros(2 * n_tri, dtype=np.int64)
         alive = self.alive.view
         hint = self._hint if 0 <= self._hint < n_tri and alive[self._hint] else int(np.argmax(alive))
+        points, triangles = self._points, self._triangles
+        room = 4 * (k + len(removed)) + 64  # new triangles: about the cavity's plus two per added sample
+        for b in points:
+            if b.n + k > len(b.data):
+                b.reserve(k)
+        for b in triangles:
+            if b.n + room > len(b.data):
+                b.reserve(room)
         f, i8 = kernels.arg, np.int64
-        status, cavity, new_tris, new_nbr, links = jit.mesh_replace(
-            self.pts.view, self.tri.view, self.nbr.view, alive, self.cc.view, self.cr2.view, vtri,
-            f(np.sort(removed), i8), f(new_pts), self._seen, self._incav, self._stamp, hint)
+        removed = f(np.sort(removed), i8) if len(removed) > 1 else f(removed, i8)
+        new_owner, new_ord = f(new_owner, i8), f(new_ord, i8)
+        status, cavity, new_tris, new_nbr, links, committed = jit.replace_commit(
+            *(b.data for b in points), *(b.data for b in triangles), n_pts, n_tri, removed, f(new_pts), new_owner,
+            new_ord, self._seen, self._incav, self._stamp, hint)
         if status != jit.OK:
             return None
-        # ``_commit`` in one compiled call, into the buffers (the same rows; the kernels' tests compare the steps)
-        n_pts, n_tri, k, m = self.pts.n, self.tri.n, len(new_pts), len(new_tris)
-        points, triangles = (self.pts, self.owner, self.ordinal, self._vtri), (self.tri, self.nbr, self.alive, self.cc,
-                                                                                self.cr2, self.cr)
-        jit.commit_mesh(*(b.reserve(k) for b in points), *(b.reserve(m) for b in triangles), n_pts, n_tri, removed,
-                        new_pts, f(new_owner, i8), f(new_ord, i8), cavity, new_tris, new_nbr, links)
+        m = len(new_tris)
+        if not committed:  # more new triangles than the room made: make it, then commit (the same rows)
+            jit.commit_mesh(*(b.reserve(k) for b in points), *(b.reserve(m) for b in triangles), n_pts, n_tri, removed,
+                            new_pts, new_owner, new_ord, cavity, new_tris, new_nbr, links)
         for b in points:
             b.n += k
         for b in triangles:
@@ -140,6 +149,8 @@ class Triangulation:
             for k in range(3):
                 data[self.tri.view[live, k]] = live
             vt = self._vtri = Buffer(data)
+            self._points = (self.pts, self.owner, self.ordinal, vt)  # the buffers a compiled commit writes
+            self._triangles = (self.tri, self.nbr, self.alive, self.cc, self.cr2, self.cr)
             self._seen = np.zeros(0, dtype=np.int64)
             self._incav = np.zeros(0, dtype=np.int64)
             self._stamp = np.zeros(1, dtype=np.int64)

@@ -90,6 +90,7 @@ class VoronoiGraph:
     # --- construction -------------------------------------------------------------------------------------
     def _build(self, world: World) -> None:
         self.world = world
+        self._bounds_arg = world.bounds.copy()  # as the kernels take it (writable), once: an update keeps the bounds
         # The update's running state describes the triangles of the build before (a rebuild renumbers them).
         self._running = np.full(2, -np.inf)  # upper bounds of the finite vertex clearances and longest sides
         self._running_n = np.zeros(2, dtype=np.int64)  # how many rows of each they have seen
@@ -303,8 +304,10 @@ class VoronoiGraph:
         new_rows = [new_index[c] for c in changed if c in new_index]
         # Circles whose buried samples may change: those overlapping a changed circle, before or after.
         old_rows = [old_index[c] for c in changed if c in old_index]
-        touched_ids = {old.ids[k] for k in old.overlapping(np.array(old_rows, dtype=np.int64)).tolist()}
-        touched_ids |= {world.ids[k] for k in world.overlapping(np.array(new_rows, dtype=np.int64)).tolist()}
+        touched_ids = {old.ids[k] for k in old.overlapping(np.array(old_rows, dtype=np.int64)).tolist()} \
+            if old_rows else set()  # (an add has no old rows, a removal no new ones)
+        if new_rows:
+            touched_ids |= {world.ids[k] for k in world.overlapping(np.array(new_rows, dtype=np.int64)).tolist()}
         touched_ids -= set(changed)
         self.world = world
         for cid in changed:
@@ -411,7 +414,7 @@ class VoronoiGraph:
         cc, vclear, side, alive = self._mesh.cc.view, self._vclear.view, self._side.view, self._mesh.alive.view
         seg, mesh = self._seg_clear.view, self._mesh
         rr = world.robot_radius
-        first_new = int(fresh_tris.min()) if len(fresh_tris) else len(vclear)
+        first_new = int(fresh_tris[0]) if len(fresh_tris) else len(vclear)  # they are a range, appended last
         grid = world.centre_grid
         if grid is None or not hasattr(self, "_cell") or not (len(old_disks) or len(new_disks)):
             far = max(self._bound(vclear[:first_new], 0), rr + self._bound(side, 1))
@@ -421,7 +424,7 @@ class VoronoiGraph:
             return self._refresh_near_steps(jit, world, old_disks, new_disks, touched_tris, fresh_tris, far, first_new)
         self._window_index(0.0)  # its cell size was chosen at the first window
         (x0, y0), ny, nx = self._grid
-        bounds = world.bounds.copy()
+        bounds = self._bounds_arg
         status, far, tris, ok, unsure, need = jit.refresh_near(
             old_disks, new_disks, self._running, self._running_n, first_new, fresh_tris, touched_tris, cc, alive,
             vclear, side, seg, rr,
@@ -616,8 +619,12 @@ class VoronoiGraph:
             self._update_sides(touched)
         else:  # the same rows and lengths in one compiled call (a test compares ``edge_sides`` with the reference)
             first, rows = self._keep.n, (self._keep, self._vclear, self._seg_clear, self._side)
-            jit.extend_graph(*(b.reserve(n) for b in rows), first, n, done.cavity, touched, self._mesh.nbr.view,
-                             self._mesh.cc.view, self.world.bounds.copy(), float(self.world.robot_radius))
+            for b in rows:
+                if b.n + n > len(b.data):
+                    b.reserve(n)
+            jit.extend_graph(self._keep.data, self._vclear.data, self._seg_clear.data, self._side.data, first, n,
+                             done.cavity, touched, self._mesh.nbr.view, self._mesh.cc.view, self._bounds_arg,
+                             float(self.world.robot_radius))
             for b in rows:
                 b.n += n
         return done.new_triangles, touched
