@@ -152,6 +152,11 @@ def _warm_mesh() -> None:
     _mesh.replace_commit(pts.copy(), np.zeros(4, i8), np.zeros(4, i8), np.array([0, 0, 0, 1]), tri.copy(), nbr.copy(),
                          alive.copy(), cc.copy(), np.full(2, 0.5), np.full(2, 0.5), 4, 2, np.array([2], dtype=i8),
                          np.array([[0.9, 0.9]]), np.zeros(1, i8), np.zeros(1, i8), z, z.copy(), np.zeros(1, i8), 0)
+    circles = np.array([[0.0, 0.0, 1.0], [3.0, 1.0, 0.5]])
+    circles.setflags(write=False)  # as a world holds them
+    cx, cy, cr, _, x0, y0, cell, nx, ny, start, items = _mesh.centre_grid(circles, 1024)
+    _mesh.edit_centre_cells(cx, cy, start, items, x0, y0, cell, nx, ny, circles, np.array([1], dtype=i8),
+                            np.array([1], dtype=i8))
     tris, seg = np.arange(2, dtype=np.int64), np.full((2, 3), np.nan)
     ok, unsure, _ = _mesh.edge_flags(tris, tri, nbr, alive, np.ones(2), cc, seg, pts, np.full(4, -1, dtype=np.int64),
                                      z, np.zeros((1, 3)), 1.0, np.array([0.0, 0.0, 1.0, 1.0]), 0.1, 2.0, False)

@@ -563,6 +563,57 @@ def centre_cells(cx, cy, x0, y0, cell, nx, ny):  # noqa: ANN001, ANN201
 
 
 @njit(cache=True, nogil=True)
+def edit_centre_cells(cx, cy, start, items, x0, y0, cell, nx, ny, circles, old_dirty, new_dirty):  # noqa: ANN001, ANN201
+    """``centre_cells`` of ``circles`` on the cells of the grid of ``cx, cy`` (its ``start`` and ``items``),
+    patched: the rows ``old_dirty`` of the old circles leave their cells, the rows ``new_dirty`` of ``circles``
+    enter theirs (every other row is the same in both). The same ``start`` and ``items`` as the counting sort
+    with these cells, by a few shifts instead of a pass with a division per circle. Returns ok (False: a new
+    centre outside the cells' extent, or a row not where it should be; then the caller builds the grid), the
+    new columns, their largest radius, ``start`` and ``items``."""
+    n = len(circles)
+    ncx, ncy, ncr = np.empty(n), np.empty(n), np.empty(n)
+    r_max = -np.inf
+    for c in range(n):
+        ncx[c], ncy[c], ncr[c] = circles[c, 0], circles[c, 1], circles[c, 2]
+        r_max = max(r_max, ncr[c])
+    cells = nx * ny
+    st = start.copy()
+    it = np.empty(len(items) + len(new_dirty), dtype=np.int64)
+    it[:len(items)] = items
+    size = len(items)
+    fail = (False, ncx, ncy, ncr, r_max, st, it[:0])
+    for r in new_dirty:
+        if not (x0 <= ncx[r] < x0 + nx * cell and y0 <= ncy[r] < y0 + ny * cell):
+            return fail
+    for r in old_dirty:  # out of its cell: the items after it move one place down
+        c = _cell_of(cx[r], x0, cell, nx) * ny + _cell_of(cy[r], y0, cell, ny)
+        p = st[c]
+        while p < st[c + 1] and it[p] != r:
+            p += 1
+        if p == st[c + 1]:
+            return fail
+        for q in range(p, size - 1):
+            it[q] = it[q + 1]
+        size -= 1
+        for k in range(c + 1, cells + 1):
+            st[k] -= 1
+    for r in new_dirty:  # into its cell, in row order: the items after it move one place up
+        c = _cell_of(ncx[r], x0, cell, nx) * ny + _cell_of(ncy[r], y0, cell, ny)
+        p = st[c]
+        while p < st[c + 1] and it[p] < r:
+            p += 1
+        for q in range(size, p, -1):
+            it[q] = it[q - 1]
+        it[p] = r
+        size += 1
+        for k in range(c + 1, cells + 1):
+            st[k] += 1
+    if size != n:
+        return fail
+    return True, ncx, ncy, ncr, r_max, st, it[:size]
+
+
+@njit(cache=True, nogil=True)
 def ring_clearance(p, cx, cy, cr, r_max, x0, y0, cell, nx, ny, start, items, max_rings, out, sure):  # noqa: ANN001
     """Exact ``min_c |p - c| - r_c`` by rings of centre cells around each point, stopping once no circle beyond
     the ring can be nearer (its centre is beyond the ring's edge, its radius at most ``r_max``); ``sure`` false

@@ -76,6 +76,49 @@ def test_centre_cells_answer_as_brute_force(jit, scale, huge):
 
 
 @pytest.mark.parametrize("scale", [0.01, 1.0, 1e5])
+def test_edited_centre_cells_are_the_counting_sort_and_answer_as_brute_force(jit, scale):
+    """A snapshot's centre cells patched from its parent's (``CentreGrid.edit``, as the living world's edits make
+    them: adds, moves, swap-removes) hold the rows a counting sort of the new centres on the same cells gives,
+    in the same order, and answer as every circle does; a centre outside the cells, or many edits, rebuild."""
+    rng = np.random.default_rng(4)
+    world = _world(scale, 1, False)
+    living = LivingWorld(world)
+    _ = living.world.centre_grid
+    patched = rebuilt = 0
+    for step in range(90):
+        w = living.world
+        kind = ("add", "move", "remove")[step % 3]
+        ids = [cid for cid in w.ids if cid.startswith("n")]
+        circle = (*rng.uniform(-5 if step % 10 == 0 else 5, 95, 2) * scale, float(rng.uniform(0.5, 3) * scale))
+        if kind == "add" or not ids:  # now and then outside the cells (the bounds): a rebuild
+            op = AddCircle(op="add", id=f"n{step}", circle=circle)
+        elif kind == "move":
+            op = MoveCircle(op="move", id=ids[-1], circle=circle)
+        else:
+            op = RemoveCircle(op="remove", id=ids[0])
+        living.apply([op])
+        new = living.world
+        grid = new.centre_grid  # the update asked for it: patched from the world before, or built
+        start, items = jit.centre_cells(new.circles[:, 0].copy(), new.circles[:, 1].copy(), grid.x0, grid.y0,
+                                        grid.cell, grid.nx, grid.ny)
+        np.testing.assert_array_equal(grid.start, start)
+        np.testing.assert_array_equal(grid.items, items)
+        np.testing.assert_array_equal(np.column_stack((grid.cx, grid.cy, grid.cr)), new.circles)
+        assert grid.r_max == new.circles[:, 2].max()
+        patched += grid.edits > 0
+        rebuilt += grid.edits == 0
+        p = rng.uniform(-20, 120, (60, 2)) * scale
+        out, sure = np.empty(len(p)), np.empty(len(p), dtype=np.bool_)
+        jit.ring_clearance(p, *grid.args, 24, out, sure)
+        np.testing.assert_array_equal(out[sure], _brute_gap(new, p).min(axis=1)[sure])
+        reach = rng.uniform(0, 5, len(p)) * scale
+        a, b = jit.disk_pairs(p, reach, *grid.args)
+        want = set(zip(*np.nonzero(_brute_gap(new, p) <= reach[:, None]), strict=True))
+        assert set(zip(a.tolist(), b.tolist(), strict=True)) == {(int(x), int(y)) for x, y in want}
+    assert patched > 40 and rebuilt > 0
+
+
+@pytest.mark.parametrize("scale", [0.01, 1.0, 1e5])
 def test_vertex_clearance_and_segments_against_their_references(jit, scale):
     world = _world(scale, 3)
     grid = world.centre_grid

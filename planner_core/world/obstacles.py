@@ -170,7 +170,12 @@ class World:
             return None
         grid = self.__dict__.get("_centre_cells")  # cached by hand: asked several times per snapshot
         if grid is None:
-            grid = self.__dict__["_centre_cells"] = CentreGrid.build(self.circles)
+            source = self.__dict__.pop("_centre_source", None)  # the grid of the world this was edited from
+            if source is not None:
+                grid = source[0].edit(self.circles, source[1], source[2])
+            if grid is None:
+                grid = CentreGrid.build(self.circles)
+            self.__dict__["_centre_cells"] = grid
         return grid
 
     def near_circles(self, points: np.ndarray, reach: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -404,6 +409,8 @@ class World:
             theirs["index"] = index
         if "buckets" in mine:
             self._edit_buckets(new, old_dirty, new_dirty)
+        if "_centre_cells" in mine:  # patched when ``new`` asks for it
+            theirs["_centre_source"] = (mine["_centre_cells"], old_dirty, new_dirty)
         self._pass_grids(new, old_dirty, new_dirty)
         if "_overlaps" in mine:
             theirs["_overlaps"] = self._edit_overlaps(new, old_dirty, new_dirty)

@@ -97,11 +97,28 @@ class CentreGrid:
     ny: int
     start: np.ndarray  # (nx * ny + 1): the circles of cell i * ny + j are items[start[c]:start[c + 1]]
     items: np.ndarray
+    edits: int = 0  # rows patched in since the cells were chosen (``edit``)
 
     @classmethod
     def build(cls, circles: np.ndarray) -> CentreGrid:
         """The grid of ``circles`` (at least one); needs the compiled kernels."""
         return cls(*kernels.mesh().centre_grid(circles, 1024))
+
+    def edit(self, circles: np.ndarray, old_dirty: np.ndarray, new_dirty: np.ndarray) -> CentreGrid | None:
+        """The grid of ``circles``, whose rows outside ``old_dirty`` (rows of this grid's circles) and ``new_dirty``
+        (of ``circles``) are this grid's: on the same cells, patched where rows changed (the same cells and
+        circles in them as ``build`` would give with these cells; every question the cells answer is exact
+        whatever their size). None where a new centre lies outside the cells or a quarter of the rows have been
+        patched in since the cells were chosen (then ``build`` chooses them for the circles now)."""
+        edits = self.edits + len(new_dirty)
+        if len(circles) == 0 or edits > max(16, len(circles) // 4):
+            return None
+        ok, cx, cy, cr, r_max, start, items = kernels.mesh().edit_centre_cells(
+            self.cx, self.cy, self.start, self.items, self.x0, self.y0, self.cell, self.nx, self.ny, circles,
+            old_dirty, new_dirty)
+        if not ok:
+            return None
+        return CentreGrid(cx, cy, cr, r_max, self.x0, self.y0, self.cell, self.nx, self.ny, start, items, edits)
 
     @property
     def args(self) -> tuple:
