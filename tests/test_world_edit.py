@@ -171,3 +171,33 @@ def test_an_edit_down_to_no_circles_and_back():
         assert edited.index == fresh.index
         world = edited
         _use_everything(world)
+
+
+def test_an_edited_id_index_is_a_dict_of_the_ids_and_refuses_a_duplicate():
+    """``IdIndex`` (an ancestor's dict and the ids changed since) answers as a dict built from the ids, through
+    a chain of edits long enough to be flattened, and an edit that puts one id in two rows is refused."""
+    rng = np.random.default_rng(3)
+    n = 40
+    circles = np.column_stack((rng.uniform(0, 100, (n, 2)), rng.uniform(0.5, 2.0, n)))
+    table = _Table(circles)
+    world = World(table.rows.copy(), (0, 0, 100, 100), 0.5, tuple(table.ids))
+    _use_everything(world)
+    kinds = set()
+    for _ in range(80):
+        table.step(rng, 1.0)
+        world = world.edited(table.rows.copy(), tuple(table.ids), sorted(table.touched))
+        table.touched = set()
+        index = world.index
+        kinds.add(type(index).__name__)
+        want = {cid: i for i, cid in enumerate(world.ids)}
+        assert dict(index) == want and len(index) == len(want) and index == want
+        gone = "never-an-id"
+        assert gone not in index and index.get(gone) is None and index.get(gone, -7) == -7
+        with pytest.raises(KeyError):
+            _ = index[gone]
+        assert all(index[cid] == i and cid in index for cid, i in want.items())
+    assert kinds == {"IdIndex", "dict"}  # overlays, and now and then flattened
+    ids = list(world.ids)
+    ids[0] = ids[1]  # one id in two rows
+    with pytest.raises(ValueError, match="unique"):
+        world.edited(world.circles.copy(), tuple(ids), [0])

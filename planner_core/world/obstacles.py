@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import operator
 import weakref
-from collections.abc import Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -58,6 +58,81 @@ def _min_labels(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         if np.array_equal(new, label):
             return label
         label = new
+
+
+class IdIndex(Mapping[str, int]):
+    """Row of every circle id of an edited world: an ancestor's dict, shared and never changed, and the ids that
+    changed since (None: gone), so that an edit costs its few ids rather than a copy of every id (a cold copy
+    of a thousand ids took a twentieth of a one-circle update); flattened into a new dict once the changes are
+    many."""
+
+    __slots__ = ("_base", "_over", "_n")
+
+    def __init__(self, base: dict[str, int], over: dict[str, int | None], n: int) -> None:
+        self._base, self._over, self._n = base, over, n
+
+    @classmethod
+    def edited(cls, index: Mapping[str, int], old_ids: Sequence[str], new_ids: Sequence[str], old_dirty: np.ndarray,
+               new_dirty: np.ndarray, limit: int) -> Mapping[str, int]:
+        """``index`` (of ``old_ids``) with the rows ``old_dirty`` gone and ``new_dirty`` (of ``new_ids``) in; a
+        ValueError where an id would be in two rows."""
+        if isinstance(index, IdIndex):
+            base, over = index._base, dict(index._over)
+        else:
+            base, over = index, {}
+        n = len(index)
+        for r in old_dirty.tolist():
+            cid = old_ids[r]
+            row = over.get(cid, -1)
+            if (base.get(cid) if row == -1 else row) == r:
+                over[cid] = None
+                n -= 1
+        for r in new_dirty.tolist():
+            cid = new_ids[r]
+            row = over.get(cid, -1)
+            if (base.get(cid) if row == -1 else row) is None:
+                n += 1
+            over[cid] = r
+        if n != len(new_ids):
+            raise ValueError("ids must be unique, one per circle")
+        if len(over) <= limit:
+            return cls(base, over, n)
+        flat = dict(base)
+        for cid, row in over.items():
+            if row is None:
+                flat.pop(cid, None)
+            else:
+                flat[cid] = row
+        return flat
+
+    def __getitem__(self, cid: str) -> int:
+        row = self._over.get(cid, -1)
+        if row == -1:
+            return self._base[cid]
+        if row is None:
+            raise KeyError(cid)
+        return row
+
+    def get(self, cid: str, default: int | None = None) -> int | None:  # type: ignore[override]
+        row = self._over.get(cid, -1)
+        if row == -1:
+            return self._base.get(cid, default)
+        return default if row is None else row
+
+    def __contains__(self, cid: object) -> bool:
+        row = self._over.get(cid, -1)
+        return cid in self._base if row == -1 else row is not None
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __iter__(self) -> Iterator[str]:
+        over = self._over
+        yield from (cid for cid in self._base if cid not in over)
+        yield from (cid for cid, row in over.items() if row is not None)
+
+    def __reduce__(self) -> tuple:
+        return dict, (dict(self),)
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,8 +182,8 @@ class World:
         return len(self.circles)
 
     @cached_property
-    def index(self) -> dict[str, int]:
-        """Row of every circle id."""
+    def index(self) -> Mapping[str, int]:
+        """Row of every circle id (a dict; in an edited world an ``IdIndex`` on an ancestor's dict)."""
         return {cid: i for i, cid in enumerate(self.ids)}
 
     @cached_property
@@ -398,15 +473,8 @@ class World:
         new.__dict__["_parent"] = (weakref.ref(self), old_dirty, new_dirty)
         theirs = new.__dict__
         if "index" in mine:
-            index = dict(mine["index"])
-            for r in old_dirty.tolist():
-                if index.get(self.ids[r]) == r:
-                    del index[self.ids[r]]
-            for r in new_dirty.tolist():
-                index[new.ids[r]] = r
-            if len(index) != new.n_circles:
-                raise ValueError("ids must be unique, one per circle")
-            theirs["index"] = index
+            theirs["index"] = IdIndex.edited(mine["index"], self.ids, new.ids, old_dirty, new_dirty,
+                                             _loose_limit(new.n_circles))
         if "buckets" in mine:
             self._edit_buckets(new, old_dirty, new_dirty)
         if "_centre_cells" in mine:  # patched when ``new`` asks for it
