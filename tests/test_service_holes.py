@@ -289,7 +289,8 @@ def test_a_cancel_is_recorded_replayed_and_restored(tmp_path: Any) -> None:
     from service.server.worker import Job
 
     spec = MapSpec("m", Scenario.model_validate(TWO_WAYS))
-    daemon = Daemon(DaemonConfig(maps=[spec], record=None))
+    # no checkpoint (it would depend on how long the worker takes): the history is every input from the start
+    daemon = Daemon(DaemonConfig(maps=[spec], record=None, checkpoint_after_s=0))
     daemon.recorder = Recorder(tmp_path / "run.mcap")
     svc = MapService(daemon, spec)
     daemon.record(svc.keys.world, svc.engine.snapshot())
