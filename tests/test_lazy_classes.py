@@ -14,14 +14,18 @@ from planner_core.world.obstacles import World
 SCENES = ("paper_fig1_compound", "paper_fig5_concave", "corridor_safety", "dynamic_block", "trap_u", "forest_200")
 
 
-@pytest.mark.parametrize("name", SCENES)
-def test_lazy_classes_choose_as_well_as_every_class_in_full(load, monkeypatch, name):
-    sc = load(name)
+def _lazy_and_full(sc, monkeypatch):  # noqa: ANN001, ANN202 - a scenario, pytest's monkeypatch
+    """The scene planned with lazy classes, then with every class optimised in full (the oracle)."""
     world = World.from_scenario(sc)
     graph = build_graph(world)
     lazy = plan(world, sc.start, sc.goal, sc.params, graph=graph)
     monkeypatch.setattr(planner, "LAZY_CLASS_MARGIN", np.inf)
-    full = plan(world, sc.start, sc.goal, sc.params, graph=graph)
+    return lazy, plan(world, sc.start, sc.goal, sc.params, graph=graph)
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_lazy_classes_choose_as_well_as_every_class_in_full(load, monkeypatch, name):
+    lazy, full = _lazy_and_full(load(name), monkeypatch)
     assert lazy.status is full.status
     assert len(lazy.candidates) == len(full.candidates)
     assert all(c.valid for c in lazy.candidates) == all(c.valid for c in full.candidates)
@@ -56,12 +60,7 @@ def test_lazy_classes_choose_as_every_class_in_full_on_forests(load, monkeypatch
     optimising every class in full, point for point, for fewer evaluations, and the first class refined past
     its first iteration is the chosen one (the order by the first iteration's F; by the first spline's F it was
     tried last on both)."""
-    sc = load(name)
-    world = World.from_scenario(sc)
-    graph = build_graph(world)
-    lazy = plan(world, sc.start, sc.goal, sc.params, graph=graph)
-    monkeypatch.setattr(planner, "LAZY_CLASS_MARGIN", np.inf)
-    full = plan(world, sc.start, sc.goal, sc.params, graph=graph)
+    lazy, full = _lazy_and_full(load(name), monkeypatch)
     assert lazy.status is full.status
     assert lazy.homotopy == full.homotopy
     assert np.array_equal(lazy.path, full.path)
