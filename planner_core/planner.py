@@ -335,9 +335,13 @@ def _optimise_classes(cost: CostFunction, seeds: list[tuple[np.ndarray, np.ndarr
     best = np.inf
     for index in sorted(range(len(seeds)), key=lambda i: _first_cost(firsts[i])):
         initial, via = seeds[index]
+        partial, go_on = firsts[index], _worth_refining(firsts[index], best)
+        if not go_on and partial.path is None:  # behind, but its first spline was blocked: one more iteration
+            partial = first_iteration(cost, via, params, deadline, index, observer, history, t0, interrupt,
+                                      resume=partial)
+            go_on = partial.path is not None
         cand = optimise_candidate(cost, initial, via, params, refs, deadline, index, observer, history, t0,
-                                  interrupt=interrupt, partial=firsts[index],
-                                  go_on=_worth_refining(firsts[index], best))
+                                  interrupt=interrupt, partial=partial, go_on=go_on)
         found[index] = cand
         if cand.valid and cand.cost is not None:
             best = min(best, cand.cost.total)
@@ -346,10 +350,13 @@ def _optimise_classes(cost: CostFunction, seeds: list[tuple[np.ndarray, np.ndarr
 
 def _worth_refining(first: SplineResult, best: float) -> bool:
     """Whether a class goes on past its first iteration: when that iteration's F is within the margin of the
-    best final F, or when it gave no collision-free spline (cut there, the class would need the dense retry,
-    which costs more than refining: corridor_safety's second class, 217 evaluations against 208, 6674 against
-    1173 with the window optimiser)."""
-    return first.path is None or _first_cost(first) <= best * (1 + LAZY_CLASS_MARGIN)
+    best final F. A class behind the margin whose first spline was not collision free gets one more iteration
+    first (``_optimise_classes``), and goes on only if that one is: cut at once it would need the dense retry,
+    which costs more than refining where the second iteration clears (corridor_safety's second class, 217
+    evaluations against 208, 6674 against 1173 with the window optimiser), while refining one that stays blocked
+    runs every knot iteration before the same retry (a 200-long forest strip's third class: 1499 evaluations
+    against 230)."""
+    return _first_cost(first) <= best * (1 + LAZY_CLASS_MARGIN)
 
 
 def _first_cost(result: SplineResult) -> float:
@@ -359,11 +366,14 @@ def _first_cost(result: SplineResult) -> float:
 
 def first_iteration(cost: CostFunction, via: np.ndarray | None, params: PlannerParams, deadline: float,
                     index: int = 0, observer: Observer | None = None, history: list[IterationRecord] | None = None,
-                    t0: float | None = None, interrupt: Interrupt | None = None) -> SplineResult:
-    """The first iteration of ``optimise_candidate``'s optimisation, resumable (``partial=``)."""
+                    t0: float | None = None, interrupt: Interrupt | None = None,
+                    resume: SplineResult | None = None) -> SplineResult:
+    """The first iteration of ``optimise_candidate``'s optimisation, resumable (``partial=``); with ``resume``, the
+    iteration after the ones that run has done."""
     return optimize_spline(cost, _first_via(cost, via), optimizer=params.optimizer, max_knots=params.max_knots,
                            max_nm_iterations=params.max_nm_iterations, deadline=deadline,
-                           observer=_observe_as(index, observer, history), t0=t0, interrupt=interrupt, iterations=1)
+                           observer=_observe_as(index, observer, history), t0=t0, interrupt=interrupt, iterations=1,
+                           resume=resume)
 
 
 def _first_via(cost: CostFunction, via: np.ndarray | None) -> np.ndarray:

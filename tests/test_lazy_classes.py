@@ -10,6 +10,7 @@ from planner_core import kernels, planner
 from planner_core.planner import plan
 from planner_core.roadmap.voronoi import build_graph
 from planner_core.world.obstacles import World
+from schemas import PlannerParams
 
 SCENES = ("paper_fig1_compound", "paper_fig5_concave", "corridor_safety", "dynamic_block", "trap_u", "forest_200")
 
@@ -106,3 +107,26 @@ def test_a_class_without_a_collision_free_first_iteration_is_refined(load):
         assert out.candidates[c].iterations > 1
         assert "along the route" not in out.candidates[c].message
         assert out.candidates[c].valid
+
+
+def test_a_class_behind_whose_first_two_iterations_are_blocked_goes_to_the_dense_retry(monkeypatch):
+    """On a 200-long forest strip the third class is far behind and its splines stay blocked: it gets one more
+    iteration than the first, then the dense retry from its route. Refined through every knot iteration (every
+    class in full, the oracle) it ends in the same retry with the same path, for several times the evaluations;
+    the chosen path is the same too."""
+    from service.bench.scaling import strip_world
+
+    assert kernels.warm_up()
+    world, start, goal = strip_world(200.0)
+    graph = build_graph(world)
+    params = PlannerParams(homotopies=3)
+    lazy = plan(world, start, goal, params, graph=graph)
+    monkeypatch.setattr(planner, "LAZY_CLASS_MARGIN", np.inf)
+    full = plan(world, start, goal, params, graph=graph)
+    assert np.array_equal(lazy.path, full.path)
+    retried = [i for i, c in enumerate(lazy.candidates) if "along the route" in c.message]
+    assert retried
+    for i in retried:
+        mine, oracle = lazy.candidates[i], full.candidates[i]
+        assert np.array_equal(mine.path, oracle.path) and "along the route" in oracle.message
+        assert mine.iterations < oracle.iterations and mine.evaluations < 0.5 * oracle.evaluations
