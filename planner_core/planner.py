@@ -336,10 +336,11 @@ def _optimise_classes(cost: CostFunction, seeds: list[tuple[np.ndarray, np.ndarr
     for index in sorted(range(len(seeds)), key=lambda i: _first_cost(firsts[i])):
         initial, via = seeds[index]
         partial, go_on = firsts[index], _worth_refining(firsts[index], best)
-        if not go_on and partial.path is None:  # behind, but its first spline was blocked: one more iteration
+        extra = 0
+        while not go_on and partial.path is None and partial.next_via is not None and extra < BLOCKED_EXTRA:
             partial = first_iteration(cost, via, params, deadline, index, observer, history, t0, interrupt,
-                                      resume=partial)
-            go_on = partial.path is not None
+                                      resume=partial)  # behind, but blocked so far: refined once it clears
+            go_on, extra = partial.path is not None, extra + 1
         cand = optimise_candidate(cost, initial, via, params, refs, deadline, index, observer, history, t0,
                                   interrupt=interrupt, partial=partial, go_on=go_on)
         found[index] = cand
@@ -348,10 +349,17 @@ def _optimise_classes(cost: CostFunction, seeds: list[tuple[np.ndarray, np.ndarr
     return [found[i] for i in range(len(seeds))]
 
 
+BLOCKED_EXTRA = 2
+"""Lazy classes (a heuristic, like the margin): iterations a class behind the margin gets, beyond its first, while
+its splines stay blocked; once one clears, the class is refined in full, else it takes the dense retry. On the
+forest strips of ``bench scaling`` a class that clears does so by its third iteration (the 400-long strip's
+winner), and one that does not stays blocked through all 18 (the 200- and 800-long strips' third classes)."""
+
+
 def _worth_refining(first: SplineResult, best: float) -> bool:
     """Whether a class goes on past its first iteration: when that iteration's F is within the margin of the
-    best final F. A class behind the margin whose first spline was not collision free gets one more iteration
-    first (``_optimise_classes``), and goes on only if that one is: cut at once it would need the dense retry,
+    best final F. A class behind the margin whose first spline was not collision free gets up to ``BLOCKED_EXTRA``
+    more iterations first (``_optimise_classes``), and goes on once one is: cut at once it would need the dense retry,
     which costs more than refining where the second iteration clears (corridor_safety's second class, 217
     evaluations against 208, 6674 against 1173 with the window optimiser), while refining one that stays blocked
     runs every knot iteration before the same retry (a 200-long forest strip's third class: 1499 evaluations
