@@ -109,20 +109,25 @@ def test_a_class_without_a_collision_free_first_iteration_is_refined(load):
         assert out.candidates[c].valid
 
 
+def _strip_lazy_and_full(length: float, monkeypatch):  # noqa: ANN001, ANN202 - pytest's monkeypatch
+    """A forest strip of ``bench scaling`` planned at K=3 with the kernels on, lazily and with every class in full."""
+    from service.bench.scaling import strip_world
+
+    assert kernels.warm_up()
+    world, start, goal = strip_world(length)
+    graph = build_graph(world)
+    params = PlannerParams(homotopies=3)
+    lazy = plan(world, start, goal, params, graph=graph)
+    monkeypatch.setattr(planner, "LAZY_CLASS_MARGIN", np.inf)
+    return lazy, plan(world, start, goal, params, graph=graph)
+
+
 def test_a_class_behind_whose_splines_stay_blocked_goes_to_the_dense_retry(monkeypatch):
     """On a 200-long forest strip the third class is far behind and its splines stay blocked: it gets
     ``BLOCKED_EXTRA`` more iterations than the first, then the dense retry from its route. Refined through every
     knot iteration (every class in full, the oracle) it ends in the same retry with the same path, for several
     times the evaluations; the chosen path is the same too."""
-    from service.bench.scaling import strip_world
-
-    assert kernels.warm_up()
-    world, start, goal = strip_world(200.0)
-    graph = build_graph(world)
-    params = PlannerParams(homotopies=3)
-    lazy = plan(world, start, goal, params, graph=graph)
-    monkeypatch.setattr(planner, "LAZY_CLASS_MARGIN", np.inf)
-    full = plan(world, start, goal, params, graph=graph)
+    lazy, full = _strip_lazy_and_full(200.0, monkeypatch)
     assert np.array_equal(lazy.path, full.path)
     retried = [i for i, c in enumerate(lazy.candidates) if "along the route" in c.message]
     assert retried
@@ -136,15 +141,7 @@ def test_a_class_behind_whose_splines_clear_later_is_refined_in_full(monkeypatch
     """On a 400-long strip the class that ends best starts far behind with a blocked first spline and clears by
     its third iteration: it is refined in full, and the chosen path is the one of every class in full (the
     oracle); a class cut at its first blocked iteration would have taken the dense retry, a worse spline."""
-    from service.bench.scaling import strip_world
-
-    assert kernels.warm_up()
-    world, start, goal = strip_world(400.0)
-    graph = build_graph(world)
-    params = PlannerParams(homotopies=3)
-    lazy = plan(world, start, goal, params, graph=graph)
-    monkeypatch.setattr(planner, "LAZY_CLASS_MARGIN", np.inf)
-    full = plan(world, start, goal, params, graph=graph)
+    lazy, full = _strip_lazy_and_full(400.0, monkeypatch)
     assert lazy.chosen == full.chosen and np.array_equal(lazy.path, full.path)
     firsts = {}
     for r in lazy.history:
