@@ -82,6 +82,18 @@ def cost_workspace(samples, m, k):  # noqa: ANN001, ANN201
     return np.empty((samples, COST_COLS)), np.empty((m, KNOT_COLS)), np.empty((CIRCLE_BLOCK * k, NEAR_COLS))
 
 
+@njit(cache=True, nogil=True, inline="always")
+def segment_gap(px, py, ex, ey, den, r):  # noqa: ANN001, ANN201
+    """Distance from the segment (0, 0)-(ex, ey) (``den`` = its squared length) to the point (px, py), minus ``r``:
+    the segment-to-circle gap every exact segment pass takes, with the circle's centre relative to the segment's
+    start."""
+    t = (px * ex + py * ey) / den if den > 0 else 0.0
+    t = min(max(t, 0.0), 1.0)
+    dx = px - t * ex
+    dy = py - t * ey
+    return np.sqrt(dx * dx + dy * dy) - r
+
+
 @njit(cache=True, fastmath=False, nogil=True)
 def cost_kernel(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
                 bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad):
@@ -544,13 +556,7 @@ def grid_segment_clearance(a, b, origin, cell, nx, ny, table, cx, cy, cr, out, i
                     idx = table[row, c]
                     if idx == dummy:
                         break
-                    px = cx[idx] - ax
-                    py = cy[idx] - ay
-                    t = (px * ex + py * ey) / den if den > 0 else 0.0
-                    t = min(max(t, 0.0), 1.0)
-                    dx = px - t * ex
-                    dy = py - t * ey
-                    d = np.sqrt(dx * dx + dy * dy) - cr[idx]
+                    d = segment_gap(cx[idx] - ax, cy[idx] - ay, ex, ey, den, cr[idx])
                     if d < best:
                         best = d
         out[i] = best
@@ -628,13 +634,7 @@ def brute_segment_clearance(a, b, cx, cy, cr, out):  # noqa: ANN001
         den = ex * ex + ey * ey
         best = np.inf
         for c in range(len(cx)):
-            px = cx[c] - ax
-            py = cy[c] - ay
-            t = (px * ex + py * ey) / den if den > 0 else 0.0
-            t = min(max(t, 0.0), 1.0)
-            dx = px - t * ex
-            dy = py - t * ey
-            d = np.sqrt(dx * dx + dy * dy) - cr[c]
+            d = segment_gap(cx[c] - ax, cy[c] - ay, ex, ey, den, cr[c])
             if d < best:
                 best = d
         out[i] = best

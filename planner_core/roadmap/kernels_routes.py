@@ -28,7 +28,7 @@ import math
 import numpy as np
 from numba import njit
 
-from planner_core.kernels_jit import grid_segment_clearance, loop_box, route_nodes, tree_walk
+from planner_core.kernels_jit import grid_segment_clearance, loop_box, route_nodes, segment_gap, tree_walk
 from planner_core.roadmap.kernels_roadmap import loop_polyline
 
 NO_PRED = -9999  # scipy.sparse.csgraph's "no predecessor"
@@ -559,13 +559,7 @@ def _near_segment_clearance(ax, ay, bx, by, reach, cx, cy, cr, x0, y0, cell, nx,
             cell_id = i * ny + j
             for s in range(start[cell_id], start[cell_id + 1]):
                 c = items[s]
-                px = cx[c] - ax
-                py = cy[c] - ay
-                t = (px * ex + py * ey) / den if den > 0 else 0.0
-                t = min(max(t, 0.0), 1.0)
-                dx = px - t * ex
-                dy = py - t * ey
-                d = np.sqrt(dx * dx + dy * dy) - cr[c]
+                d = segment_gap(cx[c] - ax, cy[c] - ay, ex, ey, den, cr[c])
                 if d < best:
                     best = d
     return best
