@@ -63,23 +63,66 @@ def nearest_wall(px, py, xmin, ymin, xmax, ymax):  # noqa: ANN001, ANN201
     return wv, sd
 
 
-# Columns of the cost kernel's per-sample workspace ``work`` (samples, COST_COLS): the sample's point, velocity and
-# acceleration, speed, arc-length weight, grid row; the circle pass's potential sum (then phi), nearest surface
-# distance and its offset and centre distance, the potential's gradient; the clearance and the nearest wall.
-(W_QX, W_QY, W_VX, W_VY, W_AX, W_AY, W_SP, W_DS, W_ROW, W_PHI, W_BEST, W_BDX, W_BDY, W_BD, W_HX, W_HY, W_CLEAR,
- W_WALL, W_SIDE) = range(19)
-COST_COLS = 19
+# Rows of the cost kernel's per-sample workspace ``work`` (WORK_ROWS, samples), one array per quantity so the
+# passes over the samples are loops the compiler vectorises: the sample's point, velocity and acceleration, speed,
+# arc-length weight, squared acceleration times its weight, grid row; the circle pass's potential sum (then phi),
+# nearest surface distance, its offset and centre distance, the potential's gradient; the clearance, the nearest
+# wall and its side; each sample's share of T, A and the barrier; its eight gradient contributions to its piece's
+# two knots (value and slope, x and y, of the left knot, then of the right).
+(W_QX, W_QY, W_VX, W_VY, W_AX, W_AY, W_SP, W_DS, W_A2, W_ROW, W_PHI, W_BEST, W_BDX, W_BDY, W_BD, W_HX, W_HY,
+ W_CLEAR, W_WALL, W_SIDE, W_TP, W_AS, W_BS, W_G0, W_G1, W_G2, W_G3, W_G4, W_G5, W_G6, W_G7) = range(31)
+WORK_ROWS = 31
 KNOT_COLS = 6  # ``knot`` (m, KNOT_COLS): the knot slopes (x, y), then the gradient through the values and the slopes
 N_DX, N_DY, N_D, N_INV, N_Z, N_S = range(6)  # ``near`` (CIRCLE_BLOCK x K, NEAR_COLS): a block's (sample, circle) pairs
 NEAR_COLS = 6
 CIRCLE_BLOCK = 32  # samples per block of the circle pass (its pairs stay in the L1 cache)
 
 
+def _noalias_option() -> dict:
+    """``noalias=True`` for ``njit`` where numba has it: numba's compiler flag ``noalias`` (array arguments do not
+    overlap), which its decorator does not expose, mapped as an option. With it the loop vectoriser needs no
+    run-time overlap checks, which it gives up on beyond a handful of arrays. Only the cost kernel's passes take
+    it, and every caller passes distinct rows of one workspace or distinct arrays. Empty (the same code, not
+    vectorised) where numba's internals differ."""
+    try:
+        from numba.core import cpu, options
+
+        if not hasattr(cpu.CPUTargetOptions, "noalias"):
+            cpu.CPUTargetOptions.noalias = options.TargetOptions.Mapping("noalias")
+        return {"noalias": True}
+    except (ImportError, AttributeError):  # pragma: no cover - another numba layout
+        return {}
+
+
+VECTOR = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy", **_noalias_option()}
+"""The cost kernel's sample passes: IEEE division (no zero-divisor branch out of the loop; every divisor there is
+positive or its quotient discarded by a select), arguments that do not alias: loops the compiler vectorises with the
+same arithmetic, operation for operation."""
+
+
 @njit(cache=True, nogil=True)
 def cost_workspace(samples, m, k):  # noqa: ANN001, ANN201
-    """``cost_eval``'s workspace (``work``, ``knot``, ``near``) for ``samples`` spline samples, ``m`` knots and a
-    candidate table ``k`` wide."""
-    return np.empty((samples, COST_COLS)), np.empty((m, KNOT_COLS)), np.empty((CIRCLE_BLOCK * k, NEAR_COLS))
+    """``cost_eval``'s scratch (``work``, ``knot``, ``near``, ``kv``) for ``samples`` spline samples, ``m`` knots
+    and a candidate table ``k`` wide."""
+    return (np.empty((WORK_ROWS, samples)), np.empty((m, KNOT_COLS)), np.empty((CIRCLE_BLOCK * k, NEAR_COLS)),
+            np.empty((4, m)))
+
+
+@njit(cache=True, nogil=True)
+def cost_layout(piece, coef, m):  # noqa: ANN001, ANN201
+    """The basis in the layout of ``cost_eval``'s passes, made once per basis: the Hermite coefficients by rows
+    (12, samples) and where each of the ``m - 1`` pieces' samples start (``m`` entries, the last the sample count)."""
+    s_count = len(piece)
+    starts = np.empty(m, np.int64)
+    p = 0
+    for s in range(s_count):
+        while p <= piece[s]:
+            starts[p] = s
+            p += 1
+    while p < m:
+        starts[p] = s_count
+        p += 1
+    return np.ascontiguousarray(coef.T), starts
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -98,104 +141,76 @@ def segment_gap(px, py, ex, ey, den, r):  # noqa: ANN001, ANN201
 def cost_kernel(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
                 bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad):
     """F's terms into ``out`` (8,) and, with ``gradient``, d(F + barrier)/d(knot values) into ``grad`` (m, 2):
-    ``cost_eval`` with a workspace of its own (callers that evaluate many times keep one: ``spline_lbfgs``)."""
-    work, knot, near = cost_workspace(len(piece), y.shape[0], table.shape[1])
+    ``cost_eval`` with a workspace and layout of its own (callers that evaluate many times keep them:
+    ``spline_lbfgs``)."""
+    m = y.shape[0]
+    work, knot, near, kv = cost_workspace(len(piece), m, table.shape[1])
+    coef_t, starts = cost_layout(piece, coef, m)
     cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds, rr, l0,
-              g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad, work, knot, near)
+              g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad, work, knot, near, kv,
+              coef_t, starts)
 
 
 @njit(cache=True, fastmath=False, nogil=True)
 def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
               bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, gradient, out, grad,
-              work, knot, near):
-    """``cost_kernel`` in a caller's workspace (``cost_workspace``: ``work``, ``knot``, ``near``), of any contents
-    (every cell read is written first in the same call).
+              work, knot, near, kv, coef_t, starts):
+    """``cost_kernel`` in a caller's scratch (``cost_workspace``: ``work``, ``knot``, ``near``, ``kv``, of any
+    contents: every cell read is written first in the same call) and the basis's layout (``cost_layout``:
+    ``coef_t``, ``starts``).
 
     The spline comes in local form (``spline.SplineBasis``: ``piece``, ``coef``, ``slopes``): each sample is a
     cubic Hermite piece of two knot values and two knot slopes, so a sample costs a dozen products whatever
-    the knot count (the dense rows ``b0 @ y`` of the numpy reference cost one per knot, and a BLAS call).
-    The slope products run over each row's ``band`` (``SplineBasis.band``: the columns outside it are zero), so
-    a long route's hundreds of knots cost O(knots x band), not O(knots^2).
+    the knot count. The slope products run over each row's ``band`` (``SplineBasis.band``), so a long route's
+    hundreds of knots cost O(knots x band), not O(knots^2).
     ``alpha`` NaN means no safety term; ``paper`` the two-sided A. Same formulas as the numpy reference, and
     every sum in the same order as the single-pass kernel this replaced, so the optimiser's iterates are the same
-    bit for bit. The circle loop is a pass of its own over the samples (``_circle_pass``) between the samples'
-    pass and the sums' (``docs/bench/kernel_eval.py`` times an evaluation); a workspace kept by the caller saves
-    the dozen allocations of an evaluation.
+    bit for bit. The work is a sequence of passes over the samples: the samples' values (``_sample_pass``,
+    ``_grid_rows``), the circles (``_circle_pass``), each sample's share of the sums (``_sum_shares``) and of the
+    gradient (``_gradient_shares``), every one a loop the compiler vectorises (``VECTOR``); the sums themselves
+    stay scalar loops in sample order (the bits of one pass). ``docs/bench/kernel_eval.py`` times an evaluation.
     """
     s_count = len(piece)
     m = y.shape[0]
     xmin, ymin, xmax, ymax = bounds[0], bounds[1], bounds[2], bounds[3]
     _slope_products(slopes, band, y, knot)
+    for j in range(m):  # the knot values and slopes by rows: what the sample pass gathers from
+        kv[0, j] = y[j, 0]
+        kv[1, j] = y[j, 1]
+        kv[2, j] = knot[j, 0]
+        kv[3, j] = knot[j, 1]
+    _sample_pass(piece, coef_t, wt, kv[0], kv[1], kv[2], kv[3], work[W_QX], work[W_QY], work[W_VX], work[W_VY],
+                 work[W_AX], work[W_AY], work[W_SP], work[W_DS], work[W_A2])
+    _grid_rows(work[W_QX], work[W_QY], work[W_ROW], origin[0], origin[1], cell, nx - 1.0, ny - 1.0, float(ny))
     length = 0.0
     s2 = 0.0
-    for s in range(s_count):  # the samples: point, velocity, acceleration, arc length, grid row
-        p = piece[s]
-        ya = y[p, 0]
-        sa = knot[p, 0]
-        yb = y[p + 1, 0]
-        sb = knot[p + 1, 0]
-        px = coef[s, 0] * ya + coef[s, 1] * sa + coef[s, 2] * yb + coef[s, 3] * sb
-        vx = coef[s, 4] * ya + coef[s, 5] * sa + coef[s, 6] * yb + coef[s, 7] * sb
-        ax = coef[s, 8] * ya + coef[s, 9] * sa + coef[s, 10] * yb + coef[s, 11] * sb
-        ya = y[p, 1]
-        sa = knot[p, 1]
-        yb = y[p + 1, 1]
-        sb = knot[p + 1, 1]
-        py = coef[s, 0] * ya + coef[s, 1] * sa + coef[s, 2] * yb + coef[s, 3] * sb
-        vy = coef[s, 4] * ya + coef[s, 5] * sa + coef[s, 6] * yb + coef[s, 7] * sb
-        ay = coef[s, 8] * ya + coef[s, 9] * sa + coef[s, 10] * yb + coef[s, 11] * sb
-        work[s, W_QX] = px
-        work[s, W_QY] = py
-        work[s, W_VX] = vx
-        work[s, W_VY] = vy
-        work[s, W_AX] = ax
-        work[s, W_AY] = ay
-        sp = np.sqrt(vx * vx + vy * vy)
-        work[s, W_SP] = sp
-        ds = sp * wt[s]
-        work[s, W_DS] = ds
-        length += ds
-        s2 += (ax * ax + ay * ay) * wt[s]
-        work[s, W_ROW] = grid_row(px, py, origin, cell, nx, ny)  # exact in a float64 (rows < 2^53)
+    for s in range(s_count):
+        length += work[W_DS, s]
+        s2 += work[W_A2, s]
     k2 = 2.0 * steep
     _circle_pass(work, s_count, table, cx, cy, cr, inv_inf, k2, beta, gradient, near)
+    use_a = not np.isnan(alpha)  # (and a curve of positive length, checked below)
+    a_eff = max(alpha, rr)
+    need = rr * (1.0 + bmargin)
+    _sum_shares(work[W_PHI], work[W_BEST], work[W_BD], work[W_CLEAR], work[W_DS], work[W_TP], work[W_QX],
+                work[W_QY], work[W_WALL], work[W_SIDE], work[W_AS], work[W_BS], cap, 2.0 * beta, xmin, ymin, xmax,
+                ymax, paper, a_eff, rr, bmargin, need)
     t_sum = 0.0
     min_clear = np.inf
     min_wall = np.inf
-    use_a = not np.isnan(alpha)  # (and a curve of positive length, checked at the end)
-    a_eff = max(alpha, rr)
     a_sum = 0.0
-    need = rr * (1.0 + bmargin)
     b_sum = 0.0
     for s in range(s_count):  # the sums, in sample order
-        phi = (2.0 * beta) * work[s, W_PHI]
-        work[s, W_PHI] = phi
-        best = work[s, W_BEST]
-        if best >= cap:
-            clear = cap
-            work[s, W_BD] = 0.0  # no clearance gradient beyond the cap (the gradient pass reads a zero direction)
-        else:
-            clear = best
-        work[s, W_CLEAR] = clear
-        ds = work[s, W_DS]
-        t_sum += phi * ds
-        wv, sd = nearest_wall(work[s, W_QX], work[s, W_QY], xmin, ymin, xmax, ymax)
-        work[s, W_WALL] = wv
-        work[s, W_SIDE] = sd
+        t_sum += work[W_TP, s]
+        clear = work[W_CLEAR, s]
         if clear < min_clear:
             min_clear = clear
+        wv = work[W_WALL, s]
         if wv < min_wall:
             min_wall = wv
         if use_a:
-            below = a_eff - clear
-            if not paper and below < 0.0:
-                below = 0.0
-            a_sum += (below / a_eff) ** 2 * ds
-        ws = wv + rr * bmargin
-        short = need - (ws if ws < clear else clear)
-        if short > 0.0:
-            short /= rr
-            b_sum += short * short * ds
+            a_sum += work[W_AS, s]
+        b_sum += work[W_BS, s]  # (a zero where the sample is clear: x + 0 = x)
     use_a = use_a and length > 0
     t_term = t_sum / l0
     r_root = np.sqrt(s2)
@@ -213,91 +228,100 @@ def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx,
     out[MINCLEAR_] = min(min_clear, min_wall) - rr
     if not gradient:
         return
+    do_a = use_a and g4 != 0.0
+    do_b = barrier > 0.0
+    cr2 = g2 / (r_root * l0) if s2 > 0 else 0.0
+    ga4 = 0.0
+    if do_a:
+        ga4 = g4 / length
+    _gradient_shares(coef_t, wt, work[W_SP], work[W_DS], work[W_VX], work[W_VY], work[W_HX], work[W_HY],
+                     work[W_PHI], work[W_BD], work[W_BDX], work[W_BDY], work[W_CLEAR], work[W_WALL], work[W_SIDE],
+                     work[W_AX], work[W_AY], work[W_G0], work[W_G1], work[W_G2], work[W_G3], work[W_G4], work[W_G5],
+                     work[W_G6], work[W_G7], do_a, do_b, g1 / l0, 0.5 * g3 / l0, cr2, bweight / l0, ga4, a_eff, paper,
+                     a_term, need, rr, bmargin)
     for i in range(m):  # d/d(knot values) through the values (columns 2, 3), and through the slopes (4, 5)
         knot[i, 2] = 0.0
         knot[i, 3] = 0.0
         knot[i, 4] = 0.0
         knot[i, 5] = 0.0
-    do_a = use_a and g4 != 0.0
-    do_b = barrier > 0.0
-    ct = g1 / l0
-    cl = 0.5 * g3 / l0
-    cr2 = g2 / (r_root * l0) if s2 > 0 else 0.0
-    cbw = bweight / l0
-    for s in range(s_count):
-        w = wt[s]
-        sp = work[s, W_SP]
-        ds = work[s, W_DS]
-        ux = work[s, W_VX] / sp if sp > 0 else 0.0
-        uy = work[s, W_VY] / sp if sp > 0 else 0.0
-        gqx = ct * ds * work[s, W_HX]
-        gqy = ct * ds * work[s, W_HY]
-        f = ct * work[s, W_PHI] * w + cl * w
-        gcx = 0.0
-        gcy = 0.0
-        if do_a:
-            gcx, gcy = _surface_direction(work, s)
-            below = a_eff - work[s, W_CLEAR]
-            if not paper and below < 0.0:
-                below = 0.0
-            a_s = (below / a_eff) ** 2
-            ca = (g4 / length) * (ds * (-2.0 * below / (a_eff * a_eff)))
-            gqx += ca * gcx
-            gqy += ca * gcy
-            f += (g4 / length) * (w * (a_s - a_term))
-        if do_b:
-            clear = work[s, W_CLEAR]
-            ws = work[s, W_WALL] + rr * bmargin
-            by_wall = ws < clear
-            closest = ws if by_wall else clear
-            short = need - closest
-            if short < 0.0:
-                short = 0.0
-            short /= rr
-            # Most samples are clear: their term is a finite zero, which leaves gqx, gqy and f as they are
-            # wherever those are not zero (x + 0 = x, either zero's sign); skipped there, bit for bit.
-            zero = (short == 0.0 and gqx != 0.0 and gqy != 0.0 and f != 0.0 and ds < np.inf and cbw < np.inf
-                    and (by_wall or work[s, W_BD] < np.inf))
-            if not zero:
-                if by_wall:
-                    sd = work[s, W_SIDE]
-                    cgx = 1.0 if sd == 0 else (-1.0 if sd == 1 else 0.0)
-                    cgy = 1.0 if sd == 2 else (-1.0 if sd == 3 else 0.0)
-                else:
-                    if not do_a:
-                        gcx, gcy = _surface_direction(work, s)
-                    cgx = gcx
-                    cgy = gcy
-                cb = cbw * (ds * 2.0 * short * (-1.0 / rr))
-                gqx += cb * cgx
-                gqy += cb * cgy
-                f += cbw * (w * short * short)
-        gdx = f * ux
-        gdy = f * uy
-        c2 = cr2 * w if s2 > 0 else 0.0
-        gax = c2 * work[s, W_AX]
-        gay = c2 * work[s, W_AY]
-        p = piece[s]
-        knot[p, 2] += coef[s, 0] * gqx + coef[s, 4] * gdx + coef[s, 8] * gax
-        knot[p, 3] += coef[s, 0] * gqy + coef[s, 4] * gdy + coef[s, 8] * gay
-        knot[p, 4] += coef[s, 1] * gqx + coef[s, 5] * gdx + coef[s, 9] * gax
-        knot[p, 5] += coef[s, 1] * gqy + coef[s, 5] * gdy + coef[s, 9] * gay
-        knot[p + 1, 2] += coef[s, 2] * gqx + coef[s, 6] * gdx + coef[s, 10] * gax
-        knot[p + 1, 3] += coef[s, 2] * gqy + coef[s, 6] * gdy + coef[s, 10] * gay
-        knot[p + 1, 4] += coef[s, 3] * gqx + coef[s, 7] * gdx + coef[s, 11] * gax
-        knot[p + 1, 5] += coef[s, 3] * gqy + coef[s, 7] * gdy + coef[s, 11] * gay
+    for p in range(m - 1):  # each knot's sum in sample order: its left piece's samples, then its right piece's
+        a0 = knot[p, 2]
+        a1 = knot[p, 3]
+        a2 = knot[p, 4]
+        a3 = knot[p, 5]
+        b0 = 0.0
+        b1 = 0.0
+        b2 = 0.0
+        b3 = 0.0
+        for s in range(starts[p], starts[p + 1]):
+            a0 += work[W_G0, s]
+            a1 += work[W_G1, s]
+            a2 += work[W_G2, s]
+            a3 += work[W_G3, s]
+            b0 += work[W_G4, s]
+            b1 += work[W_G5, s]
+            b2 += work[W_G6, s]
+            b3 += work[W_G7, s]
+        knot[p, 2] = a0
+        knot[p, 3] = a1
+        knot[p, 4] = a2
+        knot[p, 5] = a3
+        knot[p + 1, 2] = b0
+        knot[p + 1, 3] = b1
+        knot[p + 1, 4] = b2
+        knot[p + 1, 5] = b3
     for j in range(m):  # grad = gy + slopes.T @ gs
         grad[j, 0] = knot[j, 2]
         grad[j, 1] = knot[j, 3]
     _slope_transpose(slopes, band, knot, grad)
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _surface_direction(work, s):  # noqa: ANN001, ANN202
-    """The unit vector from the nearest circle's centre to sample ``s`` (zero beyond the clearance cap, where
-    ``W_BD`` is zero): the clearance's gradient, which only the safety and barrier terms need."""
-    bd = work[s, W_BD]
-    return (work[s, W_BDX] / bd if bd > 0 else 0.0), (work[s, W_BDY] / bd if bd > 0 else 0.0)
+@njit(**VECTOR)
+def _sample_pass(piece, coef_t, wt, y0, y1, k0, k1, qx, qy, vx_, vy_, ax_, ay_, sp_, ds_, a2_):  # noqa: ANN001, ANN202
+    """Each sample's point, velocity, acceleration, speed, arc-length weight and weighted squared acceleration from
+    its piece's knot values (``y0``, ``y1``) and slopes (``k0``, ``k1``)."""
+    for s in range(len(piece)):
+        p = piece[s]
+        ya = y0[p]
+        sa = k0[p]
+        yb = y0[p + 1]
+        sb = k0[p + 1]
+        za = y1[p]
+        ta = k1[p]
+        zb = y1[p + 1]
+        tb = k1[p + 1]
+        px = coef_t[0, s] * ya + coef_t[1, s] * sa + coef_t[2, s] * yb + coef_t[3, s] * sb
+        vx = coef_t[4, s] * ya + coef_t[5, s] * sa + coef_t[6, s] * yb + coef_t[7, s] * sb
+        ax = coef_t[8, s] * ya + coef_t[9, s] * sa + coef_t[10, s] * yb + coef_t[11, s] * sb
+        py = coef_t[0, s] * za + coef_t[1, s] * ta + coef_t[2, s] * zb + coef_t[3, s] * tb
+        vy = coef_t[4, s] * za + coef_t[5, s] * ta + coef_t[6, s] * zb + coef_t[7, s] * tb
+        ay = coef_t[8, s] * za + coef_t[9, s] * ta + coef_t[10, s] * zb + coef_t[11, s] * tb
+        qx[s] = px
+        qy[s] = py
+        vx_[s] = vx
+        vy_[s] = vy
+        ax_[s] = ax
+        ay_[s] = ay
+        sp = np.sqrt(vx * vx + vy * vy)
+        sp_[s] = sp
+        ds_[s] = sp * wt[s]
+        a2_[s] = (ax * ax + ay * ay) * wt[s]
+
+
+@njit(**VECTOR)
+def _grid_rows(qx, qy, row, o0, o1, cell, nxf, nyf, nyd):  # noqa: ANN001, ANN202
+    """``grid_row`` of every sample (as a float, exact below 2^53) with selects instead of branches: a non-finite
+    cell index (``f - f`` not zero) takes the first cell."""
+    for s in range(len(qx)):
+        fx = np.floor((qx[s] - o0) / cell)
+        fy = np.floor((qy[s] - o1) / cell)
+        ix = fx if fx > 0.0 else 0.0
+        ix = ix if ix < nxf else nxf
+        ix = ix if fx - fx == 0.0 else 0.0
+        iy = fy if fy > 0.0 else 0.0
+        iy = iy if iy < nyf else nyf
+        iy = iy if fy - fy == 0.0 else 0.0
+        row[s] = ix * nyd + iy
 
 
 @njit(cache=True, fastmath=False, nogil=True)
@@ -310,16 +334,17 @@ def _circle_pass(work, s_count, table, cx, cy, cr, inv_inf, k2, beta, gradient, 
     sample and a circle the potential has not left, into ``near``; then one lean loop over those pairs with the
     ``exp`` and the sigmoid's chain, whose long latency the processor overlaps across pairs (with the distances
     in the same loop it could not: an evaluation 15-20 % cheaper). Each sum still adds its terms in the order
-    of the candidates, so the bits are those of one loop over the circles."""
+    of the candidates, so the bits are those of one loop over the circles. (Not vectorised: the candidate rows
+    are of varying length and ``exp`` is a library call.)"""
     kk = table.shape[1]
     dummy = len(cx) - 1
     b2 = -(2.0 * beta)
     for s0 in range(0, s_count, CIRCLE_BLOCK):
         n = 0
         for s in range(s0, min(s0 + CIRCLE_BLOCK, s_count)):
-            px = work[s, W_QX]
-            py = work[s, W_QY]
-            row = int(work[s, W_ROW])
+            px = work[W_QX, s]
+            py = work[W_QY, s]
+            row = int(work[W_ROW, s])
             best = np.inf
             bdx = 0.0
             bdy = 0.0
@@ -348,22 +373,124 @@ def _circle_pass(work, s_count, table, cx, cy, cr, inv_inf, k2, beta, gradient, 
                 near[n, N_Z] = z
                 near[n, N_S] = s
                 n += 1
-            work[s, W_BEST] = best
-            work[s, W_BDX] = bdx
-            work[s, W_BDY] = bdy
-            work[s, W_BD] = bd
-            work[s, W_PHI] = 0.0
-            work[s, W_HX] = 0.0
-            work[s, W_HY] = 0.0
+            work[W_BEST, s] = best
+            work[W_BDX, s] = bdx
+            work[W_BDY, s] = bdy
+            work[W_BD, s] = bd
+            work[W_PHI, s] = 0.0
+            work[W_HX, s] = 0.0
+            work[W_HY, s] = 0.0
         for i in range(n):
             s = int(near[i, N_S])
             sig = 1.0 / (1.0 + np.exp(near[i, N_Z]))
-            work[s, W_PHI] += sig
+            work[W_PHI, s] += sig
             d = near[i, N_D]
             if gradient and d > 0:
                 dphi = b2 * sig * (1.0 - sig) * k2 * near[i, N_INV] / d
-                work[s, W_HX] += dphi * near[i, N_DX]
-                work[s, W_HY] += dphi * near[i, N_DY]
+                work[W_HX, s] += dphi * near[i, N_DX]
+                work[W_HY, s] += dphi * near[i, N_DY]
+
+
+@njit(**VECTOR)
+def _sum_shares(phi_, best_, bd_, clear_, ds_, tp_, qx, qy, wall_, side_, as_, bs_, cap, tb, xmin, ymin, xmax,  # noqa: ANN001, ANN202
+                ymax, paper, a_eff, rr, bmargin, need):
+    """Each sample's phi (in place of the potential's sum), clearance (capped; no clearance direction beyond the
+    cap), nearest wall and side (``nearest_wall``), and its shares of T, A and the barrier."""
+    for s in range(len(phi_)):
+        phi = tb * phi_[s]
+        phi_[s] = phi
+        best = best_[s]
+        over = best >= cap
+        clear = cap if over else best
+        bd_[s] = 0.0 if over else bd_[s]  # (the gradient pass reads a zero direction)
+        clear_[s] = clear
+        ds = ds_[s]
+        tp_[s] = phi * ds
+        px = qx[s]
+        py = qy[s]
+        wv = px - xmin
+        sd = 0.0
+        t = xmax - px
+        sd = 1.0 if t < wv else sd
+        wv = t if t < wv else wv
+        t = py - ymin
+        sd = 2.0 if t < wv else sd
+        wv = t if t < wv else wv
+        t = ymax - py
+        sd = 3.0 if t < wv else sd
+        wv = t if t < wv else wv
+        wall_[s] = wv
+        side_[s] = sd
+        below = a_eff - clear
+        below = 0.0 if (not paper and below < 0.0) else below
+        q = below / a_eff
+        as_[s] = q * q * ds
+        ws = wv + rr * bmargin
+        short = need - (ws if ws < clear else clear)
+        sh = short / rr
+        bs_[s] = sh * sh * ds if short > 0.0 else 0.0
+
+
+@njit(**VECTOR)
+def _gradient_shares(coef_t, wt, sp_, ds_, vx_, vy_, hx_, hy_, phi_, bd_, bdx_, bdy_, clear_, wall_, side_, ax_,  # noqa: ANN001, ANN202
+                     ay_, g0, g1, g2, g3, g4, g5, g6, g7, do_a, do_b, ct, cl, cr2, cbw, ga4, a_eff, paper, a_term,
+                     need, rr, bmargin):
+    """Each sample's contributions to the gradient of F + barrier by its piece's two knots (``g0`` .. ``g7``:
+    value x, value y, slope x, slope y of the left knot, then of the right): through its point (T, A and the
+    barrier's directions), its speed (T, L, A, barrier) and its acceleration (R)."""
+    for s in range(len(wt)):
+        w = wt[s]
+        sp = sp_[s]
+        ds = ds_[s]
+        ux = vx_[s] / sp if sp > 0 else 0.0
+        uy = vy_[s] / sp if sp > 0 else 0.0
+        gqx = ct * ds * hx_[s]
+        gqy = ct * ds * hy_[s]
+        f = ct * phi_[s] * w + cl * w
+        bd = bd_[s]
+        gcx = bdx_[s] / bd if bd > 0 else 0.0  # the clearance's gradient (zero beyond the cap)
+        gcy = bdy_[s] / bd if bd > 0 else 0.0
+        clear = clear_[s]
+        if do_a:
+            below = a_eff - clear
+            below = 0.0 if (not paper and below < 0.0) else below
+            a_s = (below / a_eff) ** 2
+            ca = ga4 * (ds * (-2.0 * below / (a_eff * a_eff)))
+            gqx += ca * gcx
+            gqy += ca * gcy
+            f += ga4 * (w * (a_s - a_term))
+        if do_b:
+            ws = wall_[s] + rr * bmargin
+            by_wall = ws < clear
+            closest = ws if by_wall else clear
+            short = need - closest
+            short = 0.0 if short < 0.0 else short
+            short /= rr
+            # Most samples are clear: their term is a finite zero, which leaves gqx, gqy and f as they are
+            # wherever those are not zero (x + 0 = x, either zero's sign); kept there, bit for bit.
+            zero = (short == 0.0 and gqx != 0.0 and gqy != 0.0 and f != 0.0 and ds < np.inf and cbw < np.inf
+                    and (by_wall or bd < np.inf))
+            sd = side_[s]
+            cgx = (1.0 if sd == 0 else (-1.0 if sd == 1 else 0.0)) if by_wall else gcx
+            cgy = (1.0 if sd == 2 else (-1.0 if sd == 3 else 0.0)) if by_wall else gcy
+            cb = cbw * (ds * 2.0 * short * (-1.0 / rr))
+            gqx = gqx if zero else gqx + cb * cgx
+            gqy = gqy if zero else gqy + cb * cgy
+            f = f if zero else f + cbw * (w * short * short)
+        gdx = f * ux
+        gdy = f * uy
+        c2 = cr2 * w
+        gax = c2 * ax_[s]
+        gay = c2 * ay_[s]
+        g0[s] = coef_t[0, s] * gqx + coef_t[4, s] * gdx + coef_t[8, s] * gax
+        g1[s] = coef_t[0, s] * gqy + coef_t[4, s] * gdy + coef_t[8, s] * gay
+        g2[s] = coef_t[1, s] * gqx + coef_t[5, s] * gdx + coef_t[9, s] * gax
+        g3[s] = coef_t[1, s] * gqy + coef_t[5, s] * gdy + coef_t[9, s] * gay
+        g4[s] = coef_t[2, s] * gqx + coef_t[6, s] * gdx + coef_t[10, s] * gax
+        g5[s] = coef_t[2, s] * gqy + coef_t[6, s] * gdy + coef_t[10, s] * gay
+        g6[s] = coef_t[3, s] * gqx + coef_t[7, s] * gdx + coef_t[11, s] * gax
+        g7[s] = coef_t[3, s] * gqy + coef_t[7, s] * gdy + coef_t[11, s] * gay
+
 
 @njit(cache=True, nogil=True, inline="always")
 def _same_band(band, i, rows):  # noqa: ANN001, ANN202
@@ -995,7 +1122,8 @@ def spline_lbfgs(piece, coef, slopes, band, wt, base, sigma, origin, cell, nx, n
     y = base.copy()
     grad = np.empty((m, 2))
     out = np.empty(8)
-    work, knot, near = cost_workspace(len(piece), m, table.shape[1])  # once per call, not per evaluation
+    work, knot, near, kv = cost_workspace(len(piece), m, table.shape[1])  # once per call, not per evaluation
+    coef_t, starts = cost_layout(piece, coef, m)
     xt = vec[LB_XT]
     gt = vec[LB_GT]
     status = LB_RUNNING
@@ -1005,7 +1133,7 @@ def spline_lbfgs(piece, coef, slopes, band, wt, base, sigma, origin, cell, nx, n
             y[r, 1] = base[r, 1] + sigma * xt[2 * (r - 1) + 1]
         cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap, bounds, rr,
                   l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, True, out, grad, work, knot,
-                  near)
+                  near, kv, coef_t, starts)
         for r in range(1, m - 1):
             gt[2 * (r - 1)] = sigma * grad[r, 0]
             gt[2 * (r - 1) + 1] = sigma * grad[r, 1]

@@ -321,6 +321,7 @@ def test_cost_eval_in_a_reused_workspace_equals_a_fresh_evaluation(alpha, safety
     cost = CostFunction(world, start, goal, (5.0, 0.1, 0.1, 1.0), alpha, safety)
     head, tail = cost.kernel_arguments(basis)
     workspace = jit.cost_workspace(len(basis.piece), len(pts), tail[4].shape[1])  # tail[4]: the candidate table
+    layout = jit.cost_layout(head[0], head[1], len(pts))  # (head: piece, coef)
     for a in workspace:
         a.fill(np.nan)
     rng = np.random.default_rng(5)
@@ -332,7 +333,7 @@ def test_cost_eval_in_a_reused_workspace_equals_a_fresh_evaluation(alpha, safety
             out_ref, grad_ref = np.empty(8), np.zeros_like(y)
             jit.cost_kernel(*head, y, *tail, gradient, out_ref, grad_ref)
             out, grad = np.empty(8), np.zeros_like(y)
-            jit.cost_eval(*head, y, *tail, gradient, out, grad, *workspace)
+            jit.cost_eval(*head, y, *tail, gradient, out, grad, *workspace, *layout)
             assert out.tobytes() == out_ref.tobytes()
             assert grad.tobytes() == grad_ref.tobytes()
         barriers += out_ref[kernels.BARRIER_] > 0
