@@ -9,8 +9,13 @@ file (or in numba's user cache when that is not writable), so a process loads it
 
 from __future__ import annotations
 
+from decimal import Decimal, getcontext
+
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from llvmlite.binding import get_host_cpu_features
+from numba import njit, types
+from numba.extending import intrinsic
 
 SIG_CUT = 37.0
 """Where the potential's sigmoid 1 / (1 + e^z) is below 1e-16 of its peak and is skipped (rounding level)."""
@@ -73,8 +78,10 @@ def nearest_wall(px, py, xmin, ymin, xmax, ymax):  # noqa: ANN001, ANN201
  W_CLEAR, W_WALL, W_SIDE, W_TP, W_AS, W_BS, W_G0, W_G1, W_G2, W_G3, W_G4, W_G5, W_G6, W_G7) = range(31)
 WORK_ROWS = 31
 KNOT_COLS = 6  # ``knot`` (m, KNOT_COLS): the knot slopes (x, y), then the gradient through the values and the slopes
-N_DX, N_DY, N_D, N_INV, N_Z, N_S = range(6)  # ``near`` (CIRCLE_BLOCK x K, NEAR_COLS): a block's (sample, circle) pairs
-NEAR_COLS = 6
+# Rows of ``near`` (NEAR_ROWS, CIRCLE_BLOCK x K): a block's (sample, circle) pairs the potential has not left, their
+# offset, distance, inverse influence radius, sigmoid argument, sample; then the sigmoid and the potential's gradient.
+N_DX, N_DY, N_D, N_INV, N_Z, N_S, N_SIG, N_GX, N_GY = range(9)
+NEAR_ROWS = 9
 CIRCLE_BLOCK = 32  # samples per block of the circle pass (its pairs stay in the L1 cache)
 
 
@@ -100,11 +107,83 @@ positive or its quotient discarded by a select), arguments that do not alias: lo
 same arithmetic, operation for operation."""
 
 
+def _exp_table() -> np.ndarray:
+    """``exp``'s table of 2^(i/128), i < 128, as glibc (and ARM's optimized-routines) define it: per entry the bits
+    of the tail (2^(i/128) - scale) / scale, then those of the scale (the nearest double) minus i << 45."""
+    getcontext().prec = 40
+    tab = np.empty(256, np.uint64)
+    for i in range(128):
+        exact = Decimal(2) ** (Decimal(i) / Decimal(128))
+        scale = float(exact)
+        tab[2 * i] = np.float64(float((exact - Decimal(scale)) / Decimal(scale))).view(np.uint64)
+        tab[2 * i + 1] = np.float64(scale).view(np.uint64) - np.uint64(i << 45)
+    return tab
+
+
+EXP_TABLE = _exp_table()
+EXP_FMA = "+fma" in get_host_cpu_features().flatten()
+"""Whether the sigmoid's ``exp`` is ``fast_exp`` (this processor has fused multiply-add) or the C library's."""
+_INVLN2N = float.fromhex("0x1.71547652b82fep0") * 128
+_NEGLN2HIN = -float.fromhex("0x1.62e42fefa0000p-8")
+_NEGLN2LON = -float.fromhex("0x1.cf79abc9e3b3ap-47")
+_SHIFT = float.fromhex("0x1.8p52")
+_C2, _C3, _C4, _C5 = (float.fromhex(h) for h in ("0x1.ffffffffffdbdp-2", "0x1.555555555543cp-3",
+                                                   "0x1.55555cf172b91p-5", "0x1.1111167a4d017p-7"))
+EXP_FAST_BELOW = 512.0  # |x| from which ``fast_exp`` does not hold (glibc's special cases): ``np.exp`` there
+_EXP_TINY = 2.0 ** -54  # |x| below which exp(x) is 1 + x
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):  # noqa: ANN001, ANN202, ARG001
+    """a * b + c rounded once (``llvm.fma``)."""
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202, ARG001
+        return builder.fma(*args)
+    return types.float64(types.float64, types.float64, types.float64), codegen
+
+
+@intrinsic
+def _bits(typingctx, x):  # noqa: ANN001, ANN202, ARG001
+    """The bits of a float64 as a uint64."""
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202, ARG001
+        return builder.bitcast(args[0], ir.IntType(64))
+    return types.uint64(types.float64), codegen
+
+
+@intrinsic
+def _double(typingctx, b):  # noqa: ANN001, ANN202, ARG001
+    """The float64 of a uint64's bits."""
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202, ARG001
+        return builder.bitcast(args[0], ir.DoubleType())
+    return types.float64(types.uint64), codegen
+
+
+@njit(cache=True, nogil=True, inline="always")
+def fast_exp(x, tab):  # noqa: ANN001, ANN201
+    """exp(x) for 2^-54 <= |x| < ``EXP_FAST_BELOW``, operation for operation as the C library's (glibc's
+    ``__exp_fma``, the variant it takes on a processor with fused multiply-add): the same bits, in straight-line
+    code the compiler vectorises (a library call it cannot). ``tests/test_kernels.py`` compares it with
+    ``np.exp`` bit for bit; ``EXP_FMA`` says whether the cost kernel takes it."""
+    kd = _fma(x, _INVLN2N, _SHIFT)  # x = k ln2 / 128 + r, |r| <= ln2 / 256
+    ki = _bits(kd)
+    kd = kd - _SHIFT
+    r = _fma(kd, _NEGLN2HIN, x)
+    r = _fma(kd, _NEGLN2LON, r)
+    idx = 2 * (ki & np.uint64(127))
+    sbits = tab[idx + 1] + (ki << np.uint64(45))  # 2^(k/128) = scale (1 + tail)
+    p23 = _fma(r, _C3, _C2)
+    t0 = _double(tab[idx]) + r
+    r2 = r * r
+    p45 = _fma(r, _C5, _C4)
+    tmp = _fma(r2 * r2, p45, _fma(p23, r2, t0))
+    scale = _double(sbits)
+    return _fma(scale, tmp, scale)
+
+
 @njit(cache=True, nogil=True)
 def cost_workspace(samples, m, k):  # noqa: ANN001, ANN201
     """``cost_eval``'s scratch (``work``, ``knot``, ``near``, ``kv``) for ``samples`` spline samples, ``m`` knots
     and a candidate table ``k`` wide."""
-    return (np.empty((WORK_ROWS, samples)), np.empty((m, KNOT_COLS)), np.empty((CIRCLE_BLOCK * k, NEAR_COLS)),
+    return (np.empty((WORK_ROWS, samples)), np.empty((m, KNOT_COLS)), np.empty((NEAR_ROWS, CIRCLE_BLOCK * k)),
             np.empty((4, m)))
 
 
@@ -331,11 +410,11 @@ def _circle_pass(work, s_count, table, cx, cy, cr, inv_inf, k2, beta, gradient, 
     potential's gradient, into ``work``.
 
     By blocks of ``CIRCLE_BLOCK`` samples: first the distances (and the nearest surface) of every pair of a
-    sample and a circle the potential has not left, into ``near``; then one lean loop over those pairs with the
-    ``exp`` and the sigmoid's chain, whose long latency the processor overlaps across pairs (with the distances
-    in the same loop it could not: an evaluation 15-20 % cheaper). Each sum still adds its terms in the order
-    of the candidates, so the bits are those of one loop over the circles. (Not vectorised: the candidate rows
-    are of varying length and ``exp`` is a library call.)"""
+    sample and a circle the potential has not left, into ``near`` (a loop over rows of varying length: scalar);
+    then the pairs' sigmoids and gradients (``_sigmoid_pass``, vectorised, ``exp`` as ``fast_exp``); then each
+    sample's sums, adding its pairs' terms in the order of the candidates, so the bits are those of one loop over
+    the circles with the C library's ``exp``. Without fused multiply-add (``EXP_FMA``) the pairs take ``np.exp``
+    one by one, as before."""
     kk = table.shape[1]
     dummy = len(cx) - 1
     b2 = -(2.0 * beta)
@@ -366,12 +445,12 @@ def _circle_pass(work, s_count, table, cx, cy, cr, inv_inf, k2, beta, gradient, 
                 z = k2 * (d * inv - 1.0)
                 if z > SIG_CUT:  # sigmoid below 1e-16 of its peak: no exp for circles the potential has left
                     continue
-                near[n, N_DX] = dx
-                near[n, N_DY] = dy
-                near[n, N_D] = d
-                near[n, N_INV] = inv
-                near[n, N_Z] = z
-                near[n, N_S] = s
+                near[N_DX, n] = dx
+                near[N_DY, n] = dy
+                near[N_D, n] = d
+                near[N_INV, n] = inv
+                near[N_Z, n] = z
+                near[N_S, n] = s
                 n += 1
             work[W_BEST, s] = best
             work[W_BDX, s] = bdx
@@ -380,15 +459,45 @@ def _circle_pass(work, s_count, table, cx, cy, cr, inv_inf, k2, beta, gradient, 
             work[W_PHI, s] = 0.0
             work[W_HX, s] = 0.0
             work[W_HY, s] = 0.0
+        if EXP_FMA:
+            _sigmoid_pass(n, near[N_Z], near[N_D], near[N_INV], near[N_DX], near[N_DY], near[N_SIG], near[N_GX],
+                          near[N_GY], k2, b2, EXP_TABLE)
         for i in range(n):
-            s = int(near[i, N_S])
-            sig = 1.0 / (1.0 + np.exp(near[i, N_Z]))
+            s = int(near[N_S, i])
+            z = near[N_Z, i]
+            d = near[N_D, i]
+            if EXP_FMA and abs(z) < EXP_FAST_BELOW:
+                sig = near[N_SIG, i]
+                gx = near[N_GX, i]
+                gy = near[N_GY, i]
+            else:
+                sig = 1.0 / (1.0 + np.exp(z))
+                gx = 0.0
+                gy = 0.0
+                if d > 0:
+                    dphi = b2 * sig * (1.0 - sig) * k2 * near[N_INV, i] / d
+                    gx = dphi * near[N_DX, i]
+                    gy = dphi * near[N_DY, i]
             work[W_PHI, s] += sig
-            d = near[i, N_D]
             if gradient and d > 0:
-                dphi = b2 * sig * (1.0 - sig) * k2 * near[i, N_INV] / d
-                work[W_HX, s] += dphi * near[i, N_DX]
-                work[W_HY, s] += dphi * near[i, N_DY]
+                work[W_HX, s] += gx
+                work[W_HY, s] += gy
+
+
+@njit(**VECTOR)
+def _sigmoid_pass(n, z_, d_, inv_, dx_, dy_, sig_, gx_, gy_, k2, b2, tab):  # noqa: ANN001, ANN202
+    """The first ``n`` pairs' sigmoid 1 / (1 + e^z) and the potential's gradient by the sample (zero at a circle's
+    centre), with ``fast_exp`` (1 + z below its range; beyond it the caller takes ``np.exp``)."""
+    for i in range(n):
+        x = z_[i]
+        e = fast_exp(x, tab)
+        e = e if abs(x) >= _EXP_TINY else 1.0 + x
+        sig = 1.0 / (1.0 + e)
+        sig_[i] = sig
+        d = d_[i]
+        dphi = b2 * sig * (1.0 - sig) * k2 * inv_[i] / d
+        gx_[i] = dphi * dx_[i] if d > 0 else 0.0
+        gy_[i] = dphi * dy_[i] if d > 0 else 0.0
 
 
 @njit(**VECTOR)

@@ -338,3 +338,40 @@ def test_cost_eval_in_a_reused_workspace_equals_a_fresh_evaluation(alpha, safety
             assert grad.tobytes() == grad_ref.tobytes()
         barriers += out_ref[kernels.BARRIER_] > 0
     assert barriers > 0  # the barrier's gradient (nearest surface and wall directions) was exercised
+
+
+def test_fast_exp_is_the_c_library_exp_bit_for_bit() -> None:
+    """The cost kernel's vectorised ``exp`` (``kernels_jit.fast_exp``) against ``np.exp`` (the C library's): on
+    glibc with fused multiply-add (the variant ``fast_exp`` follows) the same bits on random arguments over the
+    kernel's range and beyond, on multiples of ln2 / 128 and their neighbours (where its table index changes) and
+    at the small end; elsewhere within one unit in the last place. The scalar reference loop is compiled too,
+    so both call the same ``exp``."""
+    import platform
+
+    from numba import njit
+
+    jit = kernels.active()
+
+    @njit
+    def fast(z, out, tab):  # noqa: ANN001, ANN202
+        for i in range(len(z)):
+            out[i] = jit.fast_exp(z[i], tab)
+
+    @njit
+    def library(z, out):  # noqa: ANN001, ANN202
+        for i in range(len(z)):
+            out[i] = np.exp(z[i])
+
+    rng = np.random.default_rng(11)
+    grid = np.arange(-60000, 60000) / 128.0 * np.log(2.0)
+    grid = grid[(np.abs(grid) >= 2.0 ** -54) & (np.abs(grid) < jit.EXP_FAST_BELOW)]
+    z = np.concatenate([rng.uniform(-8, 37, 400_000), rng.uniform(-511.9, 511.9, 400_000),
+                        rng.uniform(-1e-3, 1e-3, 100_000), grid, np.nextafter(grid, np.inf), np.nextafter(grid, -np.inf),
+                        [2.0 ** -54, -(2.0 ** -54), 1e-10, -1e-10, 511.99, -511.99, 37.0, -8.0]])
+    a, b = np.empty_like(z), np.empty_like(z)
+    fast(z, a, jit.EXP_TABLE)
+    library(z, b)
+    ulps = np.abs(a.view(np.int64) - b.view(np.int64))
+    assert ulps.max() <= 1
+    if jit.EXP_FMA and platform.libc_ver()[0] == "glibc":
+        assert ulps.max() == 0
