@@ -366,7 +366,8 @@ def test_fast_exp_is_the_c_library_exp_bit_for_bit() -> None:
     grid = np.arange(-60000, 60000) / 128.0 * np.log(2.0)
     grid = grid[(np.abs(grid) >= 2.0 ** -54) & (np.abs(grid) < jit.EXP_FAST_BELOW)]
     z = np.concatenate([rng.uniform(-8, 37, 400_000), rng.uniform(-511.9, 511.9, 400_000),
-                        rng.uniform(-1e-3, 1e-3, 100_000), grid, np.nextafter(grid, np.inf), np.nextafter(grid, -np.inf),
+                        rng.uniform(-1e-3, 1e-3, 100_000), grid, np.nextafter(grid, np.inf),
+                        np.nextafter(grid, -np.inf),
                         [2.0 ** -54, -(2.0 ** -54), 1e-10, -1e-10, 511.99, -511.99, 37.0, -8.0]])
     a, b = np.empty_like(z), np.empty_like(z)
     fast(z, a, jit.EXP_TABLE)
