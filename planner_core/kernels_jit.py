@@ -261,25 +261,24 @@ def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx,
     _sample_pass(piece, coef_t, wt, kv[0], kv[1], kv[2], kv[3], work[W_QX], work[W_QY], work[W_VX], work[W_VY],
                  work[W_AX], work[W_AY], work[W_SP], work[W_DS], work[W_A2])
     _grid_rows(work[W_QX], work[W_QY], work[W_ROW], origin[0], origin[1], cell, nx - 1.0, ny - 1.0, float(ny))
-    length = 0.0
-    s2 = 0.0
-    for s in range(s_count):
-        length += work[W_DS, s]
-        s2 += work[W_A2, s]
     k2 = 2.0 * steep
     _circle_pass(work, s_count, table, cx, cy, cr, inv_inf, k2, beta, gradient, near)
-    use_a = not np.isnan(alpha)  # (and a curve of positive length, checked below)
+    use_a = not np.isnan(alpha)  # (and a curve of positive length, checked after the sums)
     a_eff = max(alpha, rr)
     need = rr * (1.0 + bmargin)
     _sum_shares(work[W_PHI], work[W_BEST], work[W_BD], work[W_CLEAR], work[W_DS], work[W_TP], work[W_QX],
                 work[W_QY], work[W_WALL], work[W_SIDE], work[W_AS], work[W_BS], cap, 2.0 * beta, xmin, ymin, xmax,
                 ymax, paper, a_eff, rr, bmargin, need)
+    length = 0.0
+    s2 = 0.0
     t_sum = 0.0
     min_clear = np.inf
     min_wall = np.inf
     a_sum = 0.0
     b_sum = 0.0
-    for s in range(s_count):  # the sums, in sample order
+    for s in range(s_count):  # the sums, in sample order (one loop: its seven chains of additions overlap)
+        length += work[W_DS, s]
+        s2 += work[W_A2, s]
         t_sum += work[W_TP, s]
         clear = work[W_CLEAR, s]
         if clear < min_clear:
