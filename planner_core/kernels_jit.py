@@ -417,6 +417,7 @@ def _circle_pass(work, s_count, table, cx, cy, cr, inv_inf, k2, beta, gradient, 
     kk = table.shape[1]
     dummy = len(cx) - 1
     b2 = -(2.0 * beta)
+    fast = EXP_FMA and 0.0 <= k2 < EXP_FAST_BELOW
     for s0 in range(0, s_count, CIRCLE_BLOCK):
         n = 0
         for s in range(s0, min(s0 + CIRCLE_BLOCK, s_count)):
@@ -458,29 +459,25 @@ def _circle_pass(work, s_count, table, cx, cy, cr, inv_inf, k2, beta, gradient, 
             work[W_PHI, s] = 0.0
             work[W_HX, s] = 0.0
             work[W_HY, s] = 0.0
-        if EXP_FMA:
+        if fast:  # the pairs' z lie in [-k2, SIG_CUT] (or are NaN, which fast_exp keeps): within fast_exp's range
             _sigmoid_pass(n, near[N_Z], near[N_D], near[N_INV], near[N_DX], near[N_DY], near[N_SIG], near[N_GX],
                           near[N_GY], k2, b2, EXP_TABLE)
-        for i in range(n):
-            s = int(near[N_S, i])
-            z = near[N_Z, i]
-            d = near[N_D, i]
-            if EXP_FMA and abs(z) < EXP_FAST_BELOW:
-                sig = near[N_SIG, i]
-                gx = near[N_GX, i]
-                gy = near[N_GY, i]
-            else:
-                sig = 1.0 / (1.0 + np.exp(z))
-                gx = 0.0
-                gy = 0.0
-                if d > 0:
+            for i in range(n):  # a pair at a circle's centre has a zero gradient: x + 0 = x (no sum here is -0)
+                s = int(near[N_S, i])
+                work[W_PHI, s] += near[N_SIG, i]
+                if gradient:
+                    work[W_HX, s] += near[N_GX, i]
+                    work[W_HY, s] += near[N_GY, i]
+        else:
+            for i in range(n):
+                s = int(near[N_S, i])
+                sig = 1.0 / (1.0 + np.exp(near[N_Z, i]))
+                work[W_PHI, s] += sig
+                d = near[N_D, i]
+                if gradient and d > 0:
                     dphi = b2 * sig * (1.0 - sig) * k2 * near[N_INV, i] / d
-                    gx = dphi * near[N_DX, i]
-                    gy = dphi * near[N_DY, i]
-            work[W_PHI, s] += sig
-            if gradient and d > 0:
-                work[W_HX, s] += gx
-                work[W_HY, s] += gy
+                    work[W_HX, s] += dphi * near[N_DX, i]
+                    work[W_HY, s] += dphi * near[N_DY, i]
 
 
 @njit(**VECTOR)
