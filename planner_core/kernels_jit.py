@@ -72,11 +72,12 @@ def nearest_wall(px, py, xmin, ymin, xmax, ymax):  # noqa: ANN001, ANN201
 # passes over the samples are loops the compiler vectorises: the sample's point, velocity and acceleration, speed,
 # arc-length weight, squared acceleration times its weight, grid row; the circle pass's potential sum (then phi),
 # nearest surface distance, its offset and centre distance, the potential's gradient; the clearance, the nearest
-# wall and its side; each sample's share of T, A and the barrier; its eight gradient contributions to its piece's
+# wall and its side; each sample's share of T, A and the barrier, with the two quotients the gradient takes again
+# (the safety term's below / a_eff, the barrier's shortfall / rr); its eight gradient contributions to its piece's
 # two knots (value and slope, x and y, of the left knot, then of the right).
 (W_QX, W_QY, W_VX, W_VY, W_AX, W_AY, W_SP, W_DS, W_A2, W_ROW, W_PHI, W_BEST, W_BDX, W_BDY, W_BD, W_HX, W_HY,
- W_CLEAR, W_WALL, W_SIDE, W_TP, W_AS, W_BS, W_G0, W_G1, W_G2, W_G3, W_G4, W_G5, W_G6, W_G7) = range(31)
-WORK_ROWS = 31
+ W_CLEAR, W_WALL, W_SIDE, W_TP, W_AS, W_BS, W_Q, W_SH, W_G0, W_G1, W_G2, W_G3, W_G4, W_G5, W_G6, W_G7) = range(33)
+WORK_ROWS = 33
 KNOT_COLS = 6  # ``knot`` (m, KNOT_COLS): the knot slopes (x, y), then the gradient through the values and the slopes
 # Rows of ``near`` (NEAR_ROWS, CIRCLE_BLOCK x K): a block's (sample, circle) pairs the potential has not left, their
 # offset, distance, inverse influence radius, sigmoid argument, sample; then the sigmoid and the potential's gradient.
@@ -267,8 +268,8 @@ def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx,
     a_eff = max(alpha, rr)
     need = rr * (1.0 + bmargin)
     _sum_shares(work[W_PHI], work[W_BEST], work[W_BD], work[W_CLEAR], work[W_DS], work[W_TP], work[W_QX],
-                work[W_QY], work[W_WALL], work[W_SIDE], work[W_AS], work[W_BS], cap, 2.0 * beta, xmin, ymin, xmax,
-                ymax, paper, a_eff, rr, bmargin, need)
+                work[W_QY], work[W_WALL], work[W_SIDE], work[W_AS], work[W_BS], work[W_Q], work[W_SH], cap, 2.0 * beta,
+                xmin, ymin, xmax, ymax, paper, a_eff, rr, bmargin, need)
     length = 0.0
     s2 = 0.0
     t_sum = 0.0
@@ -313,10 +314,10 @@ def cost_eval(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx,
     if do_a:
         ga4 = g4 / length
     _gradient_shares(coef_t, wt, work[W_SP], work[W_DS], work[W_VX], work[W_VY], work[W_HX], work[W_HY],
-                     work[W_PHI], work[W_BD], work[W_BDX], work[W_BDY], work[W_CLEAR], work[W_WALL], work[W_SIDE],
-                     work[W_AX], work[W_AY], work[W_G0], work[W_G1], work[W_G2], work[W_G3], work[W_G4], work[W_G5],
-                     work[W_G6], work[W_G7], do_a, do_b, g1 / l0, 0.5 * g3 / l0, cr2, bweight / l0, ga4, a_eff, paper,
-                     a_term, need, rr, bmargin)
+                     work[W_PHI], work[W_BD], work[W_BDX], work[W_BDY], work[W_CLEAR], work[W_WALL], work[W_Q],
+                     work[W_SH], work[W_SIDE], work[W_AX], work[W_AY], work[W_G0], work[W_G1], work[W_G2], work[W_G3],
+                     work[W_G4], work[W_G5], work[W_G6], work[W_G7], do_a, do_b, g1 / l0, 0.5 * g3 / l0, cr2,
+                     bweight / l0, ga4, a_eff, paper, a_term, need, rr, bmargin)
     for i in range(m):  # d/d(knot values) through the values (columns 2, 3), and through the slopes (4, 5)
         knot[i, 2] = 0.0
         knot[i, 3] = 0.0
@@ -497,8 +498,8 @@ def _sigmoid_pass(n, z_, d_, inv_, dx_, dy_, sig_, gx_, gy_, k2, b2, tab):  # no
 
 
 @njit(**VECTOR)
-def _sum_shares(phi_, best_, bd_, clear_, ds_, tp_, qx, qy, wall_, side_, as_, bs_, cap, tb, xmin, ymin, xmax,  # noqa: ANN001, ANN202
-                ymax, paper, a_eff, rr, bmargin, need):
+def _sum_shares(phi_, best_, bd_, clear_, ds_, tp_, qx, qy, wall_, side_, as_, bs_, q_, sh_, cap, tb, xmin, ymin,  # noqa: ANN001, ANN202
+                xmax, ymax, paper, a_eff, rr, bmargin, need):
     """Each sample's phi (in place of the potential's sum), clearance (capped; no clearance direction beyond the
     cap), nearest wall and side (``nearest_wall``), and its shares of T, A and the barrier."""
     for s in range(len(phi_)):
@@ -529,17 +530,19 @@ def _sum_shares(phi_, best_, bd_, clear_, ds_, tp_, qx, qy, wall_, side_, as_, b
         below = a_eff - clear
         below = 0.0 if (not paper and below < 0.0) else below
         q = below / a_eff
+        q_[s] = q
         as_[s] = q * q * ds
         ws = wv + rr * bmargin
         short = need - (ws if ws < clear else clear)
         sh = short / rr
+        sh_[s] = sh
         bs_[s] = sh * sh * ds if short > 0.0 else 0.0
 
 
 @njit(**VECTOR)
-def _gradient_shares(coef_t, wt, sp_, ds_, vx_, vy_, hx_, hy_, phi_, bd_, bdx_, bdy_, clear_, wall_, side_, ax_,  # noqa: ANN001, ANN202
-                     ay_, g0, g1, g2, g3, g4, g5, g6, g7, do_a, do_b, ct, cl, cr2, cbw, ga4, a_eff, paper, a_term,
-                     need, rr, bmargin):
+def _gradient_shares(coef_t, wt, sp_, ds_, vx_, vy_, hx_, hy_, phi_, bd_, bdx_, bdy_, clear_, wall_, q_, sh_,  # noqa: ANN001, ANN202
+                     side_, ax_, ay_, g0, g1, g2, g3, g4, g5, g6, g7, do_a, do_b, ct, cl, cr2, cbw, ga4, a_eff, paper,
+                     a_term, need, rr, bmargin):
     """Each sample's contributions to the gradient of F + barrier by its piece's two knots (``g0`` .. ``g7``:
     value x, value y, slope x, slope y of the left knot, then of the right): through its point (T, A and the
     barrier's directions), its speed (T, L, A, barrier) and its acceleration (R)."""
@@ -559,7 +562,8 @@ def _gradient_shares(coef_t, wt, sp_, ds_, vx_, vy_, hx_, hy_, phi_, bd_, bdx_, 
         if do_a:
             below = a_eff - clear
             below = 0.0 if (not paper and below < 0.0) else below
-            a_s = (below / a_eff) ** 2
+            q = q_[s]  # below / a_eff, from ``_sum_shares``
+            a_s = q * q  # (numba's q ** 2)
             ca = ga4 * (ds * (-2.0 * below / (a_eff * a_eff)))
             gqx += ca * gcx
             gqy += ca * gcy
@@ -567,10 +571,8 @@ def _gradient_shares(coef_t, wt, sp_, ds_, vx_, vy_, hx_, hy_, phi_, bd_, bdx_, 
         if do_b:
             ws = wall_[s] + rr * bmargin
             by_wall = ws < clear
-            closest = ws if by_wall else clear
-            short = need - closest
-            short = 0.0 if short < 0.0 else short
-            short /= rr
+            sh = sh_[s]  # (need - closest) / rr, from ``_sum_shares``: its sign is the shortfall's
+            short = 0.0 if sh < 0.0 else sh
             # Most samples are clear: their term is a finite zero, which leaves gqx, gqy and f as they are
             # wherever those are not zero (x + 0 = x, either zero's sign); kept there, bit for bit.
             zero = (short == 0.0 and gqx != 0.0 and gqy != 0.0 and f != 0.0 and ds < np.inf and cbw < np.inf
