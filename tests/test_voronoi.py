@@ -71,3 +71,68 @@ def test_graph_build_is_scale_free(load):
         lengths.append(g.route(np.array(sc.start) * f, np.array(sc.goal) * f).length / f)
     assert sizes[0] == sizes[1] == sizes[2]
     assert lengths[0] == pytest.approx(lengths[1], rel=1e-9) and lengths[2] == pytest.approx(lengths[1], rel=1e-9)
+
+
+def test_point_buckets_find_the_points_within_a_radius_as_a_pass_over_all() -> None:
+    """``PointBuckets.within`` against the brute-force filter of every point, over clustered points, radii from
+    below a cell to beyond the cloud and query points inside and outside it."""
+    from planner_core.world.spatial import PointBuckets
+
+    rng = np.random.default_rng(3)
+    for scale in (0.01, 1.0, 1e5):
+        pts = np.concatenate([rng.normal(0, 1, (3000, 2)), rng.uniform(-8, 8, (2000, 2)), [[5.0, 5.0]] * 30]) * scale
+        xs, ys = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
+        buckets = PointBuckets.build(xs, ys)
+        for _ in range(60):
+            px, py = rng.uniform(-12, 12, 2) * scale
+            radius = float(rng.choice([0.05, 0.5, 2.0, 30.0])) * scale
+            dx, dy = xs - px, ys - py
+            expected = np.flatnonzero(dx * dx + dy * dy <= radius * radius)
+            np.testing.assert_array_equal(buckets.within(xs, ys, px, py, radius), expected)
+
+
+def test_large_graph_joins_take_their_first_batch_among_near_vertices(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With the bucket lookup on (``_NEAR_FROM`` lowered to this graph's size), every join's vertices and distances
+    are those of the pass over all the vertices, at points in the open, beside circles and in pockets whose
+    nearest vertices are hidden (where the lookup hands over to the pass over all); and a plan is the same."""
+    from planner_core import kernels
+    from planner_core.planner import plan
+    from planner_core.roadmap import voronoi
+    from schemas import PlannerParams
+
+    kernels.warm_up()
+    rng = np.random.default_rng(8)
+    c = np.column_stack((rng.uniform(0, 120, 900), rng.uniform(0, 120, 900), rng.uniform(0.3, 2.5, 900)))
+    world = World(c, np.array([0.0, 0.0, 120.0, 120.0]), 0.4)
+    graph = build_graph(world)
+    assert len(graph._used()[0]) > 2000
+    monkeypatch.setattr(voronoi, "_NEAR_FROM", 1000)
+    ang, k = rng.uniform(0, 2 * np.pi, 1500), rng.integers(0, len(c), 1500)
+    hugging = c[k, :2] + (c[k, 2] + 1.02 * world.robot_radius)[:, None] * np.column_stack((np.cos(ang), np.sin(ang)))
+    points = np.concatenate([rng.uniform(1, 119, (300, 2)), hugging])
+    points = points[(world.clearance(points) > world.robot_radius) & (points > 1).all(1) & (points < 119).all(1)]
+    handed_over = []
+    whole_pass = voronoi.VoronoiGraph.visible_vertices
+
+    def spy(self, point, pool=None, first=16, near=True):  # noqa: ANN001, ANN202
+        handed_over.append(not near)
+        return whole_pass(self, point, pool, first, near)
+
+    looked_up = 0
+    for p in points:
+        looked_up += graph._used_near(p, 16) is not None
+        monkeypatch.setattr(voronoi.VoronoiGraph, "visible_vertices", spy)
+        idx, d = graph.visible_vertices(p)
+        monkeypatch.setattr(voronoi.VoronoiGraph, "visible_vertices", whole_pass)
+        idx0, d0 = graph.visible_vertices(p, near=False)
+        np.testing.assert_array_equal(idx, idx0)
+        np.testing.assert_array_equal(d, d0)
+    assert looked_up == len(points)
+    assert any(handed_over)  # some pocket's first batch was hidden: the lookup handed over to the pass over all
+    start, goal = np.array([1.0, 1.0]), np.array([119.0, 119.0])
+    params = PlannerParams(homotopies=3)
+    near = plan(world, start, goal, params, graph=graph)
+    monkeypatch.setattr(voronoi, "_NEAR_FROM", 1 << 62)
+    whole = plan(world, start, goal, params, graph=graph)
+    assert near.status == whole.status
+    np.testing.assert_array_equal(near.path, whole.path)

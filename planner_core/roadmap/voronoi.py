@@ -43,6 +43,7 @@ from planner_core.roadmap.sampling import (
 from planner_core.roadmap.triangulation import Buffer, Triangulation
 from planner_core.world.obstacles import World
 from planner_core.world.safety import _grid_arguments
+from planner_core.world.spatial import PointBuckets
 
 KAPPA = 2.0
 """An edge between two samples of one obstacle is kept when they are more than this many times their distance
@@ -692,6 +693,30 @@ class VoronoiGraph:
                                 self.edge_lengths())
         return self._used_cache[:3]
 
+    def _used_near(self, point: np.ndarray, first: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """``_used`` cut to the vertices within a radius of ``point`` (``spatial.PointBuckets``, kept with
+        ``_used``), in the same order, for a graph of at least ``_NEAR_FROM`` used vertices; the radius doubles until
+        more than ``4 first`` are inside. Whatever the nearest ``first`` of all the vertices are (and any tied with
+        the last), they are inside: the radius's disk holds more than ``first`` vertices, so the ``first``-th
+        nearest is no farther. The join's first batch takes the same path on the cut as on all (more than
+        ``4 first`` vertices), so it finds the same vertices, order and clearances. None below the size, or where
+        the radius outgrows the graph."""
+        used, xs, ys = self._used()
+        if len(used) < _NEAR_FROM or first < 1:
+            return None
+        held = self._used_cache
+        if len(held) < 5:  # the buckets of these very arrays, built on the first large join after a change
+            held = self._used_cache = (*held, PointBuckets.build(xs, ys))
+        buckets = held[4]
+        radius = 2.0 * buckets.cell
+        reach = float(np.hypot(*(buckets.cell * np.array(buckets.shape))))
+        while radius <= reach:
+            sub = buckets.within(xs, ys, float(point[0]), float(point[1]), radius)
+            if len(sub) > 4 * first:
+                return used[sub], xs[sub], ys[sub]
+            radius *= 2.0
+        return None
+
     def _base_csr(self) -> tuple[np.ndarray, np.ndarray]:
         """Adjacency in CSR form with a fixed stride of three (a triangle has three sides); unused sides are
         self-loops, which no shortest path takes. Cached until the next change."""
@@ -737,12 +762,16 @@ class VoronoiGraph:
         return csr_matrix((data, cols.astype(np.int32), indptr), shape=(m, m))
 
     def visible_vertices(self, point: np.ndarray, pool: np.ndarray | None = None,
-                         first: int = 16) -> tuple[np.ndarray, np.ndarray]:
+                         first: int = 16, near: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Vertices of ``pool`` (default: the graph's) joined to ``point`` by a collision-free segment, nearest
         first, with distances: the visible ones among the ``first`` nearest, further ones (4x as many each
-        time) only while none is visible."""
+        time) only while none is visible. On a large graph the first batch is taken among the vertices near
+        ``point`` (``_used_near``: the same vertices, order and clearances); ``near=False``: among all."""
+        subset = False
         if pool is None:
-            used, xs, ys = self._used()
+            found = self._used_near(point, first) if near else None
+            used, xs, ys = found if found is not None else self._used()
+            subset = found is not None
         else:
             used, xs, ys = pool, self.vertices[pool, 0], self.vertices[pool, 1]
         if len(used) == 0:
@@ -766,6 +795,8 @@ class VoronoiGraph:
             ok = clear >= rr
             if ok.any():
                 return used[batch[ok]], np.hypot(*(ends[ok] - point).T)
+            if subset:  # the first batch hidden: the further ones among all the vertices
+                return self.visible_vertices(point, None, first, near=False)
             if tried == 0 and len(order) < len(xs):
                 d2 = (xs - point[0]) ** 2 + (ys - point[1]) ** 2
                 order = np.argsort(d2)  # the first few were hidden: all in order (rare)
@@ -1042,6 +1073,9 @@ def _search_workspace(jit, n: int, sources: int) -> tuple[np.ndarray, ...]:  # n
     return held[0][:n], held[1][:n], held[2][:n], held[3][:cap], held[4][:cap], held[5][:cap]
 
 
+_NEAR_FROM = 16384
+"""Used vertices from which a join looks for its nearest ones in buckets (``_used_near``) instead of all of them:
+below, the pass over all costs less than the lookup (a few microseconds per thousand vertices)."""
 _FIRST_GUESS = 1.5  # the first bounded search assumes the route at most this many times the straight distance
 
 

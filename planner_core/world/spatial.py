@@ -213,3 +213,49 @@ def edit_grid(grid: NeighborGrid, old: np.ndarray, new: np.ndarray, dirty: np.nd
     table[touched] = merged[:, :width]
     padded = np.asfortranarray(np.vstack([new, [[far, far, 1e-300]]]))
     return NeighborGrid(lo, cell, grid.shape, table, padded, margin)
+
+
+@dataclass(frozen=True)
+class PointBuckets:
+    """Points hashed into square cells: the points within a radius of a query without a pass over all of them
+    (a large graph's join asks for its nearest vertices twice per plan; scanning 10^5 vertices was the part of a
+    warm query that grew with the world rather than with the route)."""
+
+    origin: np.ndarray  # (2,)
+    cell: float
+    shape: tuple[int, int]  # (nx, ny); cell (i, j) is key i * ny + j
+    order: np.ndarray  # point indices by key, ascending within a cell
+    start: np.ndarray  # (nx * ny + 1,): cell key k's points are order[start[k]:start[k + 1]]
+
+    PER_CELL = 8  # points per cell on average
+
+    @classmethod
+    def build(cls, xs: np.ndarray, ys: np.ndarray) -> PointBuckets:
+        lo = np.array([xs.min(), ys.min()]) if len(xs) else np.zeros(2)
+        span = np.array([xs.max(), ys.max()]) - lo if len(xs) else np.ones(2)
+        area = max(float(span[0]) * float(span[1]), float(span.max()) ** 2 / _MAX_CELLS, 1e-300)
+        cell = max(float(np.sqrt(area * cls.PER_CELL / max(len(xs), 1))), float(span.max()) / 1024, 1e-300)
+        shape = (int(span[0] // cell) + 1, int(span[1] // cell) + 1)
+        key = cls._keys(xs, ys, lo, cell, shape)
+        order = np.argsort(key, kind="stable")
+        start = np.concatenate([[0], np.cumsum(np.bincount(key, minlength=shape[0] * shape[1]))])
+        return cls(lo, cell, shape, order, start)
+
+    @staticmethod
+    def _keys(xs: np.ndarray, ys: np.ndarray, lo: np.ndarray, cell: float, shape: tuple[int, int]) -> np.ndarray:
+        i = np.clip(np.floor((xs - lo[0]) / cell), 0, shape[0] - 1).astype(np.int64)
+        j = np.clip(np.floor((ys - lo[1]) / cell), 0, shape[1] - 1).astype(np.int64)
+        return i * shape[1] + j
+
+    def within(self, xs: np.ndarray, ys: np.ndarray, px: float, py: float, radius: float) -> np.ndarray:
+        """Ascending indices of the points (``xs``, ``ys``: those it was built from) with ``dx * dx + dy * dy <=
+        radius ** 2`` from (px, py), in that arithmetic. The cells searched reach a cell beyond the radius on
+        each side, so a point's rounding into its cell cannot leave it out."""
+        nx, ny = self.shape
+        i0, i1, j0, j1 = (int(np.clip(np.floor((v - self.origin[a]) / self.cell) + pad, 0, (nx, ny)[a] - 1))
+                          for v, a, pad in ((px - radius, 0, -1), (px + radius, 0, 1), (py - radius, 1, -1),
+                                            (py + radius, 1, 1)))
+        parts = [self.order[self.start[i * ny + j0]:self.start[i * ny + j1 + 1]] for i in range(i0, i1 + 1)]
+        cand = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+        dx, dy = xs[cand] - px, ys[cand] - py
+        return np.sort(cand[dx * dx + dy * dy <= radius * radius])
