@@ -8,6 +8,8 @@ state on entry). Then, per scene:
 
 - ``kernel``: ``cost_kernel`` with the gradient, called N times in a row by a compiled loop (no Python
   dispatch in the time) on the knot values of each recorded basis; time per call over all bases.
+- ``kept``: the same with the workspace (and, since session 5, the basis's layout, ``cost_layout``) made once
+  before the loop, as the optimiser keeps them: ``cost_eval`` alone.
 - ``lbfgs``: every recorded ``spline_lbfgs`` call replayed from its recorded state (the same iterates as in
   the plan), time per cost evaluation, the L-BFGS steps included: what the optimiser costs per evaluation.
 
@@ -82,6 +84,34 @@ def split(call: tuple) -> tuple[tuple, np.ndarray, tuple, tuple]:
     return head, base, tail, rest
 
 
+def make_kept_loop(jit):  # noqa: ANN001, ANN201
+    """A compiled loop of ``n`` calls of ``cost_eval`` in one workspace (and layout, where the tree has it)."""
+    eval_ = jit.cost_eval
+    workspace = jit.cost_workspace
+    layout = getattr(jit, "cost_layout", None)
+    if layout is None:  # before session 5: (work, knot, near), no layout
+        @njit(nogil=True)
+        def loop(n, piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001, ANN202
+                 bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, out, grad):
+            work, knot, near = workspace(len(piece), y.shape[0], table.shape[1])
+            for _ in range(n):
+                eval_(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,
+                      bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, True, out, grad,
+                      work, knot, near)
+        return loop
+
+    @njit(nogil=True)
+    def loop(n, piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001, ANN202, F811
+             bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, out, grad):
+        work, knot, near, kv = workspace(len(piece), y.shape[0], table.shape[1])
+        coef_t, starts = layout(piece, coef, y.shape[0])
+        for _ in range(n):
+            eval_(piece, coef, slopes, band, wt, y, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,
+                  bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin, True, out, grad,
+                  work, knot, near, kv, coef_t, starts)
+    return loop
+
+
 def kernel_time(loop, calls: list[tuple], n: int) -> float:  # noqa: ANN001
     """Seconds per cost kernel call, over the distinct bases of ``calls`` (each ``n`` times)."""
     seen: set[tuple] = set()
@@ -125,6 +155,7 @@ def main() -> None:
     kernels.warm_up()
     jit = kernels.active()
     loop = make_loop(jit.cost_kernel)
+    kept_loop = make_kept_loop(jit)
     for path in a.scenes:
         calls = record(path)
         name = path.split("/")[-1].removesuffix(".json")
@@ -133,16 +164,20 @@ def main() -> None:
             continue
         head, base, tail, _ = split(calls[-1])
         loop(1, *head, base, *tail, np.empty(8), np.empty_like(base))  # compile for these types
+        kept_loop(1, *head, base, *tail, np.empty(8), np.empty_like(base))
         samples = [len(split(c)[0][0]) for c in calls]
         bases = len({(len(split(c)[0][0]), len(split(c)[1]), float(split(c)[0][1].sum())) for c in calls})
         ker = [kernel_time(loop, calls, max(1, a.calls // bases)) for _ in range(a.repeat)]
+        kept = [kernel_time(kept_loop, calls, max(1, a.calls // bases)) for _ in range(a.repeat)]
         lb = [lbfgs_time(jit, calls) for _ in range(a.repeat)]
         evals = lb[0][1]
         lbt = [x[0] for x in lb]
         mean_s = statistics.mean(samples)
         mk, ml = statistics.median(ker) * 1e6, statistics.median(lbt) * 1e6
+        mkept = statistics.median(kept) * 1e6
         print(f"{name:14s} kernel {mk:6.2f} us/eval ({min(ker) * 1e6:6.2f}-{max(ker) * 1e6:6.2f}) "
-              f"{mk * 1e3 / mean_s:5.1f} ns/sample   lbfgs {ml:6.2f} us/eval ({min(lbt) * 1e6:6.2f}-"
+              f"{mk * 1e3 / mean_s:5.1f} ns/sample   kept {mkept:6.2f} us/eval   "
+              f"lbfgs {ml:6.2f} us/eval ({min(lbt) * 1e6:6.2f}-"
               f"{max(lbt) * 1e6:6.2f}, {evals} evals)   {bases} bases, {mean_s:.0f} samples", flush=True)
 
 
