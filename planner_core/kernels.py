@@ -106,7 +106,7 @@ def warm_up() -> bool:
     inv = np.array([1.0, 1e-300])
     k.spline_lbfgs(piece, coef, b, band, wt, y, 1.0, origin, 20.0, 1, 1, table, circ, circ, inv, circ, 2.0, bounds, 0.5,
                    1.0, 1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05, vec, s_mem, s_mem.copy(), rho, ist, fst,
-                   3)
+                   3, *k.lbfgs_scratch(piece, coef, len(y), table.shape[1]))
     k.lbfgs_tell(vec, s_mem, s_mem.copy(), rho, ist, fst, 1.0)
     _warm_newton(piece, coef, b, band, wt, y, (origin, 20.0, 1, 1, table, circ, circ, inv, circ, 2.0, bounds, 0.5, 1.0,
                                          1.0, 1.0, 1.0, 1.0, np.nan, False, 4.0, 1.0, 1e4, 0.05))

@@ -189,6 +189,15 @@ def cost_workspace(samples, m, k):  # noqa: ANN001, ANN201
 
 
 @njit(cache=True, nogil=True)
+def lbfgs_scratch(piece, coef, m, k):  # noqa: ANN001, ANN201
+    """``spline_lbfgs``'s last six arguments for a basis (``piece``, ``coef``) of ``m`` knots and a candidate table
+    ``k`` wide: ``cost_workspace`` and ``cost_layout``."""
+    work, knot, near, kv = cost_workspace(len(piece), m, k)
+    coef_t, starts = cost_layout(piece, coef, m)
+    return work, knot, near, kv, coef_t, starts
+
+
+@njit(cache=True, nogil=True)
 def cost_layout(piece, coef, m):  # noqa: ANN001, ANN201
     """The basis in the layout of ``cost_eval``'s passes, made once per basis: the Hermite coefficients by rows
     (12, samples) and where each of the ``m - 1`` pieces' samples start (``m`` entries, the last the sample count)."""
@@ -1221,16 +1230,16 @@ def _dcstep(stx, fx, dx, sty, fy, dy, stp, fp, dp, brackt, stpmin, stpmax):  # n
 @njit(cache=True, nogil=True)
 def spline_lbfgs(piece, coef, slopes, band, wt, base, sigma, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
                  bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin,
-                 vec, s_mem, y_mem, rho, ist, fst, max_evals):
+                 vec, s_mem, y_mem, rho, ist, fst, max_evals, work, knot, near, kv, coef_t, starts):
     """Up to ``max_evals`` steps of ``lbfgs_tell`` on F + barrier of the spline through ``base`` (start, via
     points, goal) with the via points moved by ``sigma`` times the variables: the optimiser's inner loop in one
-    compiled call. Returns ``lbfgs_tell``'s answer (``LB_RUNNING``: the budget is spent, call again)."""
+    compiled call. Returns ``lbfgs_tell``'s answer (``LB_RUNNING``: the budget is spent, call again). The cost's
+    scratch and layout (``lbfgs_scratch``) are the caller's, kept across the calls of one run: made per call they
+    cost a long route's evaluations a fifth more (fresh pages for a few hundred kilobytes)."""
     m = base.shape[0]
     y = base.copy()
     grad = np.empty((m, 2))
     out = np.empty(8)
-    work, knot, near, kv = cost_workspace(len(piece), m, table.shape[1])  # once per call, not per evaluation
-    coef_t, starts = cost_layout(piece, coef, m)
     xt = vec[LB_XT]
     gt = vec[LB_GT]
     status = LB_RUNNING

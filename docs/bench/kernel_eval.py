@@ -137,7 +137,7 @@ def lbfgs_time(jit, calls: list[tuple]) -> tuple[float, int]:  # noqa: ANN001
     e = jit.LBI_EVALS
     for call in calls:
         args = tuple(x.copy() if isinstance(x, np.ndarray) else x for x in call)
-        ist = args[-3]
+        ist = args[N_HEAD + 2 + 23 + 4]  # (after the cost's tail: vec, s_mem, y_mem, rho, ist)
         before = int(ist[e])
         t = time.thread_time()
         jit.spline_lbfgs(*args)

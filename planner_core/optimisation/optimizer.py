@@ -407,6 +407,7 @@ def _compiled_lbfgs(cost: CostFunction, basis: SplineBasis, points: np.ndarray, 
     fst = np.zeros(17)
     fst[jit.LBF_FTOL], fst[jit.LBF_GTOL] = 1e-6, 1e-6
     chunk = max(1, CHUNK_SAMPLES // len(basis.t))
+    scratch = jit.lbfgs_scratch(head[0], head[1], len(points), tail[4].shape[1])  # (head: piece, coef; tail[4]: table)
 
     def knot_values() -> np.ndarray:
         y = base.copy()
@@ -418,7 +419,7 @@ def _compiled_lbfgs(cost: CostFunction, basis: SplineBasis, points: np.ndarray, 
             raise Interrupted
         if time.perf_counter() > deadline:
             raise _Deadline(knot_values(), int(ist[jit.LBI_EVALS]))
-        status = jit.spline_lbfgs(*head, base, sigma, *tail, vec, s_mem, y_mem, rho, ist, fst, chunk)
+        status = jit.spline_lbfgs(*head, base, sigma, *tail, vec, s_mem, y_mem, rho, ist, fst, chunk, *scratch)
         if status != jit.LB_RUNNING:
             return knot_values(), int(ist[jit.LBI_EVALS])
 
