@@ -694,8 +694,8 @@ class VoronoiGraph:
         return self._used_cache[:3]
 
     def _used_near(self, point: np.ndarray, first: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """``_used`` cut to the vertices within a radius of ``point`` (``spatial.PointBuckets``, kept with
-        ``_used``), in the same order, for a graph of at least ``_NEAR_FROM`` used vertices; the radius doubles until
+        """``_used`` cut to the vertices within a radius of ``point`` (``spatial.PointBuckets``, kept for
+        ``_used``'s arrays), in the same order, for a graph of at least ``_NEAR_FROM`` used vertices; the radius doubles until
         more than ``4 first`` are inside. Whatever the nearest ``first`` of all the vertices are (and any tied with
         the last), they are inside: the radius's disk holds more than ``first`` vertices, so the ``first``-th
         nearest is no farther. The join's first batch takes the same path on the cut as on all (more than
@@ -704,10 +704,10 @@ class VoronoiGraph:
         used, xs, ys = self._used()
         if len(used) < _NEAR_FROM or first < 1:
             return None
-        held = self._used_cache
-        if len(held) < 5:  # the buckets of these very arrays, built on the first large join after a change
-            held = self._used_cache = (*held, PointBuckets.build(xs, ys))
-        buckets = held[4]
+        held = getattr(self, "_near_buckets", None)
+        if held is None or held[0] is not xs:  # the buckets of these very arrays, built on the first large join
+            held = self._near_buckets = (xs, PointBuckets.build(xs, ys))
+        buckets = held[1]
         radius = 2.0 * buckets.cell
         reach = float(np.hypot(*(buckets.cell * np.array(buckets.shape))))
         while radius <= reach:
