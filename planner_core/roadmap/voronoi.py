@@ -696,11 +696,11 @@ class VoronoiGraph:
     def _used_near(self, point: np.ndarray, first: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """``_used`` cut to the vertices within a radius of ``point`` (``spatial.PointBuckets``, kept for
         ``_used``'s arrays), in the same order, for a graph of at least ``_NEAR_FROM`` used vertices; the radius
-        doubles until more than ``4 first`` are inside. Whatever the nearest ``first`` of all the vertices are (and any tied with
-        the last), they are inside: the radius's disk holds more than ``first`` vertices, so the ``first``-th
-        nearest is no farther. The join's first batch takes the same path on the cut as on all (more than
-        ``4 first`` vertices), so it finds the same vertices, order and clearances. None below the size, or where
-        the radius outgrows the graph."""
+        doubles until more than ``4 first`` are inside. Whatever the nearest ``first`` of all the vertices are
+        (and any tied with the last), they are inside: the radius's disk holds more than ``first`` vertices, so
+        the ``first``-th nearest is no farther. The join's first batch takes the same path on the cut as on all
+        (more than ``4 first`` vertices), so it finds the same vertices, order and clearances. None below the
+        size, or where the radius outgrows the graph."""
         used, xs, ys = self._used()
         if len(used) < _NEAR_FROM or first < 1:
             return None
