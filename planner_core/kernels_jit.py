@@ -190,11 +190,11 @@ def cost_workspace(samples, m, k):  # noqa: ANN001, ANN201
 
 @njit(cache=True, nogil=True)
 def lbfgs_scratch(piece, coef, m, k):  # noqa: ANN001, ANN201
-    """``spline_lbfgs``'s last six arguments for a basis (``piece``, ``coef``) of ``m`` knots and a candidate table
-    ``k`` wide: ``cost_workspace`` and ``cost_layout``."""
+    """``spline_lbfgs``'s last seven arguments for a basis (``piece``, ``coef``) of ``m`` knots and a candidate
+    table ``k`` wide: ``cost_workspace``, ``cost_layout`` and ``end_out`` (NaN until the start is evaluated)."""
     work, knot, near, kv = cost_workspace(len(piece), m, k)
     coef_t, starts = cost_layout(piece, coef, m)
-    return work, knot, near, kv, coef_t, starts
+    return work, knot, near, kv, coef_t, starts, np.full(8, np.nan)
 
 
 @njit(cache=True, nogil=True)
@@ -1230,12 +1230,15 @@ def _dcstep(stx, fx, dx, sty, fy, dy, stp, fp, dp, brackt, stpmin, stpmax):  # n
 @njit(cache=True, nogil=True)
 def spline_lbfgs(piece, coef, slopes, band, wt, base, sigma, origin, cell, nx, ny, table, cx, cy, cr, inv_inf, cap,  # noqa: ANN001
                  bounds, rr, l0, g1, g2, g3, g4, alpha, paper, steep, beta, bweight, bmargin,
-                 vec, s_mem, y_mem, rho, ist, fst, max_evals, work, knot, near, kv, coef_t, starts):
+                 vec, s_mem, y_mem, rho, ist, fst, max_evals, work, knot, near, kv, coef_t, starts, end_out):
     """Up to ``max_evals`` steps of ``lbfgs_tell`` on F + barrier of the spline through ``base`` (start, via
     points, goal) with the via points moved by ``sigma`` times the variables: the optimiser's inner loop in one
     compiled call. Returns ``lbfgs_tell``'s answer (``LB_RUNNING``: the budget is spent, call again). The cost's
     scratch and layout (``lbfgs_scratch``) are the caller's, kept across the calls of one run: made per call they
-    cost a long route's evaluations a fifth more (fresh pages for a few hundred kilobytes)."""
+    cost a long route's evaluations a fifth more (fresh pages for a few hundred kilobytes). ``end_out`` gets F's
+    terms (``cost_kernel``'s ``out``) at each point that becomes the iterate (the start, every accepted step), so
+    at the end it holds those of ``vec[LB_X]``: the optimiser's caller need not evaluate its result again (with the
+    gradient or without, the terms are the same numbers)."""
     m = base.shape[0]
     y = base.copy()
     grad = np.empty((m, 2))
@@ -1253,7 +1256,11 @@ def spline_lbfgs(piece, coef, slopes, band, wt, base, sigma, origin, cell, nx, n
         for r in range(1, m - 1):
             gt[2 * (r - 1)] = sigma * grad[r, 0]
             gt[2 * (r - 1) + 1] = sigma * grad[r, 1]
+        moved = ist[LBI_PHASE] == 0  # the start point becomes the iterate
+        accepted = ist[LBI_ITER]
         status = lbfgs_tell(vec, s_mem, y_mem, rho, ist, fst, out[TOTAL_] + out[BARRIER_])
+        if moved or ist[LBI_ITER] != accepted:  # this evaluation's point is now ``vec[LB_X]``
+            end_out[:] = out
         if status != LB_RUNNING:
             break
     return status

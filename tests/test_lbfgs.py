@@ -7,6 +7,8 @@ call; the planner's answers against the reference path (kernels off: numpy cost 
 
 from __future__ import annotations
 
+from dataclasses import astuple
+
 import numpy as np
 import pytest
 from scipy.optimize import minimize
@@ -165,11 +167,11 @@ def test_chunked_spline_optimiser_equals_one_uninterrupted_call(monkeypatch):
     between each) ends on the same point, bit for bit, as a run in one call."""
     cost, basis, pts = _spline_problem(4)
     monkeypatch.setattr(optimizer, "CHUNK_SAMPLES", 10**9)
-    whole, evals = optimizer._compiled_lbfgs(cost, basis, pts, 1.0, 60, np.inf, None)
+    whole, evals, _ = optimizer._compiled_lbfgs(cost, basis, pts, 1.0, 60, np.inf, None)
     monkeypatch.setattr(optimizer, "CHUNK_SAMPLES", 1)
     asked = []
-    chunked, evals_chunked = optimizer._compiled_lbfgs(cost, basis, pts, 1.0, 60, np.inf,
-                                                       lambda: asked.append(1) and False)
+    chunked, evals_chunked, _ = optimizer._compiled_lbfgs(cost, basis, pts, 1.0, 60, np.inf,
+                                                          lambda: asked.append(1) and False)
     np.testing.assert_array_equal(chunked, whole)
     assert evals_chunked == evals > 10
     assert len(asked) == evals  # once before every evaluation with chunks of one
@@ -180,7 +182,7 @@ def test_interrupt_is_asked_at_least_once_per_chunk_of_samples():
     ``CHUNK_SAMPLES`` samples' evaluations, and True stops the run with ``Interrupted``."""
     cost, basis, pts = _spline_problem(5)
     asked = []
-    _, evals = optimizer._compiled_lbfgs(cost, basis, pts, 1.0, 60, np.inf, lambda: asked.append(1) and False)
+    _, evals, _ = optimizer._compiled_lbfgs(cost, basis, pts, 1.0, 60, np.inf, lambda: asked.append(1) and False)
     per_chunk = max(1, optimizer.CHUNK_SAMPLES // len(basis.t))
     assert evals > per_chunk  # more than one chunk, or the test proves nothing
     assert len(asked) >= evals / per_chunk
@@ -188,6 +190,24 @@ def test_interrupt_is_asked_at_least_once_per_chunk_of_samples():
     with pytest.raises(optimizer.Interrupted):
         optimizer._compiled_lbfgs(cost, basis, pts, 1.0, 60, np.inf, lambda: calls.append(1) or len(calls) > 1)
     assert len(calls) == 2
+
+
+@pytest.mark.parametrize("seed", [4, 5, 6])
+@pytest.mark.parametrize("maxiter", [1, 7, 60])
+def test_terms_handed_out_are_those_of_a_fresh_evaluation_at_the_result(seed, maxiter):
+    """The compiled L-BFGS hands out F's terms at the point it returns, from its own evaluation there: they equal
+    ``CostFunction.terms`` evaluated anew at that point, field by field and bit for bit, whether the run stopped at
+    its iteration cap (after 1, 7 or 60 steps) or by itself, in one call or in chunks of one evaluation."""
+    cost, basis, pts = _spline_problem(seed)
+    for chunk in (10**9, 1):
+        optimizer.CHUNK_SAMPLES, before = chunk, optimizer.CHUNK_SAMPLES
+        try:
+            y, evals, terms = optimizer._compiled_lbfgs(cost, basis, pts, 1.0, maxiter, np.inf, None)
+        finally:
+            optimizer.CHUNK_SAMPLES = before
+        assert evals >= 1 and terms is not None
+        fresh = cost.terms(basis, y)
+        assert np.array(astuple(terms)).tobytes() == np.array(astuple(fresh)).tobytes()
 
 
 QUALITY_MARGIN = 1e-4

@@ -168,7 +168,7 @@ def test_newton_reaches_l_bfgs_b_s_tight_minimum_on_forest_200(load, scale):
         assert kernels.warm_up()
         y_c, evals_c = optimizer._compiled_newton(cost, basis, points, sigma, np.inf, None)
         f_c = cost.objective(basis, y_c, False)[0]
-        y_lb, _ = optimizer._compiled_lbfgs(cost, basis, points, sigma, 60, np.inf, None)
+        y_lb, _, _ = optimizer._compiled_lbfgs(cost, basis, points, sigma, 60, np.inf, None)
         kernels.disable()
         assert f_c <= oracle * (1 + NEWTON_MARGIN)
         assert f_c == pytest.approx(f_np, rel=1e-9)

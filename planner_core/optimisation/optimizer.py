@@ -227,14 +227,15 @@ def optimize_spline(cost: CostFunction, via0: np.ndarray, *, optimizer: str = "n
         sigma = max(rr, 0.25 * spacing_mean)
         timed_out = False
         try:
-            points, evals = _optimise_once(cost, basis, points, optimizer, sigma, max_nm_iterations, deadline,
-                                           interrupt)
+            points, evals, end_terms = _optimise_once(cost, basis, points, optimizer, sigma, max_nm_iterations,
+                                                      deadline, interrupt)
         except _Deadline as stop:
             timed_out = True
             points, evals = stop.args if stop.args else (points, 0)
+            end_terms = None
         out.evaluations += evals
         path, check = _iteration_path(world, points, knots, basis, cost.start, cost.goal)
-        terms = cost.terms(basis, points)
+        terms = end_terms if end_terms is not None else cost.terms(basis, points)
         out.iterations = k + 1
         record = IterationRecord(k + 1, points[1:-1].copy(), path, terms, out.evaluations, time.perf_counter() - t0,
                                  check.valid, check.min_clearance)
@@ -342,12 +343,14 @@ def _grid_decision(world: World, path: np.ndarray, start: np.ndarray, goal: np.n
 
 
 def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, optimizer: str, sigma: float,
-                   max_iter: int, deadline: float, interrupt: Interrupt | None = None) -> tuple[np.ndarray, int]:
-    """One optimisation iteration; returns the optimised knot values and the evaluations spent."""
+                   max_iter: int, deadline: float,
+                   interrupt: Interrupt | None = None) -> tuple[np.ndarray, int, Terms | None]:
+    """One optimisation iteration; returns the optimised knot values, the evaluations spent and, where the
+    optimiser evaluated F there last (the compiled L-BFGS), F's terms at those knot values (else None)."""
     n = len(points) - 2
     xatol = 0.1 * cost.world.robot_radius / sigma
     if optimizer == "newton" and n:
-        return _newton(cost, basis, points, sigma, max_iter, deadline, interrupt)
+        return (*_newton(cost, basis, points, sigma, max_iter, deadline, interrupt), None)
     if optimizer in ("gradient", "newton") and kernels.active() is not None and cost.world.n_circles and n:
         return _compiled_lbfgs(cost, basis, points, sigma, min(max_iter, 60), deadline, interrupt)
     if optimizer in ("gradient", "newton"):  # (newton without via points: nothing to move)
@@ -357,7 +360,7 @@ def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, o
         except _Deadline:
             raise _Deadline(obj.knot_values(obj.best_x) if obj.best_x is not None else points, obj.calls) from None
         x = x_end if f_end <= obj.best_f else obj.best_x
-        return obj.knot_values(x), obj.calls
+        return obj.knot_values(x), obj.calls, None
     if optimizer == "nelder-mead":
         groups = [np.arange(1, n + 1)]
     elif optimizer == "window":
@@ -379,7 +382,7 @@ def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, o
             raise _Deadline(current, evals + obj.calls) from None
         current = obj.knot_values(x)
         evals += obj.calls
-    return current, evals
+    return current, evals, None
 
 
 CHUNK_SAMPLES = 4000
@@ -390,10 +393,11 @@ LBFGS_MAXLS = 20  # evaluations per line search, as L-BFGS-B's default
 
 
 def _compiled_lbfgs(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: float, maxiter: int,
-                    deadline: float, interrupt: Interrupt | None) -> tuple[np.ndarray, int]:
+                    deadline: float, interrupt: Interrupt | None) -> tuple[np.ndarray, int, Terms | None]:
     """The gradient optimiser's iteration in compiled code (``kernels_jit.spline_lbfgs``: L-BFGS calling the cost
     kernel), run in chunks of ``CHUNK_SAMPLES`` so the deadline and ``interrupt`` are asked between them. Same
-    stops, line search and iterates as the scipy path (L-BFGS-B without bounds) to rounding."""
+    stops, line search and iterates as the scipy path (L-BFGS-B without bounds) to rounding. Also returns F's
+    terms at the result, from the kernel's own evaluation there (``spline_lbfgs``'s ``end_out``)."""
     jit = kernels.active()
     head, tail = cost.kernel_arguments(basis)
     base = kernels.arg(points)
@@ -421,7 +425,8 @@ def _compiled_lbfgs(cost: CostFunction, basis: SplineBasis, points: np.ndarray, 
             raise _Deadline(knot_values(), int(ist[jit.LBI_EVALS]))
         status = jit.spline_lbfgs(*head, base, sigma, *tail, vec, s_mem, y_mem, rho, ist, fst, chunk, *scratch)
         if status != jit.LB_RUNNING:
-            return knot_values(), int(ist[jit.LBI_EVALS])
+            end = scratch[-1]
+            return knot_values(), int(ist[jit.LBI_EVALS]), (Terms(*end.tolist()) if np.isfinite(end[0]) else None)
 
 
 @kernels.on_warm_up
@@ -457,7 +462,7 @@ def _newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: f
         spent += evals + 1
         terms = cost.terms(basis, y)
         if terms.barrier > newton.STUCK_BARRIER * terms.total:
-            y2, evals = _optimise_once(cost, basis, points, "gradient", sigma, min(max_iter, newton.RESCUE_ITER),
+            y2, evals, _ = _optimise_once(cost, basis, points, "gradient", sigma, min(max_iter, newton.RESCUE_ITER),
                                        deadline, interrupt)
             spent += evals
             y2, evals = run(cost, basis, y2, sigma, deadline, interrupt)
