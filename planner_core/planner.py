@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from threadpoolctl import ThreadpoolController
@@ -392,7 +392,9 @@ def _first_via(cost: CostFunction, via: np.ndarray | None) -> np.ndarray:
 def _observe_as(index: int, observer: Observer | None, history: list[IterationRecord] | None) -> Observer:
     """An observer that labels records with the candidate ``index``, keeps them in ``history`` and passes them on."""
     def observe(record: IterationRecord) -> None:
-        record = replace(record, candidate=index)
+        # ``replace(record, candidate=index)`` without its field introspection (a tenth of an iteration's glue)
+        record = IterationRecord(record.iteration, record.via_points, record.path, record.terms, record.evaluations,
+                                 record.elapsed_s, record.feasible, record.min_clearance, index)
         if history is not None:
             history.append(record)
         if observer is not None:

@@ -7,6 +7,8 @@ call; the planner's answers against the reference path (kernels off: numpy cost 
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from scipy.optimize import minimize
@@ -173,6 +175,35 @@ def test_chunked_spline_optimiser_equals_one_uninterrupted_call(monkeypatch):
     np.testing.assert_array_equal(chunked, whole)
     assert evals_chunked == evals > 10
     assert len(asked) == evals  # once before every evaluation with chunks of one
+
+
+def test_chunks_without_interrupt_grow_and_end_on_the_same_point(monkeypatch):
+    """Without ``interrupt`` the chunks only serve the deadline and grow (``FREE_CHUNK``, doubling): fewer calls of
+    the compiled optimiser, the same end point and evaluations, bit for bit, as one-evaluation chunks."""
+    cost, basis, pts = _spline_problem(4)
+    jit = kernels.active()
+    inner, sizes = jit.spline_lbfgs, []
+
+    def counted(*args):  # noqa: ANN002, ANN202
+        sizes.append(args[-1])
+        return inner(*args)
+
+    monkeypatch.setattr(jit, "spline_lbfgs", counted)
+    monkeypatch.setattr(optimizer, "CHUNK_SAMPLES", 2 * len(basis.t))  # two evaluations: several free chunks
+    free, evals = optimizer._compiled_lbfgs(cost, basis, pts, 1.0, 60, np.inf, None)
+    per_chunk = max(1, optimizer.CHUNK_SAMPLES // len(basis.t))
+    assert sizes[0] == optimizer.FREE_CHUNK * per_chunk and sizes[1:] == [2 * s for s in sizes[:-1]]
+    assert len(sizes) >= 3  # the growth is tested
+    free_calls = len(sizes)
+    asked = []
+    chunked, evals_chunked = optimizer._compiled_lbfgs(cost, basis, pts, 1.0, 60, np.inf,
+                                                       lambda: asked.append(1) and False)
+    np.testing.assert_array_equal(chunked, free)
+    assert evals_chunked == evals and len(asked) >= evals / per_chunk > free_calls
+    now = time.perf_counter()  # a chunk that took a second with at most a second left: no growth
+    assert optimizer._next_chunk(8, None, now - 1.0, now + 1.0) == 8
+    assert optimizer._next_chunk(8, None, now, np.inf) == 16
+    assert optimizer._next_chunk(8, lambda: False, now, np.inf) == 8  # with an interrupt: the fixed chunk
 
 
 def test_interrupt_is_asked_at_least_once_per_chunk_of_samples():

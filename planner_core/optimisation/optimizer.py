@@ -385,6 +385,20 @@ def _optimise_once(cost: CostFunction, basis: SplineBasis, points: np.ndarray, o
 CHUNK_SAMPLES = 4000
 """Spline samples' worth of cost evaluations per call of the compiled optimiser (some 0.3-0.6 ms): between
 calls the deadline and ``interrupt`` are asked, so a daemon's world update waits for at most one chunk."""
+FREE_CHUNK = 4
+"""Without an ``interrupt`` the chunks only serve the deadline: the first is this many times ``CHUNK_SAMPLES``'s,
+each next one twice the last while that would take at most ``FREE_SHARE`` of the time left (by the last one's
+pace). A warm plan then makes two or three calls per iteration instead of five or six (each some microseconds of
+argument handling); the run, being the same state machine in the same arrays, is the same to the bit."""
+FREE_SHARE = 0.25
+
+
+def _next_chunk(chunk: int, interrupt: Interrupt | None, began: float, deadline: float) -> int:
+    """The chunk after one of ``chunk`` evaluations begun at ``began`` (see ``FREE_CHUNK``)."""
+    if interrupt is not None:
+        return chunk
+    now = time.perf_counter()
+    return min(2 * chunk, 1 << 30) if 2.0 * (now - began) <= FREE_SHARE * (deadline - now) else chunk
 LBFGS_MEMORY = 10  # correction pairs, as L-BFGS-B's default
 LBFGS_MAXLS = 20  # evaluations per line search, as L-BFGS-B's default
 
@@ -392,8 +406,9 @@ LBFGS_MAXLS = 20  # evaluations per line search, as L-BFGS-B's default
 def _compiled_lbfgs(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: float, maxiter: int,
                     deadline: float, interrupt: Interrupt | None) -> tuple[np.ndarray, int]:
     """The gradient optimiser's iteration in compiled code (``kernels_jit.spline_lbfgs``: L-BFGS calling the cost
-    kernel), run in chunks of ``CHUNK_SAMPLES`` so the deadline and ``interrupt`` are asked between them. Same
-    stops, line search and iterates as the scipy path (L-BFGS-B without bounds) to rounding."""
+    kernel), run in chunks of ``CHUNK_SAMPLES`` (larger without ``interrupt``: ``FREE_CHUNK``) so the deadline and
+    ``interrupt`` are asked between them. Same stops, line search and iterates as the scipy path (L-BFGS-B without
+    bounds) to rounding."""
     jit = kernels.active()
     head, tail = cost.kernel_arguments(basis)
     base = kernels.arg(points)
@@ -406,7 +421,7 @@ def _compiled_lbfgs(cost: CostFunction, basis: SplineBasis, points: np.ndarray, 
     ist[jit.LBI_MAXITER], ist[jit.LBI_MAXLS] = maxiter, LBFGS_MAXLS
     fst = np.zeros(17)
     fst[jit.LBF_FTOL], fst[jit.LBF_GTOL] = 1e-6, 1e-6
-    chunk = max(1, CHUNK_SAMPLES // len(basis.t))
+    chunk = max(1, CHUNK_SAMPLES // len(basis.t)) * (1 if interrupt is not None else FREE_CHUNK)
 
     def knot_values() -> np.ndarray:
         y = base.copy()
@@ -416,11 +431,13 @@ def _compiled_lbfgs(cost: CostFunction, basis: SplineBasis, points: np.ndarray, 
     while True:
         if interrupt is not None and interrupt():
             raise Interrupted
-        if time.perf_counter() > deadline:
+        began = time.perf_counter()
+        if began > deadline:
             raise _Deadline(knot_values(), int(ist[jit.LBI_EVALS]))
         status = jit.spline_lbfgs(*head, base, sigma, *tail, vec, s_mem, y_mem, rho, ist, fst, chunk)
         if status != jit.LB_RUNNING:
             return knot_values(), int(ist[jit.LBI_EVALS])
+        chunk = _next_chunk(chunk, interrupt, began, deadline)
 
 
 @kernels.on_warm_up
@@ -488,7 +505,7 @@ def _compiled_newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray,
     fst[nk.NF_FTOL], fst[nk.NF_GTOL], fst[nk.NF_XTOL] = newton.FTOL, newton.GTOL, _newton_xtol(cost, sigma)
     fst[nk.NF_LAMBDA0], fst[nk.NF_MAXSTEP] = newton.LAMBDA0, newton.MAX_STEP
     fst[nk.NF_DOWN], fst[nk.NF_CHOLUP] = newton.LAMBDA_DOWN, newton.CHOL_UP
-    chunk = max(1, CHUNK_SAMPLES // (NEWTON_WORK * len(basis.t)))
+    chunk = max(1, CHUNK_SAMPLES // (NEWTON_WORK * len(basis.t))) * (1 if interrupt is not None else FREE_CHUNK)
 
     def knot_values() -> np.ndarray:
         y = base.copy()
@@ -498,11 +515,13 @@ def _compiled_newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray,
     while True:
         if interrupt is not None and interrupt():
             raise Interrupted
-        if time.perf_counter() > deadline:
+        began = time.perf_counter()
+        if began > deadline:
             raise _Deadline(knot_values(), int(ist[nk.NI_EVALS]))
         status = nk.spline_newton(*head, base, sigma, *tail, vec, hmat, ist, fst, chunk)
         if status != nk.NT_RUNNING:
             return knot_values(), int(ist[nk.NI_EVALS])
+        chunk = _next_chunk(chunk, interrupt, began, deadline)
 
 
 def _numpy_newton(cost: CostFunction, basis: SplineBasis, points: np.ndarray, sigma: float, deadline: float,

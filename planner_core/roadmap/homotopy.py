@@ -142,6 +142,19 @@ class ClassRoute:
     homotopy: HomotopyClass
 
 
+class _LazyClassRoute(ClassRoute):
+    """A ``ClassRoute`` whose class is counted when first asked: the one route of a single-class search, whose
+    class nothing needs to tell apart (the planner classes the path it makes of it, not the route)."""
+
+    def __init__(self, route: Route, refs: References) -> None:
+        object.__setattr__(self, "route", route)
+        object.__setattr__(self, "_refs", refs)
+
+    @cached_property
+    def homotopy(self) -> HomotopyClass:  # type: ignore[override] - the field, computed on demand
+        return homotopy_class(self.route.points, self._refs)
+
+
 def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k: int, *,
                     max_stretch: float = 3.0, max_tries: int = 400,
                     ends_clearance: np.ndarray | None = None) -> list[ClassRoute]:
@@ -180,6 +193,8 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
     _known_ends(search, ends_clearance)
     best_nodes = _best_nodes(search)
     best = search.route_of(best_nodes)
+    if not out and k == 1:  # the one route wanted, of any class: counted only if asked (the same class)
+        return [_LazyClassRoute(best, refs)]
     best_class = homotopy_class(best.points, refs)
     if best_class not in seen and len(out) < k:
         out.append(ClassRoute(best, best_class))
