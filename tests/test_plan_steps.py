@@ -302,9 +302,10 @@ def test_route_search_workspace_leaves_no_trace() -> None:
 
 
 def test_join_first_batch_in_one_call_is_the_separate_steps(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A join's nearest vertices and their segments' clearances from one compiled call (``_nearest_sight``) give
-    the visible vertices and distances of the separate steps (``nearest_first`` then ``segment_clearance``) bit
-    for bit, from free points all over two forests (some with no vertex in sight among the first few)."""
+    """A join's first batch decided in one compiled call (``_visible_jit``), and its nearest vertices and their
+    segments' clearances from one call (``_nearest_sight``), give the visible vertices and distances of the
+    separate steps (``nearest_first`` then ``segment_clearance``) bit for bit, from free points all over two
+    forests (some with no vertex in sight among the first few)."""
     from planner_core.roadmap.voronoi import VoronoiGraph
 
     cases = []
@@ -312,12 +313,16 @@ def test_join_first_batch_in_one_call_is_the_separate_steps(monkeypatch: pytest.
         graph = GRAPH if scene is SCENE else build_graph(World.from_scenario(scene))
         graph.world.neighbor_grid(4 * graph.world.robot_radius)  # built, as a warm world's is
         cases += [(graph, p) for p in free_points(scene, 60, seed=5)]
-    fused = [graph.visible_vertices(p) for graph, p in cases]
+    fused = [graph.visible_vertices(p) for graph, p in cases]  # the whole first batch in one call where it decides
+    assert sum(VoronoiGraph._visible_jit(g, *g._used(), p, 16) is not None for g, p in cases) > 100
+    monkeypatch.setattr(VoronoiGraph, "_visible_jit", lambda *a: None)
+    first = [graph.visible_vertices(p) for graph, p in cases]  # its nearest vertices and clearances in one call
     assert sum(VoronoiGraph._nearest_sight(g, *g._used()[1:], p, 16)[0] is not None for g, p in cases) > 100
     monkeypatch.setattr(VoronoiGraph, "_nearest_sight", lambda *a: (None, None))
-    for (graph, p), (idx, d) in zip(cases, fused, strict=True):
+    for (graph, p), (idx, d), (idx1, d1) in zip(cases, fused, first, strict=True):
         want_idx, want_d = graph.visible_vertices(p)
         assert np.array_equal(idx, want_idx) and np.array_equal(d, want_d)
+        assert np.array_equal(idx1, want_idx) and np.array_equal(d1, want_d)
     assert all(len(i) for i, _ in fused)
 
 

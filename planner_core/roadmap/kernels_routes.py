@@ -542,6 +542,34 @@ def nearest_sight(xs, ys, px, py, k, order, origin, cell, nx, ny, table, cx, cy,
 
 
 @njit(cache=True, nogil=True)
+def nearest_visible(xs, ys, used, px, py, k, rr, origin, cell, nx, ny, table, cx, cy, cr, margin, ids, off):  # noqa: ANN001, ANN201
+    """``VoronoiGraph.visible_vertices``' first batch decided in one call where ``nearest_sight`` decides it: of the
+    ``k`` nearest vertices (``nearest_first``), those whose segment from (px, py) keeps ``rr`` (grid clearance
+    ``>= rr``), nearest first, as graph vertices (``used``) into ``ids`` and their offsets from (px, py) into
+    ``off`` (count, 2: the reference's ``ends - point``, whose ``np.hypot`` the caller takes). Returns their count,
+    or -1 where the reference has more to do: ties at the k-th, a segment the grid cannot decide (``inside`` false,
+    or at or above ``margin`` with ``rr`` too), or no vertex in sight."""
+    order = np.empty(k, dtype=np.int64)
+    clear = np.empty(k)
+    inside = np.empty(k, dtype=np.bool_)
+    count = nearest_sight(xs, ys, px, py, k, order, origin, cell, nx, ny, table, cx, cy, cr, clear, inside)
+    if count <= 0:
+        return -1
+    for i in range(count):
+        if not inside[i] or (clear[i] >= margin and rr >= margin):
+            return -1
+    c = 0
+    for i in range(count):
+        if clear[i] >= rr:
+            o = order[i]
+            ids[c] = used[o]
+            off[c, 0] = xs[o] - px
+            off[c, 1] = ys[o] - py
+            c += 1
+    return c if c > 0 else -1
+
+
+@njit(cache=True, nogil=True)
 def _near_segment_clearance(ax, ay, bx, by, reach, cx, cy, cr, x0, y0, cell, nx, ny, start, items):  # noqa: ANN001, ANN202
     """``brute_segment_clearance`` of one segment over the circles whose centre lies within ``reach`` of its
     bounding box (by centre cells, ``kernels_mesh.centre_cells``): the same value wherever the true

@@ -743,6 +743,9 @@ class VoronoiGraph:
         time) only while none is visible."""
         if pool is None:
             used, xs, ys = self._used()
+            found = self._visible_jit(used, xs, ys, point, first)
+            if found is not None:
+                return found
         else:
             used, xs, ys = pool, self.vertices[pool, 0], self.vertices[pool, 1]
         if len(used) == 0:
@@ -773,6 +776,26 @@ class VoronoiGraph:
             if tried >= 1024:
                 break
         return np.zeros(0, dtype=np.int64), np.zeros(0)
+
+    def _visible_jit(self, used: np.ndarray, xs: np.ndarray, ys: np.ndarray, point: np.ndarray,
+                     first: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """``visible_vertices`` where its first batch decides, in one compiled call (``kernels_routes.nearest_visible``:
+        ``_nearest_sight``'s vertices and clearances, the visible ones kept; their distances by the same ``np.hypot``
+        of the same offsets); None where the steps have more to do (as ``_nearest_sight``'s None, a segment beyond
+        the grid, nothing in sight among the first)."""
+        jit = compiled.routes()
+        world = self.world
+        rr = world.robot_radius
+        if jit is None or first < 1 or len(xs) <= 4 * first or world.n_circles == 0 or \
+                4 * rr not in world.__dict__.get("_grids", {}):  # (as ``_nearest_sight``)
+            return None
+        grid = world.neighbor_grid(4 * rr)
+        ids, off = np.empty(first, dtype=np.int64), np.empty((first, 2))
+        count = jit.nearest_visible(xs, ys, used, float(point[0]), float(point[1]), int(first), float(rr),
+                                    *_grid_arguments(grid), ids, off)
+        if count <= 0:
+            return None
+        return ids[:count], np.hypot(*off[:count].T)
 
     def _nearest_sight(self, xs: np.ndarray, ys: np.ndarray, point: np.ndarray,
                        first: int) -> tuple[np.ndarray | None, np.ndarray | None]:
