@@ -354,3 +354,38 @@ def test_routes_with_the_ends_clearance_given_are_the_routes_measured() -> None:
     for (s, g), want in zip(pairs, exact, strict=True):
         got = homotopy.distinct_routes(GRAPH, s, g, 1, ends_clearance=compiled.point_clearance(WORLD, np.stack([s, g])))
         assert got[0].route.clearance[[0, -1]] == pytest.approx(want, rel=1e-12, abs=1e-12 * WORLD.extent)
+
+
+def test_route_classes_from_the_route_search_are_the_routes_classes() -> None:
+    """The classes ``distinct_routes`` hands out (counted by ``select_routes`` for the routes it keeps, and for a
+    single class only when asked) are ``homotopy_class`` of the routes' polylines, and the numpy reference's
+    winding count (``_loop_winding_numpy``) of them, from free point pairs all over a forest, K = 1 to 5."""
+    refs = homotopy.References.of(WORLD)
+    pts = free_points(SCENE, 24, seed=13)
+    many = 0
+    for s, g in zip(pts[::2], pts[1::2], strict=True):
+        for k in (1, 2, 3, 5):
+            routes = homotopy.distinct_routes(GRAPH, s, g, k)
+            many += len(routes) >= 3
+            for r in routes:
+                loop = np.concatenate([r.route.points, r.route.points[:1]])
+                want = homotopy._class_of(homotopy._loop_winding_numpy(loop, refs.points), refs)
+                assert r.homotopy == want == homotopy.homotopy_class(r.route.points, refs)
+            if k == 1:
+                assert type(routes[0]) is homotopy._LazyClassRoute or routes[0].homotopy == homotopy.STRAIGHT
+    assert many >= 6  # routes kept by the compiled loop, not only the shortest
+
+
+def test_relabelled_iteration_records_keep_every_field() -> None:
+    """The planner's observer relabels each iteration record with its candidate by naming every field: the same
+    record as ``dataclasses.replace`` (a field added to ``IterationRecord`` and not passed on fails here)."""
+    import dataclasses
+
+    from planner_core.planner import _observe_as
+
+    seen: list[optimizer.IterationRecord] = []
+    record = optimizer.IterationRecord(3, np.ones((2, 2)), np.zeros((4, 2)), None, 17, 0.25, True, 0.5)
+    _observe_as(4, seen.append, None)(record)
+    want = dataclasses.replace(record, candidate=4)
+    assert [getattr(seen[0], f.name) is getattr(want, f.name) or getattr(seen[0], f.name) == getattr(want, f.name)
+            for f in dataclasses.fields(want)] == [True] * len(dataclasses.fields(want))

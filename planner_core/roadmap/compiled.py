@@ -215,7 +215,7 @@ def _warm_routes(jit: ModuleType, cc: np.ndarray) -> None:
     jit.sight_walk(cc[:3].copy(), np.ones(3), 0.1, 0.5, np.zeros(2), 10.0, 1, 1, table, c, c, c, 1.0, c, c, c, 1.0,
                    0.0, 0.0, 10.0, 1, 1, start, np.array([0, 1], dtype=i8), np.empty(3, dtype=i8))
     jit.select_routes(eu, ev, pred[0], pred[1], 4, np.arange(4, dtype=i8), cc, cc[0].copy(), lead, lead,
-                      cc[3].copy(), refs, ys, order, np.zeros((1, 1), dtype=i8), 2)
+                      cc[3].copy(), refs, ys, order, np.zeros((1, 1), dtype=i8), 2, np.zeros((2, 1), dtype=i8))
     jit.walk_up(pred[0], 3, 4, np.empty(4, dtype=i8))
     xs = np.ascontiguousarray(cc[:, 0])
     jit.nearest_first(xs, xs.copy(), 0.0, 0.0, 1, np.empty(1, dtype=i8))

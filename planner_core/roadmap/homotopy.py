@@ -129,7 +129,11 @@ def _loop_winding_numpy(loop: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 def homotopy_class(path: np.ndarray, refs: References) -> HomotopyClass:
     """The class signature of ``path``: its non-zero winding numbers by reference circle id."""
-    m = winding_numbers(path, refs)
+    return _class_of(winding_numbers(path, refs), refs)
+
+
+def _class_of(m: np.ndarray, refs: References) -> HomotopyClass:
+    """The class signature of the winding numbers ``m`` over all reference points."""
     nz = np.flatnonzero(m)
     return tuple(sorted((refs.ids[i], int(m[i])) for i in nz))
 
@@ -253,10 +257,10 @@ def _compiled_routes(jit, search: RouteSearch, best: list[int], refs: References
                      found: list[ClassRoute], k: int, max_stretch: float,
                      max_tries: int) -> tuple[list[ClassRoute], bool]:
     """The loop of ``distinct_routes`` over the ranked edges in two compiled calls (``kernels_routes.rank_edges``
-    over the searched vertices' edges, ``select_routes``: the same routes and classes); Python builds only the
-    routes it keeps. Over a search exact up to ``search.stretch`` (below ``max_stretch``), the ranking is the full
-    ranking's start, so the routes are final when all ``k`` were found or ``max_tries`` edges were ranked
-    (``complete``)."""
+    over the searched vertices' edges, ``select_routes``: the same routes and classes, the kept ones' classes
+    counted there on the same polylines as ``homotopy_class`` counts them); Python builds only the routes it keeps.
+    Over a search exact up to ``search.stretch`` (below ``max_stretch``), the ranking is the full ranking's start,
+    so the routes are final when all ``k`` were found or ``max_tries`` edges were ranked (``complete``)."""
     f = kernels.arg
     idx, w = search.graph.adjacency()
     dist_s, dist_g = f(search.dist_s), f(search.dist_g)
@@ -269,18 +273,19 @@ def _compiled_routes(jit, search: RouteSearch, best: list[int], refs: References
     seen = np.zeros((len(found), r), dtype=np.int64)
     for i, c in enumerate(found):
         seen[i] = _dense(c.homotopy, refs)
+    classes = np.zeros((max(k - len(found), 0), r), dtype=np.int64)  # the kept routes' classes, dense
     kept = jit.select_routes(eu, ev, f(search.pred_s, np.int64), f(search.pred_g, np.int64), int(search.n),
                              f(np.asarray(best, dtype=np.int64), np.int64), f(search.graph.vertices), f(search.start),
                              f(search.start_lead), f(search.goal_lead), f(search.goal), f(refs.points), *refs.by_y,
-                             seen, k - len(found))
+                             seen, k - len(found), classes)
     out = []
     through = _RouteNodes(search)
-    for e in kept.tolist():
+    for i, e in enumerate(kept.tolist()):
         if e < 0:  # a vertex the trees did not reach: the search's own error
             search.nodes_through((int(eu[-1 - e]), int(ev[-1 - e])))
             raise ValueError("vertex not reached by the search")
         route = search.route_of(through((int(eu[e]), int(ev[e]))))
-        out.append(ClassRoute(route, homotopy_class(route.points, refs)))
+        out.append(ClassRoute(route, _class_of(classes[i], refs)))  # the kernel's count of this polyline's class
     return out, len(found) + len(out) >= k or len(eu) >= max_tries
 
 

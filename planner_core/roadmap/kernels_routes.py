@@ -390,12 +390,13 @@ def _loop_turns(nodes, best, verts, start, goal, refs, ys, order, buf, out):  # 
 
 @njit(cache=True, nogil=True)
 def select_routes(eu, ev, pred_s, pred_g, n, best, cc, start, start_lead, goal_lead, goal, refs, ys, order,  # noqa: ANN001, ANN201
-                  seen_classes, wanted):
+                  seen_classes, wanted, kept_classes):
     """``distinct_routes``'s loop over the ranked edges ``eu``/``ev``: each edge's route (``route_nodes``), its
     loop against the shortest route ``best`` (``loop_turns``), skipped when that loop was seen (or is empty),
     else its class, kept when it is not among the classes seen so far (``seen_classes``, dense rows, growing).
     Stops after ``wanted`` new classes. Returns the kept edges' positions and -1 for an edge whose vertex the
-    trees did not reach (the caller raises the search's own error there)."""
+    trees did not reach (the caller raises the search's own error there); the i-th kept route's class (its
+    ``homotopy_class`` as a dense winding vector) goes to row i of ``kept_classes`` (``wanted`` rows)."""
     r = len(refs)
     pos = np.full(n, -1, dtype=np.int64)
     nodes = np.empty(n, dtype=np.int64)
@@ -466,6 +467,7 @@ def select_routes(eu, ev, pred_s, pred_g, n, best, cc, start, start_lead, goal_l
             grown[n_classes] = cls
             classes = grown
             n_classes += 1
+            kept_classes[got] = cls
             out[got] = e
             got += 1
     return out[:got]
