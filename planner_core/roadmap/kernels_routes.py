@@ -92,7 +92,9 @@ def search_tree_in(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, 
     the other tree's distances where it is exact, inf elsewhere) instead of the straight distance, only the
     vertices with ``d(v) + hvals(v) <= bound`` are searched: those that routes up to the stretch pass (every
     vertex on the way to one of them is one of them too). The heap is written out here
-    (binary, lazy deletion, fixed size): helper calls and growing arrays cost the search twice its time.
+    (binary, lazy deletion, fixed size): helper calls and growing arrays cost the search twice its time; its
+    sift-down picks the child without a branch on the keys (the same child, so the same heap: a tenth of the
+    search on forest_1000 was the mispredicted child test).
 
     The working arrays are the caller's (set here; a warm query's search reuses them instead of fresh pages of
     memory per call, which cost the kernel's page faults): ``done``, ``listed``, ``tgt_w`` of ``n`` and the heap
@@ -147,8 +149,8 @@ def search_tree_in(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, 
                 c = 2 * i + 1
                 if c >= size:
                     break
-                if c + 1 < size and hk[c + 1] < hk[c]:
-                    c += 1
+                if c + 1 < size:
+                    c += hk[c + 1] < hk[c]  # the right child only when strictly smaller, without a branch on it
                 if hk[c] >= lk:
                     break
                 hk[i] = hk[c]
