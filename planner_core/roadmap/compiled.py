@@ -181,8 +181,10 @@ def warm_up() -> None:
     order, clear, inside = np.empty(2, dtype=np.int64), np.empty(2), np.empty(2, dtype=np.bool_)
     routes().nearest_sight(pts[:, 0].copy(), pts[:, 1].copy(), 0.5, 0.5, 2, order, origin, 10.0, 1, 1, table, c, c, c,
                            clear, inside)
-    routes().nearest_visible(pts[:, 0].copy(), pts[:, 1].copy(), np.arange(4, dtype=np.int64), 0.5, 0.5, 2, 0.1, origin,
-                             10.0, 1, 1, table, c, c, c, 1.0, order, np.empty((2, 2)))
+    used = np.arange(4, dtype=np.int64)
+    used.setflags(write=False)  # as ``VoronoiGraph._used`` hands it
+    routes().nearest_visible(pts[:, 0].copy(), pts[:, 1].copy(), used, 0.5, 0.5, 2, 0.1, origin, 10.0, 1, 1, table, c,
+                             c, c, 1.0, order, np.empty((2, 2)))
     jit.stride3_adjacency(np.ones((1, 3), dtype=np.bool_), np.zeros((1, 3), dtype=np.int64), np.zeros((1, 2)),
                           np.empty(3, dtype=np.int32), np.empty(3))
     start, items = kernels.mesh().centre_cells(c, c, 0.0, 0.0, 10.0, 1, 1)
