@@ -59,8 +59,10 @@ class CostFunction:
     alpha: float | None = None
     safety: str = "at-least"  # or "paper": the two-sided (alpha - q)^2 of eq. 3
 
-    @property
+    @cached_property
     def l0(self) -> float:
+        """The start-goal distance (at least the robot radius) every term is divided by: once per cost function
+        (each new basis's kernel arguments take it)."""
         return max(float(np.hypot(*(self.goal - self.start))), self.world.robot_radius)
 
     @property
