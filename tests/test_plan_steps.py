@@ -315,14 +315,21 @@ def test_join_first_batch_in_one_call_is_the_separate_steps(monkeypatch: pytest.
         cases += [(graph, p) for p in free_points(scene, 60, seed=5)]
     fused = [graph.visible_vertices(p) for graph, p in cases]  # the whole first batch in one call where it decides
     assert sum(VoronoiGraph._visible_jit(g, *g._used(), p, 16) is not None for g, p in cases) > 100
+    from planner_core.roadmap import voronoi
+
+    monkeypatch.setattr(voronoi, "_NEAR_FROM", 200)  # and among the vertices near the point (``_used_near``)
+    fused_near = [graph.visible_vertices(p) for graph, p in cases]
+    assert sum(g._used_near(p, 16) is not None for g, p in cases) > 100
+    monkeypatch.setattr(voronoi, "_NEAR_FROM", 1 << 62)
     monkeypatch.setattr(VoronoiGraph, "_visible_jit", lambda *a: None)
     first = [graph.visible_vertices(p) for graph, p in cases]  # its nearest vertices and clearances in one call
     assert sum(VoronoiGraph._nearest_sight(g, *g._used()[1:], p, 16)[0] is not None for g, p in cases) > 100
     monkeypatch.setattr(VoronoiGraph, "_nearest_sight", lambda *a: (None, None))
-    for (graph, p), (idx, d), (idx1, d1) in zip(cases, fused, first, strict=True):
+    for (graph, p), (idx, d), (idx1, d1), (idx2, d2) in zip(cases, fused, first, fused_near, strict=True):
         want_idx, want_d = graph.visible_vertices(p)
         assert np.array_equal(idx, want_idx) and np.array_equal(d, want_d)
         assert np.array_equal(idx1, want_idx) and np.array_equal(d1, want_d)
+        assert np.array_equal(idx2, want_idx) and np.array_equal(d2, want_d)
     assert all(len(i) for i, _ in fused)
 
 
