@@ -183,9 +183,10 @@ def test_chunks_without_interrupt_grow_and_end_on_the_same_point(monkeypatch):
     cost, basis, pts = _spline_problem(4)
     jit = kernels.active()
     inner, sizes = jit.spline_lbfgs, []
+    at = inner.py_func.__code__.co_varnames.index("max_evals")  # the chunk: evaluations of this call
 
     def counted(*args):  # noqa: ANN002, ANN202
-        sizes.append(args[-1])
+        sizes.append(args[at])
         return inner(*args)
 
     monkeypatch.setattr(jit, "spline_lbfgs", counted)
