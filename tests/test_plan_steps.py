@@ -396,3 +396,31 @@ def test_relabelled_iteration_records_keep_every_field() -> None:
     want = dataclasses.replace(record, candidate=4)
     assert [getattr(seen[0], f.name) is getattr(want, f.name) or getattr(seen[0], f.name) == getattr(want, f.name)
             for f in dataclasses.fields(want)] == [True] * len(dataclasses.fields(want))
+
+
+def test_straight_segment_test_stopping_at_the_first_close_circle_is_the_full_pass() -> None:
+    """``compiled.segment_free`` (the grid pass stopped at the first circle closer than ``need``) decides as
+    ``compiled.segment_clearance(...) >= need`` and, away from ties, as the exact clearance (KD-tree and every
+    circle): segments short and across the forest, leaving the bounds, ``need`` below and above the grid's margin;
+    each of the pass's answers (closer, clear, cannot tell) occurs."""
+    from planner_core.roadmap import compiled, kernels_routes
+
+    rng = np.random.default_rng(17)
+    rr = WORLD.robot_radius
+    lo, hi = WORLD.bounds[:2], WORLD.bounds[2:]
+    a = rng.uniform(lo - 2.0, hi + 2.0, (400, 2))
+    step = rng.normal(size=(400, 2)) * rng.choice([0.5 * rr, 3 * rr, 20 * rr, 200 * rr], size=(400, 1))
+    b = a + step
+    exact = WORLD.segment_clearance(a, b)
+    g = WORLD.neighbor_grid(4 * rr)
+    from planner_core.world.safety import _grid_arguments
+
+    answers = set()
+    for need in (0.5 * rr, rr, 2 * rr, 4 * rr, 6 * rr):
+        for i in range(len(a)):
+            got = compiled.segment_free(WORLD, a[i], b[i], need)
+            assert got == (compiled.segment_clearance(WORLD, a[i][None], b[i][None], need)[0] >= need)
+            if abs(exact[i] - need) > 1e-9 * WORLD.extent:
+                assert got == (exact[i] >= need)
+            answers.add(int(kernels_routes.segment_below(*a[i], *b[i], need, *_grid_arguments(g))))
+    assert answers == {-1, 0, 1}

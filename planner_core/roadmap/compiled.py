@@ -121,6 +121,19 @@ def segment_clearance(world: World, a: np.ndarray, b: np.ndarray, need: float) -
     return out
 
 
+def segment_free(world: World, a: np.ndarray, b: np.ndarray, need: float) -> bool:
+    """``segment_clearance(world, a[None], b[None], need)[0] >= need`` for one segment: the grid pass stopped at the
+    first circle closer than ``need`` (``kernels_routes.segment_below``: the same cells and gaps, so the same
+    decision), the full steps where that pass cannot tell (beyond the grid, ``need`` not below its margin)."""
+    jit = routes()
+    if jit is not None and world.n_circles and _grid(world, 4) is not None:
+        g = world.neighbor_grid(4 * world.robot_radius)
+        got = jit.segment_below(float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(need), *_grid_arguments(g))
+        if got >= 0:
+            return got == 0
+    return bool(segment_clearance(world, a[None], b[None], need)[0] >= need)
+
+
 def buried(world: World, pts: np.ndarray, owner_rows: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """Whether each sample is strictly inside a circle other than its own, and whether the grid could tell
     (not outside it); None with kernels off (the caller's numpy reference answers)."""
@@ -181,6 +194,7 @@ def warm_up() -> None:
     order, clear, inside = np.empty(2, dtype=np.int64), np.empty(2), np.empty(2, dtype=np.bool_)
     routes().nearest_sight(pts[:, 0].copy(), pts[:, 1].copy(), 0.5, 0.5, 2, order, origin, 10.0, 1, 1, table, c, c, c,
                            clear, inside)
+    routes().segment_below(0.0, 0.0, 1.0, 1.0, 0.1, origin, 10.0, 1, 1, table, c, c, c, 1.0)
     used = np.arange(4, dtype=np.int64)
     for writable in (False, True):  # all the vertices as ``VoronoiGraph._used`` hands them, or a cut of them
         used.setflags(write=writable)

@@ -176,7 +176,7 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
     out: list[ClassRoute] = []
     seen: set[HomotopyClass] = set()
     rr = graph.world.robot_radius
-    if compiled.segment_clearance(graph.world, start[None], goal[None], rr)[0] >= rr:
+    if compiled.segment_free(graph.world, start, goal, rr):  # (the straight line: a pass that stops when blocked)
         ends = np.stack([start, goal])
         straight = Route(ends, compiled.point_clearance(graph.world, ends) if ends_clearance is None
                          else np.array(ends_clearance, dtype=float))

@@ -546,6 +546,55 @@ def nearest_sight(xs, ys, px, py, k, order, origin, cell, nx, ny, table, cx, cy,
 
 
 @njit(cache=True, nogil=True)
+def segment_below(ax, ay, bx, by, need, origin, cell, nx, ny, table, cx, cy, cr, margin):  # noqa: ANN001, ANN201
+    """Whether the segment (ax, ay)-(bx, by) comes closer than ``need`` to a circle, by
+    ``kernels_jit.grid_segment_clearance``'s pass (the same cells, candidates and gaps) stopped at the first
+    candidate closer than ``need``: 1 (closer: its clearance is below ``need``, exact or not), 0 (every candidate at
+    least ``need`` away, ``need`` below ``margin``: the clearance is at least ``need``), -1 where the pass cannot
+    tell (the segment leaves the grid, or ``need`` is not below ``margin`` and no candidate is closer)."""
+    dummy = len(cx) - 1
+    kk = table.shape[1]
+    slack = 1e-9
+    ua = (ax - origin[0]) / cell
+    va = (ay - origin[1]) / cell
+    ub = (bx - origin[0]) / cell
+    vb = (by - origin[1]) / cell
+    for v in (ua, ub):
+        if not (v >= 0.0 and v <= nx):
+            return -1
+    for v in (va, vb):
+        if not (v >= 0.0 and v <= ny):
+            return -1
+    ex = bx - ax
+    ey = by - ay
+    den = ex * ex + ey * ey
+    u_lo = min(ua, ub)
+    u_hi = max(ua, ub)
+    c0 = max(int(np.floor(u_lo - slack)), 0)
+    c1 = min(int(np.floor(u_hi + slack)), nx - 1)
+    for col in range(c0, c1 + 1):
+        lo = max(float(col), u_lo)
+        hi = min(float(col + 1), u_hi)
+        if ub != ua:
+            v1 = va + (vb - va) * (lo - ua) / (ub - ua)
+            v2 = va + (vb - va) * (hi - ua) / (ub - ua)
+        else:
+            v1 = va
+            v2 = vb
+        r0 = max(int(np.floor(min(v1, v2) - slack)), 0)
+        r1 = min(int(np.floor(max(v1, v2) + slack)), ny - 1)
+        for rw in range(r0, r1 + 1):
+            row = col * ny + rw
+            for c in range(kk):
+                idx = table[row, c]
+                if idx == dummy:
+                    break
+                if segment_gap(cx[idx] - ax, cy[idx] - ay, ex, ey, den, cr[idx]) < need:
+                    return 1
+    return 0 if need < margin else -1
+
+
+@njit(cache=True, nogil=True)
 def nearest_visible(xs, ys, used, px, py, k, rr, origin, cell, nx, ny, table, cx, cy, cr, margin, ids, off):  # noqa: ANN001, ANN201
     """``VoronoiGraph.visible_vertices``' first batch decided in one call where ``nearest_sight`` decides it: of the
     ``k`` nearest vertices (``nearest_first``), those whose segment from (px, py) keeps ``rr`` (grid clearance
