@@ -302,9 +302,10 @@ def test_route_search_workspace_leaves_no_trace() -> None:
 
 
 def test_join_first_batch_in_one_call_is_the_separate_steps(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A join's nearest vertices and their segments' clearances from one compiled call (``_nearest_sight``) give
-    the visible vertices and distances of the separate steps (``nearest_first`` then ``segment_clearance``) bit
-    for bit, from free points all over two forests (some with no vertex in sight among the first few)."""
+    """A join's first batch decided in one compiled call (``_visible_jit``), and its nearest vertices and their
+    segments' clearances from one call (``_nearest_sight``), give the visible vertices and distances of the
+    separate steps (``nearest_first`` then ``segment_clearance``) bit for bit, from free points all over two
+    forests (some with no vertex in sight among the first few)."""
     from planner_core.roadmap.voronoi import VoronoiGraph
 
     cases = []
@@ -312,12 +313,23 @@ def test_join_first_batch_in_one_call_is_the_separate_steps(monkeypatch: pytest.
         graph = GRAPH if scene is SCENE else build_graph(World.from_scenario(scene))
         graph.world.neighbor_grid(4 * graph.world.robot_radius)  # built, as a warm world's is
         cases += [(graph, p) for p in free_points(scene, 60, seed=5)]
-    fused = [graph.visible_vertices(p) for graph, p in cases]
+    fused = [graph.visible_vertices(p) for graph, p in cases]  # the whole first batch in one call where it decides
+    assert sum(VoronoiGraph._visible_jit(g, *g._used(), p, 16) is not None for g, p in cases) > 100
+    from planner_core.roadmap import voronoi
+
+    monkeypatch.setattr(voronoi, "_NEAR_FROM", 200)  # and among the vertices near the point (``_used_near``)
+    fused_near = [graph.visible_vertices(p) for graph, p in cases]
+    assert sum(g._used_near(p, 16) is not None for g, p in cases) > 100
+    monkeypatch.setattr(voronoi, "_NEAR_FROM", 1 << 62)
+    monkeypatch.setattr(VoronoiGraph, "_visible_jit", lambda *a: None)
+    first = [graph.visible_vertices(p) for graph, p in cases]  # its nearest vertices and clearances in one call
     assert sum(VoronoiGraph._nearest_sight(g, *g._used()[1:], p, 16)[0] is not None for g, p in cases) > 100
     monkeypatch.setattr(VoronoiGraph, "_nearest_sight", lambda *a: (None, None))
-    for (graph, p), (idx, d) in zip(cases, fused, strict=True):
+    for (graph, p), (idx, d), (idx1, d1), (idx2, d2) in zip(cases, fused, first, fused_near, strict=True):
         want_idx, want_d = graph.visible_vertices(p)
         assert np.array_equal(idx, want_idx) and np.array_equal(d, want_d)
+        assert np.array_equal(idx1, want_idx) and np.array_equal(d1, want_d)
+        assert np.array_equal(idx2, want_idx) and np.array_equal(d2, want_d)
     assert all(len(i) for i, _ in fused)
 
 
@@ -349,3 +361,66 @@ def test_routes_with_the_ends_clearance_given_are_the_routes_measured() -> None:
     for (s, g), want in zip(pairs, exact, strict=True):
         got = homotopy.distinct_routes(GRAPH, s, g, 1, ends_clearance=compiled.point_clearance(WORLD, np.stack([s, g])))
         assert got[0].route.clearance[[0, -1]] == pytest.approx(want, rel=1e-12, abs=1e-12 * WORLD.extent)
+
+
+def test_route_classes_from_the_route_search_are_the_routes_classes() -> None:
+    """The classes ``distinct_routes`` hands out (counted by ``select_routes`` for the routes it keeps, and for a
+    single class only when asked) are ``homotopy_class`` of the routes' polylines, and the numpy reference's
+    winding count (``_loop_winding_numpy``) of them, from free point pairs all over a forest, K = 1 to 5."""
+    refs = homotopy.References.of(WORLD)
+    pts = free_points(SCENE, 24, seed=13)
+    many = 0
+    for s, g in zip(pts[::2], pts[1::2], strict=True):
+        for k in (1, 2, 3, 5):
+            routes = homotopy.distinct_routes(GRAPH, s, g, k)
+            many += len(routes) >= 3
+            for r in routes:
+                loop = np.concatenate([r.route.points, r.route.points[:1]])
+                want = homotopy._class_of(homotopy._loop_winding_numpy(loop, refs.points), refs)
+                assert r.homotopy == want == homotopy.homotopy_class(r.route.points, refs)
+            if k == 1:
+                assert type(routes[0]) is homotopy._LazyClassRoute or routes[0].homotopy == homotopy.STRAIGHT
+    assert many >= 6  # routes kept by the compiled loop, not only the shortest
+
+
+def test_relabelled_iteration_records_keep_every_field() -> None:
+    """The planner's observer relabels each iteration record with its candidate by naming every field: the same
+    record as ``dataclasses.replace`` (a field added to ``IterationRecord`` and not passed on fails here)."""
+    import dataclasses
+
+    from planner_core.planner import _observe_as
+
+    seen: list[optimizer.IterationRecord] = []
+    record = optimizer.IterationRecord(3, np.ones((2, 2)), np.zeros((4, 2)), None, 17, 0.25, True, 0.5)
+    _observe_as(4, seen.append, None)(record)
+    want = dataclasses.replace(record, candidate=4)
+    assert [getattr(seen[0], f.name) is getattr(want, f.name) or getattr(seen[0], f.name) == getattr(want, f.name)
+            for f in dataclasses.fields(want)] == [True] * len(dataclasses.fields(want))
+
+
+def test_straight_segment_test_stopping_at_the_first_close_circle_is_the_full_pass() -> None:
+    """``compiled.segment_free`` (the grid pass stopped at the first circle closer than ``need``) decides as
+    ``compiled.segment_clearance(...) >= need`` and, away from ties, as the exact clearance (KD-tree and every
+    circle): segments short and across the forest, leaving the bounds, ``need`` below and above the grid's margin;
+    each of the pass's answers (closer, clear, cannot tell) occurs."""
+    from planner_core.roadmap import compiled, kernels_routes
+
+    rng = np.random.default_rng(17)
+    rr = WORLD.robot_radius
+    lo, hi = WORLD.bounds[:2], WORLD.bounds[2:]
+    a = rng.uniform(lo - 2.0, hi + 2.0, (400, 2))
+    step = rng.normal(size=(400, 2)) * rng.choice([0.5 * rr, 3 * rr, 20 * rr, 200 * rr], size=(400, 1))
+    b = a + step
+    exact = WORLD.segment_clearance(a, b)
+    g = WORLD.neighbor_grid(4 * rr)
+    from planner_core.world.safety import _grid_arguments
+
+    answers = set()
+    for need in (0.5 * rr, rr, 2 * rr, 4 * rr, 6 * rr):
+        for i in range(len(a)):
+            got = compiled.segment_free(WORLD, a[i], b[i], need)
+            assert got == (compiled.segment_clearance(WORLD, a[i][None], b[i][None], need)[0] >= need)
+            if abs(exact[i] - need) > 1e-9 * WORLD.extent:
+                assert got == (exact[i] >= need)
+            answers.add(int(kernels_routes.segment_below(*a[i], *b[i], need, *_grid_arguments(g))))
+    assert answers == {-1, 0, 1}

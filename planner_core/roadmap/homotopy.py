@@ -129,7 +129,11 @@ def _loop_winding_numpy(loop: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 def homotopy_class(path: np.ndarray, refs: References) -> HomotopyClass:
     """The class signature of ``path``: its non-zero winding numbers by reference circle id."""
-    m = winding_numbers(path, refs)
+    return _class_of(winding_numbers(path, refs), refs)
+
+
+def _class_of(m: np.ndarray, refs: References) -> HomotopyClass:
+    """The class signature of the winding numbers ``m`` over all reference points."""
     nz = np.flatnonzero(m)
     return tuple(sorted((refs.ids[i], int(m[i])) for i in nz))
 
@@ -140,6 +144,19 @@ class ClassRoute:
 
     route: Route
     homotopy: HomotopyClass
+
+
+class _LazyClassRoute(ClassRoute):
+    """A ``ClassRoute`` whose class is counted when first asked: the one route of a single-class search, whose
+    class nothing needs to tell apart (the planner classes the path it makes of it, not the route)."""
+
+    def __init__(self, route: Route, refs: References) -> None:
+        object.__setattr__(self, "route", route)
+        object.__setattr__(self, "_refs", refs)
+
+    @cached_property
+    def homotopy(self) -> HomotopyClass:  # type: ignore[override] - the field, computed on demand
+        return homotopy_class(self.route.points, self._refs)
 
 
 def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k: int, *,
@@ -159,7 +176,7 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
     out: list[ClassRoute] = []
     seen: set[HomotopyClass] = set()
     rr = graph.world.robot_radius
-    if compiled.segment_clearance(graph.world, start[None], goal[None], rr)[0] >= rr:
+    if compiled.segment_free(graph.world, start, goal, rr):  # (the straight line: a pass that stops when blocked)
         ends = np.stack([start, goal])
         straight = Route(ends, compiled.point_clearance(graph.world, ends) if ends_clearance is None
                          else np.array(ends_clearance, dtype=float))
@@ -180,6 +197,8 @@ def distinct_routes(graph: VoronoiGraph, start: np.ndarray, goal: np.ndarray, k:
     _known_ends(search, ends_clearance)
     best_nodes = _best_nodes(search)
     best = search.route_of(best_nodes)
+    if not out and k == 1:  # the one route wanted, of any class: counted only if asked (the same class)
+        return [_LazyClassRoute(best, refs)]
     best_class = homotopy_class(best.points, refs)
     if best_class not in seen and len(out) < k:
         out.append(ClassRoute(best, best_class))
@@ -238,10 +257,10 @@ def _compiled_routes(jit, search: RouteSearch, best: list[int], refs: References
                      found: list[ClassRoute], k: int, max_stretch: float,
                      max_tries: int) -> tuple[list[ClassRoute], bool]:
     """The loop of ``distinct_routes`` over the ranked edges in two compiled calls (``kernels_routes.rank_edges``
-    over the searched vertices' edges, ``select_routes``: the same routes and classes); Python builds only the
-    routes it keeps. Over a search exact up to ``search.stretch`` (below ``max_stretch``), the ranking is the full
-    ranking's start, so the routes are final when all ``k`` were found or ``max_tries`` edges were ranked
-    (``complete``)."""
+    over the searched vertices' edges, ``select_routes``: the same routes and classes, the kept ones' classes
+    counted there on the same polylines as ``homotopy_class`` counts them); Python builds only the routes it keeps.
+    Over a search exact up to ``search.stretch`` (below ``max_stretch``), the ranking is the full ranking's start,
+    so the routes are final when all ``k`` were found or ``max_tries`` edges were ranked (``complete``)."""
     f = kernels.arg
     idx, w = search.graph.adjacency()
     dist_s, dist_g = f(search.dist_s), f(search.dist_g)
@@ -254,18 +273,19 @@ def _compiled_routes(jit, search: RouteSearch, best: list[int], refs: References
     seen = np.zeros((len(found), r), dtype=np.int64)
     for i, c in enumerate(found):
         seen[i] = _dense(c.homotopy, refs)
+    classes = np.zeros((max(k - len(found), 0), r), dtype=np.int64)  # the kept routes' classes, dense
     kept = jit.select_routes(eu, ev, f(search.pred_s, np.int64), f(search.pred_g, np.int64), int(search.n),
                              f(np.asarray(best, dtype=np.int64), np.int64), f(search.graph.vertices), f(search.start),
                              f(search.start_lead), f(search.goal_lead), f(search.goal), f(refs.points), *refs.by_y,
-                             seen, k - len(found))
+                             seen, k - len(found), classes)
     out = []
     through = _RouteNodes(search)
-    for e in kept.tolist():
+    for i, e in enumerate(kept.tolist()):
         if e < 0:  # a vertex the trees did not reach: the search's own error
             search.nodes_through((int(eu[-1 - e]), int(ev[-1 - e])))
             raise ValueError("vertex not reached by the search")
         route = search.route_of(through((int(eu[e]), int(ev[e]))))
-        out.append(ClassRoute(route, homotopy_class(route.points, refs)))
+        out.append(ClassRoute(route, _class_of(classes[i], refs)))  # the kernel's count of this polyline's class
     return out, len(found) + len(out) >= k or len(eu) >= max_tries
 
 

@@ -92,7 +92,9 @@ def search_tree_in(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, 
     the other tree's distances where it is exact, inf elsewhere) instead of the straight distance, only the
     vertices with ``d(v) + hvals(v) <= bound`` are searched: those that routes up to the stretch pass (every
     vertex on the way to one of them is one of them too). The heap is written out here
-    (binary, lazy deletion, fixed size): helper calls and growing arrays cost the search twice its time.
+    (binary, lazy deletion, fixed size): helper calls and growing arrays cost the search twice its time; its
+    sift-down picks the child without a branch on the keys (the same child, so the same heap: a tenth of the
+    search on forest_1000 was the mispredicted child test).
 
     The working arrays are the caller's (set here; a warm query's search reuses them instead of fresh pages of
     memory per call, which cost the kernel's page faults): ``done``, ``listed``, ``tgt_w`` of ``n`` and the heap
@@ -147,8 +149,8 @@ def search_tree_in(idx, w, n, root, src_idx, src_d, tgt_idx, tgt_d, cc, tx, ty, 
                 c = 2 * i + 1
                 if c >= size:
                     break
-                if c + 1 < size and hk[c + 1] < hk[c]:
-                    c += 1
+                if c + 1 < size:
+                    c += hk[c + 1] < hk[c]  # the right child only when strictly smaller, without a branch on it
                 if hk[c] >= lk:
                     break
                 hk[i] = hk[c]
@@ -390,12 +392,13 @@ def _loop_turns(nodes, best, verts, start, goal, refs, ys, order, buf, out):  # 
 
 @njit(cache=True, nogil=True)
 def select_routes(eu, ev, pred_s, pred_g, n, best, cc, start, start_lead, goal_lead, goal, refs, ys, order,  # noqa: ANN001, ANN201
-                  seen_classes, wanted):
+                  seen_classes, wanted, kept_classes):
     """``distinct_routes``'s loop over the ranked edges ``eu``/``ev``: each edge's route (``route_nodes``), its
     loop against the shortest route ``best`` (``loop_turns``), skipped when that loop was seen (or is empty),
     else its class, kept when it is not among the classes seen so far (``seen_classes``, dense rows, growing).
     Stops after ``wanted`` new classes. Returns the kept edges' positions and -1 for an edge whose vertex the
-    trees did not reach (the caller raises the search's own error there)."""
+    trees did not reach (the caller raises the search's own error there); the i-th kept route's class (its
+    ``homotopy_class`` as a dense winding vector) goes to row i of ``kept_classes`` (``wanted`` rows)."""
     r = len(refs)
     pos = np.full(n, -1, dtype=np.int64)
     nodes = np.empty(n, dtype=np.int64)
@@ -466,6 +469,7 @@ def select_routes(eu, ev, pred_s, pred_g, n, best, cc, start, start_lead, goal_l
             grown[n_classes] = cls
             classes = grown
             n_classes += 1
+            kept_classes[got] = cls
             out[got] = e
             got += 1
     return out[:got]
@@ -539,6 +543,83 @@ def nearest_sight(xs, ys, px, py, k, order, origin, cell, nx, ny, table, cx, cy,
         b[i, 1] = ys[order[i]]
     grid_segment_clearance(a, b, origin, cell, nx, ny, table, cx, cy, cr, clear, inside)
     return count
+
+
+@njit(cache=True, nogil=True)
+def segment_below(ax, ay, bx, by, need, origin, cell, nx, ny, table, cx, cy, cr, margin):  # noqa: ANN001, ANN201
+    """Whether the segment (ax, ay)-(bx, by) comes closer than ``need`` to a circle, by
+    ``kernels_jit.grid_segment_clearance``'s pass (the same cells, candidates and gaps) stopped at the first
+    candidate closer than ``need``: 1 (closer: its clearance is below ``need``, exact or not), 0 (every candidate at
+    least ``need`` away, ``need`` below ``margin``: the clearance is at least ``need``), -1 where the pass cannot
+    tell (the segment leaves the grid, or ``need`` is not below ``margin`` and no candidate is closer)."""
+    dummy = len(cx) - 1
+    kk = table.shape[1]
+    slack = 1e-9
+    ua = (ax - origin[0]) / cell
+    va = (ay - origin[1]) / cell
+    ub = (bx - origin[0]) / cell
+    vb = (by - origin[1]) / cell
+    for v in (ua, ub):
+        if not (v >= 0.0 and v <= nx):
+            return -1
+    for v in (va, vb):
+        if not (v >= 0.0 and v <= ny):
+            return -1
+    ex = bx - ax
+    ey = by - ay
+    den = ex * ex + ey * ey
+    u_lo = min(ua, ub)
+    u_hi = max(ua, ub)
+    c0 = max(int(np.floor(u_lo - slack)), 0)
+    c1 = min(int(np.floor(u_hi + slack)), nx - 1)
+    for col in range(c0, c1 + 1):
+        lo = max(float(col), u_lo)
+        hi = min(float(col + 1), u_hi)
+        if ub != ua:
+            v1 = va + (vb - va) * (lo - ua) / (ub - ua)
+            v2 = va + (vb - va) * (hi - ua) / (ub - ua)
+        else:
+            v1 = va
+            v2 = vb
+        r0 = max(int(np.floor(min(v1, v2) - slack)), 0)
+        r1 = min(int(np.floor(max(v1, v2) + slack)), ny - 1)
+        for rw in range(r0, r1 + 1):
+            row = col * ny + rw
+            for c in range(kk):
+                idx = table[row, c]
+                if idx == dummy:
+                    break
+                if segment_gap(cx[idx] - ax, cy[idx] - ay, ex, ey, den, cr[idx]) < need:
+                    return 1
+    return 0 if need < margin else -1
+
+
+@njit(cache=True, nogil=True)
+def nearest_visible(xs, ys, used, px, py, k, rr, origin, cell, nx, ny, table, cx, cy, cr, margin, ids, off):  # noqa: ANN001, ANN201
+    """``VoronoiGraph.visible_vertices``' first batch decided in one call where ``nearest_sight`` decides it: of the
+    ``k`` nearest vertices (``nearest_first``), those whose segment from (px, py) keeps ``rr`` (grid clearance
+    ``>= rr``), nearest first, as graph vertices (``used``) into ``ids`` and their offsets from (px, py) into
+    ``off`` (count, 2: the reference's ``ends - point``, whose ``np.hypot`` the caller takes). Returns their count,
+    or -1 where the reference has more to do: ties at the k-th, a segment the grid cannot decide (``inside`` false,
+    or at or above ``margin`` with ``rr`` too), or no vertex in sight."""
+    order = np.empty(k, dtype=np.int64)
+    clear = np.empty(k)
+    inside = np.empty(k, dtype=np.bool_)
+    count = nearest_sight(xs, ys, px, py, k, order, origin, cell, nx, ny, table, cx, cy, cr, clear, inside)
+    if count <= 0:
+        return -1
+    for i in range(count):
+        if not inside[i] or (clear[i] >= margin and rr >= margin):
+            return -1
+    c = 0
+    for i in range(count):
+        if clear[i] >= rr:
+            o = order[i]
+            ids[c] = used[o]
+            off[c, 0] = xs[o] - px
+            off[c, 1] = ys[o] - py
+            c += 1
+    return c if c > 0 else -1
 
 
 @njit(cache=True, nogil=True)
