@@ -9,7 +9,7 @@ file (or in numba's user cache when that is not writable), so a process loads it
 
 from __future__ import annotations
 
-from decimal import Decimal, getcontext
+from decimal import Decimal, localcontext
 
 import numpy as np
 from llvmlite import ir
@@ -110,14 +110,21 @@ same arithmetic, operation for operation."""
 
 def _exp_table() -> np.ndarray:
     """``exp``'s table of 2^(i/128), i < 128, as glibc (and ARM's optimized-routines) define it: per entry the bits
-    of the tail (2^(i/128) - scale) / scale, then those of the scale (the nearest double) minus i << 45."""
-    getcontext().prec = 40
-    tab = np.empty(256, np.uint64)
-    for i in range(128):
-        exact = Decimal(2) ** (Decimal(i) / Decimal(128))
-        scale = float(exact)
-        tab[2 * i] = np.float64(float((exact - Decimal(scale)) / Decimal(scale))).view(np.uint64)
-        tab[2 * i + 1] = np.float64(scale).view(np.uint64) - np.uint64(i << 45)
+    of the tail (2^(i/128) - scale) / scale, then those of the scale (the nearest double) minus i << 45. In 50-digit
+    decimals, 2^(i/128) as the i-th power of 2's seventh square root (a millisecond; a fractional power per entry
+    took a tenth of a second at import)."""
+    with localcontext() as ctx:
+        ctx.prec = 50
+        root = Decimal(2)
+        for _ in range(7):
+            root = root.sqrt()
+        tab = np.empty(256, np.uint64)
+        exact = Decimal(1)
+        for i in range(128):
+            scale = float(exact)
+            tab[2 * i] = np.float64(float((exact - Decimal(scale)) / Decimal(scale))).view(np.uint64)
+            tab[2 * i + 1] = np.float64(scale).view(np.uint64) - np.uint64(i << 45)
+            exact *= root
     return tab
 
 
