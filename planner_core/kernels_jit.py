@@ -749,67 +749,73 @@ def loop_winding_kernel(loop, points, out):  # noqa: ANN001
 
 @njit(cache=True, nogil=True)
 def grid_segment_clearance(a, b, origin, cell, nx, ny, table, cx, cy, cr, out, inside):  # noqa: ANN001
-    """Smallest ``distance(segment, centre) - r`` over the grid candidates of every cell segment i touches.
+    """Smallest ``distance(segment, centre) - r`` over the grid candidates of every cell segment i touches
+    (``segment_grid_gap``), into ``out[i]``; ``inside[i]`` is false (and ``out[i]`` inf) when the segment leaves the
+    grid, where the lists prove nothing.
 
     ``NeighborGrid`` lists in a cell every circle within its margin of any point of the cell, so the result is
     the exact segment clearance wherever it is below that margin (above, it is only an upper bound: the true
-    clearance is then at least the margin). Cells are found by conservative rasterisation (per column, the
-    segment's y-range widened by a rounding slack), so no touched cell is missed. ``inside[i]`` is false when
-    the segment leaves the grid, where the lists prove nothing.
+    clearance is then at least the margin).
     """
+    for i in range(len(a)):
+        best, ok = segment_grid_gap(a[i, 0], a[i, 1], b[i, 0], b[i, 1], origin, cell, nx, ny, table, cx, cy, cr,
+                                    -np.inf)
+        inside[i] = ok
+        out[i] = best if ok else np.inf
+
+
+@njit(cache=True, nogil=True, inline="always")
+def segment_grid_gap(ax, ay, bx, by, origin, cell, nx, ny, table, cx, cy, cr, stop):  # noqa: ANN001, ANN201
+    """The smallest ``segment_gap`` of the segment (ax, ay)-(bx, by) over the grid candidates of every cell it
+    touches, and whether it stays inside the grid (False: inf, nothing measured). Cells are found by conservative
+    rasterisation (per column, the segment's y-range widened by a rounding slack), so no touched cell is missed.
+    The pass stops at the first gap below ``stop`` (``-inf``: never), returning that gap: the decision-only callers'
+    answer (``kernels_routes.segment_below``) with the same cells, candidates and gaps."""
     dummy = len(cx) - 1
     kk = table.shape[1]
     slack = 1e-9
-    for i in range(len(a)):
-        ax = a[i, 0]
-        ay = a[i, 1]
-        bx = b[i, 0]
-        by = b[i, 1]
-        ua = (ax - origin[0]) / cell
-        va = (ay - origin[1]) / cell
-        ub = (bx - origin[0]) / cell
-        vb = (by - origin[1]) / cell
-        best = np.inf
-        ok = True
-        for v in (ua, ub):
-            if not (v >= 0.0 and v <= nx):
-                ok = False
-        for v in (va, vb):
-            if not (v >= 0.0 and v <= ny):
-                ok = False
-        inside[i] = ok
-        if not ok:
-            out[i] = np.inf
-            continue
-        ex = bx - ax
-        ey = by - ay
-        den = ex * ex + ey * ey
-        u_lo = min(ua, ub)
-        u_hi = max(ua, ub)
-        c0 = max(int(np.floor(u_lo - slack)), 0)
-        c1 = min(int(np.floor(u_hi + slack)), nx - 1)
-        for col in range(c0, c1 + 1):
-            # The segment's v-range over the column's u-interval (clamped to the segment).
-            lo = max(float(col), u_lo)
-            hi = min(float(col + 1), u_hi)
-            if ub != ua:
-                v1 = va + (vb - va) * (lo - ua) / (ub - ua)
-                v2 = va + (vb - va) * (hi - ua) / (ub - ua)
-            else:
-                v1 = va
-                v2 = vb
-            r0 = max(int(np.floor(min(v1, v2) - slack)), 0)
-            r1 = min(int(np.floor(max(v1, v2) + slack)), ny - 1)
-            for rw in range(r0, r1 + 1):
-                row = col * ny + rw
-                for c in range(kk):
-                    idx = table[row, c]
-                    if idx == dummy:
-                        break
-                    d = segment_gap(cx[idx] - ax, cy[idx] - ay, ex, ey, den, cr[idx])
-                    if d < best:
-                        best = d
-        out[i] = best
+    ua = (ax - origin[0]) / cell
+    va = (ay - origin[1]) / cell
+    ub = (bx - origin[0]) / cell
+    vb = (by - origin[1]) / cell
+    for v in (ua, ub):
+        if not (v >= 0.0 and v <= nx):
+            return np.inf, False
+    for v in (va, vb):
+        if not (v >= 0.0 and v <= ny):
+            return np.inf, False
+    best = np.inf
+    ex = bx - ax
+    ey = by - ay
+    den = ex * ex + ey * ey
+    u_lo = min(ua, ub)
+    u_hi = max(ua, ub)
+    c0 = max(int(np.floor(u_lo - slack)), 0)
+    c1 = min(int(np.floor(u_hi + slack)), nx - 1)
+    for col in range(c0, c1 + 1):
+        # The segment's v-range over the column's u-interval (clamped to the segment).
+        lo = max(float(col), u_lo)
+        hi = min(float(col + 1), u_hi)
+        if ub != ua:
+            v1 = va + (vb - va) * (lo - ua) / (ub - ua)
+            v2 = va + (vb - va) * (hi - ua) / (ub - ua)
+        else:
+            v1 = va
+            v2 = vb
+        r0 = max(int(np.floor(min(v1, v2) - slack)), 0)
+        r1 = min(int(np.floor(max(v1, v2) + slack)), ny - 1)
+        for rw in range(r0, r1 + 1):
+            row = col * ny + rw
+            for c in range(kk):
+                idx = table[row, c]
+                if idx == dummy:
+                    break
+                d = segment_gap(cx[idx] - ax, cy[idx] - ay, ex, ey, den, cr[idx])
+                if d < best:
+                    best = d
+                    if best < stop:
+                        return best, True
+    return best, True
 
 
 @njit(cache=True, nogil=True, inline="always")

@@ -28,7 +28,14 @@ import math
 import numpy as np
 from numba import njit
 
-from planner_core.kernels_jit import grid_segment_clearance, loop_box, route_nodes, segment_gap, tree_walk
+from planner_core.kernels_jit import (
+    grid_segment_clearance,
+    loop_box,
+    route_nodes,
+    segment_gap,
+    segment_grid_gap,
+    tree_walk,
+)
 from planner_core.roadmap.kernels_roadmap import loop_polyline
 
 NO_PRED = -9999  # scipy.sparse.csgraph's "no predecessor"
@@ -552,45 +559,11 @@ def segment_below(ax, ay, bx, by, need, origin, cell, nx, ny, table, cx, cy, cr,
     candidate closer than ``need``: 1 (closer: its clearance is below ``need``, exact or not), 0 (every candidate at
     least ``need`` away, ``need`` below ``margin``: the clearance is at least ``need``), -1 where the pass cannot
     tell (the segment leaves the grid, or ``need`` is not below ``margin`` and no candidate is closer)."""
-    dummy = len(cx) - 1
-    kk = table.shape[1]
-    slack = 1e-9
-    ua = (ax - origin[0]) / cell
-    va = (ay - origin[1]) / cell
-    ub = (bx - origin[0]) / cell
-    vb = (by - origin[1]) / cell
-    for v in (ua, ub):
-        if not (v >= 0.0 and v <= nx):
-            return -1
-    for v in (va, vb):
-        if not (v >= 0.0 and v <= ny):
-            return -1
-    ex = bx - ax
-    ey = by - ay
-    den = ex * ex + ey * ey
-    u_lo = min(ua, ub)
-    u_hi = max(ua, ub)
-    c0 = max(int(np.floor(u_lo - slack)), 0)
-    c1 = min(int(np.floor(u_hi + slack)), nx - 1)
-    for col in range(c0, c1 + 1):
-        lo = max(float(col), u_lo)
-        hi = min(float(col + 1), u_hi)
-        if ub != ua:
-            v1 = va + (vb - va) * (lo - ua) / (ub - ua)
-            v2 = va + (vb - va) * (hi - ua) / (ub - ua)
-        else:
-            v1 = va
-            v2 = vb
-        r0 = max(int(np.floor(min(v1, v2) - slack)), 0)
-        r1 = min(int(np.floor(max(v1, v2) + slack)), ny - 1)
-        for rw in range(r0, r1 + 1):
-            row = col * ny + rw
-            for c in range(kk):
-                idx = table[row, c]
-                if idx == dummy:
-                    break
-                if segment_gap(cx[idx] - ax, cy[idx] - ay, ex, ey, den, cr[idx]) < need:
-                    return 1
+    best, inside = segment_grid_gap(ax, ay, bx, by, origin, cell, nx, ny, table, cx, cy, cr, need)
+    if not inside:
+        return -1
+    if best < need:
+        return 1
     return 0 if need < margin else -1
 
 
