@@ -129,8 +129,10 @@ def _exp_table() -> np.ndarray:
 
 
 EXP_TABLE = _exp_table()
-EXP_FMA = "+fma" in get_host_cpu_features().flatten()
-"""Whether the sigmoid's ``exp`` is ``fast_exp`` (this processor has fused multiply-add) or the C library's."""
+_FEATURES = get_host_cpu_features().flatten()
+EXP_FMA = "+fma" in _FEATURES and "+avx2" in _FEATURES
+"""Whether the sigmoid's ``exp`` is ``fast_exp`` or the C library's: ``fast_exp`` where the processor has fused
+multiply-add and AVX2, where glibc itself takes the ``__exp_fma`` that ``fast_exp`` follows."""
 _INVLN2N = float.fromhex("0x1.71547652b82fep0") * 128
 _NEGLN2HIN = -float.fromhex("0x1.62e42fefa0000p-8")
 _NEGLN2LON = -float.fromhex("0x1.cf79abc9e3b3ap-47")
