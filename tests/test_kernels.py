@@ -78,6 +78,28 @@ def test_cost_kernel_equals_numpy_reference(scale, alpha, safety):
         assert none is None and value_only == got
 
 
+def test_cost_kernel_with_the_library_exp_equals_numpy_reference(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The circle pass's other branch: a potential so steep (2 x steepness >= ``EXP_FAST_BELOW``) that its sigmoid
+    leaves ``fast_exp``'s range takes ``np.exp`` pair by pair, as every evaluation does on a processor without
+    FMA; its terms and gradient against the numpy reference with the same steepness."""
+    from planner_core.optimisation import cost as cost_module
+
+    jit = kernels.active()
+    steep = 0.5 * jit.EXP_FAST_BELOW + 44.0
+    monkeypatch.setattr(cost_module, "STEEPNESS", steep)
+    for seed in range(3):
+        world = _forest(1.0, seed)
+        basis, pts, start, goal = _spline(world, seed, 3 + 2 * seed)
+        cost = CostFunction(world, start, goal, (5.0, 0.1, 0.1, 1.0), 3.0, "at-least")
+        assert cost.kernel_arguments(basis)[1][19] == steep  # (tail: the kernel's steepness)
+        ref, g_ref = cost._evaluate_numpy(basis, pts, True)
+        got, g_got = cost._evaluate_kernel(basis, pts, True)
+        assert got.T > 0  # samples inside the potential: the pairs' sums were exercised
+        for name in ("T", "R", "L", "A", "total", "barrier", "length"):
+            assert getattr(got, name) == pytest.approx(getattr(ref, name), rel=1e-9, abs=0), name
+        np.testing.assert_allclose(g_got, g_ref, rtol=0, atol=1e-9 * np.abs(g_ref).max())
+
+
 def test_cost_kernel_gradient_matches_finite_differences():
     """An oracle independent of both implementations: central differences of F + barrier."""
     world = _forest(1.0, 7)
