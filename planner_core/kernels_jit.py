@@ -25,14 +25,26 @@ T_, R_, L_, A_, TOTAL_, BARRIER_, LENGTH_, MINCLEAR_ = range(8)
 
 
 @njit(cache=True, nogil=True, inline="always")
+def grid_cell(px, py, o0, o1, cell, nxf, nyf):  # noqa: ANN001, ANN201
+    """The cell (column, row, as floats) of ``spatial.NeighborGrid`` holding (px, py), clamped to its ``nxf + 1`` x
+    ``nyf + 1`` cells (a non-finite index, ``f - f`` not zero: the first cell), as ``NeighborGrid.candidates``
+    finds it; selects, no branches, so a loop over samples vectorises."""
+    fx = np.floor((px - o0) / cell)
+    fy = np.floor((py - o1) / cell)
+    ix = fx if fx > 0.0 else 0.0
+    ix = ix if ix < nxf else nxf
+    ix = ix if fx - fx == 0.0 else 0.0
+    iy = fy if fy > 0.0 else 0.0
+    iy = iy if iy < nyf else nyf
+    iy = iy if fy - fy == 0.0 else 0.0
+    return ix, iy
+
+
+@njit(cache=True, nogil=True, inline="always")
 def grid_row(px, py, origin, cell, nx, ny):  # noqa: ANN001, ANN201
-    """The row of ``spatial.NeighborGrid``'s table for the point (px, py): its cell, clamped to the grid (a
-    non-finite coordinate: the first cell), as ``NeighborGrid.candidates`` finds it."""
-    fx = np.floor((px - origin[0]) / cell)
-    fy = np.floor((py - origin[1]) / cell)
-    ix = 0 if not np.isfinite(fx) else int(min(max(fx, 0.0), nx - 1.0))
-    iy = 0 if not np.isfinite(fy) else int(min(max(fy, 0.0), ny - 1.0))
-    return ix * ny + iy
+    """The row of ``spatial.NeighborGrid``'s table for the point (px, py) (``grid_cell``)."""
+    ix, iy = grid_cell(px, py, origin[0], origin[1], cell, nx - 1.0, ny - 1.0)
+    return int(ix) * ny + int(iy)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -53,18 +65,19 @@ def loop_box(loop):  # noqa: ANN001, ANN201
 @njit(cache=True, nogil=True, inline="always")
 def nearest_wall(px, py, xmin, ymin, xmax, ymax):  # noqa: ANN001, ANN201
     """The distance from (px, py) to the nearest side of the bounds and which side it is (0: x min, 1: x max,
-    2: y min, 3: y max; the first of equals): the barrier's wall term, in the cost kernels of both optimisers."""
-    sd = 0
+    2: y min, 3: y max; the first of equals): the barrier's wall term, in the cost kernels of both optimisers.
+    Selects, no branches, so a loop over samples vectorises."""
     wv = px - xmin
-    if xmax - px < wv:
-        sd = 1
-        wv = xmax - px
-    if py - ymin < wv:
-        sd = 2
-        wv = py - ymin
-    if ymax - py < wv:
-        sd = 3
-        wv = ymax - py
+    sd = 0
+    t = xmax - px
+    sd = 1 if t < wv else sd
+    wv = t if t < wv else wv
+    t = py - ymin
+    sd = 2 if t < wv else sd
+    wv = t if t < wv else wv
+    t = ymax - py
+    sd = 3 if t < wv else sd
+    wv = t if t < wv else wv
     return wv, sd
 
 
@@ -407,17 +420,9 @@ def _sample_pass(piece, coef_t, wt, y0, y1, k0, k1, qx, qy, vx_, vy_, ax_, ay_, 
 
 @njit(**VECTOR)
 def _grid_rows(qx, qy, row, o0, o1, cell, nxf, nyf, nyd):  # noqa: ANN001, ANN202
-    """``grid_row`` of every sample (as a float, exact below 2^53) with selects instead of branches: a non-finite
-    cell index (``f - f`` not zero) takes the first cell."""
+    """``grid_row`` of every sample, as a float (exact below 2^53)."""
     for s in range(len(qx)):
-        fx = np.floor((qx[s] - o0) / cell)
-        fy = np.floor((qy[s] - o1) / cell)
-        ix = fx if fx > 0.0 else 0.0
-        ix = ix if ix < nxf else nxf
-        ix = ix if fx - fx == 0.0 else 0.0
-        iy = fy if fy > 0.0 else 0.0
-        iy = iy if iy < nyf else nyf
-        iy = iy if fy - fy == 0.0 else 0.0
+        ix, iy = grid_cell(qx[s], qy[s], o0, o1, cell, nxf, nyf)
         row[s] = ix * nyd + iy
 
 
@@ -530,19 +535,7 @@ def _sum_shares(phi_, best_, bd_, clear_, ds_, tp_, qx, qy, wall_, side_, as_, b
         clear_[s] = clear
         ds = ds_[s]
         tp_[s] = phi * ds
-        px = qx[s]
-        py = qy[s]
-        wv = px - xmin
-        sd = 0.0
-        t = xmax - px
-        sd = 1.0 if t < wv else sd
-        wv = t if t < wv else wv
-        t = py - ymin
-        sd = 2.0 if t < wv else sd
-        wv = t if t < wv else wv
-        t = ymax - py
-        sd = 3.0 if t < wv else sd
-        wv = t if t < wv else wv
+        wv, sd = nearest_wall(qx[s], qy[s], xmin, ymin, xmax, ymax)
         wall_[s] = wv
         side_[s] = sd
         below = a_eff - clear

@@ -2,7 +2,7 @@
 points, first polylines, cost terms, lengths, clearances, counts, messages, classes, and every iteration record of
 the history), for K = 1 and 3, so two trees can be compared for bit-identical results.
 
-    PYTHONPATH=. python docs/bench/session5/exact_digest.py SCENE.json [SCENE.json ...]
+    PYTHONPATH=. python docs/bench/session5/exact_digest.py [--optimizer NAME] SCENE.json [SCENE.json ...]
 """
 
 from __future__ import annotations
@@ -64,10 +64,15 @@ def digest(out) -> str:  # noqa: ANN001 - PlanOutcome
 
 
 def main(files: list[str]) -> None:
+    optimizer = None
+    if files[:1] == ["--optimizer"]:  # another optimiser than the scenes' own (newton, window, nelder-mead)
+        optimizer, files = files[1], files[2:]
     kernels.warm_up()
     for f in files:
         sc = read_scenario(f)
         params = with_overrides(sc.params, method="smart")
+        if optimizer is not None:
+            params = params.model_copy(update={"optimizer": optimizer})
         world = World.from_scenario(sc)
         s, g = np.asarray(sc.start, float), np.asarray(sc.goal, float)
         graph = build_graph(world)
