@@ -239,6 +239,8 @@ def test_terms_handed_out_are_those_of_a_fresh_evaluation_at_the_result(seed, ma
         assert evals >= 1 and terms is not None
         fresh = cost.terms(basis, y)
         assert np.array(astuple(terms)).tobytes() == np.array(astuple(fresh)).tobytes()
+        reference, _ = cost._evaluate_numpy(basis, y, False)  # and the numpy reference, to rounding
+        np.testing.assert_allclose(astuple(terms)[:7], astuple(reference)[:7], rtol=1e-9, atol=0)
 
 
 QUALITY_MARGIN = 1e-4
